@@ -1,0 +1,244 @@
+"""The ``relaxfinger`` command line (CONTRACT.md, "Command line").
+
+Structure, for whoever adds a command: each subcommand is a :class:`Command` in
+:data:`COMMANDS` — a help line, a description with examples, a function adding its
+arguments to its sub-parser, and a handler ``run(args) -> int``. :func:`_build_parser`
+builds the parser from :data:`COMMANDS`; :func:`main` dispatches and turns
+:class:`~relaxfinger.problem.ProblemError`, :class:`CLIError` and :class:`OSError` into
+exit status 2 with one ``relaxfinger: error: ...`` line on stderr, never a traceback.
+
+Exit status: 0 success; 1 the run completed but some posture is infeasible or failed;
+2 bad input or usage.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import sys
+from dataclasses import dataclass
+from typing import Any, Callable, TextIO
+
+import numpy as np
+
+from . import __version__
+from .params import JOINTS, MOMENT_ARMS, MOMENT_ARM_JOINT
+from .problem import Problem, ProblemError, load_problem
+
+PROG = "relaxfinger"
+EXIT_OK, EXIT_INCOMPLETE, EXIT_BAD_INPUT = 0, 1, 2
+
+#: With more postures than this, ``validate`` prints the first and last few only.
+_SHOW_ALL_UP_TO = 10
+_SHOW_HEAD = _SHOW_TAIL = 3
+_MEXT_HEADER = "M_ext/N\u00b7mm"
+
+
+class CLIError(Exception):
+    """Bad input or usage found by a command handler: exit 2 with this message."""
+
+
+@dataclass(frozen=True)
+class Command:
+    """One subcommand: ``add_arguments(parser)`` declares its options; ``run(args)``
+    does the work and returns the exit status."""
+
+    help: str
+    description: str
+    add_arguments: Callable[[argparse.ArgumentParser], None]
+    run: Callable[[argparse.Namespace], int]
+
+
+# --------------------------------------------------------------------------- output helpers
+
+
+def write_json(doc: Any, dest: str) -> None:
+    """Write ``doc`` as JSON to the file ``dest``, or to stdout when ``dest`` is ``-``.
+    An OSError (e.g. a missing directory) propagates and becomes exit status 2."""
+    text = json.dumps(doc, indent=2, allow_nan=False) + "\n"
+    if dest == "-":
+        sys.stdout.write(text)
+        sys.stdout.flush()
+    else:
+        with open(dest, "w", encoding="utf-8") as fh:
+            fh.write(text)
+
+
+def human_stream(args: argparse.Namespace) -> TextIO:
+    """Where human-readable text goes: stderr when a JSON document goes to stdout
+    (``--json -``), so stdout holds only the JSON; otherwise stdout."""
+    return sys.stderr if getattr(args, "json", None) == "-" else sys.stdout
+
+
+def _problem_arg(p: argparse.ArgumentParser) -> None:
+    p.add_argument("problem", metavar="PROBLEM.toml", help="problem file (format: problems/README.md)")
+
+
+def _json_arg(p: argparse.ArgumentParser, what: str) -> None:
+    p.add_argument("--json", metavar="OUT", default=None,
+                   help=f"also write {what} as JSON to OUT; '-' writes it to standard output "
+                        "(nothing else then goes there; the readable text goes to standard error)")
+
+
+# --------------------------------------------------------------------------- validate
+
+
+def _validate_arguments(p: argparse.ArgumentParser) -> None:
+    _problem_arg(p)
+    _json_arg(p, "the validated postures")
+
+
+def _fmt_num(v: float, width: int, prec: int) -> str:
+    return f"{v:{width}.{prec}f}"
+
+
+def format_problem(problem: Problem) -> str:
+    """The readable summary ``validate`` prints: one small table per posture."""
+    lines = []
+    title = f"problem {problem.name}"
+    if problem.description:
+        title += f" \u2014 {problem.description}"
+    lines.append(title)
+    lines.append(f"  file: {problem.path}  (sha256 {problem.sha256[:12]}\u2026)")
+    load = {"moments": "external moments as given",
+            "gravity": "segment weights (palm down, metacarpal horizontal)",
+            "fingertip": "segment weights + fingertip force"}[problem.load_kind]
+    lines.append(f"  postures: {problem.n}   load: {problem.load_kind} ({load})")
+    if problem.solver:
+        lines.append("  solver: " + ", ".join(f"{k} = {v}" for k, v in problem.solver.items()))
+    lines.append("")
+
+    arms = problem.moment_arms_m * 1e3  # mm
+    if problem.n <= _SHOW_ALL_UP_TO:
+        shown = list(range(problem.n))
+        elided_after = None
+    else:
+        shown = list(range(_SHOW_HEAD)) + list(range(problem.n - _SHOW_TAIL, problem.n))
+        elided_after = _SHOW_HEAD - 1
+    header = f"    {'joint':<5} {'angle/deg':>9} {'angle/rad':>9} {_MEXT_HEADER:>11}   moment arms/mm"
+    for k in shown:
+        extra = ""
+        if problem.fingertip_force is not None:
+            fx, fy = problem.fingertip_force[k]
+            extra = f"   fingertip force fx = {fx:g} N, fy = {fy:g} N"
+        lines.append(f"  posture {k}{extra}")
+        lines.append(header)
+        for j, joint in enumerate(JOINTS):
+            deg = math.degrees(problem.theta[k, j])
+            cells = [f"{MOMENT_ARMS[a].split('/')[0]} {arms[k, a]:.2f}"
+                     for a in range(len(MOMENT_ARMS)) if MOMENT_ARM_JOINT[a] == j]
+            lines.append(f"    {joint:<5} {_fmt_num(deg, 9, 2)} {_fmt_num(problem.theta[k, j], 9, 4)} "
+                         f"{_fmt_num(problem.mext[k, j] * 1e3, 11, 3)}   " + "  ".join(cells))
+        if k == elided_after:
+            hidden = problem.n - _SHOW_HEAD - _SHOW_TAIL
+            lines.append(f"  \u2026 {hidden} postures elided ({_SHOW_HEAD}\u2013{problem.n - _SHOW_TAIL - 1}; "
+                         "--json OUT lists them all) \u2026")
+    lines.append("")
+    if problem.warnings:
+        lines.append(f"warnings ({len(problem.warnings)}):")
+        lines.extend(f"  - {w}" for w in problem.warnings)
+    else:
+        lines.append("warnings: none")
+    lines.append(f"ok: {problem.path} is a valid problem with {problem.n} posture{'s' if problem.n != 1 else ''}")
+    return "\n".join(lines) + "\n"
+
+
+def _run_validate(args: argparse.Namespace) -> int:
+    problem = load_problem(args.problem)
+    if args.json is not None:
+        write_json(problem.to_validate_json(), args.json)
+    out = human_stream(args)
+    out.write(format_problem(problem))
+    out.flush()
+    return EXIT_OK
+
+
+_VALIDATE_DESCRIPTION = """\
+Parse and check a problem file without solving it. Prints, for each posture, the joint
+angles (deg and rad), the external moments M_ext (N*mm; flexing positive) and the 13
+moment arms (mm) at that posture, then any warnings (angles outside the usual range of
+motion). Exit status 0 if the file is valid, 2 otherwise (with a one-line message naming
+the file and the offending key).
+
+examples:
+  relaxfinger validate problems/table2.toml
+  relaxfinger validate problems/closing_opening.toml --json closing.json
+  relaxfinger validate problems/table2.toml --json - | python -m json.tool
+"""
+
+
+# --------------------------------------------------------------------------- registry
+
+#: The subcommands, in the order ``--help`` lists them. Add a command by adding an entry.
+COMMANDS: dict[str, Command] = {
+    "validate": Command(
+        help="check a problem file and show its postures, loads and moment arms",
+        description=_VALIDATE_DESCRIPTION,
+        add_arguments=_validate_arguments,
+        run=_run_validate,
+    ),
+}
+
+_DESCRIPTION = """\
+Muscle forces of the human middle finger (FDP, FDS, LU, RI, UI, EDC) for given postures
+and external loads, by the inverse chain of Allouch et al. 2014. A problem is described
+by a TOML file (format: problems/README.md).
+"""
+
+_EPILOG = """\
+examples:
+  relaxfinger validate problems/table2.toml
+  relaxfinger validate problems/closing_opening.toml --json -
+  relaxfinger COMMAND --help        (options of one command)
+
+exit status: 0 success; 1 the run completed but some posture is infeasible or failed;
+2 bad input or usage.
+"""
+
+
+def _build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog=PROG, description=_DESCRIPTION, epilog=_EPILOG,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    parser.add_argument("--version", action="version", version=f"{PROG} {__version__}")
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND", title="commands")
+    sub.required = True
+    for name, cmd in COMMANDS.items():
+        p = sub.add_parser(name, help=cmd.help, description=cmd.description,
+                           formatter_class=argparse.RawDescriptionHelpFormatter)
+        cmd.add_arguments(p)
+        p.set_defaults(_run=cmd.run)
+    return parser
+
+
+def _error(message: str) -> int:
+    sys.stderr.write(f"{PROG}: error: {message}\n")
+    sys.stderr.flush()
+    return EXIT_BAD_INPUT
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Run the command line with ``argv`` (default ``sys.argv[1:]``); returns the exit status."""
+    parser = _build_parser()
+    try:
+        args = parser.parse_args(argv)
+    except SystemExit as exc:  # --help, --version, usage errors (argparse exits 2)
+        code = exc.code
+        return code if isinstance(code, int) else (0 if code is None else EXIT_BAD_INPUT)
+    try:
+        return int(args._run(args))
+    except ProblemError as exc:
+        return _error(str(exc))
+    except CLIError as exc:
+        return _error(str(exc))
+    except OSError as exc:
+        where = f"{exc.filename}: " if getattr(exc, "filename", None) else ""
+        return _error(f"{where}{exc.strerror or exc}")
+    except KeyboardInterrupt:
+        return _error("interrupted")
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())

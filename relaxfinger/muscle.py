@@ -1,0 +1,349 @@
+"""The Hill muscle model and its exact inversions (MODEL.md §5 and §8, paper Eqs. 4-6).
+
+    F = Fmax [ a f(ε) + fp(ε) ],  a ∈ [0, 1],  |ε| ≤ ε_max,  F ≥ 0
+
+Forces in N; ``r = F / Fmax`` is the dimensionless force ratio; activation ``a`` and
+strain ``ε`` are dimensionless. Every function broadcasts: per-muscle parameters of shape
+(6,) against arrays of shape (..., 6), or scalars.
+
+The cost of one muscle is ``r² + a² + (ε/ε_max)²``; for a given ratio r the best (a, ε) on
+the Hill curve gives the reduced cost φ(r) (:func:`reduced_cost`), which the optimisation
+works with, and :func:`invert_force` returns that (a, ε) to machine precision.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from .params import DEFAULT, Parameters
+
+#: Maurel's constants (paper Eq. 5 as reconstructed in MODEL.md §5).
+MAUREL_P = 0.96343
+MAUREL_W = 0.35327
+MAUREL_K = 2.727277  # the ia = 1 limit: 0.96343 / 0.35327 = 2.7272
+
+
+def _z_derivatives(eps, ia):
+    """z(ε), z'(ε), z''(ε) with f = exp(−z²); ia = 1 uses the logarithmic limit."""
+    eps = np.asarray(eps, dtype=float)
+    ia = np.asarray(ia, dtype=float)
+    one = 1.0 + eps
+    unit = ia >= 1.0 - 1e-12
+    ia_safe = np.where(unit, 0.5, ia)
+    p = MAUREL_P * (1.0 - 1.0 / ia_safe)
+    w = MAUREL_W * (1.0 - ia_safe)
+    with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
+        pw = one ** p
+        z = np.where(unit, MAUREL_K * np.log(one), (pw - 1.0) / w)
+        z1 = np.where(unit, MAUREL_K / one, p * pw / one / w)
+        z2 = np.where(unit, -MAUREL_K / one**2, p * (p - 1.0) * pw / one**2 / w)
+    return z, z1, z2
+
+
+def active_force_length(eps, ia, derivatives: int = 0):
+    """Maurel active force-length factor f(ε) ∈ (0, 1], f(0) = 1 (dimensionless).
+
+    ``ia`` is the index of architecture in (0, 1]. With ``derivatives = 1`` or ``2``
+    returns the tuple (f, f') or (f, f', f'') with respect to ε."""
+    z, z1, z2 = _z_derivatives(eps, ia)
+    f = np.exp(-z * z)
+    if derivatives == 0:
+        return f
+    with np.errstate(invalid="ignore"):
+        # Where f underflows to 0 (ε → −1 for ia < 1) its derivatives vanish too.
+        f1 = np.where(f > 0, -2.0 * z * z1 * f, 0.0)
+        if derivatives == 1:
+            return f, f1
+        f2 = np.where(f > 0, f * (4.0 * z * z * z1 * z1 - 2.0 * z1 * z1 - 2.0 * z * z2), 0.0)
+    return f, f1, f2
+
+
+def passive_force_length(eps, b1: float = DEFAULT.passive_b1, b2: float = DEFAULT.passive_b2, derivatives: int = 0):
+    """Passive force factor fp(ε) = b1 (exp(b2 ε) − 1), in units of Fmax (negative for
+    ε < 0; the constraint F ≥ 0 keeps forces physical). ``derivatives`` as for
+    :func:`active_force_length`."""
+    e = np.exp(b2 * np.asarray(eps, dtype=float))
+    fp = b1 * (e - 1.0)
+    if derivatives == 0:
+        return fp
+    if derivatives == 1:
+        return fp, b1 * b2 * e
+    return fp, b1 * b2 * e, b1 * b2 * b2 * e
+
+
+def force_ratio(a, eps, params: Parameters = DEFAULT):
+    """r = a f(ε) + fp(ε) = F / Fmax (dimensionless), per muscle along the last axis."""
+    return np.asarray(a) * active_force_length(eps, params.ia) + passive_force_length(eps, params.passive_b1, params.passive_b2)
+
+
+def hill_force(a, eps, params: Parameters = DEFAULT):
+    """Muscle force F = Fmax [a f(ε) + fp(ε)] in N (paper Eq. 4), last axis = muscles."""
+    return params.fmax * force_ratio(a, eps, params)
+
+
+def hill_force_derivatives(a, eps, params: Parameters = DEFAULT):
+    """(∂F/∂a, ∂F/∂ε) in N of :func:`hill_force`."""
+    f, f1 = active_force_length(eps, params.ia, derivatives=1)
+    _, fp1 = passive_force_length(eps, params.passive_b1, params.passive_b2, derivatives=1)
+    return params.fmax * f, params.fmax * (np.asarray(a) * f1 + fp1)
+
+
+def muscle_cost(force, a, eps, params: Parameters = DEFAULT):
+    """The paper's cost Σ_i (F_i/Fmax_i)² + a_i² + (ε_i/ε_max)² over the last axis."""
+    r = np.asarray(force) / params.fmax
+    return np.sum(r * r + np.asarray(a) ** 2 + (np.asarray(eps) / params.strain_max) ** 2, axis=-1)
+
+
+# --------------------------------------------------------------------------------------
+# Exact inversions
+# --------------------------------------------------------------------------------------
+
+def _bisect(fun, lo, hi, iterations: int = 200):
+    """Vectorised bisection for a sign change of ``fun`` on [lo, hi] (arrays), to the
+    last bit: stops when the midpoint equals an end point."""
+    lo = np.array(lo, dtype=float)
+    hi = np.array(hi, dtype=float)
+    flo = fun(lo)
+    for _ in range(iterations):
+        mid = 0.5 * (lo + hi)
+        done = (mid == lo) | (mid == hi)
+        if np.all(done):
+            break
+        fm = fun(mid)
+        left = np.sign(fm) == np.sign(flo)
+        lo = np.where(left & ~done, mid, lo)
+        flo = np.where(left & ~done, fm, flo)
+        hi = np.where(~left & ~done, mid, hi)
+    return 0.5 * (lo + hi)
+
+
+def _newton_bracketed(fun, lo, hi, iterations: int = 100):
+    """Vectorised safeguarded Newton for a root of ``fun`` (returning value and slope) in
+    [lo, hi] where ``fun(lo)`` and ``fun(hi)`` differ in sign: a Newton step when it
+    stays inside the bracket, bisection otherwise; ends on a zero step or bracket width
+    of a few ulps."""
+    lo = np.array(lo, dtype=float)
+    hi = np.array(hi, dtype=float)
+    flo = fun(lo)[0]
+    x = 0.5 * (lo + hi)
+    for _ in range(iterations):
+        fx, dx = fun(x)
+        same = np.signbit(fx) == np.signbit(flo)
+        lo, flo = np.where(same, x, lo), np.where(same, fx, flo)
+        hi = np.where(same, hi, x)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            xn = x - fx / dx
+        converged = (fx == 0) | (np.abs(xn - x) <= 4e-16 * np.maximum(1.0, np.abs(x)))
+        bad = ~np.isfinite(xn) | (xn <= np.minimum(lo, hi)) | (xn >= np.maximum(lo, hi))
+        xn = np.where(converged, x, np.where(bad, 0.5 * (lo + hi), xn))
+        if np.all(converged | (np.abs(hi - lo) <= 4e-16 * np.maximum(1.0, np.abs(x)))):
+            x = xn
+            break
+        x = xn
+    return x
+
+
+def strain_for_activation(force, a, params: Parameters = DEFAULT, grid: int = 801):
+    """Given force F (N) and activation a, the strain ε with a f(ε) + fp(ε) = F/Fmax of
+    least cost, i.e. least |ε| (the Hill curve is not monotone in ε, so several roots
+    may exist). Returns NaN where no |ε| ≤ ε_max satisfies the relation."""
+    r = np.asarray(force, dtype=float) / params.fmax
+    a = np.broadcast_to(np.asarray(a, dtype=float), r.shape)
+    ia = np.broadcast_to(params.ia, r.shape)
+    b1, b2, em = params.passive_b1, params.passive_b2, params.strain_max
+    g = np.linspace(-em, em, grid)
+
+    def resid(e, rr=r[..., None], aa=a[..., None], ii=ia[..., None]):
+        return aa * active_force_length(e, ii) + passive_force_length(e, b1, b2) - rr
+
+    vals = resid(g)
+    sign_change = np.signbit(vals[..., :-1]) != np.signbit(vals[..., 1:])
+    exact = vals == 0.0
+    # Candidate brackets: every sign change; pick the root of least |ε|.
+    mid_abs = np.abs(0.5 * (g[:-1] + g[1:]))
+    score = np.where(sign_change, mid_abs, np.inf)
+    k = np.argmin(score, axis=-1)
+    found = np.isfinite(np.take_along_axis(score, k[..., None], -1)[..., 0])
+    lo = g[k]
+    hi = g[k + 1]
+    root = _bisect(lambda e: a * active_force_length(e, ia) + passive_force_length(e, b1, b2) - r, lo, hi)
+    # Grid points that are exact roots.
+    exact_abs = np.where(exact, np.abs(g), np.inf)
+    ke = np.argmin(exact_abs, axis=-1)
+    ge = g[ke]
+    use_exact = np.take_along_axis(exact_abs, ke[..., None], -1)[..., 0] <= np.where(found, np.abs(root), np.inf)
+    out = np.where(use_exact, ge, np.where(found, root, np.nan))
+    return out
+
+
+@dataclass(frozen=True)
+class HillInversion:
+    """The (a, ε) of least cost that produce force ratio r, and the reduced cost.
+
+    ``phi`` = r² + a² + (ε/ε_max)² (φ of MODEL.md §8); ``dphi`` = dφ/dr, ``d2phi`` =
+    d²φ/dr² (on the branch the optimum lies on; NaN where r is beyond the muscle's
+    capacity); ``branch`` says which constraint is active: 0 interior, 1 a = 0 (purely
+    passive force), 2 a = 1 (full activation), 3 ε at a bound."""
+
+    r: np.ndarray
+    activation: np.ndarray
+    strain: np.ndarray
+    phi: np.ndarray
+    dphi: np.ndarray
+    d2phi: np.ndarray
+    branch: np.ndarray
+    feasible: np.ndarray
+
+
+def max_force_ratio(params: Parameters = DEFAULT, grid: int = 4001) -> np.ndarray:
+    """Largest force ratio each muscle can make, max over |ε| ≤ ε_max of f(ε) + fp(ε)
+    (about 1.25 for ia = 1, reached by passive stretch at ε = ε_max). Shape (6,)."""
+    g = np.linspace(-params.strain_max, params.strain_max, grid)[:, None]
+    vals = active_force_length(g, params.ia) + passive_force_length(g, params.passive_b1, params.passive_b2)
+    return vals.max(axis=0)
+
+
+def _h_parts(eps, r, ia, b1, b2, em):
+    """a(ε) = (r − fp)/f and h = a² + (ε/ε_max)² with their ε- and r-derivatives."""
+    f, f1, f2 = active_force_length(eps, ia, derivatives=2)
+    fp, fp1, fp2 = passive_force_length(eps, b1, b2, derivatives=2)
+    with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
+        a = (r - fp) / f
+        N = fp1 + a * f1
+        a_e = -N / f
+        N1 = fp2 + a_e * f1 + a * f2
+        a_ee = -N1 / f - a_e * f1 / f
+        h_e = 2.0 * a * a_e + 2.0 * eps / em**2
+        h_ee = 2.0 * a_e**2 + 2.0 * a * a_ee + 2.0 / em**2
+        h_er = 2.0 * a_e / f + 2.0 * a * (-f1 / f**2)
+        h_rr = 2.0 / f**2
+    return a, f, f1, fp, fp1, h_e, h_ee, h_er, h_rr
+
+
+def invert_force(r, params: Parameters = DEFAULT, grid: int = 401) -> HillInversion:
+    """Exact Hill inversion: for force ratios ``r`` (shape (..., 6) or broadcastable to the
+    muscles) the (a, ε) of least a² + (ε/ε_max)² with a f(ε) + fp(ε) = r, 0 ≤ a ≤ 1,
+    |ε| ≤ ε_max, found globally (a grid over ε locates every branch, then each candidate
+    is refined to the last bit by safeguarded Newton).
+
+    Candidates: the interior minimum of h(ε) = a(ε)² + (ε/ε_max)² with
+    a(ε) = (r − fp(ε))/f(ε); the purely passive point a = 0 (fp(ε) = r); the full-activation
+    points a = 1 (f + fp = r) of least |ε| on either side of 0. The reported point satisfies
+    the Hill relation to rounding: a is computed from ε."""
+    r = np.asarray(r, dtype=float)
+    ia = np.broadcast_to(params.ia, r.shape)
+    b1, b2, em = params.passive_b1, params.passive_b2, params.strain_max
+    g = np.linspace(-em, em, grid)
+    rr, ii = r[..., None], ia[..., None]
+    f_g = active_force_length(g, ii)
+    fp_g = passive_force_length(g, b1, b2)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        a_g = (rr - fp_g) / f_g
+    feas_g = (a_g >= 0.0) & (a_g <= 1.0)
+    h_g = np.where(feas_g, a_g**2 + (g / em) ** 2, np.inf)
+
+    def h_e(e):
+        parts = _h_parts(e, r, ia, b1, b2, em)
+        return parts[5], parts[6]
+
+    cands_e, cands_a, cands_b = [], [], []
+    # (i) interior minimum: the best feasible grid point, refined where h_ε changes sign
+    # between its neighbours.
+    k = np.argmin(h_g, axis=-1)
+    lo, hi = g[np.clip(k - 1, 0, grid - 1)], g[np.clip(k + 1, 0, grid - 1)]
+    bracket = (h_e(lo)[0] < 0) & (h_e(hi)[0] > 0)
+    e_int = _newton_bracketed(h_e, np.where(bracket, lo, -1.0), np.where(bracket, hi, 1.0))
+    e_int = np.where(bracket, e_int, g[k])
+    a_int = _h_parts(e_int, r, ia, b1, b2, em)[0]
+    ok = (a_int >= 0) & (a_int <= 1)
+    cands_e.append(np.where(ok, e_int, np.nan))
+    cands_a.append(np.where(ok, a_int, np.nan))
+    cands_b.append(np.where(np.abs(e_int) >= em, 3, 0))
+
+    # (ii) a = 0: fp(ε) = r, ε = ln(1 + r/b1)/b2 (fp is increasing).
+    with np.errstate(invalid="ignore", divide="ignore"):
+        e0 = np.log1p(r / b1) / b2
+    ok0 = np.isfinite(e0) & (np.abs(e0) <= em)
+    cands_e.append(np.where(ok0, e0, np.nan))
+    cands_a.append(np.where(ok0, 0.0, np.nan))
+    cands_b.append(np.full(r.shape, 1))
+
+    # (iii) a = 1: f(ε) + fp(ε) = r; the roots of least |ε| on either side of 0.
+    g1 = f_g + fp_g - rr
+    change = np.signbit(g1[..., :-1]) != np.signbit(g1[..., 1:])
+    score = np.where(change, np.minimum(np.abs(g[:-1]), np.abs(g[1:])), np.inf)
+
+    def full(e):
+        f, f1 = active_force_length(e, ia, derivatives=1)
+        fp, fp1 = passive_force_length(e, b1, b2, derivatives=1)
+        return f + fp - r, f1 + fp1
+
+    for side in (g[1:] <= 0, g[:-1] >= 0):
+        s = np.where(side, score, np.inf)
+        j = np.argmin(s, axis=-1)
+        have = np.isfinite(np.take_along_axis(s, j[..., None], -1)[..., 0])
+        e1 = _newton_bracketed(full, np.where(have, g[j], -1.0), np.where(have, g[j + 1], 1.0))
+        cands_e.append(np.where(have, e1, np.nan))
+        cands_a.append(np.where(have, 1.0, np.nan))
+        cands_b.append(np.full(r.shape, 2))
+
+    E = np.stack(cands_e, axis=-1)
+    Aa = np.stack(cands_a, axis=-1)
+    B = np.stack(cands_b, axis=-1)
+    H = np.where(np.isfinite(E), Aa**2 + (E / em) ** 2, np.inf)
+    best = np.argmin(H, axis=-1)[..., None]
+    eps = np.take_along_axis(E, best, -1)[..., 0]
+    act = np.take_along_axis(Aa, best, -1)[..., 0]
+    branch = np.take_along_axis(B, best, -1)[..., 0]
+    feasible = np.isfinite(eps)
+    e_safe = np.where(feasible, eps, 0.0)
+    a_exact, f, f1, fp, fp1, he, hee, her, hrr = _h_parts(e_safe, r, ia, b1, b2, em)
+    act = np.where(branch == 0, a_exact, act)
+    phi = np.where(feasible, r**2 + act**2 + (eps / em) ** 2, np.nan)
+    # Derivatives of φ on the active branch: the envelope theorem on the interior
+    # branch, the implicit function theorem on the boundary branches.
+    _, _, fp2 = passive_force_length(e_safe, b1, b2, derivatives=2)
+    _, _, f2 = active_force_length(e_safe, ia, derivatives=2)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        de1 = 1.0 / fp1             # a = 0 branch: dε/dr from fp(ε) = r
+        de2 = 1.0 / (f1 + fp1)      # a = 1 branch: dε/dr from f + fp = r
+        e_rr1 = -fp2 * de1**3
+        e_rr2 = -(f2 + fp2) * de2**3
+        # At ε = ±ε_max (branch 3) only a moves with r: ψ = a² + 1, a = (r − fp)/f.
+        dpsi = np.select([(branch == 0) | (branch == 3), branch == 1, branch == 2],
+                         [2.0 * act / f, 2 * eps / em**2 * de1, 2 * eps / em**2 * de2], np.nan)
+        d2psi = np.select([branch == 0, branch == 3, branch == 1, branch == 2],
+                          [hrr - her**2 / hee, hrr, 2 / em**2 * (de1**2 + eps * e_rr1), 2 / em**2 * (de2**2 + eps * e_rr2)], np.nan)
+    return HillInversion(r=r, activation=np.where(feasible, act, np.nan), strain=np.where(feasible, eps, np.nan),
+                         phi=phi, dphi=np.where(feasible, 2 * r + dpsi, np.nan),
+                         d2phi=np.where(feasible, 2 + d2psi, np.nan),
+                         branch=np.where(feasible, branch, -1), feasible=feasible)
+
+
+def reduced_cost(r, params: Parameters = DEFAULT) -> np.ndarray:
+    """φ(r) = r² + min {a² + (ε/ε_max)² : a f(ε) + fp(ε) = r, 0 ≤ a ≤ 1, |ε| ≤ ε_max}
+    (MODEL.md §8); NaN beyond the muscle's capacity."""
+    return invert_force(r, params).phi
+
+
+def local_inversion(r, eps0, params: Parameters = DEFAULT, iterations: int = 30):
+    """Fast local Hill inversion for the optimisation's inner loop: Newton on h_ε = 0 from
+    the strains ``eps0`` on the interior branch (no branch search; use
+    :func:`invert_force` for the global answer). Returns (ε, a, φ, φ', φ'')."""
+    r = np.asarray(r, dtype=float)
+    ia = np.broadcast_to(params.ia, r.shape)
+    b1, b2, em = params.passive_b1, params.passive_b2, params.strain_max
+    e = np.clip(np.array(eps0, dtype=float), -em, em)
+    for _ in range(iterations):
+        a, f, f1, fp, fp1, he, hee, her, hrr = _h_parts(e, r, ia, b1, b2, em)
+        step = np.where(hee > 0, he / hee, 0.0)
+        e_new = np.clip(e - step, -em, em)
+        if np.all(np.abs(e_new - e) <= 1e-15 * (1 + np.abs(e))):
+            e = e_new
+            break
+        e = e_new
+    a, f, f1, fp, fp1, he, hee, her, hrr = _h_parts(e, r, ia, b1, b2, em)
+    phi = r**2 + a**2 + (e / em) ** 2
+    return e, a, phi, 2 * r + 2 * a / f, 2 + hrr - her**2 / hee

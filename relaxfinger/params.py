@@ -1,0 +1,259 @@
+"""The default parameter set of the middle-finger model, each number with its source.
+
+Everything is SI (m, N, kg, s). A problem file's ``[model]`` table overrides entries by
+muscle or moment-arm name through :meth:`Parameters.with_overrides`; unknown names are
+errors. Numbers marked *estimate* are defensible choices, not measurements.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass, field
+from types import MappingProxyType
+from typing import Any, Mapping
+
+import numpy as np
+
+#: Joints in the paper's order (1 = DIP, 2 = PIP, 3 = MCP).
+JOINTS: tuple[str, ...] = ("DIP", "PIP", "MCP")
+#: Muscles in the paper's column order.
+MUSCLES: tuple[str, ...] = ("FDP", "FDS", "LU", "RI", "UI", "EDC")
+#: Muscles with a force-distribution coefficient β, in β order.
+BETA_MUSCLES: tuple[str, ...] = ("EDC", "LU", "RI", "UI")
+#: Column of each β muscle in the force vector (F[BETA_INDEX] are the β muscles' forces).
+BETA_INDEX: tuple[int, ...] = tuple(MUSCLES.index(m) for m in BETA_MUSCLES)
+#: The 13 moment arms, in the order of MODEL.md §4.
+MOMENT_ARMS: tuple[str, ...] = (
+    "FDP/DIP", "FDP/PIP", "FDS/PIP", "FDP/MCP", "FDS/MCP",
+    "LU/MCP", "RI/MCP", "UI/MCP",
+    "TE/DIP", "ES/PIP", "RB/PIP", "UB/PIP", "EDC/MCP",
+)
+#: Joint each moment arm acts at (0 = DIP, 1 = PIP, 2 = MCP).
+MOMENT_ARM_JOINT: tuple[int, ...] = tuple(JOINTS.index(n.split("/")[1]) for n in MOMENT_ARMS)
+#: Phalanges, proximal to distal.
+SEGMENTS: tuple[str, ...] = ("P1", "P2", "P3")
+
+
+@dataclass(frozen=True)
+class MomentArm:
+    """One tendon's moment arm about one joint, in m.
+
+    ``law = "bowstring"``: r(θ) = h cos(θ/2) + d sin(θ/2), a tendon running straight
+    between pulley mouths at distance ``d`` along each bone and depth ``h``.
+    ``law = "constant"``: r = h.
+    """
+
+    law: str
+    h: float
+    d: float = 0.0
+    source: str = ""
+
+    def __post_init__(self) -> None:
+        if self.law not in ("bowstring", "constant"):
+            raise ValueError(f"moment-arm law must be 'bowstring' or 'constant', not {self.law!r}")
+
+
+_AN1979 = "An et al. 1979 digit-3 tendon geometry, scaled as in Synek et al. 2019 (PeerJ 7:e7470)"
+
+_DEFAULT_MOMENT_ARMS = {
+    "FDP/DIP": MomentArm("bowstring", 4.6e-3, 4.3e-3, _AN1979),
+    "FDP/PIP": MomentArm("bowstring", 6.4e-3, 10.2e-3, _AN1979),
+    "FDS/PIP": MomentArm("bowstring", 5.1e-3, 10.3e-3, _AN1979),
+    "FDP/MCP": MomentArm("bowstring", 10.0e-3, 8.6e-3, _AN1979),
+    "FDS/MCP": MomentArm("bowstring", 12.0e-3, 9.3e-3, _AN1979),
+    "LU/MCP": MomentArm("bowstring", 9.9e-3, 14.3e-3, _AN1979),
+    # The least certain entry: 2.5-8 mm at 0 deg across sources.
+    "RI/MCP": MomentArm("bowstring", 8.2e-3, 14.3e-3, _AN1979 + "; least certain (2.5-8 mm)"),
+    "UI/MCP": MomentArm("bowstring", 3.7e-3, 12.7e-3, _AN1979),
+    "TE/DIP": MomentArm("constant", 4.0e-3, 0.0, _AN1979 + " at 0 deg"),
+    "ES/PIP": MomentArm("constant", 5.6e-3, 0.0, _AN1979 + " at 0 deg"),
+    "RB/PIP": MomentArm("constant", 2.7e-3, 0.0, _AN1979 + " at 0 deg"),
+    "UB/PIP": MomentArm("constant", 2.2e-3, 0.0, _AN1979 + " at 0 deg"),
+    "EDC/MCP": MomentArm("constant", 9.2e-3, 0.0, _AN1979 + " at 0 deg"),
+}
+
+#: Where each per-muscle and scalar default comes from (shown in reports and docs).
+SOURCES: Mapping[str, str] = MappingProxyType({
+    "fmax": "45 N/cm^2 x PCSA of Chao et al. 1989 (via Synek et al. 2019)",
+    "l0": "FDP, FDS: Brand et al. 1981 digit-3 resting fibre length; LU, RI, UI, EDC: estimate",
+    "ia": "estimate (Lieber 1992 / Jacobson 1992 type fibre-to-muscle length ratios)",
+    "shape_A": "Manal & Buchanan 2003 shape factor, values of Allouch et al. 2014 Sec. 4",
+    "moment_arms": _AN1979,
+    "passive": "Allouch et al. 2014 Eq. 6 (b1 = 0.03, b2 = 7)",
+    "strain_max": "Allouch et al. 2014 (|eps| <= 0.5)",
+    "band_fractions": "TE transmission from RB and UB, Chao et al. 1989 / Brook et al. 1995 via Allouch Table 1",
+    "beta_max": "Allouch et al. 2014 Sec. 2 (beta_EDC <= 0.5, others <= 1)",
+    "segment_length": "P1, P2: An 1979 / Synek 2019 scaling; P3 DIP-to-tip with pulp added",
+    "segment_mass": "estimate (a 22 g finger)",
+    "com_fraction": "estimate (centre of mass at 0.45 L from the proximal joint)",
+    "gravity": "standard gravity",
+    "twitch_time": "estimate (time-to-peak of the EMG-to-activation twitch)",
+    "emg_delay": "estimate (electromechanical delay)",
+})
+
+#: Per-muscle quantities that the ``[model]`` table may override by muscle name.
+PER_MUSCLE = ("fmax", "l0", "ia", "shape_A")
+#: Per-segment quantities that the ``[model]`` table may override by segment name.
+PER_SEGMENT = ("segment_length", "segment_mass", "com_fraction")
+#: Scalar quantities that the ``[model]`` table may override.
+SCALARS = ("passive_b1", "passive_b2", "strain_max", "gravity", "twitch_time", "emg_delay")
+
+
+def _frozen(values) -> np.ndarray:
+    a = np.array(values, dtype=float)
+    a.setflags(write=False)
+    return a
+
+
+@dataclass(frozen=True)
+class Parameters:
+    """The model's parameters, SI units. Arrays are in :data:`MUSCLES` or
+    :data:`SEGMENTS` order and read-only; use :meth:`with_overrides` or
+    :func:`dataclasses.replace` to change them."""
+
+    #: Maximum isometric force Fmax per muscle, N.
+    fmax: np.ndarray = field(default_factory=lambda: _frozen([184.5, 189.0, 9.0, 126.0, 99.0, 76.5]))
+    #: Optimal fibre length l0 per muscle, m (only converts strain to length change).
+    l0: np.ndarray = field(default_factory=lambda: _frozen([66e-3, 70e-3, 60e-3, 25e-3, 25e-3, 60e-3]))
+    #: Index of architecture ia (fibre / muscle length) per muscle, in (0, 1].
+    ia: np.ndarray = field(default_factory=lambda: _frozen([0.33, 0.38, 0.90, 0.40, 0.40, 0.50]))
+    #: Manal-Buchanan shape factor A per muscle, in [0, 0.12].
+    shape_A: np.ndarray = field(default_factory=lambda: _frozen([0.1, 0.015, 0.004, 0.002, 0.01, 0.0058]))
+    #: The 13 moment arms, by name.
+    moment_arms: Mapping[str, MomentArm] = field(default_factory=lambda: MappingProxyType(dict(_DEFAULT_MOMENT_ARMS)))
+    #: Passive force fp(eps) = b1 (exp(b2 eps) - 1), in units of Fmax.
+    passive_b1: float = 0.03
+    passive_b2: float = 7.0
+    #: Strain bound eps_max: |eps| <= eps_max (dimensionless).
+    strain_max: float = 0.5
+    #: TE = 0.992 RB + 0.995 UB.
+    band_fractions: tuple[float, float] = (0.992, 0.995)
+    #: Upper bounds of beta, in BETA_MUSCLES order (EDC, LU, RI, UI).
+    beta_max: np.ndarray = field(default_factory=lambda: _frozen([0.5, 1.0, 1.0, 1.0]))
+    #: Phalanx lengths P1, P2, P3 (P3 from DIP to tip), m.
+    segment_length: np.ndarray = field(default_factory=lambda: _frozen([47.0e-3, 28.8e-3, 21.0e-3]))
+    #: Phalanx masses, kg.
+    segment_mass: np.ndarray = field(default_factory=lambda: _frozen([12e-3, 6e-3, 4e-3]))
+    #: Centre of mass of each phalanx as a fraction of its length from the proximal joint.
+    com_fraction: np.ndarray = field(default_factory=lambda: _frozen([0.45, 0.45, 0.45]))
+    #: Gravitational acceleration, m/s^2.
+    gravity: float = 9.80665
+    #: Twitch time-to-peak T of the EMG-to-neural-activation filter, s.
+    twitch_time: float = 0.040
+    #: Electromechanical delay d, s.
+    emg_delay: float = 0.040
+
+    def __post_init__(self) -> None:
+        for name in PER_MUSCLE:
+            _check_array(name, getattr(self, name), len(MUSCLES))
+        for name in PER_SEGMENT:
+            _check_array(name, getattr(self, name), len(SEGMENTS))
+        _check_array("beta_max", self.beta_max, len(BETA_MUSCLES))
+        if set(self.moment_arms) != set(MOMENT_ARMS):
+            raise ValueError("moment_arms must name exactly the 13 moment arms of MODEL.md")
+        if np.any(self.fmax <= 0):
+            raise ValueError("fmax must be positive")
+        if np.any(self.l0 <= 0):
+            raise ValueError("l0 must be positive")
+        if np.any((self.ia <= 0) | (self.ia > 1)):
+            raise ValueError("ia must lie in (0, 1]")
+        if np.any((self.shape_A < 0) | (self.shape_A > 0.12)):
+            raise ValueError("shape_A must lie in [0, 0.12]")
+        if not 0 < self.strain_max < 1:
+            raise ValueError("strain_max must lie in (0, 1)")
+        if np.any(self.segment_length <= 0) or np.any(self.segment_mass < 0):
+            raise ValueError("segment lengths must be positive and masses non-negative")
+        if self.twitch_time <= 0 or self.emg_delay < 0:
+            raise ValueError("twitch_time must be positive and emg_delay non-negative")
+
+    def with_overrides(self, overrides: Mapping[str, Any]) -> "Parameters":
+        """A copy with entries replaced, as a problem file's ``[model]`` table gives them.
+
+        ``overrides`` maps a quantity to a value: per-muscle quantities (``fmax``, ``l0``,
+        ``ia``, ``shape_A``) and per-segment ones (``segment_length``, ``segment_mass``,
+        ``com_fraction``) take a table by name, e.g. ``{"fmax": {"LU": 12.0}}``; scalars
+        take a number; ``moment_arms`` takes a table by moment-arm name whose values are a
+        number (a constant arm, m) or a table ``{h = …, d = …, law = …}``.
+        Raises :class:`KeyError` naming the key for unknown names and :class:`ValueError`
+        for bad values.
+        """
+        changes: dict[str, Any] = {}
+        for key, value in overrides.items():
+            if key in PER_MUSCLE or key in PER_SEGMENT:
+                names = MUSCLES if key in PER_MUSCLE else SEGMENTS
+                arr = np.array(getattr(self, key), dtype=float)
+                if not isinstance(value, Mapping):
+                    raise ValueError(f"model.{key}: expected a table by name ({', '.join(names)})")
+                for name, v in value.items():
+                    if name not in names:
+                        raise KeyError(f"model.{key}.{name}: unknown name; expected one of {', '.join(names)}")
+                    arr[names.index(name)] = _number(f"model.{key}.{name}", v)
+                changes[key] = _frozen(arr)
+            elif key in SCALARS:
+                changes[key] = _number(f"model.{key}", value)
+            elif key == "moment_arms":
+                if not isinstance(value, Mapping):
+                    raise ValueError("model.moment_arms: expected a table by moment-arm name")
+                arms = dict(self.moment_arms)
+                for name, spec in value.items():
+                    if name not in MOMENT_ARMS:
+                        raise KeyError(f"model.moment_arms.{name}: unknown moment arm; expected one of {', '.join(MOMENT_ARMS)}")
+                    arms[name] = _moment_arm(f"model.moment_arms.{name}", spec, arms[name])
+                changes[key] = MappingProxyType(arms)
+            else:
+                known = ", ".join(PER_MUSCLE + PER_SEGMENT + SCALARS + ("moment_arms",))
+                raise KeyError(f"model.{key}: unknown parameter; expected one of {known}")
+        try:
+            return dataclasses.replace(self, **changes)
+        except ValueError as exc:
+            raise ValueError(f"model: {exc}") from None
+
+    def as_dict(self) -> dict[str, Any]:
+        """A JSON-ready view, SI units, with moment arms as {law, h, d}."""
+        out: dict[str, Any] = {}
+        for name in PER_MUSCLE:
+            out[name] = dict(zip(MUSCLES, map(float, getattr(self, name))))
+        for name in PER_SEGMENT:
+            out[name] = dict(zip(SEGMENTS, map(float, getattr(self, name))))
+        for name in SCALARS:
+            out[name] = float(getattr(self, name))
+        out["band_fractions"] = list(self.band_fractions)
+        out["beta_max"] = dict(zip(BETA_MUSCLES, map(float, self.beta_max)))
+        out["moment_arms"] = {n: {"law": a.law, "h": a.h, "d": a.d} for n, a in self.moment_arms.items()}
+        return out
+
+
+def _check_array(name: str, value: np.ndarray, n: int) -> None:
+    if np.shape(value) != (n,):
+        raise ValueError(f"{name} must have {n} entries")
+    if not np.all(np.isfinite(value)):
+        raise ValueError(f"{name} must be finite")
+
+
+def _number(key: str, value: Any) -> float:
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        raise ValueError(f"{key}: expected a number, got {value!r}")
+    v = float(value)
+    if not np.isfinite(v):
+        raise ValueError(f"{key}: expected a finite number, got {value!r}")
+    return v
+
+
+def _moment_arm(key: str, spec: Any, current: MomentArm) -> MomentArm:
+    if isinstance(spec, Mapping):
+        unknown = set(spec) - {"law", "h", "d"}
+        if unknown:
+            raise KeyError(f"{key}.{sorted(unknown)[0]}: unknown key; expected law, h, d")
+        law = spec.get("law", current.law if "d" not in spec else "bowstring")
+        if law not in ("bowstring", "constant"):
+            raise ValueError(f"{key}.law: expected 'bowstring' or 'constant', got {law!r}")
+        h = _number(f"{key}.h", spec.get("h", current.h))
+        d = _number(f"{key}.d", spec.get("d", current.d if law == "bowstring" else 0.0))
+    else:
+        law, h, d = "constant", _number(key, spec), 0.0
+    if h <= 0 or h > 0.05 or abs(d) > 0.05:
+        raise ValueError(f"{key}: moment-arm geometry must be positive and below 0.05 m (SI units), got h={h}, d={d}")
+    return MomentArm(law, h, d, "problem file override")
+
+
+DEFAULT = Parameters()
