@@ -156,7 +156,8 @@ def activation_from_neural(u, A):
     with np.errstate(invalid="ignore"):
         log_part = alpha * np.log1p(beta * u)
     a = np.where(u < u0, log_part, m * u + c)
-    return _result(np.asarray(np.where(ident, u, a)))
+    # m u + c can round to 1 + eps at u = 1
+    return _result(np.clip(np.where(ident, u, a), 0.0, 1.0))
 
 
 def neural_from_activation(a, A):
@@ -229,8 +230,9 @@ def neural_activation_from_excitation(e, fs: float, twitch_time: float = DEFAULT
         head = np.repeat(e[:1], min(nd, e.shape[0]), axis=0)
         e = np.concatenate([head, e[: max(e.shape[0] - nd, 0)]], axis=0)
     b, a = [alpha], [1.0, beta1, beta2]
-    zi = signal.lfilter_zi(b, a)
-    zi = zi.reshape((2,) + (1,) * (e.ndim - 1)) * e[:1]
+    # Exact steady state of lfilter's transposed direct form II at unit gain (lfilter_zi
+    # solves a system whose conditioning ~1/(1 + gamma)^2 costs ~1e-13 here).
+    zi = np.array([-(beta1 + beta2), -beta2]).reshape((2,) + (1,) * (e.ndim - 1)) * e[:1]
     u, _ = signal.lfilter(b, a, e, axis=0, zi=zi)
     return u
 
@@ -309,13 +311,13 @@ def normalised_excitation(raw, fs: float, mvc_raw, **kw):
 
 
 def synthetic_semg(activation_profile, fs: float, seed: int, amplitude: float = 1e-3,
-                   band=(20.0, 450.0), noise_rms: float = 5e-6):
+                   band=(20.0, 250.0), noise_rms: float = 5e-6):
     """SYNTHETIC raw sEMG (V) for demos and tests; not a physiological model.
 
-    Gaussian noise band-limited to ``band`` Hz (high cut capped at 0.45 fs), scaled to RMS
-    ``amplitude`` V at excitation 1, multiplied sample by sample by ``activation_profile``
-    (shape (n,) or (n, k), in [0, 1], at ``fs`` Hz), plus white noise of RMS ``noise_rms`` V
-    (the amplifier floor). Deterministic for a given ``seed``. Returns the profile's shape.
+    Gaussian noise band-limited to ``band`` Hz (where surface EMG power mostly lies; high
+    cut capped at 0.45 fs), scaled to RMS ``amplitude`` V at excitation 1, multiplied sample
+    by sample by ``activation_profile`` (shape (n,) or (n, k), in [0, 1], at ``fs`` Hz),
+    plus white noise of RMS ``noise_rms`` V (the amplifier floor). Deterministic for a given ``seed``. Returns the profile's shape.
     """
     prof = _as_signal(activation_profile, "activation profile")
     fs = float(fs)
