@@ -20,7 +20,6 @@ import sys
 from dataclasses import dataclass
 from typing import Any, Callable, TextIO
 
-import numpy as np
 
 from . import __version__
 from .params import JOINTS, MOMENT_ARMS, MOMENT_ARM_JOINT

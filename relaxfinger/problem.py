@@ -354,6 +354,9 @@ def _params(src: str, model: Any, base: Parameters) -> Parameters:
         msg = str(exc.args[0]) if exc.args else str(exc)
         key, sep, rest = msg.partition(": ")
         if sep and key.startswith("model"):
+            first = rest.split(" ", 1)[0]
+            if key == "model" and first in model:  # e.g. "model: ia must lie in (0, 1]"
+                key = f"model.{first}"
             raise ProblemError(src, key, rest) from None
         raise ProblemError(src, "model", msg) from None
 
@@ -498,6 +501,10 @@ def _fmt_deg(v: float) -> str:
     return f"{v:g}".replace("-", "\u2212") + "\u00b0"
 
 
+def _deg1(v: float) -> str:
+    return f"{v:.1f}".replace("-", "\u2212") + "\u00b0"
+
+
 def _range_warnings(theta: np.ndarray) -> list[str]:
     out = []
     deg = np.degrees(theta)
@@ -509,14 +516,13 @@ def _range_warnings(theta: np.ndarray) -> list[str]:
             continue
         rng = f"outside the usual range {_fmt_deg(lo)}\u2026{_fmt_deg(hi)}"
         if len(idx) == 1:
-            out.append(f"posture {idx[0]}: {joint} {col[idx[0]]:.1f}\u00b0 {rng}")
+            out.append(f"posture {idx[0]}: {joint} {_deg1(col[idx[0]])} {rng}")
         elif len(idx) <= 4:
-            vals = ", ".join(f"{col[i]:.1f}\u00b0" for i in idx)
+            vals = ", ".join(_deg1(col[i]) for i in idx)
             out.append(f"postures {', '.join(map(str, idx))}: {joint} {vals} {rng}")
         else:
             vals = col[idx]
-            out.append(
-                f"{len(idx)} of {len(col)} postures ({_runs(idx)}): {joint} from "
-                f"{vals.min():.1f}\u00b0 to {vals.max():.1f}\u00b0 {rng}"
-            )
+            span = (f"at {_deg1(vals.min())}" if _deg1(vals.min()) == _deg1(vals.max())
+                    else f"from {_deg1(vals.min())} to {_deg1(vals.max())}")
+            out.append(f"{len(idx)} of {len(col)} postures ({_runs(idx)}): {joint} {span} {rng}")
     return out
