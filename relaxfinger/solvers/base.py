@@ -1,0 +1,91 @@
+"""What every method shares: its options, its raw answer, and a progress bar."""
+
+from __future__ import annotations
+
+import sys
+import time
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+
+@dataclass
+class SolverOptions:
+    """Options of the methods; each method reads the ones that concern it.
+
+    ``qp_solver``: a CVXPY solver name (CLARABEL, OSQP, …) for the alternating QPs.
+    ``max_iterations``: alternation sweeps (alternating) or SLSQP iterations.
+    ``tolerance``: SLSQP's ``ftol``. ``starts``/``seed``: seeded multistart of the
+    direct NLP. ``rho0``, ``rho_growth``, ``rho_max``: the penalty continuation of the
+    alternation (scaled units). ``polish_threshold``: the scaled coupling residual below
+    which the alternation tries its active-set polish. ``trace``: keep the per-sweep
+    merit, cost, residual and β."""
+
+    qp_solver: str = "CLARABEL"
+    qp_solver_options: dict[str, Any] = field(default_factory=dict)
+    max_iterations: int = 200
+    min_iterations: int = 2
+    tolerance: float = 1e-12
+    starts: int = 1
+    seed: int = 0
+    rho0: float = 10.0
+    rho_growth: float = 10.0
+    rho_max: float = 1e6
+    min_curvature: float = 1e-2
+    polish_threshold: float = 1e-1
+    trace: bool = False
+    progress: bool = False
+    warm_start: bool = True
+
+
+@dataclass
+class RawSolution:
+    """A method's answer for all postures, before relaxfinger's own checks.
+
+    Arrays have one row per posture: ``force`` (n, 6) N, ``activation`` and ``strain``
+    (n, 6), ``beta`` (n, 4). ``iterations`` (n,), ``messages`` one string per posture
+    (empty when the method has nothing to say), ``time_s`` the in-process solve time
+    (total), ``certified`` (n,) where the method proved the point a KKT point of the
+    lifted problem, ``trace`` optional per-posture iteration records."""
+
+    force: np.ndarray
+    activation: np.ndarray
+    strain: np.ndarray
+    beta: np.ndarray
+    iterations: np.ndarray
+    messages: list[str]
+    time_s: float
+    certified: np.ndarray | None = None
+    trace: list | None = None
+    posture_time_s: np.ndarray | None = None
+
+
+class progress:
+    """A minimal progress bar on stderr (only when ``enabled`` and stderr is a TTY or
+    forced); ``update(i, done, n)`` redraws it."""
+
+    def __init__(self, total: int, label: str, enabled: bool):
+        self.total = max(int(total), 1)
+        self.label = label
+        self.enabled = enabled
+        self.t0 = time.perf_counter()
+        self._last = 0.0
+
+    def update(self, i: int, done: int, n: int) -> None:
+        if not self.enabled:
+            return
+        now = time.perf_counter()
+        if now - self._last < 0.1 and done < n:
+            return
+        self._last = now
+        width = 30
+        frac = done / max(n, 1)
+        bar = "#" * int(width * frac) + "-" * (width - int(width * frac))
+        sys.stderr.write(f"\r{self.label} [{bar}] {done}/{n} postures  step {i}  {now - self.t0:6.2f} s")
+        sys.stderr.flush()
+
+    def close(self) -> None:
+        if self.enabled:
+            sys.stderr.write("\n")
+            sys.stderr.flush()
