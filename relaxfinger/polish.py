@@ -78,11 +78,51 @@ def kkt_violation(AF, Aw, mext, fmax, beta_max, x, beta, lam, dphi):
         return np.where(scale > 0, worst / scale, np.where(worst > 0, np.inf, 0.0))
 
 
+def _lifted_system(AFd, Awd, mext, x, om, lam, dphi, d2phi, zero, w_lo, w_hi, bmax):
+    """The KKT residual R and Jacobian K of the lifted problem in (x, ω, λ), ω_j = β_j x_j,
+    for the current working set: forces at 0, ω_j at 0 (β_j = 0) or at β_max x_j
+    (β_j = β_max, substituted into x_j's column). Rows of fixed variables are
+    identities (their steps are 0). Shapes (n, 13) and (n, 13, 13)."""
+    n = x.shape[0]
+    idx6, idx4 = np.arange(6), np.arange(4)
+    c = np.einsum("pjm,pm->pj", AFd, x) + np.einsum("pjb,pb->pj", Awd, om) + mext
+    # Effective columns of x: with ω_j at its upper bound, x_j also moves ω_j.
+    Gx = AFd.copy()
+    Gx[:, :, _SEL] += np.where(w_hi[:, None, :], bmax[:, None, :] * Awd, 0.0)
+    free_w = ~(w_lo | w_hi | zero[:, _SEL])
+    K = np.zeros((n, 13, 13))
+    R = np.zeros((n, 13))
+    K[:, idx6, idx6] = np.where(zero, 1.0, d2phi)
+    K[:, :6, 10:] = np.where(zero[:, :, None], 0.0, np.swapaxes(Gx, 1, 2))
+    R[:, :6] = np.where(zero, 0.0, dphi + np.einsum("pjm,pj->pm", Gx, lam))
+    awl = np.einsum("pjb,pj->pb", Awd, lam)
+    # ω has no curvature: a tiny proximal term keeps K regular where β is not
+    # identifiable; along such a direction the step is long and the ratio test stops
+    # it at the first bound, as in the simplex method.
+    scale = np.abs(K).max(axis=(1, 2))[:, None]
+    K[:, 6 + idx4, 6 + idx4] = np.where(free_w, 1e-12 * scale, 1.0)
+    K[:, 6:10, 10:] = np.where(free_w[:, :, None], np.swapaxes(Awd, 1, 2), 0.0)
+    R[:, 6:10] = np.where(free_w, awl, 0.0)
+    K[:, 10:, :6] = np.where(zero[:, None, :], 0.0, Gx)
+    K[:, 10:, 6:10] = np.where(free_w[:, None, :], Awd, 0.0)
+    R[:, 10:] = c
+    # Where the free columns cannot span the three moments (a working set with too
+    # many bounds, which a ratio test or a release then corrects), keep K regular.
+    K[:, 10 + np.arange(3), 10 + np.arange(3)] = -1e-14 * scale
+    return R, K, c, awl, free_w
+
+
 def polish(AF, Aw, mext, params: Parameters, x, beta, eps, *, tol_active: float = 1e-7,
-           max_newton: int = 25, max_rounds: int = 8) -> PolishResult:
+           max_iterations: int = 100) -> PolishResult:
     """Polish n postures from approximate solutions ``x`` (n, 6) (F/Fmax) and ``beta``
     (n, 4); ``eps`` (n, 6) starts the Hill inversion. ``AF`` (n, 3, 6) and ``Aw``
-    (n, 3, 4) are the lifted matrices in N·m per N, ``mext`` (n, 3) N·m."""
+    (n, 3, 4) are the lifted matrices in N·m per N, ``mext`` (n, 3) N·m.
+
+    A primal active-set Newton method on the lifted problem, where the constraints are
+    linear and the cost convex wherever φ is: the working set (forces at 0, β at a
+    bound) starts from the input's near-active bounds; a step that would cross a bound
+    is shortened to it (ratio test) and that bound joins the working set; at a Newton
+    fixed point the bound whose multiplier has the wrong sign by the most leaves it."""
     fmax = params.fmax
     bmax = np.broadcast_to(params.beta_max, beta.shape)
     n = x.shape[0]
@@ -91,110 +131,95 @@ def polish(AF, Aw, mext, params: Parameters, x, beta, eps, *, tol_active: float 
     eps = np.array(eps, dtype=float)
     xs = np.maximum(x.max(axis=1), 1e-300)
     zero = x <= tol_active * xs[:, None]
-    at_lo = beta <= tol_active * bmax
-    at_hi = beta >= bmax * (1 - tol_active)
+    w_lo = (beta <= tol_active * bmax) & ~zero[:, _SEL]
+    w_hi = (beta >= bmax * (1 - tol_active)) & ~zero[:, _SEL]
+    x = np.where(zero, 0.0, x)
+    beta = np.where(w_lo, 0.0, np.where(w_hi, bmax, beta))
+    om = beta * x[:, _SEL]
     balance_tol = 1e-13 * np.maximum(np.abs(mext).max(axis=1), 1e-300)
     AFd = AF * fmax
     Awd = Aw * fmax[_SEL]
-    lam = np.zeros((n, 3))
+    # Least-squares multipliers from stationarity on the muscles with force.
+    e, a, phi, dphi, d2phi = local_inversion(x, eps, params)
+    eps = e
+    G = np.where(~zero[:, None, :], _matrix(AFd, Awd, beta), 0.0)
+    lam = np.einsum("pij,pj->pi", np.linalg.pinv(np.swapaxes(G, 1, 2), rcond=1e-13), np.where(~zero, -dphi, 0.0))
+    done = np.zeros(n, dtype=bool)
+    rows = np.arange(n)
     total = 0
-    idx6 = np.arange(6)
-    idx4 = np.arange(4)
-    for _round in range(max_rounds):
-        x = np.where(zero, 0.0, x)
-        beta = np.where(at_lo, 0.0, np.where(at_hi, bmax, beta))
+    for total in range(1, max_iterations + 1):
         e, a, phi, dphi, d2phi = local_inversion(x, eps, params)
         eps = e
-        # Least-squares multipliers from stationarity on the muscles with force.
-        M = _matrix(AFd, Awd, beta)
-        G = np.where(~zero[:, None, :], M, 0.0)  # (n, 3, 6)
-        rhs = np.where(~zero, -dphi, 0.0)
-        lam = np.einsum("pij,pj->pi", np.linalg.pinv(np.swapaxes(G, 1, 2), rcond=1e-13), rhs)
-        fixed_b = at_lo | at_hi | zero[:, _SEL]
-        converged = np.zeros(n, dtype=bool)
-        for _ in range(max_newton):
-            total += 1
-            e, a, phi, dphi, d2phi = local_inversion(x, eps, params)
-            eps = e
-            M = _matrix(AFd, Awd, beta)
-            c = np.einsum("pjm,pm->pj", M, x) + mext
-            gx = dphi + np.einsum("pjm,pj->pm", M, lam)
-            awl = np.einsum("pjb,pj->pb", Awd, lam)
-            gb = awl * x[:, _SEL]
-            K = np.zeros((n, 13, 13))
-            R = np.zeros((n, 13))
-            # x rows
-            K[:, idx6, idx6] = np.where(zero, 1.0, d2phi)
-            K[:, :6, 10:] = np.where(zero[:, :, None], 0.0, np.swapaxes(M, 1, 2))
-            R[:, :6] = np.where(zero, 0.0, gx)
-            # β rows
-            colb = Awd * x[:, None, _SEL]  # (n, 3, 4): d c / d β_j
-            K[:, 6 + idx4, 6 + idx4] = np.where(fixed_b, 1.0, 0.0)
-            K[:, 6:10, 10:] = np.where(fixed_b[:, :, None], 0.0, np.swapaxes(colb, 1, 2))
-            cross = np.where(fixed_b | zero[:, _SEL], 0.0, awl)
-            K[:, _SEL, 6 + idx4] = cross
-            K[:, 6 + idx4, _SEL] = cross
-            R[:, 6:10] = np.where(fixed_b, 0.0, gb)
-            # equilibrium rows
-            K[:, 10:, :6] = np.where(zero[:, None, :], 0.0, M)
-            K[:, 10:, 6:10] = np.where(fixed_b[:, None, :], 0.0, colb)
-            R[:, 10:] = c
-            # A tiny proximal term on the free β keeps K regular where β is not
-            # identifiable (several β moving the same moments); it costs no accuracy
-            # since those directions leave the cost unchanged.
-            K[:, 6 + idx4, 6 + idx4] -= np.where(fixed_b, 0.0, 1e-13 * np.abs(K).max(axis=(1, 2))[:, None])
-            # Likewise on λ where the muscles left free cannot span the three moments
-            # (a wrong active set, corrected by the next round).
-            K[:, 10 + np.arange(3), 10 + np.arange(3)] -= 1e-13 * np.abs(K).max(axis=(1, 2))[:, None]
-            step = -np.linalg.solve(K, R[..., None])[..., 0]
-            step = np.where(converged[:, None], 0.0, step)
-            x = x + step[:, :6]
-            beta = beta + step[:, 6:10]
-            lam = lam + step[:, 10:]
-            small = (np.abs(step[:, :6]).max(axis=1) <= 1e-15 * xs) & (np.abs(step[:, 6:10]).max(axis=1) <= 1e-13)
-            converged |= small & (np.abs(c).max(axis=1) <= balance_tol)
-            stuck = small & ~converged
-            if np.all(converged | stuck):
-                break
-        # Active set: fix what left its bounds, release what has a wrong-signed multiplier.
-        neg = ~zero & (x < 0)
-        blo = ~fixed_b & (beta < 0)
-        bhi = ~fixed_b & (beta > bmax)
-        left = neg.any(axis=1) | blo.any(axis=1) | bhi.any(axis=1)
-        zero |= neg
-        at_lo |= blo
-        at_hi |= bhi
-        x = np.maximum(x, 0.0)
-        beta = np.clip(beta, 0.0, bmax)
-        e, a, phi, dphi, d2phi = local_inversion(x, eps, params)
-        M = _matrix(AFd, Awd, beta)
-        grad = dphi + np.einsum("pjm,pj->pm", M, lam)
+        R, K, c, awl, free_w = _lifted_system(AFd, Awd, mext, x, om, lam, dphi, d2phi, zero, w_lo, w_hi, bmax)
+        step = -np.linalg.solve(K, R[..., None])[..., 0]
+        step[done] = 0.0
+        dx, dw = step[:, :6], step[:, 6:10]
+        dw = np.where(w_hi, bmax * dx[:, _SEL], dw)  # substituted ω follow their x
+        # Ratio test: the largest t ≤ 1 keeping x ≥ 0 and 0 ≤ ω ≤ β_max x.
+        slack_hi = bmax * x[:, _SEL] - om
+        dslack = bmax * dx[:, _SEL] - dw
+        with np.errstate(divide="ignore", invalid="ignore"):
+            tx = np.where(~zero & (dx < 0), -x / dx, np.inf)
+            tlo = np.where(free_w & (dw < 0), -om / dw, np.inf)
+            thi = np.where(free_w & (dslack < 0), -slack_hi / dslack, np.inf)
+        ratios = np.maximum(np.concatenate([tx, tlo, thi], axis=1), 0.0)
+        k = np.argmin(ratios, axis=1)
+        t = np.minimum(1.0, ratios[rows, k])
+        blocked = (t < 1.0) & ~done
+        x = x + t[:, None] * dx
+        om = om + t[:, None] * dw
+        lam = lam + t[:, None] * step[:, 10:]
+        for p in np.flatnonzero(blocked):
+            kk = k[p]
+            if kk < 6:
+                zero[p, kk] = True
+                x[p, kk] = 0.0
+                if kk in BETA_INDEX:
+                    j = BETA_INDEX.index(kk)
+                    w_lo[p, j] = w_hi[p, j] = False
+                    om[p, j] = 0.0
+            elif kk < 10:
+                w_lo[p, kk - 6] = True
+                om[p, kk - 6] = 0.0
+            else:
+                w_hi[p, kk - 10] = True
+        x = np.where(zero, 0.0, np.maximum(x, 0.0))
+        om = np.where(w_hi, bmax * x[:, _SEL], np.where(w_lo | zero[:, _SEL], 0.0, np.clip(om, 0.0, bmax * x[:, _SEL])))
+        small = ~blocked & (np.abs(dx).max(axis=1) <= 1e-14 * xs) & (np.abs(dw).max(axis=1) <= 1e-14 * xs)
+        at_fixed_point = small & ~done & (np.abs(c).max(axis=1) <= balance_tol)
+        # At a Newton fixed point: release the bound whose multiplier is most wrong, or
+        # finish.
         scale = np.maximum(np.abs(dphi).max(axis=1), 1e-300)[:, None]
         g0 = dphi + np.einsum("pjm,pj->pm", AFd, lam)
-        awl = np.einsum("pjb,pj->pb", Awd, lam)
         g0[:, _SEL] += np.minimum(0.0, bmax * awl)
-        release_x = zero & (g0 < -1e-9 * scale) & ~left[:, None]
-        d = awl * x[:, _SEL]
-        release_lo = at_lo & ~zero[:, _SEL] & (d < -1e-9 * scale) & ~left[:, None]
-        release_hi = at_hi & ~zero[:, _SEL] & (d > 1e-9 * scale) & ~left[:, None]
-        if not (left.any() or release_x.any() or release_lo.any() or release_hi.any()) and np.all(converged):
+        wrong = np.concatenate([np.where(zero, -g0, 0.0),
+                                np.where(w_lo, -awl * x[:, _SEL], 0.0),
+                                np.where(w_hi, awl * x[:, _SEL], 0.0)], axis=1) / scale
+        worst = np.argmax(wrong, axis=1)
+        release = at_fixed_point & (wrong[rows, worst] > 1e-10)
+        done |= at_fixed_point & ~release
+        for p in np.flatnonzero(release):
+            kk = worst[p]
+            if kk < 6:
+                zero[p, kk] = False
+                x[p, kk] = 1e-9 * xs[p]
+                if kk in BETA_INDEX:
+                    j = BETA_INDEX.index(kk)
+                    # A muscle back in play takes the β bound that suits it.
+                    w_hi[p, j] = bool(awl[p, j] < 0)
+                    w_lo[p, j] = not w_hi[p, j]
+                    om[p, j] = bmax[p, j] * x[p, kk] if w_hi[p, j] else 0.0
+            elif kk < 10:
+                w_lo[p, kk - 6] = False
+            else:
+                w_hi[p, kk - 10] = False
+        if done.all():
             break
-        x = np.where(release_x, 1e-3 * xs[:, None], x)
-        zero &= ~release_x
-        at_lo &= ~release_lo
-        at_hi &= ~release_hi
-        # A released zero-force muscle takes its best β.
-        if release_x.any():
-            want_hi = (bmax * awl) < 0
-            rel_b = release_x[:, _SEL]
-            at_hi = np.where(rel_b, want_hi, at_hi)
-            at_lo = np.where(rel_b, ~want_hi, at_lo)
-        if np.all(converged) and not (left.any() or release_x.any() or release_lo.any() or release_hi.any()):
-            break
-    x = np.where(zero, 0.0, np.maximum(x, 0.0))
-    beta = np.clip(beta, 0.0, bmax)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        beta_new = np.where(x[:, _SEL] > 0, om / x[:, _SEL], beta)
+    beta = np.clip(np.where(w_hi, bmax, np.where(w_lo, 0.0, beta_new)), 0.0, bmax)
     e, a, phi, dphi, d2phi = local_inversion(x, eps, params)
-    viol = kkt_violation(AFd / fmax, Awd / fmax[_SEL], mext, fmax, bmax, x, beta, lam, dphi)
+    viol = kkt_violation(AF, Aw, mext, fmax, bmax, x, beta, lam, dphi)
     bal = np.abs(np.einsum("pjm,pm->pj", _matrix(AFd, Awd, beta), x) + mext).max(axis=1)
-    kkt = converged & (viol <= 1e-7) & (bal <= 1e3 * balance_tol)
+    kkt = done & (viol <= 1e-7) & (bal <= 1e3 * balance_tol)
     return PolishResult(x=x, beta=beta, lam=lam, eps=e, kkt=kkt, violation=viol, balance=bal, newton_iterations=total)

@@ -30,7 +30,7 @@ class SolverOptions:
     starts: int = 1
     seed: int = 0
     rho0: float = 10.0
-    rho_growth: float = 10.0
+    rho_growth: float = 3.0
     rho_max: float = 1e6
     min_curvature: float = 1e-2
     polish_threshold: float = 1e-1
