@@ -35,8 +35,10 @@ def _z_derivatives(eps, ia):
     p = MAUREL_P * (1.0 - 1.0 / ia_safe)
     w = MAUREL_W * (1.0 - ia_safe)
     with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
-        pw = one ** p
-        z = np.where(unit, MAUREL_K * np.log(one), (pw - 1.0) / w)
+        lg = np.log1p(eps)
+        pw = np.exp(p * lg)
+        # expm1 keeps (1 + ε)^p − 1 accurate as ia → 1, where p → 0.
+        z = np.where(unit, MAUREL_K * lg, np.expm1(p * lg) / w)
         z1 = np.where(unit, MAUREL_K / one, p * pw / one / w)
         z2 = np.where(unit, -MAUREL_K / one**2, p * (p - 1.0) * pw / one**2 / w)
     return z, z1, z2
@@ -100,9 +102,10 @@ def muscle_cost(force, a, eps, params: Parameters = DEFAULT):
 # Exact inversions
 # --------------------------------------------------------------------------------------
 
-def _bisect(fun, lo, hi, iterations: int = 200):
+def _bisect(fun, lo, hi, iterations: int = 200, keep_lo: bool = False):
     """Vectorised bisection for a sign change of ``fun`` on [lo, hi] (arrays), to the
-    last bit: stops when the midpoint equals an end point."""
+    last bit: stops when the midpoint equals an end point. Returns the midpoint, or
+    with ``keep_lo`` the end point on ``lo``'s side of the sign change."""
     lo = np.array(lo, dtype=float)
     hi = np.array(hi, dtype=float)
     flo = fun(lo)
@@ -112,11 +115,11 @@ def _bisect(fun, lo, hi, iterations: int = 200):
         if np.all(done):
             break
         fm = fun(mid)
-        left = np.sign(fm) == np.sign(flo)
+        left = np.signbit(fm) == np.signbit(flo)
         lo = np.where(left & ~done, mid, lo)
         flo = np.where(left & ~done, fm, flo)
         hi = np.where(~left & ~done, mid, hi)
-    return 0.5 * (lo + hi)
+    return lo if keep_lo else 0.5 * (lo + hi)
 
 
 def _newton_bracketed(fun, lo, hi, iterations: int = 100):
@@ -145,6 +148,28 @@ def _newton_bracketed(fun, lo, hi, iterations: int = 100):
     return x
 
 
+def _critical_points(dfun, g, kmax: int = 3):
+    """Up to ``kmax`` zeros of ``dfun`` (a derivative, broadcasting with a trailing grid
+    axis) between the points of the 1-D grid ``g``, refined by bisection; NaN where
+    there are fewer. Shape (..., kmax). Adding them to a grid makes sure that two
+    roots of the function falling in one grid cell are still bracketed."""
+    d = dfun(g)
+    change = np.signbit(d[..., :-1]) != np.signbit(d[..., 1:])
+    idx = np.argsort(~change, axis=-1, kind="stable")[..., :kmax]
+    have = np.take_along_axis(change, idx, -1)
+    lo, hi = g[idx], g[idx + 1]
+    root = _bisect(dfun, np.where(have, lo, g[0]), np.where(have, hi, g[1]))
+    return np.where(have, root, np.nan)
+
+
+def _sorted_grid(g, extra):
+    """The 1-D grid ``g`` with the points ``extra`` (..., k) added (NaN ignored), sorted
+    along the last axis: shape (..., len(g) + k)."""
+    extra = np.where(np.isfinite(extra), extra, g[0])
+    full = np.concatenate([np.broadcast_to(g, extra.shape[:-1] + g.shape), extra], axis=-1)
+    return np.sort(full, axis=-1)
+
+
 def strain_for_activation(force, a, params: Parameters = DEFAULT, grid: int = 801):
     """Given force F (N) and activation a, the strain ε with a f(ε) + fp(ε) = F/Fmax of
     least cost, i.e. least |ε| (the Hill curve is not monotone in ε, so several roots
@@ -155,27 +180,32 @@ def strain_for_activation(force, a, params: Parameters = DEFAULT, grid: int = 80
     b1, b2, em = params.passive_b1, params.passive_b2, params.strain_max
     g = np.linspace(-em, em, grid)
 
-    def resid(e, rr=r[..., None], aa=a[..., None], ii=ia[..., None]):
+    def value(e, aa, ii, rr):
         return aa * active_force_length(e, ii) + passive_force_length(e, b1, b2) - rr
 
-    vals = resid(g)
-    sign_change = np.signbit(vals[..., :-1]) != np.signbit(vals[..., 1:])
-    exact = vals == 0.0
-    # Candidate brackets: every sign change; pick the root of least |ε|.
-    mid_abs = np.abs(0.5 * (g[:-1] + g[1:]))
-    score = np.where(sign_change, mid_abs, np.inf)
-    k = np.argmin(score, axis=-1)
-    found = np.isfinite(np.take_along_axis(score, k[..., None], -1)[..., 0])
-    lo = g[k]
-    hi = g[k + 1]
-    root = _bisect(lambda e: a * active_force_length(e, ia) + passive_force_length(e, b1, b2) - r, lo, hi)
-    # Grid points that are exact roots.
-    exact_abs = np.where(exact, np.abs(g), np.inf)
-    ke = np.argmin(exact_abs, axis=-1)
-    ge = g[ke]
-    use_exact = np.take_along_axis(exact_abs, ke[..., None], -1)[..., 0] <= np.where(found, np.abs(root), np.inf)
-    out = np.where(use_exact, ge, np.where(found, root, np.nan))
-    return out
+    def slope(e, aa=a[..., None], ii=ia[..., None]):
+        return aa * active_force_length(e, ii, derivatives=1)[1] + passive_force_length(e, b1, b2, derivatives=1)[1]
+
+    G = _sorted_grid(g, _critical_points(slope, g))
+    vals = value(G, a[..., None], ia[..., None], r[..., None])
+    change = np.signbit(vals[..., :-1]) != np.signbit(vals[..., 1:])
+    # A grid point that satisfies the relation to rounding is a root (ε = ±ε_max, say).
+    exact = np.abs(vals) <= 4e-16 * np.maximum(1.0, np.abs(r[..., None]))
+    # Brackets of every sign change; keep the root of least |ε|.
+    near = np.minimum(np.abs(G[..., :-1]), np.abs(G[..., 1:]))
+    score = np.where(change, near, np.inf)
+    k = np.argmin(score, axis=-1)[..., None]
+    found = np.isfinite(np.take_along_axis(score, k, -1)[..., 0])
+    lo = np.take_along_axis(G, k, -1)[..., 0]
+    hi = np.take_along_axis(G, k + 1, -1)[..., 0]
+    root = _bisect(lambda e: value(e, a, ia, r), np.where(found, lo, 0.0), np.where(found, hi, 1.0))
+    root = np.where(found, root, np.nan)
+    exact_abs = np.where(exact, np.abs(G), np.inf)
+    ke = np.argmin(exact_abs, axis=-1)[..., None]
+    e_exact = np.take_along_axis(G, ke, -1)[..., 0]
+    has_exact = np.isfinite(np.take_along_axis(exact_abs, ke, -1)[..., 0])
+    use_exact = has_exact & (~found | (np.abs(e_exact) <= np.abs(np.where(found, root, np.inf))))
+    return np.where(use_exact, e_exact, root)
 
 
 @dataclass(frozen=True)
@@ -222,7 +252,7 @@ def _h_parts(eps, r, ia, b1, b2, em):
     return a, f, f1, fp, fp1, h_e, h_ee, h_er, h_rr
 
 
-def invert_force(r, params: Parameters = DEFAULT, grid: int = 401) -> HillInversion:
+def invert_force(r, params: Parameters = DEFAULT, grid: int = 101) -> HillInversion:
     """Exact Hill inversion: for force ratios ``r`` (shape (..., 6) or broadcastable to the
     muscles) the (a, ε) of least a² + (ε/ε_max)² with a f(ε) + fp(ε) = r, 0 ≤ a ≤ 1,
     |ε| ≤ ε_max, found globally (a grid over ε locates every branch, then each candidate
@@ -233,39 +263,80 @@ def invert_force(r, params: Parameters = DEFAULT, grid: int = 401) -> HillInvers
     points a = 1 (f + fp = r) of least |ε| on either side of 0. The reported point satisfies
     the Hill relation to rounding: a is computed from ε."""
     r = np.asarray(r, dtype=float)
+    r = np.array(np.broadcast_to(r, np.broadcast_shapes(r.shape, params.ia.shape)))
     ia = np.broadcast_to(params.ia, r.shape)
     b1, b2, em = params.passive_b1, params.passive_b2, params.strain_max
-    g = np.linspace(-em, em, grid)
     rr, ii = r[..., None], ia[..., None]
+
+    def full(e, ia=ia, r=r):
+        f, f1 = active_force_length(e, ia, derivatives=1)
+        fp, fp1 = passive_force_length(e, b1, b2, derivatives=1)
+        return f + fp - r, f1 + fp1
+
+    # The grid, with the peaks and troughs of f + fp added: near a muscle's capacity
+    # the feasible set is a narrow interval around a peak, narrower than any grid cell.
+    # The purely passive point a = 0 joins the grid too: beside it a steep passive
+    # curve can leave a feasible strip narrower than a cell.
+    with np.errstate(invalid="ignore", divide="ignore"):
+        e0 = np.log1p(r / b1) / b2
+    e0 = np.where(np.abs(e0) <= em, e0, np.nan)
+    g0 = np.linspace(-em, em, grid)
+    # (a few ulps below ε0, so that rounding cannot make the point itself infeasible)
+    e0_in = np.where(e0 != 0, np.nextafter(np.nextafter(np.nextafter(e0, -np.inf), -np.inf), -np.inf), e0)
+    g = _sorted_grid(g0, np.concatenate([_critical_points(lambda e: full(e, ii, rr)[1], g0), e0_in[..., None]], axis=-1))
     f_g = active_force_length(g, ii)
     fp_g = passive_force_length(g, b1, b2)
-    with np.errstate(divide="ignore", invalid="ignore"):
+    with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
         a_g = (rr - fp_g) / f_g
-    feas_g = (a_g >= 0.0) & (a_g <= 1.0)
-    h_g = np.where(feas_g, a_g**2 + (g / em) ** 2, np.inf)
+        feas_g = (a_g >= 0.0) & (a_g <= 1.0)
+        h_g = np.where(feas_g, a_g**2 + (g / em) ** 2, np.inf)
+    last = g.shape[-1] - 1
+
+    def at(k):
+        return np.take_along_axis(g, np.clip(k, 0, last)[..., None], -1)[..., 0]
 
     def h_e(e):
         parts = _h_parts(e, r, ia, b1, b2, em)
         return parts[5], parts[6]
 
+    def slack(e):
+        # ≥ 0 exactly where 0 ≤ a(ε) ≤ 1.
+        with np.errstate(divide="ignore", invalid="ignore"):
+            a = (r - passive_force_length(e, b1, b2)) / active_force_length(e, ia)
+        return np.where(np.isfinite(a), np.minimum(a, 1.0 - a), -1.0)
+
     cands_e, cands_a, cands_b = [], [], []
-    # (i) interior minimum: the best feasible grid point, refined where h_ε changes sign
-    # between its neighbours.
+    # (i) interior minimum next to the best feasible grid point: h is least there on
+    # the grid, so the local minimum lies between it and a neighbour, where h_ε
+    # changes sign; a neighbour that is infeasible is replaced by the feasibility
+    # boundary (bisection on 0 ≤ a ≤ 1), and those ends are candidates too.
     k = np.argmin(h_g, axis=-1)
-    lo, hi = g[np.clip(k - 1, 0, grid - 1)], g[np.clip(k + 1, 0, grid - 1)]
-    bracket = (h_e(lo)[0] < 0) & (h_e(hi)[0] > 0)
-    e_int = _newton_bracketed(h_e, np.where(bracket, lo, -1.0), np.where(bracket, hi, 1.0))
-    e_int = np.where(bracket, e_int, g[k])
-    a_int = _h_parts(e_int, r, ia, b1, b2, em)[0]
-    ok = (a_int >= 0) & (a_int <= 1)
-    cands_e.append(np.where(ok, e_int, np.nan))
-    cands_a.append(np.where(ok, a_int, np.nan))
-    cands_b.append(np.where(np.abs(e_int) >= em, 3, 0))
+    any_feasible = np.isfinite(np.take_along_axis(h_g, k[..., None], -1)[..., 0])
+    mid = at(k)
+    ends = []
+    for nb in (k - 1, k + 1):
+        e_nb = at(nb)
+        inside = (nb >= 0) & (nb <= last)
+        ok_nb = inside & (slack(e_nb) >= 0)
+        edge = _bisect(slack, mid, e_nb, keep_lo=True)  # the feasible side
+        edge = np.where(slack(edge) >= 0, edge, mid)
+        ends.append(np.where(ok_nb, e_nb, np.where(inside, edge, mid)))
+    lo_end, hi_end = ends
+    he_mid = h_e(mid)[0]
+    b_lo = np.where(he_mid < 0, mid, lo_end)
+    b_hi = np.where(he_mid < 0, hi_end, mid)
+    bracket = any_feasible & (h_e(b_lo)[0] < 0) & (h_e(b_hi)[0] > 0) & (b_hi > b_lo)
+    e_int = _newton_bracketed(h_e, np.where(bracket, b_lo, -1.0), np.where(bracket, b_hi, 1.0))
+    for e_c in (np.where(bracket, e_int, mid), lo_end, hi_end):
+        a_c = _h_parts(e_c, r, ia, b1, b2, em)[0]
+        ok = any_feasible & (a_c >= 0) & (a_c <= 1)
+        cands_e.append(np.where(ok, e_c, np.nan))
+        cands_a.append(np.where(ok, np.clip(a_c, 0.0, 1.0), np.nan))
+        # An end on the feasibility boundary lies on the a = 0 or the a = 1 branch.
+        cands_b.append(np.select([np.abs(e_c) >= em, a_c >= 1 - 1e-9, a_c <= 1e-9 * r], [3, 2, 1], 0))
 
     # (ii) a = 0: fp(ε) = r, ε = ln(1 + r/b1)/b2 (fp is increasing).
-    with np.errstate(invalid="ignore", divide="ignore"):
-        e0 = np.log1p(r / b1) / b2
-    ok0 = np.isfinite(e0) & (np.abs(e0) <= em)
+    ok0 = np.isfinite(e0)
     cands_e.append(np.where(ok0, e0, np.nan))
     cands_a.append(np.where(ok0, 0.0, np.nan))
     cands_b.append(np.full(r.shape, 1))
@@ -273,18 +344,12 @@ def invert_force(r, params: Parameters = DEFAULT, grid: int = 401) -> HillInvers
     # (iii) a = 1: f(ε) + fp(ε) = r; the roots of least |ε| on either side of 0.
     g1 = f_g + fp_g - rr
     change = np.signbit(g1[..., :-1]) != np.signbit(g1[..., 1:])
-    score = np.where(change, np.minimum(np.abs(g[:-1]), np.abs(g[1:])), np.inf)
-
-    def full(e):
-        f, f1 = active_force_length(e, ia, derivatives=1)
-        fp, fp1 = passive_force_length(e, b1, b2, derivatives=1)
-        return f + fp - r, f1 + fp1
-
-    for side in (g[1:] <= 0, g[:-1] >= 0):
-        s = np.where(side, score, np.inf)
-        j = np.argmin(s, axis=-1)
-        have = np.isfinite(np.take_along_axis(s, j[..., None], -1)[..., 0])
-        e1 = _newton_bracketed(full, np.where(have, g[j], -1.0), np.where(have, g[j + 1], 1.0))
+    score = np.where(change, np.minimum(np.abs(g[..., :-1]), np.abs(g[..., 1:])), np.inf)
+    for side in (g[..., 1:] <= 0, g[..., :-1] >= 0):
+        sc = np.where(side, score, np.inf)
+        j = np.argmin(sc, axis=-1)
+        have = np.isfinite(np.take_along_axis(sc, j[..., None], -1)[..., 0])
+        e1 = _newton_bracketed(full, np.where(have, at(j), -1.0), np.where(have, at(j + 1), 1.0))
         cands_e.append(np.where(have, e1, np.nan))
         cands_a.append(np.where(have, 1.0, np.nan))
         cands_b.append(np.full(r.shape, 2))

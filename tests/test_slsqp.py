@@ -1,0 +1,211 @@
+"""The SLSQP baseline (the paper's direct NLP): analytic derivatives, equilibrium,
+agreement with the alternating pipeline, multistart reproducibility, warm starts."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from relaxfinger.extensor import muscle_moments
+from relaxfinger.geometry import gravity_moments, moment_arms
+from relaxfinger.muscle import hill_force, muscle_cost
+from relaxfinger.params import DEFAULT
+from relaxfinger.solvers.alternating import solve_alternating
+from relaxfinger.solvers.base import RawSolution, SolverOptions
+from relaxfinger.solvers.slsqp import MIN_ITERATIONS, posture_nlp, solve_slsqp
+
+THETA_MAX = np.radians([70.0, 100.0, 80.0])
+
+
+def closing_opening(n: int) -> np.ndarray:
+    k = np.arange(n)
+    return THETA_MAX * np.sin(np.pi * k / (n - 1))[:, None] ** 2
+
+
+def random_loads(n: int, seed: int):
+    """Random postures in the usual range with feasible submaximal loads
+    M_ext = −M(θ, β) F, F = 0.05–0.3 Fmax."""
+    rng = np.random.default_rng(seed)
+    theta = np.radians(rng.uniform([0, 0, 0], [90, 110, 90], size=(n, 3)))
+    beta = rng.uniform(0, DEFAULT.beta_max, size=(n, 4))
+    force = rng.uniform(0.05, 0.3, size=(n, 6)) * DEFAULT.fmax
+    return theta, -muscle_moments(force, beta, moment_arms(theta))
+
+
+def cost_of(raw) -> np.ndarray:
+    return muscle_cost(raw.force, raw.activation, raw.strain)
+
+
+def balance(raw, theta, mext) -> np.ndarray:
+    """Largest |M(θ, β) F + M_ext| per posture (N·m), from the moment arms and band
+    tensions, independently of the solver."""
+    return np.abs(muscle_moments(raw.force, raw.beta, moment_arms(theta)) + mext).max(axis=1)
+
+
+def central_jacobian(fun, z, h=1e-7):
+    cols = [(np.atleast_1d(fun(z + h * e)) - np.atleast_1d(fun(z - h * e))) / (2 * h) for e in np.eye(z.size)]
+    return np.array(cols).T
+
+
+@pytest.fixture(scope="module")
+def gravity_case():
+    theta = closing_opening(13)[:7]  # extension to full flexion
+    mext = gravity_moments(theta)
+    return theta, mext, solve_slsqp(theta, mext, DEFAULT, SolverOptions()), solve_alternating(theta, mext, DEFAULT, SolverOptions())
+
+
+# ---------------------------------------------------------------------- derivatives
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_analytic_derivatives_match_finite_differences(seed):
+    rng = np.random.default_rng(seed)
+    theta, mext = random_loads(1, 100 + seed)
+    for load in (mext[0], gravity_moments(closing_opening(9)[seed + 2])):
+        nlp = posture_nlp(theta[0], load, DEFAULT)
+        for _ in range(4):
+            # Random interior points (central differences must not cross a bound).
+            z = rng.uniform(nlp.lower + 1e-3, nlp.upper - 1e-3)
+            for fun, jac in ((nlp.objective, nlp.objective_grad), (nlp.equality, nlp.equality_jac),
+                             (nlp.inequality, nlp.inequality_jac)):
+                analytic = np.atleast_2d(jac(z))
+                numeric = central_jacobian(fun, z)
+                assert analytic.shape == numeric.shape
+                np.testing.assert_allclose(analytic, numeric, rtol=1e-6, atol=1e-6 * np.abs(analytic).max())
+
+
+def test_scaled_slsqp_functions_match_finite_differences():
+    """The functions SLSQP actually sees, in the scaled variables u = z / D."""
+    theta, mext = random_loads(1, 7)
+    nlp = posture_nlp(theta[0], mext[0], DEFAULT)
+    fun, jac, cons, _ = nlp.slsqp_functions()
+    rng = np.random.default_rng(3)
+    z = rng.uniform(nlp.lower + 1e-3, nlp.upper - 1e-3)
+    u = z / nlp.var_scale
+    h = 1e-7 * np.maximum(np.abs(u), 1.0)
+    for f, g in [(fun, jac)] + [(c["fun"], c["jac"]) for c in cons]:
+        numeric = np.array([(np.atleast_1d(f(u + hk * e)) - np.atleast_1d(f(u - hk * e))) / (2 * hk)
+                            for hk, e in zip(h, np.eye(u.size))]).T
+        analytic = np.atleast_2d(g(u))
+        np.testing.assert_allclose(analytic, numeric, rtol=1e-6, atol=1e-6 * np.abs(analytic).max())
+
+
+# ---------------------------------------------------------------------- gravity postures
+
+
+def test_gravity_postures_balance_and_match_alternating(gravity_case):
+    theta, mext, s, a = gravity_case
+    assert isinstance(s, RawSolution)
+    assert s.messages == [""] * len(theta)
+    assert np.all(balance(s, theta, mext) <= 1e-9)
+    cs, ca = cost_of(s), cost_of(a)
+    np.testing.assert_allclose(cs, ca, rtol=1e-6)
+    assert np.all(ca <= cs * (1 + 1e-9))
+
+
+def test_raw_solution_fields(gravity_case):
+    theta, mext, s, _ = gravity_case
+    n = len(theta)
+    assert s.force.shape == s.activation.shape == s.strain.shape == (n, 6)
+    assert s.beta.shape == (n, 4) and s.iterations.shape == (n,)
+    np.testing.assert_array_equal(s.force, hill_force(s.activation, s.strain, DEFAULT))
+    assert not s.certified.any() and s.certified.shape == (n,)
+    assert s.trace is None
+    assert s.posture_time_s.shape == (n,) and np.all(s.posture_time_s > 0)
+    assert s.time_s >= s.posture_time_s.sum()
+    assert np.all(s.iterations > 0)
+    # Bounds hold; forces are non-negative to the feasibility tolerance.
+    assert np.all((s.activation >= 0) & (s.activation <= 1))
+    assert np.all(np.abs(s.strain) <= DEFAULT.strain_max)
+    assert np.all((s.beta >= 0) & (s.beta <= DEFAULT.beta_max))
+    assert np.all(s.force >= -1e-9 * DEFAULT.fmax)
+    # Trajectory mode: the first posture from the neutral start, the others warm.
+    assert s.multistart[0][0]["start"] == "neutral"
+    assert all(runs[0]["start"] == "warm" for runs in s.multistart[1:])
+
+
+def test_warm_trajectory_matches_cold_starts(gravity_case):
+    theta, mext, warm, _ = gravity_case
+    cold_cost = []
+    for p in range(len(theta)):
+        cold = solve_slsqp(theta[p:p + 1], mext[p:p + 1], DEFAULT, SolverOptions())
+        assert cold.messages == [""]
+        assert cold.multistart[0][0]["start"] == "neutral"
+        cold_cost.append(cost_of(cold)[0])
+    np.testing.assert_allclose(cost_of(warm), cold_cost, rtol=1e-6)
+
+
+def test_max_iterations_is_raised_to_the_slsqp_minimum(gravity_case):
+    theta, mext, s, _ = gravity_case
+    few = solve_slsqp(theta[:2], mext[:2], DEFAULT, SolverOptions(max_iterations=2))
+    assert few.messages == ["", ""]
+    assert MIN_ITERATIONS >= 200
+    np.testing.assert_allclose(cost_of(few), cost_of(s)[:2], rtol=1e-9)
+
+
+# ---------------------------------------------------------------------- multistart
+
+
+def test_multistart_is_reproducible_and_keeps_the_best_success():
+    theta, mext = random_loads(2, 11)
+    opts = SolverOptions(starts=4, seed=5)
+    r1 = solve_slsqp(theta, mext, DEFAULT, opts)
+    r2 = solve_slsqp(theta, mext, DEFAULT, SolverOptions(starts=4, seed=5))
+    for name in ("force", "activation", "strain", "beta", "iterations"):
+        np.testing.assert_array_equal(getattr(r1, name), getattr(r2, name))
+    assert r1.messages == r2.messages
+    assert r1.multistart == r2.multistart
+    assert [len(runs) for runs in r1.multistart] == [4, 4]
+    for p, runs in enumerate(r1.multistart):
+        assert all({"cost", "success", "message"} <= set(run) for run in runs)
+        good = [run["cost"] for run in runs if run["success"]]
+        assert good, "no successful start"
+        assert cost_of(r1)[p] == pytest.approx(min(good), rel=1e-12)
+        assert all(run["message"] == "" for run in runs if run["success"])
+    assert np.all(balance(r1, theta, mext) <= 1e-9 * np.abs(mext).max(axis=1))
+    # Another seed draws other starts.
+    r3 = solve_slsqp(theta, mext, DEFAULT, SolverOptions(starts=4, seed=6))
+    assert r3.multistart != r1.multistart
+
+
+def test_multistart_per_posture_seeding_is_independent_of_the_batch():
+    """Posture p uses default_rng(seed + p): solving posture 1 alone with seed + 1 gives
+    the same runs as solving it second in a batch with seed."""
+    theta, mext = random_loads(2, 12)
+    batch = solve_slsqp(theta, mext, DEFAULT, SolverOptions(starts=3, seed=20))
+    alone = solve_slsqp(theta[1:], mext[1:], DEFAULT, SolverOptions(starts=3, seed=21))
+    assert alone.multistart[0] == batch.multistart[1]
+    np.testing.assert_array_equal(alone.force[0], batch.force[1])
+
+
+# ---------------------------------------------------------------------- other loads
+
+
+def test_random_submaximal_loads_balance():
+    theta, mext = random_loads(4, 13)
+    s = solve_slsqp(theta, mext, DEFAULT, SolverOptions())
+    assert s.messages == [""] * 4
+    assert np.all(balance(s, theta, mext) <= 1e-9 * np.abs(mext).max(axis=1))
+
+
+def test_small_loads_are_solved_to_relative_accuracy():
+    """The scaling makes the method invariant to the size of the load: a load 1e-4 of a
+    gravity load is solved with the same relative accuracy."""
+    theta = closing_opening(13)[2:3]
+    mext = gravity_moments(theta)
+    big = solve_slsqp(theta, mext, DEFAULT, SolverOptions())
+    small = solve_slsqp(theta, 1e-4 * mext, DEFAULT, SolverOptions())
+    assert small.messages == [""]
+    assert balance(small, theta, 1e-4 * mext)[0] <= 1e-9 * 1e-4 * np.abs(mext).max()
+    # φ is ≈ quadratic for small forces: cost(1e-4 M) ≈ 1e-8 cost(M).
+    assert cost_of(small)[0] == pytest.approx(1e-8 * cost_of(big)[0], rel=2e-3)
+
+
+def test_zero_load_is_the_zero_solution():
+    theta = np.array([[0.3, 0.4, 0.5]])
+    s = solve_slsqp(theta, np.zeros((1, 3)), DEFAULT, SolverOptions())
+    assert s.messages == [""]
+    np.testing.assert_array_equal(s.force, 0.0)
+    np.testing.assert_array_equal(s.activation, 0.0)
+    np.testing.assert_array_equal(s.strain, 0.0)
+    assert s.multistart[0][0]["start"] == "zero load"
