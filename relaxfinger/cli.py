@@ -167,6 +167,127 @@ examples:
 """
 
 
+# --------------------------------------------------------------------------- solve
+
+_SOLVE_DESCRIPTION = """\
+Solve every posture of a problem: the six muscle forces, their activations, strains and
+length changes, the neural activations and the extensor-mechanism coefficients beta.
+Every answer is checked by relaxfinger itself (equilibrium, Hill relation, bounds); a
+posture is 'optimal' only if the checks pass, 'infeasible' if the muscles cannot
+balance the load (the message names the joint and the moment range they can make),
+'failed' otherwise.
+
+methods:
+  alternating  alternating convex QPs (beta fixed: forces; forces fixed: beta) with an
+               active-set polish and exact Hill inversion; certifies a KKT point of the
+               lifted problem (the default)
+  slsqp        the paper's direct NLP in (strains, activations, beta) with SciPy SLSQP
+               and analytic gradients; --starts N for a seeded multistart
+
+exit status: 0 every posture optimal; 1 some posture infeasible or failed; 2 bad input.
+
+examples:
+  relaxfinger solve problems/table2.toml
+  relaxfinger solve problems/closing_opening.toml --json result.json --csv result.csv
+  relaxfinger solve problems/table2.toml --method slsqp --starts 20 --seed 1
+  relaxfinger solve problems/closing_opening.toml --qp-solver OSQP --trace trace.json
+  relaxfinger solve problems/table2.toml --json - | python -m json.tool
+"""
+
+
+def _solve_arguments(p: argparse.ArgumentParser) -> None:
+    _problem_arg(p)
+    p.add_argument("--method", default=None, metavar="M",
+                   help="alternating (default), slsqp; [solver] method of the file otherwise")
+    p.add_argument("--qp-solver", default=None, metavar="S",
+                   help="CVXPY QP solver of the alternating method: CLARABEL (default), OSQP, or any installed one")
+    p.add_argument("--tolerance", type=float, default=None, metavar="TOL", help="SLSQP's ftol (default 1e-12)")
+    p.add_argument("--max-iterations", type=int, default=None, metavar="N",
+                   help="alternation sweeps (default 200) or SLSQP iterations (at least 200)")
+    p.add_argument("--starts", type=int, default=None, metavar="N",
+                   help="slsqp: N seeded random starts per posture (default 1: warm-started trajectory)")
+    p.add_argument("--seed", type=int, default=None, metavar="S", help="seed of the random starts (default 0)")
+    _json_arg(p, "the result document (CONTRACT.md)")
+    p.add_argument("--csv", metavar="OUT", default=None, help="write a tidy CSV (posture, muscle, quantity, value); '-' = stdout")
+    p.add_argument("--trace", metavar="FILE", default=None, help="write the alternating iteration trace as JSON")
+    p.add_argument("--quiet", action="store_true", help="no summary table and no progress bar")
+
+
+def _run_solve(args: argparse.Namespace) -> int:
+    from .solve import UsageError, check_names, solve, solver_options_from
+
+    problem = load_problem(args.problem)
+    method = args.method or problem.solver.get("method") or "alternating"
+    for name, value in (("--tolerance", args.tolerance), ("--max-iterations", args.max_iterations),
+                        ("--starts", args.starts)):
+        if value is not None and not value > 0:
+            raise CLIError(f"{name} must be positive, got {value}")
+    if args.seed is not None and args.seed < 0:
+        raise CLIError(f"--seed must be non-negative, got {args.seed}")
+    if sum(dest == "-" for dest in (args.json, args.csv) if dest) > 1:
+        raise CLIError("only one of --json and --csv can write to stdout")
+    try:
+        options = solver_options_from(problem, {
+            "qp_solver": args.qp_solver, "tolerance": args.tolerance, "max_iterations": args.max_iterations,
+            "starts": args.starts, "seed": args.seed})
+        options.trace = bool(args.trace)
+        options.progress = not args.quiet and problem.n > 1
+        check_names(method, options.qp_solver)
+    except UsageError as exc:
+        raise CLIError(str(exc)) from None
+    out = human_stream(args) if not (args.csv == "-") else sys.stderr
+    result = solve(problem, method, options)
+    if args.json:
+        write_json(result.to_json(), args.json)
+    if args.csv:
+        _write_text(result.to_csv(), args.csv)
+    if args.trace:
+        trace = {"problem": problem.name, "method": method,
+                 "postures": [{"index": k, "iterations": it} for k, it in enumerate(result.trace or [])]}
+        write_json(trace, args.trace)
+    if not args.quiet:
+        _print_solution(result, out)
+    return EXIT_OK if result.all_optimal else EXIT_INCOMPLETE
+
+
+def _write_text(text: str, dest: str) -> None:
+    if dest == "-":
+        sys.stdout.write(text)
+        sys.stdout.flush()
+    else:
+        with open(dest, "w", encoding="utf-8") as fh:
+            fh.write(text)
+
+
+def _print_solution(result, out: TextIO) -> None:
+    from .params import BETA_MUSCLES, MUSCLES
+
+    n = len(result.postures)
+    show = list(range(n)) if n <= _SHOW_ALL_UP_TO else list(range(_SHOW_HEAD)) + list(range(n - _SHOW_TAIL, n))
+    head = "posture  status      cost       " + "".join(f"{m:>9}" for m in MUSCLES) + "   beta " + " ".join(f"{b:>5}" for b in BETA_MUSCLES)
+    out.write(f"{result.problem}: {n} posture(s), method {result.method}"
+              + (f" ({result.qp_solver})" if result.qp_solver else "") + "\n")
+    out.write("forces in N; beta '-' where the muscle has no force (unidentified)\n")
+    out.write(head + "\n")
+    for k in show:
+        if n > _SHOW_ALL_UP_TO and k == n - _SHOW_TAIL:
+            out.write(f"   ... {n - _SHOW_HEAD - _SHOW_TAIL} postures not shown (see --json / --csv)\n")
+        p = result.postures[k]
+        forces = "".join(f"{v:9.4f}" for v in p.force_N)
+        betas = " ".join("    -" if not math.isfinite(b) else f"{b:5.3f}" for b in p.beta)
+        out.write(f"{k:7d}  {p.status:<10} {p.cost:10.4e} {forces}   {betas}\n")
+    c = result.counts
+    eq = max((p.residuals["equilibrium_Nm"] for p in result.postures), default=0.0)
+    hill = max((p.residuals["hill_N"] for p in result.postures), default=0.0)
+    out.write(f"summary: {c['optimal']} optimal, {c['infeasible']} infeasible, {c['failed']} failed; "
+              f"largest residuals: equilibrium {eq:.2e} N·m, Hill {hill:.2e} N; solve time {result.time_s:.3f} s\n")
+    for p in result.postures:
+        if p.status != "optimal":
+            out.write(f"posture {p.index}: {p.status}: {p.message}\n")
+    for w in result.warnings:
+        out.write(f"warning: {w}\n")
+
+
 # --------------------------------------------------------------------------- registry
 
 #: The subcommands, in the order ``--help`` lists them. Add a command by adding an entry.
@@ -176,6 +297,12 @@ COMMANDS: dict[str, Command] = {
         description=_VALIDATE_DESCRIPTION,
         add_arguments=_validate_arguments,
         run=_run_validate,
+    ),
+    "solve": Command(
+        help="solve every posture: muscle forces, activations, strains, neural activations, beta",
+        description=_SOLVE_DESCRIPTION,
+        add_arguments=_solve_arguments,
+        run=_run_solve,
     ),
 }
 
@@ -188,7 +315,8 @@ by a TOML file (format: problems/README.md).
 _EPILOG = """\
 examples:
   relaxfinger validate problems/table2.toml
-  relaxfinger validate problems/closing_opening.toml --json -
+  relaxfinger solve problems/table2.toml
+  relaxfinger solve problems/closing_opening.toml --json result.json --csv result.csv
   relaxfinger COMMAND --help        (options of one command)
 
 exit status: 0 success; 1 the run completed but some posture is infeasible or failed;

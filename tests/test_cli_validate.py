@@ -154,7 +154,7 @@ def test_parser_structure_is_extensible():
     args = parser.parse_args(["validate", TABLE2, "--json", "-"])
     assert args.command == "validate" and args.json == "-"
     assert args._run is COMMANDS["validate"].run
-    assert list(COMMANDS) == ["validate"]
+    assert list(COMMANDS)[:2] == ["validate", "solve"]
 
 
 def _subprocess(*argv, cwd=ROOT):

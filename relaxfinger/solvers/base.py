@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import os
 import sys
 import time
 from dataclasses import dataclass, field
@@ -62,13 +63,15 @@ class RawSolution:
 
 
 class progress:
-    """A minimal progress bar on stderr (only when ``enabled`` and stderr is a TTY or
-    forced); ``update(i, done, n)`` redraws it."""
+    """A minimal progress bar on stderr (only when ``enabled`` and stderr is a terminal,
+    or RELAXFINGER_PROGRESS=1); ``update(i, done, n)`` redraws it."""
 
     def __init__(self, total: int, label: str, enabled: bool):
         self.total = max(int(total), 1)
         self.label = label
-        self.enabled = enabled
+        # Only for a person watching: a terminal on stderr, or RELAXFINGER_PROGRESS=1.
+        forced = os.environ.get("RELAXFINGER_PROGRESS", "") == "1"
+        self.enabled = enabled and (forced or sys.stderr.isatty())
         self.t0 = time.perf_counter()
         self._last = 0.0
 

@@ -1,0 +1,148 @@
+"""Solve a problem with any method and validate every answer.
+
+    >>> from relaxfinger.problem import load_problem
+    >>> from relaxfinger.solve import solve
+    >>> result = solve(load_problem("problems/table2.toml"))      # doctest: +SKIP
+    >>> result.postures[0].status                                 # doctest: +SKIP
+    'optimal'
+
+Every method has the signature ``method(theta, mext, params, options) -> RawSolution``;
+:func:`solve` then checks each returned point independently (:mod:`relaxfinger.check`),
+computes the neural activations, and for a point that fails the checks asks the
+feasibility LPs whether the load can be balanced at all.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import time
+from typing import Any, Callable
+
+import cvxpy as cp
+import numpy as np
+
+from .activation import neural_from_activation
+from .check import paper_cost, residuals
+from .feasibility import diagnose
+from .params import BETA_INDEX
+from .results import PostureResult, SolveResult
+from .solvers.base import RawSolution, SolverOptions
+
+
+def _alternating(*args):
+    from .solvers.alternating import solve_alternating
+    return solve_alternating(*args)
+
+
+def _slsqp(*args):
+    from .solvers.slsqp import solve_slsqp
+    return solve_slsqp(*args)
+
+
+#: The methods of this version, by name.
+METHODS: dict[str, Callable[..., RawSolution]] = {"alternating": _alternating, "slsqp": _slsqp}
+#: Methods of the contract that this version does not provide yet.
+PLANNED_METHODS = ("lifted", "ipopt")
+
+
+class UsageError(ValueError):
+    """An unknown method or QP solver: the message lists the valid names."""
+
+
+def qp_solvers() -> list[str]:
+    """CVXPY QP solvers installed here (the alternating method accepts any of them)."""
+    qp = {"CLARABEL", "OSQP", "SCS", "ECOS", "PIQP", "PROXQP", "HIGHS", "CVXOPT", "GUROBI", "MOSEK", "CPLEX", "DAQP", "QOCO"}
+    return sorted(s for s in cp.installed_solvers() if s in qp)
+
+
+def check_names(method: str, qp_solver: str | None) -> None:
+    if method not in METHODS:
+        extra = f" ('{method}' is planned, not in this version)" if method in PLANNED_METHODS else ""
+        raise UsageError(f"unknown method '{method}'{extra}; valid methods: {', '.join(METHODS)}")
+    if qp_solver is not None and method == "alternating" and qp_solver.upper() not in qp_solvers():
+        raise UsageError(f"QP solver '{qp_solver}' is not installed; installed QP solvers: {', '.join(qp_solvers())}")
+
+
+def solve(problem, method: str = "alternating", options: SolverOptions | None = None) -> SolveResult:
+    """Solve every posture of ``problem`` (a :class:`~relaxfinger.problem.Problem`) with
+    ``method`` and validate the answers. Raises :class:`UsageError` for unknown names."""
+    options = options or SolverOptions()
+    check_names(method, options.qp_solver)
+    options = dataclasses.replace(options, qp_solver=options.qp_solver.upper())
+    params = problem.params
+    t0 = time.perf_counter()
+    raw = METHODS[method](problem.theta, problem.mext, params, options)
+    solve_time = raw.time_s
+    result = assemble(problem, method, options, raw)
+    result.time_s = solve_time
+    result.extra["validation_time_s"] = time.perf_counter() - t0 - solve_time
+    return result
+
+
+def assemble(problem, method: str, options: SolverOptions, raw: RawSolution) -> SolveResult:
+    """Validate a method's raw answer and build the result."""
+    params = problem.params
+    n = problem.n
+    F = np.asarray(raw.force, dtype=float)
+    a = np.asarray(raw.activation, dtype=float)
+    e = np.asarray(raw.strain, dtype=float)
+    beta = np.asarray(raw.beta, dtype=float)
+    res = residuals(problem.theta, problem.mext, F, a, e, beta, params)
+    ok = res.passed()
+    cost = paper_cost(F, a, e, params)
+    arms = problem.moment_arms_m
+    with np.errstate(invalid="ignore"):
+        u = neural_from_activation(np.clip(np.nan_to_num(a), 0.0, 1.0), params.shape_A)
+    # β of a muscle without force is not identified by the answer.
+    identified = F[:, list(BETA_INDEX)] > 1e-9 * params.fmax[list(BETA_INDEX)]
+    beta_rep = np.where(identified, beta, np.nan)
+    postures = []
+    certified = raw.certified if raw.certified is not None else np.zeros(n, dtype=bool)
+    for k in range(n):
+        status = "optimal" if ok[k] else "failed"
+        diagnosis = None
+        message = raw.messages[k] if raw.messages else ""
+        if not ok[k]:
+            diagnosis = diagnose(problem.theta[k], problem.mext[k], params)
+            if diagnosis is not None:
+                status = "infeasible"
+                message = diagnosis["message"]
+            else:
+                failed = [name for name, v, tol in (("equilibrium", res.equilibrium_Nm[k], 1e-9),
+                                                    ("Hill relation", res.hill_N[k], 1e-8),
+                                                    ("bounds", res.bounds[k], 1e-9)) if not (v <= tol)]
+                diagnosis = {"kind": "failed", "message": f"the returned point fails relaxfinger's checks: {', '.join(failed)}"
+                             + (f" ({message})" if message else ""), "checks_failed": failed}
+                message = diagnosis["message"]
+        postures.append(PostureResult(
+            index=k, status=status, angles_rad=problem.theta[k], mext_Nm=problem.mext[k], moment_arms_m=arms[k],
+            force_N=F[k], activation=a[k], strain=e[k], length_change_m=e[k] * params.l0,
+            neural_activation=u[k], beta=beta_rep[k], cost=float(cost[k]),
+            residuals={"equilibrium_Nm": float(res.equilibrium_Nm[k]), "hill_N": float(res.hill_N[k]),
+                       "bounds": float(res.bounds[k])},
+            iterations=int(raw.iterations[k]),
+            time_s=None if raw.posture_time_s is None else float(raw.posture_time_s[k]),
+            certified=bool(certified[k]) and bool(ok[k]), diagnosis=diagnosis, message=message,
+        ))
+    opts = {k: v for k, v in dataclasses.asdict(options).items() if k not in ("progress",)}
+    result = SolveResult(problem=problem.name, method=method,
+                         qp_solver=options.qp_solver if method == "alternating" else None,
+                         postures=postures, time_s=raw.time_s, options=opts, warnings=list(problem.warnings),
+                         trace=raw.trace)
+    multistart = getattr(raw, "multistart", None)
+    if multistart is not None and options.starts > 1:
+        result.extra["multistart"] = multistart
+    return result
+
+
+def solver_options_from(problem, overrides: dict[str, Any]) -> SolverOptions:
+    """SolverOptions from a problem's ``[solver]`` table, then the given overrides
+    (None values are ignored): what the CLI uses."""
+    table = dict(problem.solver)
+    table.pop("method", None)
+    kw: dict[str, Any] = {}
+    for key in ("qp_solver", "tolerance", "max_iterations", "starts", "seed"):
+        if key in table:
+            kw[key] = table[key]
+    kw.update({k: v for k, v in overrides.items() if v is not None})
+    return SolverOptions(**kw)
