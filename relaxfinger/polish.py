@@ -112,6 +112,83 @@ def _lifted_system(AFd, Awd, mext, x, om, lam, dphi, d2phi, zero, w_lo, w_hi, bm
     return R, K, c, awl, free_w
 
 
+def _polish_step(AFd, Awd, mext, params, bmax, xs, balance_tol, x, om, lam, eps, zero, w_lo, w_hi):
+    """One iteration of :func:`polish` on the open postures: a Newton step with ratio
+    test, then at a Newton fixed point either a release or the end. Returns the new
+    state and which postures are done."""
+    n = x.shape[0]
+    rows = np.arange(n)
+    done = np.zeros(n, dtype=bool)
+    x, om, lam, eps = x.copy(), om.copy(), lam.copy(), eps.copy()
+    zero, w_lo, w_hi = zero.copy(), w_lo.copy(), w_hi.copy()
+    e, a, phi, dphi, d2phi = local_inversion(x, eps, params)
+    eps = e
+    R, K, c, awl, free_w = _lifted_system(AFd, Awd, mext, x, om, lam, dphi, d2phi, zero, w_lo, w_hi, bmax)
+    step = -np.linalg.solve(K, R[..., None])[..., 0]
+    dx, dw = step[:, :6], step[:, 6:10]
+    dw = np.where(w_hi, bmax * dx[:, _SEL], dw)  # substituted ω follow their x
+    # Ratio test: the largest t ≤ 1 keeping x ≥ 0 and 0 ≤ ω ≤ β_max x.
+    slack_hi = bmax * x[:, _SEL] - om
+    dslack = bmax * dx[:, _SEL] - dw
+    with np.errstate(divide="ignore", invalid="ignore"):
+        tx = np.where(~zero & (dx < 0), -x / dx, np.inf)
+        tlo = np.where(free_w & (dw < 0), -om / dw, np.inf)
+        thi = np.where(free_w & (dslack < 0), -slack_hi / dslack, np.inf)
+    ratios = np.maximum(np.concatenate([tx, tlo, thi], axis=1), 0.0)
+    k = np.argmin(ratios, axis=1)
+    t = np.minimum(1.0, ratios[rows, k])
+    blocked = t < 1.0
+    x = x + t[:, None] * dx
+    om = om + t[:, None] * dw
+    lam = lam + t[:, None] * step[:, 10:]
+    for p in np.flatnonzero(blocked):
+        kk = k[p]
+        if kk < 6:
+            zero[p, kk] = True
+            x[p, kk] = 0.0
+            if kk in BETA_INDEX:
+                j = BETA_INDEX.index(kk)
+                w_lo[p, j] = w_hi[p, j] = False
+                om[p, j] = 0.0
+        elif kk < 10:
+            w_lo[p, kk - 6] = True
+            om[p, kk - 6] = 0.0
+        else:
+            w_hi[p, kk - 10] = True
+    x = np.where(zero, 0.0, np.maximum(x, 0.0))
+    om = np.where(w_hi, bmax * x[:, _SEL], np.where(w_lo | zero[:, _SEL], 0.0, np.clip(om, 0.0, bmax * x[:, _SEL])))
+    small = ~blocked & (np.abs(dx).max(axis=1) <= 1e-14 * xs) & (np.abs(dw).max(axis=1) <= 1e-14 * xs)
+    at_fixed_point = small & (np.abs(c).max(axis=1) <= balance_tol)
+    # At a Newton fixed point: release the bound whose multiplier is most wrong, or
+    # finish.
+    scale = np.maximum(np.abs(dphi).max(axis=1), 1e-300)[:, None]
+    g0 = dphi + np.einsum("pjm,pj->pm", AFd, lam)
+    g0[:, _SEL] += np.minimum(0.0, bmax * awl)
+    with np.errstate(over="ignore", invalid="ignore"):
+        wrong = np.concatenate([np.where(zero, -g0, 0.0),
+                                np.where(w_lo, -awl * x[:, _SEL], 0.0),
+                                np.where(w_hi, awl * x[:, _SEL], 0.0)], axis=1) / scale
+    worst = np.argmax(wrong, axis=1)
+    release = at_fixed_point & (wrong[rows, worst] > 1e-10)
+    done |= at_fixed_point & ~release
+    for p in np.flatnonzero(release):
+        kk = worst[p]
+        if kk < 6:
+            zero[p, kk] = False
+            x[p, kk] = 1e-9 * xs[p]
+            if kk in BETA_INDEX:
+                j = BETA_INDEX.index(kk)
+                # A muscle back in play takes the β bound that suits it.
+                w_hi[p, j] = bool(awl[p, j] < 0)
+                w_lo[p, j] = not w_hi[p, j]
+                om[p, j] = bmax[p, j] * x[p, kk] if w_hi[p, j] else 0.0
+        elif kk < 10:
+            w_lo[p, kk - 6] = False
+        else:
+            w_hi[p, kk - 10] = False
+    return x, om, lam, eps, zero, w_lo, w_hi, done
+
+
 def polish(AF, Aw, mext, params: Parameters, x, beta, eps, *, tol_active: float = 1e-7,
            max_iterations: int = 100) -> PolishResult:
     """Polish n postures from approximate solutions ``x`` (n, 6) (F/Fmax) and ``beta``
@@ -145,76 +222,20 @@ def polish(AF, Aw, mext, params: Parameters, x, beta, eps, *, tol_active: float 
     G = np.where(~zero[:, None, :], _matrix(AFd, Awd, beta), 0.0)
     lam = np.einsum("pij,pj->pi", np.linalg.pinv(np.swapaxes(G, 1, 2), rcond=1e-13), np.where(~zero, -dphi, 0.0))
     done = np.zeros(n, dtype=bool)
-    rows = np.arange(n)
     total = 0
+    full = (x, om, lam, eps, zero, w_lo, w_hi)
     for total in range(1, max_iterations + 1):
-        e, a, phi, dphi, d2phi = local_inversion(x, eps, params)
-        eps = e
-        R, K, c, awl, free_w = _lifted_system(AFd, Awd, mext, x, om, lam, dphi, d2phi, zero, w_lo, w_hi, bmax)
-        step = -np.linalg.solve(K, R[..., None])[..., 0]
-        step[done] = 0.0
-        dx, dw = step[:, :6], step[:, 6:10]
-        dw = np.where(w_hi, bmax * dx[:, _SEL], dw)  # substituted ω follow their x
-        # Ratio test: the largest t ≤ 1 keeping x ≥ 0 and 0 ≤ ω ≤ β_max x.
-        slack_hi = bmax * x[:, _SEL] - om
-        dslack = bmax * dx[:, _SEL] - dw
-        with np.errstate(divide="ignore", invalid="ignore"):
-            tx = np.where(~zero & (dx < 0), -x / dx, np.inf)
-            tlo = np.where(free_w & (dw < 0), -om / dw, np.inf)
-            thi = np.where(free_w & (dslack < 0), -slack_hi / dslack, np.inf)
-        ratios = np.maximum(np.concatenate([tx, tlo, thi], axis=1), 0.0)
-        k = np.argmin(ratios, axis=1)
-        t = np.minimum(1.0, ratios[rows, k])
-        blocked = (t < 1.0) & ~done
-        x = x + t[:, None] * dx
-        om = om + t[:, None] * dw
-        lam = lam + t[:, None] * step[:, 10:]
-        for p in np.flatnonzero(blocked):
-            kk = k[p]
-            if kk < 6:
-                zero[p, kk] = True
-                x[p, kk] = 0.0
-                if kk in BETA_INDEX:
-                    j = BETA_INDEX.index(kk)
-                    w_lo[p, j] = w_hi[p, j] = False
-                    om[p, j] = 0.0
-            elif kk < 10:
-                w_lo[p, kk - 6] = True
-                om[p, kk - 6] = 0.0
-            else:
-                w_hi[p, kk - 10] = True
-        x = np.where(zero, 0.0, np.maximum(x, 0.0))
-        om = np.where(w_hi, bmax * x[:, _SEL], np.where(w_lo | zero[:, _SEL], 0.0, np.clip(om, 0.0, bmax * x[:, _SEL])))
-        small = ~blocked & (np.abs(dx).max(axis=1) <= 1e-14 * xs) & (np.abs(dw).max(axis=1) <= 1e-14 * xs)
-        at_fixed_point = small & ~done & (np.abs(c).max(axis=1) <= balance_tol)
-        # At a Newton fixed point: release the bound whose multiplier is most wrong, or
-        # finish.
-        scale = np.maximum(np.abs(dphi).max(axis=1), 1e-300)[:, None]
-        g0 = dphi + np.einsum("pjm,pj->pm", AFd, lam)
-        g0[:, _SEL] += np.minimum(0.0, bmax * awl)
-        wrong = np.concatenate([np.where(zero, -g0, 0.0),
-                                np.where(w_lo, -awl * x[:, _SEL], 0.0),
-                                np.where(w_hi, awl * x[:, _SEL], 0.0)], axis=1) / scale
-        worst = np.argmax(wrong, axis=1)
-        release = at_fixed_point & (wrong[rows, worst] > 1e-10)
-        done |= at_fixed_point & ~release
-        for p in np.flatnonzero(release):
-            kk = worst[p]
-            if kk < 6:
-                zero[p, kk] = False
-                x[p, kk] = 1e-9 * xs[p]
-                if kk in BETA_INDEX:
-                    j = BETA_INDEX.index(kk)
-                    # A muscle back in play takes the β bound that suits it.
-                    w_hi[p, j] = bool(awl[p, j] < 0)
-                    w_lo[p, j] = not w_hi[p, j]
-                    om[p, j] = bmax[p, j] * x[p, kk] if w_hi[p, j] else 0.0
-            elif kk < 10:
-                w_lo[p, kk - 6] = False
-            else:
-                w_hi[p, kk - 10] = False
-        if done.all():
+        I = np.flatnonzero(~done)
+        if I.size == 0:
             break
+        # Work on the postures still open only.
+        x, om, lam, eps, zero, w_lo, w_hi = (v[I] for v in full)
+        res = _polish_step(AFd[I], Awd[I], mext[I], params, bmax[I], xs[I], balance_tol[I],
+                           x, om, lam, eps, zero, w_lo, w_hi)
+        for whole, part in zip(full, res[:-1]):
+            whole[I] = part
+        done[I] = res[-1]
+    x, om, lam, eps, zero, w_lo, w_hi = full
     with np.errstate(divide="ignore", invalid="ignore"):
         beta_new = np.where(x[:, _SEL] > 0, om / x[:, _SEL], beta)
     beta = np.clip(np.where(w_hi, bmax, np.where(w_lo, 0.0, beta_new)), 0.0, bmax)

@@ -30,7 +30,6 @@ from __future__ import annotations
 
 import time
 import warnings
-from dataclasses import dataclass, field
 
 import cvxpy as cp
 import numpy as np
@@ -87,166 +86,221 @@ def _solve(problem: cp.Problem, options: SolverOptions):
     return problem.status
 
 
-@dataclass
-class _State:
-    x: np.ndarray
-    beta: np.ndarray
-    eps: np.ndarray
-    lam: np.ndarray
-    rho: np.ndarray
-    trace: list = field(default_factory=list)
+_CACHE: dict[int, StackedSubproblems] = {}
+
+
+def stacked_subproblems(n: int) -> StackedSubproblems:
+    """The stacked QPs for n postures, built once per size and process (CVXPY then
+    reuses its canonicalisation: later solves only map new parameter values)."""
+    if n not in _CACHE:
+        if len(_CACHE) > 16:
+            _CACHE.pop(next(iter(_CACHE)))
+        _CACHE[n] = StackedSubproblems(n)
+    return _CACHE[n]
 
 
 def solve_alternating(theta, mext, params, options: SolverOptions) -> RawSolution:
     """Solve every posture with the alternating pipeline. ``theta`` (n, 3) rad, ``mext``
-    (n, 3) N·m. Returns a :class:`RawSolution` (forces N, activations, strains, β)."""
+    (n, 3) N·m. Returns a :class:`RawSolution` (forces N, activations, strains, β).
+
+    The sweeps run on the stacked problem of the postures still open; once few remain
+    (a quarter of the stack), the rest continue on a smaller stack of their own."""
     t0 = time.perf_counter()
+    timings = {"build": 0.0, "qp": 0.0, "polish": 0.0}
     theta = np.atleast_2d(theta)
     mext = np.atleast_2d(mext)
     n = theta.shape[0]
     AF, Aw = lifted_matrices(moment_arms(theta, params), params)  # N·m per N
     fmax = params.fmax
-    bmax = np.broadcast_to(params.beta_max, (n, 4))
+    bmax_all = np.broadcast_to(params.beta_max, (n, 4))
     cap = max_force_ratio(params) * (1 - 1e-9)
-    AFd = AF * fmax  # per unit force ratio
-    Awd = Aw * fmax[_SEL]
-
-    def matrix(beta):
-        M = AFd.copy()
-        M[:, :, _SEL] += Awd * beta[:, None, :]
-        return M
+    AFd_all = AF * fmax  # per unit force ratio
+    Awd_all = Aw * fmax[_SEL]
 
     # Per-posture scales: force ratios of the least-norm balance at mid-box β, and the
     # moment those ratios make, so that scaled forces, cost and residual are all O(1).
-    beta = np.broadcast_to(0.5 * params.beta_max, (n, 4)).copy()
-    M0 = matrix(beta)
-    xln = np.stack([np.linalg.lstsq(M0[p], -mext[p], rcond=None)[0] for p in range(n)])
-    s = np.maximum(np.max(np.abs(xln), axis=1), 1e-12)
-    ms = np.maximum(np.linalg.norm(M0, ord=2, axis=(1, 2)) * s, 1e-300)
+    beta0 = np.broadcast_to(0.5 * params.beta_max, (n, 4)).copy()
+    M0 = AFd_all.copy()
+    M0[:, :, _SEL] += Awd_all * beta0[:, None, :]
+    xln = np.einsum("pij,pj->pi", np.linalg.pinv(M0), -mext)
+    s_all = np.maximum(np.max(np.abs(xln), axis=1), 1e-12)
+    ms_all = np.maximum(np.linalg.norm(M0, ord=2, axis=(1, 2)) * s_all, 1e-300)
     zero_load = np.max(np.abs(mext), axis=1) == 0.0
 
-    sub = StackedSubproblems(n)
-    st = _State(x=np.zeros((n, 6)), beta=beta, eps=np.zeros((n, 6)), lam=np.zeros((n, 3)),
-                rho=np.full(n, options.rho0))
-
-    def residual(x, beta):
-        return (np.einsum("pjm,pm->pj", matrix(beta), x) + mext) / ms[:, None]
-
-    def merit(x, beta, eps):
-        e, a, phi, dphi, d2phi = local_inversion(x, eps, params)
-        c = residual(x, beta)
-        r = np.sqrt(st.rho)[:, None]
-        return phi.sum(1) / s**2 + 0.5 * np.sum((r * c + st.lam / r) ** 2, axis=1), e, phi.sum(1)
-
+    # The state of every posture.
+    X = np.zeros((n, 6))
+    BETA = beta0
+    EPS = np.zeros((n, 6))
+    LAM = np.zeros((n, 3))
+    RHO = np.full(n, float(options.rho0))
     done = zero_load.copy()
-    polished = [None] * n
+    polished: list = [None] * n
     iterations = np.zeros(n, dtype=int)
     messages = [""] * n
-    sweep = 0
+    trace_rows: list[dict] = [] if options.trace else None
+    per_posture_trace = [[] for _ in range(n)] if options.trace else None
+
     bar = progress(options.max_iterations, "alternating", options.progress and n > 1)
-    for sweep in range(1, options.max_iterations + 1):
-        active = ~done
-        iterations[active] += 1
-        # 1. β fixed: forces (and through the Hill inversion, activations and strains).
-        e, a, phi, dphi, d2phi = local_inversion(st.x, st.eps, params)
-        st.eps = e
-        y = st.x / s[:, None]
-        sr = np.sqrt(st.rho)
-        J = matrix(st.beta) * (s[:, None, None] / ms[:, None, None]) * sr[:, None, None]
-        c = residual(st.x, st.beta)
-        for j in range(3):
-            for i in range(6):
-                sub.jac[j][i].value = J[:, j, i]
-        sub.c0.value = sr[:, None] * c + st.lam / sr[:, None]
-        sub.sqrt_h.value = np.sqrt(np.clip(d2phi, options.min_curvature, None))
-        sub.grad.value = dphi / s[:, None]
-        sub.lower.value = -y
-        sub.upper.value = np.maximum(cap / s[:, None] - y, 0.0)
-        status = _solve(sub.forces, options)
-        if sub.d.value is None:
-            messages = [f"QP solver {options.qp_solver} failed on the forces step: {status}"] * n
-            break
-        step = sub.d.value * s[:, None]
-        m0, _, _ = merit(st.x, st.beta, st.eps)
-        t = np.ones(n)
-        for _ in range(40):
-            xt = np.clip(st.x + t[:, None] * step, 0.0, cap)
-            m1, e1, _ = merit(xt, st.beta, st.eps)
-            worse = m1 > m0 + 1e-13 * np.abs(m0)
-            if not worse.any():
+    sweep = 0
+    open_idx = np.flatnonzero(~done)
+    while open_idx.size and sweep < options.max_iterations:
+        # One stack for the postures still open.
+        idx = open_idx
+        m = idx.size
+        tb = time.perf_counter()
+        sub = stacked_subproblems(m)
+        timings["build"] += time.perf_counter() - tb
+        AFd, Awd, mx = AFd_all[idx], Awd_all[idx], mext[idx]
+        s, ms, bmax = s_all[idx], ms_all[idx], bmax_all[idx]
+        x, beta, eps, lam, rho = X[idx], BETA[idx], EPS[idx], LAM[idx], RHO[idx]
+        active = np.ones(m, dtype=bool)
+
+        def matrix(beta):
+            M = AFd.copy()
+            M[:, :, _SEL] += Awd * beta[:, None, :]
+            return M
+
+        def residual(x, beta):
+            return (np.einsum("pjm,pm->pj", matrix(beta), x) + mx) / ms[:, None]
+
+        def merit(x, beta, eps, lam, rho):
+            e, a, phi, dphi, d2phi = local_inversion(x, eps, params)
+            c = residual(x, beta)
+            r = np.sqrt(rho)[:, None]
+            return phi.sum(1) / s**2 + 0.5 * np.sum((r * c + lam / r) ** 2, axis=1), e, phi.sum(1)
+
+        while sweep < options.max_iterations:
+            sweep += 1
+            iterations[idx[active]] += 1
+            # 1. β fixed: forces (and through the Hill inversion, activations, strains).
+            e, a, phi, dphi, d2phi = local_inversion(x, eps, params)
+            eps = e
+            sr = np.sqrt(rho)
+            J = matrix(beta) * (s[:, None, None] / ms[:, None, None]) * sr[:, None, None]
+            c = residual(x, beta)
+            for j in range(3):
+                for i in range(6):
+                    sub.jac[j][i].value = J[:, j, i]
+            sub.c0.value = sr[:, None] * c + lam / sr[:, None]
+            sub.sqrt_h.value = np.sqrt(np.clip(d2phi, options.min_curvature, None))
+            sub.grad.value = dphi / s[:, None]
+            y = x / s[:, None]
+            sub.lower.value = -y
+            sub.upper.value = np.maximum(cap / s[:, None] - y, 0.0)
+            tq = time.perf_counter()
+            status = _solve(sub.forces, options)
+            timings["qp"] += time.perf_counter() - tq
+            if sub.d.value is None:
+                for p in idx[active]:
+                    messages[p] = f"QP solver {options.qp_solver} failed on the forces step: {status}"
                 break
-            t[worse] *= 0.5
-        t[worse] = 0.0
-        st.x = np.where(active[:, None], np.clip(st.x + t[:, None] * step, 0.0, cap), st.x)
-        m_mid, st.eps, _ = merit(st.x, st.beta, st.eps)
-        # 2. Forces fixed: β.
-        F = st.x
-        B = Awd * F[:, None, _SEL] / ms[:, None, None] * sr[:, None, None]
-        base = (np.einsum("pjm,pm->pj", AFd, F) + mext) / ms[:, None]
-        for j in range(3):
-            for i in range(4):
-                sub.bjac[j][i].value = B[:, j, i]
-        sub.b0.value = sr[:, None] * base + st.lam / sr[:, None]
-        sub.bmax.value = np.array(bmax)
-        status_b = _solve(sub.betas, options)
-        if sub.b.value is not None:
-            cand = np.clip(sub.b.value, 0.0, bmax)
-            m_new, _, _ = merit(st.x, cand, st.eps)
-            # Keep the new β only where it does not raise the merit (solver tolerance).
-            better = (m_new <= m_mid) & active
-            st.beta = np.where(better[:, None], cand, st.beta)
-        m_end, _, cost = merit(st.x, st.beta, st.eps)
-        c = residual(st.x, st.beta)
-        if options.trace:
-            st.trace.append({"merit": m_end.copy(), "cost": cost.copy(), "residual": np.abs(c).max(1) * ms,
-                             "beta": st.beta.copy(), "merit_after_forces": m_mid.copy(), "merit_before": m0.copy()})
-        # 3. Multipliers and penalty.
-        st.lam = np.where(active[:, None], st.lam + st.rho[:, None] * c, st.lam)
-        st.rho = np.where(active, np.minimum(st.rho * options.rho_growth, options.rho_max), st.rho)
-        # Try the polish where the coupling residual is small.
-        if sweep >= options.min_iterations:
-            try_now = np.flatnonzero(active & (np.abs(c).max(1) <= options.polish_threshold))
-            if try_now.size:
-                pr = polish(AF[try_now], Aw[try_now], mext[try_now], params, st.x[try_now], st.beta[try_now], st.eps[try_now])
-                for k, p in enumerate(try_now):
-                    if pr.kkt[k]:
-                        polished[p] = (pr.x[k], pr.beta[k], pr.violation[k])
-                        done[p] = True
-        bar.update(sweep, int(done.sum()), n)
-        if done.all():
+            step = sub.d.value * s[:, None]
+            m0, _, _ = merit(x, beta, eps, lam, rho)
+            t = np.ones(m)
+            for _ in range(40):
+                xt = np.clip(x + t[:, None] * step, 0.0, cap)
+                m1, _, _ = merit(xt, beta, eps, lam, rho)
+                worse = m1 > m0 + 1e-13 * np.abs(m0)
+                if not worse.any():
+                    break
+                t[worse] *= 0.5
+            t[worse] = 0.0
+            x = np.where(active[:, None], np.clip(x + t[:, None] * step, 0.0, cap), x)
+            m_mid, eps, _ = merit(x, beta, eps, lam, rho)
+            # 2. Forces fixed: β.
+            B = Awd * x[:, None, _SEL] / ms[:, None, None] * sr[:, None, None]
+            base = (np.einsum("pjm,pm->pj", AFd, x) + mx) / ms[:, None]
+            for j in range(3):
+                for i in range(4):
+                    sub.bjac[j][i].value = B[:, j, i]
+            sub.b0.value = sr[:, None] * base + lam / sr[:, None]
+            sub.bmax.value = np.array(bmax)
+            tq = time.perf_counter()
+            _solve(sub.betas, options)
+            timings["qp"] += time.perf_counter() - tq
+            if sub.b.value is not None:
+                cand = np.clip(sub.b.value, 0.0, bmax)
+                m_new, _, _ = merit(x, cand, eps, lam, rho)
+                # Keep the new β only where it does not raise the merit (solver tolerance).
+                better = (m_new <= m_mid) & active
+                beta = np.where(better[:, None], cand, beta)
+            m_end, _, cost = merit(x, beta, eps, lam, rho)
+            c = residual(x, beta)
+            if options.trace:
+                for k in np.flatnonzero(active):
+                    per_posture_trace[idx[k]].append({
+                        "merit": float(m_end[k]), "cost": float(cost[k]), "residual": float(np.abs(c[k]).max() * ms[k]),
+                        "beta": [float(v) for v in beta[k]], "merit_before": float(m0[k]),
+                        "merit_after_forces": float(m_mid[k]), "rho": float(rho[k])})
+            # 3. Multipliers and penalty.
+            lam = np.where(active[:, None], lam + rho[:, None] * c, lam)
+            rho = np.where(active, np.minimum(rho * options.rho_growth, options.rho_max), rho)
+            # The polish, where the coupling residual is small enough to trust the
+            # active set; it certifies or the sweeps go on.
+            if sweep >= options.min_iterations:
+                try_now = np.flatnonzero(active & (np.abs(c).max(1) <= options.polish_threshold))
+                if try_now.size:
+                    tp = time.perf_counter()
+                    g = idx[try_now]
+                    pr = polish(AF[g], Aw[g], mext[g], params, x[try_now], beta[try_now], eps[try_now],
+                                max_iterations=options.polish_iterations)
+                    timings["polish"] += time.perf_counter() - tp
+                    for q, (k, p) in enumerate(zip(try_now, g)):
+                        if pr.kkt[q]:
+                            polished[p] = (pr.x[q], pr.beta[q])
+                            done[p] = True
+                            active[k] = False
+                # Warm start from a neighbour: on a trajectory the posture next to a
+                # certified one usually shares its active set, so polish from there too.
+                seeds = [(k, p, q) for k, p in zip(np.flatnonzero(active), idx[active])
+                         for q in (p - 1, p + 1) if 0 <= q < n and polished[q] is not None]
+                if seeds:
+                    tp = time.perf_counter()
+                    ks = np.array([k for k, _, _ in seeds])
+                    ps = np.array([p for _, p, _ in seeds])
+                    xs0 = np.array([polished[q][0] for _, _, q in seeds])
+                    bs0 = np.array([polished[q][1] for _, _, q in seeds])
+                    pr = polish(AF[ps], Aw[ps], mext[ps], params, xs0, bs0, eps[ks],
+                                max_iterations=options.polish_iterations)
+                    timings["polish"] += time.perf_counter() - tp
+                    for q, (k, p) in enumerate(zip(ks, ps)):
+                        if pr.kkt[q] and not done[p]:
+                            polished[p] = (pr.x[q], pr.beta[q])
+                            done[p] = True
+                            active[k] = False
+            bar.update(sweep, int(done.sum()), n)
+            if not active.any() or (m > 8 and active.sum() <= m // 4):
+                break
+        X[idx], BETA[idx], EPS[idx], LAM[idx], RHO[idx] = x, beta, eps, lam, rho
+        open_idx = idx[active]
+        if any(messages[p] for p in open_idx):
             break
     bar.close()
     certified = done.copy()
     # Postures that never certified: polish what there is, keep it if it balances.
     rest = np.flatnonzero(~done)
     if rest.size:
-        pr = polish(AF[rest], Aw[rest], mext[rest], params, st.x[rest], st.beta[rest], st.eps[rest])
+        tp = time.perf_counter()
+        pr = polish(AF[rest], Aw[rest], mext[rest], params, X[rest], BETA[rest], EPS[rest])
+        timings["polish"] += time.perf_counter() - tp
         for k, p in enumerate(rest):
             if np.isfinite(pr.balance[k]) and pr.balance[k] <= 1e-10 * max(np.abs(mext[p]).max(), 1e-300):
-                polished[p] = (pr.x[k], pr.beta[k], pr.violation[k])
+                polished[p] = (pr.x[k], pr.beta[k])
                 messages[p] = messages[p] or f"balanced, but without a KKT certificate (violation {pr.violation[k]:.2e})"
             else:
                 messages[p] = messages[p] or f"did not converge in {options.max_iterations} sweeps"
-    x = st.x.copy()
-    beta = st.beta.copy()
+    x = X.copy()
+    beta = BETA.copy()
     for p, pol in enumerate(polished):
         if pol is not None:
-            x[p], beta[p] = pol[0], pol[1]
+            x[p], beta[p] = pol
     x[zero_load] = 0.0
     inv = invert_force(x, params)
-    return RawSolution(
+    raw = RawSolution(
         force=x * fmax, activation=inv.activation, strain=inv.strain, beta=beta,
         iterations=iterations, messages=messages, time_s=time.perf_counter() - t0,
-        certified=certified | zero_load,
-        trace=_trace_per_posture(st.trace, n) if options.trace else None,
+        certified=certified | zero_load, trace=per_posture_trace,
     )
-
-
-def _trace_per_posture(trace, n):
-    out = []
-    for p in range(n):
-        out.append([{"merit": float(t["merit"][p]), "cost": float(t["cost"][p]),
-                     "residual": float(t["residual"][p]), "beta": [float(v) for v in t["beta"][p]],
-                     "merit_before": float(t["merit_before"][p]), "merit_after_forces": float(t["merit_after_forces"][p])}
-                    for t in trace])
-    return out
+    timings["total"] = raw.time_s
+    raw.timings = timings
+    return raw

@@ -20,21 +20,23 @@ class SolverOptions:
     ``tolerance``: SLSQP's ``ftol``. ``starts``/``seed``: seeded multistart of the
     direct NLP. ``rho0``, ``rho_growth``, ``rho_max``: the penalty continuation of the
     alternation (scaled units). ``polish_threshold``: the scaled coupling residual below
-    which the alternation tries its active-set polish. ``trace``: keep the per-sweep
+    which the alternation tries its active-set polish, for at most ``polish_iterations``
+    Newton steps (the last polish after the sweeps takes up to 100). ``trace``: keep the per-sweep
     merit, cost, residual and β."""
 
     qp_solver: str = "CLARABEL"
     qp_solver_options: dict[str, Any] = field(default_factory=dict)
     max_iterations: int = 200
-    min_iterations: int = 2
+    min_iterations: int = 1
     tolerance: float = 1e-12
     starts: int = 1
     seed: int = 0
-    rho0: float = 10.0
+    rho0: float = 100.0
     rho_growth: float = 3.0
     rho_max: float = 1e6
     min_curvature: float = 1e-2
-    polish_threshold: float = 1e-1
+    polish_threshold: float = float("inf")
+    polish_iterations: int = 25
     trace: bool = False
     progress: bool = False
     warm_start: bool = True
