@@ -137,144 +137,180 @@ def solve_alternating(theta, mext, params, options: SolverOptions) -> RawSolutio
     polished: list = [None] * n
     iterations = np.zeros(n, dtype=int)
     messages = [""] * n
-    trace_rows: list[dict] = [] if options.trace else None
     per_posture_trace = [[] for _ in range(n)] if options.trace else None
 
     bar = progress(options.max_iterations, "alternating", options.progress and n > 1)
     sweep = 0
-    open_idx = np.flatnonzero(~done)
-    while open_idx.size and sweep < options.max_iterations:
-        # One stack for the postures still open.
-        idx = open_idx
-        m = idx.size
-        tb = time.perf_counter()
-        sub = stacked_subproblems(m)
-        timings["build"] += time.perf_counter() - tb
-        AFd, Awd, mx = AFd_all[idx], Awd_all[idx], mext[idx]
-        s, ms, bmax = s_all[idx], ms_all[idx], bmax_all[idx]
-        x, beta, eps, lam, rho = X[idx], BETA[idx], EPS[idx], LAM[idx], RHO[idx]
-        active = np.ones(m, dtype=bool)
 
-        def matrix(beta):
-            M = AFd.copy()
-            M[:, :, _SEL] += Awd * beta[:, None, :]
-            return M
+    def run_sweeps(open_idx):
+        """Alternate on the postures ``open_idx`` until each is certified or the
+        sweeps run out; the state arrays are updated in place."""
+        nonlocal sweep
+        sweep = 0
+        while open_idx.size and sweep < options.max_iterations:
+            # One stack for the postures still open.
+            idx = open_idx
+            m = idx.size
+            tb = time.perf_counter()
+            sub = stacked_subproblems(m)
+            timings["build"] += time.perf_counter() - tb
+            AFd, Awd, mx = AFd_all[idx], Awd_all[idx], mext[idx]
+            s, ms, bmax = s_all[idx], ms_all[idx], bmax_all[idx]
+            x, beta, eps, lam, rho = X[idx], BETA[idx], EPS[idx], LAM[idx], RHO[idx]
+            active = np.ones(m, dtype=bool)
 
-        def residual(x, beta):
-            return (np.einsum("pjm,pm->pj", matrix(beta), x) + mx) / ms[:, None]
+            def matrix(beta):
+                M = AFd.copy()
+                M[:, :, _SEL] += Awd * beta[:, None, :]
+                return M
 
-        def merit(x, beta, eps, lam, rho):
-            e, a, phi, dphi, d2phi = local_inversion(x, eps, params)
-            c = residual(x, beta)
-            r = np.sqrt(rho)[:, None]
-            return phi.sum(1) / s**2 + 0.5 * np.sum((r * c + lam / r) ** 2, axis=1), e, phi.sum(1)
+            def residual(x, beta):
+                return (np.einsum("pjm,pm->pj", matrix(beta), x) + mx) / ms[:, None]
 
-        while sweep < options.max_iterations:
-            sweep += 1
-            iterations[idx[active]] += 1
-            # 1. β fixed: forces (and through the Hill inversion, activations, strains).
-            e, a, phi, dphi, d2phi = local_inversion(x, eps, params)
-            eps = e
-            sr = np.sqrt(rho)
-            J = matrix(beta) * (s[:, None, None] / ms[:, None, None]) * sr[:, None, None]
-            c = residual(x, beta)
-            for j in range(3):
-                for i in range(6):
-                    sub.jac[j][i].value = J[:, j, i]
-            sub.c0.value = sr[:, None] * c + lam / sr[:, None]
-            sub.sqrt_h.value = np.sqrt(np.clip(d2phi, options.min_curvature, None))
-            sub.grad.value = dphi / s[:, None]
-            y = x / s[:, None]
-            sub.lower.value = -y
-            sub.upper.value = np.maximum(cap / s[:, None] - y, 0.0)
-            tq = time.perf_counter()
-            status = _solve(sub.forces, options)
-            timings["qp"] += time.perf_counter() - tq
-            if sub.d.value is None:
-                for p in idx[active]:
-                    messages[p] = f"QP solver {options.qp_solver} failed on the forces step: {status}"
-                break
-            step = sub.d.value * s[:, None]
-            m0, _, _ = merit(x, beta, eps, lam, rho)
-            t = np.ones(m)
-            for _ in range(40):
-                xt = np.clip(x + t[:, None] * step, 0.0, cap)
-                m1, _, _ = merit(xt, beta, eps, lam, rho)
-                worse = m1 > m0 + 1e-13 * np.abs(m0)
-                if not worse.any():
+            def merit(x, beta, eps, lam, rho):
+                e, a, phi, dphi, d2phi = local_inversion(x, eps, params)
+                c = residual(x, beta)
+                r = np.sqrt(rho)[:, None]
+                return phi.sum(1) / s**2 + 0.5 * np.sum((r * c + lam / r) ** 2, axis=1), e, phi.sum(1)
+
+            while sweep < options.max_iterations:
+                sweep += 1
+                iterations[idx[active]] += 1
+                # 1. β fixed: forces (and through the Hill inversion, activations, strains).
+                e, a, phi, dphi, d2phi = local_inversion(x, eps, params)
+                eps = e
+                sr = np.sqrt(rho)
+                J = matrix(beta) * (s[:, None, None] / ms[:, None, None]) * sr[:, None, None]
+                c = residual(x, beta)
+                for j in range(3):
+                    for i in range(6):
+                        sub.jac[j][i].value = J[:, j, i]
+                sub.c0.value = sr[:, None] * c + lam / sr[:, None]
+                sub.sqrt_h.value = np.sqrt(np.clip(d2phi, options.min_curvature, None))
+                sub.grad.value = dphi / s[:, None]
+                y = x / s[:, None]
+                sub.lower.value = -y
+                sub.upper.value = np.maximum(cap / s[:, None] - y, 0.0)
+                tq = time.perf_counter()
+                status = _solve(sub.forces, options)
+                timings["qp"] += time.perf_counter() - tq
+                if sub.d.value is None:
+                    for p in idx[active]:
+                        messages[p] = f"QP solver {options.qp_solver} failed on the forces step: {status}"
                     break
-                t[worse] *= 0.5
-            t[worse] = 0.0
-            x = np.where(active[:, None], np.clip(x + t[:, None] * step, 0.0, cap), x)
-            m_mid, eps, _ = merit(x, beta, eps, lam, rho)
-            # 2. Forces fixed: β.
-            B = Awd * x[:, None, _SEL] / ms[:, None, None] * sr[:, None, None]
-            base = (np.einsum("pjm,pm->pj", AFd, x) + mx) / ms[:, None]
-            for j in range(3):
-                for i in range(4):
-                    sub.bjac[j][i].value = B[:, j, i]
-            sub.b0.value = sr[:, None] * base + lam / sr[:, None]
-            sub.bmax.value = np.array(bmax)
-            tq = time.perf_counter()
-            _solve(sub.betas, options)
-            timings["qp"] += time.perf_counter() - tq
-            if sub.b.value is not None:
-                cand = np.clip(sub.b.value, 0.0, bmax)
-                m_new, _, _ = merit(x, cand, eps, lam, rho)
-                # Keep the new β only where it does not raise the merit (solver tolerance).
-                better = (m_new <= m_mid) & active
-                beta = np.where(better[:, None], cand, beta)
-            m_end, _, cost = merit(x, beta, eps, lam, rho)
-            c = residual(x, beta)
-            if options.trace:
-                for k in np.flatnonzero(active):
-                    per_posture_trace[idx[k]].append({
-                        "merit": float(m_end[k]), "cost": float(cost[k]), "residual": float(np.abs(c[k]).max() * ms[k]),
-                        "beta": [float(v) for v in beta[k]], "merit_before": float(m0[k]),
-                        "merit_after_forces": float(m_mid[k]), "rho": float(rho[k])})
-            # 3. Multipliers and penalty.
-            lam = np.where(active[:, None], lam + rho[:, None] * c, lam)
-            rho = np.where(active, np.minimum(rho * options.rho_growth, options.rho_max), rho)
-            # The polish, where the coupling residual is small enough to trust the
-            # active set; it certifies or the sweeps go on.
-            if sweep >= options.min_iterations:
-                try_now = np.flatnonzero(active & (np.abs(c).max(1) <= options.polish_threshold))
-                if try_now.size:
-                    tp = time.perf_counter()
-                    g = idx[try_now]
-                    pr = polish(AF[g], Aw[g], mext[g], params, x[try_now], beta[try_now], eps[try_now],
-                                max_iterations=options.polish_iterations)
-                    timings["polish"] += time.perf_counter() - tp
-                    for q, (k, p) in enumerate(zip(try_now, g)):
-                        if pr.kkt[q]:
-                            polished[p] = (pr.x[q], pr.beta[q])
-                            done[p] = True
-                            active[k] = False
-                # Warm start from a neighbour: on a trajectory the posture next to a
-                # certified one usually shares its active set, so polish from there too.
-                seeds = [(k, p, q) for k, p in zip(np.flatnonzero(active), idx[active])
-                         for q in (p - 1, p + 1) if 0 <= q < n and polished[q] is not None]
-                if seeds:
-                    tp = time.perf_counter()
-                    ks = np.array([k for k, _, _ in seeds])
-                    ps = np.array([p for _, p, _ in seeds])
-                    xs0 = np.array([polished[q][0] for _, _, q in seeds])
-                    bs0 = np.array([polished[q][1] for _, _, q in seeds])
-                    pr = polish(AF[ps], Aw[ps], mext[ps], params, xs0, bs0, eps[ks],
-                                max_iterations=options.polish_iterations)
-                    timings["polish"] += time.perf_counter() - tp
-                    for q, (k, p) in enumerate(zip(ks, ps)):
-                        if pr.kkt[q] and not done[p]:
-                            polished[p] = (pr.x[q], pr.beta[q])
-                            done[p] = True
-                            active[k] = False
-            bar.update(sweep, int(done.sum()), n)
-            if not active.any() or (m > 8 and active.sum() <= m // 4):
+                step = sub.d.value * s[:, None]
+                m0, _, _ = merit(x, beta, eps, lam, rho)
+                t = np.ones(m)
+                for _ in range(40):
+                    xt = np.clip(x + t[:, None] * step, 0.0, cap)
+                    m1, _, _ = merit(xt, beta, eps, lam, rho)
+                    worse = m1 > m0 + 1e-13 * np.abs(m0)
+                    if not worse.any():
+                        break
+                    t[worse] *= 0.5
+                t[worse] = 0.0
+                x = np.where(active[:, None], np.clip(x + t[:, None] * step, 0.0, cap), x)
+                m_mid, eps, _ = merit(x, beta, eps, lam, rho)
+                # 2. Forces fixed: β.
+                B = Awd * x[:, None, _SEL] / ms[:, None, None] * sr[:, None, None]
+                base = (np.einsum("pjm,pm->pj", AFd, x) + mx) / ms[:, None]
+                for j in range(3):
+                    for i in range(4):
+                        sub.bjac[j][i].value = B[:, j, i]
+                sub.b0.value = sr[:, None] * base + lam / sr[:, None]
+                sub.bmax.value = np.array(bmax)
+                tq = time.perf_counter()
+                _solve(sub.betas, options)
+                timings["qp"] += time.perf_counter() - tq
+                if sub.b.value is not None:
+                    cand = np.clip(sub.b.value, 0.0, bmax)
+                    m_new, _, _ = merit(x, cand, eps, lam, rho)
+                    # Keep the new β only where it does not raise the merit (solver tolerance).
+                    better = (m_new <= m_mid) & active
+                    beta = np.where(better[:, None], cand, beta)
+                m_end, _, cost = merit(x, beta, eps, lam, rho)
+                c = residual(x, beta)
+                if options.trace:
+                    for k in np.flatnonzero(active):
+                        per_posture_trace[idx[k]].append({
+                            "merit": float(m_end[k]), "cost": float(cost[k]), "residual": float(np.abs(c[k]).max() * ms[k]),
+                            "beta": [float(v) for v in beta[k]], "merit_before": float(m0[k]),
+                            "merit_after_forces": float(m_mid[k]), "rho": float(rho[k])})
+                # 3. Multipliers and penalty.
+                lam = np.where(active[:, None], lam + rho[:, None] * c, lam)
+                rho = np.where(active, np.minimum(rho * options.rho_growth, options.rho_max), rho)
+                # The polish, where the coupling residual is small enough to trust the
+                # active set; it certifies or the sweeps go on.
+                if sweep >= options.min_iterations:
+                    try_now = np.flatnonzero(active & (np.abs(c).max(1) <= options.polish_threshold))
+                    if try_now.size:
+                        tp = time.perf_counter()
+                        g = idx[try_now]
+                        pr = polish(AF[g], Aw[g], mext[g], params, x[try_now], beta[try_now], eps[try_now],
+                                    max_iterations=options.polish_iterations)
+                        timings["polish"] += time.perf_counter() - tp
+                        for q, (k, p) in enumerate(zip(try_now, g)):
+                            if pr.kkt[q]:
+                                polished[p] = (pr.x[q], pr.beta[q])
+                                done[p] = True
+                                active[k] = False
+                    # Warm start from a neighbour: on a trajectory the posture next to a
+                    # certified one usually shares its active set, so polish from there too.
+                    seeds = [(k, p, q) for k, p in zip(np.flatnonzero(active), idx[active])
+                             for q in (p - 1, p + 1) if 0 <= q < n and polished[q] is not None]
+                    if seeds:
+                        tp = time.perf_counter()
+                        ks = np.array([k for k, _, _ in seeds])
+                        ps = np.array([p for _, p, _ in seeds])
+                        xs0 = np.array([polished[q][0] for _, _, q in seeds])
+                        bs0 = np.array([polished[q][1] for _, _, q in seeds])
+                        pr = polish(AF[ps], Aw[ps], mext[ps], params, xs0, bs0, eps[ks],
+                                    max_iterations=options.polish_iterations)
+                        timings["polish"] += time.perf_counter() - tp
+                        for q, (k, p) in enumerate(zip(ks, ps)):
+                            if pr.kkt[q] and not done[p]:
+                                polished[p] = (pr.x[q], pr.beta[q])
+                                done[p] = True
+                                active[k] = False
+                bar.update(sweep, int(done.sum()), n)
+                if not active.any() or (m > 8 and active.sum() <= m // 4):
+                    break
+            X[idx], BETA[idx], EPS[idx], LAM[idx], RHO[idx] = x, beta, eps, lam, rho
+            open_idx = idx[active]
+            if any(messages[p] for p in open_idx):
                 break
-        X[idx], BETA[idx], EPS[idx], LAM[idx], RHO[idx] = x, beta, eps, lam, rho
-        open_idx = idx[active]
-        if any(messages[p] for p in open_idx):
-            break
+
+    def seed_from_neighbours(targets):
+        """Polish each posture of ``targets`` from the certified posture nearest to it
+        in the sequence (a warm start along a trajectory); keep what certifies."""
+        certified_idx = np.flatnonzero(done & ~zero_load)
+        if certified_idx.size == 0 or targets.size == 0:
+            return
+        near = certified_idx[np.argmin(np.abs(targets[:, None] - certified_idx[None, :]), axis=1)]
+        x0 = np.array([polished[q][0] for q in near])
+        b0 = np.array([polished[q][1] for q in near])
+        tp = time.perf_counter()
+        pr = polish(AF[targets], Aw[targets], mext[targets], params, x0, b0, EPS[near],
+                    max_iterations=options.polish_iterations)
+        timings["polish"] += time.perf_counter() - tp
+        for q, p in enumerate(targets):
+            if pr.kkt[q]:
+                polished[p] = (pr.x[q], pr.beta[q])
+                done[p] = True
+            else:
+                # The neighbour's point still starts the sweeps better than zero.
+                X[p], BETA[p], EPS[p] = pr.x[q], pr.beta[q], pr.eps[q]
+
+    # A trajectory (consecutive postures close together): alternate on every
+    # ``stride``-th posture, warm-start the others from those, then alternate on what
+    # is left. Otherwise every posture is alternated on at once.
+    smooth = n >= 4 * options.trajectory_stride and np.max(np.abs(np.diff(theta, axis=0))) <= options.trajectory_step
+    if options.warm_start and smooth:
+        coarse = np.unique(np.r_[np.arange(0, n, options.trajectory_stride), n - 1])
+        coarse = coarse[~done[coarse]]
+        run_sweeps(coarse)
+        seed_from_neighbours(np.flatnonzero(~done))
+    run_sweeps(np.flatnonzero(~done))
     bar.close()
     certified = done.copy()
     # Postures that never certified: polish what there is, keep it if it balances.

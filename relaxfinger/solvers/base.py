@@ -22,7 +22,11 @@ class SolverOptions:
     alternation (scaled units). ``polish_threshold``: the scaled coupling residual below
     which the alternation tries its active-set polish, for at most ``polish_iterations``
     Newton steps (the last polish after the sweeps takes up to 100). ``trace``: keep the per-sweep
-    merit, cost, residual and β."""
+    merit, cost, residual and β.
+    ``warm_start``: on a trajectory (at least 4 × ``trajectory_stride`` postures whose
+    consecutive angles differ by at most ``trajectory_step`` rad) the alternation first
+    runs on every ``trajectory_stride``-th posture and starts the others from the nearest
+    certified one."""
 
     qp_solver: str = "CLARABEL"
     qp_solver_options: dict[str, Any] = field(default_factory=dict)
@@ -40,6 +44,8 @@ class SolverOptions:
     trace: bool = False
     progress: bool = False
     warm_start: bool = True
+    trajectory_stride: int = 10
+    trajectory_step: float = 0.1
 
 
 @dataclass

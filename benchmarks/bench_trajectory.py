@@ -1,0 +1,108 @@
+"""Speed of the methods on the closing-opening trajectory, side by side in one run.
+
+    python benchmarks/bench_trajectory.py [--repeats 5] [--markdown]
+
+Measures the in-process solve time (``summary.time_s`` of the result JSON: everything a
+method does, CVXPY's canonicalisation included, validation excluded) of
+
+- ``alternating`` with CLARABEL and with OSQP, all postures stacked in one problem,
+  in a fresh process state (the stacked problem is built in the run) and again with the
+  problem already built (a second solve in the same process);
+- ``alternating`` posture by posture (each posture its own one-posture problem, built
+  once and re-solved), the other way to organise a trajectory;
+- ``slsqp``: the paper's direct NLP, single start, each posture warm-started from the
+  previous one, analytic gradients.
+
+Prints the medians over the repeats, the ratios against SLSQP, and the largest cost
+difference between the methods (the answers must agree for the timing to mean anything).
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import platform
+import statistics
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+from relaxfinger.problem import load_problem  # noqa: E402
+from relaxfinger.solve import solve  # noqa: E402
+from relaxfinger.solvers import alternating  # noqa: E402
+from relaxfinger.solvers.base import SolverOptions  # noqa: E402
+
+
+def run(problem, method, **kw):
+    res = solve(problem, method, SolverOptions(**kw))
+    costs = np.array([p.cost for p in res.postures])
+    assert res.all_optimal, f"{method} {kw}: not every posture optimal"
+    return res.time_s, costs
+
+
+def per_posture(problem, **kw):
+    """Alternating, one posture at a time (one-posture stacks)."""
+    t = 0.0
+    costs = []
+    for k in range(problem.n):
+        raw = alternating.solve_alternating(problem.theta[k:k + 1], problem.mext[k:k + 1], problem.params, SolverOptions(**kw))
+        t += raw.time_s
+        from relaxfinger.check import paper_cost
+        costs.append(paper_cost(raw.force, raw.activation, raw.strain, problem.params)[0])
+    return t, np.array(costs)
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--repeats", type=int, default=5)
+    ap.add_argument("--problem", default=str(ROOT / "problems" / "closing_opening.toml"))
+    ap.add_argument("--markdown", action="store_true", help="print a Markdown table")
+    args = ap.parse_args(argv)
+    problem = load_problem(args.problem)
+
+    cases = {
+        "alternating CLARABEL, stacked (built in the run)": lambda: (alternating._CACHE.clear(), run(problem, "alternating", qp_solver="CLARABEL"))[1],
+        "alternating CLARABEL, stacked (already built)": lambda: run(problem, "alternating", qp_solver="CLARABEL"),
+        "alternating OSQP, stacked (built in the run)": lambda: (alternating._CACHE.clear(), run(problem, "alternating", qp_solver="OSQP"))[1],
+        "alternating OSQP, stacked (already built)": lambda: run(problem, "alternating", qp_solver="OSQP"),
+        "alternating CLARABEL, posture by posture": lambda: per_posture(problem, qp_solver="CLARABEL"),
+        "slsqp, single start, warm-started": lambda: run(problem, "slsqp"),
+    }
+    times: dict[str, list[float]] = {k: [] for k in cases}
+    costs: dict[str, np.ndarray] = {}
+    for r in range(args.repeats):
+        for name, fn in cases.items():
+            if "posture by posture" in name and r >= 2:
+                continue  # slow; two repeats are enough
+            t, c = fn()
+            times[name].append(t)
+            costs[name] = c
+    ref = costs["slsqp, single start, warm-started"]
+    t_ref = statistics.median(times["slsqp, single start, warm-started"])
+    rows = []
+    for name in cases:
+        t = statistics.median(times[name])
+        gap = float(np.max((costs[name] - ref) / np.maximum(np.abs(ref), 1e-300)))
+        rows.append((name, t, t_ref / t, gap))
+    cpu = platform.processor() or platform.machine()
+    header = f"{problem.name}: {problem.n} postures; median of {args.repeats} runs; {os.cpu_count()} cores ({cpu}); Python {platform.python_version()}"
+    if args.markdown:
+        print(header + "\n")
+        print("| method | in-process time (s) | SLSQP time / this | largest (cost − SLSQP cost)/SLSQP cost |")
+        print("|---|---|---|---|")
+        for name, t, ratio, gap in rows:
+            print(f"| {name} | {t:.3f} | {ratio:.2f} | {gap:.1e} |")
+    else:
+        print(header)
+        for name, t, ratio, gap in rows:
+            print(f"{name:55s} {t:8.3f} s   x{ratio:5.2f} vs SLSQP   cost gap {gap:.1e}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
