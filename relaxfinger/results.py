@@ -121,7 +121,7 @@ class SolveResult:
             "postures": [p.to_json() for p in self.postures],
             "summary": {"n": len(self.postures), **c, "time_s": self.time_s},
             "environment": environment(),
-            "options": self.options,
+            "options": {k: _json_value(v) for k, v in self.options.items()},
             "warnings": list(self.warnings),
         }
         doc.update(self.extra)
@@ -144,6 +144,15 @@ class SolveResult:
                 w.writerow([p.index, "", f"residual_{k}", _fmt(v)])
             w.writerow([p.index, "", "status", p.status])
         return buf.getvalue()
+
+
+def _json_value(v):
+    """Options as JSON allows them: non-finite numbers as strings ("inf")."""
+    if isinstance(v, float) and not np.isfinite(v):
+        return str(v)
+    if isinstance(v, dict):
+        return {k: _json_value(x) for k, x in v.items()}
+    return v
 
 
 def _fmt(v) -> str:
