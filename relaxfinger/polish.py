@@ -21,7 +21,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .muscle import local_inversion
+from .muscle import local_inversion, max_force_ratio
 from .params import BETA_INDEX, Parameters
 
 _SEL = np.array(BETA_INDEX)
@@ -50,7 +50,7 @@ def _matrix(AF, Aw, beta):
     return M
 
 
-def kkt_violation(AF, Aw, mext, fmax, beta_max, x, beta, lam, dphi):
+def kkt_violation(AF, Aw, mext, fmax, beta_max, x, beta, lam, dphi, cap=None):
     """Worst violation of the lifted problem's KKT conditions at (x, β, λ), relative to
     the largest |φ'| of the posture; 0 at an exact KKT point. Shapes (n, …).
 
@@ -62,6 +62,12 @@ def kkt_violation(AF, Aw, mext, fmax, beta_max, x, beta, lam, dphi):
     grad = dphi + fmax * np.einsum("pjm,pj->pm", M, lam)
     on = x > 0
     viol = np.where(on, np.abs(grad), 0.0)
+    if cap is not None:
+        # At capacity the gradient may be negative (the bound holds the force down);
+        # above it the point is not admissible at all.
+        at_cap = x >= cap * (1 - 1e-12)
+        viol = np.where(at_cap, np.maximum(grad, 0.0), viol)
+        viol = np.where(x > cap * (1 + 1e-12), np.inf, viol)
     # Muscles without force: the column at its best β against λ.
     g0 = dphi + fmax * np.einsum("pjm,pj->pm", AF, lam)
     awl = np.einsum("pjb,pj->pb", Aw, lam)  # (n, 4)
@@ -78,9 +84,9 @@ def kkt_violation(AF, Aw, mext, fmax, beta_max, x, beta, lam, dphi):
         return np.where(scale > 0, worst / scale, np.where(worst > 0, np.inf, 0.0))
 
 
-def _lifted_system(AFd, Awd, mext, x, om, lam, dphi, d2phi, zero, w_lo, w_hi, bmax):
+def _lifted_system(AFd, Awd, mext, x, om, lam, dphi, d2phi, zero, top, w_lo, w_hi, bmax):
     """The KKT residual R and Jacobian K of the lifted problem in (x, ω, λ), ω_j = β_j x_j,
-    for the current working set: forces at 0, ω_j at 0 (β_j = 0) or at β_max x_j
+    for the current working set: forces at 0 or at capacity (``top``), ω_j at 0 (β_j = 0) or at β_max x_j
     (β_j = β_max, substituted into x_j's column). Rows of fixed variables are
     identities (their steps are 0). Shapes (n, 13) and (n, 13, 13)."""
     n = x.shape[0]
@@ -92,9 +98,10 @@ def _lifted_system(AFd, Awd, mext, x, om, lam, dphi, d2phi, zero, w_lo, w_hi, bm
     free_w = ~(w_lo | w_hi | zero[:, _SEL])
     K = np.zeros((n, 13, 13))
     R = np.zeros((n, 13))
-    K[:, idx6, idx6] = np.where(zero, 1.0, d2phi)
-    K[:, :6, 10:] = np.where(zero[:, :, None], 0.0, np.swapaxes(Gx, 1, 2))
-    R[:, :6] = np.where(zero, 0.0, dphi + np.einsum("pjm,pj->pm", Gx, lam))
+    fixed = zero | top
+    K[:, idx6, idx6] = np.where(fixed, 1.0, d2phi)
+    K[:, :6, 10:] = np.where(fixed[:, :, None], 0.0, np.swapaxes(Gx, 1, 2))
+    R[:, :6] = np.where(fixed, 0.0, dphi + np.einsum("pjm,pj->pm", Gx, lam))
     awl = np.einsum("pjb,pj->pb", Awd, lam)
     # ω has no curvature: a tiny proximal term keeps K regular where β is not
     # identifiable; along such a direction the step is long and the ratio test stops
@@ -103,16 +110,16 @@ def _lifted_system(AFd, Awd, mext, x, om, lam, dphi, d2phi, zero, w_lo, w_hi, bm
     K[:, 6 + idx4, 6 + idx4] = np.where(free_w, 1e-12 * scale, 1.0)
     K[:, 6:10, 10:] = np.where(free_w[:, :, None], np.swapaxes(Awd, 1, 2), 0.0)
     R[:, 6:10] = np.where(free_w, awl, 0.0)
-    K[:, 10:, :6] = np.where(zero[:, None, :], 0.0, Gx)
+    K[:, 10:, :6] = np.where(fixed[:, None, :], 0.0, Gx)
     K[:, 10:, 6:10] = np.where(free_w[:, None, :], Awd, 0.0)
     R[:, 10:] = c
     # Where the free columns cannot span the three moments (a working set with too
     # many bounds, which a ratio test or a release then corrects), keep K regular.
     K[:, 10 + np.arange(3), 10 + np.arange(3)] = -1e-14 * scale
-    return R, K, c, awl, free_w
+    return R, K, c, awl, free_w, Gx
 
 
-def _polish_step(AFd, Awd, mext, params, bmax, xs, balance_tol, x, om, lam, eps, zero, w_lo, w_hi):
+def _polish_step(AFd, Awd, mext, params, bmax, cap, xs, balance_tol, x, om, lam, eps, zero, top, w_lo, w_hi):
     """One iteration of :func:`polish` on the open postures: a Newton step with ratio
     test, then at a Newton fixed point either a release or the end. Returns the new
     state and which postures are done."""
@@ -120,10 +127,11 @@ def _polish_step(AFd, Awd, mext, params, bmax, xs, balance_tol, x, om, lam, eps,
     rows = np.arange(n)
     done = np.zeros(n, dtype=bool)
     x, om, lam, eps = x.copy(), om.copy(), lam.copy(), eps.copy()
-    zero, w_lo, w_hi = zero.copy(), w_lo.copy(), w_hi.copy()
+    zero, top, w_lo, w_hi = zero.copy(), top.copy(), w_lo.copy(), w_hi.copy()
+    fixed = zero | top
     e, a, phi, dphi, d2phi = local_inversion(x, eps, params)
     eps = e
-    R, K, c, awl, free_w = _lifted_system(AFd, Awd, mext, x, om, lam, dphi, d2phi, zero, w_lo, w_hi, bmax)
+    R, K, c, awl, free_w, Gx = _lifted_system(AFd, Awd, mext, x, om, lam, dphi, d2phi, zero, top, w_lo, w_hi, bmax)
     step = -np.linalg.solve(K, R[..., None])[..., 0]
     dx, dw = step[:, :6], step[:, 6:10]
     dw = np.where(w_hi, bmax * dx[:, _SEL], dw)  # substituted ω follow their x
@@ -131,10 +139,11 @@ def _polish_step(AFd, Awd, mext, params, bmax, xs, balance_tol, x, om, lam, eps,
     slack_hi = bmax * x[:, _SEL] - om
     dslack = bmax * dx[:, _SEL] - dw
     with np.errstate(divide="ignore", invalid="ignore"):
-        tx = np.where(~zero & (dx < 0), -x / dx, np.inf)
+        tx = np.where(~fixed & (dx < 0), -x / dx, np.inf)
         tlo = np.where(free_w & (dw < 0), -om / dw, np.inf)
         thi = np.where(free_w & (dslack < 0), -slack_hi / dslack, np.inf)
-    ratios = np.maximum(np.concatenate([tx, tlo, thi], axis=1), 0.0)
+        tup = np.where(~fixed & (dx > 0), (cap - x) / dx, np.inf)
+    ratios = np.maximum(np.concatenate([tx, tlo, thi, tup], axis=1), 0.0)
     k = np.argmin(ratios, axis=1)
     t = np.minimum(1.0, ratios[rows, k])
     blocked = t < 1.0
@@ -153,9 +162,12 @@ def _polish_step(AFd, Awd, mext, params, bmax, xs, balance_tol, x, om, lam, eps,
         elif kk < 10:
             w_lo[p, kk - 6] = True
             om[p, kk - 6] = 0.0
-        else:
+        elif kk < 14:
             w_hi[p, kk - 10] = True
-    x = np.where(zero, 0.0, np.maximum(x, 0.0))
+        else:
+            top[p, kk - 14] = True
+            x[p, kk - 14] = cap[p, kk - 14]
+    x = np.where(zero, 0.0, np.where(top, cap, np.clip(x, 0.0, cap)))
     om = np.where(w_hi, bmax * x[:, _SEL], np.where(w_lo | zero[:, _SEL], 0.0, np.clip(om, 0.0, bmax * x[:, _SEL])))
     small = ~blocked & (np.abs(dx).max(axis=1) <= 1e-14 * xs) & (np.abs(dw).max(axis=1) <= 1e-14 * xs)
     at_fixed_point = small & (np.abs(c).max(axis=1) <= balance_tol)
@@ -165,9 +177,12 @@ def _polish_step(AFd, Awd, mext, params, bmax, xs, balance_tol, x, om, lam, eps,
     g0 = dphi + np.einsum("pjm,pj->pm", AFd, lam)
     g0[:, _SEL] += np.minimum(0.0, bmax * awl)
     with np.errstate(over="ignore", invalid="ignore"):
+        # At capacity the cost must not fall by lowering the force.
+        g_top = dphi + np.einsum("pjm,pj->pm", Gx, lam)
         wrong = np.concatenate([np.where(zero, -g0, 0.0),
                                 np.where(w_lo, -awl * x[:, _SEL], 0.0),
-                                np.where(w_hi, awl * x[:, _SEL], 0.0)], axis=1) / scale
+                                np.where(w_hi, awl * x[:, _SEL], 0.0),
+                                np.where(top, g_top, 0.0)], axis=1) / scale
     worst = np.argmax(wrong, axis=1)
     release = at_fixed_point & (wrong[rows, worst] > 1e-10)
     done |= at_fixed_point & ~release
@@ -184,9 +199,11 @@ def _polish_step(AFd, Awd, mext, params, bmax, xs, balance_tol, x, om, lam, eps,
                 om[p, j] = bmax[p, j] * x[p, kk] if w_hi[p, j] else 0.0
         elif kk < 10:
             w_lo[p, kk - 6] = False
-        else:
+        elif kk < 14:
             w_hi[p, kk - 10] = False
-    return x, om, lam, eps, zero, w_lo, w_hi, done
+        else:
+            top[p, kk - 14] = False
+    return x, om, lam, eps, zero, top, w_lo, w_hi, done
 
 
 def polish(AF, Aw, mext, params: Parameters, x, beta, eps, *, tol_active: float = 1e-7,
@@ -207,7 +224,13 @@ def polish(AF, Aw, mext, params: Parameters, x, beta, eps, *, tol_active: float 
     beta = np.clip(np.array(beta, dtype=float), 0.0, bmax)
     eps = np.array(eps, dtype=float)
     xs = np.maximum(x.max(axis=1), 1e-300)
+    # Capacity: the largest force ratio the Hill curve reaches (a hair below it, where
+    # the inversion is still feasible).
+    cap = np.broadcast_to(max_force_ratio(params) * (1 - 1e-9), x.shape)
+    x = np.minimum(x, cap)
     zero = x <= tol_active * xs[:, None]
+    top = ~zero & (x >= cap * (1 - tol_active))
+    x = np.where(top, cap, x)
     w_lo = (beta <= tol_active * bmax) & ~zero[:, _SEL]
     w_hi = (beta >= bmax * (1 - tol_active)) & ~zero[:, _SEL]
     x = np.where(zero, 0.0, x)
@@ -223,24 +246,24 @@ def polish(AF, Aw, mext, params: Parameters, x, beta, eps, *, tol_active: float 
     lam = np.einsum("pij,pj->pi", np.linalg.pinv(np.swapaxes(G, 1, 2), rcond=1e-13), np.where(~zero, -dphi, 0.0))
     done = np.zeros(n, dtype=bool)
     total = 0
-    full = (x, om, lam, eps, zero, w_lo, w_hi)
+    full = (x, om, lam, eps, zero, top, w_lo, w_hi)
     for total in range(1, max_iterations + 1):
         I = np.flatnonzero(~done)
         if I.size == 0:
             break
         # Work on the postures still open only.
-        x, om, lam, eps, zero, w_lo, w_hi = (v[I] for v in full)
-        res = _polish_step(AFd[I], Awd[I], mext[I], params, bmax[I], xs[I], balance_tol[I],
-                           x, om, lam, eps, zero, w_lo, w_hi)
+        x, om, lam, eps, zero, top, w_lo, w_hi = (v[I] for v in full)
+        res = _polish_step(AFd[I], Awd[I], mext[I], params, bmax[I], cap[I], xs[I], balance_tol[I],
+                           x, om, lam, eps, zero, top, w_lo, w_hi)
         for whole, part in zip(full, res[:-1]):
             whole[I] = part
         done[I] = res[-1]
-    x, om, lam, eps, zero, w_lo, w_hi = full
+    x, om, lam, eps, zero, top, w_lo, w_hi = full
     with np.errstate(divide="ignore", invalid="ignore"):
         beta_new = np.where(x[:, _SEL] > 0, om / x[:, _SEL], beta)
     beta = np.clip(np.where(w_hi, bmax, np.where(w_lo, 0.0, beta_new)), 0.0, bmax)
     e, a, phi, dphi, d2phi = local_inversion(x, eps, params)
-    viol = kkt_violation(AF, Aw, mext, fmax, bmax, x, beta, lam, dphi)
+    viol = kkt_violation(AF, Aw, mext, fmax, bmax, x, beta, lam, dphi, cap=cap)
     bal = np.abs(np.einsum("pjm,pm->pj", _matrix(AFd, Awd, beta), x) + mext).max(axis=1)
     kkt = done & (viol <= 1e-7) & (bal <= 1e3 * balance_tol)
     return PolishResult(x=x, beta=beta, lam=lam, eps=e, kkt=kkt, violation=viol, balance=bal, newton_iterations=total)

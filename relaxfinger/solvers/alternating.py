@@ -35,6 +35,7 @@ import cvxpy as cp
 import numpy as np
 
 from ..extensor import lifted_matrices
+from ..feasibility import feasibility_gap
 from ..geometry import moment_arms
 from ..muscle import invert_force, local_inversion, max_force_ratio
 from ..params import BETA_INDEX
@@ -134,6 +135,7 @@ def solve_alternating(theta, mext, params, options: SolverOptions) -> RawSolutio
     LAM = np.zeros((n, 3))
     RHO = np.full(n, float(options.rho0))
     done = zero_load.copy()
+    infeasible = np.zeros(n, dtype=bool)
     polished: list = [None] * n
     iterations = np.zeros(n, dtype=int)
     messages = [""] * n
@@ -272,6 +274,17 @@ def solve_alternating(theta, mext, params, options: SolverOptions) -> RawSolutio
                                 polished[p] = (pr.x[q], pr.beta[q])
                                 done[p] = True
                                 active[k] = False
+                # A load the muscles cannot balance never certifies: after a few sweeps
+                # ask the feasibility LP, and stop the postures it rules out.
+                if sweep == options.feasibility_check_after:
+                    for k in np.flatnonzero(active):
+                        p = idx[k]
+                        gap, _ = feasibility_gap(theta[p], mext[p], params)
+                        if not (gap <= 1e-9 * max(np.abs(mext[p]).max(), 1e-300)):
+                            active[k] = False
+                            done[p] = True
+                            infeasible[p] = True
+                            messages[p] = "the muscles cannot balance the load (feasibility LP)"
                 bar.update(sweep, int(done.sum()), n)
                 if not active.any() or (m > 8 and active.sum() <= m // 4):
                     break
@@ -312,7 +325,8 @@ def solve_alternating(theta, mext, params, options: SolverOptions) -> RawSolutio
         seed_from_neighbours(np.flatnonzero(~done))
     run_sweeps(np.flatnonzero(~done))
     bar.close()
-    certified = done.copy()
+    certified = done & ~infeasible
+    done = done & ~infeasible  # they get the last polish below, like any uncertified one
     # Postures that never certified: polish what there is, keep it if it balances.
     rest = np.flatnonzero(~done)
     if rest.size:

@@ -45,6 +45,7 @@ class SolverOptions:
     progress: bool = False
     warm_start: bool = True
     trajectory_stride: int = 10
+    feasibility_check_after: int = 8
     trajectory_step: float = 0.1
 
 
