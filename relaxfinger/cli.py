@@ -55,7 +55,11 @@ class Command:
 def write_json(doc: Any, dest: str) -> None:
     """Write ``doc`` as JSON to the file ``dest``, or to stdout when ``dest`` is ``-``.
     An OSError (e.g. a missing directory) propagates and becomes exit status 2."""
-    text = json.dumps(doc, indent=2, allow_nan=False) + "\n"
+    write_text(json.dumps(doc, indent=2, allow_nan=False) + "\n", dest)
+
+
+def write_text(text: str, dest: str) -> None:
+    """Write ``text`` to the file ``dest``, or to stdout when ``dest`` is ``-``."""
     if dest == "-":
         sys.stdout.write(text)
         sys.stdout.flush()
@@ -240,7 +244,7 @@ def _run_solve(args: argparse.Namespace) -> int:
     if args.json:
         write_json(result.to_json(), args.json)
     if args.csv:
-        _write_text(result.to_csv(), args.csv)
+        write_text(result.to_csv(), args.csv)
     if args.trace:
         trace = {"problem": problem.name, "method": method,
                  "postures": [{"index": k, "iterations": it} for k, it in enumerate(result.trace or [])]}
@@ -248,15 +252,6 @@ def _run_solve(args: argparse.Namespace) -> int:
     if not args.quiet:
         _print_solution(result, out)
     return EXIT_OK if result.all_optimal else EXIT_INCOMPLETE
-
-
-def _write_text(text: str, dest: str) -> None:
-    if dest == "-":
-        sys.stdout.write(text)
-        sys.stdout.flush()
-    else:
-        with open(dest, "w", encoding="utf-8") as fh:
-            fh.write(text)
 
 
 def _print_solution(result, out: TextIO) -> None:
