@@ -314,7 +314,6 @@ def _from_dict(data: Mapping[str, Any], src: str, digest: str, base: Parameters)
         raise ProblemError(src, "postures", "missing; expected a [postures] table with angles or trajectory")
     theta = _postures(src, _table(src, "postures", data["postures"]))
     theta.setflags(write=False)
-    n = theta.shape[0]
 
     load_kind, mext, force = _load(src, data.get("load"), theta, params)
     mext.setflags(write=False)
