@@ -66,8 +66,9 @@ def passive_force_length(eps, b1: float = DEFAULT.passive_b1, b2: float = DEFAUL
     """Passive force factor fp(ε) = b1 (exp(b2 ε) − 1), in units of Fmax (negative for
     ε < 0; the constraint F ≥ 0 keeps forces physical). ``derivatives`` as for
     :func:`active_force_length`."""
-    e = np.exp(b2 * np.asarray(eps, dtype=float))
-    fp = b1 * (e - 1.0)
+    be = b2 * np.asarray(eps, dtype=float)
+    e = np.exp(be)
+    fp = b1 * np.expm1(be)
     if derivatives == 0:
         return fp
     if derivatives == 1:
@@ -252,6 +253,27 @@ def _h_parts(eps, r, ia, b1, b2, em):
     return a, f, f1, fp, fp1, h_e, h_ee, h_er, h_rr
 
 
+_PEAKS: dict = {}
+
+
+def _peaks_and_troughs(params: Parameters, grid: int) -> np.ndarray:
+    """Up to three zeros of d(f + fp)/dε per muscle, shape (6, 3) (NaN where fewer):
+    the peaks and troughs of the full-activation force, which do not depend on r.
+    Cached per parameter set."""
+    key = (tuple(params.ia), params.passive_b1, params.passive_b2, params.strain_max, grid)
+    if key not in _PEAKS:
+        b1, b2, em = params.passive_b1, params.passive_b2, params.strain_max
+        ia = params.ia[:, None]
+
+        def slope(e):
+            return active_force_length(e, ia, derivatives=1)[1] + passive_force_length(e, b1, b2, derivatives=1)[1]
+
+        if len(_PEAKS) > 64:
+            _PEAKS.clear()
+        _PEAKS[key] = _critical_points(slope, np.linspace(-em, em, grid))
+    return _PEAKS[key]
+
+
 def invert_force(r, params: Parameters = DEFAULT, grid: int = 101) -> HillInversion:
     """Exact Hill inversion: for force ratios ``r`` (shape (..., 6) or broadcastable to the
     muscles) the (a, ε) of least a² + (ε/ε_max)² with a f(ε) + fp(ε) = r, 0 ≤ a ≤ 1,
@@ -281,9 +303,10 @@ def invert_force(r, params: Parameters = DEFAULT, grid: int = 101) -> HillInvers
         e0 = np.log1p(r / b1) / b2
     e0 = np.where(np.abs(e0) <= em, e0, np.nan)
     g0 = np.linspace(-em, em, grid)
-    # (a few ulps below ε0, so that rounding cannot make the point itself infeasible)
-    e0_in = np.where(e0 != 0, np.nextafter(np.nextafter(np.nextafter(e0, -np.inf), -np.inf), -np.inf), e0)
-    g = _sorted_grid(g0, np.concatenate([_critical_points(lambda e: full(e, ii, rr)[1], g0), e0_in[..., None]], axis=-1))
+    # (a hair below ε0, so that rounding cannot make the point itself infeasible)
+    e0_in = e0 - 1e-12 * np.abs(e0)
+    crit = np.broadcast_to(_peaks_and_troughs(params, grid), r.shape + (3,))
+    g = _sorted_grid(g0, np.concatenate([crit, e0_in[..., None]], axis=-1))
     f_g = active_force_length(g, ii)
     fp_g = passive_force_length(g, b1, b2)
     with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
@@ -318,7 +341,16 @@ def invert_force(r, params: Parameters = DEFAULT, grid: int = 101) -> HillInvers
         e_nb = at(nb)
         inside = (nb >= 0) & (nb <= last)
         ok_nb = inside & (slack(e_nb) >= 0)
-        edge = _bisect(slack, mid, e_nb, keep_lo=True)  # the feasible side
+        # Past the neighbour's boundary either a < 0 (ε beyond the passive point ε0,
+        # known in closed form) or a > 1 (past a root of f + fp = r, by safeguarded
+        # Newton, then moved onto the feasible side if rounding left it outside).
+        with np.errstate(divide="ignore", invalid="ignore"):
+            a_nb = (r - passive_force_length(e_nb, b1, b2)) / active_force_length(e_nb, ia)
+        root = _newton_bracketed(full, mid, np.where(inside & ~ok_nb & (a_nb > 1), e_nb, mid))
+        toward = np.sign(e_nb - mid)
+        for _ in range(4):
+            root = np.where(slack(root) >= 0, root, np.nextafter(root, root - toward))
+        edge = np.where(a_nb > 1, root, np.where(np.isfinite(e0_in), e0_in, mid))
         edge = np.where(slack(edge) >= 0, edge, mid)
         ends.append(np.where(ok_nb, e_nb, np.where(inside, edge, mid)))
     lo_end, hi_end = ends
