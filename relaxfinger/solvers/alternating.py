@@ -322,7 +322,13 @@ def solve_alternating(theta, mext, params, options: SolverOptions) -> RawSolutio
         coarse = np.unique(np.r_[np.arange(0, n, options.trajectory_stride), n - 1])
         coarse = coarse[~done[coarse]]
         run_sweeps(coarse)
-        seed_from_neighbours(np.flatnonzero(~done))
+        # Seed from the nearest certified posture; what certifies seeds its neighbours
+        # in the next round.
+        for _ in range(options.seed_rounds):
+            before = int(done.sum())
+            seed_from_neighbours(np.flatnonzero(~done))
+            if done.sum() == before or done.all():
+                break
     run_sweeps(np.flatnonzero(~done))
     bar.close()
     certified = done & ~infeasible

@@ -46,6 +46,7 @@ class SolverOptions:
     warm_start: bool = True
     trajectory_stride: int = 10
     feasibility_check_after: int = 8
+    seed_rounds: int = 4
     trajectory_step: float = 0.1
 
 
