@@ -144,14 +144,23 @@ def solve_alternating(theta, mext, params, options: SolverOptions) -> RawSolutio
     bar = progress(options.max_iterations, "alternating", options.progress and n > 1)
     sweep = 0
 
+    def polish_budget(sweep):
+        # Most postures certify within a few Newton steps of the polish; the few whose
+        # working set needs many changes get more steps in later sweeps.
+        return options.polish_iterations if sweep <= 3 else 4 * options.polish_iterations if sweep <= 6 else 100
+
     def run_sweeps(open_idx):
         """Alternate on the postures ``open_idx`` until each is certified or the
         sweeps run out; the state arrays are updated in place."""
         nonlocal sweep
         sweep = 0
         while open_idx.size and sweep < options.max_iterations:
-            # One stack for the postures still open.
-            idx = open_idx
+            # One stack for the postures still open; a stack already built for a few
+            # more postures is reused, padded with copies that are not worked on
+            # (building and canonicalising a new one costs more than solving them).
+            real = open_idx.size
+            size = min((k for k in _CACHE if real <= k <= max(2 * real, real + 8)), default=real)
+            idx = np.r_[open_idx, np.full(size - real, open_idx[0])]
             m = idx.size
             tb = time.perf_counter()
             sub = stacked_subproblems(m)
@@ -159,7 +168,7 @@ def solve_alternating(theta, mext, params, options: SolverOptions) -> RawSolutio
             AFd, Awd, mx = AFd_all[idx], Awd_all[idx], mext[idx]
             s, ms, bmax = s_all[idx], ms_all[idx], bmax_all[idx]
             x, beta, eps, lam, rho = X[idx], BETA[idx], EPS[idx], LAM[idx], RHO[idx]
-            active = np.ones(m, dtype=bool)
+            active = np.arange(m) < real
 
             def matrix(beta):
                 M = AFd.copy()
@@ -249,7 +258,7 @@ def solve_alternating(theta, mext, params, options: SolverOptions) -> RawSolutio
                         tp = time.perf_counter()
                         g = idx[try_now]
                         pr = polish(AF[g], Aw[g], mext[g], params, x[try_now], beta[try_now], eps[try_now],
-                                    max_iterations=options.polish_iterations)
+                                    max_iterations=polish_budget(sweep))
                         timings["polish"] += time.perf_counter() - tp
                         for q, (k, p) in enumerate(zip(try_now, g)):
                             if pr.kkt[q]:
@@ -267,7 +276,7 @@ def solve_alternating(theta, mext, params, options: SolverOptions) -> RawSolutio
                         xs0 = np.array([polished[q][0] for _, _, q in seeds])
                         bs0 = np.array([polished[q][1] for _, _, q in seeds])
                         pr = polish(AF[ps], Aw[ps], mext[ps], params, xs0, bs0, eps[ks],
-                                    max_iterations=options.polish_iterations)
+                                    max_iterations=polish_budget(sweep))
                         timings["polish"] += time.perf_counter() - tp
                         for q, (k, p) in enumerate(zip(ks, ps)):
                             if pr.kkt[q] and not done[p]:
@@ -286,9 +295,11 @@ def solve_alternating(theta, mext, params, options: SolverOptions) -> RawSolutio
                             infeasible[p] = True
                             messages[p] = "the muscles cannot balance the load (feasibility LP)"
                 bar.update(sweep, int(done.sum()), n)
-                if not active.any() or (m > 8 and active.sum() <= m // 4):
+                if not active.any() or (real > 8 and active.sum() <= real // 4):
                     break
-            X[idx], BETA[idx], EPS[idx], LAM[idx], RHO[idx] = x, beta, eps, lam, rho
+            mine = slice(0, real)
+            X[idx[mine]], BETA[idx[mine]], EPS[idx[mine]] = x[mine], beta[mine], eps[mine]
+            LAM[idx[mine]], RHO[idx[mine]] = lam[mine], rho[mine]
             open_idx = idx[active]
             if any(messages[p] for p in open_idx):
                 break
@@ -317,9 +328,9 @@ def solve_alternating(theta, mext, params, options: SolverOptions) -> RawSolutio
     # A trajectory (consecutive postures close together): alternate on every
     # ``stride``-th posture, warm-start the others from those, then alternate on what
     # is left. Otherwise every posture is alternated on at once.
-    smooth = n >= 4 * options.trajectory_stride and np.max(np.abs(np.diff(theta, axis=0))) <= options.trajectory_step
+    smooth = n >= 16 and np.max(np.abs(np.diff(theta, axis=0))) <= options.trajectory_step
     if options.warm_start and smooth:
-        coarse = np.unique(np.r_[np.arange(0, n, options.trajectory_stride), n - 1])
+        coarse = np.unique(np.round(np.linspace(0, n - 1, max(2, n // options.trajectory_stride))).astype(int))
         coarse = coarse[~done[coarse]]
         run_sweeps(coarse)
         # Seed from the nearest certified posture; what certifies seeds its neighbours

@@ -23,10 +23,10 @@ class SolverOptions:
     which the alternation tries its active-set polish, for at most ``polish_iterations``
     Newton steps (the last polish after the sweeps takes up to 100). ``trace``: keep the per-sweep
     merit, cost, residual and β.
-    ``warm_start``: on a trajectory (at least 4 × ``trajectory_stride`` postures whose
-    consecutive angles differ by at most ``trajectory_step`` rad) the alternation first
-    runs on every ``trajectory_stride``-th posture and starts the others from the nearest
-    certified one."""
+    ``warm_start``: on a trajectory (at least 16 postures whose consecutive angles
+    differ by at most ``trajectory_step`` rad) the alternation first runs on one posture
+    in ``trajectory_stride`` (evenly spaced, the first and last included) and the others
+    start from the nearest certified one, in up to ``seed_rounds`` rounds."""
 
     qp_solver: str = "CLARABEL"
     qp_solver_options: dict[str, Any] = field(default_factory=dict)
@@ -40,13 +40,13 @@ class SolverOptions:
     rho_max: float = 1e6
     min_curvature: float = 1e-2
     polish_threshold: float = float("inf")
-    polish_iterations: int = 25
+    polish_iterations: int = 8
     trace: bool = False
     progress: bool = False
     warm_start: bool = True
-    trajectory_stride: int = 10
+    trajectory_stride: int = 40
     feasibility_check_after: int = 8
-    seed_rounds: int = 4
+    seed_rounds: int = 6
     trajectory_step: float = 0.1
 
 
