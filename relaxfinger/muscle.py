@@ -347,9 +347,12 @@ def invert_force(r, params: Parameters = DEFAULT, grid: int = 101) -> HillInvers
         with np.errstate(divide="ignore", invalid="ignore"):
             a_nb = (r - passive_force_length(e_nb, b1, b2)) / active_force_length(e_nb, ia)
         root = _newton_bracketed(full, mid, np.where(inside & ~ok_nb & (a_nb > 1), e_nb, mid))
-        toward = np.sign(e_nb - mid)
-        for _ in range(4):
-            root = np.where(slack(root) >= 0, root, np.nextafter(root, root - toward))
+        # Where rounding leaves the root just outside (a = 1 + 1e-16), step back towards
+        # the feasible point by ever larger fractions of the way.
+        fixed_root = root
+        for t in (1e-12, 1e-9, 1e-6, 1e-3):
+            fixed_root = np.where(slack(fixed_root) >= 0, fixed_root, root + t * (mid - root))
+        root = fixed_root
         edge = np.where(a_nb > 1, root, np.where(np.isfinite(e0_in), e0_in, mid))
         edge = np.where(slack(edge) >= 0, edge, mid)
         ends.append(np.where(ok_nb, e_nb, np.where(inside, edge, mid)))

@@ -552,6 +552,9 @@ param_strategy = st.fixed_dictionaries({
 # Found by hypothesis: a strong passive curve; the optimum (a ≈ 0.002, ε ≈ 0.424661) lies in a
 # feasible strip (r − f ≤ fp ≤ r) about 0.0018 wide, narrower than the inversion grid.
 @example({"ia": 0.5, "b1": 0.09375, "b2": 9.0, "em": 0.5}, 0.5)
+# Found by hypothesis: 1e-6 below capacity the feasible strip around the peak of f + fp is
+# a few 1e-4 wide, and rounding put the computed a = 1 edge just outside it.
+@example({"ia": 0.25, "b1": 0.01, "b2": 8.3125, "em": 0.5}, 0.9999989999999999)
 def test_property_invert_force_optimal(pp, u):
     ia, b1, b2, em = pp["ia"], pp["b1"], pp["b2"], pp["em"]
     p = params_with_ia(ia, passive_b1=b1, passive_b2=b2, strain_max=em)
