@@ -25,23 +25,41 @@ MAUREL_W = 0.35327
 MAUREL_K = 2.727277  # the ia = 1 limit: 0.96343 / 0.35327 = 2.7272
 
 
-def _z_derivatives(eps, ia):
-    """z(ε), z'(ε), z''(ε) with f = exp(−z²); ia = 1 uses the logarithmic limit."""
+def _z_derivatives(eps, ia, order: int = 2):
+    """z(ε) and its first ``order`` derivatives (a tuple), with f = exp(−z²); ia = 1
+    uses the logarithmic limit. Only the branches present are computed (this is the
+    innermost loop of the inversions)."""
     eps = np.asarray(eps, dtype=float)
     ia = np.asarray(ia, dtype=float)
-    one = 1.0 + eps
     unit = ia >= 1.0 - 1e-12
-    ia_safe = np.where(unit, 0.5, ia)
-    p = MAUREL_P * (1.0 - 1.0 / ia_safe)
-    w = MAUREL_W * (1.0 - ia_safe)
+    any_unit, all_unit = bool(np.any(unit)), bool(np.all(unit))
     with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
         lg = np.log1p(eps)
-        pw = np.exp(p * lg)
-        # expm1 keeps (1 + ε)^p − 1 accurate as ia → 1, where p → 0.
-        z = np.where(unit, MAUREL_K * lg, np.expm1(p * lg) / w)
-        z1 = np.where(unit, MAUREL_K / one, p * pw / one / w)
-        z2 = np.where(unit, -MAUREL_K / one**2, p * (p - 1.0) * pw / one**2 / w)
-    return z, z1, z2
+        out_unit = out_gen = None
+        if any_unit:
+            inv1 = 1.0 / (1.0 + eps)
+            out_unit = [MAUREL_K * lg]
+            if order >= 1:
+                out_unit.append(MAUREL_K * inv1)
+            if order >= 2:
+                out_unit.append(-MAUREL_K * inv1 * inv1)
+        if not all_unit:
+            ia_safe = np.where(unit, 0.5, ia)
+            p = MAUREL_P * (1.0 - 1.0 / ia_safe)
+            w = MAUREL_W * (1.0 - ia_safe)
+            pl = p * lg
+            # expm1 keeps (1 + ε)^p − 1 accurate as ia → 1, where p → 0.
+            out_gen = [np.expm1(pl) / w]
+            if order >= 1:
+                q = p * np.exp(pl) / (w * (1.0 + eps))  # p (1+ε)^(p−1) / w
+                out_gen.append(q)
+            if order >= 2:
+                out_gen.append(q * (p - 1.0) / (1.0 + eps))
+    if out_gen is None:
+        return tuple(out_unit)
+    if out_unit is None:
+        return tuple(out_gen)
+    return tuple(np.where(unit, u, g) for u, g in zip(out_unit, out_gen))
 
 
 def active_force_length(eps, ia, derivatives: int = 0):
@@ -49,15 +67,18 @@ def active_force_length(eps, ia, derivatives: int = 0):
 
     ``ia`` is the index of architecture in (0, 1]. With ``derivatives = 1`` or ``2``
     returns the tuple (f, f') or (f, f', f'') with respect to ε."""
-    z, z1, z2 = _z_derivatives(eps, ia)
+    zs = _z_derivatives(eps, ia, derivatives)
+    z = zs[0]
     f = np.exp(-z * z)
     if derivatives == 0:
         return f
+    z1 = zs[1]
     with np.errstate(invalid="ignore"):
         # Where f underflows to 0 (ε → −1 for ia < 1) its derivatives vanish too.
         f1 = np.where(f > 0, -2.0 * z * z1 * f, 0.0)
         if derivatives == 1:
             return f, f1
+        z2 = zs[2]
         f2 = np.where(f > 0, f * (4.0 * z * z * z1 * z1 - 2.0 * z1 * z1 - 2.0 * z * z2), 0.0)
     return f, f1, f2
 
