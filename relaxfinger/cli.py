@@ -14,7 +14,9 @@ Exit status: 0 success; 1 the run completed but some posture is infeasible or fa
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
+import os
 import math
 import sys
 from dataclasses import dataclass
@@ -240,7 +242,8 @@ def _run_solve(args: argparse.Namespace) -> int:
     except UsageError as exc:
         raise CLIError(str(exc)) from None
     out = human_stream(args) if not (args.csv == "-") else sys.stderr
-    result = solve(problem, method, options)
+    with _solver_output_to_stderr():
+        result = solve(problem, method, options)
     if args.json:
         write_json(result.to_json(), args.json)
     if args.csv:
@@ -252,6 +255,26 @@ def _run_solve(args: argparse.Namespace) -> int:
     if not args.quiet:
         _print_solution(result, out)
     return EXIT_OK if result.all_optimal else EXIT_INCOMPLETE
+
+
+@contextlib.contextmanager
+def _solver_output_to_stderr():
+    """Send whatever the numerical libraries print to standard output (HiGHS prints a
+    banner from C) to standard error instead, so that standard output holds only what
+    relaxfinger writes there (``--json -``)."""
+    sys.stdout.flush()
+    try:
+        saved = os.dup(1)
+    except OSError:  # no real file descriptor (e.g. captured in-process)
+        yield
+        return
+    try:
+        os.dup2(2, 1)
+        yield
+    finally:
+        sys.stdout.flush()
+        os.dup2(saved, 1)
+        os.close(saved)
 
 
 def _print_solution(result, out: TextIO) -> None:

@@ -309,3 +309,19 @@ def test_subprocess_json_to_stdout(table2_doc):
     for m in MUSCLES:
         assert theirs["force_N"][m] == pytest.approx(mine["force_N"][m], rel=1e-9, abs=1e-15)
     assert theirs["cost"] == pytest.approx(mine["cost"], rel=1e-12)
+
+
+def test_solver_banners_stay_off_stdout():
+    """HiGHS prints a banner from C to standard output whenever it starts; with
+    ``--json -`` standard output must still hold the JSON document and nothing else."""
+    import cvxpy as cp
+
+    if "HIGHS" not in cp.installed_solvers():
+        pytest.skip("HiGHS is not installed")
+    proc = subprocess.run([sys.executable, "-m", "relaxfinger", "solve", "problems/table2.toml",
+                           "--qp-solver", "HIGHS", "--json", "-"],
+                          cwd=ROOT, capture_output=True, text=True, timeout=120)
+    assert proc.returncode == 0, proc.stderr
+    doc = json.loads(proc.stdout)  # fails if anything else reached stdout
+    assert doc["qp_solver"] == "HIGHS"
+    assert doc["postures"][0]["status"] == "optimal"
