@@ -105,7 +105,11 @@ def solve_alternating(theta, mext, params, options: SolverOptions) -> RawSolutio
     (n, 3) N·m. Returns a :class:`RawSolution` (forces N, activations, strains, β).
 
     The sweeps run on the stacked problem of the postures still open; once few remain
-    (a quarter of the stack), the rest continue on a smaller stack of their own."""
+    (a quarter of the stack), the rest continue on a smaller stack of their own. On a
+    trajectory (``SolverOptions.warm_start``) the sweeps first run on a few evenly spaced
+    postures and the others start from the nearest certified one. A posture still open
+    after ``feasibility_check_after`` sweeps is checked by the feasibility LP and dropped
+    if the muscles cannot balance its load."""
     t0 = time.perf_counter()
     timings = {"build": 0.0, "qp": 0.0, "polish": 0.0}
     theta = np.atleast_2d(theta)
