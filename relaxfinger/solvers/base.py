@@ -35,8 +35,8 @@ class SolverOptions:
     tolerance: float = 1e-12
     starts: int = 1
     seed: int = 0
-    rho0: float = 100.0
-    rho_growth: float = 3.0
+    rho0: float = 2000.0
+    rho_growth: float = 5.0
     rho_max: float = 1e6
     min_curvature: float = 1e-2
     polish_threshold: float = float("inf")
