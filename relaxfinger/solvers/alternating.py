@@ -47,11 +47,22 @@ _SEL = list(BETA_INDEX)
 
 class StackedSubproblems:
     """The two convex QPs of one alternation sweep, stacked over ``n`` postures and
-    built once with CVXPY Parameters (both are DPP: parameters enter linearly)."""
+    built once with CVXPY Parameters (both are DPP: parameters enter linearly).
+
+    The forces step, in the step d = x_new − x of the scaled force ratios:
+
+        minimise  ½ Σ h d² + gᵀd + ½ ‖J d + c0‖²   subject to  lower ≤ d ≤ upper
+
+    (h, g: the second-order model of φ; J d + c0: the scaled, √ρ-weighted residual of
+    the equilibrium plus λ/√ρ). The β step:
+
+        minimise  ½ ‖B β + b0‖²   subject to  0 ≤ β ≤ β_max.
+
+    Each posture's J (3 × 6) and B (3 × 4) enter elementwise (18 and 12 parameter
+    vectors of length n), which keeps CVXPY's parameter map sparse for large n."""
 
     def __init__(self, n: int):
         self.n = n
-        # Forces-and-activations step in the step variable d = x_new − x (scaled units).
         d = cp.Variable((n, 6), name="d")
         z = cp.Variable((n, 6), name="z")
         res = cp.Variable((n, 3), name="c")
@@ -66,7 +77,6 @@ class StackedSubproblems:
         obj = 0.5 * cp.sum_squares(z) + cp.sum(cp.multiply(self.grad, d)) + 0.5 * cp.sum_squares(res)
         self.forces = cp.Problem(cp.Minimize(obj), cons)
         self.d = d
-        # β step.
         b = cp.Variable((n, 4), name="beta")
         rb = cp.Variable((n, 3), name="cb")
         self.bjac = [[cp.Parameter(n, name=f"B{j}{i}") for i in range(4)] for j in range(3)]
@@ -77,6 +87,82 @@ class StackedSubproblems:
         self.betas = cp.Problem(cp.Minimize(0.5 * cp.sum_squares(rb)), consb)
         self.b = b
         assert self.forces.is_dpp() and self.betas.is_dpp()
+
+    def solve_forces(self, J, c0, sqrt_h, grad, lower, upper, options):
+        """Set the forces step's data (J (n, 3, 6), the others (n, ·)) and solve it;
+        returns (d (n, 6) or None, status)."""
+        for j in range(3):
+            for i in range(6):
+                self.jac[j][i].value = J[:, j, i]
+        self.c0.value, self.sqrt_h.value, self.grad.value = c0, sqrt_h, grad
+        self.lower.value, self.upper.value = lower, upper
+        status = _solve(self.forces, options)
+        return self.d.value, status
+
+    def solve_betas(self, B, b0, bmax, options):
+        """Set the β step's data (B (n, 3, 4), b0 (n, 3), bmax (n, 4)) and solve it;
+        returns β (n, 4) or None."""
+        for j in range(3):
+            for i in range(4):
+                self.bjac[j][i].value = B[:, j, i]
+        self.b0.value, self.bmax.value = b0, np.array(bmax)
+        _solve(self.betas, options)
+        return self.b.value
+
+
+class SmallStackedSubproblems(StackedSubproblems):
+    """The same two QPs for a few postures, with each step's block-diagonal J and B as
+    one dense Parameter matrix: for small n CVXPY builds and canonicalises this form
+    several times faster, and its dense parameter map stays small."""
+
+    def __init__(self, n: int):
+        self.n = n
+        d = cp.Variable(6 * n, name="d")
+        z = cp.Variable(6 * n, name="z")
+        res = cp.Variable(3 * n, name="c")
+        self.sqrt_h = cp.Parameter(6 * n, nonneg=True, name="sqrt_hessian")
+        self.grad = cp.Parameter(6 * n, name="gradient")
+        self.lower = cp.Parameter(6 * n, name="lower")
+        self.upper = cp.Parameter(6 * n, name="upper")
+        self.J = cp.Parameter((3 * n, 6 * n), name="J")
+        self.c0 = cp.Parameter(3 * n, name="c0")
+        cons = [z == cp.multiply(self.sqrt_h, d), d >= self.lower, d <= self.upper, res == self.J @ d + self.c0]
+        obj = 0.5 * cp.sum_squares(z) + self.grad @ d + 0.5 * cp.sum_squares(res)
+        self.forces = cp.Problem(cp.Minimize(obj), cons)
+        self.d = d
+        b = cp.Variable(4 * n, name="beta")
+        rb = cp.Variable(3 * n, name="cb")
+        self.B = cp.Parameter((3 * n, 4 * n), name="B")
+        self.b0 = cp.Parameter(3 * n, name="b0")
+        self.bmax = cp.Parameter(4 * n, nonneg=True, name="beta_max")
+        self.betas = cp.Problem(cp.Minimize(0.5 * cp.sum_squares(rb)), [rb == self.B @ b + self.b0, b >= 0, b <= self.bmax])
+        self.b = b
+        self._rows = np.arange(n)
+        assert self.forces.is_dpp() and self.betas.is_dpp()
+
+    def _block_diagonal(self, blocks):
+        n, r, c = blocks.shape
+        out = np.zeros((n, r, n, c))
+        out[self._rows, :, self._rows, :] = blocks
+        return out.reshape(n * r, n * c)
+
+    def solve_forces(self, J, c0, sqrt_h, grad, lower, upper, options):
+        self.J.value = self._block_diagonal(J)
+        self.c0.value = c0.ravel()
+        self.sqrt_h.value, self.grad.value = sqrt_h.ravel(), grad.ravel()
+        self.lower.value, self.upper.value = lower.ravel(), upper.ravel()
+        status = _solve(self.forces, options)
+        return (None if self.d.value is None else self.d.value.reshape(self.n, 6)), status
+
+    def solve_betas(self, B, b0, bmax, options):
+        self.B.value = self._block_diagonal(B)
+        self.b0.value, self.bmax.value = b0.ravel(), np.array(bmax).ravel()
+        _solve(self.betas, options)
+        return None if self.b.value is None else self.b.value.reshape(self.n, 4)
+
+
+#: Up to this many postures a stack uses the dense form.
+SMALL_STACK = 16
 
 
 def _solve(problem: cp.Problem, options: SolverOptions):
@@ -96,7 +182,7 @@ def stacked_subproblems(n: int) -> StackedSubproblems:
     if n not in _CACHE:
         if len(_CACHE) > 16:
             _CACHE.pop(next(iter(_CACHE)))
-        _CACHE[n] = StackedSubproblems(n)
+        _CACHE[n] = SmallStackedSubproblems(n) if n <= SMALL_STACK else StackedSubproblems(n)
     return _CACHE[n]
 
 
@@ -197,23 +283,17 @@ def solve_alternating(theta, mext, params, options: SolverOptions) -> RawSolutio
                 sr = np.sqrt(rho)
                 J = matrix(beta) * (s[:, None, None] / ms[:, None, None]) * sr[:, None, None]
                 c = residual(x, beta)
-                for j in range(3):
-                    for i in range(6):
-                        sub.jac[j][i].value = J[:, j, i]
-                sub.c0.value = sr[:, None] * c + lam / sr[:, None]
-                sub.sqrt_h.value = np.sqrt(np.clip(d2phi, options.min_curvature, None))
-                sub.grad.value = dphi / s[:, None]
                 y = x / s[:, None]
-                sub.lower.value = -y
-                sub.upper.value = np.maximum(cap / s[:, None] - y, 0.0)
                 tq = time.perf_counter()
-                status = _solve(sub.forces, options)
+                d_step, status = sub.solve_forces(
+                    J, sr[:, None] * c + lam / sr[:, None], np.sqrt(np.clip(d2phi, options.min_curvature, None)),
+                    dphi / s[:, None], -y, np.maximum(cap / s[:, None] - y, 0.0), options)
                 timings["qp"] += time.perf_counter() - tq
-                if sub.d.value is None:
+                if d_step is None:
                     for p in idx[active]:
                         messages[p] = f"QP solver {options.qp_solver} failed on the forces step: {status}"
                     break
-                step = sub.d.value * s[:, None]
+                step = d_step * s[:, None]
                 m0, _, _ = merit(x, beta, eps, lam, rho)
                 t = np.ones(m)
                 for _ in range(40):
@@ -229,16 +309,11 @@ def solve_alternating(theta, mext, params, options: SolverOptions) -> RawSolutio
                 # 2. Forces fixed: β.
                 B = Awd * x[:, None, _SEL] / ms[:, None, None] * sr[:, None, None]
                 base = (np.einsum("pjm,pm->pj", AFd, x) + mx) / ms[:, None]
-                for j in range(3):
-                    for i in range(4):
-                        sub.bjac[j][i].value = B[:, j, i]
-                sub.b0.value = sr[:, None] * base + lam / sr[:, None]
-                sub.bmax.value = np.array(bmax)
                 tq = time.perf_counter()
-                _solve(sub.betas, options)
+                b_new = sub.solve_betas(B, sr[:, None] * base + lam / sr[:, None], bmax, options)
                 timings["qp"] += time.perf_counter() - tq
-                if sub.b.value is not None:
-                    cand = np.clip(sub.b.value, 0.0, bmax)
+                if b_new is not None:
+                    cand = np.clip(b_new, 0.0, bmax)
                     m_new, _, _ = merit(x, cand, eps, lam, rho)
                     # Keep the new β only where it does not raise the merit (solver tolerance).
                     better = (m_new <= m_mid) & active
@@ -308,24 +383,36 @@ def solve_alternating(theta, mext, params, options: SolverOptions) -> RawSolutio
             if any(messages[p] for p in open_idx):
                 break
 
-    def seed_from_neighbours(targets):
+    def seed_from_neighbours(targets, both_sides=False):
         """Polish each posture of ``targets`` from the certified posture nearest to it
-        in the sequence (a warm start along a trajectory); keep what certifies."""
+        in the sequence (a warm start along a trajectory), or from the nearest on
+        either side (at a change of active set one side shares the posture's); keep
+        what certifies."""
         certified_idx = np.flatnonzero(done & ~zero_load)
         if certified_idx.size == 0 or targets.size == 0:
             return
-        near = certified_idx[np.argmin(np.abs(targets[:, None] - certified_idx[None, :]), axis=1)]
+        dist = targets[:, None] - certified_idx[None, :]
+        if both_sides:
+            left = np.where(dist > 0, dist, np.inf).argmin(axis=1)
+            right = np.where(dist < 0, -dist, np.inf).argmin(axis=1)
+            has_l = (dist > 0).any(axis=1)
+            has_r = (dist < 0).any(axis=1)
+            rows = np.r_[targets[has_l], targets[has_r]]
+            near = np.r_[certified_idx[left[has_l]], certified_idx[right[has_r]]]
+        else:
+            rows = targets
+            near = certified_idx[np.argmin(np.abs(dist), axis=1)]
         x0 = np.array([polished[q][0] for q in near])
         b0 = np.array([polished[q][1] for q in near])
         tp = time.perf_counter()
-        pr = polish(AF[targets], Aw[targets], mext[targets], params, x0, b0, EPS[near],
+        pr = polish(AF[rows], Aw[rows], mext[rows], params, x0, b0, EPS[near],
                     max_iterations=options.polish_iterations)
         timings["polish"] += time.perf_counter() - tp
-        for q, p in enumerate(targets):
-            if pr.kkt[q]:
+        for q, p in enumerate(rows):
+            if pr.kkt[q] and not done[p]:
                 polished[p] = (pr.x[q], pr.beta[q])
                 done[p] = True
-            else:
+            elif not done[p]:
                 # The neighbour's point still starts the sweeps better than zero.
                 X[p], BETA[p], EPS[p] = pr.x[q], pr.beta[q], pr.eps[q]
 
@@ -339,9 +426,9 @@ def solve_alternating(theta, mext, params, options: SolverOptions) -> RawSolutio
         run_sweeps(coarse)
         # Seed from the nearest certified posture; what certifies seeds its neighbours
         # in the next round.
-        for _ in range(options.seed_rounds):
+        for round_ in range(options.seed_rounds):
             before = int(done.sum())
-            seed_from_neighbours(np.flatnonzero(~done))
+            seed_from_neighbours(np.flatnonzero(~done), both_sides=round_ > 0)
             if done.sum() == before or done.all():
                 break
     run_sweeps(np.flatnonzero(~done))
