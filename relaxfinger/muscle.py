@@ -56,7 +56,8 @@ def _z_derivatives(eps, ia, order: int = 2):
             if order >= 2:
                 out_gen.append(q * (p - 1.0) / (1.0 + eps))
     if out_gen is None:
-        return tuple(out_unit)
+        shape = np.broadcast_shapes(eps.shape, ia.shape)
+        return tuple(np.broadcast_to(v, shape) for v in out_unit)
     if out_unit is None:
         return tuple(out_gen)
     return tuple(np.where(unit, u, g) for u, g in zip(out_unit, out_gen))
@@ -249,12 +250,28 @@ class HillInversion:
     feasible: np.ndarray
 
 
+_CAPACITY: dict = {}
+
+
 def max_force_ratio(params: Parameters = DEFAULT, grid: int = 4001) -> np.ndarray:
     """Largest force ratio each muscle can make, max over |ε| ≤ ε_max of f(ε) + fp(ε)
-    (about 1.25 for ia = 1, reached by passive stretch at ε = ε_max). Shape (6,)."""
-    g = np.linspace(-params.strain_max, params.strain_max, grid)[:, None]
-    vals = active_force_length(g, params.ia) + passive_force_length(g, params.passive_b1, params.passive_b2)
-    return vals.max(axis=0)
+    (about 1.25 for ia = 1, reached by passive stretch at ε = ε_max). Shape (6,).
+
+    The maximum lies at an end of the strain range or at a peak of f + fp; the peaks
+    are located on a ``grid``-point grid and refined to the last bit. Cached per
+    parameter set (the result is read-only)."""
+    key = (tuple(params.ia), params.passive_b1, params.passive_b2, params.strain_max, grid)
+    if key not in _CAPACITY:
+        em = params.strain_max
+        pts = np.concatenate([np.broadcast_to([-em, em], (6, 2)), _peaks_and_troughs(params, grid)], axis=1)
+        pts = np.where(np.isfinite(pts), pts, em)
+        vals = active_force_length(pts, params.ia[:, None]) + passive_force_length(pts, params.passive_b1, params.passive_b2)
+        out = vals.max(axis=1)
+        out.setflags(write=False)
+        if len(_CAPACITY) > 64:
+            _CAPACITY.clear()
+        _CAPACITY[key] = out
+    return _CAPACITY[key]
 
 
 def _h_parts(eps, r, ia, b1, b2, em):

@@ -215,7 +215,7 @@ def solve_alternating(theta, mext, params, options: SolverOptions) -> RawSolutio
     M0[:, :, _SEL] += Awd_all * beta0[:, None, :]
     xln = np.einsum("pij,pj->pi", np.linalg.pinv(M0), -mext)
     s_all = np.maximum(np.max(np.abs(xln), axis=1), 1e-12)
-    ms_all = np.maximum(np.linalg.norm(M0, ord=2, axis=(1, 2)) * s_all, 1e-300)
+    ms_all = np.maximum(np.sqrt(np.einsum("pij,pij->p", M0, M0)) * s_all, 1e-300)  # Frobenius norm
     zero_load = np.max(np.abs(mext), axis=1) == 0.0
 
     # The state of every posture.
