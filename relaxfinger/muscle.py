@@ -149,12 +149,17 @@ def _newton_bracketed(fun, lo, hi, iterations: int = 100):
     """Vectorised safeguarded Newton for a root of ``fun`` (returning value and slope) in
     [lo, hi] where ``fun(lo)`` and ``fun(hi)`` differ in sign: a Newton step when it
     stays inside the bracket, bisection otherwise; ends on a zero step or bracket width
-    of a few ulps."""
+    of a few ulps. Elements without a valid bracket are left at the midpoint at once
+    (their callers discard them)."""
     lo = np.array(lo, dtype=float)
     hi = np.array(hi, dtype=float)
     flo = fun(lo)[0]
+    fhi = fun(hi)[0]
+    done = ~(np.isfinite(flo) & np.isfinite(fhi) & (np.signbit(flo) != np.signbit(fhi)))
     x = 0.5 * (lo + hi)
     for _ in range(iterations):
+        if np.all(done):
+            break
         fx, dx = fun(x)
         same = np.signbit(fx) == np.signbit(flo)
         lo, flo = np.where(same, x, lo), np.where(same, fx, flo)
@@ -164,24 +169,26 @@ def _newton_bracketed(fun, lo, hi, iterations: int = 100):
         converged = (fx == 0) | (np.abs(xn - x) <= 4e-16 * np.maximum(1.0, np.abs(x)))
         bad = ~np.isfinite(xn) | (xn <= np.minimum(lo, hi)) | (xn >= np.maximum(lo, hi))
         xn = np.where(converged, x, np.where(bad, 0.5 * (lo + hi), xn))
-        if np.all(converged | (np.abs(hi - lo) <= 4e-16 * np.maximum(1.0, np.abs(x)))):
-            x = xn
-            break
-        x = xn
+        x = np.where(done, x, xn)
+        done |= converged | (np.abs(hi - lo) <= 4e-16 * np.maximum(1.0, np.abs(x)))
     return x
 
 
-def _critical_points(dfun, g, kmax: int = 3):
+def _critical_points(dfun, g, kmax: int = 3, d2fun=None):
     """Up to ``kmax`` zeros of ``dfun`` (a derivative, broadcasting with a trailing grid
-    axis) between the points of the 1-D grid ``g``, refined by bisection; NaN where
-    there are fewer. Shape (..., kmax). Adding them to a grid makes sure that two
-    roots of the function falling in one grid cell are still bracketed."""
+    axis) between the points of the 1-D grid ``g``, refined by bisection (or by
+    safeguarded Newton when ``d2fun``, its derivative, is given); NaN where there are
+    fewer. Shape (..., kmax). Adding them to a grid makes sure that two roots of the
+    function falling in one grid cell are still bracketed."""
     d = dfun(g)
     change = np.signbit(d[..., :-1]) != np.signbit(d[..., 1:])
     idx = np.argsort(~change, axis=-1, kind="stable")[..., :kmax]
     have = np.take_along_axis(change, idx, -1)
-    lo, hi = g[idx], g[idx + 1]
-    root = _bisect(dfun, np.where(have, lo, g[0]), np.where(have, hi, g[1]))
+    lo, hi = np.where(have, g[idx], g[0]), np.where(have, g[idx + 1], g[1])
+    if d2fun is None:
+        root = _bisect(dfun, lo, hi)
+    else:
+        root = _newton_bracketed(lambda e: (dfun(e), d2fun(e)), lo, hi)
     return np.where(have, root, np.nan)
 
 
@@ -306,9 +313,12 @@ def _peaks_and_troughs(params: Parameters, grid: int) -> np.ndarray:
         def slope(e):
             return active_force_length(e, ia, derivatives=1)[1] + passive_force_length(e, b1, b2, derivatives=1)[1]
 
+        def curvature(e):
+            return active_force_length(e, ia, derivatives=2)[2] + passive_force_length(e, b1, b2, derivatives=2)[2]
+
         if len(_PEAKS) > 64:
             _PEAKS.clear()
-        _PEAKS[key] = _critical_points(slope, np.linspace(-em, em, grid))
+        _PEAKS[key] = _critical_points(slope, np.linspace(-em, em, grid), d2fun=curvature)
     return _PEAKS[key]
 
 
@@ -340,11 +350,10 @@ def invert_force(r, params: Parameters = DEFAULT, grid: int = 101) -> HillInvers
     with np.errstate(invalid="ignore", divide="ignore"):
         e0 = np.log1p(r / b1) / b2
     e0 = np.where(np.abs(e0) <= em, e0, np.nan)
-    g0 = np.linspace(-em, em, grid)
     # (a hair below ε0, so that rounding cannot make the point itself infeasible)
     e0_in = e0 - 1e-12 * np.abs(e0)
     crit = np.broadcast_to(_peaks_and_troughs(params, grid), r.shape + (3,))
-    g = _sorted_grid(g0, np.concatenate([crit, e0_in[..., None]], axis=-1))
+    g = _sorted_grid(np.linspace(-em, em, grid), np.concatenate([crit, e0_in[..., None]], axis=-1))
     f_g = active_force_length(g, ii)
     fp_g = passive_force_length(g, b1, b2)
     with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
@@ -399,7 +408,7 @@ def invert_force(r, params: Parameters = DEFAULT, grid: int = 101) -> HillInvers
     b_lo = np.where(he_mid < 0, mid, lo_end)
     b_hi = np.where(he_mid < 0, hi_end, mid)
     bracket = any_feasible & (h_e(b_lo)[0] < 0) & (h_e(b_hi)[0] > 0) & (b_hi > b_lo)
-    e_int = _newton_bracketed(h_e, np.where(bracket, b_lo, -1.0), np.where(bracket, b_hi, 1.0))
+    e_int = _newton_bracketed(h_e, np.where(bracket, b_lo, np.nan), np.where(bracket, b_hi, np.nan))
     for e_c in (np.where(bracket, e_int, mid), lo_end, hi_end):
         a_c = _h_parts(e_c, r, ia, b1, b2, em)[0]
         ok = any_feasible & (a_c >= 0) & (a_c <= 1)
@@ -414,17 +423,27 @@ def invert_force(r, params: Parameters = DEFAULT, grid: int = 101) -> HillInvers
     cands_a.append(np.where(ok0, 0.0, np.nan))
     cands_b.append(np.full(r.shape, 1))
 
-    # (iii) a = 1: f(ε) + fp(ε) = r; the roots of least |ε| on either side of 0.
-    g1 = f_g + fp_g - rr
-    change = np.signbit(g1[..., :-1]) != np.signbit(g1[..., 1:])
-    score = np.where(change, np.minimum(np.abs(g[..., :-1]), np.abs(g[..., 1:])), np.inf)
-    for side in (g[..., 1:] <= 0, g[..., :-1] >= 0):
-        sc = np.where(side, score, np.inf)
-        j = np.argmin(sc, axis=-1)
-        have = np.isfinite(np.take_along_axis(sc, j[..., None], -1)[..., 0])
-        e1 = _newton_bracketed(full, np.where(have, at(j), -1.0), np.where(have, at(j + 1), 1.0))
-        cands_e.append(np.where(have, e1, np.nan))
-        cands_a.append(np.where(have, 1.0, np.nan))
+    # (iii) a = 1: f(ε) + fp(ε) = r; the roots of least |ε| on either side of 0. An
+    # a = 1 point costs at least 1, so only where nothing cheaper has been found.
+    best_so_far = np.fmin.reduce([a_ * a_ + (e_ / em) ** 2 for a_, e_ in zip(cands_a, cands_e)])
+    need = np.nonzero(~(best_so_far < 1.0))
+    for side in (0, 1):
+        e1 = np.full(r.shape, np.nan)
+        if need[0].size:
+            gs = g[need]
+            g1 = f_g[need] + fp_g[need] - r[need][..., None]
+            change = np.signbit(g1[..., :-1]) != np.signbit(g1[..., 1:])
+            near = np.minimum(np.abs(gs[..., :-1]), np.abs(gs[..., 1:]))
+            this_side = gs[..., 1:] <= 0 if side == 0 else gs[..., :-1] >= 0
+            sc = np.where(change & this_side, near, np.inf)
+            j = np.argmin(sc, axis=-1)[..., None]
+            have = np.isfinite(np.take_along_axis(sc, j, -1)[..., 0])
+            lo = np.where(have, np.take_along_axis(gs, j, -1)[..., 0], np.nan)
+            hi = np.where(have, np.take_along_axis(gs, j + 1, -1)[..., 0], np.nan)
+            ia_n, r_n = ia[need], r[need]
+            e1[need] = _newton_bracketed(lambda e: full(e, ia_n, r_n), lo, hi)
+        cands_e.append(e1)
+        cands_a.append(np.where(np.isfinite(e1), 1.0, np.nan))
         cands_b.append(np.full(r.shape, 2))
 
     E = np.stack(cands_e, axis=-1)

@@ -31,8 +31,10 @@ from __future__ import annotations
 import time
 import warnings
 
+import clarabel  # noqa: F401  (imported here, not at the first solve: a solve measures solving)
 import cvxpy as cp
 import numpy as np
+import osqp  # noqa: F401
 
 from ..extensor import lifted_matrices
 from ..feasibility import feasibility_gap
@@ -167,6 +169,10 @@ SMALL_STACK = 16
 
 def _solve(problem: cp.Problem, options: SolverOptions):
     kwargs = dict(options.qp_solver_options)
+    if options.canon_backend:
+        # CVXPY's COO backend canonicalises these parameter-heavy problems several
+        # times faster than its default on the first solve.
+        kwargs.setdefault("canon_backend", options.canon_backend)
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         problem.solve(solver=options.qp_solver, warm_start=True, **kwargs)

@@ -15,7 +15,8 @@ import numpy as np
 class SolverOptions:
     """Options of the methods; each method reads the ones that concern it.
 
-    ``qp_solver``: a CVXPY solver name (CLARABEL, OSQP, …) for the alternating QPs.
+    ``qp_solver``: a CVXPY solver name (CLARABEL, OSQP, …) for the alternating QPs;
+    ``canon_backend`` the CVXPY canonicalisation backend they are built with.
     ``max_iterations``: alternation sweeps (alternating) or SLSQP iterations.
     ``tolerance``: SLSQP's ``ftol``. ``starts``/``seed``: seeded multistart of the
     direct NLP. ``rho0``, ``rho_growth``, ``rho_max``: the penalty continuation of the
@@ -30,6 +31,7 @@ class SolverOptions:
 
     qp_solver: str = "CLARABEL"
     qp_solver_options: dict[str, Any] = field(default_factory=dict)
+    canon_backend: str | None = "COO"
     max_iterations: int = 200
     min_iterations: int = 1
     tolerance: float = 1e-12
