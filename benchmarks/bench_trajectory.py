@@ -5,13 +5,17 @@
 Measures the in-process solve time (``summary.time_s`` of the result JSON: everything a
 method does, CVXPY's canonicalisation included, validation excluded) of
 
-- ``alternating`` with CLARABEL and with OSQP, all postures stacked in one problem,
-  in a fresh process state (the stacked problem is built in the run) and again with the
-  problem already built (a second solve in the same process);
+- ``alternating`` with CLARABEL and with OSQP, all postures stacked in one problem:
+  ``relaxfinger solve`` in a fresh process (everything built and cached in the run;
+  its reported in-process solve time), and again in this process with the problems
+  already built (a second solve in the same process);
 - ``alternating`` posture by posture (each posture its own one-posture problem, built
   once and re-solved), the other way to organise a trajectory;
 - ``slsqp``: the paper's direct NLP, single start, each posture warm-started from the
-  previous one, analytic gradients.
+  previous one, analytic gradients; in a fresh process and in this one.
+
+The ratio column compares like with like: a fresh-process row against SLSQP in a fresh
+process, an in-process row against SLSQP in this process.
 
 Prints the medians over the repeats, the ratios against SLSQP, and the largest cost
 difference between the methods (the answers must agree for the timing to mean anything).
@@ -20,7 +24,9 @@ difference between the methods (the answers must agree for the timing to mean an
 from __future__ import annotations
 
 import argparse
+import json
 import os
+import subprocess
 import platform
 import statistics
 import sys
@@ -44,6 +50,17 @@ def run(problem, method, **kw):
     return res.time_s, costs
 
 
+def fresh_process(problem_path, method="alternating", **kw):
+    """``relaxfinger solve`` in a new process: the in-process solve time it reports
+    (summary.time_s), with nothing built or cached beforehand."""
+    cmd = [sys.executable, "-m", "relaxfinger", "solve", problem_path, "--method", method, "--json", "-", "--quiet"]
+    if "qp_solver" in kw:
+        cmd += ["--qp-solver", kw["qp_solver"]]
+    out = subprocess.run(cmd, capture_output=True, text=True, check=True, cwd=ROOT).stdout
+    doc = json.loads(out)
+    return doc["summary"]["time_s"], np.array([p["cost"] for p in doc["postures"]])
+
+
 def per_posture(problem, **kw):
     """Alternating, one posture at a time (one-posture stacks)."""
     t = 0.0
@@ -65,13 +82,18 @@ def main(argv=None) -> int:
     problem = load_problem(args.problem)
 
     cases = {
-        "alternating CLARABEL, stacked (built in the run)": lambda: (alternating._CACHE.clear(), run(problem, "alternating", qp_solver="CLARABEL"))[1],
+        "alternating CLARABEL, stacked, fresh process": lambda: fresh_process(args.problem, qp_solver="CLARABEL"),
         "alternating CLARABEL, stacked (already built)": lambda: run(problem, "alternating", qp_solver="CLARABEL"),
-        "alternating OSQP, stacked (built in the run)": lambda: (alternating._CACHE.clear(), run(problem, "alternating", qp_solver="OSQP"))[1],
+        "alternating OSQP, stacked, fresh process": lambda: fresh_process(args.problem, qp_solver="OSQP"),
         "alternating OSQP, stacked (already built)": lambda: run(problem, "alternating", qp_solver="OSQP"),
         "alternating CLARABEL, posture by posture": lambda: per_posture(problem, qp_solver="CLARABEL"),
+        "slsqp, single start, warm-started, fresh process": lambda: fresh_process(args.problem, "slsqp"),
         "slsqp, single start, warm-started": lambda: run(problem, "slsqp"),
     }
+    # Ratios compare like with like: a fresh process against SLSQP in a fresh process,
+    # a solve in this process against SLSQP in this process.
+    reference = {name: ("slsqp, single start, warm-started, fresh process" if "fresh process" in name
+                        else "slsqp, single start, warm-started") for name in cases}
     times: dict[str, list[float]] = {k: [] for k in cases}
     costs: dict[str, np.ndarray] = {}
     for r in range(args.repeats):
@@ -82,17 +104,17 @@ def main(argv=None) -> int:
             times[name].append(t)
             costs[name] = c
     ref = costs["slsqp, single start, warm-started"]
-    t_ref = statistics.median(times["slsqp, single start, warm-started"])
     rows = []
     for name in cases:
         t = statistics.median(times[name])
+        t_ref = statistics.median(times[reference[name]])
         gap = float(np.max((costs[name] - ref) / np.maximum(np.abs(ref), 1e-300)))
         rows.append((name, t, t_ref / t, gap))
     cpu = platform.processor() or platform.machine()
     header = f"{problem.name}: {problem.n} postures; median of {args.repeats} runs; {os.cpu_count()} cores ({cpu}); Python {platform.python_version()}"
     if args.markdown:
         print(header + "\n")
-        print("| method | in-process time (s) | SLSQP time / this | largest (cost − SLSQP cost)/SLSQP cost |")
+        print("| method | in-process solve time (s) | SLSQP time / this time | largest (cost − SLSQP cost)/SLSQP cost |")
         print("|---|---|---|---|")
         for name, t, ratio, gap in rows:
             print(f"| {name} | {t:.3f} | {ratio:.2f} | {gap:.1e} |")
