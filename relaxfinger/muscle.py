@@ -495,12 +495,11 @@ def local_inversion(r, eps0, params: Parameters = DEFAULT, iterations: int = 30)
     e = np.clip(np.array(eps0, dtype=float), -em, em)
     for _ in range(iterations):
         a, f, f1, fp, fp1, he, hee, her, hrr = _h_parts(e, r, ia, b1, b2, em)
-        step = np.where(hee > 0, he / hee, 0.0)
-        e_new = np.clip(e - step, -em, em)
+        e_new = np.clip(e - np.where(hee > 0, he / hee, 0.0), -em, em)
         if np.all(np.abs(e_new - e) <= 1e-15 * (1 + np.abs(e))):
-            e = e_new
-            break
+            break  # converged: the parts at e are those of the answer
         e = e_new
-    a, f, f1, fp, fp1, he, hee, her, hrr = _h_parts(e, r, ia, b1, b2, em)
+    else:
+        a, f, f1, fp, fp1, he, hee, her, hrr = _h_parts(e, r, ia, b1, b2, em)
     phi = r**2 + a**2 + (e / em) ** 2
     return e, a, phi, 2 * r + 2 * a / f, 2 + hrr - her**2 / hee
