@@ -438,6 +438,7 @@ def solve_alternating(theta, mext, params, options: SolverOptions) -> RawSolutio
             if done.sum() == before or done.all():
                 break
     run_sweeps(np.flatnonzero(~done))
+    bar.update(sweep, int(done.sum()), n, final=True)
     bar.close()
     certified = done & ~infeasible
     done = done & ~infeasible  # they get the last polish below, like any uncertified one

@@ -87,11 +87,11 @@ class progress:
         self.t0 = time.perf_counter()
         self._last = 0.0
 
-    def update(self, i: int, done: int, n: int) -> None:
+    def update(self, i: int, done: int, n: int, final: bool = False) -> None:
         if not self.enabled:
             return
         now = time.perf_counter()
-        if now - self._last < 0.1 and done < n:
+        if now - self._last < 0.1 and done < n and not final:
             return
         self._last = now
         width = 30
