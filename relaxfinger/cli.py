@@ -189,6 +189,8 @@ methods:
                lifted problem (the default)
   slsqp        the paper's direct NLP in (strains, activations, beta) with SciPy SLSQP
                and analytic gradients; --starts N for a seeded multistart
+  ipopt        the same NLP with IPOPT through CasADi (exact derivatives and Hessian);
+               needs the extra: pip install 'relaxfinger[ipopt]'; --starts N as slsqp
 
 exit status: 0 every posture optimal; 1 some posture infeasible or failed; 2 bad input.
 
@@ -204,14 +206,14 @@ examples:
 def _solve_arguments(p: argparse.ArgumentParser) -> None:
     _problem_arg(p)
     p.add_argument("--method", default=None, metavar="M",
-                   help="alternating (default), slsqp; [solver] method of the file otherwise")
+                   help="alternating (default), slsqp, ipopt; [solver] method of the file otherwise")
     p.add_argument("--qp-solver", default=None, metavar="S",
                    help="CVXPY QP solver of the alternating method: CLARABEL (default), OSQP, or any installed one")
     p.add_argument("--tolerance", type=float, default=None, metavar="TOL", help="SLSQP's ftol (default 1e-12)")
     p.add_argument("--max-iterations", type=int, default=None, metavar="N",
                    help="alternation sweeps (default 200) or SLSQP iterations (at least 200)")
     p.add_argument("--starts", type=int, default=None, metavar="N",
-                   help="slsqp: N seeded random starts per posture (default 1: warm-started trajectory)")
+                   help="slsqp, ipopt: N seeded random starts per posture (default 1: warm-started trajectory)")
     p.add_argument("--seed", type=int, default=None, metavar="S", help="seed of the random starts (default 0)")
     _json_arg(p, "the result document (CONTRACT.md)")
     p.add_argument("--csv", metavar="OUT", default=None, help="write a tidy CSV (posture, muscle, quantity, value); '-' = stdout")

@@ -39,10 +39,18 @@ def _slsqp(*args):
     return solve_slsqp(*args)
 
 
+def _ipopt(*args):
+    try:
+        from .solvers.ipopt import solve_ipopt
+    except ImportError as exc:
+        raise UsageError(str(exc)) from None
+    return solve_ipopt(*args)
+
+
 #: The methods of this version, by name.
-METHODS: dict[str, Callable[..., RawSolution]] = {"alternating": _alternating, "slsqp": _slsqp}
+METHODS: dict[str, Callable[..., RawSolution]] = {"alternating": _alternating, "slsqp": _slsqp, "ipopt": _ipopt}
 #: Methods of the contract that this version does not provide yet.
-PLANNED_METHODS = ("lifted", "ipopt")
+PLANNED_METHODS = ("lifted",)
 
 
 class UsageError(ValueError):

@@ -157,10 +157,18 @@ def test_planned_method_exits_2(capsys):
 
 
 def test_planned_method_in_the_problem_file_exits_2(capsys, tmp_path):
-    text = Path(TABLE2).read_text(encoding="utf-8") + '\n[solver]\nmethod = "ipopt"\n'
-    code, out, err = run(capsys, "solve", write(tmp_path, "ipopt.toml", text))
+    text = Path(TABLE2).read_text(encoding="utf-8") + '\n[solver]\nmethod = "lifted"\n'
+    code, out, err = run(capsys, "solve", write(tmp_path, "lifted.toml", text))
     assert code == 2
-    assert "ipopt" in err and "alternating" in err
+    assert "lifted" in err and "alternating" in err and "ipopt" in err
+
+
+def test_method_from_the_problem_file(capsys, tmp_path):
+    text = Path(TABLE2).read_text(encoding="utf-8") + '\n[solver]\nmethod = "ipopt"\n'
+    code, out, err = run(capsys, "solve", write(tmp_path, "ipopt.toml", text), "--json", "-")
+    assert code == 0, err
+    doc = json.loads(out)
+    assert doc["method"] == "ipopt" and doc["postures"][0]["status"] == "optimal"
 
 
 def test_unknown_qp_solver_exits_2(capsys):

@@ -1,0 +1,143 @@
+"""The IPOPT method (CasADi, exact Hessian): equilibrium, agreement with the alternating
+pipeline, multistart reproducibility, silence on stdout, and the missing-CasADi message.
+Real IPOPT runs, no mocks."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+pytest.importorskip("casadi")
+
+from relaxfinger.extensor import muscle_moments  # noqa: E402
+from relaxfinger.geometry import gravity_moments, moment_arms  # noqa: E402
+from relaxfinger.muscle import hill_force, muscle_cost  # noqa: E402
+from relaxfinger.params import DEFAULT  # noqa: E402
+from relaxfinger.solvers.alternating import solve_alternating  # noqa: E402
+from relaxfinger.solvers.base import RawSolution, SolverOptions  # noqa: E402
+from relaxfinger.solvers.ipopt import solve_ipopt  # noqa: E402
+
+THETA_MAX = np.radians([70.0, 100.0, 80.0])
+
+
+def closing_opening(n: int) -> np.ndarray:
+    k = np.arange(n)
+    return THETA_MAX * np.sin(np.pi * k / (n - 1))[:, None] ** 2
+
+
+def random_loads(n: int, seed: int):
+    """Random postures with feasible submaximal loads M_ext = −M(θ, β) F, F = 0.05–0.3 Fmax."""
+    rng = np.random.default_rng(seed)
+    theta = np.radians(rng.uniform([0, 0, 0], [90, 110, 90], size=(n, 3)))
+    beta = rng.uniform(0, DEFAULT.beta_max, size=(n, 4))
+    force = rng.uniform(0.05, 0.3, size=(n, 6)) * DEFAULT.fmax
+    return theta, -muscle_moments(force, beta, moment_arms(theta))
+
+
+def cost_of(raw) -> np.ndarray:
+    return muscle_cost(raw.force, raw.activation, raw.strain)
+
+
+def balance(raw, theta, mext) -> np.ndarray:
+    """Largest |M(θ, β) F + M_ext| per posture (N·m), recomputed independently of the solver."""
+    return np.abs(muscle_moments(raw.force, raw.beta, moment_arms(theta)) + mext).max(axis=1)
+
+
+@pytest.fixture(scope="module", params=["gravity", "random"])
+def case(request):
+    if request.param == "gravity":
+        theta = closing_opening(9)  # a full closing–opening cycle
+        mext = gravity_moments(theta)
+    else:
+        theta, mext = random_loads(4, 13)
+    return (theta, mext, solve_ipopt(theta, mext, DEFAULT, SolverOptions()),
+            solve_alternating(theta, mext, DEFAULT, SolverOptions()))
+
+
+def test_balance_and_agreement_with_alternating(case):
+    theta, mext, s, a = case
+    assert isinstance(s, RawSolution)
+    assert s.messages == [""] * len(theta)
+    assert np.all(balance(s, theta, mext) <= 1e-9)
+    ci, ca = cost_of(s), cost_of(a)
+    np.testing.assert_allclose(ci, ca, rtol=1e-7)
+    assert np.all(ca <= ci * (1 + 1e-9))
+
+
+def test_raw_solution_fields(case):
+    theta, _, s, _ = case
+    n = len(theta)
+    assert s.force.shape == s.activation.shape == s.strain.shape == (n, 6)
+    assert s.beta.shape == (n, 4) and s.iterations.shape == (n,)
+    np.testing.assert_array_equal(s.force, hill_force(s.activation, s.strain, DEFAULT))
+    assert not s.certified.any() and s.certified.shape == (n,)
+    assert s.trace is None
+    assert s.posture_time_s.shape == (n,) and np.all(s.posture_time_s > 0)
+    assert s.time_s >= s.posture_time_s.sum()
+    assert np.all((s.activation >= 0) & (s.activation <= 1))
+    assert np.all(np.abs(s.strain) <= DEFAULT.strain_max)
+    assert np.all((s.beta >= 0) & (s.beta <= DEFAULT.beta_max))
+    assert np.all(s.force >= -1e-9 * DEFAULT.fmax)
+    # Trajectory mode: the first posture from the neutral start, the others warm.
+    assert s.multistart[0][0]["start"] == "neutral"
+    assert all(runs[0]["start"] == "warm" for runs in s.multistart[1:])
+    assert all(len(runs) == 1 and runs[0]["success"] for runs in s.multistart)
+    np.testing.assert_array_equal(s.iterations, [runs[0]["iterations"] for runs in s.multistart])
+    assert np.all(s.iterations > 0)
+
+
+def test_multistart_is_reproducible_and_keeps_the_best_success():
+    theta, mext = random_loads(2, 11)
+    r1 = solve_ipopt(theta, mext, DEFAULT, SolverOptions(starts=3, seed=5))
+    r2 = solve_ipopt(theta, mext, DEFAULT, SolverOptions(starts=3, seed=5))
+    for name in ("force", "activation", "strain", "beta", "iterations"):
+        np.testing.assert_array_equal(getattr(r1, name), getattr(r2, name))
+    assert r1.messages == r2.messages == ["", ""]
+    assert r1.multistart == r2.multistart
+    assert [len(runs) for runs in r1.multistart] == [3, 3]
+    for p, runs in enumerate(r1.multistart):
+        assert all(run["start"] == "random" for run in runs)
+        good = [run["cost"] for run in runs if run["success"]]
+        assert good, "no successful start"
+        assert cost_of(r1)[p] == pytest.approx(min(good), rel=1e-12)
+        assert all(run["message"] == "" for run in runs if run["success"])
+    assert np.all(balance(r1, theta, mext) <= 1e-9)
+    # Posture p uses default_rng(seed + p), independently of the batch.
+    alone = solve_ipopt(theta[1:], mext[1:], DEFAULT, SolverOptions(starts=3, seed=6))
+    assert alone.multistart[0] == r1.multistart[1]
+    # Another seed draws other starts.
+    r3 = solve_ipopt(theta, mext, DEFAULT, SolverOptions(starts=3, seed=7))
+    assert r3.multistart != r1.multistart
+
+
+def test_nothing_on_stdout_even_on_failure(capfd):
+    theta = np.array([[0.3, 0.4, 0.5], [0.3, 0.4, 0.5], [0.2, 0.2, 0.2]])
+    # An impossible load, a zero load, a feasible one.
+    mext = np.array([[50.0, 50.0, 50.0], [0.0, 0.0, 0.0], [0.01, 0.02, 0.03]])
+    capfd.readouterr()
+    s = solve_ipopt(theta, mext, DEFAULT, SolverOptions(progress=True))
+    out, _ = capfd.readouterr()
+    assert out == ""
+    assert s.messages[0].startswith("IPOPT:") and s.messages[1:] == ["", ""]
+    assert s.multistart[1][0]["start"] == "zero load"
+    np.testing.assert_array_equal(s.force[1], 0.0)
+    assert balance(s, theta, mext)[2] <= 1e-9
+
+
+def test_max_iterations_is_raised_to_200():
+    theta = closing_opening(9)[2:4]
+    mext = gravity_moments(theta)
+    few = solve_ipopt(theta, mext, DEFAULT, SolverOptions(max_iterations=2))
+    assert few.messages == ["", ""]
+    assert np.all(balance(few, theta, mext) <= 1e-9)
+
+
+def test_missing_casadi_says_how_to_install():
+    code = ("import sys; sys.modules['casadi'] = None\n"
+            "try:\n    import relaxfinger.solvers.ipopt\n"
+            "except ImportError as exc:\n    print(exc)\n")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout
+    assert "pip install 'relaxfinger[ipopt]'" in out
