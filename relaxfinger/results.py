@@ -55,6 +55,9 @@ class PostureResult:
     certified: bool = False
     diagnosis: dict | None = None
     message: str = ""
+    #: (4, 2): [min, max] of each β over all optimal solutions (the β that balance the
+    #: load at the optimal forces), or None where the posture is not optimal.
+    beta_interval: np.ndarray | None = None
 
     def to_json(self) -> dict[str, Any]:
         def by(names, values):
@@ -67,6 +70,8 @@ class PostureResult:
             "mext_Nm": by(JOINTS, self.mext_Nm),
             "moment_arms_m": by(MOMENT_ARMS, self.moment_arms_m),
             "beta": by(BETA_MUSCLES, self.beta),
+            "beta_interval": None if self.beta_interval is None else
+            {m: [float(lo), float(hi)] for m, (lo, hi) in zip(BETA_MUSCLES, self.beta_interval)},
             "force_N": by(MUSCLES, self.force_N),
             "activation": by(MUSCLES, self.activation),
             "strain": by(MUSCLES, self.strain),

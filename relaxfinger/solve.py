@@ -24,6 +24,7 @@ import numpy as np
 from .activation import neural_from_activation
 from .check import paper_cost, residuals
 from .feasibility import diagnose
+from .identifiability import beta_intervals
 from .params import BETA_INDEX
 from .results import PostureResult, SolveResult
 from .solvers.base import RawSolution, SolverOptions
@@ -104,6 +105,10 @@ def assemble(problem, method: str, options: SolverOptions, raw: RawSolution) -> 
     # β of a muscle without force is not identified by the answer.
     identified = F[:, list(BETA_INDEX)] > 1e-9 * params.fmax[list(BETA_INDEX)]
     beta_rep = np.where(identified, beta, np.nan)
+    # Where the answer is optimal, how far each β can move without changing it.
+    intervals = np.full((n, 4, 2), np.nan)
+    if ok.any():
+        intervals[ok] = beta_intervals(problem.theta[ok], F[ok], problem.mext[ok], params, unbalanced="nan")
     postures = []
     certified = raw.certified if raw.certified is not None else np.zeros(n, dtype=bool)
     for k in range(n):
@@ -131,6 +136,7 @@ def assemble(problem, method: str, options: SolverOptions, raw: RawSolution) -> 
             iterations=int(raw.iterations[k]),
             time_s=None if raw.posture_time_s is None else float(raw.posture_time_s[k]),
             certified=bool(certified[k]) and bool(ok[k]), diagnosis=diagnosis, message=message,
+            beta_interval=intervals[k] if ok[k] and np.all(np.isfinite(intervals[k])) else None,
         ))
     opts = {k: v for k, v in dataclasses.asdict(options).items() if k not in ("progress",)}
     result = SolveResult(problem=problem.name, method=method,
