@@ -52,12 +52,10 @@ except ImportError as exc:  # pragma: no cover - depends on the environment
         "the 'ipopt' method needs CasADi (which ships IPOPT): pip install 'relaxfinger[ipopt]'"
     ) from exc
 
-from ..extensor import lifted_matrices
-from ..geometry import moment_arms
-from ..muscle import MAUREL_K, MAUREL_P, MAUREL_W, hill_force
+from ..muscle import MAUREL_K, MAUREL_P, MAUREL_W
 from ..params import BETA_INDEX, Parameters
-from .base import SolverOptions, progress
-from .slsqp import MIN_ITERATIONS, PostureNLP, SlsqpSolution, _rank
+from .base import SolverOptions
+from .slsqp import MIN_ITERATIONS, PostureNLP, SlsqpSolution, solve_direct
 
 __all__ = ["solve_ipopt", "IpoptNLP", "IpoptSolution", "TOL_FLOOR", "MIN_ITERATIONS"]
 
@@ -192,58 +190,7 @@ def solve_ipopt(theta, mext, params, options: SolverOptions) -> IpoptSolution:
     time) and ``posture_time_s`` per posture, ``certified`` all False, ``trace`` None,
     ``multistart`` the record of every run."""
     t0 = time.perf_counter()
-    theta = np.atleast_2d(np.asarray(theta, dtype=float))
-    mext = np.atleast_2d(np.asarray(mext, dtype=float))
-    n = theta.shape[0]
-    AF, Aw = lifted_matrices(moment_arms(theta, params), params)
     tol = max(float(options.tolerance), TOL_FLOOR)
     max_iter = max(int(options.max_iterations), MIN_ITERATIONS)
-    starts = max(int(options.starts), 1)
-    solver = ipopt_nlp(params, tol, max_iter)
-
-    Z = np.full((n, 16), np.nan)
-    iterations = np.zeros(n, dtype=int)
-    messages = [""] * n
-    posture_time = np.zeros(n)
-    record: list[list[dict]] = []
-    bar = progress(n, "ipopt", options.progress and n > 1)
-    previous = None
-    for p in range(n):
-        tp = time.perf_counter()
-        nlp = PostureNLP(AF[p], Aw[p], mext[p], params)
-        runs: list[tuple[np.ndarray, dict]] = []
-        if not np.any(mext[p]):
-            z = nlp.neutral_start()
-            z[6:12] = 0.0
-            runs.append((z, {"cost": 0.0, "success": True, "converged": True, "feasible": True,
-                             "residual_Nm": float(np.abs(nlp.residual(z)).max()), "iterations": 0,
-                             "message": "", "start": "zero load"}))
-        elif starts == 1:
-            if previous is not None:
-                runs.append(solver.solve(nlp, previous))
-                runs[-1][1]["start"] = "warm"
-            if not runs or not runs[-1][1]["success"]:
-                runs.append(solver.solve(nlp, nlp.neutral_start()))
-                runs[-1][1]["start"] = "neutral"
-        else:
-            rng = np.random.default_rng(int(options.seed) + p)
-            for _ in range(starts):
-                runs.append(solver.solve(nlp, nlp.random_start(rng)))
-                runs[-1][1]["start"] = "random"
-        k = min(range(len(runs)), key=lambda i: _rank(runs[i][1]))
-        z, best = runs[k]
-        Z[p] = z
-        messages[p] = best["message"]
-        iterations[p] = best["iterations"] if starts > 1 else sum(r["iterations"] for _, r in runs)
-        previous = z if best["success"] else None
-        record.append([r for _, r in runs])
-        posture_time[p] = time.perf_counter() - tp
-        bar.update(p + 1, p + 1, n)
-    bar.close()
-    eps, act, beta = Z[:, :6].copy(), Z[:, 6:12].copy(), Z[:, 12:].copy()
-    return IpoptSolution(
-        force=hill_force(act, eps, params), activation=act, strain=eps, beta=beta,
-        iterations=iterations, messages=messages, time_s=time.perf_counter() - t0,
-        certified=np.zeros(n, dtype=bool), trace=None, posture_time_s=posture_time,
-        multistart=record,
-    )
+    solver = ipopt_nlp(params, tol, max_iter)  # built once per parameter set (timed)
+    return solve_direct(theta, mext, params, options, "ipopt", solver.solve, IpoptSolution, t0=t0)

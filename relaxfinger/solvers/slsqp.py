@@ -300,13 +300,27 @@ def solve_slsqp(theta, mext, params, options: SolverOptions) -> RawSolution:
     all runs of the posture on a trajectory), ``messages`` "" on success and the reason
     otherwise, ``time_s`` the total and ``posture_time_s`` per posture, ``certified`` all
     False, ``trace`` None."""
-    t0 = time.perf_counter()
+    ftol = max(float(options.tolerance), FTOL_FLOOR)
+    maxiter = max(int(options.max_iterations), MIN_ITERATIONS)
+    return solve_direct(theta, mext, params, options, "slsqp",
+                        lambda nlp, z0: nlp.solve(z0, ftol, maxiter), SlsqpSolution)
+
+
+def solve_direct(theta, mext, params, options: SolverOptions, label: str, solve_one, solution_type,
+                 t0: float | None = None):
+    """The posture loop shared by the direct-NLP methods: ``solve_one(nlp, z0)`` runs one
+    local solve of a :class:`PostureNLP` from ``z0`` and returns ``(z, record)``.
+
+    A posture with no external moment has the exact answer a = ε = 0. With one start,
+    each posture starts from the previous posture's solution when that succeeded, and
+    from the neutral start otherwise (or when the warm run fails); with N starts, from N
+    seeded random points (``default_rng(seed + posture)``), keeping the best successful
+    run. Returns ``solution_type`` (a :class:`SlsqpSolution`-like result)."""
+    t0 = time.perf_counter() if t0 is None else t0
     theta = np.atleast_2d(np.asarray(theta, dtype=float))
     mext = np.atleast_2d(np.asarray(mext, dtype=float))
     n = theta.shape[0]
     AF, Aw = lifted_matrices(moment_arms(theta, params), params)
-    ftol = max(float(options.tolerance), FTOL_FLOOR)
-    maxiter = max(int(options.max_iterations), MIN_ITERATIONS)
     starts = max(int(options.starts), 1)
 
     Z = np.full((n, 16), np.nan)
@@ -314,7 +328,7 @@ def solve_slsqp(theta, mext, params, options: SolverOptions) -> RawSolution:
     messages = [""] * n
     posture_time = np.zeros(n)
     record: list[list[dict]] = []
-    bar = progress(n, "slsqp", options.progress and n > 1)
+    bar = progress(n, label, options.progress and n > 1)
     previous = None  # the previous posture's solution, when it succeeded
     for p in range(n):
         tp = time.perf_counter()
@@ -328,15 +342,15 @@ def solve_slsqp(theta, mext, params, options: SolverOptions) -> RawSolution:
                              "message": "", "start": "zero load"}))
         elif starts == 1:
             if previous is not None:
-                runs.append(nlp.solve(previous, ftol, maxiter))
+                runs.append(solve_one(nlp, previous))
                 runs[-1][1]["start"] = "warm"
             if not runs or not runs[-1][1]["success"]:
-                runs.append(nlp.solve(nlp.neutral_start(), ftol, maxiter))
+                runs.append(solve_one(nlp, nlp.neutral_start()))
                 runs[-1][1]["start"] = "neutral"
         else:
             rng = np.random.default_rng(int(options.seed) + p)
             for _ in range(starts):
-                runs.append(nlp.solve(nlp.random_start(rng), ftol, maxiter))
+                runs.append(solve_one(nlp, nlp.random_start(rng)))
                 runs[-1][1]["start"] = "random"
         k = min(range(len(runs)), key=lambda i: _rank(runs[i][1]))
         z, best = runs[k]
@@ -349,7 +363,7 @@ def solve_slsqp(theta, mext, params, options: SolverOptions) -> RawSolution:
         bar.update(p + 1, p + 1, n)
     bar.close()
     eps, act, beta = Z[:, :6].copy(), Z[:, 6:12].copy(), Z[:, 12:].copy()
-    return SlsqpSolution(
+    return solution_type(
         force=hill_force(act, eps, params), activation=act, strain=eps, beta=beta,
         iterations=iterations, messages=messages, time_s=time.perf_counter() - t0,
         certified=np.zeros(n, dtype=bool), trace=None, posture_time_s=posture_time,
