@@ -12,7 +12,9 @@ method does, CVXPY's canonicalisation included, validation excluded) of
 - ``alternating`` posture by posture (each posture its own one-posture problem, built
   once and re-solved), the other way to organise a trajectory;
 - ``slsqp``: the paper's direct NLP, single start, each posture warm-started from the
-  previous one, analytic gradients; in a fresh process and in this one.
+  previous one, analytic gradients; in a fresh process and in this one;
+- ``ipopt`` (when CasADi is installed): the same NLP with IPOPT, exact derivatives,
+  warm-started the same way.
 
 The ratio column compares like with like: a fresh-process row against SLSQP in a fresh
 process, an in-process row against SLSQP in this process.
@@ -90,6 +92,11 @@ def main(argv=None) -> int:
         "slsqp, single start, warm-started, fresh process": lambda: fresh_process(args.problem, "slsqp"),
         "slsqp, single start, warm-started": lambda: run(problem, "slsqp"),
     }
+    try:
+        import casadi  # noqa: F401  (the ipopt method's extra)
+        cases["ipopt, single start, warm-started"] = lambda: run(problem, "ipopt")
+    except ImportError:
+        print("ipopt: CasADi is not installed (pip install '.[ipopt]'); skipped", file=sys.stderr)
     # Ratios compare like with like: a fresh process against SLSQP in a fresh process,
     # a solve in this process against SLSQP in this process.
     reference = {name: ("slsqp, single start, warm-started, fresh process" if "fresh process" in name
