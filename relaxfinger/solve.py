@@ -22,7 +22,7 @@ import cvxpy as cp
 import numpy as np
 
 from .activation import neural_from_activation
-from .check import paper_cost, residuals
+from .check import BOUNDS_TOL, EQUILIBRIUM_TOL_NM, HILL_TOL_N, paper_cost, residuals
 from .feasibility import diagnose
 from .identifiability import beta_intervals
 from .params import BETA_INDEX
@@ -121,9 +121,9 @@ def assemble(problem, method: str, options: SolverOptions, raw: RawSolution) -> 
                 status = "infeasible"
                 message = diagnosis["message"]
             else:
-                failed = [name for name, v, tol in (("equilibrium", res.equilibrium_Nm[k], 1e-9),
-                                                    ("Hill relation", res.hill_N[k], 1e-8),
-                                                    ("bounds", res.bounds[k], 1e-9)) if not (v <= tol)]
+                failed = [name for name, v, tol in (("equilibrium", res.equilibrium_Nm[k], EQUILIBRIUM_TOL_NM),
+                                                    ("Hill relation", res.hill_N[k], HILL_TOL_N),
+                                                    ("bounds", res.bounds[k], BOUNDS_TOL)) if not (v <= tol)]
                 diagnosis = {"kind": "failed", "message": f"the returned point fails relaxfinger's checks: {', '.join(failed)}"
                              + (f" ({message})" if message else ""), "checks_failed": failed}
                 message = diagnosis["message"]

@@ -150,18 +150,7 @@ class IpoptNLP:
             iterations = int(stats.get("iter_count", 0))
         except RuntimeError as exc:  # an evaluation error CasADi could not recover from
             z, status, converged, iterations = np.full(16, np.nan), f"CasADi error: {exc}", False, 0
-        finite = bool(np.all(np.isfinite(z)))
-        converged = converged and finite
-        feasible, resid = nlp.feasibility(z) if finite else (False, float("nan"))
-        if converged and feasible:
-            message = ""
-        elif not converged:
-            message = f"IPOPT: {status}"
-        else:
-            message = f"IPOPT converged to an infeasible point (equilibrium residual {resid:.3e} N*m)"
-        return z, {"cost": nlp.cost(z) if finite else float("nan"), "success": converged and feasible,
-                   "converged": converged, "feasible": feasible, "residual_Nm": resid,
-                   "iterations": iterations, "message": message}
+        return z, nlp.run_record(z, converged, f"IPOPT: {status}", iterations, "IPOPT")
 
 
 _SOLVERS: dict = {}

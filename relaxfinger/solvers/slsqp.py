@@ -264,18 +264,25 @@ class PostureNLP:
             res = minimize(fun, z0 / D, jac=jac, method="SLSQP", bounds=bounds, constraints=cons,
                            options={"ftol": ftol, "maxiter": maxiter})
         z = np.clip(D * res.x, self.lower, self.upper)
+        return z, self.run_record(z, bool(res.success), f"SLSQP: {res.message}", int(res.nit), "SLSQP")
+
+    def run_record(self, z, converged: bool, failure: str, iterations: int, solver: str) -> dict:
+        """The record of one local solve ending at ``z``: cost, whether the solver
+        converged and the point is feasible (``success`` needs both), the equilibrium
+        residual, the iterations and a message ("" on success, else ``failure`` or the
+        infeasibility)."""
         finite = bool(np.all(np.isfinite(z)))
+        converged = converged and finite
         feasible, resid = self.feasibility(z) if finite else (False, float("nan"))
-        converged = bool(res.success) and finite
         if converged and feasible:
             message = ""
         elif not converged:
-            message = f"SLSQP: {res.message}"
+            message = failure
         else:
-            message = f"SLSQP converged to an infeasible point (equilibrium residual {resid:.3e} N*m)"
-        return z, {"cost": self.cost(z) if finite else float("nan"), "success": converged and feasible,
-                   "converged": converged, "feasible": feasible, "residual_Nm": resid,
-                   "iterations": int(res.nit), "message": message}
+            message = f"{solver} converged to an infeasible point (equilibrium residual {resid:.3e} N*m)"
+        return {"cost": self.cost(z) if finite else float("nan"), "success": converged and feasible,
+                "converged": converged, "feasible": feasible, "residual_Nm": resid,
+                "iterations": iterations, "message": message}
 
 
 def posture_nlp(theta, mext, params: Parameters) -> PostureNLP:
