@@ -79,6 +79,8 @@ class PostureResult:
             "neural_activation": by(MUSCLES, self.neural_activation),
             "cost": None if not np.isfinite(self.cost) else float(self.cost),
             "lower_bound": self.lower_bound,
+            "gap": None if self.lower_bound is None or not np.isfinite(self.cost) or self.cost <= 0
+            else float((self.cost - self.lower_bound) / self.cost),
             "certified_kkt": bool(self.certified),
             "residuals": {k: (None if not np.isfinite(v) else float(v)) for k, v in self.residuals.items()},
             "iterations": int(self.iterations),

@@ -25,6 +25,9 @@ from .activation import neural_from_activation
 from .check import BOUNDS_TOL, EQUILIBRIUM_TOL_NM, HILL_TOL_N, paper_cost, residuals
 from .feasibility import diagnose
 from .identifiability import beta_intervals
+from .bounds import dual_lower_bound, stationarity_multipliers
+from .extensor import lifted_matrices
+from .muscle import invert_force
 from .params import BETA_INDEX
 from .results import PostureResult, SolveResult
 from .solvers.base import RawSolution, SolverOptions
@@ -105,10 +108,19 @@ def assemble(problem, method: str, options: SolverOptions, raw: RawSolution) -> 
     # β of a muscle without force is not identified by the answer.
     identified = F[:, list(BETA_INDEX)] > 1e-9 * params.fmax[list(BETA_INDEX)]
     beta_rep = np.where(identified, beta, np.nan)
-    # Where the answer is optimal, how far each β can move without changing it.
+    # Where the answer is optimal, how far each β can move without changing it, and a
+    # proven lower bound on the posture's global optimum (weak duality at the answer's
+    # multipliers with a quadratic under-estimator of the muscle cost).
     intervals = np.full((n, 4, 2), np.nan)
+    lower = np.full(n, np.nan)
+    t_cert = time.perf_counter()
     if ok.any():
         intervals[ok] = beta_intervals(problem.theta[ok], F[ok], problem.mext[ok], params, unbalanced="nan")
+        AF, Aw = lifted_matrices(problem.moment_arms_m[ok], params)
+        dphi = invert_force(F[ok] / params.fmax, params).dphi
+        lam = stationarity_multipliers(AF, Aw, params, F[ok], beta[ok], dphi)
+        lower[ok] = dual_lower_bound(AF, Aw, problem.mext[ok], params, lam)
+    certificate_time = time.perf_counter() - t_cert
     postures = []
     certified = raw.certified if raw.certified is not None else np.zeros(n, dtype=bool)
     for k in range(n):
@@ -137,12 +149,14 @@ def assemble(problem, method: str, options: SolverOptions, raw: RawSolution) -> 
             time_s=None if raw.posture_time_s is None else float(raw.posture_time_s[k]),
             certified=bool(certified[k]) and bool(ok[k]), diagnosis=diagnosis, message=message,
             beta_interval=intervals[k] if ok[k] and np.all(np.isfinite(intervals[k])) else None,
+            lower_bound=float(lower[k]) if np.isfinite(lower[k]) else None,
         ))
     opts = {k: v for k, v in dataclasses.asdict(options).items() if k not in ("progress",)}
     result = SolveResult(problem=problem.name, method=method,
                          qp_solver=options.qp_solver if method == "alternating" else None,
                          postures=postures, time_s=raw.time_s, options=opts, warnings=list(problem.warnings),
                          trace=raw.trace)
+    result.extra["certificate_time_s"] = certificate_time
     multistart = getattr(raw, "multistart", None)
     if multistart is not None and options.starts > 1:
         result.extra["multistart"] = multistart
