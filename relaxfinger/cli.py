@@ -218,6 +218,8 @@ def _solve_arguments(p: argparse.ArgumentParser) -> None:
     _json_arg(p, "the result document (CONTRACT.md)")
     p.add_argument("--csv", metavar="OUT", default=None, help="write a tidy CSV (posture, muscle, quantity, value); '-' = stdout")
     p.add_argument("--trace", metavar="FILE", default=None, help="write the alternating iteration trace as JSON")
+    p.add_argument("--no-certify", action="store_true",
+                   help="skip the proven lower bound of each posture's optimum (lower_bound is then null)")
     p.add_argument("--quiet", action="store_true", help="no summary table and no progress bar")
 
 
@@ -245,7 +247,7 @@ def _run_solve(args: argparse.Namespace) -> int:
         raise CLIError(str(exc)) from None
     out = human_stream(args) if not (args.csv == "-") else sys.stderr
     with _solver_output_to_stderr():
-        result = solve(problem, method, options)
+        result = solve(problem, method, options, certify=not args.no_certify)
     if args.json:
         write_json(result.to_json(), args.json)
     if args.csv:

@@ -75,9 +75,12 @@ def check_names(method: str, qp_solver: str | None) -> None:
         raise UsageError(f"QP solver '{qp_solver}' is not installed; installed QP solvers: {', '.join(qp_solvers())}")
 
 
-def solve(problem, method: str = "alternating", options: SolverOptions | None = None) -> SolveResult:
+def solve(problem, method: str = "alternating", options: SolverOptions | None = None,
+          certify: bool = True) -> SolveResult:
     """Solve every posture of ``problem`` (a :class:`~relaxfinger.problem.Problem`) with
-    ``method`` and validate the answers. Raises :class:`UsageError` for unknown names."""
+    ``method`` and validate the answers; with ``certify`` (the default) every optimal
+    posture also gets a proven lower bound on its global optimum. Raises
+    :class:`UsageError` for unknown names."""
     options = options or SolverOptions()
     check_names(method, options.qp_solver)
     options = dataclasses.replace(options, qp_solver=options.qp_solver.upper())
@@ -85,13 +88,13 @@ def solve(problem, method: str = "alternating", options: SolverOptions | None = 
     t0 = time.perf_counter()
     raw = METHODS[method](problem.theta, problem.mext, params, options)
     solve_time = raw.time_s
-    result = assemble(problem, method, options, raw)
+    result = assemble(problem, method, options, raw, certify=certify)
     result.time_s = solve_time
     result.extra["validation_time_s"] = time.perf_counter() - t0 - solve_time
     return result
 
 
-def assemble(problem, method: str, options: SolverOptions, raw: RawSolution) -> SolveResult:
+def assemble(problem, method: str, options: SolverOptions, raw: RawSolution, certify: bool = True) -> SolveResult:
     """Validate a method's raw answer and build the result."""
     params = problem.params
     n = problem.n
@@ -116,6 +119,7 @@ def assemble(problem, method: str, options: SolverOptions, raw: RawSolution) -> 
     t_cert = time.perf_counter()
     if ok.any():
         intervals[ok] = beta_intervals(problem.theta[ok], F[ok], problem.mext[ok], params, unbalanced="nan")
+    if ok.any() and certify:
         AF, Aw = lifted_matrices(problem.moment_arms_m[ok], params)
         dphi = invert_force(F[ok] / params.fmax, params).dphi
         lam = stationarity_multipliers(AF, Aw, params, F[ok], beta[ok], dphi)

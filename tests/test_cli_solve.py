@@ -333,3 +333,14 @@ def test_solver_banners_stay_off_stdout():
     doc = json.loads(proc.stdout)  # fails if anything else reached stdout
     assert doc["qp_solver"] == "HIGHS"
     assert doc["postures"][0]["status"] == "optimal"
+
+
+def test_no_certify_skips_the_lower_bound(capsys):
+    code, out, err = run(capsys, "solve", TABLE2, "--json", "-")
+    assert code == 0
+    bound = json.loads(out)["postures"][0]["lower_bound"]
+    assert bound is not None and bound <= json.loads(out)["postures"][0]["cost"]
+    code, out, err = run(capsys, "solve", TABLE2, "--no-certify", "--json", "-")
+    assert code == 0
+    p = json.loads(out)["postures"][0]
+    assert p["lower_bound"] is None and p["gap"] is None and p["status"] == "optimal"
