@@ -97,12 +97,14 @@ def stationarity_multipliers(AF, Aw, params: Parameters, force, beta, dphi) -> n
     M = AF.copy()
     M[..., _SEL] += Aw * b[..., None, :]
     G = M * params.fmax  # (n, 3, 6)
-    on = x > 0
+    # Forces and β within a hair of their bounds count as at them: a local NLP solver
+    # leaves silent muscles at 1e-12 rather than 0.
+    on = x > 1e-7 * np.maximum(x.max(axis=-1, keepdims=True), 1e-300)
     rows_x = np.where(on[:, :, None], np.swapaxes(G, 1, 2), 0.0)  # (n, 6, 3)
     rhs_x = np.where(on, -np.nan_to_num(dphi), 0.0)
     # A β strictly inside its box with its muscle pulling: (A_wᵀλ)_j = 0.
     bmax = params.beta_max
-    inside = on[:, _SEL] & (b > 1e-9 * bmax) & (b < bmax * (1 - 1e-9))
+    inside = on[:, _SEL] & (b > 1e-6 * bmax) & (b < bmax * (1 - 1e-6))
     scale = np.abs(rows_x).max(axis=(1, 2), keepdims=True) / np.maximum(np.abs(Aw).max(axis=(1, 2), keepdims=True), 1e-300)
     rows_b = np.where(inside[:, :, None], np.swapaxes(Aw, 1, 2) * scale, 0.0)  # (n, 4, 3)
     rows = np.concatenate([rows_x, rows_b], axis=1)

@@ -28,6 +28,7 @@ from .identifiability import beta_intervals
 from .bounds import dual_lower_bound, stationarity_multipliers
 from .extensor import lifted_matrices
 from .muscle import invert_force
+from .polish import polish
 from .params import BETA_INDEX
 from .results import PostureResult, SolveResult
 from .solvers.base import RawSolution, SolverOptions
@@ -121,9 +122,14 @@ def assemble(problem, method: str, options: SolverOptions, raw: RawSolution, cer
         intervals[ok] = beta_intervals(problem.theta[ok], F[ok], problem.mext[ok], params, unbalanced="nan")
     if ok.any() and certify:
         AF, Aw = lifted_matrices(problem.moment_arms_m[ok], params)
-        dphi = invert_force(F[ok] / params.fmax, params).dphi
-        lam = stationarity_multipliers(AF, Aw, params, F[ok], beta[ok], dphi)
-        lower[ok] = dual_lower_bound(AF, Aw, problem.mext[ok], params, lam)
+        inv = invert_force(F[ok] / params.fmax, params)
+        lam = stationarity_multipliers(AF, Aw, params, F[ok], beta[ok], inv.dphi)
+        # The multipliers of the KKT point nearest the answer (the active-set polish
+        # from it) give the tightest bound; any λ gives a valid one, so take the better.
+        pol = polish(AF, Aw, problem.mext[ok], params, F[ok] / params.fmax, np.nan_to_num(beta[ok], nan=0.0),
+                     np.nan_to_num(e[ok]), max_iterations=25)
+        lower[ok] = np.fmax(dual_lower_bound(AF, Aw, problem.mext[ok], params, lam),
+                            dual_lower_bound(AF, Aw, problem.mext[ok], params, pol.lam))
     certificate_time = time.perf_counter() - t_cert
     postures = []
     certified = raw.certified if raw.certified is not None else np.zeros(n, dtype=bool)
@@ -164,6 +170,8 @@ def assemble(problem, method: str, options: SolverOptions, raw: RawSolution, cer
     multistart = getattr(raw, "multistart", None)
     if multistart is not None and options.starts > 1:
         result.extra["multistart"] = multistart
+        result.extra["multistart_summary"] = [
+            multistart_summary(runs, p.lower_bound) for runs, p in zip(multistart, postures)]
     return result
 
 
@@ -178,3 +186,23 @@ def solver_options_from(problem, overrides: dict[str, Any]) -> SolverOptions:
             kw[key] = table[key]
     kw.update({k: v for k, v in overrides.items() if v is not None})
     return SolverOptions(**kw)
+
+
+def multistart_summary(runs: list[dict], lower_bound: float | None, rtol: float = 1e-7) -> dict:
+    """The spread of one posture's local optima from random starts: how many runs ended
+    at a feasible point, how many distinct costs they reached (equal to ``rtol``), the
+    best and worst, the share of runs within ``rtol`` of the best, and — against the
+    posture's proven lower bound — how far the best and the worst can be from the
+    global optimum at most."""
+    costs = np.array(sorted(r["cost"] for r in runs if r.get("success") and np.isfinite(r["cost"])))
+    out: dict[str, Any] = {"runs": len(runs), "succeeded": int(costs.size)}
+    if costs.size == 0:
+        return out
+    distinct = 1 + int(np.sum(np.diff(costs) > rtol * np.maximum(np.abs(costs[1:]), 1e-300)))
+    best, worst = float(costs[0]), float(costs[-1])
+    out.update({"distinct_optima": distinct, "best_cost": best, "worst_cost": worst,
+                "share_at_best": float(np.mean(costs <= best * (1 + rtol)))})
+    if lower_bound is not None and lower_bound > 0:
+        out["best_gap_to_bound"] = (best - lower_bound) / best
+        out["worst_gap_to_bound"] = (worst - lower_bound) / worst
+    return out

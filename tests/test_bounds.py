@@ -120,3 +120,31 @@ def test_lower_bound_on_random_submaximal_loads():
     assert np.all(gaps >= 0.0)
     # The quadratic floor is exact as r → 0 and loses O(r): forces of 2–40 % of Fmax.
     assert gaps.max() <= 1e-2
+
+
+@pytest.mark.parametrize("method", ["slsqp", "ipopt"])
+def test_every_method_gets_a_tight_bound(method):
+    """The bound certifies the posture, not the method: a direct NLP's answer gets the
+    same bound as the alternating one (from the multipliers of the nearest KKT point)."""
+    if method == "ipopt":
+        pytest.importorskip("casadi")
+    problem = load_problem(ROOT / "problems" / "table2.toml")
+    mine = solve(problem, method).postures[0]
+    ref = solve(problem).postures[0]
+    assert mine.lower_bound <= ref.cost and mine.lower_bound <= mine.cost
+    assert mine.lower_bound == pytest.approx(ref.lower_bound, rel=1e-6)
+
+
+def test_multistart_summary_against_the_bound():
+    problem = load_problem(ROOT / "problems" / "table2.toml")
+    doc = solve(problem, "slsqp", SolverOptions(starts=20, seed=0)).to_json()
+    s = doc["multistart_summary"][0]
+    runs = doc["multistart"][0]
+    ok_costs = sorted(r["cost"] for r in runs if r["success"])
+    assert s["runs"] == 20 and s["succeeded"] == len(ok_costs)
+    assert s["best_cost"] == ok_costs[0] and s["worst_cost"] == ok_costs[-1]
+    assert 1 <= s["distinct_optima"] <= s["succeeded"]
+    # Every local optimum lies above the proven bound: the worst one's gap says how far
+    # from the global optimum a single random start can end.
+    assert 0.0 <= s["best_gap_to_bound"] <= s["worst_gap_to_bound"]
+    assert s["best_gap_to_bound"] <= 2e-5
