@@ -22,14 +22,14 @@ import cvxpy as cp
 import numpy as np
 
 from .activation import neural_from_activation
+from .bounds import dual_lower_bound, stationarity_multipliers
 from .check import BOUNDS_TOL, EQUILIBRIUM_TOL_NM, HILL_TOL_N, paper_cost, residuals
+from .extensor import lifted_matrices
 from .feasibility import diagnose
 from .identifiability import beta_intervals
-from .bounds import dual_lower_bound, stationarity_multipliers
-from .extensor import lifted_matrices
 from .muscle import invert_force
-from .polish import polish
 from .params import BETA_INDEX
+from .polish import polish
 from .results import PostureResult, SolveResult
 from .solvers.base import RawSolution, SolverOptions
 
@@ -121,7 +121,7 @@ def assemble(problem, method: str, options: SolverOptions, raw: RawSolution, cer
     if ok.any():
         intervals[ok] = beta_intervals(problem.theta[ok], F[ok], problem.mext[ok], params, unbalanced="nan")
     if ok.any() and certify:
-        AF, Aw = lifted_matrices(problem.moment_arms_m[ok], params)
+        AF, Aw = lifted_matrices(arms[ok], params)
         inv = invert_force(F[ok] / params.fmax, params)
         lam = stationarity_multipliers(AF, Aw, params, F[ok], beta[ok], inv.dphi)
         # The multipliers of the KKT point nearest the answer (the active-set polish
