@@ -9,6 +9,8 @@ method does, CVXPY's canonicalisation included, validation excluded) of
   ``relaxfinger solve`` in a fresh process (everything built and cached in the run;
   its reported in-process solve time), and again in this process with the problems
   already built (a second solve in the same process);
+- ``alternating`` with the proven lower bound of every posture (solve time plus
+  ``certificate_time_s``);
 - ``alternating`` posture by posture (each posture its own one-posture problem, built
   once and re-solved), the other way to organise a trajectory;
 - ``slsqp``: the paper's direct NLP, single start, each posture warm-started from the
@@ -45,11 +47,14 @@ from relaxfinger.solvers import alternating  # noqa: E402
 from relaxfinger.solvers.base import SolverOptions  # noqa: E402
 
 
-def run(problem, method, **kw):
-    res = solve(problem, method, SolverOptions(**kw))
+def run(problem, method, certified=False, **kw):
+    """In-process solve time (and, with ``certified``, plus the time of the proven lower
+    bounds) and the costs."""
+    res = solve(problem, method, SolverOptions(**kw), certify=certified)
     costs = np.array([p.cost for p in res.postures])
     assert res.all_optimal, f"{method} {kw}: not every posture optimal"
-    return res.time_s, costs
+    extra = res.extra.get("certificate_time_s", 0.0) if certified else 0.0
+    return res.time_s + extra, costs
 
 
 def fresh_process(problem_path, method="alternating", **kw):
@@ -88,6 +93,7 @@ def main(argv=None) -> int:
         "alternating CLARABEL, stacked (already built)": lambda: run(problem, "alternating", qp_solver="CLARABEL"),
         "alternating OSQP, stacked, fresh process": lambda: fresh_process(args.problem, qp_solver="OSQP"),
         "alternating OSQP, stacked (already built)": lambda: run(problem, "alternating", qp_solver="OSQP"),
+        "alternating CLARABEL + lower bounds (already built)": lambda: run(problem, "alternating", certified=True, qp_solver="CLARABEL"),
         "alternating CLARABEL, posture by posture": lambda: per_posture(problem, qp_solver="CLARABEL"),
         "slsqp, single start, warm-started, fresh process": lambda: fresh_process(args.problem, "slsqp"),
         "slsqp, single start, warm-started": lambda: run(problem, "slsqp"),
