@@ -355,19 +355,10 @@ def solve_alternating(theta, mext, params, options: SolverOptions) -> RawSolutio
                     seeds = [(k, p, q) for k, p in zip(np.flatnonzero(active), idx[active])
                              for q in (p - 1, p + 1) if 0 <= q < n and polished[q] is not None]
                     if seeds:
-                        tp = time.perf_counter()
                         ks = np.array([k for k, _, _ in seeds])
                         ps = np.array([p for _, p, _ in seeds])
-                        xs0 = np.array([polished[q][0] for _, _, q in seeds])
-                        bs0 = np.array([polished[q][1] for _, _, q in seeds])
-                        pr = polish(AF[ps], Aw[ps], mext[ps], params, xs0, bs0, eps[ks],
-                                    max_iterations=polish_budget(sweep))
-                        timings["polish"] += time.perf_counter() - tp
-                        for q, (k, p) in enumerate(zip(ks, ps)):
-                            if pr.kkt[q] and not done[p]:
-                                polished[p] = (pr.x[q], pr.beta[q])
-                                done[p] = True
-                                active[k] = False
+                        polish_from_certified(ps, np.array([q for _, _, q in seeds]), eps[ks], polish_budget(sweep))
+                        active[ks[done[ps]]] = False
                 # A load the muscles cannot balance never certifies: after a few sweeps
                 # ask the feasibility LP, and stop the postures it rules out.
                 if sweep == options.feasibility_check_after:
@@ -389,6 +380,19 @@ def solve_alternating(theta, mext, params, options: SolverOptions) -> RawSolutio
             if any(messages[p] for p in open_idx):
                 break
 
+    def polish_from_certified(rows, sources, eps0, budget):
+        """Polish postures ``rows`` starting from the certified answers of ``sources``
+        (one each; a posture may appear more than once) and keep those that certify."""
+        tp = time.perf_counter()
+        pr = polish(AF[rows], Aw[rows], mext[rows], params, np.array([polished[q][0] for q in sources]),
+                    np.array([polished[q][1] for q in sources]), eps0, max_iterations=budget)
+        timings["polish"] += time.perf_counter() - tp
+        for q, p in enumerate(rows):
+            if pr.kkt[q] and not done[p]:
+                polished[p] = (pr.x[q], pr.beta[q])
+                done[p] = True
+        return pr
+
     def seed_from_neighbours(targets, both_sides=False):
         """Polish each posture of ``targets`` from the certified posture nearest to it
         in the sequence (a warm start along a trajectory), or from the nearest on
@@ -408,17 +412,9 @@ def solve_alternating(theta, mext, params, options: SolverOptions) -> RawSolutio
         else:
             rows = targets
             near = certified_idx[np.argmin(np.abs(dist), axis=1)]
-        x0 = np.array([polished[q][0] for q in near])
-        b0 = np.array([polished[q][1] for q in near])
-        tp = time.perf_counter()
-        pr = polish(AF[rows], Aw[rows], mext[rows], params, x0, b0, EPS[near],
-                    max_iterations=options.polish_iterations)
-        timings["polish"] += time.perf_counter() - tp
+        pr = polish_from_certified(rows, near, EPS[near], options.polish_iterations)
         for q, p in enumerate(rows):
-            if pr.kkt[q] and not done[p]:
-                polished[p] = (pr.x[q], pr.beta[q])
-                done[p] = True
-            elif not done[p]:
+            if not done[p]:
                 # The neighbour's point still starts the sweeps better than zero.
                 X[p], BETA[p], EPS[p] = pr.x[q], pr.beta[q], pr.eps[q]
 
