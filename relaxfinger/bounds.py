@@ -23,7 +23,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .muscle import active_force_length, max_force_ratio, passive_force_length
+from .muscle import _z_derivatives, active_force_length, max_force_ratio, passive_force_length
 from .params import BETA_INDEX, Parameters
 
 _SEL = list(BETA_INDEX)
@@ -110,3 +110,239 @@ def stationarity_multipliers(AF, Aw, params: Parameters, force, beta, dphi) -> n
     rows = np.concatenate([rows_x, rows_b], axis=1)
     rhs = np.concatenate([rhs_x, np.zeros(inside.shape)], axis=1)
     return np.einsum("pij,pj->pi", np.linalg.pinv(rows, rcond=1e-13), rhs)
+
+
+# --------------------------------------------------------------------------------------
+# The exact dual function: each muscle's 1-D minimum bounded by branch and bound in ε
+# --------------------------------------------------------------------------------------
+
+_ULP = np.finfo(float).eps
+
+
+def _span(v0, v1):
+    return np.minimum(v0, v1), np.maximum(v0, v1)
+
+
+def _mul(alo, ahi, blo, bhi):
+    p = np.stack([alo * blo, alo * bhi, ahi * blo, ahi * bhi])
+    return p.min(axis=0), p.max(axis=0)
+
+
+def _cell_enclosures(e0, e1, ia, b1, b2):
+    """Enclosures over ε ∈ [e0, e1] of f, f', f'' and fp, fp', fp'' (each a (lo, hi)
+    pair), from the monotone pieces: z, z', z'' of f = exp(−z²) and fp, fp', fp'' are
+    each monotone in ε, so their ranges are spanned by the cell's ends; f' = −2 z z' f
+    and f'' = f (4z²z'² − 2z'² − 2 z z'') are then enclosed by interval arithmetic."""
+    z0 = _z_derivatives(e0, ia, 2)
+    z1 = _z_derivatives(e1, ia, 2)
+    zl, zh = _span(z0[0], z1[0])
+    dl, dh = _span(z0[1], z1[1])
+    sl, sh = _span(z0[2], z1[2])
+    z2h = np.maximum(zl * zl, zh * zh)
+    z2l = np.where((zl <= 0) & (zh >= 0), 0.0, np.minimum(zl * zl, zh * zh))
+    fl, fh = np.exp(-z2h), np.exp(-z2l)
+    d2h = np.maximum(dl * dl, dh * dh)
+    d2l = np.where((dl <= 0) & (dh >= 0), 0.0, np.minimum(dl * dl, dh * dh))
+    tl, th = _mul(z2l, z2h, d2l, d2h)               # z² z'²
+    ul, uh = _mul(zl, zh, sl, sh)                   # z z''
+    gl = 4.0 * tl - 2.0 * d2h - 2.0 * uh
+    gh = 4.0 * th - 2.0 * d2l - 2.0 * ul
+    f2l, f2h = _mul(fl, fh, gl, gh)
+    vl, vh = _mul(zl, zh, dl, dh)                   # z z'
+    f1l, f1h = _mul(fl, fh, -2.0 * vh, -2.0 * vl)
+    p0, p1 = b1 * np.expm1(b2 * e0), b1 * np.expm1(b2 * e1)
+    d0, d1 = b1 * b2 * np.exp(b2 * e0), b1 * b2 * np.exp(b2 * e1)
+    q0, q1 = b2 * d0, b2 * d1
+    return (fl, fh), (f1l, f1h), (f2l, f2h), (p0, p1), (d0, d1), (q0, q1)
+
+
+def _div(nl, nh, dl, dh):
+    """[nl, nh] / [dl, dh] for a positive denominator interval."""
+    dl = np.maximum(dl, 1e-300)
+    with np.errstate(over="ignore", invalid="ignore"):
+        q = np.stack([nl / dl, nl / dh, nh / dl, nh / dh])
+    return q.min(axis=0), q.max(axis=0)
+
+
+def _sq(lo, hi):
+    top = np.maximum(lo * lo, hi * hi)
+    return np.where((lo <= 0) & (hi >= 0), 0.0, np.minimum(lo * lo, hi * hi)), top
+
+
+def _cell_bound(e0, e1, c, lo, hi, ia, b1, b2, em):
+    """Lower bound of G = X² + cX + a² + (ε/ε_max)², X = a f(ε) + fp(ε), over the cell
+    ε ∈ [e0, e1] and the a ∈ [0, 1] with lo ≤ X ≤ hi; its rounding margin; and the
+    least G found at a feasible point of the cell's ends (with its X).
+
+    Two bounds, the larger kept. In (a, ε): the a of the cell's feasible points lie in
+    an enclosure [a_min, a_max]; for each such a, ∂²G/∂ε² ≤ μ on the cell, so G(a, ε) ≥
+    min(G(a, e0), G(a, e1)) − μ w²/8 (w = e1 − e0), and each end's minimum over a is that
+    of a convex quadratic. In (X, ε), with a = (X − fp)/f: the same argument at fixed X
+    over an enclosure of the cell's X — tight where the force bounds lo, hi are the
+    active constraints (a silent muscle), as the first is where a's bounds are."""
+    (fl, fh), (f1l, f1h), (f2l, f2h), (pl, ph), (dl, dh), (ql, qh) = _cell_enclosures(e0, e1, ia, b1, b2)
+    w2 = (e1 - e0) ** 2 / 8.0
+    with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
+        nlo = lo - ph
+        a_min = np.where(nlo >= 0, nlo / fh, nlo / np.maximum(fl, 1e-300))
+        nhi = hi - pl
+        a_max = np.where(nhi >= 0, nhi / np.maximum(fl, 1e-300), nhi / fh)
+    a_min = np.clip(np.nan_to_num(a_min, nan=0.0), 0.0, 1.0)
+    a_max = np.clip(np.nan_to_num(a_max, nan=1.0), 0.0, 1.0)
+    empty = a_min > a_max
+    x_lo = np.maximum(a_min * fl + pl, lo)
+    x_hi = np.minimum(a_max * fh + ph, hi)
+    empty |= x_lo > x_hi
+    # (a, ε): curvature of G along ε at fixed a ∈ [a_min, a_max].
+    ax_lo, ax_hi = a_min * fl + pl, a_max * fh + ph          # X along such segments
+    xl2 = np.minimum(a_min * f2l, a_max * f2l) + ql
+    xh2 = np.maximum(a_min * f2h, a_max * f2h) + qh
+    _, th = _mul(2.0 * ax_lo + c, 2.0 * ax_hi + c, xl2, xh2)
+    x1l = np.minimum(a_min * f1l, a_max * f1l) + dl
+    x1h = np.maximum(a_min * f1h, a_max * f1h) + dh
+    mu_a = np.maximum(0.0, 2.0 * _sq(x1l, x1h)[1] + th + 2.0 / em**2)
+    # (X, ε): A = (X − fp)/f, A' = −(fp' + A f')/f, A'' = −(fp'' + 2A' f' + A f'')/f and
+    # ∂²G/∂ε² = 2A'² + 2A A'' + 2/ε_max² at fixed X ∈ [x_lo, x_hi].
+    Al, Ah = _div(x_lo - ph, x_hi - pl, fl, fh)
+    t1 = _mul(Al, Ah, f1l, f1h)
+    A1l, A1h = _div(-(dh + t1[1]), -(dl + t1[0]), fl, fh)
+    t2 = _mul(A1l, A1h, f1l, f1h)
+    t3 = _mul(Al, Ah, f2l, f2h)
+    A2l, A2h = _div(-(qh + 2.0 * t2[1] + t3[1]), -(ql + 2.0 * t2[0] + t3[0]), fl, fh)
+    mu_x = np.maximum(0.0, 2.0 * _sq(A1l, A1h)[1] + 2.0 * _mul(Al, Ah, A2l, A2h)[1] + 2.0 / em**2)
+    lb_a = np.full(e0.shape, np.inf)
+    lb_x = np.full(e0.shape, np.inf)
+    best_ub = np.full(e0.shape, np.inf)
+    best_x = np.full(e0.shape, np.nan)
+    scale = np.zeros(e0.shape)
+    for e in (e0, e1):
+        f = active_force_length(e, ia)
+        fp = passive_force_length(e, b1, b2)
+        qa = f * f + 1.0
+        qb = 2.0 * f * fp + c * f
+        qc = fp * fp + c * fp + (e / em) ** 2
+        a_free = -qb / (2.0 * qa)
+        a = np.clip(a_free, a_min, a_max)
+        lb_a = np.minimum(lb_a, (qa * a + qb) * a + qc)
+        scale = np.maximum(scale, qa * a * a + np.abs(qb * a) + fp * fp + np.abs(c * fp) + (e / em) ** 2)
+        # In X: G = X² + cX + ((X − fp)/f)² + (ε/ε_max)², convex in X.
+        with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
+            inv_f2 = 1.0 / (f * f)
+            X = np.clip((2.0 * fp * inv_f2 - c) / (2.0 * (1.0 + inv_f2)), x_lo, x_hi)
+            gx = X * X + c * X + (X - fp) ** 2 * inv_f2 + (e / em) ** 2
+            scale = np.maximum(scale, np.nan_to_num(X * X + np.abs(c * X) + (np.abs(X) + np.abs(fp)) ** 2 * inv_f2, nan=np.inf))
+        lb_x = np.minimum(lb_x, np.nan_to_num(gx, nan=-np.inf))
+        # A feasible point at this end (its own a-range, not the cell's).
+        with np.errstate(divide="ignore", invalid="ignore"):
+            lo_e = np.clip((lo - fp) / f, 0.0, 1.0)
+            hi_e = np.clip((hi - fp) / f, 0.0, 1.0)
+        ok = lo_e <= hi_e
+        ae = np.clip(a_free, lo_e, hi_e)
+        xe = ae * f + fp
+        ok &= (xe >= lo) & (xe <= hi)
+        ge = np.where(ok, (qa * ae + qb) * ae + qc, np.inf)
+        better = ge < best_ub
+        best_ub = np.where(better, ge, best_ub)
+        best_x = np.where(better, xe, best_x)
+    lb = np.maximum(lb_a - mu_a * w2, np.nan_to_num(lb_x - mu_x * w2, nan=-np.inf))
+    # Rounding in the few operations above (relative to the size of the terms summed):
+    # a margin no refinement can remove.
+    margin = 1e3 * _ULP * scale
+    return np.where(empty, np.inf, lb), margin, best_ub, best_x
+
+
+def inner_minimum(c, muscle, params: Parameters, lo=None, hi=None, tol=1e-12,
+                  max_rounds: int = 48, cells: int = 64, max_cells: int = 48):
+    """Proven bounds on q(c) = min over the Hill curve of r² + cr + a² + (ε/ε_max)² with
+    lo ≤ r ≤ hi (r = a f + fp the force ratio; default the whole range [0, cap]), for
+    arrays ``c`` and ``muscle`` (muscle indices) of one shape.
+
+    Branch and bound over ε: cells are bounded by :func:`_cell_bound`, those that cannot
+    hold a value below the best found minus ``tol`` are dropped, the others halved, for
+    at most ``max_rounds`` rounds (and at most ``max_cells`` live cells per minimum; a
+    bound within its rounding margin of the best value is not refined). Returns (lower, upper, r_at_upper): lower ≤ q(c) ≤
+    upper, and upper − lower ≤ tol unless the rounds ran out."""
+    c = np.asarray(c, dtype=float)
+    shape = c.shape
+    c = c.ravel()
+    muscle = np.broadcast_to(np.asarray(muscle), shape).ravel()
+    m = c.size
+    cap = max_force_ratio(params)
+    lo = np.zeros(m) if lo is None else np.broadcast_to(np.asarray(lo, dtype=float), shape).ravel()
+    hi = cap[muscle] if hi is None else np.broadcast_to(np.asarray(hi, dtype=float), shape).ravel()
+    tol = np.broadcast_to(np.asarray(tol, dtype=float), shape).ravel()
+    em, b1, b2 = params.strain_max, params.passive_b1, params.passive_b2
+    ia_all = params.ia
+    edges = np.linspace(-em, em, cells + 1)
+    owner = np.repeat(np.arange(m), cells)
+    e0 = np.tile(edges[:-1], m)
+    e1 = np.tile(edges[1:], m)
+    upper = np.full(m, np.inf)
+    x_up = np.full(m, np.nan)
+    settled = np.full(m, np.inf)   # least bound of the cells dropped so far
+    lower = np.full(m, -np.inf)
+    for _ in range(max_rounds + 1):
+        lb_raw, margin, ub, xb = _cell_bound(e0, e1, c[owner], lo[owner], hi[owner], ia_all[muscle[owner]], b1, b2, em)
+        lb = lb_raw - margin
+        order = np.argsort(ub, kind="stable")
+        first = np.unique(owner[order], return_index=True)
+        cand_owner, cand_idx = first[0], order[first[1]]
+        better = ub[cand_idx] < upper[cand_owner]
+        upper[cand_owner[better]] = ub[cand_idx][better]
+        x_up[cand_owner[better]] = xb[cand_idx][better]
+        drop = lb_raw >= upper[owner] - tol[owner]
+        np.minimum.at(settled, owner[drop], lb[drop])
+        live = ~drop
+        lower = settled.copy()
+        np.minimum.at(lower, owner[live], lb[live])
+        if not live.any() or _ == max_rounds:
+            break
+        # Owners with too many live cells stop refining (their bound stands as is).
+        count = np.bincount(owner[live], minlength=m)
+        crowded = count[owner] > max_cells
+        if np.any(live & crowded):
+            np.minimum.at(settled, owner[live & crowded], lb[live & crowded])
+            live &= ~crowded
+            if not live.any():
+                break
+        mid = 0.5 * (e0[live] + e1[live])
+        owner = np.repeat(owner[live], 2)
+        e0 = np.stack([e0[live], mid], axis=1).ravel()
+        e1 = np.stack([mid, e1[live]], axis=1).ravel()
+    lower = np.minimum(lower, upper)
+    return lower.reshape(shape), upper.reshape(shape), x_up.reshape(shape)
+
+
+def _costs(AF, Aw, params: Parameters, lam):
+    """c_i(λ) of the module doc, (n, 6): the price of muscle i's force ratio."""
+    fmax = params.fmax
+    c = fmax * np.einsum("pjm,pj->pm", AF, lam)
+    awl = np.einsum("pjb,pj->pb", Aw, lam)
+    c[:, _SEL] += fmax[_SEL] * params.beta_max * np.minimum(0.0, awl)
+    return c
+
+
+def exact_dual_bound(AF, Aw, mext, params: Parameters, lam, lo=None, hi=None, rtol: float = 1e-10,
+                     max_rounds: int = 40):
+    """The dual function LB(λ) of the module doc with φ itself (not an under-estimator):
+    each muscle's minimum bounded from below by :func:`inner_minimum`. Optional ``lo``,
+    ``hi`` (n, 6) restrict the force ratios (a node of the branch and bound over forces).
+    Returns (lower bound (n,), the dual value's upper end (n,), the inner minimisers (n, 6));
+    the lower bound is at most the global optimum of the posture (restricted to the
+    node) for any finite λ, and at the optimum's multipliers equals it to ``rtol``
+    wherever the muscles' costs are convex near their forces."""
+    lam = np.asarray(lam, dtype=float)
+    good = np.all(np.isfinite(lam), axis=1)
+    lam = np.where(good[:, None], lam, 0.0)
+    c = _costs(AF, Aw, params, lam)
+    n = c.shape[0]
+    base = np.einsum("pj,pj->p", lam, np.asarray(mext, dtype=float))
+    # The tolerance per muscle: a share of the posture's cost scale (the quadratic floor
+    # bound, cheap and close) so that the whole bound is tight to rtol.
+    rough = np.abs(dual_lower_bound(AF, Aw, mext, params, lam))
+    tol = np.maximum(rtol * rough / 6.0, 1e-300)[:, None] * np.ones((1, 6))
+    q_lo, q_hi, x = inner_minimum(c, np.arange(6)[None, :] * np.ones((n, 1), dtype=int), params, lo, hi,
+                                  tol=tol, max_rounds=max_rounds)
+    lower = base + q_lo.sum(axis=1)
+    upper = base + q_hi.sum(axis=1)
+    return np.where(good, lower, -np.inf), np.where(good, upper, np.inf), x

@@ -58,6 +58,10 @@ class PostureResult:
     #: (4, 2): [min, max] of each β over all optimal solutions (the β that balance the
     #: load at the optimal forces), or None where the posture is not optimal.
     beta_interval: np.ndarray | None = None
+    #: How the lower bound was reached (relaxfinger.certify): the gap tolerance, the
+    #: stage that closed it, branch-and-bound nodes, the reason a larger gap remains, and
+    #: the method's own cost where the certificate found a cheaper point that replaced it.
+    certificate: dict | None = None
 
     def to_json(self) -> dict[str, Any]:
         def by(names, values):
@@ -82,6 +86,7 @@ class PostureResult:
             "gap": None if self.lower_bound is None or not np.isfinite(self.cost) or self.cost <= 0
             else float((self.cost - self.lower_bound) / self.cost),
             "certified_kkt": bool(self.certified),
+            "certificate": self.certificate,
             "residuals": {k: (None if not np.isfinite(v) else float(v)) for k, v in self.residuals.items()},
             "iterations": int(self.iterations),
             "time_s": self.time_s,

@@ -22,14 +22,13 @@ import cvxpy as cp
 import numpy as np
 
 from .activation import neural_from_activation
-from .bounds import dual_lower_bound, stationarity_multipliers
+from .certify import GAP_TOLERANCE, certify as certify_answer
 from .check import BOUNDS_TOL, EQUILIBRIUM_TOL_NM, HILL_TOL_N, paper_cost, residuals
 from .extensor import lifted_matrices
 from .feasibility import diagnose
 from .identifiability import beta_intervals
 from .muscle import invert_force
 from .params import BETA_INDEX
-from .polish import polish
 from .results import PostureResult, SolveResult
 from .solvers.base import RawSolution, SolverOptions
 
@@ -56,6 +55,21 @@ def _ipopt(*args):
 METHODS: dict[str, Callable[..., RawSolution]] = {"alternating": _alternating, "slsqp": _slsqp, "ipopt": _ipopt}
 #: Methods of the contract that this version does not provide yet.
 PLANNED_METHODS = ("lifted",)
+
+
+#: Methods whose answer is replaced by a cheaper point the certificate finds.
+ADOPT_BETTER = ("alternating", "lifted")
+
+
+def _certificate_record(cert, k: int, method_cost: float | None) -> dict:
+    """The JSON record of posture ``k``'s certificate."""
+    out = {"tolerance": GAP_TOLERANCE, "closed_by": cert.stage[k], "nodes": int(cert.nodes[k])}
+    if cert.reason[k]:
+        out["reason"] = cert.reason[k]
+    if method_cost is not None:
+        out["method_cost"] = method_cost
+        out["improved"] = True
+    return out
 
 
 class UsageError(ValueError):
@@ -105,31 +119,36 @@ def assemble(problem, method: str, options: SolverOptions, raw: RawSolution, cer
     beta = np.asarray(raw.beta, dtype=float)
     res = residuals(problem.theta, problem.mext, F, a, e, beta, params)
     ok = res.passed()
-    cost = paper_cost(F, a, e, params)
     arms = problem.moment_arms_m
+    # Where the answer is optimal: a proven lower bound on the posture's global optimum
+    # (relaxfinger.certify). A cheaper point found on the way replaces the answer of the
+    # convex pipeline; a baseline keeps its own answer and its own gap.
+    lower = np.full(n, np.nan)
+    t_cert = time.perf_counter()
+    cert = None
+    method_cost = {}
+    if ok.any() and certify:
+        AF, Aw = lifted_matrices(arms, params)
+        cert = certify_answer(problem.theta, problem.mext, AF, Aw, params, F, a, e, beta, ok)
+        lower = cert.lower
+        if method in ADOPT_BETTER and cert.better:
+            F, a, e, beta = F.copy(), a.copy(), e.copy(), beta.copy()
+            old_cost = paper_cost(F, a, e, params)
+            for p, (Fp, ap, ep, bp) in cert.better.items():
+                method_cost[p] = float(old_cost[p])
+                F[p], a[p], e[p], beta[p] = Fp, ap, ep, bp
+            res = residuals(problem.theta, problem.mext, F, a, e, beta, params)
+            ok = res.passed()
+    cost = paper_cost(F, a, e, params)
     with np.errstate(invalid="ignore"):
         u = neural_from_activation(np.clip(np.nan_to_num(a), 0.0, 1.0), params.shape_A)
     # β of a muscle without force is not identified by the answer.
     identified = F[:, list(BETA_INDEX)] > 1e-9 * params.fmax[list(BETA_INDEX)]
     beta_rep = np.where(identified, beta, np.nan)
-    # Where the answer is optimal, how far each β can move without changing it, and a
-    # proven lower bound on the posture's global optimum (weak duality at the answer's
-    # multipliers with a quadratic under-estimator of the muscle cost).
+    # Where the answer is optimal, how far each β can move without changing it.
     intervals = np.full((n, 4, 2), np.nan)
-    lower = np.full(n, np.nan)
-    t_cert = time.perf_counter()
     if ok.any():
         intervals[ok] = beta_intervals(problem.theta[ok], F[ok], problem.mext[ok], params, unbalanced="nan")
-    if ok.any() and certify:
-        AF, Aw = lifted_matrices(arms[ok], params)
-        inv = invert_force(F[ok] / params.fmax, params)
-        lam = stationarity_multipliers(AF, Aw, params, F[ok], beta[ok], inv.dphi)
-        # The multipliers of the KKT point nearest the answer (the active-set polish
-        # from it) give the tightest bound; any λ gives a valid one, so take the better.
-        pol = polish(AF, Aw, problem.mext[ok], params, F[ok] / params.fmax, np.nan_to_num(beta[ok], nan=0.0),
-                     np.nan_to_num(e[ok]), max_iterations=25)
-        lower[ok] = np.fmax(dual_lower_bound(AF, Aw, problem.mext[ok], params, lam),
-                            dual_lower_bound(AF, Aw, problem.mext[ok], params, pol.lam))
     certificate_time = time.perf_counter() - t_cert
     postures = []
     certified = raw.certified if raw.certified is not None else np.zeros(n, dtype=bool)
@@ -159,7 +178,8 @@ def assemble(problem, method: str, options: SolverOptions, raw: RawSolution, cer
             time_s=None if raw.posture_time_s is None else float(raw.posture_time_s[k]),
             certified=bool(certified[k]) and bool(ok[k]), diagnosis=diagnosis, message=message,
             beta_interval=intervals[k] if ok[k] and np.all(np.isfinite(intervals[k])) else None,
-            lower_bound=float(lower[k]) if np.isfinite(lower[k]) else None,
+            lower_bound=float(lower[k]) if ok[k] and np.isfinite(lower[k]) else None,
+            certificate=None if cert is None or not ok[k] else _certificate_record(cert, k, method_cost.get(k)),
         ))
     opts = {k: v for k, v in dataclasses.asdict(options).items() if k not in ("progress",)}
     result = SolveResult(problem=problem.name, method=method,

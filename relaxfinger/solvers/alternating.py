@@ -40,6 +40,7 @@ from ..extensor import lifted_matrices
 from ..feasibility import feasibility_gap
 from ..geometry import moment_arms
 from ..muscle import invert_force, local_inversion, max_force_ratio
+from ..relaxation import relax
 from ..params import BETA_INDEX
 from ..polish import polish
 from .base import RawSolution, SolverOptions, progress
@@ -226,7 +227,7 @@ def solve_alternating(theta, mext, params, options: SolverOptions) -> RawSolutio
 
     # The state of every posture.
     X = np.zeros((n, 6))
-    BETA = beta0
+    BETA = beta0.copy()
     EPS = np.zeros((n, 6))
     LAM = np.zeros((n, 3))
     RHO = np.full(n, float(options.rho0))
@@ -370,6 +371,10 @@ def solve_alternating(theta, mext, params, options: SolverOptions) -> RawSolutio
                             done[p] = True
                             infeasible[p] = True
                             messages[p] = "the muscles cannot balance the load (feasibility LP)"
+                    # The others that are still open by now: try the relaxation's start.
+                    still = idx[active]
+                    rescue_from_relaxation(still)
+                    active &= ~done[idx]
                 bar.update(sweep, int(done.sum()), n)
                 if not active.any() or (real > 8 and active.sum() <= real // 4):
                     break
@@ -379,6 +384,28 @@ def solve_alternating(theta, mext, params, options: SolverOptions) -> RawSolutio
             open_idx = idx[active]
             if any(messages[p] for p in open_idx):
                 break
+
+    def rescue_from_relaxation(rows):
+        """Polish postures ``rows`` from the lifted problem's LP relaxation, a start in
+        the global optimum's basin: for the few postures that stall in the alternation
+        (near the muscles' capacity the penalty schedule shared by a stack suits them
+        badly). The certified ones are done."""
+        if rows.size == 0:
+            return
+        tp = time.perf_counter()
+        rl = relax(AF[rows], Aw[rows], mext[rows], params)
+        rows, xs, om = rows[rl.feasible], rl.x[rl.feasible], rl.omega[rl.feasible]
+        if rows.size:
+            with np.errstate(divide="ignore", invalid="ignore"):
+                b0 = np.nan_to_num(np.where(xs[:, _SEL] > 0, om / xs[:, _SEL], 0.0))
+            pr = polish(AF[rows], Aw[rows], mext[rows], params, xs, b0, np.zeros_like(xs), max_iterations=100)
+            for k, p in enumerate(rows):
+                if pr.kkt[k]:
+                    X[p], BETA[p], EPS[p], LAM[p] = pr.x[k], pr.beta[k], pr.eps[k], pr.lam[k]
+                    polished[p] = (pr.x[k], pr.beta[k])
+                    done[p] = True
+                    messages[p] = ""
+        timings["polish"] += time.perf_counter() - tp
 
     def polish_from_certified(rows, sources, eps0, budget):
         """Polish postures ``rows`` starting from the certified answers of ``sources``
@@ -434,6 +461,7 @@ def solve_alternating(theta, mext, params, options: SolverOptions) -> RawSolutio
             if done.sum() == before or done.all():
                 break
     run_sweeps(np.flatnonzero(~done))
+    rescue_from_relaxation(np.flatnonzero(~done & ~infeasible))
     bar.update(sweep, int(done.sum()), n, final=True)
     bar.close()
     certified = done & ~infeasible

@@ -1,0 +1,119 @@
+"""Branch and bound over force ratios, where the dual bound alone leaves a gap.
+
+φ_i is not convex near a muscle's capacity (MODEL.md §8), so at the optimum's
+multipliers the dual bound of :mod:`relaxfinger.bounds` can stay below the optimum — the
+duality gap of the convex envelope. Splitting the force-ratio interval [lo_i, hi_i] of
+such a muscle shrinks the envelope's error there. Each node (a box of force ratios) is
+
+- relaxed by the LP of :mod:`relaxfinger.relaxation` (a point and multipliers),
+- bounded by the exact dual function restricted to the node at the LP's multipliers and
+  at the incumbent's (:func:`~relaxfinger.bounds.exact_dual_bound`; either is a proven
+  bound, the better is kept),
+- used as a start: the active-set polish from the LP's point may find a better KKT point,
+  which becomes the incumbent (the upper bound),
+
+and dropped once its bound is within the tolerance of the incumbent; otherwise it is
+split in the muscle whose cost the relaxation underestimates most, at the relaxation's
+force. The nodes of one round are relaxed and bounded together. The search stops when no
+node is left (the gap is within tolerance) or at the node limit, and says which.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from .bounds import exact_dual_bound
+from .muscle import invert_force, max_force_ratio
+from .params import BETA_INDEX, Parameters
+from .polish import polish
+from .relaxation import relax
+
+_SEL = list(BETA_INDEX)
+
+
+@dataclass
+class BranchResult:
+    """One posture's search: the proven ``lower`` bound, the incumbent (``x`` force
+    ratios, ``beta``, ``eps``, ``cost``, ``lam``), whether it ``improved`` on the start,
+    ``nodes`` bounded, ``closed`` (the gap reached the tolerance before the node limit)."""
+
+    lower: float
+    cost: float
+    x: np.ndarray
+    beta: np.ndarray
+    eps: np.ndarray
+    lam: np.ndarray
+    improved: bool
+    nodes: int
+    closed: bool
+
+
+def branch_and_bound(AF, Aw, mext, params: Parameters, x, beta, eps, lam, *, rtol: float = 1e-6,
+                     max_nodes: int = 200, K: int = 17) -> BranchResult:
+    """Search one posture (``AF`` (3, 6), ``Aw`` (3, 4), ``mext`` (3,)) from the
+    incumbent KKT point (``x`` (6,) force ratios, ``beta`` (4,), ``eps`` (6,), ``lam``
+    (3,) its multipliers) until the relative gap is at most ``rtol`` or ``max_nodes``
+    nodes have been bounded."""
+    cap = max_force_ratio(params) * (1 - 1e-9)
+    best = dict(x=np.array(x, float), beta=np.array(beta, float), eps=np.array(eps, float),
+                lam=np.array(lam, float))
+    best["cost"] = float(invert_force(best["x"][None], params).phi.sum())
+    improved = False
+    lo = np.zeros((1, 6))
+    hi = cap[None, :].copy()
+    settled = np.inf          # least bound of the nodes dropped
+    nodes = 0
+    open_lb = np.array([-np.inf])
+    while lo.shape[0] and nodes < max_nodes:
+        m = lo.shape[0]
+        nodes += m
+        AFm, Awm, mm = (np.broadcast_to(v, (m,) + v.shape) for v in (AF, Aw, mext))
+        rl = relax(AFm, Awm, mm, params, lo, hi, K=K)
+        lb = np.full(m, -np.inf)
+        for lam_try in (rl.lam, np.broadcast_to(best["lam"], (m, 3))):
+            if np.all(np.isnan(lam_try)):
+                continue
+            lb = np.fmax(lb, exact_dual_bound(AFm, Awm, mm, params, np.nan_to_num(lam_try, nan=np.inf),
+                                              lo=lo, hi=hi)[0])
+        lb[~rl.feasible] = np.inf          # an empty node holds no feasible point
+        # Starts for a better incumbent: the polish from each relaxation's point.
+        ok = rl.feasible
+        if ok.any():
+            xs = rl.x[ok]
+            with np.errstate(divide="ignore", invalid="ignore"):
+                b0 = np.where(xs[:, _SEL] > 0, rl.omega[ok] / xs[:, _SEL], 0.0)
+            pol = polish(AFm[ok], Awm[ok], mm[ok], params, xs, np.nan_to_num(b0), np.zeros_like(xs), max_iterations=40)
+            costs = np.where(pol.kkt, invert_force(pol.x, params).phi.sum(axis=1), np.inf)
+            k = int(np.argmin(costs))
+            if costs[k] < best["cost"] * (1 - 1e-13):
+                best = dict(x=pol.x[k], beta=pol.beta[k], eps=pol.eps[k], lam=pol.lam[k], cost=float(costs[k]))
+                improved = True
+        tol = 0.5 * rtol * abs(best["cost"])
+        drop = lb >= best["cost"] - tol
+        if drop.any():
+            settled = min(settled, float(lb[drop].min()))
+        keep = ~drop
+        open_lb = lb[keep]
+        if not keep.any() or nodes >= max_nodes:
+            lo, hi = lo[keep], hi[keep]
+            break
+        # Split each open node in the muscle whose cost the LP underestimates most, at
+        # the LP's force (or the middle of the interval when that is at an end).
+        lo, hi, err, xr = lo[keep], hi[keep], np.nan_to_num(rl.envelope_error[keep], nan=0.0), rl.x[keep]
+        width = hi - lo
+        err = np.where(width > 1e-12 * cap, err, -np.inf)
+        i = np.argmax(err + 1e-12 * width / cap, axis=1)
+        rows = np.arange(lo.shape[0])
+        s = np.nan_to_num(xr[rows, i], nan=0.0)
+        a, b = lo[rows, i], hi[rows, i]
+        s = np.where((s - a > 0.05 * (b - a)) & (b - s > 0.05 * (b - a)), s, 0.5 * (a + b))
+        lo1, hi1, lo2, hi2 = lo.copy(), hi.copy(), lo.copy(), hi.copy()
+        hi1[rows, i] = s
+        lo2[rows, i] = s
+        lo, hi = np.concatenate([lo1, lo2]), np.concatenate([hi1, hi2])
+    lower = min(settled, float(open_lb.min()) if open_lb.size else np.inf, best["cost"])
+    closed = not open_lb.size or bool(np.all(open_lb >= best["cost"] - 0.5 * rtol * abs(best["cost"])))
+    return BranchResult(lower=lower, cost=best["cost"], x=best["x"], beta=best["beta"], eps=best["eps"],
+                        lam=best["lam"], improved=improved, nodes=nodes, closed=closed)

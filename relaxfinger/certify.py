@@ -1,0 +1,152 @@
+"""The certificate of every answer: a proven lower bound on each posture's global optimum.
+
+For the postures whose answer passed relaxfinger's checks:
+
+1. the exact dual bound (:func:`relaxfinger.bounds.exact_dual_bound`) at the multipliers
+   of the KKT point nearest the answer (the active-set polish from it), and the cheap
+   quadratic-floor bound at the answer's least-squares multipliers; the larger stands;
+2. where the gap is still above the tolerance: a local refinement in the paper's own
+   variables (SLSQP on (ε, a, β) from the answer). Near a muscle's capacity φ' grows
+   without bound, and a method working in force ratios stops a hair above the optimum;
+   the direct NLP is smooth there. Its point's multipliers give another bound;
+3. where it is still above: branch and bound over force ratios
+   (:mod:`relaxfinger.branch`), which may also find a better point.
+
+Every bound holds for the posture whatever point produced the multipliers, so the best
+one is kept. A better point found on the way is returned with the bound; whether it
+replaces the method's answer is the caller's choice (the convex pipeline adopts it; a
+baseline keeps its own answer and reports its own gap).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .bounds import dual_lower_bound, exact_dual_bound, stationarity_multipliers
+from .branch import branch_and_bound
+from .check import paper_cost, residuals
+from .muscle import hill_force, invert_force
+from .polish import polish
+
+#: The default relative gap the certificate aims for (issue: 1e-6 relative).
+GAP_TOLERANCE = 1e-6
+#: Nodes the branch and bound may bound per posture before it reports the gap it has.
+MAX_NODES = 200
+
+
+@dataclass
+class Certificate:
+    """Per posture (n,): ``lower`` the proven lower bound (NaN where not computed);
+    ``better`` a dict posture → (force N, activation, strain, β) of a point cheaper than
+    the answer that passed the checks; ``stage`` what closed the gap ("dual",
+    "refinement", "branch and bound") or None; ``nodes`` branch-and-bound nodes;
+    ``reason`` why a gap above the tolerance remains, or None."""
+
+    lower: np.ndarray
+    better: dict = field(default_factory=dict)
+    stage: list = field(default_factory=list)
+    nodes: np.ndarray | None = None
+    reason: list = field(default_factory=list)
+
+
+def _gap(cost, lower):
+    with np.errstate(divide="ignore", invalid="ignore"):
+        return np.where(cost > 0, (cost - lower) / cost, np.where(lower >= cost, 0.0, np.inf))
+
+
+def certify(theta, mext, AF, Aw, params, force, activation, strain, beta, ok, *, tol: float = GAP_TOLERANCE,
+            max_nodes: int = MAX_NODES) -> Certificate:
+    """Lower bounds for the postures ``ok`` (n,) of an answer (``force`` (n, 6) N,
+    ``activation``, ``strain`` (n, 6), ``beta`` (n, 4)); ``AF``, ``Aw`` the lifted
+    matrices (n, 3, 6), (n, 3, 4), ``mext`` (n, 3) N·m."""
+    n = force.shape[0]
+    lower = np.full(n, np.nan)
+    stage: list = [None] * n
+    reason: list = [None] * n
+    nodes = np.zeros(n, dtype=int)
+    better: dict = {}
+    idx = np.flatnonzero(ok)
+    if idx.size == 0:
+        return Certificate(lower, better, stage, nodes, reason)
+    F = force[idx]
+    x = F / params.fmax
+    b = np.nan_to_num(beta[idx], nan=0.0)
+    e = np.nan_to_num(strain[idx])
+    inv = invert_force(x, params)
+    lam_ls = stationarity_multipliers(AF[idx], Aw[idx], params, F, beta[idx], inv.dphi)
+    pol = polish(AF[idx], Aw[idx], mext[idx], params, x, b, e, max_iterations=25)
+    lb = np.fmax(dual_lower_bound(AF[idx], Aw[idx], mext[idx], params, lam_ls),
+                 exact_dual_bound(AF[idx], Aw[idx], mext[idx], params, pol.lam)[0])
+    cost = paper_cost(F, activation[idx], strain[idx], params)
+    best_cost = cost.copy()
+    for k, p in enumerate(idx):
+        lower[p] = lb[k]
+        stage[p] = "dual"
+    lam_best = pol.lam.copy()
+    hard = np.flatnonzero(_gap(best_cost, lb) > tol)
+    if hard.size:
+        from .solvers.slsqp import PostureNLP  # the direct NLP, for the refinement only
+
+        def refine(p, act, eps, bet):
+            """SLSQP from (a, ε, β) at posture p: (F, a, ε, β, cost, bound, λ) of the point
+            it reaches if that passes the checks, else None."""
+            nlp = PostureNLP(AF[p], Aw[p], mext[p], params)
+            z, _ = nlp.solve(np.r_[np.nan_to_num(eps), np.nan_to_num(act), np.nan_to_num(bet)], 1e-14, 500)
+            eps_r, act_r, beta_r = z[:6], z[6:12], z[12:]
+            F_r = hill_force(act_r, eps_r, params)
+            res = residuals(theta[p:p + 1], mext[p:p + 1], F_r[None], act_r[None], eps_r[None], beta_r[None], params)
+            if not res.passed()[0]:
+                return None
+            c_r = float(paper_cost(F_r[None], act_r[None], eps_r[None], params)[0])
+            inv_r = invert_force(F_r[None] / params.fmax, params)
+            lam_r = stationarity_multipliers(AF[p:p + 1], Aw[p:p + 1], params, F_r[None], beta_r[None], inv_r.dphi)
+            lb_r = float(exact_dual_bound(AF[p:p + 1], Aw[p:p + 1], mext[p:p + 1], params, lam_r)[0][0])
+            # The multipliers of the KKT point the polish reaches from it may bound better.
+            pr = polish(AF[p:p + 1], Aw[p:p + 1], mext[p:p + 1], params, F_r[None] / params.fmax, beta_r[None],
+                        eps_r[None], max_iterations=25)
+            lb_p = float(exact_dual_bound(AF[p:p + 1], Aw[p:p + 1], mext[p:p + 1], params, pr.lam)[0][0])
+            if lb_p > lb_r:
+                lb_r, lam_r = lb_p, pr.lam
+            return F_r, act_r, eps_r, beta_r, c_r, lb_r, lam_r[0]
+
+        def take(k, p, found, label):
+            """Keep a refined point and its bound where they improve on what is known."""
+            if found is None:
+                return
+            F_r, act_r, eps_r, beta_r, c_r, lb_r, lam_r = found
+            if lb_r > lower[p]:
+                lower[p] = lb_r
+                lam_best[k] = lam_r
+            if c_r < best_cost[k]:
+                best_cost[k] = c_r
+                better[p] = (F_r, act_r, eps_r, beta_r)
+            if _gap(best_cost[k], lower[p]) <= tol:
+                stage[p] = label
+
+        for k in hard:
+            p = idx[k]
+            take(k, p, refine(p, activation[p], strain[p], b[k]), "refinement")
+            if _gap(best_cost[k], lower[p]) <= tol:
+                continue
+            F_s, a_s, e_s, b_s = better[p] if p in better else (F[k], activation[p], e[k], b[k])
+            bb = branch_and_bound(AF[p], Aw[p], mext[p], params, F_s / params.fmax, b_s, e_s, lam_best[k],
+                                  rtol=tol, max_nodes=max_nodes)
+            nodes[p] = bb.nodes
+            lower[p] = max(lower[p], bb.lower)
+            if bb.improved:
+                # The branch and bound's point, refined in the paper's variables too.
+                inv_b = invert_force(bb.x[None], params)
+                take(k, p, refine(p, inv_b.activation[0], inv_b.strain[0], bb.beta), "branch and bound")
+            if _gap(best_cost[k], lower[p]) <= tol:
+                stage[p] = "branch and bound"
+            else:
+                stage[p] = None
+                reason[p] = (f"branch and bound stopped at its node limit ({bb.nodes} nodes) with a relative gap "
+                             f"of {float(_gap(best_cost[k], lower[p])):.1e}: a muscle's cost is not convex "
+                             "near its force (close to its capacity)")
+    # A bound never exceeds a feasible point's cost (rounding aside).
+    for k, p in enumerate(idx):
+        lower[p] = min(lower[p], best_cost[k])
+    return Certificate(lower, better, stage, nodes, reason)
