@@ -28,7 +28,10 @@ from .bounds import dual_lower_bound, exact_dual_bound, stationarity_multipliers
 from .branch import branch_and_bound
 from .check import paper_cost, residuals
 from .muscle import hill_force, invert_force
+from .params import BETA_INDEX
 from .polish import polish
+
+_SEL = list(BETA_INDEX)
 
 #: The default relative gap the certificate aims for (issue: 1e-6 relative).
 GAP_TOLERANCE = 1e-6
@@ -103,13 +106,25 @@ def certify(theta, mext, AF, Aw, params, force, activation, strain, beta, ok, *,
             inv_r = invert_force(F_r[None] / params.fmax, params)
             lam_r = stationarity_multipliers(AF[p:p + 1], Aw[p:p + 1], params, F_r[None], beta_r[None], inv_r.dphi)
             lb_r = float(exact_dual_bound(AF[p:p + 1], Aw[p:p + 1], mext[p:p + 1], params, lam_r)[0][0])
-            # The multipliers of the KKT point the polish reaches from it may bound better.
-            pr = polish(AF[p:p + 1], Aw[p:p + 1], mext[p:p + 1], params, F_r[None] / params.fmax, beta_r[None],
-                        eps_r[None], max_iterations=25)
-            lb_p = float(exact_dual_bound(AF[p:p + 1], Aw[p:p + 1], mext[p:p + 1], params, pr.lam)[0][0])
+            lb_p, lam_p = bound_from_polish(p, F_r / params.fmax, beta_r, eps_r)
             if lb_p > lb_r:
-                lb_r, lam_r = lb_p, pr.lam
+                lb_r, lam_r = lb_p, lam_p[None]
             return F_r, act_r, eps_r, beta_r, c_r, lb_r, lam_r[0]
+
+        def bound_from_polish(p, x_p, beta_p, eps_p):
+            """The best exact dual bound at the multipliers of the KKT points the polish
+            reaches from (x, β): as given, and with the β of silent muscles at 0 (where
+            the point is degenerate its multipliers are not unique, and the start picks
+            them)."""
+            silent = x_p[_SEL] <= 1e-9
+            best = (-np.inf, np.full(3, np.nan))
+            for bet in (beta_p, np.where(silent, 0.0, beta_p)):
+                pr = polish(AF[p:p + 1], Aw[p:p + 1], mext[p:p + 1], params, x_p[None], np.nan_to_num(bet)[None],
+                            np.nan_to_num(eps_p)[None], max_iterations=25)
+                v = float(exact_dual_bound(AF[p:p + 1], Aw[p:p + 1], mext[p:p + 1], params, pr.lam)[0][0])
+                if v > best[0]:
+                    best = (v, pr.lam[0])
+            return best
 
         def take(k, p, found, label):
             """Keep a refined point and its bound where they improve on what is known."""
@@ -127,6 +142,11 @@ def certify(theta, mext, AF, Aw, params, force, activation, strain, beta, ok, *,
 
         for k in hard:
             p = idx[k]
+            v, lam_v = bound_from_polish(p, x[k], b[k], e[k])
+            if v > lower[p]:
+                lower[p], lam_best[k] = v, lam_v
+            if _gap(best_cost[k], lower[p]) <= tol:
+                continue
             take(k, p, refine(p, activation[p], strain[p], b[k]), "refinement")
             if _gap(best_cost[k], lower[p]) <= tol:
                 continue

@@ -183,10 +183,19 @@ posture is 'optimal' only if the checks pass, 'infeasible' if the muscles cannot
 balance the load (the message names the joint and the moment range they can make),
 'failed' otherwise.
 
+certificate: every optimal posture gets a proven lower bound on its global optimum
+(lower_bound and gap in the JSON; the target gap is 1e-6 relative). Where the bound at
+the answer's multipliers leaves a larger gap (muscles near their capacity), a local
+refinement and a branch and bound over the force ratios follow; a gap that remains is
+reported with its reason. A cheaper point they find replaces the answer of alternating
+and lifted; slsqp and ipopt keep their own answer and show its gap. --no-certify skips it.
+
 methods:
   alternating  alternating convex QPs (beta fixed: forces; forces fixed: beta) with an
                active-set polish and exact Hill inversion; certifies a KKT point of the
                lifted problem (the default)
+  lifted       the lifted problem's convex relaxation (one LP over sampled muscle
+               costs, HiGHS) polished by the same active-set Newton method: no start
   slsqp        the paper's direct NLP in (strains, activations, beta) with SciPy SLSQP
                and analytic gradients; --starts N for a seeded multistart
   ipopt        the same NLP with IPOPT through CasADi (exact derivatives and Hessian);
@@ -206,7 +215,7 @@ examples:
 def _solve_arguments(p: argparse.ArgumentParser) -> None:
     _problem_arg(p)
     p.add_argument("--method", default=None, metavar="M",
-                   help="alternating (default), slsqp, ipopt; [solver] method of the file otherwise")
+                   help="alternating (default), lifted, slsqp, ipopt; [solver] method of the file otherwise")
     p.add_argument("--qp-solver", default=None, metavar="S",
                    help="CVXPY QP solver of the alternating method: CLARABEL (default), OSQP, or any installed one")
     p.add_argument("--tolerance", type=float, default=None, metavar="TOL", help="SLSQP's ftol (default 1e-12)")

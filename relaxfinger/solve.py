@@ -43,6 +43,11 @@ def _slsqp(*args):
     return solve_slsqp(*args)
 
 
+def _lifted(*args):
+    from .solvers.lifted import solve_lifted
+    return solve_lifted(*args)
+
+
 def _ipopt(*args):
     try:
         from .solvers.ipopt import solve_ipopt
@@ -52,9 +57,10 @@ def _ipopt(*args):
 
 
 #: The methods of this version, by name.
-METHODS: dict[str, Callable[..., RawSolution]] = {"alternating": _alternating, "slsqp": _slsqp, "ipopt": _ipopt}
+METHODS: dict[str, Callable[..., RawSolution]] = {"alternating": _alternating, "lifted": _lifted, "slsqp": _slsqp,
+                                                  "ipopt": _ipopt}
 #: Methods of the contract that this version does not provide yet.
-PLANNED_METHODS = ("lifted",)
+PLANNED_METHODS: tuple[str, ...] = ()
 
 
 #: Methods whose answer is replaced by a cheaper point the certificate finds.

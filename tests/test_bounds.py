@@ -1,5 +1,6 @@
-"""The proven lower bound (relaxfinger.bounds): valid against every feasible point any
-method finds, tight where the muscles are far from capacity."""
+"""The proven lower bound (relaxfinger.bounds): the quadratic floor, weak duality for any
+multipliers, validity against every feasible point the direct methods find. The gap
+target and the exact dual bound are tested in test_certificate.py."""
 
 from __future__ import annotations
 
@@ -64,15 +65,6 @@ def test_quadratic_floor_below_every_point_of_the_hill_curve():
     assert np.all(cost >= kappa * r**2 * (1 - 1e-12))
 
 
-@pytest.mark.parametrize("name", ["closing_opening", "table2"])
-def test_lower_bound_is_below_the_certified_optimum_and_tight(name):
-    doc = solve(load_problem(ROOT / "problems" / f"{name}.toml")).to_json()
-    for p in doc["postures"]:
-        assert p["status"] == "optimal"
-        assert p["lower_bound"] <= p["cost"]
-        assert 0.0 <= p["gap"] <= 2e-5, (p["index"], p["gap"])
-
-
 def test_lower_bound_is_below_every_feasible_point_slsqp_and_ipopt_find():
     problem = random_problem(7, 25)
     alt = solve(problem)
@@ -112,14 +104,6 @@ def test_weak_duality_holds_for_any_multipliers():
     # At the optimal multipliers the bound is much tighter than at perturbed ones.
     best = dual_lower_bound(AF, Aw, problem.mext, DEFAULT, lam0)
     assert np.all(best >= dual_lower_bound(AF, Aw, problem.mext, DEFAULT, 0.5 * lam0))
-
-
-def test_lower_bound_on_random_submaximal_loads():
-    res = solve(random_problem(1, 200)).to_json()
-    gaps = np.array([p["gap"] for p in res["postures"]])
-    assert np.all(gaps >= 0.0)
-    # The quadratic floor is exact as r → 0 and loses O(r): forces of 2–40 % of Fmax.
-    assert gaps.max() <= 1e-2
 
 
 @pytest.mark.parametrize("method", ["slsqp", "ipopt"])

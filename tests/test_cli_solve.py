@@ -150,17 +150,14 @@ def test_unknown_method_exits_2_listing_valid_names(capsys):
     assert "newton" in err and "alternating" in err and "slsqp" in err
 
 
-def test_planned_method_exits_2(capsys):
-    code, out, err = run(capsys, "solve", TABLE2, "--method", "lifted")
-    assert code == 2 and out == ""
-    assert "lifted" in err and "alternating" in err and "slsqp" in err
-
-
-def test_planned_method_in_the_problem_file_exits_2(capsys, tmp_path):
-    text = Path(TABLE2).read_text(encoding="utf-8") + '\n[solver]\nmethod = "lifted"\n'
-    code, out, err = run(capsys, "solve", write(tmp_path, "lifted.toml", text))
-    assert code == 2
-    assert "lifted" in err and "alternating" in err and "ipopt" in err
+def test_lifted_method_solves_table2(capsys):
+    code, out, err = run(capsys, "solve", TABLE2, "--method", "lifted", "--json", "-")
+    assert code == 0, err
+    doc = json.loads(out)
+    assert doc["method"] == "lifted"
+    p = doc["postures"][0]
+    assert p["status"] == "optimal" and p["certified_kkt"]
+    assert 0.0 <= p["gap"] <= 1e-6
 
 
 def test_method_from_the_problem_file(capsys, tmp_path):

@@ -1,0 +1,82 @@
+"""The ``lifted`` method: the lifted problem's convex relaxation, then the exact polish.
+
+With w_j = β_j F_j (MODEL.md §3) the extensor mechanism is linear, so the posture problem
+is min Σ φ_i(F_i/Fmax_i) under linear constraints. This method
+
+1. solves its convex relaxation — every φ_i replaced by the piecewise-linear interpolant
+   of its values at ``LP_SAMPLES`` force ratios, one LP for all postures
+   (:mod:`relaxfinger.relaxation`) — which lands in the global optimum's basin without a
+   start;
+2. polishes that point by the active-set Newton method on the exact lifted problem
+   (:mod:`relaxfinger.polish`), whose KKT certificate marks the posture certified;
+3. inverts the Hill relation exactly at the polished forces.
+
+The proven lower bound that certifies global optimality is computed afterwards for every
+method alike (:mod:`relaxfinger.certify`). Options read: ``progress`` only; the LP is
+solved by HiGHS.
+"""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+
+from ..extensor import lifted_matrices
+from ..geometry import moment_arms
+from ..muscle import invert_force
+from ..params import BETA_INDEX
+from ..polish import polish
+from ..relaxation import relax
+from .base import RawSolution, SolverOptions
+
+_SEL = list(BETA_INDEX)
+#: Force ratios per muscle at which φ is sampled for the LP (the polish does the rest).
+LP_SAMPLES = 17
+
+
+def solve_lifted(theta, mext, params, options: SolverOptions) -> RawSolution:
+    """Solve every posture by relaxation and polish. ``theta`` (n, 3) rad, ``mext`` (n, 3)
+    N·m. Returns a :class:`RawSolution`; ``certified`` where the polish's KKT
+    certificate holds."""
+    t0 = time.perf_counter()
+    theta = np.atleast_2d(theta)
+    mext = np.atleast_2d(mext)
+    n = theta.shape[0]
+    AF, Aw = lifted_matrices(moment_arms(theta, params), params)
+    zero_load = np.max(np.abs(mext), axis=1) == 0.0
+    x = np.zeros((n, 6))
+    beta = np.broadcast_to(0.5 * params.beta_max, (n, 4)).copy()
+    certified = zero_load.copy()
+    messages = [""] * n
+    iterations = np.zeros(n, dtype=int)
+    timings = {}
+    todo = np.flatnonzero(~zero_load)
+    if todo.size:
+        tl = time.perf_counter()
+        rl = relax(AF[todo], Aw[todo], mext[todo], params, K=LP_SAMPLES)
+        timings["lp"] = time.perf_counter() - tl
+        feas = rl.feasible
+        for p in todo[~feas]:
+            messages[p] = "the lifted relaxation is infeasible: the muscles cannot balance the load"
+        rows = todo[feas]
+        if rows.size:
+            xs = rl.x[feas]
+            with np.errstate(divide="ignore", invalid="ignore"):
+                b0 = np.nan_to_num(np.where(xs[:, _SEL] > 0, rl.omega[feas] / xs[:, _SEL], 0.0))
+            tp = time.perf_counter()
+            pr = polish(AF[rows], Aw[rows], mext[rows], params, xs, b0, np.zeros_like(xs), max_iterations=100)
+            timings["polish"] = time.perf_counter() - tp
+            x[rows], beta[rows] = pr.x, pr.beta
+            certified[rows] = pr.kkt
+            iterations[rows] = pr.newton_iterations
+            for k, p in enumerate(rows):
+                if not pr.kkt[k]:
+                    messages[p] = f"polished without a KKT certificate (violation {pr.violation[k]:.2e})"
+    inv = invert_force(x, params)
+    raw = RawSolution(force=x * params.fmax, activation=inv.activation, strain=inv.strain, beta=beta,
+                      iterations=iterations, messages=messages, time_s=time.perf_counter() - t0,
+                      certified=certified)
+    timings["total"] = raw.time_s
+    raw.timings = timings
+    return raw
