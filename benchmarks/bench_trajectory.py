@@ -10,7 +10,9 @@ method does, CVXPY's canonicalisation included, validation excluded) of
   its reported in-process solve time), and again in this process with the problems
   already built (a second solve in the same process);
 - ``alternating`` with the proven lower bound of every posture (solve time plus
-  ``certificate_time_s``);
+  ``certificate_time_s``; every gap must be within 1e-6): the certified trajectory;
+- ``lifted``: the LP relaxation of the lifted problem and the polish, alone and with
+  the lower bounds;
 - ``alternating`` posture by posture (each posture its own one-posture problem, built
   once and re-solved), the other way to organise a trajectory;
 - ``slsqp``: the paper's direct NLP, single start, each posture warm-started from the
@@ -54,18 +56,28 @@ def run(problem, method, certified=False, **kw):
     costs = np.array([p.cost for p in res.postures])
     assert res.all_optimal, f"{method} {kw}: not every posture optimal"
     extra = res.extra.get("certificate_time_s", 0.0) if certified else 0.0
+    if certified:
+        gaps = [p.to_json()["gap"] for p in res.postures]
+        assert max(gaps) <= 1e-6, f"{method}: largest gap {max(gaps):.1e}"
     return res.time_s + extra, costs
 
 
-def fresh_process(problem_path, method="alternating", **kw):
+def fresh_process(problem_path, method="alternating", certified=False, **kw):
     """``relaxfinger solve`` in a new process: the in-process solve time it reports
-    (summary.time_s), with nothing built or cached beforehand."""
+    (summary.time_s, plus certificate_time_s with ``certified``), with nothing built or
+    cached beforehand."""
     cmd = [sys.executable, "-m", "relaxfinger", "solve", problem_path, "--method", method, "--json", "-", "--quiet"]
     if "qp_solver" in kw:
         cmd += ["--qp-solver", kw["qp_solver"]]
+    if not certified:
+        cmd.append("--no-certify")
     out = subprocess.run(cmd, capture_output=True, text=True, check=True, cwd=ROOT).stdout
     doc = json.loads(out)
-    return doc["summary"]["time_s"], np.array([p["cost"] for p in doc["postures"]])
+    if certified:
+        gaps = [p["gap"] for p in doc["postures"]]
+        assert max(gaps) <= 1e-6, f"{method}: largest gap {max(gaps):.1e}"
+    t = doc["summary"]["time_s"] + (doc.get("certificate_time_s", 0.0) if certified else 0.0)
+    return t, np.array([p["cost"] for p in doc["postures"]])
 
 
 def per_posture(problem, **kw):
@@ -93,7 +105,11 @@ def main(argv=None) -> int:
         "alternating CLARABEL, stacked (already built)": lambda: run(problem, "alternating", qp_solver="CLARABEL"),
         "alternating OSQP, stacked, fresh process": lambda: fresh_process(args.problem, qp_solver="OSQP"),
         "alternating OSQP, stacked (already built)": lambda: run(problem, "alternating", qp_solver="OSQP"),
+        "alternating CLARABEL + lower bounds, fresh process": lambda: fresh_process(args.problem, certified=True, qp_solver="CLARABEL"),
         "alternating CLARABEL + lower bounds (already built)": lambda: run(problem, "alternating", certified=True, qp_solver="CLARABEL"),
+        "lifted, fresh process": lambda: fresh_process(args.problem, "lifted"),
+        "lifted (already built)": lambda: run(problem, "lifted"),
+        "lifted + lower bounds (already built)": lambda: run(problem, "lifted", certified=True),
         "alternating CLARABEL, posture by posture": lambda: per_posture(problem, qp_solver="CLARABEL"),
         "slsqp, single start, warm-started, fresh process": lambda: fresh_process(args.problem, "slsqp"),
         "slsqp, single start, warm-started": lambda: run(problem, "slsqp"),
