@@ -37,7 +37,9 @@ _SEL = list(BETA_INDEX)
 class BranchResult:
     """One posture's search: the proven ``lower`` bound, the incumbent (``x`` force
     ratios, ``beta``, ``eps``, ``cost``, ``lam``), whether it ``improved`` on the start,
-    ``nodes`` bounded, ``closed`` (the gap reached the tolerance before the node limit)."""
+    ``nodes`` bounded, ``closed`` (the gap reached the tolerance before the node limit),
+    and ``starts``: the LP points (x, β) of the open nodes of least bound, for a local
+    method to try where the search stopped early."""
 
     lower: float
     cost: float
@@ -48,6 +50,7 @@ class BranchResult:
     improved: bool
     nodes: int
     closed: bool
+    starts: list
 
 
 def branch_and_bound(AF, Aw, mext, params: Parameters, x, beta, eps, lam, *, rtol: float = 1e-6,
@@ -66,6 +69,7 @@ def branch_and_bound(AF, Aw, mext, params: Parameters, x, beta, eps, lam, *, rto
     settled = np.inf          # least bound of the nodes dropped
     nodes = 0
     open_lb = np.array([-np.inf])
+    starts: list = []
     while lo.shape[0] and nodes < max_nodes:
         m = lo.shape[0]
         nodes += m
@@ -97,6 +101,11 @@ def branch_and_bound(AF, Aw, mext, params: Parameters, x, beta, eps, lam, *, rto
         keep = ~drop
         open_lb = lb[keep]
         if not keep.any() or nodes >= max_nodes:
+            order = np.argsort(lb[keep])[:8]
+            xk, wk = rl.x[keep][order], rl.omega[keep][order]
+            with np.errstate(divide="ignore", invalid="ignore"):
+                bk = np.nan_to_num(np.where(xk[:, _SEL] > 0, wk / xk[:, _SEL], 0.0))
+            starts = [(xk[j], bk[j]) for j in range(len(order)) if np.all(np.isfinite(xk[j]))]
             lo, hi = lo[keep], hi[keep]
             break
         # Split each open node in the muscle whose cost the LP underestimates most, at
@@ -116,4 +125,4 @@ def branch_and_bound(AF, Aw, mext, params: Parameters, x, beta, eps, lam, *, rto
     lower = min(settled, float(open_lb.min()) if open_lb.size else np.inf, best["cost"])
     closed = not open_lb.size or bool(np.all(open_lb >= best["cost"] - 0.5 * rtol * abs(best["cost"])))
     return BranchResult(lower=lower, cost=best["cost"], x=best["x"], beta=best["beta"], eps=best["eps"],
-                        lam=best["lam"], improved=improved, nodes=nodes, closed=closed)
+                        lam=best["lam"], improved=improved, nodes=nodes, closed=closed, starts=starts)

@@ -147,7 +147,12 @@ def certify(theta, mext, AF, Aw, params, force, activation, strain, beta, ok, *,
                 lower[p], lam_best[k] = v, lam_v
             if _gap(best_cost[k], lower[p]) <= tol:
                 continue
+            # From the answer, and with the β of its silent muscles at 0 (a free β
+            # steers where SLSQP goes from there).
             take(k, p, refine(p, activation[p], strain[p], b[k]), "refinement")
+            silent = x[k][_SEL] <= 1e-9
+            if silent.any() and _gap(best_cost[k], lower[p]) > tol:
+                take(k, p, refine(p, activation[p], strain[p], np.where(silent, 0.0, b[k])), "refinement")
             if _gap(best_cost[k], lower[p]) <= tol:
                 continue
             F_s, a_s, e_s, b_s = better[p] if p in better else (F[k], activation[p], e[k], b[k])
@@ -159,6 +164,12 @@ def certify(theta, mext, AF, Aw, params, force, activation, strain, beta, ok, *,
                 # The branch and bound's point, refined in the paper's variables too.
                 inv_b = invert_force(bb.x[None], params)
                 take(k, p, refine(p, inv_b.activation[0], inv_b.strain[0], bb.beta), "branch and bound")
+            if _gap(best_cost[k], lower[p]) > tol:
+                # Stopped early: the direct NLP from the open nodes' relaxed points may
+                # still find a cheaper point (the bound stands as it is).
+                for xs, bs in bb.starts:
+                    inv_s = invert_force(xs[None], params)
+                    take(k, p, refine(p, inv_s.activation[0], inv_s.strain[0], bs), "branch and bound")
             if _gap(best_cost[k], lower[p]) <= tol:
                 stage[p] = "branch and bound"
             else:

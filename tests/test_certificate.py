@@ -226,3 +226,17 @@ def test_lifted_method_agrees_with_alternating_and_certifies():
         cl = np.array([p.cost for p in lif.postures])
         assert np.max(np.abs(cl - ca) / ca) <= 1e-9
         assert max(p.to_json()["gap"] for p in lif.postures) <= GAP
+
+
+def test_branch_and_bound_closes_a_gap_the_answer_left():
+    """A posture at 90–99 % of capacity (seed 6, posture 152 of 300) where the
+    alternating answer is a local optimum 0.24 % above the global one and the refinement
+    from it does not get out: the branch and bound's relaxed points lead the direct NLP
+    to the global optimum, whose multipliers close the gap."""
+    whole = near_capacity_problem(6, 300)
+    problem = problem_from_arrays("bb_closes", whole.theta[[152]], whole.mext[[152]])
+    p = solve(problem).to_json()["postures"][0]
+    cert = p["certificate"]
+    assert cert["closed_by"] == "branch and bound" and cert["nodes"] > 0
+    assert p["gap"] <= GAP
+    assert cert["improved"] and p["cost"] < cert["method_cost"] * (1 - 1e-3)
