@@ -16,7 +16,13 @@ interval in closed form). Here φ̌_i(x) = (1 + κ_i) x², with κ_i a proven lo
 ψ_i(r)/r² = min {a² + (ε/ε_max)²}/r² over every point of the Hill curve
 (:func:`quadratic_floor`); then each 1-D minimum is in closed form and the bound is
 exact arithmetic on a few numbers per posture. Evaluated at the multipliers of a
-(near-)optimal point it is tight to O(r) where the muscles are far from capacity.
+(near-)optimal point it is tight to O(r) where the muscles are far from capacity: a cheap
+first bound.
+
+:func:`exact_dual_bound` uses φ_i itself: each 1-D minimum is bounded from below by a
+branch and bound over the strain (:func:`inner_minimum`), so at the optimum's
+multipliers the bound meets the optimum (to 1e-10 relative) wherever the muscles' costs
+agree with their convex envelopes at the optimal forces.
 """
 
 from __future__ import annotations
@@ -74,12 +80,9 @@ def dual_lower_bound(AF, Aw, mext, params: Parameters, lam, kappa=None) -> np.nd
     cost (the polish's λ). Returns (n,) lower bounds of the paper's cost; valid for any
     finite λ (NaN λ gives −inf)."""
     kappa = quadratic_floor(params) if kappa is None else kappa
-    fmax = params.fmax
     cap = max_force_ratio(params)
     lam = np.asarray(lam, dtype=float)
-    c = fmax * np.einsum("pjm,pj->pm", AF, lam)
-    awl = np.einsum("pjb,pj->pb", Aw, lam)
-    c[:, _SEL] += fmax[_SEL] * params.beta_max * np.minimum(0.0, awl)
+    c = _costs(AF, Aw, params, lam)
     q = 1.0 + kappa
     x = np.clip(-c / (2.0 * q), 0.0, cap)
     inner = q * x * x + c * x

@@ -27,7 +27,6 @@ from .check import BOUNDS_TOL, EQUILIBRIUM_TOL_NM, HILL_TOL_N, paper_cost, resid
 from .extensor import lifted_matrices
 from .feasibility import diagnose
 from .identifiability import beta_intervals
-from .muscle import invert_force
 from .params import BETA_INDEX
 from .results import PostureResult, SolveResult
 from .solvers.base import RawSolution, SolverOptions
