@@ -20,6 +20,7 @@ import os
 import math
 import sys
 from dataclasses import dataclass
+from pathlib import Path
 from typing import Any, Callable, TextIO
 
 
@@ -319,6 +320,66 @@ def _print_solution(result, out: TextIO) -> None:
         out.write(f"warning: {w}\n")
 
 
+# --------------------------------------------------------------------------- report
+
+_REPORT_DESCRIPTION = """\
+Solve a problem and write a self-contained report into a folder: index.html (figures
+embedded; opens offline), report.md with the figures beside it as PNG, results.json (the
+result document of 'solve --json'), results.csv (tidy) and one wide CSV per quantity,
+the OpenSim Storage files <name>_StaticOptimization_force.sto and
+<name>_StaticOptimization_activation.sto (time = posture index), and manifest.json
+(package and solver versions, options, seeds, CPU, SHA-256 of the input, the command
+line). The report has the inputs and parameters with their sources, forces,
+activations, strains, length changes and neural activations against position (the
+paper's Fig. 9), beta with the bands of beta over all optimal solutions, cost, proven
+lower bound and gap, residuals and solver statistics, the paper's Table 2 beside ours
+for a one-posture problem, and the warnings. Files are written to a temporary folder
+and moved into DIR at the end: a failed run leaves DIR as it was.
+
+exit status: 0 every posture optimal; 1 report written but some posture infeasible or
+failed; 2 bad input.
+
+examples:
+  relaxfinger report problems/closing_opening.toml --out reports/closing_opening
+  relaxfinger report problems/table2.toml --out reports/table2 --method lifted
+"""
+
+
+def _report_arguments(p: argparse.ArgumentParser) -> None:
+    _problem_arg(p)
+    p.add_argument("--out", required=True, metavar="DIR", help="folder to write the report into (created)")
+    p.add_argument("--method", default=None, metavar="M",
+                   help="alternating (default), lifted, slsqp, ipopt; [solver] method of the file otherwise")
+    p.add_argument("--qp-solver", default=None, metavar="S", help="QP solver of the alternating method")
+    p.add_argument("--quiet", action="store_true", help="no progress bar and no summary line")
+
+
+def _run_report(args: argparse.Namespace) -> int:
+    from .report import write_report
+    from .solve import UsageError, check_names, solve, solver_options_from
+
+    problem = load_problem(args.problem)
+    method = args.method or problem.solver.get("method") or "alternating"
+    out = Path(args.out)
+    if out.exists() and not out.is_dir():
+        raise CLIError(f"{out}: exists and is not a folder")
+    try:
+        options = solver_options_from(problem, {"qp_solver": args.qp_solver})
+        options.progress = not args.quiet and problem.n > 1
+        check_names(method, options.qp_solver)
+    except UsageError as exc:
+        raise CLIError(str(exc)) from None
+    with _solver_output_to_stderr():
+        result = solve(problem, method, options)
+        names = write_report(problem, result, out, input_path=args.problem,
+                             command_line=["relaxfinger", *sys.argv[1:]])
+    if not args.quiet:
+        c = result.counts
+        sys.stderr.write(f"{problem.name}: report in {out} ({len(names)} files); {c['optimal']} optimal, "
+                         f"{c['infeasible']} infeasible, {c['failed']} failed\n")
+    return EXIT_OK if result.all_optimal else EXIT_INCOMPLETE
+
+
 # --------------------------------------------------------------------------- registry
 
 #: The subcommands, in the order ``--help`` lists them. Add a command by adding an entry.
@@ -335,6 +396,12 @@ COMMANDS: dict[str, Command] = {
         add_arguments=_solve_arguments,
         run=_run_solve,
     ),
+    "report": Command(
+        help="solve and write a report folder: HTML, Markdown, figures, CSV, OpenSim .sto, manifest",
+        description=_REPORT_DESCRIPTION,
+        add_arguments=_report_arguments,
+        run=_run_report,
+    ),
 }
 
 _DESCRIPTION = """\
@@ -348,6 +415,7 @@ examples:
   relaxfinger validate problems/table2.toml
   relaxfinger solve problems/table2.toml
   relaxfinger solve problems/closing_opening.toml --json result.json --csv result.csv
+  relaxfinger report problems/closing_opening.toml --out reports/closing_opening
   relaxfinger COMMAND --help        (options of one command)
 
 exit status: 0 success; 1 the run completed but some posture is infeasible or failed;

@@ -1,0 +1,330 @@
+"""``relaxfinger report``: a self-contained report of one solved problem.
+
+The output folder gets ``index.html`` (figures embedded, opens offline), ``report.md``
+(figures beside it as PNG), ``results.json`` (CONTRACT.md), the CSV and OpenSim exports
+of :mod:`relaxfinger.exports`, and ``manifest.json`` (what reproduces the run). The report
+has the inputs and parameters with their sources, the Fig. 9 analogue (forces,
+activations, strains and length changes, neural activations against position), β
+against position with the bands of β over all optimal solutions, cost and proven lower
+bound with the gap, residuals and solver statistics, the paper's Table 2 beside ours for
+a one-posture problem, and the warnings. Everything is written into a temporary folder
+first and moved into place at the end, so a failed run leaves nothing half-written.
+"""
+
+from __future__ import annotations
+
+import base64
+import hashlib
+import html
+import json
+import os
+import platform
+import shutil
+import sys
+import tempfile
+from importlib import metadata
+from pathlib import Path
+
+import numpy as np
+
+from .exports import write_exports
+from .params import BETA_MUSCLES, JOINTS, MUSCLES, SOURCES
+
+#: Allouch et al. 2014, Table 2 as printed (MODEL.md §9): forces N, β, neural activations.
+PAPER_TABLE2 = {
+    "force_N": dict(zip(MUSCLES, (0.1113, 0.5098, 0.0061, 0.0105, 0.6557, 0.2094))),
+    "beta": {"EDC": 0.5, "LU": 1.0, "RI": 0.0001, "UI": 1.0},
+    "neural_activation": dict(zip(MUSCLES, (0.0, 0.0028, 0.0007, 0.0, 0.0070, 0.0030))),
+}
+
+_COLORS = dict(zip(MUSCLES, ("#1f77b4", "#ff7f0e", "#2ca02c", "#d62728", "#9467bd", "#8c564b")))
+
+
+def _versions() -> dict[str, str]:
+    out = {"python": platform.python_version()}
+    for pkg in ("relaxfinger", "numpy", "scipy", "cvxpy", "clarabel", "osqp", "highspy", "matplotlib", "casadi"):
+        try:
+            out[pkg] = metadata.version(pkg)
+        except metadata.PackageNotFoundError:
+            pass
+    return out
+
+
+def manifest(problem, result, input_path: Path | None, command_line: list[str] | None) -> dict:
+    """What reproduces the run: versions, options (tolerances, seeds), machine, input hash."""
+    digest = hashlib.sha256(Path(input_path).read_bytes()).hexdigest() if input_path else None
+    return {
+        "problem": problem.name,
+        "input_file": str(input_path) if input_path else None,
+        "input_sha256": digest,
+        "command_line": command_line,
+        "method": result.method,
+        "qp_solver": result.qp_solver,
+        "options": result.to_json()["options"],
+        "versions": _versions(),
+        "machine": {"platform": platform.platform(), "processor": platform.processor() or platform.machine(),
+                    "cpu_count": os.cpu_count()},
+    }
+
+
+# ----------------------------------------------------------------------------- figures
+
+def _figures(problem, result, folder: Path) -> dict[str, str]:
+    """Write the PNG figures; returns {key: file name}."""
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    n = problem.n
+    pos = np.arange(1, n + 1)
+    files = {}
+    quantities = [("force_N", "force (N)", 1.0), ("activation", "activation a", 1.0),
+                  ("strain", "strain ε", 1.0), ("length_change_m", "length change Δl (mm)", 1e3),
+                  ("neural_activation", "neural activation u", 1.0)]
+    fig, axes = plt.subplots(3, 2, figsize=(11, 10), constrained_layout=True)
+    for ax, (field, label, scale) in zip(axes.flat, quantities):
+        values = result.array(field) * scale
+        if n == 1:
+            ax.bar(MUSCLES, values[0], color=[_COLORS[m] for m in MUSCLES])
+        else:
+            for i, m in enumerate(MUSCLES):
+                ax.plot(pos, values[:, i], label=m, color=_COLORS[m], lw=1.6)
+            ax.set_xlabel("position")
+        ax.set_ylabel(label)
+        ax.grid(alpha=0.3)
+    if n > 1:
+        axes.flat[0].legend(ncol=3, fontsize=9)
+    # The last panel: the joint angles, to read positions as postures.
+    ax = axes.flat[5]
+    if n == 1:
+        ax.bar(JOINTS, np.degrees(problem.theta[0]), color="0.5")
+    else:
+        for j, name in enumerate(JOINTS):
+            ax.plot(pos, np.degrees(problem.theta[:, j]), label=name, lw=1.6)
+        ax.legend(fontsize=9)
+        ax.set_xlabel("position")
+    ax.set_ylabel("joint angle (°)")
+    ax.grid(alpha=0.3)
+    fig.suptitle(f"{problem.name}: muscles against position (the paper's Fig. 9)")
+    files["muscles"] = "fig_muscles.png"
+    fig.savefig(folder / files["muscles"], dpi=110)
+    plt.close(fig)
+
+    beta = result.array("beta")
+    bands = np.array([p.beta_interval if p.beta_interval is not None else np.full((4, 2), np.nan)
+                      for p in result.postures])
+    colors = [_COLORS[m] for m in BETA_MUSCLES]
+    if n == 1:
+        fig, ax = plt.subplots(figsize=(8, 4), constrained_layout=True)
+        x = np.arange(4)
+        ax.bar(x, np.nan_to_num(beta[0]), color=colors, alpha=0.8, label="β of the answer")
+        ax.errorbar(x, np.nanmean(bands[0], axis=1), yerr=np.abs(np.diff(bands[0], axis=1)[:, 0]) / 2,
+                    fmt="none", ecolor="k", capsize=8, label="all optimal β")
+        ax.set_xticks(x, BETA_MUSCLES)
+        ax.legend(fontsize=9)
+        ax.set_ylabel("β")
+        ax.set_ylim(-0.05, 1.05)
+        ax.grid(alpha=0.3)
+    else:
+        # One panel per coefficient: the band of a silent muscle spans its whole box.
+        fig, axes = plt.subplots(1, 4, figsize=(12, 3.6), constrained_layout=True, sharey=True)
+        for j, (ax, m) in enumerate(zip(axes, BETA_MUSCLES)):
+            ax.fill_between(pos, bands[:, j, 0], bands[:, j, 1], color=colors[j], alpha=0.2, lw=0,
+                            label="all optimal β")
+            ax.plot(pos, beta[:, j], color=colors[j], lw=1.8, label="answer")
+            ax.set_title(f"β {m}")
+            ax.set_xlabel("position")
+            ax.set_ylim(-0.05, 1.05)
+            ax.grid(alpha=0.3)
+        axes[0].set_ylabel("β")
+        axes[0].legend(fontsize=8)
+    files["beta"] = "fig_beta.png"
+    fig.savefig(folder / files["beta"], dpi=110)
+    plt.close(fig)
+
+    cost = np.array([p.cost for p in result.postures])
+    lower = np.array([np.nan if p.lower_bound is None else p.lower_bound for p in result.postures])
+    with np.errstate(divide="ignore", invalid="ignore"):
+        gap = (cost - lower) / cost
+    eq = np.array([p.residuals["equilibrium_Nm"] for p in result.postures])
+    fig, axes = plt.subplots(1, 3, figsize=(12, 3.8), constrained_layout=True)
+    kind = dict(marker="o") if n == 1 else dict(lw=1.6)
+    axes[0].plot(pos, cost, label="cost", **kind)
+    axes[0].plot(pos, lower, "--", label="proven lower bound", **kind)
+    axes[0].set_ylabel("paper's cost")
+    axes[0].legend(fontsize=9)
+    axes[1].semilogy(pos, np.maximum(gap, 1e-17), **kind)
+    axes[1].axhline(1e-6, color="r", lw=0.8, ls=":")
+    axes[1].set_ylabel("relative gap (red: 1e-6 target)")
+    axes[2].semilogy(pos, np.maximum(eq, 1e-20), **kind)
+    axes[2].set_ylabel("equilibrium residual (N·m)")
+    for ax in axes:
+        ax.set_xlabel("position")
+        ax.grid(alpha=0.3)
+    files["certificate"] = "fig_certificate.png"
+    fig.savefig(folder / files["certificate"], dpi=110)
+    plt.close(fig)
+    return files
+
+
+# ----------------------------------------------------------------------------- text
+
+def _table(header, rows) -> list[str]:
+    out = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
+    out += ["| " + " | ".join(str(c) for c in r) + " |" for r in rows]
+    return out
+
+
+def _fmt(v, digits=4) -> str:
+    if v is None or (isinstance(v, float) and not np.isfinite(v)):
+        return "–"
+    return f"{v:.{digits}g}"
+
+
+def _sections(problem, result, files) -> list[tuple[str, list[str]]]:
+    """(title, Markdown lines) of each section; the HTML is rendered from the same."""
+    doc = result.to_json()
+    n = problem.n
+    s = []
+    counts = doc["summary"]
+    gaps = [p["gap"] for p in doc["postures"] if p["gap"] is not None]
+    s.append(("Summary", [
+        f"Problem **{problem.name}**: {problem.description or ''}".strip(),
+        "",
+        f"{n} posture(s); method `{result.method}`" + (f" ({result.qp_solver})" if result.qp_solver else "")
+        + f"; {counts['optimal']} optimal, {counts['infeasible']} infeasible, {counts['failed']} failed; "
+        f"solve time {result.time_s:.3f} s, certificate {doc.get('certificate_time_s', 0.0):.3f} s.",
+        "",
+        f"Largest proven relative gap to the global optimum: {max(gaps):.1e}." if gaps else "No lower bound.",
+    ]))
+    # Inputs and parameters.
+    p = problem.params
+    rows = [(m, _fmt(p.fmax[i]), _fmt(p.l0[i] * 1e3), _fmt(p.ia[i]), _fmt(p.shape_A[i])) for i, m in enumerate(MUSCLES)]
+    lines = _table(["muscle", "Fmax (N)", "l0 (mm)", "ia", "A"], rows)
+    lines += ["", "Sources:", ""] + [f"- `{k}`: {v}" for k, v in SOURCES.items()]
+    theta = np.degrees(problem.theta)
+    lines += ["", f"Joint angles (°): DIP {theta[:, 0].min():.1f}–{theta[:, 0].max():.1f}, "
+              f"PIP {theta[:, 1].min():.1f}–{theta[:, 1].max():.1f}, MCP {theta[:, 2].min():.1f}–{theta[:, 2].max():.1f}; "
+              f"largest external moment {np.abs(problem.mext).max() * 1e3:.3g} N·mm."]
+    s.append(("Inputs and parameters", lines))
+    s.append(("Muscles against position", [f"![muscles]({files['muscles']})"]))
+    s.append(("Extensor mechanism: β", [
+        "β of the answer, and shaded the interval of each β over all optimal solutions (β of a "
+        "silent muscle is free).", "", f"![beta]({files['beta']})"]))
+    s.append(("Cost, proven lower bound and residuals", [f"![certificate]({files['certificate']})"]))
+    stages: dict = {}
+    for q in doc["postures"]:
+        c = q.get("certificate") or {}
+        stages[c.get("closed_by")] = stages.get(c.get("closed_by"), 0) + 1
+    iters = [q["iterations"] for q in doc["postures"]]
+    s.append(("Solver statistics", _table(["quantity", "value"], [
+        ("largest equilibrium residual (N·m)", _fmt(max(q["residuals"]["equilibrium_Nm"] or 0.0 for q in doc["postures"]), 3)),
+        ("largest Hill residual (N)", _fmt(max(q["residuals"]["hill_N"] or 0.0 for q in doc["postures"]), 3)),
+        ("iterations (min / max)", f"{min(iters)} / {max(iters)}"),
+        ("gap closed by", ", ".join(f"{k}: {v}" for k, v in stages.items())),
+    ])))
+    if n == 1:
+        q = doc["postures"][0]
+        rows = [(f"F {m} (N)", _fmt(q["force_N"][m]), _fmt(PAPER_TABLE2["force_N"][m])) for m in MUSCLES]
+        rows += [(f"β {m}", _fmt(q["beta"][m]), _fmt(PAPER_TABLE2["beta"][m])) for m in BETA_MUSCLES]
+        rows += [(f"u {m}", _fmt(q["neural_activation"][m]), _fmt(PAPER_TABLE2["neural_activation"][m])) for m in MUSCLES]
+        s.append(("Beside the paper's Table 2", [
+            "The paper's printed values (Allouch et al. 2014, Table 2; MODEL.md §9). Its moment "
+            "arms and Fmax are not published, so compare which muscles are silent and which β "
+            "sit at bounds, not the digits.", ""] + _table(["quantity", "relaxfinger", "paper"], rows)))
+    warnings = list(problem.warnings)
+    unidentified = sum(int(np.sum(~np.isfinite(q.beta))) for q in result.postures)
+    if unidentified:
+        warnings.append(f"{unidentified} β value(s) unidentified (their muscle carries no force): reported as null")
+    for q in doc["postures"]:
+        c = q.get("certificate") or {}
+        if c.get("reason"):
+            warnings.append(f"posture {q['index']}: {c['reason']}")
+        if q["status"] != "optimal":
+            warnings.append(f"posture {q['index']}: {q['status']}: {q['message']}")
+    s.append(("Warnings", [f"- {w}" for w in warnings] or ["None."]))
+    return s
+
+
+def _markdown(sections) -> str:
+    out = ["# relaxfinger report", ""]
+    for title, lines in sections:
+        out += [f"## {title}", "", *lines, ""]
+    return "\n".join(out)
+
+
+def _inline(text: str) -> str:
+    """Markdown emphasis and code of one line, as HTML (the text is escaped first)."""
+    import re
+    t = html.escape(text)
+    t = re.sub(r"\*\*(.+?)\*\*", r"<strong>\1</strong>", t)
+    return re.sub(r"`(.+?)`", r"<code>\1</code>", t)
+
+
+def _html(sections, folder: Path, manifest_doc: dict) -> str:
+    import re
+    body = []
+    for title, lines in sections:
+        body.append(f"<h2>{html.escape(title)}</h2>")
+        i = 0
+        while i < len(lines):
+            line = lines[i]
+            m = re.fullmatch(r"!\[(.*?)\]\((.*?)\)", line)
+            if m:
+                data = base64.b64encode((folder / m.group(2)).read_bytes()).decode("ascii")
+                body.append(f'<img alt="{html.escape(m.group(1))}" src="data:image/png;base64,{data}">')
+            elif line.startswith("| "):
+                rows = []
+                while i < len(lines) and lines[i].startswith("|"):
+                    if not lines[i].startswith("|---"):
+                        rows.append([c.strip() for c in lines[i].strip("|").split("|")])
+                    i += 1
+                head = "".join(f"<th>{_inline(c)}</th>" for c in rows[0])
+                cells = "".join("<tr>" + "".join(f"<td>{_inline(c)}</td>" for c in r) + "</tr>" for r in rows[1:])
+                body.append(f"<table><thead><tr>{head}</tr></thead><tbody>{cells}</tbody></table>")
+                continue
+            elif line.startswith("- "):
+                items = []
+                while i < len(lines) and lines[i].startswith("- "):
+                    items.append(f"<li>{_inline(lines[i][2:])}</li>")
+                    i += 1
+                body.append("<ul>" + "".join(items) + "</ul>")
+                continue
+            elif line:
+                body.append(f"<p>{_inline(line)}</p>")
+            i += 1
+    body.append("<h2>Reproducibility manifest</h2>")
+    body.append(f"<pre>{html.escape(json.dumps(manifest_doc, indent=2))}</pre>")
+    style = ("body{font-family:sans-serif;max-width:1150px;margin:2em auto;padding:0 1em;color:#222}"
+             "img{max-width:100%}table{border-collapse:collapse;margin:0.5em 0}"
+             "td,th{border:1px solid #ccc;padding:3px 8px;text-align:left}pre{background:#f6f6f6;padding:1em;overflow:auto}")
+    return ("<!DOCTYPE html>\n<html lang=\"en\"><head><meta charset=\"utf-8\"><title>relaxfinger report</title>"
+            f"<style>{style}</style></head><body><h1>relaxfinger report</h1>\n" + "\n".join(body) + "\n</body></html>\n")
+
+
+def write_report(problem, result, out_dir, input_path=None, command_line=None) -> list[str]:
+    """Write the report of ``result`` (a :class:`~relaxfinger.results.SolveResult` of
+    ``problem``) into ``out_dir`` (created; files of the same names are replaced).
+    Returns the names of the files written."""
+    out_dir = Path(out_dir)
+    out_dir.parent.mkdir(parents=True, exist_ok=True)
+    with tempfile.TemporaryDirectory(dir=out_dir.parent, prefix=".relaxfinger-report-") as tmp:
+        folder = Path(tmp)
+        files = _figures(problem, result, folder)
+        sections = _sections(problem, result, files)
+        man = manifest(problem, result, input_path, command_line)
+        (folder / "report.md").write_text(_markdown(sections) + "\n## Reproducibility manifest\n\n```json\n"
+                                          + json.dumps(man, indent=2) + "\n```\n", encoding="utf-8")
+        (folder / "index.html").write_text(_html(sections, folder, man), encoding="utf-8")
+        (folder / "manifest.json").write_text(json.dumps(man, indent=2) + "\n", encoding="utf-8")
+        (folder / "results.json").write_text(json.dumps(result.to_json(), indent=1) + "\n", encoding="utf-8")
+        write_exports(result, folder, problem.name)
+        names = sorted(f.name for f in folder.iterdir())
+        out_dir.mkdir(exist_ok=True)
+        for name in names:
+            shutil.move(str(folder / name), str(out_dir / name))
+    return names
+
+
+def command_line() -> list[str]:
+    return [Path(sys.argv[0]).name, *sys.argv[1:]]

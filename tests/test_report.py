@@ -1,0 +1,173 @@
+"""`relaxfinger report`: the folder it writes, checked file by file against the result
+and against OpenSim's Storage format rules; bad input leaves nothing behind."""
+
+from __future__ import annotations
+
+import base64
+import csv
+import hashlib
+import json
+import re
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from relaxfinger.cli import main
+from relaxfinger.params import BETA_MUSCLES, MUSCLES
+
+ROOT = Path(__file__).resolve().parents[1]
+TABLE2 = str(ROOT / "problems" / "table2.toml")
+CLOSING = str(ROOT / "problems" / "closing_opening.toml")
+
+
+def read_sto(path: Path):
+    """Parse an OpenSim Storage file by its rules: header lines up to ``endheader``
+    (name first, then key=value), a tab-separated column line, tab-separated rows."""
+    lines = path.read_text(encoding="utf-8").splitlines()
+    end = lines.index("endheader")
+    header = dict(line.split("=", 1) for line in lines[1:end])
+    columns = lines[end + 1].split("\t")
+    rows = [line.split("\t") for line in lines[end + 2:]]
+    return lines[0], header, columns, rows
+
+
+@pytest.fixture(scope="module")
+def table2_report(tmp_path_factory):
+    out = tmp_path_factory.mktemp("rep") / "table2"
+    assert main(["report", TABLE2, "--out", str(out), "--quiet"]) == 0
+    return out
+
+
+@pytest.fixture(scope="module")
+def closing_report(tmp_path_factory):
+    out = tmp_path_factory.mktemp("rep") / "closing"
+    assert main(["report", CLOSING, "--out", str(out), "--quiet"]) == 0
+    return out
+
+
+def test_report_folder_has_every_file(table2_report):
+    names = {p.name for p in table2_report.iterdir()}
+    for name in ("index.html", "report.md", "results.json", "results.csv", "manifest.json",
+                 "fig_muscles.png", "fig_beta.png", "fig_certificate.png",
+                 "table2_StaticOptimization_force.sto", "table2_StaticOptimization_activation.sto",
+                 "forces_N.csv", "activations.csv", "strains.csv", "length_changes_m.csv",
+                 "neural_activations.csv", "beta.csv"):
+        assert name in names, name
+    # Nothing of the temporary folder is left beside it.
+    assert not [p for p in table2_report.parent.iterdir() if p.name.startswith(".relaxfinger-report-")]
+
+
+@pytest.mark.parametrize("which, n", [("table2_report", 1), ("closing_report", 300)])
+def test_sto_files_follow_the_storage_format(which, n, request):
+    folder = request.getfixturevalue(which)
+    doc = json.loads((folder / "results.json").read_text())
+    name = doc["problem"]
+    for kind, key in (("force", "force_N"), ("activation", "activation")):
+        first, header, columns, rows = read_sto(folder / f"{name}_StaticOptimization_{kind}.sto")
+        assert first == f"{name}_StaticOptimization_{kind}"
+        assert header["version"] == "1" and header["inDegrees"] == "no"
+        assert int(header["nRows"]) == n == len(rows)
+        assert int(header["nColumns"]) == len(columns) == 7
+        assert columns == ["time", *MUSCLES]
+        for k, row in enumerate(rows):
+            assert len(row) == 7
+            assert float(row[0]) == k
+            np.testing.assert_allclose([float(v) for v in row[1:]],
+                                       [doc["postures"][k][key][m] for m in MUSCLES], rtol=1e-15)
+
+
+def test_csv_exports_match_the_json(closing_report):
+    doc = json.loads((closing_report / "results.json").read_text())
+    with open(closing_report / "forces_N.csv", newline="") as fh:
+        rows = list(csv.DictReader(fh))
+    assert len(rows) == 300
+    for p, row in zip(doc["postures"], rows):
+        assert int(row["posture"]) == p["index"] and row["status"] == p["status"]
+        for m in MUSCLES:
+            assert float(row[m]) == p["force_N"][m]
+    with open(closing_report / "beta.csv", newline="") as fh:
+        rows = list(csv.DictReader(fh))
+    for p, row in zip(doc["postures"], rows):
+        for m in BETA_MUSCLES:
+            assert (row[m] == "") == (p["beta"][m] is None)
+    tidy = (closing_report / "results.csv").read_text().splitlines()
+    assert tidy[0] == "posture,muscle,quantity,value"
+
+
+def test_html_is_self_contained_and_its_images_decode(table2_report):
+    text = (table2_report / "index.html").read_text(encoding="utf-8")
+    srcs = re.findall(r'<img[^>]*src="([^"]+)"', text)
+    assert len(srcs) == 3
+    for src in srcs:
+        assert src.startswith("data:image/png;base64,")
+        png = base64.b64decode(src.split(",", 1)[1])
+        assert png[:8] == b"\x89PNG\r\n\x1a\n"
+    assert "http://" not in text and "https://" not in text
+    # The Table 2 section sits beside the paper's printed values.
+    assert "Beside the paper" in text and "0.6557" in text
+
+
+def test_manifest_reproduces_the_run(table2_report):
+    man = json.loads((table2_report / "manifest.json").read_text())
+    assert man["input_sha256"] == hashlib.sha256(Path(TABLE2).read_bytes()).hexdigest()
+    assert man["method"] == "alternating"
+    for pkg in ("python", "numpy", "scipy", "cvxpy", "clarabel", "matplotlib"):
+        assert pkg in man["versions"]
+    assert man["machine"]["cpu_count"] >= 1
+    assert "tolerance" in man["options"] and "seed" in man["options"]
+
+
+def test_report_numbers_are_the_solve_numbers(table2_report, capsys):
+    assert main(["solve", TABLE2, "--json", "-", "--quiet"]) == 0
+    solved = json.loads(capsys.readouterr().out)
+    reported = json.loads((table2_report / "results.json").read_text())
+    for a, b in zip(solved["postures"], reported["postures"]):
+        for m in MUSCLES:
+            assert a["force_N"][m] == pytest.approx(b["force_N"][m], rel=1e-12, abs=1e-15)
+        assert a["cost"] == pytest.approx(b["cost"], rel=1e-12)
+
+
+def test_bad_input_exits_2_and_writes_nothing(tmp_path, capsys):
+    out = tmp_path / "never"
+    assert main(["report", TABLE2, "--out", str(out), "--method", "newton"]) == 2
+    assert "newton" in capsys.readouterr().err
+    bad = tmp_path / "bad.toml"
+    bad.write_text("name = 'x'\n[postures]\nangles = [[0, 0]]\n", encoding="utf-8")
+    assert main(["report", str(bad), "--out", str(out)]) == 2
+    err = capsys.readouterr().err
+    assert "bad.toml" in err and "Traceback" not in err
+    assert not out.exists()
+    afile = tmp_path / "a_file"
+    afile.write_text("x", encoding="utf-8")
+    assert main(["report", TABLE2, "--out", str(afile)]) == 2
+    assert afile.read_text() == "x"
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["a_file", "bad.toml"]
+
+
+def test_committed_reports_regenerate_to_the_same_numbers(tmp_path):
+    """reports/regenerate.py into a temporary folder: every number of each results.json
+    (forces, activations, strains, β, cost, lower bound) matches the committed one."""
+    import importlib.util
+
+    spec = importlib.util.spec_from_file_location("regenerate", ROOT / "reports" / "regenerate.py")
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    assert module.regenerate(tmp_path) == 0
+    for _, name in module.REPORTS:
+        new = json.loads((tmp_path / name / "results.json").read_text())
+        old = json.loads((ROOT / "reports" / name / "results.json").read_text())
+        assert len(new["postures"]) == len(old["postures"])
+        for a, b in zip(new["postures"], old["postures"]):
+            assert a["status"] == b["status"]
+            for key in ("force_N", "activation", "strain", "beta"):
+                for m, v in b[key].items():
+                    if v is None:
+                        assert a[key][m] is None, (name, a["index"], key, m)
+                    else:
+                        assert a[key][m] == pytest.approx(v, rel=1e-8, abs=1e-12), (name, a["index"], key, m)
+            assert a["cost"] == pytest.approx(b["cost"], rel=1e-10)
+            assert a["lower_bound"] == pytest.approx(b["lower_bound"], rel=1e-8)
+        # The committed folder has the same files.
+        assert sorted(p.name for p in (tmp_path / name).iterdir()) == sorted(
+            p.name for p in (ROOT / "reports" / name).iterdir())
