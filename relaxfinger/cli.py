@@ -333,8 +333,12 @@ line). The report has the inputs and parameters with their sources, forces,
 activations, strains, length changes and neural activations against position (the
 paper's Fig. 9), beta with the bands of beta over all optimal solutions, cost, proven
 lower bound and gap, residuals and solver statistics, the paper's Table 2 beside ours
-for a one-posture problem, and the warnings. Files are written to a temporary folder
-and moved into DIR at the end: a failed run leaves DIR as it was.
+for a one-posture problem, and the warnings. With --emg and --mvc, also the sEMG
+comparison of the paper's Fig. 11: the recording's neural activations (processing chain
+and Eq. 10 filter, averaged per posture) beside the model's, each normalised to its
+maximum, with Pearson r and RMSE per muscle (input format: docs/emg.md). Files are
+written to a temporary folder and moved into DIR at the end: a failed run leaves DIR as
+it was.
 
 exit status: 0 every posture optimal; 1 report written but some posture infeasible or
 failed; 2 bad input.
@@ -351,6 +355,9 @@ def _report_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--method", default=None, metavar="M",
                    help="alternating (default), lifted, slsqp, ipopt; [solver] method of the file otherwise")
     p.add_argument("--qp-solver", default=None, metavar="S", help="QP solver of the alternating method")
+    p.add_argument("--emg", default=None, metavar="CSV",
+                   help="raw sEMG recording to compare with (columns time, posture, and muscles such as FDP, FDS, EDC)")
+    p.add_argument("--mvc", default=None, metavar="CSV", help="MVC recording for --emg (columns time and the same muscles)")
     p.add_argument("--quiet", action="store_true", help="no progress bar and no summary line")
 
 
@@ -369,10 +376,20 @@ def _run_report(args: argparse.Namespace) -> int:
         check_names(method, options.qp_solver)
     except UsageError as exc:
         raise CLIError(str(exc)) from None
+    if (args.emg is None) != (args.mvc is None):
+        raise CLIError("--emg and --mvc go together: the recording and its MVC recording")
     with _solver_output_to_stderr():
         result = solve(problem, method, options)
+        emg = None
+        if args.emg:
+            from .emg import EmgError, compare
+            try:
+                emg = compare(result, args.emg, args.mvc)
+            except EmgError as exc:
+                raise CLIError(str(exc)) from None
         names = write_report(problem, result, out, input_path=args.problem,
-                             command_line=["relaxfinger", *sys.argv[1:]])
+                             command_line=["relaxfinger", *sys.argv[1:]], emg=emg,
+                             emg_files=(args.emg, args.mvc) if args.emg else ())
     if not args.quiet:
         c = result.counts
         sys.stderr.write(f"{problem.name}: report in {out} ({len(names)} files); {c['optimal']} optimal, "

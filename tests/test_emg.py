@@ -1,0 +1,144 @@
+"""The sEMG comparison (relaxfinger.emg, `report --emg --mvc`): processing checked on
+sinusoidal recordings whose answer is known by hand, and every bad input refused."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from relaxfinger.cli import main
+from relaxfinger.emg import EmgError, compare
+from relaxfinger.problem import load_problem
+from relaxfinger.solve import solve
+
+ROOT = Path(__file__).resolve().parents[1]
+CLOSING = str(ROOT / "problems" / "closing_opening.toml")
+
+
+@pytest.fixture(scope="module")
+def closing():
+    return solve(load_problem(CLOSING))
+
+
+def write_csv(path, header, rows):
+    with open(path, "w", encoding="utf-8") as fh:
+        fh.write(",".join(header) + "\n")
+        for r in rows:
+            fh.write(",".join(str(v) for v in r) + "\n")
+
+
+def sinusoid_recording(tmp_path, amplitudes, postures, fs=2000.0, hold=4.0, mvc_amp=2e-3):
+    """A 100 Hz sinusoid of amplitude A_k (V) while posture k is held, silence between;
+    the MVC a sinusoid of amplitude ``mvc_amp``. The envelope of a rectified sinusoid is
+    proportional to its amplitude and Eq. 10 has unit gain, so in steady state the
+    neural activation is A_k / mvc_amp."""
+    n_hold, n_gap = int(hold * fs), int(0.5 * fs)
+    t_all, mark, sig = [], [], []
+    k0 = 0
+    for amp, p in zip(amplitudes, postures):
+        for n, a, m in ((n_gap, 0.0, -1), (n_hold, amp, p)):
+            t = (k0 + np.arange(n)) / fs
+            t_all.append(t)
+            sig.append(a * np.sin(2 * np.pi * 100.0 * t))
+            mark.append(np.full(n, m))
+            k0 += n
+    t, mark, sig = np.concatenate(t_all), np.concatenate(mark), np.concatenate(sig)
+    rec = tmp_path / "rec.csv"
+    write_csv(rec, ["time", "posture", "FDP", "EDC"], zip(t, mark, sig, 0.5 * sig))
+    tm = np.arange(int(3 * fs)) / fs
+    mvc = tmp_path / "mvc.csv"
+    s = mvc_amp * np.sin(2 * np.pi * 100.0 * tm)
+    write_csv(mvc, ["time", "FDP", "EDC"], zip(tm, s, s))
+    return rec, mvc
+
+
+def test_sinusoid_amplitudes_come_back_as_the_normalised_curve(tmp_path, closing):
+    postures = [0, 50, 100, 150, 200, 250]
+    amplitudes = [2e-4, 4e-4, 8e-4, 1e-3, 6e-4, 3e-4]
+    rec, mvc = sinusoid_recording(tmp_path, amplitudes, postures)
+    cmp_ = compare(closing, rec, mvc)
+    assert cmp_.muscles == ["FDP", "EDC"] and list(cmp_.postures) == postures
+    expected = np.array(amplitudes) / max(amplitudes)
+    # Both columns (EDC at half the amplitude) normalise to the same curve; the window
+    # edges (filter transients of ~0.1 s in 4 s) cost about a percent.
+    np.testing.assert_allclose(cmp_.experiment[:, 0], expected, atol=0.03)
+    np.testing.assert_allclose(cmp_.experiment[:, 1], expected, atol=0.03)
+    u = closing.array("neural_activation")[postures]
+    np.testing.assert_allclose(cmp_.model[:, 0], u[:, 0] / u[:, 0].max(), rtol=1e-12)
+    np.testing.assert_allclose(cmp_.model[:, 1], u[:, 5] / u[:, 5].max(), rtol=1e-12)
+    r = np.corrcoef(cmp_.model[:, 0], expected)[0, 1]
+    assert cmp_.pearson_r["FDP"] == pytest.approx(r, abs=0.02)
+    assert not cmp_.synthetic
+
+
+def test_report_with_emg_writes_the_comparison(tmp_path, closing):
+    rec, mvc = sinusoid_recording(tmp_path, [2e-4, 1e-3, 5e-4], [0, 150, 299])
+    out = tmp_path / "out"
+    assert main(["report", CLOSING, "--out", str(out), "--emg", str(rec), "--mvc", str(mvc), "--quiet"]) == 0
+    assert (out / "fig_emg.png").exists() and (out / "emg_comparison.json").exists()
+    text = (out / "index.html").read_text(encoding="utf-8")
+    assert "sEMG comparison" in text and "Pearson r" in text and "SYNTHETIC" not in text
+
+
+def test_synthetic_recordings_are_labelled(tmp_path, closing):
+    from relaxfinger.emg import synthetic_recording
+
+    rec, mvc = tmp_path / "s.csv", tmp_path / "m.csv"
+    synthetic_recording(closing, [0, 75, 150, 225, 299], rec, mvc, seed=3)
+    assert "SYNTHETIC" in rec.read_text(encoding="utf-8").splitlines()[0]
+    cmp_ = compare(closing, rec, mvc)
+    assert cmp_.synthetic
+    out = tmp_path / "out"
+    assert main(["report", CLOSING, "--out", str(out), "--emg", str(rec), "--mvc", str(mvc), "--quiet"]) == 0
+    assert "SYNTHETIC" in (out / "index.html").read_text(encoding="utf-8")
+
+
+def _bad_cases(tmp_path):
+    rec, mvc = sinusoid_recording(tmp_path, [5e-4, 1e-3], [0, 150], fs=2000.0, hold=1.0)
+    lines = rec.read_text().splitlines()
+    cases = {}
+
+    def variant(name, text, which="rec"):
+        p = tmp_path / f"{name}.csv"
+        p.write_text(text, encoding="utf-8")
+        cases[name] = (p, mvc) if which == "rec" else (rec, p)
+
+    variant("no_posture_column", "\n".join(",".join(c for i, c in enumerate(l.split(",")) if i != 1) for l in lines))
+    variant("non_monotone_time", "\n".join(lines[:100] + [lines[50]] + lines[100:]))
+    variant("nan", "\n".join(lines[:200] + ["0.1000,-1,nan,0.0"] + lines[201:]))
+    variant("unknown_column", lines[0].replace("EDC", "XYZ") + "\n" + "\n".join(lines[1:]))
+    variant("posture_beyond", "\n".join([lines[0]] + [l.replace(",150,", ",999,") for l in lines[1:]]))
+    mvc_lines = mvc.read_text().splitlines()
+    variant("mvc_missing_muscle", "\n".join(",".join(l.split(",")[:2]) for l in mvc_lines), which="mvc")
+    # 500 Hz: too low for the 10–450 Hz band-pass.
+    t = np.arange(1000) / 500.0
+    slow = tmp_path / "slow.csv"
+    write_csv(slow, ["time", "posture", "FDP"], zip(t, np.where(t > 0.5, 0, -1), 1e-3 * np.sin(2 * np.pi * 50 * t)))
+    slow_mvc = tmp_path / "slow_mvc.csv"
+    write_csv(slow_mvc, ["time", "FDP"], zip(t, 1e-3 * np.sin(2 * np.pi * 50 * t)))
+    cases["rate_too_low"] = (slow, slow_mvc)
+    return cases
+
+
+@pytest.mark.parametrize("case", ["no_posture_column", "non_monotone_time", "nan", "unknown_column",
+                                  "posture_beyond", "mvc_missing_muscle", "rate_too_low"])
+def test_bad_recordings_exit_2_naming_the_file(case, tmp_path, capsys, closing):
+    rec, mvc = _bad_cases(tmp_path)[case]
+    with pytest.raises(EmgError):
+        compare(closing, rec, mvc)
+    out = tmp_path / "out"
+    assert main(["report", CLOSING, "--out", str(out), "--emg", str(rec), "--mvc", str(mvc), "--quiet"]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("relaxfinger: error:") and "Traceback" not in err
+    assert (Path(rec).name in err) or (Path(mvc).name in err), err
+    assert not out.exists()
+
+
+def test_emg_without_mvc_exits_2(tmp_path, capsys):
+    rec, _ = sinusoid_recording(tmp_path, [5e-4], [0], hold=1.0)
+    out = tmp_path / "out"
+    assert main(["report", CLOSING, "--out", str(out), "--emg", str(rec)]) == 2
+    assert "--mvc" in capsys.readouterr().err
+    assert not out.exists()
