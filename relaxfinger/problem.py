@@ -55,7 +55,8 @@ CLOSING_OPENING_DEFAULT_N = 300
 
 _NAME_RE = re.compile(r"[a-z0-9_-]+")
 _TOP_KEYS = ("name", "description", "postures", "load", "model", "solver")
-_POSTURE_KEYS = ("units", "angles", "trajectory")
+_POSTURE_KEYS = ("units", "angles", "trajectory", "mot")
+_MOT_KEYS = ("file", "columns")
 _TRAJECTORY_KEYS = ("kind", "n", "max_flexion_deg")
 _TRAJECTORY_KINDS = ("closing_opening",)
 _LOAD_KEYS = ("kind", "units", "moments", "force")
@@ -389,13 +390,77 @@ def _solver(src: str, solver: Any) -> dict[str, Any]:
     return out
 
 
+def read_mot(path, columns) -> tuple[np.ndarray, bool]:
+    """Joint angles from an OpenSim motion (.mot) or storage file: the header up to
+    ``endheader`` (``inDegrees=yes|no``), a line of column names, whitespace-separated
+    rows. Returns (angles (n, 3) in the file's unit for the ``columns`` [DIP, PIP, MCP]
+    named, in that order; whether the file is in degrees). Raises ValueError saying
+    what is wrong."""
+    lines = Path(path).read_text(encoding="utf-8").splitlines()
+    try:
+        end = next(i for i, ln in enumerate(lines) if ln.strip().lower() == "endheader")
+    except StopIteration:
+        raise ValueError("no 'endheader' line (not an OpenSim .mot/.sto file)") from None
+    header = {}
+    for ln in lines[:end]:
+        if "=" in ln:
+            k, v = ln.split("=", 1)
+            header[k.strip().lower()] = v.strip().lower()
+    in_degrees = header.get("indegrees", "no") == "yes"
+    if end + 1 >= len(lines):
+        raise ValueError("no column line after 'endheader'")
+    names = lines[end + 1].split()
+    missing = [c for c in columns if c not in names]
+    if missing:
+        raise ValueError(f"no column {', '.join(repr(c) for c in missing)} (columns: {', '.join(names)})")
+    rows = [ln.split() for ln in lines[end + 2:] if ln.strip()]
+    if not rows:
+        raise ValueError("no data rows")
+    try:
+        data = np.array([[float(r[names.index(c)]) for c in columns] for r in rows])
+    except (ValueError, IndexError):
+        raise ValueError("a data row is short or holds a value that is not a number") from None
+    if not np.all(np.isfinite(data)):
+        raise ValueError("NaN or inf among the angles")
+    return data, in_degrees
+
+
+def _postures_from_mot(src: str, mot: Any) -> np.ndarray:
+    table = _table(src, "postures.mot", mot)
+    _check_keys(src, "postures.mot", table, _MOT_KEYS)
+    if "file" not in table:
+        raise ProblemError(src, "postures.mot.file", "missing; the .mot file, relative to the problem file")
+    fname = _string(src, "postures.mot.file", table["file"])
+    columns = table.get("columns")
+    if (not isinstance(columns, list) or len(columns) != 3 or not all(isinstance(c, str) for c in columns)):
+        raise ProblemError(src, "postures.mot.columns", "expected the three column names [DIP, PIP, MCP], "
+                           "e.g. [\"dip_flexion\", \"pip_flexion\", \"mcp_flexion\"]")
+    path = Path(src).parent / fname
+    try:
+        angles, in_degrees = read_mot(path, columns)
+    except OSError as exc:
+        raise ProblemError(src, "postures.mot.file", f"{path}: cannot read ({exc.strerror or exc})") from None
+    except ValueError as exc:
+        raise ProblemError(src, "postures.mot", f"{path}: {exc}") from None
+    units = "deg" if in_degrees else "rad"
+    theta = angles * _ANGLE_UNITS[units]
+    _check_limits(src, "postures.mot", theta, units)
+    return theta
+
+
 def _postures(src: str, postures: dict[str, Any]) -> np.ndarray:
     _check_keys(src, "postures", postures, _POSTURE_KEYS)
+    given = [k for k in ("angles", "trajectory", "mot") if k in postures]
+    if len(given) > 1:
+        raise ProblemError(src, "postures", f"give one of angles, trajectory or mot, not {' and '.join(given)}")
+    if not given:
+        raise ProblemError(src, "postures", "expected angles = [[DIP, PIP, MCP], ...], trajectory = { kind = \"closing_opening\" } "
+                           "or mot = { file = \"motion.mot\", columns = [...] }")
+    if "mot" in postures:
+        if "units" in postures:
+            raise ProblemError(src, "postures.units", "a .mot file says its unit in its header (inDegrees)")
+        return _postures_from_mot(src, postures["mot"])
     has_angles, has_traj = "angles" in postures, "trajectory" in postures
-    if has_angles and has_traj:
-        raise ProblemError(src, "postures", "give either angles or trajectory, not both")
-    if not has_angles and not has_traj:
-        raise ProblemError(src, "postures", "expected angles = [[DIP, PIP, MCP], ...] or trajectory = { kind = \"closing_opening\" }")
     if "units" in postures:
         units = _string(src, "postures.units", postures["units"])
         if units not in _ANGLE_UNITS:
