@@ -452,7 +452,7 @@ def _postures(src: str, postures: dict[str, Any]) -> np.ndarray:
     _check_keys(src, "postures", postures, _POSTURE_KEYS)
     given = [k for k in ("angles", "trajectory", "mot") if k in postures]
     if len(given) > 1:
-        raise ProblemError(src, "postures", f"give one of angles, trajectory or mot, not {' and '.join(given)}")
+        raise ProblemError(src, "postures", f"give only one of angles, trajectory or mot, not both {' and '.join(given)}")
     if not given:
         raise ProblemError(src, "postures", "expected angles = [[DIP, PIP, MCP], ...], trajectory = { kind = \"closing_opening\" } "
                            "or mot = { file = \"motion.mot\", columns = [...] }")

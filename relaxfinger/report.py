@@ -326,8 +326,17 @@ def _html(sections, folder: Path, manifest_doc: dict) -> str:
     style = ("body{font-family:sans-serif;max-width:1150px;margin:2em auto;padding:0 1em;color:#222}"
              "img{max-width:100%}table{border-collapse:collapse;margin:0.5em 0}"
              "td,th{border:1px solid #ccc;padding:3px 8px;text-align:left}pre{background:#f6f6f6;padding:1em;overflow:auto}")
+    # After loading, the page marks on <body> how many images it has and how many failed
+    # to load, and how many script errors occurred (a browser test reads them; a reader
+    # sees a note if a figure is missing).
+    check = ("<script>(function(){var errors=0;window.addEventListener('error',function(){errors++;},true);"
+             "window.addEventListener('load',function(){var im=[].slice.call(document.images);"
+             "var bad=im.filter(function(i){return !(i.complete&&i.naturalWidth>0);});"
+             "document.body.dataset.images=im.length;document.body.dataset.broken=bad.length;"
+             "document.body.dataset.errors=errors;bad.forEach(function(i){var p=document.createElement('p');"
+             "p.textContent='(figure '+i.alt+' did not load)';i.after(p);});});})();</script>")
     return ("<!DOCTYPE html>\n<html lang=\"en\"><head><meta charset=\"utf-8\"><title>relaxfinger report</title>"
-            f"<style>{style}</style></head><body><h1>relaxfinger report</h1>\n" + "\n".join(body) + "\n</body></html>\n")
+            f"<style>{style}</style>{check}</head><body><h1>relaxfinger report</h1>\n" + "\n".join(body) + "\n</body></html>\n")
 
 
 def write_report(problem, result, out_dir, input_path=None, command_line=None, emg=None,

@@ -160,6 +160,10 @@ def test_readme_examples_are_valid(tmp_path):
     solver = next(b for b in blocks if b.startswith("[solver]"))
     p = load_text(tmp_path, BASE + model + solver)
     assert p.params.fmax[2] == 12.0 and p.solver["method"] == "alternating"
+    # The .mot example names its file and columns; give it one with those columns.
+    (tmp_path / "motion.mot").write_text(
+        "m\nversion=1\ninDegrees=yes\nendheader\ntime\tdip_flexion\tpip_flexion\tmcp_flexion\n0\t10\t20\t30\n",
+        encoding="utf-8")
     for b in blocks:
         if b.startswith("[postures]"):
             load_text(tmp_path, 'name = "x"\n' + b)
