@@ -22,6 +22,7 @@ import platform
 import shutil
 import sys
 import tempfile
+import warnings
 from importlib import metadata
 from pathlib import Path
 
@@ -349,7 +350,10 @@ def write_report(problem, result, out_dir, input_path=None, command_line=None, e
     out_dir.parent.mkdir(parents=True, exist_ok=True)
     with tempfile.TemporaryDirectory(dir=out_dir.parent, prefix=".relaxfinger-report-") as tmp:
         folder = Path(tmp)
-        files = _figures(problem, result, folder, emg)
+        with warnings.catch_warnings():
+            # All-NaN panels (an infeasible posture has no forces) are drawn empty.
+            warnings.simplefilter("ignore")
+            files = _figures(problem, result, folder, emg)
         sections = _sections(problem, result, files, emg)
         man = manifest(problem, result, input_path, command_line)
         if emg_files:

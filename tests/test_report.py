@@ -171,3 +171,16 @@ def test_committed_reports_regenerate_to_the_same_numbers(tmp_path):
         # The committed folder has the same files.
         assert sorted(p.name for p in (tmp_path / name).iterdir()) == sorted(
             p.name for p in (ROOT / "reports" / name).iterdir())
+
+
+def test_report_of_an_infeasible_problem_is_written_with_exit_1(tmp_path, capsys):
+    """Table 2 read in N·m cannot be balanced: the report is still written, says so,
+    and the exit status is 1."""
+    text = Path(TABLE2).read_text(encoding="utf-8").replace('units = "N*mm"', 'units = "N*m"')
+    problem = tmp_path / "t2_nm.toml"
+    problem.write_text(text, encoding="utf-8")
+    out = tmp_path / "out"
+    assert main(["report", str(problem), "--out", str(out), "--quiet"]) == 1
+    md = (out / "report.md").read_text(encoding="utf-8")
+    assert "infeasible" in md and "1 infeasible" in md
+    assert "RuntimeWarning" not in capsys.readouterr().err
