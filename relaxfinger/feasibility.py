@@ -83,3 +83,14 @@ def diagnose(theta, mext, params: Parameters) -> dict | None:
         message = (f"the muscles cannot balance the three moments together (each joint alone is within range); "
                    f"the largest shortfall is at the {worst}, {float(np.nanmax(np.abs(slack))):.4g} N·m")
     return {"kind": "infeasible", "message": message, "joints": joints, "shortfall_Nm": gap}
+
+
+def largest_load(theta, direction, params: Parameters) -> float:
+    """The largest s such that the muscles can balance the external moment −s·d at
+    posture ``theta`` (rad) for the direction ``d`` (3,): the size of the load they can
+    hold that way (N·m per unit of d). An LP over (F, w, s)."""
+    A, G, bounds = _lp_data(theta, params)
+    d = np.asarray(direction, dtype=float)
+    res = linprog(np.r_[np.zeros(10), -1.0], A_ub=np.hstack([G, np.zeros((4, 1))]), b_ub=np.zeros(4),
+                  A_eq=np.hstack([A, -d[:, None]]), b_eq=np.zeros(3), bounds=bounds + [(0.0, None)], method="highs")
+    return float(-res.fun) if res.status == 0 else float("nan")

@@ -24,7 +24,8 @@ class SolverOptions:
     which the alternation tries its active-set polish, for at most ``polish_iterations``
     Newton steps (the last polish after the sweeps takes up to 100). ``trace``: keep the per-sweep
     merit, cost, residual and β.
-    ``warm_start``: on a trajectory (at least 16 postures whose consecutive angles
+    ``warm_start``: the direct NLP methods start each posture from the previous one's
+    solution (off: from the neutral start); on a trajectory (at least 16 postures whose consecutive angles
     differ by at most ``trajectory_step`` rad) the alternation first runs on one posture
     in ``trajectory_stride`` (evenly spaced, the first and last included) and the others
     start from the nearest certified one, in up to ``seed_rounds`` rounds."""

@@ -348,7 +348,7 @@ def solve_direct(theta, mext, params, options: SolverOptions, label: str, solve_
                              "residual_Nm": float(np.abs(nlp.residual(z)).max()), "iterations": 0,
                              "message": "", "start": "zero load"}))
         elif starts == 1:
-            if previous is not None:
+            if previous is not None and options.warm_start:
                 runs.append(solve_one(nlp, previous))
                 runs[-1][1]["start"] = "warm"
             if not runs or not runs[-1][1]["success"]:
