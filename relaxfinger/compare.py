@@ -101,6 +101,16 @@ def _fmt(v, digits=10) -> str:
     return f"{v:.{digits}g}"
 
 
+def _fresh():
+    """Forget the alternating method's built stacks, so that every run starts from the
+    same state whatever ran before it in the process (a reused, padded stack may change
+    an answer in its last bits) and its time includes building them, as in a new
+    process."""
+    from .solvers import alternating
+
+    alternating._CACHE.clear()
+
+
 def run_comparison(problem_paths, configs, time_limit: float = 10.0, progress=None):
     """Run every configuration on every problem. Returns (rows: list of dict, one per
     run and posture; references: {problem: {"cost": [...], "lower_bound": [...]}})."""
@@ -108,6 +118,7 @@ def run_comparison(problem_paths, configs, time_limit: float = 10.0, progress=No
     refs = {}
     for path in problem_paths:
         problem = load_problem(path)
+        _fresh()
         ref = solve(problem)  # the certified optimum: the default pipeline and its certificate
         ref_cost = np.array([p.cost if p.status == "optimal" else np.nan for p in ref.postures])
         refs[problem.name] = {"cost": ref_cost.tolist(),
@@ -118,6 +129,7 @@ def run_comparison(problem_paths, configs, time_limit: float = 10.0, progress=No
             opts = SolverOptions(qp_solver=cfg.qp_solver or "CLARABEL", warm_start=cfg.start != "cold")
             if cfg.tolerance is not None:
                 opts.tolerance = cfg.tolerance
+            _fresh()
             with warnings.catch_warnings():
                 warnings.simplefilter("ignore")
                 res = solve(problem, cfg.method, opts, certify=False)
@@ -203,9 +215,13 @@ def _figures(rows, folder: Path) -> dict:
     best = T.min(axis=1, keepdims=True)
     ratio = T / np.where(np.isfinite(best), best, np.inf)
     taus = np.logspace(0, 3, 300)
-    fig, ax = plt.subplots(figsize=(9, 5), constrained_layout=True)
+    # Colour per configuration, line style per method: fifteen curves stay apart.
+    colors = plt.get_cmap("tab20")(np.linspace(0, 1, max(len(labels), 2)))
+    styles = {"alternating": "-", "lifted": "-", "slsqp": "--", "ipopt": ":"}
+    fig, ax = plt.subplots(figsize=(10, 5.5), constrained_layout=True)
     for j, label in enumerate(labels):
-        ax.step(taus, [(ratio[:, j] <= t).mean() for t in taus], where="post", label=label, lw=1.6)
+        ax.step(taus, [(ratio[:, j] <= t).mean() for t in taus], where="post", label=label, lw=1.8,
+                color=colors[j], ls=styles.get(label.split()[0], "-"))
     ax.set_xscale("log")
     ax.set_xlabel("τ: time within this factor of the fastest configuration on the posture")
     ax.set_ylabel("share of postures solved to the optimum")
@@ -217,11 +233,12 @@ def _figures(rows, folder: Path) -> dict:
     plt.close(fig)
     fig, ax = plt.subplots(figsize=(9, 4.5), constrained_layout=True)
     bins = np.linspace(-16, 1, 35)
-    for label in labels:
+    for j, label in enumerate(labels):
         g = np.array([r["gap"] for r in rows if r["label"] == label and r["success"]])
-        ax.hist(np.log10(np.clip(np.abs(g), 1e-16, 10.0)), bins=bins, histtype="step", lw=1.6, label=label)
+        ax.hist(np.log10(np.clip(np.abs(g), 1e-16, 10.0)), bins=bins, histtype="step", lw=1.6, label=label,
+                color=colors[j], ls=styles.get(label.split()[0], "-"))
     ax.axvline(np.log10(AT_OPTIMUM), color="r", ls=":", lw=1)
-    ax.set_xlabel("log10 |relative gap to the certified optimum| (red: 1e-6)")
+    ax.set_xlabel("log10 |relative gap to the certified optimum| (red: 1e-6; below 1e-16 at -16)")
     ax.set_ylabel("postures")
     ax.legend(fontsize=8)
     ax.grid(alpha=0.3)
