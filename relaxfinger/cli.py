@@ -263,8 +263,10 @@ def _run_solve(args: argparse.Namespace) -> int:
     if args.csv:
         write_text(result.to_csv(), args.csv)
     if args.trace:
+        from .explain import trace_record
         trace = {"problem": problem.name, "method": method,
-                 "postures": [{"index": k, "iterations": it} for k, it in enumerate(result.trace or [])]}
+                 "postures": [{"index": k, "iterations": [trace_record(i) for i in it]}
+                              for k, it in enumerate(result.trace or [])]}
         write_json(trace, args.trace)
     if not args.quiet:
         _print_solution(result, out)
@@ -471,6 +473,50 @@ def _run_compare(args: argparse.Namespace) -> int:
     return EXIT_OK
 
 
+# --------------------------------------------------------------------------- explain
+
+_EXPLAIN_DESCRIPTION = """\
+For one posture, the alternating pipeline made visible: why the lifted formulation is
+exact (A_F, A_w), each convex subproblem as last solved written out with its numbers
+(variables, objective, constraints, sizes, DPP status, parameter values and CVXPY's
+canonical QP data P, q, A, b and cones), the iteration trace (merit, cost, coupling
+residual, beta per sweep), the multipliers of the equilibrium as joint-moment prices,
+the active constraints and the certificate. --html FILE writes a page with the same text
+and plots: phi_i(r) with its convex under-estimator, the merit falling, and the local
+optima of 20-start SLSQP.
+
+examples:
+  relaxfinger explain problems/table2.toml
+  relaxfinger explain problems/closing_opening.toml --posture 150 --html explain.html
+"""
+
+
+def _explain_arguments(p: argparse.ArgumentParser) -> None:
+    _problem_arg(p)
+    p.add_argument("--posture", type=int, default=0, metavar="K", help="posture index (default 0)")
+    p.add_argument("--qp-solver", default="CLARABEL", metavar="S", help="QP solver (default CLARABEL)")
+    p.add_argument("--html", default=None, metavar="FILE", help="also write an HTML page with plots")
+
+
+def _run_explain(args: argparse.Namespace) -> int:
+    from .explain import explain, explain_html
+    from .solve import UsageError, check_names
+
+    problem = load_problem(args.problem)
+    if not 0 <= args.posture < problem.n:
+        raise CLIError(f"--posture {args.posture}: the problem has postures 0 … {problem.n - 1}")
+    try:
+        check_names("alternating", args.qp_solver)
+    except UsageError as exc:
+        raise CLIError(str(exc)) from None
+    with _solver_output_to_stderr():
+        text, facts = explain(problem, args.posture, args.qp_solver.upper())
+        if args.html:
+            explain_html(problem, args.posture, text, facts, args.html)
+    sys.stdout.write(text)
+    return EXIT_OK if facts["result"].all_optimal else EXIT_INCOMPLETE
+
+
 # --------------------------------------------------------------------------- registry
 
 #: The subcommands, in the order ``--help`` lists them. Add a command by adding an entry.
@@ -498,6 +544,12 @@ COMMANDS: dict[str, Command] = {
         description=_COMPARE_DESCRIPTION,
         add_arguments=_compare_arguments,
         run=_run_compare,
+    ),
+    "explain": Command(
+        help="one posture step by step: the subproblems with their numbers, the trace, prices, certificate",
+        description=_EXPLAIN_DESCRIPTION,
+        add_arguments=_explain_arguments,
+        run=_run_explain,
     ),
 }
 
