@@ -271,8 +271,8 @@ def test_trace_file(capsys, tmp_path):
         for key in ("merit", "cost", "residual"):
             assert isinstance(rec[key], float) and math.isfinite(rec[key]), key
         assert rec["cost"] >= 0 and rec["residual"] >= 0
-        assert len(rec["beta"]) == 4
-        assert all(-1e-12 <= b <= bm + 1e-12 for b, bm in zip(rec["beta"], bmax))
+        assert list(rec["beta"]) == ["EDC", "LU", "RI", "UI"]  # by muscle name
+        assert all(-1e-12 <= b <= bm + 1e-12 for b, bm in zip(rec["beta"].values(), bmax))
     # the coupling residual (N·m) ends below where it starts
     assert its[-1]["residual"] <= its[0]["residual"]
 
