@@ -71,3 +71,42 @@ def sample_parameters(base: Parameters, factors: dict[str, np.ndarray]) -> Param
             arr.setflags(write=False)
             changes[name] = arr
     return dataclasses.replace(base, **changes)
+
+
+def solve_sample(problem, vary: dict[str, float], seed: int, index: int) -> dict:
+    """Solve every posture of ``problem`` with sample ``index``'s parameters (the
+    alternating method and its certificate). Returns plain arrays: the sample's factors,
+    forces (N), activations, neural activations (n, 6), costs, gaps and statuses (n,)."""
+    from .problem import problem_from_arrays
+    from .solve import solve
+
+    from .solvers import alternating
+
+    # Each sample from a clean state: a stack reused from an earlier sample in the same
+    # process could change the answer in its last bits, and then a sample's result would
+    # depend on which worker ran what before it.
+    alternating._CACHE.clear()
+    factors = sample_factors(vary, seed, index)
+    params = sample_parameters(problem.params, factors)
+    sampled = problem_from_arrays(problem.name, problem.theta, problem.mext, params)
+    res = solve(sampled)
+    doc = res.to_json()
+    return {"index": int(index), "factors": {k: v.tolist() for k, v in factors.items()},
+            "force_N": res.array("force_N").tolist(), "activation": res.array("activation").tolist(),
+            "neural_activation": res.array("neural_activation").tolist(),
+            "cost": [p.cost for p in res.postures],
+            "gap": [p["gap"] for p in doc["postures"]],
+            "status": [p.status for p in res.postures]}
+
+
+def run_sweep(problem, vary: dict[str, float], samples: int, seed: int, client=None) -> list[dict]:
+    """Every sample of the sweep, in index order. With a ``dask.distributed`` client the
+    samples run as tasks on its workers (a task whose worker dies is run again
+    elsewhere, so no sample is lost); without one, here, one after the other."""
+    if samples < 1:
+        raise ValueError(f"--samples must be at least 1, got {samples}")
+    if client is None:
+        return [solve_sample(problem, vary, seed, i) for i in range(samples)]
+    futures = client.map(solve_sample, [problem] * samples, [vary] * samples, [seed] * samples, range(samples),
+                         pure=False, retries=3)
+    return sorted(client.gather(futures), key=lambda r: r["index"])
