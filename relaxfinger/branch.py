@@ -26,11 +26,8 @@ import numpy as np
 
 from .bounds import exact_dual_bound
 from .muscle import invert_force, max_force_ratio
-from .params import BETA_INDEX, Parameters
-from .polish import polish
-from .relaxation import relax
-
-_SEL = list(BETA_INDEX)
+from .params import Parameters
+from .relaxation import polish_from_relaxation
 
 
 @dataclass
@@ -74,7 +71,8 @@ def branch_and_bound(AF, Aw, mext, params: Parameters, x, beta, eps, lam, *, rto
         m = lo.shape[0]
         nodes += m
         AFm, Awm, mm = (np.broadcast_to(v, (m,) + v.shape) for v in (AF, Aw, mext))
-        rl = relax(AFm, Awm, mm, params, lo, hi, K=K)
+        # The LP and, for a better incumbent, the polish from each node's relaxed point.
+        rl, pol = polish_from_relaxation(AFm, Awm, mm, params, lo, hi, K=K, max_iterations=40)
         lb = np.full(m, -np.inf)
         for lam_try in (rl.lam, np.broadcast_to(best["lam"], (m, 3))):
             if np.all(np.isnan(lam_try)):
@@ -82,13 +80,7 @@ def branch_and_bound(AF, Aw, mext, params: Parameters, x, beta, eps, lam, *, rto
             lb = np.fmax(lb, exact_dual_bound(AFm, Awm, mm, params, np.nan_to_num(lam_try, nan=np.inf),
                                               lo=lo, hi=hi)[0])
         lb[~rl.feasible] = np.inf          # an empty node holds no feasible point
-        # Starts for a better incumbent: the polish from each relaxation's point.
-        ok = rl.feasible
-        if ok.any():
-            xs = rl.x[ok]
-            with np.errstate(divide="ignore", invalid="ignore"):
-                b0 = np.where(xs[:, _SEL] > 0, rl.omega[ok] / xs[:, _SEL], 0.0)
-            pol = polish(AFm[ok], Awm[ok], mm[ok], params, xs, np.nan_to_num(b0), np.zeros_like(xs), max_iterations=40)
+        if pol is not None:
             costs = np.where(pol.kkt, invert_force(pol.x, params).phi.sum(axis=1), np.inf)
             k = int(np.argmin(costs))
             if costs[k] < best["cost"] * (1 - 1e-13):
@@ -102,9 +94,7 @@ def branch_and_bound(AF, Aw, mext, params: Parameters, x, beta, eps, lam, *, rto
         open_lb = lb[keep]
         if not keep.any() or nodes >= max_nodes:
             order = np.argsort(lb[keep])[:8]
-            xk, wk = rl.x[keep][order], rl.omega[keep][order]
-            with np.errstate(divide="ignore", invalid="ignore"):
-                bk = np.nan_to_num(np.where(xk[:, _SEL] > 0, wk / xk[:, _SEL], 0.0))
+            xk, bk = rl.x[keep][order], rl.beta[keep][order]
             starts = [(xk[j], bk[j]) for j in range(len(order)) if np.all(np.isfinite(xk[j]))]
             lo, hi = lo[keep], hi[keep]
             break

@@ -30,6 +30,7 @@ import numpy as np
 
 from .problem import load_problem
 from .solve import METHODS, UsageError, qp_solvers, solve
+from .solvers import alternating
 from .solvers.base import SolverOptions
 
 #: QP solver names CVXPY knows (the alternating method takes any installed one).
@@ -101,16 +102,6 @@ def _fmt(v, digits=10) -> str:
     return f"{v:.{digits}g}"
 
 
-def _fresh():
-    """Forget the alternating method's built stacks, so that every run starts from the
-    same state whatever ran before it in the process (a reused, padded stack may change
-    an answer in its last bits) and its time includes building them, as in a new
-    process."""
-    from .solvers import alternating
-
-    alternating._CACHE.clear()
-
-
 def run_comparison(problem_paths, configs, time_limit: float = 10.0, progress=None):
     """Run every configuration on every problem. Returns (rows: list of dict, one per
     run and posture; references: {problem: {"cost": [...], "lower_bound": [...]}})."""
@@ -118,7 +109,7 @@ def run_comparison(problem_paths, configs, time_limit: float = 10.0, progress=No
     refs = {}
     for path in problem_paths:
         problem = load_problem(path)
-        _fresh()
+        alternating.forget_stacks()  # every run from a new process's state
         ref = solve(problem)  # the certified optimum: the default pipeline and its certificate
         ref_cost = np.array([p.cost if p.status == "optimal" else np.nan for p in ref.postures])
         refs[problem.name] = {"cost": ref_cost.tolist(),
@@ -129,7 +120,7 @@ def run_comparison(problem_paths, configs, time_limit: float = 10.0, progress=No
             opts = SolverOptions(qp_solver=cfg.qp_solver or "CLARABEL", warm_start=cfg.start != "cold")
             if cfg.tolerance is not None:
                 opts.tolerance = cfg.tolerance
-            _fresh()
+            alternating.forget_stacks()
             with warnings.catch_warnings():
                 warnings.simplefilter("ignore")
                 res = solve(problem, cfg.method, opts, certify=False)

@@ -46,10 +46,10 @@ def explain(problem, k: int = 0, qp_solver: str = "CLARABEL"):
     if not 0 <= k < problem.n:
         raise IndexError(f"posture {k} is not in the problem (0 … {problem.n - 1})")
     one = problem_from_arrays(f"{problem.name}_posture{k}", problem.theta[k], problem.mext[k], problem.params)
-    alternating._CACHE.clear()
+    alternating.forget_stacks()
     result = solve(one, "alternating", SolverOptions(trace=True, warm_start=False, qp_solver=qp_solver))
     p = result.postures[0]
-    stack = alternating._CACHE.get(1)
+    stack = alternating.stacked_subproblems(1)  # the one-posture stack the solve used
     params = one.params
     AF, Aw = lifted_matrices(one.moment_arms_m, params)
     out = io.StringIO()
@@ -68,7 +68,7 @@ def explain(problem, k: int = 0, qp_solver: str = "CLARABEL"):
     w("   A_w (columns " + " ".join(BETA_MUSCLES) + "):\n" + _mat(Aw[0]) + "\n\n")
 
     facts: dict = {"result": result, "AF": AF[0], "Aw": Aw[0]}
-    if stack is not None:
+    if stack.c0.value is not None:  # a zero load is answered without any QP
         for key, title, prob, names in (
                 ("forces_qp", "3. Step 1, β fixed: the forces QP (in the step d of the scaled force ratios)",
                  stack.forces, ("sqrt_hessian", "gradient", "lower", "upper", "J", "c0")),

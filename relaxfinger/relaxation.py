@@ -19,6 +19,7 @@ into one sparse LP for HiGHS (through scipy), which returns the duals.
 
 from __future__ import annotations
 
+import time
 from dataclasses import dataclass
 
 import numpy as np
@@ -27,6 +28,7 @@ from scipy.optimize import linprog
 
 from .muscle import invert_force, max_force_ratio
 from .params import BETA_INDEX, Parameters
+from .polish import PolishResult, polish
 
 _SEL = list(BETA_INDEX)
 _GRIDS: dict = {}
@@ -46,6 +48,13 @@ class Relaxation:
     value: np.ndarray
     envelope_error: np.ndarray
     feasible: np.ndarray
+
+    @property
+    def beta(self) -> np.ndarray:
+        """β = ω / x of the LP's point (n, 4); 0 for a muscle without force (its β is free)."""
+        xs = self.x[:, _SEL]
+        with np.errstate(divide="ignore", invalid="ignore"):
+            return np.nan_to_num(np.where(xs > 0, self.omega / xs, 0.0))
 
 
 def _samples(params: Parameters, lo, hi, K: int):
@@ -138,3 +147,24 @@ def relax(AF, Aw, mext, params: Parameters, lo=None, hi=None, K: int = 33) -> Re
             x[p], om[p], lam[p], value[p], err[p], feasible[p] = (
                 one.x[0], one.omega[0], one.lam[0], one.value[0], one.envelope_error[0], one.feasible[0])
     return Relaxation(x=x, omega=om, lam=lam, value=value, envelope_error=err, feasible=feasible)
+
+
+def polish_from_relaxation(AF, Aw, mext, params: Parameters, lo=None, hi=None, K: int = 33,
+                           max_iterations: int = 100, timings: dict | None = None):
+    """The LP of :func:`relax`, then the active-set polish of the exact problem from its
+    point at the postures where the LP is feasible (the LP lands in the global optimum's
+    basin; the polish makes the point a KKT point). Returns (Relaxation, PolishResult of
+    the feasible postures in order, or None if there are none); adds the times of the two
+    to ``timings["lp"]`` and ``timings["polish"]`` when given."""
+    t0 = time.perf_counter()
+    rl = relax(AF, Aw, mext, params, lo, hi, K=K)
+    t1 = time.perf_counter()
+    ok = rl.feasible
+    pol: PolishResult | None = None
+    if ok.any():
+        pol = polish(AF[ok], Aw[ok], mext[ok], params, rl.x[ok], rl.beta[ok], np.zeros_like(rl.x[ok]),
+                     max_iterations=max_iterations)
+    if timings is not None:
+        timings["lp"] = timings.get("lp", 0.0) + t1 - t0
+        timings["polish"] = timings.get("polish", 0.0) + time.perf_counter() - t1
+    return rl, pol

@@ -82,10 +82,9 @@ def solve_sample(problem, vary: dict[str, float], seed: int, index: int) -> dict
 
     from .solvers import alternating
 
-    # Each sample from a clean state: a stack reused from an earlier sample in the same
-    # process could change the answer in its last bits, and then a sample's result would
-    # depend on which worker ran what before it.
-    alternating._CACHE.clear()
+    # Each sample from a clean state, so that its result does not depend on which
+    # worker ran what before it.
+    alternating.forget_stacks()
     factors = sample_factors(vary, seed, index)
     params = sample_parameters(problem.params, factors)
     sampled = problem_from_arrays(problem.name, problem.theta, problem.mext, params)

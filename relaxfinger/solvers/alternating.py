@@ -40,7 +40,7 @@ from ..extensor import lifted_matrices
 from ..feasibility import feasibility_gap
 from ..geometry import moment_arms
 from ..muscle import invert_force, local_inversion, max_force_ratio
-from ..relaxation import relax
+from ..relaxation import polish_from_relaxation
 from ..params import BETA_INDEX
 from ..polish import polish
 from .base import RawSolution, SolverOptions, progress
@@ -191,6 +191,14 @@ def stacked_subproblems(n: int) -> StackedSubproblems:
             _CACHE.pop(next(iter(_CACHE)))
         _CACHE[n] = SmallStackedSubproblems(n) if n <= SMALL_STACK else StackedSubproblems(n)
     return _CACHE[n]
+
+
+def forget_stacks() -> None:
+    """Drop the built stacks, so that the next solve starts from the state of a new
+    process: a stack reused (padded) from an earlier solve can change an answer in its
+    last bits, and its building is then timed again. For runs that must not depend on
+    what ran before them in the process (comparisons, sweep samples, explain)."""
+    _CACHE.clear()
 
 
 def solve_alternating(theta, mext, params, options: SolverOptions) -> RawSolution:
@@ -393,13 +401,9 @@ def solve_alternating(theta, mext, params, options: SolverOptions) -> RawSolutio
         if rows.size == 0:
             return
         tp = time.perf_counter()
-        rl = relax(AF[rows], Aw[rows], mext[rows], params)
-        rows, xs, om = rows[rl.feasible], rl.x[rl.feasible], rl.omega[rl.feasible]
-        if rows.size:
-            with np.errstate(divide="ignore", invalid="ignore"):
-                b0 = np.nan_to_num(np.where(xs[:, _SEL] > 0, om / xs[:, _SEL], 0.0))
-            pr = polish(AF[rows], Aw[rows], mext[rows], params, xs, b0, np.zeros_like(xs), max_iterations=100)
-            for k, p in enumerate(rows):
+        rl, pr = polish_from_relaxation(AF[rows], Aw[rows], mext[rows], params)
+        if pr is not None:
+            for k, p in enumerate(rows[rl.feasible]):
                 if pr.kkt[k]:
                     X[p], BETA[p], EPS[p], LAM[p] = pr.x[k], pr.beta[k], pr.eps[k], pr.lam[k]
                     polished[p] = (pr.x[k], pr.beta[k])

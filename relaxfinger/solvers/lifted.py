@@ -25,12 +25,9 @@ import numpy as np
 from ..extensor import lifted_matrices
 from ..geometry import moment_arms
 from ..muscle import invert_force
-from ..params import BETA_INDEX
-from ..polish import polish
-from ..relaxation import relax
+from ..relaxation import polish_from_relaxation
 from .base import RawSolution, SolverOptions
 
-_SEL = list(BETA_INDEX)
 #: Force ratios per muscle at which φ is sampled for the LP (the polish does the rest).
 LP_SAMPLES = 17
 
@@ -53,20 +50,11 @@ def solve_lifted(theta, mext, params, options: SolverOptions) -> RawSolution:
     timings = {}
     todo = np.flatnonzero(~zero_load)
     if todo.size:
-        tl = time.perf_counter()
-        rl = relax(AF[todo], Aw[todo], mext[todo], params, K=LP_SAMPLES)
-        timings["lp"] = time.perf_counter() - tl
-        feas = rl.feasible
-        for p in todo[~feas]:
+        rl, pr = polish_from_relaxation(AF[todo], Aw[todo], mext[todo], params, K=LP_SAMPLES, timings=timings)
+        for p in todo[~rl.feasible]:
             messages[p] = "the lifted relaxation is infeasible: the muscles cannot balance the load"
-        rows = todo[feas]
-        if rows.size:
-            xs = rl.x[feas]
-            with np.errstate(divide="ignore", invalid="ignore"):
-                b0 = np.nan_to_num(np.where(xs[:, _SEL] > 0, rl.omega[feas] / xs[:, _SEL], 0.0))
-            tp = time.perf_counter()
-            pr = polish(AF[rows], Aw[rows], mext[rows], params, xs, b0, np.zeros_like(xs), max_iterations=100)
-            timings["polish"] = time.perf_counter() - tp
+        rows = todo[rl.feasible]
+        if pr is not None:
             x[rows], beta[rows] = pr.x, pr.beta
             certified[rows] = pr.kkt
             iterations[rows] = pr.newton_iterations
