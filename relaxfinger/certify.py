@@ -54,6 +54,13 @@ class Certificate:
     reason: list = field(default_factory=list)
 
 
+def _silent_beta_at_zero(x, beta):
+    """β with the coefficients of silent muscles (force ratio ≤ 1e-9) at 0, and whether
+    there are any: at such a degenerate point a free β steers where a local method goes."""
+    silent = np.asarray(x)[_SEL] <= 1e-9
+    return np.where(silent, 0.0, beta), bool(silent.any())
+
+
 def _gap(cost, lower):
     with np.errstate(divide="ignore", invalid="ignore"):
         return np.where(cost > 0, (cost - lower) / cost, np.where(lower >= cost, 0.0, np.inf))
@@ -116,9 +123,8 @@ def certify(theta, mext, AF, Aw, params, force, activation, strain, beta, ok, *,
             reaches from (x, β): as given, and with the β of silent muscles at 0 (where
             the point is degenerate its multipliers are not unique, and the start picks
             them)."""
-            silent = x_p[_SEL] <= 1e-9
             best = (-np.inf, np.full(3, np.nan))
-            for bet in (beta_p, np.where(silent, 0.0, beta_p)):
+            for bet in (beta_p, _silent_beta_at_zero(x_p, beta_p)[0]):
                 pr = polish(AF[p:p + 1], Aw[p:p + 1], mext[p:p + 1], params, x_p[None], np.nan_to_num(bet)[None],
                             np.nan_to_num(eps_p)[None], max_iterations=25)
                 v = float(exact_dual_bound(AF[p:p + 1], Aw[p:p + 1], mext[p:p + 1], params, pr.lam)[0][0])
@@ -150,9 +156,9 @@ def certify(theta, mext, AF, Aw, params, force, activation, strain, beta, ok, *,
             # From the answer, and with the β of its silent muscles at 0 (a free β
             # steers where SLSQP goes from there).
             take(k, p, refine(p, activation[p], strain[p], b[k]), "refinement")
-            silent = x[k][_SEL] <= 1e-9
-            if silent.any() and _gap(best_cost[k], lower[p]) > tol:
-                take(k, p, refine(p, activation[p], strain[p], np.where(silent, 0.0, b[k])), "refinement")
+            b_zero, any_silent = _silent_beta_at_zero(x[k], b[k])
+            if any_silent and _gap(best_cost[k], lower[p]) > tol:
+                take(k, p, refine(p, activation[p], strain[p], b_zero), "refinement")
             if _gap(best_cost[k], lower[p]) <= tol:
                 continue
             F_s, a_s, e_s, b_s = better[p] if p in better else (F[k], activation[p], e[k], b[k])
