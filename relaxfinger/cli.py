@@ -233,11 +233,25 @@ def _solve_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--quiet", action="store_true", help="no summary table and no progress bar")
 
 
+def _method_and_options(problem, args: argparse.Namespace, overrides: dict[str, Any]):
+    """The method (``--method``, else the file's ``[solver] method``, else alternating) and
+    its SolverOptions (the file's ``[solver]`` table, then ``overrides``), names checked."""
+    from .solve import UsageError, check_names, solver_options_from
+
+    method = args.method or problem.solver.get("method") or "alternating"
+    try:
+        options = solver_options_from(problem, overrides)
+        options.progress = not args.quiet and problem.n > 1
+        check_names(method, options.qp_solver)
+    except UsageError as exc:
+        raise CLIError(str(exc)) from None
+    return method, options
+
+
 def _run_solve(args: argparse.Namespace) -> int:
-    from .solve import UsageError, check_names, solve, solver_options_from
+    from .solve import solve
 
     problem = load_problem(args.problem)
-    method = args.method or problem.solver.get("method") or "alternating"
     for name, value in (("--tolerance", args.tolerance), ("--max-iterations", args.max_iterations),
                         ("--starts", args.starts)):
         if value is not None and not value > 0:
@@ -246,15 +260,10 @@ def _run_solve(args: argparse.Namespace) -> int:
         raise CLIError(f"--seed must be non-negative, got {args.seed}")
     if sum(dest == "-" for dest in (args.json, args.csv) if dest) > 1:
         raise CLIError("only one of --json and --csv can write to stdout")
-    try:
-        options = solver_options_from(problem, {
-            "qp_solver": args.qp_solver, "tolerance": args.tolerance, "max_iterations": args.max_iterations,
-            "starts": args.starts, "seed": args.seed})
-        options.trace = bool(args.trace)
-        options.progress = not args.quiet and problem.n > 1
-        check_names(method, options.qp_solver)
-    except UsageError as exc:
-        raise CLIError(str(exc)) from None
+    method, options = _method_and_options(problem, args, {
+        "qp_solver": args.qp_solver, "tolerance": args.tolerance, "max_iterations": args.max_iterations,
+        "starts": args.starts, "seed": args.seed})
+    options.trace = bool(args.trace)
     out = human_stream(args) if not (args.csv == "-") else sys.stderr
     with _solver_output_to_stderr():
         result = solve(problem, method, options, certify=not args.no_certify)
@@ -365,19 +374,13 @@ def _report_arguments(p: argparse.ArgumentParser) -> None:
 
 def _run_report(args: argparse.Namespace) -> int:
     from .report import write_report
-    from .solve import UsageError, check_names, solve, solver_options_from
+    from .solve import solve
 
     problem = load_problem(args.problem)
-    method = args.method or problem.solver.get("method") or "alternating"
     out = Path(args.out)
     if out.exists() and not out.is_dir():
         raise CLIError(f"{out}: exists and is not a folder")
-    try:
-        options = solver_options_from(problem, {"qp_solver": args.qp_solver})
-        options.progress = not args.quiet and problem.n > 1
-        check_names(method, options.qp_solver)
-    except UsageError as exc:
-        raise CLIError(str(exc)) from None
+    method, options = _method_and_options(problem, args, {"qp_solver": args.qp_solver})
     if (args.emg is None) != (args.mvc is None):
         raise CLIError("--emg and --mvc go together: the recording and its MVC recording")
     with _solver_output_to_stderr():
