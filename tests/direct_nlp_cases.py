@@ -35,3 +35,25 @@ def balance(raw, theta, mext) -> np.ndarray:
     """Largest |M(θ, β) F + M_ext| per posture (N·m), from the moment arms and band
     tensions, independently of the solver."""
     return np.abs(muscle_moments(raw.force, raw.beta, moment_arms(theta)) + mext).max(axis=1)
+
+
+def check_raw_fields(s, n: int) -> None:
+    """What every direct-NLP RawSolution of n postures must hold: shapes, F from the Hill
+    relation of its own (a, ε), no KKT certificate and no trace, per-posture times within
+    the total, bounds (forces non-negative to the feasibility tolerance), and on a
+    trajectory the first posture from the neutral start, the others warm."""
+    from relaxfinger.muscle import hill_force
+
+    assert s.force.shape == s.activation.shape == s.strain.shape == (n, 6)
+    assert s.beta.shape == (n, 4) and s.iterations.shape == (n,)
+    np.testing.assert_array_equal(s.force, hill_force(s.activation, s.strain, DEFAULT))
+    assert not s.certified.any() and s.certified.shape == (n,)
+    assert s.trace is None
+    assert s.posture_time_s.shape == (n,) and np.all(s.posture_time_s > 0)
+    assert s.time_s >= s.posture_time_s.sum()
+    assert np.all((s.activation >= 0) & (s.activation <= 1))
+    assert np.all(np.abs(s.strain) <= DEFAULT.strain_max)
+    assert np.all((s.beta >= 0) & (s.beta <= DEFAULT.beta_max))
+    assert np.all(s.force >= -1e-9 * DEFAULT.fmax)
+    assert s.multistart[0][0]["start"] == "neutral"
+    assert all(runs[0]["start"] == "warm" for runs in s.multistart[1:])

@@ -13,12 +13,11 @@ import pytest
 pytest.importorskip("casadi")
 
 from relaxfinger.geometry import gravity_moments  # noqa: E402
-from relaxfinger.muscle import hill_force  # noqa: E402
 from relaxfinger.params import DEFAULT  # noqa: E402
 from relaxfinger.solvers.alternating import solve_alternating  # noqa: E402
 from relaxfinger.solvers.base import RawSolution, SolverOptions  # noqa: E402
 from relaxfinger.solvers.ipopt import solve_ipopt  # noqa: E402
-from direct_nlp_cases import balance, closing_opening, cost_of, random_loads  # noqa: E402
+from direct_nlp_cases import balance, check_raw_fields, closing_opening, cost_of, random_loads  # noqa: E402
 
 
 @pytest.fixture(scope="module", params=["gravity", "random"])
@@ -44,21 +43,7 @@ def test_balance_and_agreement_with_alternating(case):
 
 def test_raw_solution_fields(case):
     theta, _, s, _ = case
-    n = len(theta)
-    assert s.force.shape == s.activation.shape == s.strain.shape == (n, 6)
-    assert s.beta.shape == (n, 4) and s.iterations.shape == (n,)
-    np.testing.assert_array_equal(s.force, hill_force(s.activation, s.strain, DEFAULT))
-    assert not s.certified.any() and s.certified.shape == (n,)
-    assert s.trace is None
-    assert s.posture_time_s.shape == (n,) and np.all(s.posture_time_s > 0)
-    assert s.time_s >= s.posture_time_s.sum()
-    assert np.all((s.activation >= 0) & (s.activation <= 1))
-    assert np.all(np.abs(s.strain) <= DEFAULT.strain_max)
-    assert np.all((s.beta >= 0) & (s.beta <= DEFAULT.beta_max))
-    assert np.all(s.force >= -1e-9 * DEFAULT.fmax)
-    # Trajectory mode: the first posture from the neutral start, the others warm.
-    assert s.multistart[0][0]["start"] == "neutral"
-    assert all(runs[0]["start"] == "warm" for runs in s.multistart[1:])
+    check_raw_fields(s, len(theta))
     assert all(len(runs) == 1 and runs[0]["success"] for runs in s.multistart)
     np.testing.assert_array_equal(s.iterations, [runs[0]["iterations"] for runs in s.multistart])
     assert np.all(s.iterations > 0)

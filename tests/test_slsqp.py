@@ -7,12 +7,11 @@ import numpy as np
 import pytest
 
 from relaxfinger.geometry import gravity_moments
-from relaxfinger.muscle import hill_force
 from relaxfinger.params import DEFAULT
 from relaxfinger.solvers.alternating import solve_alternating
 from relaxfinger.solvers.base import RawSolution, SolverOptions
 from relaxfinger.solvers.slsqp import MIN_ITERATIONS, posture_nlp, solve_slsqp
-from direct_nlp_cases import balance, closing_opening, cost_of, random_loads
+from direct_nlp_cases import balance, check_raw_fields, closing_opening, cost_of, random_loads
 
 
 
@@ -79,23 +78,8 @@ def test_gravity_postures_balance_and_match_alternating(gravity_case):
 
 def test_raw_solution_fields(gravity_case):
     theta, mext, s, _ = gravity_case
-    n = len(theta)
-    assert s.force.shape == s.activation.shape == s.strain.shape == (n, 6)
-    assert s.beta.shape == (n, 4) and s.iterations.shape == (n,)
-    np.testing.assert_array_equal(s.force, hill_force(s.activation, s.strain, DEFAULT))
-    assert not s.certified.any() and s.certified.shape == (n,)
-    assert s.trace is None
-    assert s.posture_time_s.shape == (n,) and np.all(s.posture_time_s > 0)
-    assert s.time_s >= s.posture_time_s.sum()
+    check_raw_fields(s, len(theta))
     assert np.all(s.iterations > 0)
-    # Bounds hold; forces are non-negative to the feasibility tolerance.
-    assert np.all((s.activation >= 0) & (s.activation <= 1))
-    assert np.all(np.abs(s.strain) <= DEFAULT.strain_max)
-    assert np.all((s.beta >= 0) & (s.beta <= DEFAULT.beta_max))
-    assert np.all(s.force >= -1e-9 * DEFAULT.fmax)
-    # Trajectory mode: the first posture from the neutral start, the others warm.
-    assert s.multistart[0][0]["start"] == "neutral"
-    assert all(runs[0]["start"] == "warm" for runs in s.multistart[1:])
 
 
 def test_warm_trajectory_matches_cold_starts(gravity_case):
