@@ -19,6 +19,7 @@ import html
 import json
 import os
 import platform
+import re
 import shutil
 import sys
 import tempfile
@@ -284,14 +285,12 @@ def _markdown(sections) -> str:
 
 def _inline(text: str) -> str:
     """Markdown emphasis and code of one line, as HTML (the text is escaped first)."""
-    import re
     t = html.escape(text)
     t = re.sub(r"\*\*(.+?)\*\*", r"<strong>\1</strong>", t)
     return re.sub(r"`(.+?)`", r"<code>\1</code>", t)
 
 
 def _html(sections, folder: Path, manifest_doc: dict) -> str:
-    import re
     body = []
     for title, lines in sections:
         body.append(f"<h2>{html.escape(title)}</h2>")
