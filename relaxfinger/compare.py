@@ -21,8 +21,6 @@ import hashlib
 import io
 import json
 import math
-import shutil
-import tempfile
 import warnings
 from pathlib import Path
 
@@ -241,14 +239,11 @@ def _figures(rows, folder: Path) -> dict:
 def write_comparison(problem_paths, configs, skipped, out_dir, time_limit=10.0, command_line=None, progress=None):
     """Run the comparison and write ``report.md``, ``report.html``, ``runs.csv``,
     ``summary.json`` and ``manifest.json`` into ``out_dir``. Returns the summary."""
-    from .report import _html, _table, _versions
+    from .report import _html, _markdown, _table, _versions, staged_folder
 
     rows, refs = run_comparison(problem_paths, configs, time_limit, progress)
     summ = summary(rows, time_limit)
-    out_dir = Path(out_dir)
-    out_dir.parent.mkdir(parents=True, exist_ok=True)
-    with tempfile.TemporaryDirectory(dir=out_dir.parent, prefix=".relaxfinger-compare-") as tmp:
-        folder = Path(tmp)
+    with staged_folder(out_dir, ".relaxfinger-compare-") as folder:
         (folder / "runs.csv").write_text(rows_csv(rows), encoding="utf-8")
         files = _figures(rows, folder)
         problems = [load_problem(p) for p in problem_paths]
@@ -272,17 +267,9 @@ def write_comparison(problem_paths, configs, skipped, out_dir, time_limit=10.0, 
         man = {"problems": {str(p): hashlib.sha256(Path(p).read_bytes()).hexdigest() for p in problem_paths},
                "configurations": [c.label for c in configs], "skipped": [list(s) for s in skipped],
                "time_limit_s": time_limit, "command_line": command_line, "versions": _versions()}
-        md = ["# relaxfinger comparison", ""]
-        for title, lines in sections:
-            md += [f"## {title}", "", *lines, ""]
-        md += ["## Reproducibility manifest", "", "```json", json.dumps(man, indent=2), "```", ""]
-        (folder / "report.md").write_text("\n".join(md), encoding="utf-8")
-        (folder / "report.html").write_text(_html(sections, folder, man).replace(
-            "<h1>relaxfinger report</h1>", "<h1>relaxfinger comparison</h1>"), encoding="utf-8")
+        (folder / "report.md").write_text(_markdown(sections, man, "relaxfinger comparison"), encoding="utf-8")
+        (folder / "report.html").write_text(_html(sections, folder, man, "relaxfinger comparison"), encoding="utf-8")
         (folder / "summary.json").write_text(json.dumps({"summary": summ, "references": refs}, indent=1) + "\n",
                                              encoding="utf-8")
         (folder / "manifest.json").write_text(json.dumps(man, indent=2) + "\n", encoding="utf-8")
-        out_dir.mkdir(exist_ok=True)
-        for f in sorted(folder.iterdir()):
-            shutil.move(str(f), str(out_dir / f.name))
     return summ

@@ -14,6 +14,7 @@ first and moved into place at the end, so a failed run leaves nothing half-writt
 from __future__ import annotations
 
 import base64
+import contextlib
 import hashlib
 import html
 import json
@@ -276,10 +277,12 @@ def _sections(problem, result, files, emg=None) -> list[tuple[str, list[str]]]:
     return s
 
 
-def _markdown(sections) -> str:
-    out = ["# relaxfinger report", ""]
-    for title, lines in sections:
-        out += [f"## {title}", "", *lines, ""]
+def _markdown(sections, manifest_doc: dict, title: str = "relaxfinger report") -> str:
+    """The Markdown of ``sections`` ((title, lines) pairs), the manifest last."""
+    out = [f"# {title}", ""]
+    for heading, lines in sections:
+        out += [f"## {heading}", "", *lines, ""]
+    out += ["## Reproducibility manifest", "", "```json", json.dumps(manifest_doc, indent=2), "```", ""]
     return "\n".join(out)
 
 
@@ -290,7 +293,7 @@ def _inline(text: str) -> str:
     return re.sub(r"`(.+?)`", r"<code>\1</code>", t)
 
 
-def _html(sections, folder: Path, manifest_doc: dict) -> str:
+def _html(sections, folder: Path, manifest_doc: dict, title: str = "relaxfinger report") -> str:
     body = []
     for title, lines in sections:
         body.append(f"<h2>{html.escape(title)}</h2>")
@@ -335,8 +338,24 @@ def _html(sections, folder: Path, manifest_doc: dict) -> str:
              "document.body.dataset.images=im.length;document.body.dataset.broken=bad.length;"
              "document.body.dataset.errors=errors;bad.forEach(function(i){var p=document.createElement('p');"
              "p.textContent='(figure '+i.alt+' did not load)';i.after(p);});});})();</script>")
-    return ("<!DOCTYPE html>\n<html lang=\"en\"><head><meta charset=\"utf-8\"><title>relaxfinger report</title>"
-            f"<style>{style}</style>{check}</head><body><h1>relaxfinger report</h1>\n" + "\n".join(body) + "\n</body></html>\n")
+    title = html.escape(title)
+    return (f"<!DOCTYPE html>\n<html lang=\"en\"><head><meta charset=\"utf-8\"><title>{title}</title>"
+            f"<style>{style}</style>{check}</head><body><h1>{title}</h1>\n" + "\n".join(body) + "\n</body></html>\n")
+
+
+@contextlib.contextmanager
+def staged_folder(out_dir, prefix: str = ".relaxfinger-report-"):
+    """A temporary folder beside ``out_dir`` whose files are moved into ``out_dir``
+    (created; files of the same names replaced) when the block ends without an error,
+    so that a failed run leaves nothing half-written."""
+    out_dir = Path(out_dir)
+    out_dir.parent.mkdir(parents=True, exist_ok=True)
+    with tempfile.TemporaryDirectory(dir=out_dir.parent, prefix=prefix) as tmp:
+        folder = Path(tmp)
+        yield folder
+        out_dir.mkdir(exist_ok=True)
+        for f in sorted(folder.iterdir()):
+            shutil.move(str(f), str(out_dir / f.name))
 
 
 def write_report(problem, result, out_dir, input_path=None, command_line=None, emg=None,
@@ -345,10 +364,7 @@ def write_report(problem, result, out_dir, input_path=None, command_line=None, e
     ``problem``) into ``out_dir`` (created; files of the same names are replaced), with
     the sEMG comparison ``emg`` (:class:`~relaxfinger.emg.EmgComparison`) of the
     recording files ``emg_files`` if given. Returns the names of the files written."""
-    out_dir = Path(out_dir)
-    out_dir.parent.mkdir(parents=True, exist_ok=True)
-    with tempfile.TemporaryDirectory(dir=out_dir.parent, prefix=".relaxfinger-report-") as tmp:
-        folder = Path(tmp)
+    with staged_folder(out_dir) as folder:
         with warnings.catch_warnings():
             # All-NaN panels (an infeasible posture has no forces) are drawn empty.
             warnings.simplefilter("ignore")
@@ -362,16 +378,12 @@ def write_report(problem, result, out_dir, input_path=None, command_line=None, e
                 "synthetic": emg.synthetic, "muscles": emg.muscles, "postures": emg.postures.tolist(),
                 "model_normalised": emg.model.tolist(), "experiment_normalised": emg.experiment.tolist(),
                 "pearson_r": emg.pearson_r, "rmse": emg.rmse}, indent=1) + "\n", encoding="utf-8")
-        (folder / "report.md").write_text(_markdown(sections) + "\n## Reproducibility manifest\n\n```json\n"
-                                          + json.dumps(man, indent=2) + "\n```\n", encoding="utf-8")
+        (folder / "report.md").write_text(_markdown(sections, man), encoding="utf-8")
         (folder / "index.html").write_text(_html(sections, folder, man), encoding="utf-8")
         (folder / "manifest.json").write_text(json.dumps(man, indent=2) + "\n", encoding="utf-8")
         (folder / "results.json").write_text(json.dumps(result.to_json(), indent=1) + "\n", encoding="utf-8")
         write_exports(result, folder, problem.name)
         names = sorted(f.name for f in folder.iterdir())
-        out_dir.mkdir(exist_ok=True)
-        for name in names:
-            shutil.move(str(folder / name), str(out_dir / name))
     return names
 
 

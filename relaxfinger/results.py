@@ -63,6 +63,14 @@ class PostureResult:
     #: the method's own cost where the certificate found a cheaper point that replaced it.
     certificate: dict | None = None
 
+    @property
+    def gap(self) -> float | None:
+        """(cost − lower bound) / cost, the proven relative distance to the global
+        optimum; None without a bound or a positive finite cost."""
+        if self.lower_bound is None or not np.isfinite(self.cost) or self.cost <= 0:
+            return None
+        return float((self.cost - self.lower_bound) / self.cost)
+
     def to_json(self) -> dict[str, Any]:
         def by(names, values):
             return {n: (None if not np.isfinite(v) else float(v)) for n, v in zip(names, values)}
@@ -83,8 +91,7 @@ class PostureResult:
             "neural_activation": by(MUSCLES, self.neural_activation),
             "cost": None if not np.isfinite(self.cost) else float(self.cost),
             "lower_bound": self.lower_bound,
-            "gap": None if self.lower_bound is None or not np.isfinite(self.cost) or self.cost <= 0
-            else float((self.cost - self.lower_bound) / self.cost),
+            "gap": self.gap,
             "certified_kkt": bool(self.certified),
             "certificate": self.certificate,
             "residuals": {k: (None if not np.isfinite(v) else float(v)) for k, v in self.residuals.items()},
