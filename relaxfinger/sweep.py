@@ -12,9 +12,13 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import warnings
+from dataclasses import dataclass
 from types import MappingProxyType
+from typing import Iterator
 
 import numpy as np
+from scipy.stats import rankdata
 
 from .params import MOMENT_ARMS, MUSCLES, SEGMENTS, Parameters
 
@@ -23,6 +27,17 @@ VARIABLE = MappingProxyType({
     "fmax": MUSCLES, "l0": MUSCLES, "moment_arms": tuple(MOMENT_ARMS),
     "segment_length": SEGMENTS, "segment_mass": SEGMENTS,
 })
+
+
+#: What ``relaxfinger sweep`` varies when not told: the 10–30 % uncertainty of PCSA-based
+#: Fmax, moment arms and fibre lengths in the literature (docs/sweep.md).
+DEFAULT_VARY = "fmax=20%,moment_arms=15%,l0=10%"
+
+#: The per-muscle outputs of a sweep, with their units.
+QUANTITIES = MappingProxyType({"force_N": "N", "activation": "", "neural_activation": ""})
+
+#: The percentiles of the bands.
+PERCENTILES = (5, 25, 50, 75, 95)
 
 
 def parse_vary(text: str) -> dict[str, float]:
@@ -56,6 +71,12 @@ def sample_factors(vary: dict[str, float], seed: int, index: int) -> dict[str, n
             for name, spread in sorted(vary.items())}
 
 
+def parameter_names(vary: dict[str, float]) -> list[str]:
+    """The names of the factors of a sample, in the order of its factor vector:
+    ``fmax.FDP`` … ``moment_arms.FDP/DIP`` …, quantities in alphabetical order."""
+    return [f"{name}.{item}" for name in sorted(vary) for item in VARIABLE[name]]
+
+
 def sample_parameters(base: Parameters, factors: dict[str, np.ndarray]) -> Parameters:
     """``base`` with every varied quantity multiplied by its factors."""
     changes = {}
@@ -75,11 +96,11 @@ def sample_parameters(base: Parameters, factors: dict[str, np.ndarray]) -> Param
 
 def solve_sample(problem, vary: dict[str, float], seed: int, index: int) -> dict:
     """Solve every posture of ``problem`` with sample ``index``'s parameters (the
-    alternating method and its certificate). Returns plain arrays: the sample's factors,
-    forces (N), activations, neural activations (n, 6), costs, gaps and statuses (n,)."""
+    alternating method and its certificate). Returns plain lists: the sample's factors
+    (in :func:`parameter_names` order), forces (N), activations, neural activations
+    (n × 6), costs, proven gaps and statuses (n)."""
     from .problem import problem_from_arrays
     from .solve import solve
-
     from .solvers import alternating
 
     # Each sample from a clean state, so that its result does not depend on which
@@ -87,25 +108,118 @@ def solve_sample(problem, vary: dict[str, float], seed: int, index: int) -> dict
     alternating.forget_stacks()
     factors = sample_factors(vary, seed, index)
     params = sample_parameters(problem.params, factors)
-    sampled = problem_from_arrays(problem.name, problem.theta, problem.mext, params)
-    res = solve(sampled)
-    doc = res.to_json()
-    return {"index": int(index), "factors": {k: v.tolist() for k, v in factors.items()},
-            "force_N": res.array("force_N").tolist(), "activation": res.array("activation").tolist(),
-            "neural_activation": res.array("neural_activation").tolist(),
-            "cost": [p.cost for p in res.postures],
-            "gap": [p["gap"] for p in doc["postures"]],
-            "status": [p.status for p in res.postures]}
+    res = solve(problem_from_arrays(problem.name, problem.theta, problem.mext, params))
+    out = {"index": int(index), "factors": np.concatenate([factors[k] for k in sorted(factors)]).tolist()}
+    out.update({q: res.array(q).tolist() for q in QUANTITIES})
+    out.update(cost=[p.cost for p in res.postures], gap=[p.gap for p in res.postures],
+               status=[p.status for p in res.postures])
+    return out
 
 
-def run_sweep(problem, vary: dict[str, float], samples: int, seed: int, client=None) -> list[dict]:
-    """Every sample of the sweep, in index order. With a ``dask.distributed`` client the
-    samples run as tasks on its workers (a task whose worker dies is run again
-    elsewhere, so no sample is lost); without one, here, one after the other."""
+def iter_sweep(problem, vary: dict[str, float], samples: int, seed: int, client=None) -> Iterator[dict]:
+    """The samples of the sweep as they finish. With a ``dask.distributed`` client they
+    run as tasks on its workers (a task whose worker dies is run again elsewhere, so no
+    sample is lost); without one, here, one after the other."""
     if samples < 1:
         raise ValueError(f"--samples must be at least 1, got {samples}")
     if client is None:
-        return [solve_sample(problem, vary, seed, i) for i in range(samples)]
+        for i in range(samples):
+            yield solve_sample(problem, vary, seed, i)
+        return
+    from distributed import as_completed
+
+    # The problem (tens of kB) travels inside each task rather than scattered once:
+    # scattered data dies with the last worker holding it, a task's arguments do not.
     futures = client.map(solve_sample, [problem] * samples, [vary] * samples, [seed] * samples, range(samples),
                          pure=False, retries=3)
-    return sorted(client.gather(futures), key=lambda r: r["index"])
+    for future in as_completed(futures):
+        yield future.result()
+
+
+def run_sweep(problem, vary: dict[str, float], samples: int, seed: int, client=None) -> list[dict]:
+    """Every sample of the sweep (:func:`iter_sweep`), in index order."""
+    return sorted(iter_sweep(problem, vary, samples, seed, client), key=lambda r: r["index"])
+
+
+# --------------------------------------------------------------------------- statistics
+
+
+@dataclass(frozen=True)
+class SweepTable:
+    """A sweep's samples as arrays: S samples, P factors, n postures."""
+
+    index: np.ndarray                 # (S,)
+    parameters: list[str]             # (P,) names, as parameter_names
+    factors: np.ndarray               # (S, P)
+    values: dict[str, np.ndarray]     # quantity → (S, n, 6)
+    cost: np.ndarray                  # (S, n)
+    gap: np.ndarray                   # (S, n), NaN without a bound
+    status: np.ndarray                # (S, n) str
+
+    @property
+    def optimal(self) -> np.ndarray:
+        return self.status == "optimal"
+
+
+def tabulate(results: list[dict], vary: dict[str, float]) -> SweepTable:
+    """The samples of :func:`run_sweep` as a :class:`SweepTable`, in index order."""
+    results = sorted(results, key=lambda r: r["index"])
+    return SweepTable(
+        index=np.array([r["index"] for r in results]),
+        parameters=parameter_names(vary),
+        factors=np.array([r["factors"] for r in results], dtype=float),
+        values={q: np.array([r[q] for r in results], dtype=float) for q in QUANTITIES},
+        cost=np.array([r["cost"] for r in results], dtype=float),
+        gap=np.array([[np.nan if g is None else g for g in r["gap"]] for r in results], dtype=float),
+        status=np.array([r["status"] for r in results]),
+    )
+
+
+def percentile_bands(table: SweepTable, quantity: str, q=PERCENTILES) -> np.ndarray:
+    """(len(q), n, 6): the percentiles of ``quantity`` at each posture over the samples
+    whose answer there is optimal (NaN at a posture with none)."""
+    x = np.where(table.optimal[:, :, None], table.values[quantity], np.nan)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)  # a posture optimal in no sample
+        return np.nanpercentile(x, q, axis=0)
+
+
+def rank_correlation(x: np.ndarray, y: np.ndarray) -> np.ndarray:
+    """Spearman's rank correlation of every column of ``x`` (S, P) with every column of
+    ``y`` (S, K): (P, K); ties get their average rank, and a constant column NaN."""
+    rx = rankdata(x, axis=0)
+    ry = rankdata(y, axis=0)
+    rx -= rx.mean(axis=0)
+    ry -= ry.mean(axis=0)
+    norm = np.sqrt((rx ** 2).sum(axis=0))[:, None] * np.sqrt((ry ** 2).sum(axis=0))[None, :]
+    with np.errstate(invalid="ignore", divide="ignore"):
+        return np.where(norm > 0, (rx.T @ ry) / norm, np.nan)
+
+
+def output_names() -> list[str]:
+    """The outputs of :func:`sensitivity`: ``force_N.FDP`` … ``neural_activation.EDC``, ``cost``."""
+    return [f"{q}.{m}" for q in QUANTITIES for m in MUSCLES] + ["cost"]
+
+
+def _outputs(table: SweepTable) -> np.ndarray:
+    """(S, n, K): the outputs of output_names at every posture."""
+    return np.concatenate([table.values[q] for q in QUANTITIES] + [table.cost[:, :, None]], axis=2)
+
+
+def sensitivity(table: SweepTable) -> dict[str, np.ndarray]:
+    """Rank correlations of each parameter with each output (:func:`output_names`).
+
+    ``mean``: (P, K), with the output averaged over the postures, over the samples optimal
+    at every posture. ``by_posture``: (P, K, n), at each posture over the samples optimal
+    there (NaN with fewer than 3). ``count``: the samples behind ``mean``."""
+    y = _outputs(table)
+    ok = table.optimal
+    every = ok.all(axis=1)
+    n = y.shape[1]
+    by_posture = np.full((table.factors.shape[1], y.shape[2], n), np.nan)
+    for k in range(n):
+        if ok[:, k].sum() >= 3:
+            by_posture[:, :, k] = rank_correlation(table.factors[ok[:, k]], y[ok[:, k], k])
+    mean = (rank_correlation(table.factors[every], y[every].mean(axis=1)) if every.sum() >= 3
+            else np.full(by_posture.shape[:2], np.nan))
+    return {"mean": mean, "by_posture": by_posture, "count": int(every.sum())}
