@@ -7,8 +7,8 @@ builds the parser from :data:`COMMANDS`; :func:`main` dispatches and turns
 :class:`~relaxfinger.problem.ProblemError`, :class:`CLIError` and :class:`OSError` into
 exit status 2 with one ``relaxfinger: error: ...`` line on stderr, never a traceback.
 
-Exit status: 0 success; 1 the run completed but some posture is infeasible or failed;
-2 bad input or usage.
+Exit status: 0 success; 1 the run completed but some posture is infeasible or failed,
+or it could not be carried out (:class:`RunError`); 2 bad input or usage.
 """
 
 from __future__ import annotations
@@ -39,6 +39,11 @@ _MEXT_HEADER = "M_ext/N\u00b7mm"
 
 class CLIError(Exception):
     """Bad input or usage found by a command handler: exit 2 with this message."""
+
+
+class RunError(Exception):
+    """The run could not be carried out (e.g. an unreachable Dask scheduler): exit 1
+    with this message."""
 
 
 @dataclass(frozen=True)
@@ -520,6 +525,156 @@ def _run_explain(args: argparse.Namespace) -> int:
     return EXIT_OK if facts["result"].all_optimal else EXIT_INCOMPLETE
 
 
+# --------------------------------------------------------------------------- sweep
+
+_SWEEP_DESCRIPTION = """\
+Monte Carlo over the model's parameters: each sample multiplies every varied quantity by
+independent log-normal factors exp(sigma z) with sigma = ln(1 + spread) (one per muscle,
+moment arm or segment; median 1) and solves every posture with the alternating method
+and its certificate. Sample i depends on --seed and i only, so a sweep gives the same
+numbers wherever and however it runs.
+
+It runs on Dask: by default on a local cluster of worker processes started for the run
+(--workers, default one per CPU); --scheduler ADDRESS uses a running Dask cluster, whose
+workers need relaxfinger installed (pip install 'relaxfinger[dist]'); --workers 0 runs
+in this process without Dask. A sample whose worker dies is run again on another.
+
+Quantities for --vary (spread as a percentage or a fraction):
+  fmax            maximal isometric force, one factor per muscle
+  l0              optimal fibre length, one per muscle
+  moment_arms     moment arms, one per tendon and joint (13; depth h and pulley distance d)
+  segment_length  phalanx lengths, one per segment (gravity and fingertip loads)
+  segment_mass    phalanx masses, one per segment (gravity loads)
+
+DIR gets samples.csv (one row per sample and posture: factors, status, cost, proven gap,
+forces, activations, neural activations), bands.csv (5/25/50/75/95th percentiles per
+posture and muscle), sensitivity.csv (Spearman rank correlation of each parameter with
+each output), summary.json, manifest.json, report.md and index.html (docs/sweep.md).
+
+exit status: 0 every posture of every sample optimal; 1 some posture infeasible or failed,
+or the scheduler unreachable (after --connect-timeout); 2 bad input.
+
+examples:
+  relaxfinger sweep problems/closing_opening.toml --samples 200 --out sweep
+  relaxfinger sweep problems/table2.toml --samples 1000 --vary fmax=20%,moment_arms=15% --seed 7 --out t2
+  relaxfinger sweep problems/closing_opening.toml --samples 5000 --scheduler tcp://10.0.0.5:8786 --out big
+"""
+
+
+def _sweep_arguments(p: argparse.ArgumentParser) -> None:
+    from .sweep import DEFAULT_VARY
+
+    _problem_arg(p)
+    p.add_argument("--samples", type=int, required=True, metavar="N", help="number of Monte Carlo samples (at least 1)")
+    p.add_argument("--vary", default=DEFAULT_VARY, metavar="NAME=SPREAD,...",
+                   help=f"what to vary and by how much (default {DEFAULT_VARY}); names listed above")
+    p.add_argument("--seed", type=int, default=0, metavar="S", help="seed of the samples (default 0)")
+    p.add_argument("--out", required=True, metavar="DIR", help="folder to write the sweep into (created)")
+    p.add_argument("--scheduler", default=None, metavar="ADDRESS",
+                   help="address of a running Dask scheduler, e.g. tcp://10.0.0.5:8786 (default: a local cluster)")
+    p.add_argument("--workers", type=int, default=None, metavar="K",
+                   help="worker processes of the local cluster (default: one per CPU); 0: in this process, no Dask")
+    p.add_argument("--connect-timeout", type=float, default=10.0, metavar="SECONDS",
+                   help="how long to wait for the scheduler and a first worker (default 10)")
+    p.add_argument("--quiet", action="store_true", help="no progress bar and no summary line")
+
+
+def _dask_client(args: argparse.Namespace, stack: contextlib.ExitStack):
+    """The client the sweep runs on (None: in this process), a description of where, and
+    the number of workers (0: in this process)."""
+    if args.workers == 0:
+        return None, "this process (no Dask)", 0
+    try:
+        import distributed
+    except ImportError:
+        raise CLIError("sweep runs on Dask, which is not installed: pip install 'relaxfinger[dist]' "
+                       "(or --workers 0 to run in this process)") from None
+    import logging
+
+    if args.scheduler is None:
+        workers = args.workers or os.cpu_count() or 1
+        cluster = stack.enter_context(distributed.LocalCluster(
+            n_workers=workers, threads_per_worker=1, processes=True, dashboard_address=None,
+            silence_logs=logging.CRITICAL))
+        client = stack.enter_context(distributed.Client(cluster))
+        return client, f"a local Dask cluster of {workers} worker process(es)", workers
+    wait = args.connect_timeout
+    try:
+        client = distributed.Client(args.scheduler, timeout=wait)
+    except ValueError as exc:  # not an address at all
+        raise CLIError(f"--scheduler {args.scheduler!r}: {exc}") from None
+    except OSError as exc:  # refused or timed out
+        raise RunError(f"cannot connect to the Dask scheduler at {args.scheduler} within {wait:g} s: {exc}") from None
+    except Exception as exc:  # something answers there, but not a Dask scheduler
+        raise RunError(f"cannot connect to the Dask scheduler at {args.scheduler}: what answers there does not "
+                       f"speak Dask's protocol ({type(exc).__name__})") from None
+    stack.enter_context(client)
+    try:
+        client.wait_for_workers(1, timeout=wait)
+    except Exception:
+        raise RunError(f"the Dask scheduler at {args.scheduler} has no workers (waited {wait:g} s)") from None
+    workers = len(client.scheduler_info()["workers"])
+    return client, f"the Dask scheduler at {args.scheduler} ({workers} workers at the start)", workers
+
+
+def _run_sweep(args: argparse.Namespace) -> int:
+    import time
+
+    from .solve import solve
+    from .solvers.base import progress
+    from .sweep import iter_sweep, parse_vary, sensitivity, tabulate
+    from .sweep_report import write_sweep
+
+    problem = load_problem(args.problem)
+    try:
+        vary = parse_vary(args.vary)
+    except ValueError as exc:
+        raise CLIError(str(exc)) from None
+    if args.samples < 1:
+        raise CLIError(f"--samples must be at least 1, got {args.samples}")
+    if args.seed < 0:
+        raise CLIError(f"--seed must be non-negative, got {args.seed}")
+    if args.workers is not None and args.workers < 0:
+        raise CLIError(f"--workers must be 0 or more, got {args.workers}")
+    if args.scheduler is not None and args.workers is not None:
+        raise CLIError("--workers sets up the local cluster; with --scheduler the cluster's own workers run the sweep")
+    if not (math.isfinite(args.connect_timeout) and args.connect_timeout > 0):
+        raise CLIError(f"--connect-timeout must be a positive number of seconds, got {args.connect_timeout}")
+    out = Path(args.out)
+    if out.exists() and not out.is_dir():
+        raise CLIError(f"{out}: exists and is not a folder")
+    results = []
+    with _solver_output_to_stderr(), contextlib.ExitStack() as stack:
+        client, where, workers = _dask_client(args, stack)
+        bar = progress(args.samples, "sweep", not args.quiet, unit="samples")
+        t0 = time.perf_counter()
+        try:
+            for record in iter_sweep(problem, vary, args.samples, args.seed, client):
+                results.append(record)
+                bar.update(None, len(results), args.samples)
+        except (CLIError, RunError, KeyboardInterrupt):
+            raise
+        except Exception as exc:  # a task that failed on every try, e.g. relaxfinger missing on a worker
+            raise RunError(f"sample failed on {where}: {type(exc).__name__}: {exc}") from None
+        finally:
+            bar.close()
+        elapsed = time.perf_counter() - t0
+    with _solver_output_to_stderr():
+        table = tabulate(results, vary)
+        nominal = solve(problem)
+        run = {"vary": vary, "seed": args.seed, "where": where, "workers": workers, "time_s": elapsed,
+               "posture_solves_per_s": args.samples * problem.n / elapsed}
+        names = write_sweep(problem, table, sensitivity(table), out, run, nominal=nominal, input_path=args.problem,
+                            command_line=["relaxfinger", *sys.argv[1:]])
+    ok = bool(table.optimal.all())
+    if not args.quiet:
+        bad = int((~table.optimal).sum())
+        sys.stderr.write(f"{problem.name}: sweep of {args.samples} samples in {out} ({len(names)} files); "
+                         f"{args.samples * problem.n} posture solves in {elapsed:.1f} s on {where}"
+                         + ("" if ok else f"; {bad} without an optimal answer") + "\n")
+    return EXIT_OK if ok else EXIT_INCOMPLETE
+
+
 # --------------------------------------------------------------------------- registry
 
 #: The subcommands, in the order ``--help`` lists them. Add a command by adding an entry.
@@ -554,6 +709,12 @@ COMMANDS: dict[str, Command] = {
         add_arguments=_explain_arguments,
         run=_run_explain,
     ),
+    "sweep": Command(
+        help="Monte Carlo over uncertain parameters on Dask: percentile bands and sensitivities",
+        description=_SWEEP_DESCRIPTION,
+        add_arguments=_sweep_arguments,
+        run=_run_sweep,
+    ),
 }
 
 _DESCRIPTION = """\
@@ -568,6 +729,7 @@ examples:
   relaxfinger solve problems/table2.toml
   relaxfinger solve problems/closing_opening.toml --json result.json --csv result.csv
   relaxfinger report problems/closing_opening.toml --out reports/closing_opening
+  relaxfinger sweep problems/closing_opening.toml --samples 200 --out sweep
   relaxfinger COMMAND --help        (options of one command)
 
 exit status: 0 success; 1 the run completed but some posture is infeasible or failed;
@@ -611,6 +773,9 @@ def main(argv: list[str] | None = None) -> int:
         return _error(str(exc))
     except CLIError as exc:
         return _error(str(exc))
+    except RunError as exc:
+        _error(str(exc))
+        return EXIT_INCOMPLETE
     except OSError as exc:
         where = f"{exc.filename}: " if getattr(exc, "filename", None) else ""
         return _error(f"{where}{exc.strerror or exc}")

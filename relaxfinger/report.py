@@ -295,8 +295,8 @@ def _inline(text: str) -> str:
 
 def _html(sections, folder: Path, manifest_doc: dict, title: str = "relaxfinger report") -> str:
     body = []
-    for title, lines in sections:
-        body.append(f"<h2>{html.escape(title)}</h2>")
+    for heading, lines in sections:
+        body.append(f"<h2>{html.escape(heading)}</h2>")
         i = 0
         while i < len(lines):
             line = lines[i]

@@ -27,21 +27,34 @@ def chromium(*args, timeout=120):
     return subprocess.run(cmd, capture_output=True, text=True, timeout=timeout)
 
 
-@pytest.mark.parametrize("problem, name", [("closing_opening", "closing_opening"), ("table2", "table2")])
-def test_report_opens_in_chromium(tmp_path, problem, name):
-    out = tmp_path / name
-    assert main(["report", str(ROOT / "problems" / f"{problem}.toml"), "--out", str(out), "--quiet"]) == 0
-    url = (out / "index.html").resolve().as_uri()
+def check_page(page: Path, name: str, images: int) -> None:
+    """``page`` loads in Chromium with at least ``images`` images, none broken, no script
+    error, no console message; its screenshot goes to test-artifacts/NAME.png."""
+    url = page.resolve().as_uri()
     run = chromium("--virtual-time-budget=5000", "--dump-dom", url)
     assert run.returncode == 0, run.stderr[-2000:]
     body = re.search(r"<body([^>]*)>", run.stdout)
     assert body, run.stdout[:500]
     attrs = dict(re.findall(r'data-([a-z]+)="(\d+)"', body.group(1)))
-    assert int(attrs["images"]) >= 3
+    assert int(attrs["images"]) >= images
     assert attrs["broken"] == "0" and attrs["errors"] == "0"
     console = [ln for ln in run.stderr.splitlines() if "CONSOLE" in ln or "Uncaught" in ln]
     assert not console, console
     ARTEFACTS.mkdir(exist_ok=True)
-    shot = ARTEFACTS / f"report_{name}.png"
+    shot = ARTEFACTS / f"{name}.png"
     run = chromium(f"--screenshot={shot}", "--window-size=1200,2400", "--hide-scrollbars", url)
     assert run.returncode == 0 and shot.exists() and shot.stat().st_size > 10_000
+
+
+@pytest.mark.parametrize("problem, name", [("closing_opening", "closing_opening"), ("table2", "table2")])
+def test_report_opens_in_chromium(tmp_path, problem, name):
+    out = tmp_path / name
+    assert main(["report", str(ROOT / "problems" / f"{problem}.toml"), "--out", str(out), "--quiet"]) == 0
+    check_page(out / "index.html", f"report_{name}", 3)
+
+
+def test_sweep_report_opens_in_chromium(tmp_path):
+    out = tmp_path / "sweep"
+    assert main(["sweep", str(ROOT / "problems" / "table2.toml"), "--samples", "8", "--workers", "0", "--quiet",
+                 "--out", str(out)]) == 0
+    check_page(out / "index.html", "sweep_table2", 2)

@@ -72,6 +72,7 @@ def test_compare_writes_the_report_and_lists_skipped_solvers(tmp_path, capsys):
     assert summary["lifted"]["success_rate"] == 1.0 and summary["lifted"]["at_optimum_rate"] == 1.0
     html = (out / "report.html").read_text(encoding="utf-8")
     assert html.count('src="data:image/png;base64,') == 2
+    assert "<h1>relaxfinger comparison</h1>" in html and html.count("<h1>") == 1
 
 
 @pytest.mark.parametrize("args, names", [

@@ -54,6 +54,8 @@ def test_report_folder_has_every_file(table2_report):
                  "forces_N.csv", "activations.csv", "strains.csv", "length_changes_m.csv",
                  "neural_activations.csv", "beta.csv"):
         assert name in names, name
+    page = (table2_report / "index.html").read_text(encoding="utf-8")
+    assert "<h1>relaxfinger report</h1>" in page and page.count("<h1>") == 1
     # Nothing of the temporary folder is left beside it.
     assert not [p for p in table2_report.parent.iterdir() if p.name.startswith(".relaxfinger-report-")]
 

@@ -77,11 +77,13 @@ class RawSolution:
 
 class progress:
     """A minimal progress bar on stderr (only when ``enabled`` and stderr is a terminal,
-    or RELAXFINGER_PROGRESS=1); ``update(i, done, n)`` redraws it."""
+    or RELAXFINGER_PROGRESS=1); ``update(i, done, n)`` redraws it (step ``i``, or no step
+    when None; ``done`` of ``n`` ``unit``)."""
 
-    def __init__(self, total: int, label: str, enabled: bool):
+    def __init__(self, total: int, label: str, enabled: bool, unit: str = "postures"):
         self.total = max(int(total), 1)
         self.label = label
+        self.unit = unit
         # Only for a person watching: a terminal on stderr, or RELAXFINGER_PROGRESS=1.
         forced = os.environ.get("RELAXFINGER_PROGRESS", "") == "1"
         self.enabled = enabled and (forced or sys.stderr.isatty())
@@ -98,7 +100,8 @@ class progress:
         width = 30
         frac = done / max(n, 1)
         bar = "#" * int(width * frac) + "-" * (width - int(width * frac))
-        sys.stderr.write(f"\r{self.label} [{bar}] {done}/{n} postures  step {i}  {now - self.t0:6.2f} s")
+        step = "" if i is None else f"  step {i}"
+        sys.stderr.write(f"\r{self.label} [{bar}] {done}/{n} {self.unit}{step}  {now - self.t0:6.2f} s")
         sys.stderr.flush()
 
     def close(self) -> None:

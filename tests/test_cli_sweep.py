@@ -1,0 +1,216 @@
+"""`relaxfinger sweep`: bad input, an unreachable scheduler, the same numbers in this
+process, on a local cluster and on a running scheduler, and the statistics of the output
+files checked against a second computation from samples.csv and the nominal solution."""
+
+from __future__ import annotations
+
+import csv
+import json
+import math
+import socket
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+from scipy.stats import spearmanr
+
+from relaxfinger.cli import main
+from relaxfinger.feasibility import largest_load
+from relaxfinger.params import DEFAULT, MUSCLES
+from relaxfinger.problem import load_problem
+from relaxfinger.solve import solve
+from relaxfinger.sweep import rank_correlation
+
+ROOT = Path(__file__).resolve().parents[1]
+TABLE2 = str(ROOT / "problems" / "table2.toml")
+
+THREE_POSTURES = """\
+name = "three"
+[postures]
+units = "deg"
+angles = [[10.0, 20.0, 30.0], [40.0, 60.0, 20.0], [70.0, 90.0, 60.0]]
+[load]
+kind = "moments"
+units = "N*mm"
+moments = [[10.0, 20.0, 30.0], [0.0, 20.0, 50.0], [5.0, 10.0, 40.0]]
+"""
+
+
+def run(capsys, *argv):
+    code = main([str(a) for a in argv])
+    out, err = capsys.readouterr()
+    assert "Traceback" not in err and "Traceback" not in out, err
+    return code, out, err
+
+
+def read_csv(path):
+    with open(path, newline="", encoding="utf-8") as fh:
+        return list(csv.DictReader(fh))
+
+
+@pytest.fixture(scope="module")
+def three(tmp_path_factory):
+    path = tmp_path_factory.mktemp("problem") / "three.toml"
+    path.write_text(THREE_POSTURES, encoding="utf-8")
+    return path
+
+
+@pytest.mark.parametrize("args, words", [
+    (["--vary", "pcsa=20%"], "unknown parameter 'pcsa'"),
+    (["--vary", "fmax=-5%"], "must be positive"),
+    (["--vary", "fmax=0"], "must be positive"),
+    (["--vary", "fmax=lots"], "must be a number or a percentage"),
+    (["--vary", "fmax=nan"], "must be positive"),
+    (["--samples", "0"], "--samples must be at least 1"),
+    (["--samples", "-3"], "--samples must be at least 1"),
+    (["--seed", "-1"], "--seed must be non-negative"),
+    (["--workers", "-1"], "--workers must be 0 or more"),
+    (["--connect-timeout", "0"], "--connect-timeout must be a positive"),
+    (["--scheduler", "foo:bar:baz"], "invalid address"),
+    (["--scheduler", "tcp://127.0.0.1:8786", "--workers", "2"], "with --scheduler"),
+])
+def test_bad_input_exits_2_with_one_message(capsys, tmp_path, args, words):
+    out = tmp_path / "sweep"
+    argv = ["sweep", TABLE2, "--samples", "3", "--out", out, *args]
+    code, _, err = run(capsys, *argv)
+    assert code == 2
+    assert err.startswith("relaxfinger: error: ") and words in err, err
+    assert len(err.strip().splitlines()) == 1
+    assert not out.exists()
+
+
+def test_non_numeric_samples_is_a_usage_error(capsys, tmp_path):
+    code, _, err = run(capsys, "sweep", TABLE2, "--samples", "many", "--out", tmp_path / "s")
+    assert code == 2 and "invalid int value: 'many'" in err
+
+
+def test_unreachable_scheduler_exits_1_after_the_bounded_wait(tmp_path):
+    """A port nobody listens on: status 1 after about --connect-timeout, one message,
+    no traceback (a real process, so that anything printed at exit is seen too)."""
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+    t0 = time.perf_counter()
+    proc = subprocess.run([sys.executable, "-m", "relaxfinger.cli", "sweep", TABLE2, "--samples", "2",
+                           "--scheduler", f"tcp://127.0.0.1:{port}", "--connect-timeout", "2",
+                           "--out", str(tmp_path / "s")], capture_output=True, text=True, timeout=120)
+    elapsed = time.perf_counter() - t0
+    assert proc.returncode == 1, proc.stderr
+    assert "Traceback" not in proc.stderr
+    assert proc.stderr.strip().splitlines() == [
+        f"relaxfinger: error: cannot connect to the Dask scheduler at tcp://127.0.0.1:{port} within 2 s: "
+        f"Timed out trying to connect to tcp://127.0.0.1:{port} after 2 s"]
+    assert 2.0 <= elapsed < 30.0
+    assert not (tmp_path / "s").exists()
+
+
+def test_same_numbers_in_this_process_on_a_local_cluster_and_on_a_scheduler(capsys, tmp_path, three):
+    """samples.csv byte for byte the same: --workers 0 (no Dask), the default local
+    cluster with 2 worker processes, and a running cluster reached by its address."""
+    distributed = pytest.importorskip("distributed")
+    common = ["sweep", three, "--samples", "6", "--vary", "fmax=20%,moment_arms=15%,l0=10%", "--seed", "11", "--quiet"]
+    assert run(capsys, *common, "--workers", "0", "--out", tmp_path / "serial")[0] == 0
+    assert run(capsys, *common, "--workers", "2", "--out", tmp_path / "local")[0] == 0
+    with distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None,
+                                  silence_logs=50) as cluster:
+        assert run(capsys, *common, "--scheduler", cluster.scheduler_address, "--out", tmp_path / "remote")[0] == 0
+    serial = (tmp_path / "serial" / "samples.csv").read_bytes()
+    assert serial == (tmp_path / "local" / "samples.csv").read_bytes()
+    assert serial == (tmp_path / "remote" / "samples.csv").read_bytes()
+    summary = json.loads((tmp_path / "remote" / "summary.json").read_text())
+    assert summary["workers"] == 2 and "scheduler" in summary["where"]
+    assert summary["statuses"] == {"optimal": 18, "infeasible": 0, "failed": 0}
+    for name in ("bands.csv", "sensitivity.csv", "report.md", "index.html", "manifest.json", "fig_bands.png",
+                 "fig_sensitivity.png"):
+        assert (tmp_path / "local" / name).stat().st_size > 0
+    page = (tmp_path / "local" / "index.html").read_text(encoding="utf-8")
+    assert "<h1>relaxfinger sweep</h1>" in page and page.count("<h1>") == 1
+    assert (tmp_path / "local" / "report.md").read_text(encoding="utf-8").startswith("# relaxfinger sweep\n")
+
+
+def test_bands_of_a_vanishing_spread_are_the_nominal_answer(capsys, tmp_path, three):
+    """With a spread of 1e-9 every percentile is the nominal solution's value."""
+    assert run(capsys, "sweep", three, "--samples", "5", "--vary", "fmax=1e-9", "--workers", "0", "--quiet",
+               "--out", tmp_path / "s")[0] == 0
+    nominal = solve(load_problem(three))
+    rows = read_csv(tmp_path / "s" / "bands.csv")
+    assert len(rows) == 3 * 3 * 6
+    for r in rows:
+        want = nominal.array(r["quantity"])[int(r["posture"]), MUSCLES.index(r["muscle"])]
+        for p in ("p5", "p25", "p50", "p75", "p95"):
+            assert float(r[p]) == pytest.approx(want, rel=1e-6, abs=1e-12), r
+
+
+def near_capacity_problem(tmp_path):
+    """One posture loaded to 97 % of the largest moment the default muscles can balance in
+    its direction: with Fmax varied by 20 % some samples cannot hold it."""
+    theta = np.radians([30.0, 45.0, 30.0])
+    direction = np.array([0.2, 0.5, 1.0])
+    s = largest_load(theta, direction, DEFAULT)
+    m = [float(v) for v in -0.97 * s * direction * 1e3]  # it balances −s·d
+    path = tmp_path / "near.toml"
+    path.write_text(f'name = "near"\n[postures]\nunits = "deg"\nangles = [[30.0, 45.0, 30.0]]\n'
+                    f'[load]\nkind = "moments"\nunits = "N*mm"\nmoments = [{m[0]!r}, {m[1]!r}, {m[2]!r}]\n',
+                    encoding="utf-8")
+    return path
+
+
+def test_statistics_from_samples_csv_and_infeasible_samples(capsys, tmp_path):
+    """Near capacity some samples are infeasible: exit 1, their rows have no forces, and the
+    bands and rank correlations are those recomputed from samples.csv over the optimal
+    rows (numpy percentiles, scipy's spearmanr)."""
+    problem = near_capacity_problem(tmp_path)
+    code, _, err = run(capsys, "sweep", problem, "--samples", "40", "--vary", "fmax=20%", "--workers", "0",
+                       "--out", tmp_path / "s")
+    assert code == 1
+    rows = read_csv(tmp_path / "s" / "samples.csv")
+    assert len(rows) == 40
+    ok = [r for r in rows if r["status"] == "optimal"]
+    bad = [r for r in rows if r["status"] != "optimal"]
+    assert 3 <= len(bad) <= 37, len(bad)
+    assert all(r["status"] == "infeasible" and r["force_N.EDC"] == "" for r in bad)
+    assert f"{len(bad)} without an optimal answer" in err
+    # Bands: numpy's percentiles of the optimal rows.
+    for b in read_csv(tmp_path / "s" / "bands.csv"):
+        x = np.array([float(r[f"{b['quantity']}.{b['muscle']}"]) for r in ok])
+        assert int(b["samples"]) == len(ok)
+        for q in (5, 25, 50, 75, 95):
+            assert float(b[f"p{q}"]) == pytest.approx(np.percentile(x, q), rel=1e-12, abs=1e-300)
+    # Sensitivity: scipy's Spearman ρ over the same rows.
+    sens = {(r["parameter"], r["output"]): r for r in read_csv(tmp_path / "s" / "sensitivity.csv")}
+    checked = 0
+    for m in MUSCLES:
+        f = np.array([float(r[f"fmax.{m}"]) for r in ok])
+        for out in ("force_N.FDP", "activation.RI", "neural_activation.UI", "cost", "force_N.EDC"):
+            y = np.array([float(r[out]) for r in ok])
+            rho = sens[(f"fmax.{m}", out)]["rho_mean_over_postures"]
+            if np.ptp(y) == 0:
+                assert rho == ""
+                continue
+            assert float(rho) == pytest.approx(spearmanr(f, y).statistic, rel=1e-10, abs=1e-12)
+            checked += 1
+    assert checked == 24  # EDC is silent in this flexion load: no ρ
+    # The physics: the muscles near their capacity get cheaper with a larger Fmax, so
+    # the cost falls with it; the strongest negative correlation of the cost is an Fmax
+    # of a muscle that works hard there.
+    cost_rho = {m: float(sens[(f"fmax.{m}", "cost")]["rho_mean_over_postures"]) for m in MUSCLES}
+    assert min(cost_rho.values()) < -0.3
+    assert "infeasible" in (tmp_path / "s" / "report.md").read_text()
+
+
+def test_rank_correlation_is_spearmans_with_ties_and_constant_columns():
+    rng = np.random.default_rng(3)
+    x = rng.normal(size=(50, 4))
+    y = np.column_stack([np.round(x[:, 0] * 2), np.exp(x[:, 1]) + rng.normal(scale=0.1, size=50), rng.normal(size=50),
+                         np.zeros(50)])
+    rho = rank_correlation(x, y)
+    for i in range(4):
+        for k in range(3):
+            assert rho[i, k] == pytest.approx(spearmanr(x[:, i], y[:, k]).statistic, rel=1e-12, abs=1e-14)
+    assert np.isnan(rho[:, 3]).all()
+    # A monotone transformation correlates perfectly.
+    assert rank_correlation(x[:, :1], np.exp(-x[:, :1]))[0, 0] == pytest.approx(-1.0, abs=1e-15)
+    assert math.isclose(rank_correlation(x[:, :1], x[:, :1] ** 3)[0, 0], 1.0)
