@@ -398,7 +398,7 @@ def _run_report(args: argparse.Namespace) -> int:
             except EmgError as exc:
                 raise CLIError(str(exc)) from None
         names = write_report(problem, result, out, input_path=args.problem,
-                             command_line=["relaxfinger", *sys.argv[1:]], emg=emg,
+                             command_line=args.command_line, emg=emg,
                              emg_files=(args.emg, args.mvc) if args.emg else ())
     if not args.quiet:
         c = result.counts
@@ -473,7 +473,7 @@ def _run_compare(args: argparse.Namespace) -> int:
     progress = None if args.quiet else (lambda msg: (sys.stderr.write(f"compare: {msg}\n"), sys.stderr.flush()))
     with _solver_output_to_stderr():
         summary = write_comparison(args.problems, configs, skipped, out, args.time_limit,
-                                   command_line=["relaxfinger", *sys.argv[1:]], progress=progress)
+                                   command_line=args.command_line, progress=progress)
     if not args.quiet:
         for name, why in skipped:
             sys.stderr.write(f"skipped: {name}: {why}\n")
@@ -531,7 +531,7 @@ _SWEEP_DESCRIPTION = """\
 Monte Carlo over the model's parameters: each sample multiplies every varied quantity by
 independent log-normal factors exp(sigma z) with sigma = ln(1 + spread) (one per muscle,
 moment arm or segment; median 1) and solves every posture with the alternating method
-and its certificate. Sample i depends on --seed and i only, so a sweep gives the same
+and its certificate (with the options of the file's [solver] table, whatever its method). Sample i depends on --seed and i only, so a sweep gives the same
 numbers wherever and however it runs.
 
 It runs on Dask: by default on a local cluster of worker processes started for the run
@@ -589,13 +589,11 @@ def _dask_client(args: argparse.Namespace, stack: contextlib.ExitStack):
     except ImportError:
         raise CLIError("sweep runs on Dask, which is not installed: pip install 'relaxfinger[dist]' "
                        "(or --workers 0 to run in this process)") from None
-    import logging
-
     if args.scheduler is None:
+        from .sweep import local_cluster
+
         workers = args.workers or os.cpu_count() or 1
-        cluster = stack.enter_context(distributed.LocalCluster(
-            n_workers=workers, threads_per_worker=1, processes=True, dashboard_address=None,
-            silence_logs=logging.CRITICAL))
+        cluster = stack.enter_context(local_cluster(workers))
         client = stack.enter_context(distributed.Client(cluster))
         return client, f"a local Dask cluster of {workers} worker process(es)", workers
     wait = args.connect_timeout
@@ -620,15 +618,21 @@ def _dask_client(args: argparse.Namespace, stack: contextlib.ExitStack):
 def _run_sweep(args: argparse.Namespace) -> int:
     import time
 
-    from .solve import solve
+    from .solve import UsageError, check_names, solve, solver_options_from
     from .solvers.base import progress
-    from .sweep import iter_sweep, parse_vary, sensitivity, tabulate
+    from .sweep import check_vary, iter_sweep, parse_vary, sensitivity, tabulate
     from .sweep_report import write_sweep
 
     problem = load_problem(args.problem)
     try:
         vary = parse_vary(args.vary)
+        check_vary(vary, problem)
     except ValueError as exc:
+        raise CLIError(str(exc)) from None
+    options = solver_options_from(problem, {})  # the file's [solver] table, but always alternating
+    try:
+        check_names("alternating", options.qp_solver)
+    except UsageError as exc:
         raise CLIError(str(exc)) from None
     if args.samples < 1:
         raise CLIError(f"--samples must be at least 1, got {args.samples}")
@@ -661,11 +665,11 @@ def _run_sweep(args: argparse.Namespace) -> int:
         elapsed = time.perf_counter() - t0
     with _solver_output_to_stderr():
         table = tabulate(results, vary)
-        nominal = solve(problem)
+        nominal = solve(problem, "alternating", options)
         run = {"vary": vary, "seed": args.seed, "where": where, "workers": workers, "time_s": elapsed,
                "posture_solves_per_s": args.samples * problem.n / elapsed}
         names = write_sweep(problem, table, sensitivity(table), out, run, nominal=nominal, input_path=args.problem,
-                            command_line=["relaxfinger", *sys.argv[1:]])
+                            command_line=args.command_line)
     ok = bool(table.optimal.all())
     if not args.quiet:
         bad = int((~table.optimal).sum())
@@ -767,6 +771,8 @@ def main(argv: list[str] | None = None) -> int:
     except SystemExit as exc:  # --help, --version, usage errors (argparse exits 2)
         code = exc.code
         return code if isinstance(code, int) else (0 if code is None else EXIT_BAD_INPUT)
+    # What reproduces the run, for the manifests: the arguments given, not the host's.
+    args.command_line = [PROG, *(sys.argv[1:] if argv is None else [str(a) for a in argv])]
     try:
         return int(args._run(args))
     except ProblemError as exc:

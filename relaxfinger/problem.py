@@ -115,6 +115,15 @@ class Problem:
         """The 13 moment arms (m) at each posture, shape (n, 13), MOMENT_ARMS order."""
         return moment_arms(self.theta, self.params)
 
+    def with_params(self, params: Parameters) -> "Problem":
+        """The same postures and load with the parameters ``params``: a ``moments`` load
+        stays as given; ``gravity`` and ``fingertip`` loads are recomputed with the new
+        segment lengths and masses."""
+        return problem_from_arrays(
+            self.name, self.theta, self.mext if self.load_kind == "moments" else None, params,
+            description=self.description, fingertip_force=self.fingertip_force if self.load_kind == "fingertip" else None,
+            solver=self.solver, source=self.path)
+
     def posture_json(self, k: int) -> dict[str, Any]:
         """The ``index``, ``angles_rad``, ``mext_Nm`` and ``moment_arms_m`` of posture k
         (the keys a result posture shares with ``validate``)."""

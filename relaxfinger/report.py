@@ -22,7 +22,6 @@ import os
 import platform
 import re
 import shutil
-import sys
 import tempfile
 import warnings
 from importlib import metadata
@@ -386,6 +385,3 @@ def write_report(problem, result, out_dir, input_path=None, command_line=None, e
         names = sorted(f.name for f in folder.iterdir())
     return names
 
-
-def command_line() -> list[str]:
-    return [Path(sys.argv[0]).name, *sys.argv[1:]]

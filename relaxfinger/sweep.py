@@ -71,6 +71,19 @@ def sample_factors(vary: dict[str, float], seed: int, index: int) -> dict[str, n
             for name, spread in sorted(vary.items())}
 
 
+#: The quantities that act only through the load's weight and lever arms.
+LOAD_ONLY = ("segment_length", "segment_mass")
+
+
+def check_vary(vary: dict[str, float], problem) -> None:
+    """Raise ValueError for a quantity that cannot change ``problem``'s answer: the
+    segments' lengths and masses with a load given as moments."""
+    idle = [name for name in LOAD_ONLY if name in vary and problem.load_kind == "moments"]
+    if idle:
+        raise ValueError(f"--vary {', '.join(idle)}: the load of {problem.name} is given as joint moments, which "
+                         "the segments' lengths and masses do not change (they act through gravity and fingertip loads)")
+
+
 def parameter_names(vary: dict[str, float]) -> list[str]:
     """The names of the factors of a sample, in the order of its factor vector:
     ``fmax.FDP`` … ``moment_arms.FDP/DIP`` …, quantities in alphabetical order."""
@@ -96,19 +109,19 @@ def sample_parameters(base: Parameters, factors: dict[str, np.ndarray]) -> Param
 
 def solve_sample(problem, vary: dict[str, float], seed: int, index: int) -> dict:
     """Solve every posture of ``problem`` with sample ``index``'s parameters (the
-    alternating method and its certificate). Returns plain lists: the sample's factors
+    alternating method and its certificate, with the options of the problem's ``[solver]``
+    table but its method). Returns plain lists: the sample's factors
     (in :func:`parameter_names` order), forces (N), activations, neural activations
     (n × 6), costs, proven gaps and statuses (n)."""
-    from .problem import problem_from_arrays
-    from .solve import solve
+    from .solve import solve, solver_options_from
     from .solvers import alternating
 
     # Each sample from a clean state, so that its result does not depend on which
     # worker ran what before it.
     alternating.forget_stacks()
     factors = sample_factors(vary, seed, index)
-    params = sample_parameters(problem.params, factors)
-    res = solve(problem_from_arrays(problem.name, problem.theta, problem.mext, params))
+    res = solve(problem.with_params(sample_parameters(problem.params, factors)), "alternating",
+                solver_options_from(problem, {}))
     out = {"index": int(index), "factors": np.concatenate([factors[k] for k in sorted(factors)]).tolist()}
     out.update({q: res.array(q).tolist() for q in QUANTITIES})
     out.update(cost=[p.cost for p in res.postures], gap=[p.gap for p in res.postures],
@@ -134,6 +147,28 @@ def iter_sweep(problem, vary: dict[str, float], samples: int, seed: int, client=
                          pure=False, retries=3)
     for future in as_completed(futures):
         yield future.result()
+
+
+def local_cluster(workers: int, **kwargs):
+    """A ``dask.distributed.LocalCluster`` of ``workers`` single-threaded worker processes
+    for a sweep (no dashboard, quiet); ``kwargs`` go to LocalCluster.
+
+    Dask starts its workers with MALLOC_TRIM_THRESHOLD_=65536; a fixed threshold turns off
+    glibc's adaptive one, and a sweep's solves (many mid-sized arrays) then run about 1.5×
+    slower (benchmarks/bench_sweep.py). The cluster's workers keep Dask's other settings
+    (one BLAS thread each)."""
+    import logging
+
+    import dask
+    import distributed
+
+    env = {k: v for k, v in dask.config.get("distributed.nanny.pre-spawn-environ", {}).items()
+           if k != "MALLOC_TRIM_THRESHOLD_"}
+    options = dict(n_workers=workers, threads_per_worker=1, processes=True, dashboard_address=None,
+                   silence_logs=logging.CRITICAL)
+    options.update(kwargs)
+    with dask.config.set({"distributed.nanny.pre-spawn-environ": env}):
+        return distributed.LocalCluster(**options)
 
 
 def run_sweep(problem, vary: dict[str, float], samples: int, seed: int, client=None) -> list[dict]:

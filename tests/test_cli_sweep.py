@@ -64,6 +64,7 @@ def three(tmp_path_factory):
     (["--vary", "fmax=0"], "must be positive"),
     (["--vary", "fmax=lots"], "must be a number or a percentage"),
     (["--vary", "fmax=nan"], "must be positive"),
+    (["--vary", "segment_mass=10%"], "given as joint moments"),
     (["--samples", "0"], "--samples must be at least 1"),
     (["--samples", "-3"], "--samples must be at least 1"),
     (["--seed", "-1"], "--seed must be non-negative"),
@@ -80,6 +81,13 @@ def test_bad_input_exits_2_with_one_message(capsys, tmp_path, args, words):
     assert err.startswith("relaxfinger: error: ") and words in err, err
     assert len(err.strip().splitlines()) == 1
     assert not out.exists()
+
+
+def test_an_unknown_qp_solver_of_the_file_is_bad_input(capsys, tmp_path, three):
+    path = tmp_path / "osqp.toml"
+    path.write_text(three.read_text() + '[solver]\nqp_solver = "NOPE"\n', encoding="utf-8")
+    code, _, err = run(capsys, "sweep", path, "--samples", "2", "--workers", "0", "--out", tmp_path / "s")
+    assert code == 2 and "NOPE" in err and not (tmp_path / "s").exists()
 
 
 def test_non_numeric_samples_is_a_usage_error(capsys, tmp_path):
@@ -214,3 +222,35 @@ def test_rank_correlation_is_spearmans_with_ties_and_constant_columns():
     # A monotone transformation correlates perfectly.
     assert rank_correlation(x[:, :1], np.exp(-x[:, :1]))[0, 0] == pytest.approx(-1.0, abs=1e-15)
     assert math.isclose(rank_correlation(x[:, :1], x[:, :1] ** 3)[0, 0], 1.0)
+
+
+def test_committed_sweeps_reproduce():
+    """Samples of the committed sweeps (reports/regenerate.py SWEEPS), recomputed here
+    one by one: the same factors to the last digit, the same statuses and numbers."""
+    import importlib.util
+
+    from relaxfinger.sweep import DEFAULT_VARY, QUANTITIES, parse_vary, solve_sample
+
+    spec = importlib.util.spec_from_file_location("regenerate", ROOT / "reports" / "regenerate.py")
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    for problem_file, name, options in module.SWEEPS:
+        opts = dict(zip(options[::2], options[1::2]))
+        vary = parse_vary(opts.get("--vary", DEFAULT_VARY))
+        summary = json.loads((ROOT / "reports" / name / "summary.json").read_text())
+        assert summary["samples"] == int(opts["--samples"]) and summary["seed"] == int(opts["--seed"])
+        assert summary["vary"] == vary
+        rows = read_csv(ROOT / "reports" / name / "samples.csv")
+        problem = load_problem(ROOT / problem_file)
+        assert len(rows) == summary["samples"] * problem.n
+        for index in (0, summary["samples"] - 1):
+            mine = solve_sample(problem, vary, int(opts["--seed"]), index)
+            committed = rows[index * problem.n:(index + 1) * problem.n]
+            for k, row in enumerate(committed):
+                assert int(row["sample"]) == index and int(row["posture"]) == k
+                assert [repr(f) for f in mine["factors"]] == [row[p] for p in summary["parameters"]]
+                assert row["status"] == mine["status"][k] == "optimal"
+                assert float(row["cost"]) == pytest.approx(mine["cost"][k], rel=1e-9)
+                for q in QUANTITIES:
+                    for i, m in enumerate(MUSCLES):
+                        assert float(row[f"{q}.{m}"]) == pytest.approx(mine[q][k][i], rel=1e-8, abs=1e-12), (name, k, q, m)

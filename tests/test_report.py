@@ -155,7 +155,7 @@ def test_committed_reports_regenerate_to_the_same_numbers(tmp_path):
     spec = importlib.util.spec_from_file_location("regenerate", ROOT / "reports" / "regenerate.py")
     module = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(module)
-    assert module.regenerate(tmp_path) == 0
+    assert module.regenerate(tmp_path, sweeps=False) == 0
     for _, name in module.REPORTS:
         new = json.loads((tmp_path / name / "results.json").read_text())
         old = json.loads((ROOT / "reports" / name / "results.json").read_text())

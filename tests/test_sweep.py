@@ -56,14 +56,13 @@ def test_serial_and_distributed_sweeps_agree_and_a_killed_worker_loses_nothing()
     import time
 
     distributed = pytest.importorskip("distributed")
-    from relaxfinger.sweep import run_sweep
+    from relaxfinger.sweep import local_cluster, run_sweep
 
     problem = problem_from_arrays("sweep", np.radians([[10.0, 20.0, 30.0], [40.0, 60.0, 20.0], [70.0, 90.0, 60.0]]),
                                   [[0.01, 0.02, 0.03], [0.0, 0.02, 0.05], [0.005, 0.01, 0.04]])
     vary = {"fmax": 0.2, "moment_arms": 0.15}
     serial = run_sweep(problem, vary, 8, 5)
-    with distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None,
-                                  silence_logs=50) as cluster, distributed.Client(cluster) as client:
+    with local_cluster(2) as cluster, distributed.Client(cluster) as client:
         same = run_sweep(problem, vary, 8, 5, client)
         victim = sorted(client.scheduler_info()["workers"])[0]
 
@@ -86,3 +85,32 @@ def test_serial_and_distributed_sweeps_agree_and_a_killed_worker_loses_nothing()
     assert [r["index"] for r in survived] == list(range(24))
     for a, b in zip(serial, survived[:8]):
         assert np.array_equal(np.array(a["force_N"]), np.array(b["force_N"]))
+
+
+def test_a_sample_recomputes_gravity_and_fingertip_loads_but_keeps_given_moments():
+    """The DIP carries P3's weight alone, so its gravity moment scales with P3's mass
+    factor; a fingertip load adds the same force's moments; given moments stay."""
+    from relaxfinger.geometry import fingertip_moments, gravity_moments
+
+    theta = np.radians([[10.0, 20.0, 30.0], [60.0, 80.0, 40.0]])
+    f = sample_factors({"segment_mass": 0.3, "segment_length": 0.1}, 2, 5)
+    p = sample_parameters(DEFAULT, f)
+    gravity = problem_from_arrays("g", theta)
+    sampled = gravity.with_params(p)
+    np.testing.assert_allclose(sampled.mext, gravity_moments(theta, p), rtol=1e-15)
+    only_mass = gravity.with_params(sample_parameters(DEFAULT, {"segment_mass": f["segment_mass"]}))
+    np.testing.assert_allclose(only_mass.mext[:, 0], gravity.mext[:, 0] * f["segment_mass"][2], rtol=1e-13)
+    tip = problem_from_arrays("t", theta, fingertip_force=[0.5, -1.0]).with_params(p)
+    np.testing.assert_allclose(tip.mext, gravity_moments(theta, p) + fingertip_moments(theta, [0.5, -1.0], p), rtol=1e-14)
+    given = problem_from_arrays("m", theta, [0.01, 0.02, 0.03]).with_params(p)
+    assert np.array_equal(given.mext, np.tile([0.01, 0.02, 0.03], (2, 1))) and given.params is p
+
+
+def test_segments_cannot_be_varied_under_given_moments():
+    from relaxfinger.sweep import check_vary
+
+    moments = problem_from_arrays("m", np.radians([10.0, 20.0, 30.0]), [0.01, 0.02, 0.03])
+    with pytest.raises(ValueError, match="segment_mass: the load of m is given as joint moments"):
+        check_vary({"fmax": 0.2, "segment_mass": 0.1}, moments)
+    check_vary({"fmax": 0.2}, moments)
+    check_vary({"segment_mass": 0.1}, problem_from_arrays("g", np.radians([10.0, 20.0, 30.0])))

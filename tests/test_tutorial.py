@@ -23,3 +23,17 @@ def test_tutorial_code_blocks_run(capsys):
         os.chdir(cwd)
     out = capsys.readouterr().out
     assert "True" in out and "gap" in out and "success" in out
+
+
+def test_sweep_guide_code_runs(capsys):
+    """The Python example of docs/sweep.md."""
+    text = (ROOT / "docs" / "sweep.md").read_text(encoding="utf-8")
+    blocks = re.findall(r"```python\n(.*?)```", text, flags=re.S)
+    assert len(blocks) == 1
+    cwd = os.getcwd()
+    os.chdir(ROOT)
+    try:
+        exec(compile(blocks[0], "docs/sweep.md", "exec"), {})
+    finally:
+        os.chdir(cwd)
+    assert "['fmax.FDP', 'fmax.FDS', 'fmax.LU']" in capsys.readouterr().out
