@@ -1,10 +1,14 @@
-"""Regenerate the committed reports: one `relaxfinger report` per shipped problem.
+"""Regenerate the committed reports: one `relaxfinger report` per shipped problem and
+the committed parameter sweeps.
 
     python reports/regenerate.py            (from the repository root, or anywhere)
 
 Writes reports/closing_opening/ (with the sEMG comparison against a seeded SYNTHETIC
-recording at 13 positions) and reports/table2/. tests/test_report.py regenerates them
-into a temporary folder and compares the numbers with the committed ones.
+recording at 13 positions, written to build/synthetic_emg/), reports/table2/, and the
+sweeps reports/sweep_table2/ and reports/sweep_closing_opening/ (`relaxfinger sweep` on a
+local Dask cluster). tests/test_report.py regenerates the reports into a temporary
+folder and compares the numbers with the committed ones; tests/test_cli_sweep.py
+recomputes samples of the committed sweeps.
 """
 
 from __future__ import annotations
@@ -21,16 +25,22 @@ from relaxfinger.cli import main  # noqa: E402
 #: (problem file relative to the repository root, report folder name)
 REPORTS = (("problems/closing_opening.toml", "closing_opening"), ("problems/table2.toml", "table2"))
 
+#: (problem file, sweep folder name, the sweep's options)
+SWEEPS = (
+    ("problems/table2.toml", "sweep_table2", ["--samples", "1000", "--seed", "2014"]),
+    ("problems/closing_opening_coarse.toml", "sweep_closing_opening",
+     ["--samples", "100", "--seed", "2014", "--vary", "fmax=20%,moment_arms=15%,l0=10%,segment_mass=20%"]),
+)
+
 
 #: The closing–opening report compares with a SYNTHETIC recording at 13 positions, as
 #: the paper recorded (seeded: the same file every time).
 EMG_POSTURES = 13
 
 
-def regenerate(out_root: Path) -> int:
-    """Write every report under ``out_root``; returns the worst exit status."""
-    import tempfile
-
+def regenerate(out_root: Path, sweeps: bool = True) -> int:
+    """Write every report (and with ``sweeps`` every sweep) under ``out_root``; returns
+    the worst exit status."""
     import numpy as np
 
     from relaxfinger.emg import synthetic_recording
@@ -39,16 +49,25 @@ def regenerate(out_root: Path) -> int:
 
     os.chdir(ROOT)  # the manifests record the problem files relative to the repository
     status = 0
-    with tempfile.TemporaryDirectory() as tmp:
-        for problem, name in REPORTS:
-            extra = []
-            if name == "closing_opening":
-                result = solve(load_problem(problem))
-                postures = np.round(np.linspace(0, len(result.postures) - 1, EMG_POSTURES)).astype(int)
-                rec, mvc = Path(tmp) / "synthetic_emg.csv", Path(tmp) / "synthetic_mvc.csv"
-                synthetic_recording(result, postures.tolist(), rec, mvc, seed=2014)
-                extra = ["--emg", str(rec), "--mvc", str(mvc)]
-            status = max(status, main(["report", problem, "--out", str(Path(out_root) / name), "--quiet", *extra]))
+    # The synthetic recording goes to a fixed relative path, so that the manifest names it
+    # the same way on every machine (its SHA-256 says it is the same file).
+    emg = Path("build") / "synthetic_emg"
+    emg.mkdir(parents=True, exist_ok=True)
+    def out(name: str) -> str:  # relative to the repository where it is inside it, as typed there
+        path = Path(out_root).resolve() / name
+        return str(path.relative_to(ROOT)) if path.is_relative_to(ROOT) else str(path)
+
+    for problem, name in REPORTS:
+        extra = []
+        if name == "closing_opening":
+            result = solve(load_problem(problem))
+            postures = np.round(np.linspace(0, len(result.postures) - 1, EMG_POSTURES)).astype(int)
+            rec, mvc = emg / "synthetic_emg.csv", emg / "synthetic_mvc.csv"
+            synthetic_recording(result, postures.tolist(), rec, mvc, seed=2014)
+            extra = ["--emg", str(rec), "--mvc", str(mvc)]
+        status = max(status, main(["report", problem, "--out", out(name), "--quiet", *extra]))
+    for problem, name, options in SWEEPS if sweeps else ():
+        status = max(status, main(["sweep", problem, *options, "--out", out(name), "--quiet"]))
     return status
 
 
