@@ -50,40 +50,40 @@ def test_sampled_parameters_scale_what_they_should_and_solve():
 
 def test_serial_and_distributed_sweeps_agree_and_a_killed_worker_loses_nothing():
     """A real LocalCluster with two worker processes: the same seed gives bit-identical
-    results to the serial sweep; a worker killed while the sweep runs loses no sample."""
+    results to the serial sweep; a worker killed while it runs samples of the sweep
+    (after the first four have arrived) loses no sample."""
     import os
-    import threading
-    import time
+    import signal
 
     distributed = pytest.importorskip("distributed")
-    from relaxfinger.sweep import local_cluster, run_sweep
+    from relaxfinger.sweep import iter_sweep, local_cluster, run_sweep
 
     problem = problem_from_arrays("sweep", np.radians([[10.0, 20.0, 30.0], [40.0, 60.0, 20.0], [70.0, 90.0, 60.0]]),
                                   [[0.01, 0.02, 0.03], [0.0, 0.02, 0.05], [0.005, 0.01, 0.04]])
     vary = {"fmax": 0.2, "moment_arms": 0.15}
-    serial = run_sweep(problem, vary, 8, 5)
+    serial = run_sweep(problem, vary, 24, 5)
     with local_cluster(2) as cluster, distributed.Client(cluster) as client:
         same = run_sweep(problem, vary, 8, 5, client)
-        victim = sorted(client.scheduler_info()["workers"])[0]
-
-        def kill():
-            time.sleep(0.5)
-            try:
-                client.run(os._exit, 1, workers=[victim])
-            except Exception:
-                pass  # the worker died before answering: that is the point
-
-        threading.Thread(target=kill, daemon=True).start()
-        survived = run_sweep(problem, vary, 24, 5, client)
+        survived, victim = [], None
+        for record in iter_sweep(problem, vary, 24, 5, client):
+            survived.append(record)
+            if len(survived) == 4:
+                busy = [w for w, keys in client.processing().items() if keys]
+                assert busy, "no worker has samples left to run: nothing to kill mid-run"
+                victim = busy[0]
+                pid = client.run(os.getpid, workers=[victim])[victim]
+                os.kill(pid, signal.SIGKILL)  # as the out-of-memory killer would
         # The worker was killed (its nanny started a new one at another address).
-        assert victim not in client.scheduler_info()["workers"]
+        assert victim is not None and victim not in client.scheduler_info()["workers"]
     assert [r["index"] for r in same] == list(range(8))
     for a, b in zip(serial, same):
         assert a["factors"] == b["factors"]
         assert np.array_equal(np.array(a["force_N"]), np.array(b["force_N"]))
         assert a["status"] == b["status"] == ["optimal"] * 3
+    survived.sort(key=lambda r: r["index"])
     assert [r["index"] for r in survived] == list(range(24))
-    for a, b in zip(serial, survived[:8]):
+    for a, b in zip(serial, survived):
+        assert a["factors"] == b["factors"]
         assert np.array_equal(np.array(a["force_N"]), np.array(b["force_N"]))
 
 
