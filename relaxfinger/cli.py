@@ -531,8 +531,9 @@ _SWEEP_DESCRIPTION = """\
 Monte Carlo over the model's parameters: each sample multiplies every varied quantity by
 independent log-normal factors exp(sigma z) with sigma = ln(1 + spread) (one per muscle,
 moment arm or segment; median 1) and solves every posture with the alternating method
-and its certificate (with the options of the file's [solver] table, whatever its method). Sample i depends on --seed and i only, so a sweep gives the same
-numbers wherever and however it runs.
+and its certificate (with the options of the file's [solver] table, whatever its
+method). Sample i depends on --seed and i only, so a sweep gives the same numbers
+wherever and however it runs.
 
 It runs on Dask: by default on a local cluster of worker processes started for the run
 (--workers, default one per CPU); --scheduler ADDRESS uses a running Dask cluster, whose
@@ -567,7 +568,7 @@ def _sweep_arguments(p: argparse.ArgumentParser) -> None:
     _problem_arg(p)
     p.add_argument("--samples", type=int, required=True, metavar="N", help="number of Monte Carlo samples (at least 1)")
     p.add_argument("--vary", default=DEFAULT_VARY, metavar="NAME=SPREAD,...",
-                   help=f"what to vary and by how much (default {DEFAULT_VARY}); names listed above")
+                   help=f"what to vary and by how much (default {DEFAULT_VARY.replace('%', '%%')}); names listed above")
     p.add_argument("--seed", type=int, default=0, metavar="S", help="seed of the samples (default 0)")
     p.add_argument("--out", required=True, metavar="DIR", help="folder to write the sweep into (created)")
     p.add_argument("--scheduler", default=None, metavar="ADDRESS",

@@ -90,6 +90,20 @@ def test_an_unknown_qp_solver_of_the_file_is_bad_input(capsys, tmp_path, three):
     assert code == 2 and "NOPE" in err and not (tmp_path / "s").exists()
 
 
+@pytest.mark.parametrize("command", ["validate", "solve", "report", "compare", "explain", "sweep"])
+def test_every_command_has_a_help(capsys, command):
+    code, out, _ = run(capsys, command, "--help")
+    assert code == 0 and f"usage: relaxfinger {command}" in out
+
+
+def test_sweep_help_lists_the_quantities_and_the_default(capsys):
+    code, out, _ = run(capsys, "sweep", "--help")
+    assert code == 0
+    for name in ("fmax", "l0", "moment_arms", "segment_length", "segment_mass", "--scheduler", "--workers 0"):
+        assert name in out, name
+    assert "default fmax=20%,moment_arms=15%,l0=10%" in " ".join(out.split())
+
+
 def test_non_numeric_samples_is_a_usage_error(capsys, tmp_path):
     code, _, err = run(capsys, "sweep", TABLE2, "--samples", "many", "--out", tmp_path / "s")
     assert code == 2 and "invalid int value: 'many'" in err
