@@ -17,6 +17,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from cli_cases import run
 from relaxfinger.cli import main
 from relaxfinger.params import BETA_MUSCLES, JOINTS, MUSCLES
 
@@ -25,14 +26,6 @@ TABLE2 = str(ROOT / "problems" / "table2.toml")
 
 # Table 2's load written out (N·mm → N·m), for checks on the JSON.
 TABLE2_MEXT = (0.50e-3, 0.35e-3, 0.15e-3)
-
-
-def run(capsys, *argv):
-    code = main([str(a) for a in argv])
-    out, err = capsys.readouterr()
-    assert "Traceback" not in err, err
-    assert "Traceback" not in out, out
-    return code, out, err
 
 
 def write(tmp_path, name, text):

@@ -17,7 +17,7 @@ import numpy as np
 import pytest
 from scipy.stats import spearmanr
 
-from relaxfinger.cli import main
+from cli_cases import run
 from relaxfinger.feasibility import largest_load
 from relaxfinger.params import DEFAULT, MUSCLES
 from relaxfinger.problem import load_problem
@@ -37,13 +37,6 @@ kind = "moments"
 units = "N*mm"
 moments = [[10.0, 20.0, 30.0], [0.0, 20.0, 50.0], [5.0, 10.0, 40.0]]
 """
-
-
-def run(capsys, *argv):
-    code = main([str(a) for a in argv])
-    out, err = capsys.readouterr()
-    assert "Traceback" not in err and "Traceback" not in out, err
-    return code, out, err
 
 
 def read_csv(path):

@@ -11,6 +11,7 @@ from pathlib import Path
 import pytest
 
 from relaxfinger import __version__
+from cli_cases import run
 from relaxfinger.cli import COMMANDS, _build_parser, main
 from relaxfinger.params import JOINTS, MOMENT_ARMS
 
@@ -30,12 +31,6 @@ BAD = _load_bad_catalogue()  # the catalogue of bad files, with the key each mus
 ROOT = Path(__file__).resolve().parents[1]
 TABLE2 = str(ROOT / "problems" / "table2.toml")
 CLOSING = str(ROOT / "problems" / "closing_opening.toml")
-
-
-def run(capsys, *argv):
-    code = main(list(argv))
-    out, err = capsys.readouterr()
-    return code, out, err
 
 
 def test_validate_table2_text(capsys):
