@@ -21,6 +21,7 @@ import numpy as np
 from scipy.stats import rankdata
 
 from .params import MOMENT_ARMS, MUSCLES, SEGMENTS, Parameters
+from .results import STATUSES
 
 #: The quantities a sweep can vary, and what one factor applies to.
 VARIABLE = MappingProxyType({
@@ -194,6 +195,11 @@ class SweepTable:
     @property
     def optimal(self) -> np.ndarray:
         return self.status == "optimal"
+
+    @property
+    def counts(self) -> dict[str, int]:
+        """Posture solves by status, over all samples."""
+        return {s: int((self.status == s).sum()) for s in STATUSES}
 
 
 def tabulate(results: list[dict], vary: dict[str, float]) -> SweepTable:

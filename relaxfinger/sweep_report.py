@@ -163,7 +163,7 @@ def _sections(problem, table, bands, count, rows, sens, files, run) -> list:
     S = len(table.index)
     ok = table.optimal
     gaps = table.gap[ok & np.isfinite(table.gap)]
-    statuses = {s: int((table.status == s).sum()) for s in ("optimal", "infeasible", "failed")}
+    statuses = table.counts
     vary = ", ".join(f"{k} {100 * v:g} %" for k, v in sorted(run["vary"].items()))
     s = [("Summary", [
         f"Problem **{problem.name}**: {problem.description or ''}".strip(), "",
@@ -233,7 +233,7 @@ def write_sweep(problem, table: SweepTable, sens: dict, out_dir, run: dict, nomi
         summary = {
             "problem": problem.name, "samples": int(len(table.index)), "postures": problem.n, **man["sweep"],
             "parameters": table.parameters, "outputs": output_names(),
-            "statuses": {s: int((table.status == s).sum()) for s in ("optimal", "infeasible", "failed")},
+            "statuses": table.counts,
             "time_s": run["time_s"], "posture_solves_per_s": run["posture_solves_per_s"],
             "percentiles": list(PERCENTILES), "significance_abs_rho": _float(significance(sens["count"])),
             "sensitivity_samples": sens["count"],
