@@ -111,9 +111,9 @@ def sample_parameters(base: Parameters, factors: dict[str, np.ndarray]) -> Param
 def solve_sample(problem, vary: dict[str, float], seed: int, index: int) -> dict:
     """Solve every posture of ``problem`` with sample ``index``'s parameters (the
     alternating method and its certificate, with the options of the problem's ``[solver]``
-    table but its method). Returns plain lists: the sample's factors
-    (in :func:`parameter_names` order), forces (N), activations, neural activations
-    (n × 6), costs, proven gaps and statuses (n)."""
+    table but its method). Returns the sample's index, its factors (in
+    :func:`parameter_names` order), forces (N), activations, neural activations (n × 6),
+    costs, proven gaps (NaN without a bound) and statuses (n)."""
     from .solve import solve, solver_options_from
     from .solvers import alternating
 
@@ -123,9 +123,11 @@ def solve_sample(problem, vary: dict[str, float], seed: int, index: int) -> dict
     factors = sample_factors(vary, seed, index)
     res = solve(problem.with_params(sample_parameters(problem.params, factors)), "alternating",
                 solver_options_from(problem, {}))
-    out = {"index": int(index), "factors": np.concatenate([factors[k] for k in sorted(factors)]).tolist()}
-    out.update({q: res.array(q).tolist() for q in QUANTITIES})
-    out.update(cost=[p.cost for p in res.postures], gap=[p.gap for p in res.postures],
+    # float64 arrays: 8 bytes a number on the wire and in the client's memory.
+    out = {"index": int(index), "factors": np.concatenate([factors[k] for k in sorted(factors)])}
+    out.update({q: res.array(q) for q in QUANTITIES})
+    out.update(cost=np.array([p.cost for p in res.postures], dtype=float),
+               gap=np.array([np.nan if p.gap is None else p.gap for p in res.postures], dtype=float),
                status=[p.status for p in res.postures])
     return out
 
@@ -211,7 +213,7 @@ def tabulate(results: list[dict], vary: dict[str, float]) -> SweepTable:
         factors=np.array([r["factors"] for r in results], dtype=float),
         values={q: np.array([r[q] for r in results], dtype=float) for q in QUANTITIES},
         cost=np.array([r["cost"] for r in results], dtype=float),
-        gap=np.array([[np.nan if g is None else g for g in r["gap"]] for r in results], dtype=float),
+        gap=np.array([r["gap"] for r in results], dtype=float),
         status=np.array([r["status"] for r in results]),
     )
 

@@ -255,7 +255,7 @@ def test_committed_sweeps_reproduce():
             committed = rows[index * problem.n:(index + 1) * problem.n]
             for k, row in enumerate(committed):
                 assert int(row["sample"]) == index and int(row["posture"]) == k
-                assert [repr(f) for f in mine["factors"]] == [row[p] for p in summary["parameters"]]
+                assert [repr(float(f)) for f in mine["factors"]] == [row[p] for p in summary["parameters"]]
                 assert row["status"] == mine["status"][k] == "optimal"
                 assert float(row["cost"]) == pytest.approx(mine["cost"][k], rel=1e-9)
                 for q in QUANTITIES:

@@ -77,13 +77,13 @@ def test_serial_and_distributed_sweeps_agree_and_a_killed_worker_loses_nothing()
         assert victim is not None and victim not in client.scheduler_info()["workers"]
     assert [r["index"] for r in same] == list(range(8))
     for a, b in zip(serial, same):
-        assert a["factors"] == b["factors"]
+        assert np.array_equal(a["factors"], b["factors"])
         assert np.array_equal(np.array(a["force_N"]), np.array(b["force_N"]))
         assert a["status"] == b["status"] == ["optimal"] * 3
     survived.sort(key=lambda r: r["index"])
     assert [r["index"] for r in survived] == list(range(24))
     for a, b in zip(serial, survived):
-        assert a["factors"] == b["factors"]
+        assert np.array_equal(a["factors"], b["factors"])
         assert np.array_equal(np.array(a["force_N"]), np.array(b["force_N"]))
 
 
