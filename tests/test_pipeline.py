@@ -564,6 +564,25 @@ def test_capacity_ratio_written_out():
     assert cap[LU] == pytest.approx(1.19905, abs=1e-5)
 
 
+def test_a_trajectory_with_an_infeasible_stretch_seeds_only_from_answers():
+    """A trajectory (warm-started from neighbours) with a stretch of loads no muscle can
+    hold, one of them among the postures alternated on first: the stretch is infeasible
+    (outside the joint ranges of the closed form) and the rest optimal; the postures
+    ruled out by the feasibility LP seed nothing (they have no answer to start from)."""
+    n = 120
+    k = np.arange(n)
+    theta = np.radians([70.0, 100.0, 80.0]) * np.sin(np.pi * k / (n - 1))[:, None] ** 2
+    mext = np.tile([0.002, 0.004, 0.008], (n, 1))
+    stretch = np.arange(50, 70)  # holds posture 60, alternated on first (one in 40)
+    mext[stretch] = [5.0, 5.0, 5.0]
+    status = np.array([p.status for p in solve(problem_from_arrays("stretch", theta, mext)).postures])
+    for p in stretch:
+        ranges, _ = independent_joint_ranges(theta[p])
+        assert np.any((-mext[p] < ranges[:, 0]) | (-mext[p] > ranges[:, 1])), p
+    assert (status[stretch] == "infeasible").all()
+    assert (np.delete(status, stretch) == "optimal").all()
+
+
 def test_infeasible_load_diagnosed_with_the_right_ranges():
     mext = np.array([[0.5e-3, 0.35e-3, 0.15e-3], [5.0, 5.0, 5.0], [0.0, 0.0, 5.0]])
     theta = np.tile(THETA_INF, (3, 1))

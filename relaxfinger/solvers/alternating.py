@@ -429,7 +429,9 @@ def solve_alternating(theta, mext, params, options: SolverOptions) -> RawSolutio
         in the sequence (a warm start along a trajectory), or from the nearest on
         either side (at a change of active set one side shares the posture's); keep
         what certifies."""
-        certified_idx = np.flatnonzero(done & ~zero_load)
+        # The postures with a polished answer (not those done for want of a load, nor
+        # those the feasibility LP ruled out).
+        certified_idx = np.flatnonzero([pol is not None for pol in polished])
         if certified_idx.size == 0 or targets.size == 0:
             return
         dist = targets[:, None] - certified_idx[None, :]
