@@ -148,8 +148,12 @@ def iter_sweep(problem, vary: dict[str, float], samples: int, seed: int, client=
     # scattered data dies with the last worker holding it, a task's arguments do not.
     futures = client.map(solve_sample, [problem] * samples, [vary] * samples, [seed] * samples, range(samples),
                          pure=False, retries=3)
-    for future in as_completed(futures):
-        yield future.result()
+    as_completed_futures = as_completed(futures)
+    del futures  # as_completed holds them until they finish
+    for future in as_completed_futures:
+        record = future.result()
+        future.release()  # the cluster need not keep a sample the client has
+        yield record
 
 
 def local_cluster(workers: int, **kwargs):
@@ -157,7 +161,7 @@ def local_cluster(workers: int, **kwargs):
     for a sweep (no dashboard, quiet); ``kwargs`` go to LocalCluster.
 
     Dask starts its workers with MALLOC_TRIM_THRESHOLD_=65536; a fixed threshold turns off
-    glibc's adaptive one, and a sweep's solves (many mid-sized arrays) then run about 1.5×
+    glibc's adaptive one, and a sweep's solves (many mid-sized arrays) then run about 1.6×
     slower (benchmarks/bench_sweep.py). The cluster's workers keep Dask's other settings
     (one BLAS thread each)."""
     import logging
