@@ -122,6 +122,18 @@ def test_unreachable_scheduler_exits_1_after_the_bounded_wait(tmp_path):
     assert not (tmp_path / "s").exists()
 
 
+def test_a_scheduler_without_workers_exits_1_after_the_bounded_wait(capsys, tmp_path):
+    distributed = pytest.importorskip("distributed")
+    with distributed.LocalCluster(n_workers=0, dashboard_address=None, silence_logs=50) as cluster:
+        t0 = time.perf_counter()
+        code, _, err = run(capsys, "sweep", TABLE2, "--samples", "2", "--scheduler", cluster.scheduler_address,
+                           "--connect-timeout", "1.5", "--out", tmp_path / "s")
+        elapsed = time.perf_counter() - t0
+    assert code == 1
+    assert err.strip() == f"relaxfinger: error: the Dask scheduler at {cluster.scheduler_address} has no workers (waited 1.5 s)"
+    assert 1.5 <= elapsed < 20 and not (tmp_path / "s").exists()
+
+
 def test_same_numbers_in_this_process_on_a_local_cluster_and_on_a_scheduler(capsys, tmp_path, three):
     """samples.csv byte for byte the same: --workers 0 (no Dask), the default local
     cluster with 2 worker processes, and a running cluster reached by its address."""
