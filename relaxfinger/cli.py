@@ -612,7 +612,12 @@ def _dask_client(args: argparse.Namespace, stack: contextlib.ExitStack):
         client.wait_for_workers(1, timeout=wait)
     except Exception:
         raise RunError(f"the Dask scheduler at {args.scheduler} has no workers (waited {wait:g} s)") from None
-    workers = len(client.scheduler_info()["workers"])
+    from .sweep import check_workers
+
+    try:
+        workers = check_workers(client)
+    except RuntimeError as exc:
+        raise RunError(f"the Dask scheduler at {args.scheduler}: {exc}") from None
     return client, f"the Dask scheduler at {args.scheduler} ({workers} workers at the start)", workers
 
 

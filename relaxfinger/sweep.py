@@ -156,6 +156,32 @@ def iter_sweep(problem, vary: dict[str, float], samples: int, seed: int, client=
         yield record
 
 
+def worker_version() -> str:
+    """relaxfinger's version where this runs (on a Dask worker: the worker's)."""
+    from . import __version__
+
+    return __version__
+
+
+def check_workers(client) -> int:
+    """Raise RuntimeError unless every worker of ``client`` runs this relaxfinger version
+    (another version may give other numbers; a worker without relaxfinger cannot run a
+    sample). Returns the number of workers."""
+    from . import __version__
+
+    try:
+        versions = client.run(worker_version)
+    except Exception as exc:  # e.g. ModuleNotFoundError on a worker without relaxfinger
+        raise RuntimeError(f"its workers cannot run relaxfinger ({type(exc).__name__}: {exc}); install "
+                           f"relaxfinger {__version__} where they run") from None
+    other = {w: v for w, v in versions.items() if v != __version__}
+    if other:
+        shown = ", ".join(f"{w}: {v}" for w, v in sorted(other.items())[:3])
+        raise RuntimeError(f"{len(other)} of its {len(versions)} workers run another relaxfinger version "
+                           f"({shown}; this is {__version__}): install the same version everywhere")
+    return len(versions)
+
+
 def local_cluster(workers: int, **kwargs):
     """A ``dask.distributed.LocalCluster`` of ``workers`` single-threaded worker processes
     for a sweep (no dashboard, quiet); ``kwargs`` go to LocalCluster.

@@ -134,6 +134,26 @@ def test_a_scheduler_without_workers_exits_1_after_the_bounded_wait(capsys, tmp_
     assert 1.5 <= elapsed < 20 and not (tmp_path / "s").exists()
 
 
+@pytest.mark.parametrize("preload, words", [
+    ("import relaxfinger\nrelaxfinger.__version__ = '0.0.0-other'\n",
+     "2 of its 2 workers run another relaxfinger version"),
+    ("import sys\nsys.modules['relaxfinger'] = None\n", "its workers cannot run relaxfinger"),
+])
+def test_workers_with_another_or_no_relaxfinger_are_refused(capsys, tmp_path, preload, words):
+    """Workers that report another relaxfinger version (set by a preload script), or cannot
+    import it at all: status 1 before any sample runs, saying so."""
+    distributed = pytest.importorskip("distributed")
+    script = tmp_path / "preload_worker.py"
+    script.write_text(preload, encoding="utf-8")
+    with distributed.LocalCluster(n_workers=2, threads_per_worker=1, dashboard_address=None, silence_logs=50,
+                                  preload=[str(script)]) as cluster:
+        code, _, err = run(capsys, "sweep", TABLE2, "--samples", "2", "--scheduler", cluster.scheduler_address,
+                           "--out", tmp_path / "s")
+    assert code == 1
+    assert err.startswith(f"relaxfinger: error: the Dask scheduler at {cluster.scheduler_address}: {words}"), err
+    assert len(err.strip().splitlines()) == 1 and not (tmp_path / "s").exists()
+
+
 def test_same_numbers_in_this_process_on_a_local_cluster_and_on_a_scheduler(capsys, tmp_path, three):
     """samples.csv byte for byte the same: --workers 0 (no Dask), the default local
     cluster with 2 worker processes, and a running cluster reached by its address."""
