@@ -537,8 +537,8 @@ wherever and however it runs.
 
 It runs on Dask: by default on a local cluster of worker processes started for the run
 (--workers, default one per CPU); --scheduler ADDRESS uses a running Dask cluster, whose
-workers need relaxfinger installed (pip install 'relaxfinger[dist]'); --workers 0 runs
-in this process without Dask. A sample whose worker dies is run again on another.
+workers need the same relaxfinger version installed (checked before the first sample);
+--workers 0 runs in this process without Dask. A sample whose worker dies is run again on another.
 
 Quantities for --vary (spread as a percentage or a fraction):
   fmax            maximal isometric force, one factor per muscle
@@ -590,9 +590,9 @@ def _dask_client(args: argparse.Namespace, stack: contextlib.ExitStack):
     except ImportError:
         raise CLIError("sweep runs on Dask, which is not installed: pip install 'relaxfinger[dist]' "
                        "(or --workers 0 to run in this process)") from None
-    if args.scheduler is None:
-        from .sweep import local_cluster
+    from .sweep import check_workers, local_cluster
 
+    if args.scheduler is None:
         workers = args.workers or os.cpu_count() or 1
         cluster = stack.enter_context(local_cluster(workers))
         client = stack.enter_context(distributed.Client(cluster))
@@ -612,8 +612,6 @@ def _dask_client(args: argparse.Namespace, stack: contextlib.ExitStack):
         client.wait_for_workers(1, timeout=wait)
     except Exception:
         raise RunError(f"the Dask scheduler at {args.scheduler} has no workers (waited {wait:g} s)") from None
-    from .sweep import check_workers
-
     try:
         workers = check_workers(client)
     except RuntimeError as exc:
@@ -662,9 +660,7 @@ def _run_sweep(args: argparse.Namespace) -> int:
             for record in iter_sweep(problem, vary, args.samples, args.seed, client):
                 results.append(record)
                 bar.update(None, len(results), args.samples)
-        except (CLIError, RunError, KeyboardInterrupt):
-            raise
-        except Exception as exc:  # a task that failed on every try, e.g. relaxfinger missing on a worker
+        except Exception as exc:  # a sample that failed on every try
             raise RunError(f"sample failed on {where}: {type(exc).__name__}: {exc}") from None
         finally:
             bar.close()
