@@ -1,4 +1,4 @@
-"""Excitation, neural activation and muscle activation (MODEL.md §6-7, paper Eqs. 7, 8, 10).
+"""Excitation, neural activation and muscle activation (docs/model.md §6-7, paper Eqs. 7, 8, 10).
 
 The chain is raw sEMG (V) -> :func:`semg_envelope` -> :func:`normalised_excitation`
 e(t) in [0, 1] -> :func:`neural_activation_from_excitation` u(t) in [0, 1] ->

@@ -1,4 +1,4 @@
-"""Proven lower bounds on a posture's global optimum (MODEL.md §3 and §8).
+"""Proven lower bounds on a posture's global optimum (docs/model.md §3 and §8).
 
 The posture problem in the lifted variables (x = F/Fmax, ω_j = β_j x_j) is
 

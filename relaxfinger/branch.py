@@ -1,6 +1,6 @@
 """Branch and bound over force ratios, where the dual bound alone leaves a gap.
 
-φ_i is not convex near a muscle's capacity (MODEL.md §8), so at the optimum's
+φ_i is not convex near a muscle's capacity (docs/model.md §8), so at the optimum's
 multipliers the dual bound of :mod:`relaxfinger.bounds` can stay below the optimum — the
 duality gap of the convex envelope. Splitting the force-ratio interval [lo_i, hi_i] of
 such a muscle shrinks the envelope's error there. Each node (a box of force ratios) is

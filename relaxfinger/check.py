@@ -77,6 +77,6 @@ def residuals(theta, mext, force, activation, strain, beta, params: Parameters) 
 
 
 def paper_cost(force, activation, strain, params: Parameters) -> np.ndarray:
-    """The paper's cost Σ (F/Fmax)² + a² + (ε/ε_max)² of each posture (MODEL.md §8)."""
+    """The paper's cost Σ (F/Fmax)² + a² + (ε/ε_max)² of each posture (docs/model.md §8)."""
     r = np.asarray(force) / params.fmax
     return np.sum(r * r + np.asarray(activation) ** 2 + (np.asarray(strain) / params.strain_max) ** 2, axis=-1)

@@ -1,4 +1,4 @@
-"""The ``relaxfinger`` command line (CONTRACT.md, "Command line").
+"""The ``relaxfinger`` command line (docs/contract.md, "Command line").
 
 Structure, for whoever adds a command: each subcommand is a :class:`Command` in
 :data:`COMMANDS` — a help line, a description with examples, a function adding its
@@ -230,7 +230,7 @@ def _solve_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--starts", type=int, default=None, metavar="N",
                    help="slsqp, ipopt: N seeded random starts per posture (default 1: warm-started trajectory)")
     p.add_argument("--seed", type=int, default=None, metavar="S", help="seed of the random starts (default 0)")
-    _json_arg(p, "the result document (CONTRACT.md)")
+    _json_arg(p, "the result document (docs/contract.md)")
     p.add_argument("--csv", metavar="OUT", default=None, help="write a tidy CSV (posture, muscle, quantity, value); '-' = stdout")
     p.add_argument("--trace", metavar="FILE", default=None, help="write the alternating iteration trace as JSON")
     p.add_argument("--no-certify", action="store_true",

@@ -10,7 +10,7 @@ Input format (CSV, comma-separated, a header line):
 - the MVC recording: ``time`` and the same muscle columns (raw sEMG in V during maximal
   voluntary contractions).
 
-Processing (MODEL.md §7): mean removal, zero-lag 10–450 Hz band-pass, rectification,
+Processing (docs/model.md §7): mean removal, zero-lag 10–450 Hz band-pass, rectification,
 6 Hz low-pass envelope, division by the MVC envelope's peak, the Eq. 10 filter → neural
 activation u(t); then the mean of u over each posture's samples. Agreement per muscle:
 Pearson r and RMSE between the two normalised curves over the recorded postures.

@@ -60,7 +60,7 @@ def explain(problem, k: int = 0, qp_solver: str = "CLARABEL"):
     w("   external moments (N·mm): " + ", ".join(f"{j} {v * 1e3:.4g}" for j, v in zip(JOINTS, one.mext[0])) + "\n\n")
 
     w("2. Why the lifted formulation is exact\n")
-    w("   The moments the muscles make are M(β) F = A_F F + A_w w with w_j = β_j F_j (MODEL.md §3):\n")
+    w("   The moments the muscles make are M(β) F = A_F F + A_w w with w_j = β_j F_j (docs/model.md §3):\n")
     w("   bilinear in (β, F), linear in (F, w). The box 0 ≤ β_j ≤ β_max,j becomes 0 ≤ w_j ≤ β_max,j F_j,\n")
     w("   also linear, and β_j = w_j / F_j maps any (F, w) back when F_j > 0 (a silent muscle leaves β_j\n")
     w("   free). So min Σ φ_i(F_i/Fmax_i) over (F, w) is the same problem with linear constraints.\n")

@@ -1,4 +1,4 @@
-"""The extensor mechanism and the equilibrium matrix (MODEL.md §2-3, paper Eqs. 1-3, Table 1).
+"""The extensor mechanism and the equilibrium matrix (docs/model.md §2-3, paper Eqs. 1-3, Table 1).
 
 Forces in N in :data:`~relaxfinger.params.MUSCLES` order, β in
 :data:`~relaxfinger.params.BETA_MUSCLES` order (EDC, LU, RI, UI), moment arms in m as

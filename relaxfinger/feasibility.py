@@ -1,7 +1,7 @@
 """Can the muscles balance a load at all? Linear programs over the force capacities.
 
 In the lifted variables (F, w = β∘F) the moments the muscles can make at a posture form a
-polytope: A_F F + A_w w with 0 ≤ F ≤ capacity and 0 ≤ w ≤ β_max F (MODEL.md §3). A load
+polytope: A_F F + A_w w with 0 ≤ F ≤ capacity and 0 ≤ w ≤ β_max F (docs/model.md §3). A load
 outside it cannot be balanced by any method; :func:`diagnose` says which joint's moment
 is out of reach and the range the muscles can make there.
 """

@@ -1,4 +1,4 @@
-"""Moment arms and planar finger kinematics (MODEL.md §4).
+"""Moment arms and planar finger kinematics (docs/model.md §4).
 
 Angles are in rad, [DIP, PIP, MCP] along the last axis, 0 = full extension and
 positive = flexion. Lengths in m, forces in N, moments in N·m, positive = flexing.

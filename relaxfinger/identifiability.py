@@ -1,4 +1,4 @@
-"""How well the extensor-mechanism coefficients β are determined (MODEL.md §2-3).
+"""How well the extensor-mechanism coefficients β are determined (docs/model.md §2-3).
 
 The optimal forces F are unique (the cost depends on F only and is strictly convex in
 the lifted variables), but β need not be: at fixed F every β with

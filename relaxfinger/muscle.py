@@ -1,4 +1,4 @@
-"""The Hill muscle model and its exact inversions (MODEL.md §5 and §8, paper Eqs. 4-6).
+"""The Hill muscle model and its exact inversions (docs/model.md §5 and §8, paper Eqs. 4-6).
 
     F = Fmax [ a f(ε) + fp(ε) ],  a ∈ [0, 1],  |ε| ≤ ε_max,  F ≥ 0
 
@@ -19,7 +19,7 @@ import numpy as np
 
 from .params import DEFAULT, Parameters
 
-#: Maurel's constants (paper Eq. 5 as reconstructed in MODEL.md §5).
+#: Maurel's constants (paper Eq. 5 as reconstructed in docs/model.md §5).
 MAUREL_P = 0.96343
 MAUREL_W = 0.35327
 MAUREL_K = 2.727277  # the ia = 1 limit: 0.96343 / 0.35327 = 2.7272
@@ -242,7 +242,7 @@ def strain_for_activation(force, a, params: Parameters = DEFAULT, grid: int = 80
 class HillInversion:
     """The (a, ε) of least cost that produce force ratio r, and the reduced cost.
 
-    ``phi`` = r² + a² + (ε/ε_max)² (φ of MODEL.md §8); ``dphi`` = dφ/dr, ``d2phi`` =
+    ``phi`` = r² + a² + (ε/ε_max)² (φ of docs/model.md §8); ``dphi`` = dφ/dr, ``d2phi`` =
     d²φ/dr² (on the branch the optimum lies on; NaN where r is beyond the muscle's
     capacity); ``branch`` says which constraint is active: 0 interior, 1 a = 0 (purely
     passive force), 2 a = 1 (full activation), 3 ε at a bound."""
@@ -481,7 +481,7 @@ def invert_force(r, params: Parameters = DEFAULT, grid: int = 101) -> HillInvers
 
 def reduced_cost(r, params: Parameters = DEFAULT) -> np.ndarray:
     """φ(r) = r² + min {a² + (ε/ε_max)² : a f(ε) + fp(ε) = r, 0 ≤ a ≤ 1, |ε| ≤ ε_max}
-    (MODEL.md §8); NaN beyond the muscle's capacity."""
+    (docs/model.md §8); NaN beyond the muscle's capacity."""
     return invert_force(r, params).phi
 
 

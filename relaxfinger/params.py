@@ -22,7 +22,7 @@ MUSCLES: tuple[str, ...] = ("FDP", "FDS", "LU", "RI", "UI", "EDC")
 BETA_MUSCLES: tuple[str, ...] = ("EDC", "LU", "RI", "UI")
 #: Column of each β muscle in the force vector (F[BETA_INDEX] are the β muscles' forces).
 BETA_INDEX: tuple[int, ...] = tuple(MUSCLES.index(m) for m in BETA_MUSCLES)
-#: The 13 moment arms, in the order of MODEL.md §4.
+#: The 13 moment arms, in the order of docs/model.md §4.
 MOMENT_ARMS: tuple[str, ...] = (
     "FDP/DIP", "FDP/PIP", "FDS/PIP", "FDP/MCP", "FDS/MCP",
     "LU/MCP", "RI/MCP", "UI/MCP",
@@ -150,7 +150,7 @@ class Parameters:
             _check_array(name, getattr(self, name), len(SEGMENTS))
         _check_array("beta_max", self.beta_max, len(BETA_MUSCLES))
         if set(self.moment_arms) != set(MOMENT_ARMS):
-            raise ValueError("moment_arms must name exactly the 13 moment arms of MODEL.md")
+            raise ValueError("moment_arms must name exactly the 13 moment arms of docs/model.md")
         if np.any(self.fmax <= 0):
             raise ValueError("fmax must be positive")
         if np.any(self.l0 <= 0):

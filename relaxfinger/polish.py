@@ -10,7 +10,7 @@ their bounds are held fixed; Newton's method on the remaining KKT equations
 converges quadratically, so the returned point balances the external moment to
 rounding. Variables that leave their bounds are fixed there and Newton restarts (a
 primal active-set method). :func:`kkt_violation` then checks the multiplier signs of
-the fixed bounds against the lifted problem (MODEL.md §3): where they hold, the point is
+the fixed bounds against the lifted problem (docs/model.md §3): where they hold, the point is
 a KKT point of the lifted problem, which is convex wherever φ is, so the point is its
 global optimum. Everything is vectorised over postures; no solver calls.
 """

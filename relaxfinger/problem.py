@@ -44,13 +44,13 @@ __all__ = [
 METHODS: tuple[str, ...] = ("alternating", "lifted", "slsqp", "ipopt")
 #: Load kinds (``[load] kind``); ``gravity`` is the default.
 LOAD_KINDS: tuple[str, ...] = ("moments", "gravity", "fingertip")
-#: Angles outside this closed interval (rad) are errors (MODEL.md §1).
+#: Angles outside this closed interval (rad) are errors (docs/model.md §1).
 ANGLE_LIMITS_RAD: tuple[float, float] = (-math.pi / 2, math.pi)
-#: Usual range of motion per joint in degrees, for warnings only (MODEL.md §1).
+#: Usual range of motion per joint in degrees, for warnings only (docs/model.md §1).
 USUAL_RANGE_DEG: Mapping[str, tuple[float, float]] = {"DIP": (-20.0, 90.0), "PIP": (-10.0, 110.0), "MCP": (-30.0, 90.0)}
-#: Default peak flexion (deg) of the ``closing_opening`` trajectory, [DIP, PIP, MCP] (MODEL.md §9).
+#: Default peak flexion (deg) of the ``closing_opening`` trajectory, [DIP, PIP, MCP] (docs/model.md §9).
 CLOSING_OPENING_DEFAULT_MAX_DEG: tuple[float, float, float] = (70.0, 100.0, 80.0)
-#: Default number of positions of the ``closing_opening`` trajectory (MODEL.md §9).
+#: Default number of positions of the ``closing_opening`` trajectory (docs/model.md §9).
 CLOSING_OPENING_DEFAULT_N = 300
 
 _NAME_RE = re.compile(r"[a-z0-9_-]+")
@@ -136,7 +136,7 @@ class Problem:
         }
 
     def to_validate_json(self) -> dict[str, Any]:
-        """The document ``relaxfinger validate --json`` writes (CONTRACT.md)."""
+        """The document ``relaxfinger validate --json`` writes (docs/contract.md)."""
         postures = []
         for k in range(self.n):
             p = self.posture_json(k)

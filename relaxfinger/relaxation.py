@@ -1,4 +1,4 @@
-"""The convex relaxation of the lifted posture problem (MODEL.md §3 and §8), as one LP.
+"""The convex relaxation of the lifted posture problem (docs/model.md §3 and §8), as one LP.
 
 In the lifted variables x = F/Fmax and ω_j = β_j x_j the constraints are linear:
 

@@ -1,7 +1,7 @@
 """``relaxfinger report``: a self-contained report of one solved problem.
 
 The output folder gets ``index.html`` (figures embedded, opens offline), ``report.md``
-(figures beside it as PNG), ``results.json`` (CONTRACT.md), the CSV and OpenSim exports
+(figures beside it as PNG), ``results.json`` (docs/contract.md), the CSV and OpenSim exports
 of :mod:`relaxfinger.exports`, and ``manifest.json`` (what reproduces the run). The report
 has the inputs and parameters with their sources, the Fig. 9 analogue (forces,
 activations, strains and length changes, neural activations against position), β
@@ -32,7 +32,7 @@ import numpy as np
 from .exports import write_exports
 from .params import BETA_MUSCLES, JOINTS, MUSCLES, SOURCES
 
-#: Allouch et al. 2014, Table 2 as printed (MODEL.md §9): forces N, β, neural activations.
+#: Allouch et al. 2014, Table 2 as printed (docs/model.md §9): forces N, β, neural activations.
 PAPER_TABLE2 = {
     "force_N": dict(zip(MUSCLES, (0.1113, 0.5098, 0.0061, 0.0105, 0.6557, 0.2094))),
     "beta": {"EDC": 0.5, "LU": 1.0, "RI": 0.0001, "UI": 1.0},
@@ -249,7 +249,7 @@ def _sections(problem, result, files, emg=None) -> list[tuple[str, list[str]]]:
         rows += [(f"β {m}", _fmt(q["beta"][m]), _fmt(PAPER_TABLE2["beta"][m])) for m in BETA_MUSCLES]
         rows += [(f"u {m}", _fmt(q["neural_activation"][m]), _fmt(PAPER_TABLE2["neural_activation"][m])) for m in MUSCLES]
         s.append(("Beside the paper's Table 2", [
-            "The paper's printed values (Allouch et al. 2014, Table 2; MODEL.md §9). Its moment "
+            "The paper's printed values (Allouch et al. 2014, Table 2; docs/model.md §9). Its moment "
             "arms and Fmax are not published, so compare which muscles are silent and which β "
             "sit at bounds, not the digits.", ""] + _table(["quantity", "relaxfinger", "paper"], rows)))
     if emg is not None:
@@ -258,7 +258,7 @@ def _sections(problem, result, files, emg=None) -> list[tuple[str, list[str]]]:
         s.append(("sEMG comparison (the paper's Fig. 11)", [
             f"Neural activations of the model and of {label}, each normalised to its maximum over the "
             f"{len(emg.postures)} recorded postures; the sEMG went through the processing chain and "
-            "the Eq. 10 filter (MODEL.md §7) and was averaged over each posture's samples.", "",
+            "the Eq. 10 filter (docs/model.md §7) and was averaged over each posture's samples.", "",
             f"![emg]({files['emg']})", ""] + _table(["muscle", "Pearson r", "RMSE"], rows)))
     warnings = list(problem.warnings)
     if emg is not None and emg.synthetic:

@@ -1,5 +1,5 @@
 """One honest result type for every method: what was found, whether relaxfinger's own
-checks passed, and why not where they did not (CONTRACT.md, result JSON)."""
+checks passed, and why not where they did not (docs/contract.md, result JSON)."""
 
 from __future__ import annotations
 

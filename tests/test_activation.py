@@ -1,5 +1,5 @@
-"""Tests of relaxfinger.activation against numbers from MODEL.md §6-7 and
-shared/research/activation.md §1.4 and §3 (computed independently of this code)."""
+"""Tests of relaxfinger.activation against numbers from docs/model.md §6-7 and
+docs/activation.md §1.4 and §3 (computed independently of this code)."""
 
 from __future__ import annotations
 

@@ -32,7 +32,7 @@ def random_problem(seed, n, lo=0.02, hi=0.4):
 
 def test_quadratic_floor_against_the_small_force_limit_and_a_brute_force():
     kappa = quadratic_floor(DEFAULT)
-    # r → 0: ψ(r)/r² → 1/(1 + (b1 b2 ε_max)²) (MODEL.md §8: φ ≈ 1.989 r²); κ is an
+    # r → 0: ψ(r)/r² → 1/(1 + (b1 b2 ε_max)²) (docs/model.md §8: φ ≈ 1.989 r²); κ is an
     # infimum, so at most that.
     limit = 1.0 / (1.0 + (0.03 * 7.0 * 0.5) ** 2)
     assert np.all(kappa <= limit)

@@ -53,7 +53,7 @@ def near_capacity_problem(seed: int, n: int, lo: float = 0.90, hi: float = 0.99)
 
 def _G(a, e, c, ia):
     """X² + cX + a² + (ε/0.5)² with X = a f(ε) + fp(ε), Maurel f and the passive law
-    written out here (MODEL.md §5)."""
+    written out here (docs/model.md §5)."""
     if ia >= 1.0:
         f = np.exp(-(2.727277 * np.log1p(e)) ** 2)
     else:

@@ -1,5 +1,5 @@
 """Tests of relaxfinger.extensor: the equilibrium matrix of paper Table 1 re-derived from
-the band equations of MODEL.md §2 (joint moments computed from band tensions directly),
+the band equations of docs/model.md §2 (joint moments computed from band tensions directly),
 and the lifted form M(β)F = A_F F + A_w w with w = β ∘ F[BETA_INDEX]."""
 
 from __future__ import annotations
@@ -21,7 +21,7 @@ BCOL = {name: k for k, name in enumerate(BETA_MUSCLES)}
 
 
 def _bands_by_hand(F, beta, c_rb=0.992, c_ub=0.995):
-    """MODEL.md §2, written out with named muscles."""
+    """docs/model.md §2, written out with named muscles."""
     fdp, fds, lu, ri, ui, edc = F
     b_edc, b_lu, b_ri, b_ui = beta
     rb = b_edc * edc + b_lu * lu + b_ri * ri
@@ -48,7 +48,7 @@ def _moments_by_hand(F, beta, r, c_rb=0.992, c_ub=0.995):
 
 
 def _table1(beta, r):
-    """Paper Table 1 as MODEL.md §3 prints it, entry by entry."""
+    """Paper Table 1 as docs/model.md §3 prints it, entry by entry."""
     b_edc, b_lu, b_ri, b_ui = beta
     te, es, rb, ub = r[IDX["TE/DIP"]], r[IDX["ES/PIP"]], r[IDX["RB/PIP"]], r[IDX["UB/PIP"]]
     return np.array([
@@ -101,7 +101,7 @@ def test_every_table1_entry_rederived_from_bands(seed):
     # linear in F), computed from the band equations.
     from_bands = np.column_stack([_moments_by_hand(np.eye(6)[j], beta, r) for j in range(6)])
     np.testing.assert_allclose(M, from_bands, rtol=1e-13, atol=1e-16)
-    # ... and the printed Table 1 (MODEL.md §3) is the same matrix.
+    # ... and the printed Table 1 (docs/model.md §3) is the same matrix.
     np.testing.assert_allclose(M, _table1(beta, r), rtol=1e-13, atol=1e-16)
 
 

@@ -1,5 +1,5 @@
 """Tests of relaxfinger.geometry and Parameters.with_overrides against independent
-derivations: the moment-arm tables of MODEL.md §4 and shared/research/params.md §3, the
+derivations: the moment-arm tables of docs/model.md §4 and docs/params.md §3, the
 straight-tendon bowstring length by finite differences, gravity moments worked by hand
 (params.md §8 table), and fingertip moments by virtual work (J^T f)."""
 
@@ -34,7 +34,7 @@ def posture(angle_deg: float) -> np.ndarray:
 
 # ------------------------------------------------------------------ moment arms
 
-# MODEL.md §4 (= params.md §0): r(0°), r(45°), r(90°) in mm, rounded to 0.1 mm.
+# docs/model.md §4 (= params.md §0): r(0°), r(45°), r(90°) in mm, rounded to 0.1 mm.
 TABLE_MM = {
     "FDP/DIP": (4.6, 5.9, 6.3),
     "FDP/PIP": (6.4, 9.8, 11.7),
@@ -53,7 +53,7 @@ def test_flexor_moment_arms_match_model_table(name, col, angle):
 
 @pytest.mark.parametrize("name, h_mm", [("LU/MCP", 9.9), ("RI/MCP", 8.2), ("UI/MCP", 3.7)])
 def test_intrinsic_moment_arms_at_extension_are_h(name, h_mm):
-    # r(0) = h for the bowstring law (MODEL.md §4 table, column h).
+    # r(0) = h for the bowstring law (docs/model.md §4 table, column h).
     assert moment_arms(np.zeros(3))[IDX[name]] * 1e3 == pytest.approx(h_mm, abs=1e-9)
 
 

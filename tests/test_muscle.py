@@ -1,6 +1,6 @@
 """Tests of relaxfinger.muscle against independent derivations: the Maurel table of
-shared/research/params.md §6, the passive values of §7, the ia → 1 limit, central finite
-differences for every derivative, hand-derived small-force asymptotics (MODEL.md §8), and
+docs/params.md §6, the passive values of §7, the ia → 1 limit, central finite
+differences for every derivative, hand-derived small-force asymptotics (docs/model.md §8), and
 the exact Hill inversion against an independent brute-force minimisation."""
 
 from __future__ import annotations
@@ -40,7 +40,7 @@ def params_with_ia(ia, **scalars):
 UNIT = params_with_ia(1.0)
 
 # ------------------------------------------------------------------ independent model
-# Written from MODEL.md §5 for the brute-force references below (not the package code).
+# Written from docs/model.md §5 for the brute-force references below (not the package code).
 _K, _P, _W = 2.727277, 0.96343, 0.35327
 
 
@@ -267,7 +267,7 @@ def test_hill_force_by_hand():
     a = np.array([0.2, 0.0, 1.0, 0.5, 0.7, 0.1])
     eps = np.array([0.1, 0.3, 0.0, -0.1, 0.5, 0.0])
     ia = DEFAULT.ia
-    # Written out from MODEL.md §5 (Maurel with ia < 1 for every default muscle).
+    # Written out from docs/model.md §5 (Maurel with ia < 1 for every default muscle).
     f = np.exp(-(((1 + eps) ** (0.96343 * (1 - 1 / ia)) - 1) / (0.35327 * (1 - ia))) ** 2)
     fp = 0.03 * (np.exp(7 * eps) - 1)
     np.testing.assert_allclose(hill_force(a, eps), DEFAULT.fmax * (a * f + fp), rtol=1e-13)
@@ -281,7 +281,7 @@ def test_hill_force_by_hand():
 
 
 def test_max_force_ratio_unit_ia():
-    """MODEL.md §5: ≈ 1.25 for ia = 1, reached by passive stretch at ε = 0.5; from the
+    """docs/model.md §5: ≈ 1.25 for ia = 1, reached by passive stretch at ε = 0.5; from the
     tables of params.md §6-7: f(0.5) + fp(0.5) = 0.294 + 0.963 = 1.257."""
     rmax = max_force_ratio(UNIT)
     np.testing.assert_allclose(rmax, 1.25, atol=0.01)
@@ -409,7 +409,7 @@ def test_invert_force_broadcasts_scalar():
 
 
 def test_reduced_cost_small_force_asymptote():
-    """MODEL.md §8: φ ≈ 1.989 r² for small r with ia = 1. By hand: for r → 0, ε = O(r),
+    """docs/model.md §8: φ ≈ 1.989 r² for small r with ia = 1. By hand: for r → 0, ε = O(r),
     f = 1 − O(ε²) and fp = b1 b2 ε + O(ε²), so a ≈ r − b1 b2 ε and
     min_ε (r − b ε)² + (ε/em)² = r² / (1 + (b em)²); φ/r² → 1 + 1/(1 + (b1 b2 em)²)
     = 1 + 1/1.011025 = 1.98909522..."""
@@ -451,7 +451,7 @@ def test_phi_derivatives_by_finite_differences(ia, r, branch, h):
 
 
 def test_phi_is_convex_for_submaximal_force():
-    """MODEL.md §8: φ convex for submaximal r; check d2phi > 0 and the chord inequality
+    """docs/model.md §8: φ convex for submaximal r; check d2phi > 0 and the chord inequality
     of the (independently computed) φ values."""
     rs = np.linspace(0.0, 0.95, 96)
     inv = invert_force(np.repeat(rs[:, None], 6, axis=1))

@@ -1,7 +1,7 @@
 """Acceptance criteria of the whole pipeline (solve -> validate -> result document).
 
 Every number the package reports is checked here against an independent derivation
-written out in this file from MODEL.md: the band tensions of the extensor mechanism
+written out in this file from docs/model.md: the band tensions of the extensor mechanism
 (§2), the joint moments (§3), Maurel's active force-length law and the passive law (§5),
 the paper's cost (§8), the Manal-Buchanan forward map (§6) and the force capacities.
 Only the moment arms come from the package (``relaxfinger.geometry.moment_arms``; they
@@ -32,7 +32,7 @@ ROOT = Path(__file__).resolve().parents[1]
 TABLE2 = ROOT / "problems" / "table2.toml"
 CLOSING = ROOT / "problems" / "closing_opening.toml"
 
-# --------------------------------------------------------------------------- MODEL.md, written out
+# --------------------------------------------------------------------------- docs/model.md, written out
 
 # §5 table, in MUSCLES order FDP, FDS, LU, RI, UI, EDC.
 FMAX = np.array([184.5, 189.0, 9.0, 126.0, 99.0, 76.5])       # N = 45 N/cm² × PCSA
@@ -69,7 +69,7 @@ def test_model_constants_are_the_packages():
 
 
 def maurel_f(eps, ia):
-    """Maurel's active force-length factor (MODEL.md §5), per muscle on the last axis."""
+    """Maurel's active force-length factor (docs/model.md §5), per muscle on the last axis."""
     eps = np.asarray(eps, dtype=float)
     ia = np.broadcast_to(np.asarray(ia, dtype=float), eps.shape)
     out = np.empty(eps.shape)
@@ -91,13 +91,13 @@ def hill(a, eps):
 
 
 def cost_of(F, a, eps):
-    """The paper's cost Σ (F/Fmax)² + a² + (ε/ε_max)² (MODEL.md §8)."""
+    """The paper's cost Σ (F/Fmax)² + a² + (ε/ε_max)² (docs/model.md §8)."""
     F, a, eps = (np.asarray(v, dtype=float) for v in (F, a, eps))
     return np.sum((F / FMAX) ** 2 + a**2 + (eps / EPS_MAX) ** 2, axis=-1)
 
 
 def bands(F, beta):
-    """(RB, UB, TE, ES) of MODEL.md §2."""
+    """(RB, UB, TE, ES) of docs/model.md §2."""
     F, b = np.asarray(F, dtype=float), np.asarray(beta, dtype=float)
     rb = b[..., B_EDC] * F[..., EDC] + b[..., B_LU] * F[..., LU] + b[..., B_RI] * F[..., RI]
     ub = b[..., B_EDC] * F[..., EDC] + b[..., B_UI] * F[..., UI]
@@ -161,7 +161,7 @@ def capacity_ratio():
 
 def lifted_columns(r):
     """(3, 10) matrix of the joint moments as a linear map of (F (6), w (4)), w = β∘F
-    (MODEL.md §3 key fact), built from the band tensions by evaluating them on unit
+    (docs/model.md §3 key fact), built from the band tensions by evaluating them on unit
     vectors: with w_j = β_j F_j, RB = w_EDC + w_LU + w_RI, UB = w_EDC + w_UI,
     ES = (F_UI − w_UI) + (F_LU − w_LU) + (F_EDC − 2 w_EDC)."""
     cols = []
@@ -215,7 +215,7 @@ def test_manal_buchanan_written_out_matches_model_reference_numbers():
 
 
 def test_maurel_written_out_is_continuous_at_ia_one():
-    """The ia = 1 branch is the limit of the ia < 1 branch (MODEL.md §5), up to the
+    """The ia = 1 branch is the limit of the ia < 1 branch (docs/model.md §5), up to the
     rounding of the paper's constants: the limit is 0.96343 / 0.35327 = 2.727178, the
     printed constant 2.727277, so f differs by ≲ 1e-4 there (tests/test_muscle.py pins
     the exact factor)."""
@@ -468,7 +468,7 @@ def test_merit_decreases_in_every_sweep(which, request):
 
 def test_table2_structure_against_the_paper(table2):
     """Our structure at the paper's Table 2 posture, and where it departs from the
-    paper's (MODEL.md §9: β_EDC = 0.5, β_LU = 1.0, β_UI = 1.0, β_RI = 0.0001; a_FDP = 0;
+    paper's (docs/model.md §9: β_EDC = 0.5, β_LU = 1.0, β_UI = 1.0, β_RI = 0.0001; a_FDP = 0;
     forces F_FDP 0.1113, F_FDS 0.5098, F_LU 0.0061, F_RI 0.0105, F_UI 0.6557,
     F_EDC 0.2094 N).
 
@@ -491,7 +491,7 @@ def test_table2_structure_against_the_paper(table2):
     - β_UI ≈ 0.70 is *interior* — **unlike the paper** (1.0): UI's split between the ulnar
       band (DIP through TE and PIP with r_UB) and the extensor slip (PIP only, with the
       larger r_ES) is what matches the DIP/PIP ratio of the load at least cost; in the
-      lifted variables (MODEL.md §3) w_UI lies strictly inside [0, F_UI].
+      lifted variables (docs/model.md §3) w_UI lies strictly inside [0, F_UI].
     - LU, RI, UI and EDC all carry force (EDC the most: it is the only MCP extensor).
     """
     problem, result = table2
@@ -716,7 +716,7 @@ def test_json_document_has_every_contract_key(closing):
                 assert p["beta"][m] is None, (k, m)
             elif f > 1e-6 * FMAX[MUSCLES.index(m)]:
                 assert p["beta"][m] is not None and 0.0 <= p["beta"][m] <= BETA_MAX[j], (k, m)
-        # length change = strain × l0 (MODEL.md §5 l0)
+        # length change = strain × l0 (docs/model.md §5 l0)
         dl = np.array([p["length_change_m"][m] for m in MUSCLES])
         np.testing.assert_allclose(dl, e * L0, rtol=1e-15, atol=0)
         # residuals recomputed from the document itself
@@ -728,7 +728,7 @@ def test_json_document_has_every_contract_key(closing):
 
     # On this unloaded trajectory the intrinsics are off at every posture: their β null.
     assert all(doc["postures"][k]["beta"][m] is None for k in range(300) for m in ("LU", "RI", "UI"))
-    # Spot check of the moment arms against the bowstring law of MODEL.md §4 (h, d in mm).
+    # Spot check of the moment arms against the bowstring law of docs/model.md §4 (h, d in mm).
     p = doc["postures"][150]
     t = problem.theta[150]
     for name, (h, d, joint) in {"FDP/DIP": (4.6, 4.3, 0), "FDS/PIP": (5.1, 10.3, 1), "UI/MCP": (3.7, 12.7, 2)}.items():
@@ -760,7 +760,7 @@ def test_json_document_is_strict_json(table2, method):
 
 @pytest.mark.parametrize("muscle", ["FDP", "EDC"])
 def test_neural_activation_is_the_exact_inverse(closing, table2, muscle):
-    """u reported → a by the Manal–Buchanan forward map written out here (MODEL.md §6)
+    """u reported → a by the Manal–Buchanan forward map written out here (docs/model.md §6)
     gives back the reported activation, at every posture of the trajectory and Table 2."""
     i = MUSCLES.index(muscle)
     for _, result in (closing, table2):

@@ -6,19 +6,19 @@ values), block coordinate descent on the augmented-Lagrangian merit
 
     L(x, β; λ, ρ) = Σ_i φ_i(x_i) + λᵀ c + (ρ/2) ‖c‖²,   c = M(θ, β) diag(Fmax) x + M_ext
 
-in scaled units (x = F/Fmax, MODEL.md §8: φ is the least cost of (a, ε) on the Hill curve
+in scaled units (x = F/Fmax, docs/model.md §8: φ is the least cost of (a, ε) on the Hill curve
 for the force ratio x):
 
 1. **β fixed — forces and activations.** A convex QP for the step in x with φ replaced by
    its second-order model (φ'' > 0 on the submaximal branch), bounds 0 ≤ x ≤ capacity;
    then a backtracking line search on the true merit, so L decreases. The activations
    and strains follow from the exact Hill inversion of the new forces, so the strains
-   move with the forces (with ε frozen they could not: MODEL.md §8).
+   move with the forces (with ε frozen they could not: docs/model.md §8).
 2. **Forces fixed — β.** A convex QP (box-constrained least squares) in β; L decreases.
 3. λ ← λ + ρ c, ρ raised by continuation. The penalty carries the equilibrium as a
    slack, so every QP is feasible from any start, and β moves even where the
    equilibrium holds exactly (imposed exactly in both steps, the alternation stalls:
-   MODEL.md §8).
+   docs/model.md §8).
 
 It stops when the active-set Newton polish (:mod:`relaxfinger.polish`) from the current
 point converges to a point whose KKT conditions of the lifted problem hold, for every

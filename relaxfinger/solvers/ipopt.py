@@ -1,4 +1,4 @@
-"""The direct NLP of MODEL.md §8 with IPOPT through CasADi, with exact second derivatives.
+"""The direct NLP of docs/model.md §8 with IPOPT through CasADi, with exact second derivatives.
 
 The problem per posture is that of :mod:`relaxfinger.solvers.slsqp`, z = (ε (6), a (6),
 β (4)):
@@ -71,7 +71,7 @@ class IpoptSolution(SlsqpSolution):
 
 
 def _active_force_length_sx(eps, ia: float):
-    """Maurel's f(ε) for one muscle, symbolically (MODEL.md §5)."""
+    """Maurel's f(ε) for one muscle, symbolically (docs/model.md §5)."""
     if ia >= 1.0 - 1e-12:
         z = MAUREL_K * ca.log1p(eps)
     else:

@@ -1,6 +1,6 @@
 """The ``lifted`` method: the lifted problem's convex relaxation, then the exact polish.
 
-With w_j = β_j F_j (MODEL.md §3) the extensor mechanism is linear, so the posture problem
+With w_j = β_j F_j (docs/model.md §3) the extensor mechanism is linear, so the posture problem
 is min Σ φ_i(F_i/Fmax_i) under linear constraints. This method
 
 1. solves its convex relaxation — every φ_i replaced by the piecewise-linear interpolant

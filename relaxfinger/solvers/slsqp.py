@@ -1,4 +1,4 @@
-"""The paper's approach: the direct NLP of MODEL.md §8, posture by posture, with SciPy's
+"""The paper's approach: the direct NLP of docs/model.md §8, posture by posture, with SciPy's
 SLSQP (the baseline the convex pipeline is measured against).
 
 Per posture the variables are z = (ε (6), a (6), β (4)) and the problem is
@@ -22,7 +22,7 @@ problem is posed in units where all of these are O(1). Two per-posture scales:
   vanishing load);
 - the **cost scale** ``c_s = 2 ‖x₀‖²``, with x₀ the non-negative force ratios of least
   norm that balance the load at mid-box β (a small penalised NNLS; φ_i(r) ≈ 2 r² for
-  small r, MODEL.md §8). It estimates the optimal cost: within a factor 0.3–1 on the
+  small r, docs/model.md §8). It estimates the optimal cost: within a factor 0.3–1 on the
   gravity-loaded trajectory and on random submaximal loads. (The *unconstrained*
   least-norm ratios are a poor estimate — 50× too small on the gravity trajectory, where
   the answer is an FDP–EDC co-contraction.)
