@@ -394,7 +394,7 @@ def _run_report(args: argparse.Namespace) -> int:
         if args.emg:
             from .emg import EmgError, compare
             try:
-                emg = compare(result, args.emg, args.mvc)
+                emg = compare(result, args.emg, args.mvc, problem.params)
             except EmgError as exc:
                 raise CLIError(str(exc)) from None
         names = write_report(problem, result, out, input_path=args.problem,

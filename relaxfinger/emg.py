@@ -11,8 +11,9 @@ Input format (CSV, comma-separated, a header line):
   voluntary contractions).
 
 Processing (docs/model.md §7): mean removal, zero-lag 10–450 Hz band-pass, rectification,
-6 Hz low-pass envelope, division by the MVC envelope's peak, the Eq. 10 filter → neural
-activation u(t); then the mean of u over each posture's samples. Agreement per muscle:
+6 Hz low-pass envelope, division by the MVC envelope's peak, the Eq. 10 filter (the
+problem's twitch time T and electromechanical delay d, γ = −1/(1 + 1/(fs T)) for the
+recording's rate fs) → neural activation u(t); then the mean of u over each posture's samples. Agreement per muscle:
 Pearson r and RMSE between the two normalised curves over the recorded postures.
 :func:`synthetic_recording` makes a seeded SYNTHETIC recording for demos and tests — no
 public recording fits the protocol.
@@ -27,7 +28,7 @@ from pathlib import Path
 import numpy as np
 
 from .activation import neural_activation_from_excitation, normalised_excitation, synthetic_mvc, synthetic_semg
-from .params import MUSCLES
+from .params import DEFAULT, MUSCLES, Parameters
 
 
 class EmgError(ValueError):
@@ -93,8 +94,10 @@ def _read(path: Path, need_posture: bool):
     return col, muscles, fs, synthetic
 
 
-def compare(result, recording, mvc) -> EmgComparison:
-    """Compare ``result`` (a SolveResult) with the recording and MVC files (paths)."""
+def compare(result, recording, mvc, params: Parameters = DEFAULT) -> EmgComparison:
+    """Compare ``result`` (a SolveResult) with the recording and MVC files (paths). The
+    Eq. 10 filter uses ``params``' twitch time T and electromechanical delay d (the
+    problem's ``[model]``), with γ = −1/(1 + 1/(fs T)) for the recording's rate fs."""
     rec, muscles, fs, synthetic = _read(recording, True)
     mv, mv_muscles, fs_mvc, _ = _read(mvc, False)
     missing = [m for m in muscles if m not in mv_muscles]
@@ -108,7 +111,7 @@ def compare(result, recording, mvc) -> EmgComparison:
         e = normalised_excitation(raw, fs, mvc_raw)
     except ValueError as exc:
         raise EmgError(f"{recording}: {exc}") from None
-    u = neural_activation_from_excitation(e, fs)
+    u = neural_activation_from_excitation(e, fs, params.twitch_time, params.emg_delay)
     posture = rec["posture"]
     if np.any(posture != np.round(posture)):
         raise EmgError(f"{recording}: 'posture' must hold whole numbers")
@@ -134,15 +137,17 @@ def compare(result, recording, mvc) -> EmgComparison:
 def synthetic_recording(result, postures, path, mvc_path, fs: float = 1000.0, hold: float = 2.0,
                         gap: float = 0.5, seed: int = 0, muscles=("FDP", "FDS", "EDC")) -> None:
     """Write a SYNTHETIC recording and MVC file in the format above: the model's own
-    excitations at ``postures`` (its activations, each muscle scaled to 30 % of MVC at its
-    largest, with a seeded ±20 % per-posture perturbation so the comparison is not perfect), held ``hold`` s each with ``gap`` s
+    excitations at ``postures`` (its neural activations u — a held excitation e gives
+    u = e through the unit-gain Eq. 10 filter, so e = u is what the comparison inverts —
+    each muscle scaled to 30 % of MVC at its largest, with a seeded ±20 % per-posture
+    perturbation so the comparison is not perfect), held ``hold`` s each with ``gap`` s
     of rest between, turned into raw sEMG by :func:`~relaxfinger.activation.synthetic_semg`.
     The first line says the data are synthetic."""
     rng = np.random.default_rng(seed)
     idx = [MUSCLES.index(m) for m in muscles]
-    act = result.array("activation")[list(postures)][:, idx]
+    u = result.array("neural_activation")[list(postures)][:, idx]
     # Scale to a visible share of MVC; only the shape across postures matters.
-    level = 0.3 * act / np.maximum(act.max(axis=0), 1e-300) * rng.uniform(0.8, 1.2, act.shape)
+    level = 0.3 * u / np.maximum(u.max(axis=0), 1e-300) * rng.uniform(0.8, 1.2, u.shape)
     nh, ng = int(round(hold * fs)), int(round(gap * fs))
     prof, mark = [np.zeros((ng, len(idx)))], [np.full(ng, -1)]
     for k, p in enumerate(postures):

@@ -7,9 +7,11 @@ All functions broadcast over leading posture axes.
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
-from .params import DEFAULT, MOMENT_ARM_JOINT, MOMENT_ARMS, Parameters
+from .params import DEFAULT, MOMENT_ARM_JOINT, MOMENT_ARMS, MomentArm, Parameters
 
 
 def moment_arms(theta, params: Parameters = DEFAULT) -> np.ndarray:
@@ -30,6 +32,29 @@ def moment_arms(theta, params: Parameters = DEFAULT) -> np.ndarray:
             out[..., k] = arm.h * np.cos(half) + arm.d * np.sin(half)
         else:
             out[..., k] = arm.h
+    return out
+
+
+def bowstring_peak(arm: MomentArm) -> float | None:
+    """The joint angle (rad) where a bowstring arm r(θ) = h cos(θ/2) + d sin(θ/2) is
+    largest, θ* = 2 atan(d/h) (where dr/dθ = 0; r(θ*) = √(h² + d²)); None for a constant
+    arm. Past θ* the law's r falls with flexion, a property of the straight-line
+    geometry beyond the range over which it was fitted to An et al.'s (1979) tendon
+    paths: there it is an extrapolation (docs/model.md §4)."""
+    if arm.law != "bowstring":
+        return None
+    return 2.0 * math.atan2(arm.d, arm.h)
+
+
+def past_bowstring_peak(theta, params: Parameters = DEFAULT) -> np.ndarray:
+    """Whether each of the 13 moment arms is past the peak of its bowstring law at
+    posture(s) ``theta`` (rad, shape (..., 3)): shape (..., 13), False for constant arms."""
+    theta = np.asarray(theta, dtype=float)
+    out = np.zeros(theta.shape[:-1] + (len(MOMENT_ARMS),), dtype=bool)
+    for k, name in enumerate(MOMENT_ARMS):
+        peak = bowstring_peak(params.moment_arms[name])
+        if peak is not None:
+            out[..., k] = theta[..., MOMENT_ARM_JOINT[k]] > peak + 1e-12
     return out
 
 

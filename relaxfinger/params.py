@@ -99,6 +99,90 @@ PER_SEGMENT = ("segment_length", "segment_mass", "com_fraction")
 SCALARS = ("passive_b1", "passive_b2", "strain_max", "gravity", "twitch_time", "emg_delay")
 
 
+#: Why the passive law's constants must be positive (the certificate's proofs rest on it).
+CERTIFICATE_PASSIVE = ("the certificate's proofs need the passive law fp(ε) = b1 (exp(b2 ε) − 1) "
+                       "increasing and convex, i.e. passive_b1 > 0 and passive_b2 > 0")
+
+
+@dataclass(frozen=True)
+class PhysicalRange:
+    """The values a problem file may give a parameter (SI units), the unit slips that
+    would bring an outside value into it (name, factor to SI) and where the range comes
+    from (docs/model.md §10). ``why`` replaces the usual message where the bound is an
+    assumption of the certificate rather than physiology."""
+
+    lo: float
+    hi: float
+    unit: str
+    source: str
+    slips: tuple[tuple[str, float], ...] = ()
+    lo_open: bool = False
+    hi_open: bool = False
+    why: str = ""
+
+    def contains(self, v: float) -> bool:
+        above = v > self.lo if self.lo_open else v >= self.lo
+        below = v < self.hi if self.hi_open else v <= self.hi
+        return above and below
+
+    def interval(self) -> str:
+        unit = f" {self.unit}" if self.unit else ""
+        if not (self.lo_open or self.hi_open):
+            return f"{self.lo:g}\u2026{self.hi:g}{unit}"
+        hi = "\u221e" if np.isinf(self.hi) else f"{self.hi:g}"
+        return f"{'(' if self.lo_open else '['}{self.lo:g}, {hi}{')' if self.hi_open else ']'}{unit}"
+
+    def problem(self, v: float) -> str | None:
+        """None for a value inside the range; else the one-line complaint, with the likely
+        unit slip where one fits."""
+        if self.contains(v):
+            return None
+        unit = f" {self.unit}" if self.unit else ""
+        if self.why:
+            return f"{v:g}{unit} is not allowed: {self.why}"
+        msg = f"{v:g}{unit} is outside {self.interval()}"
+        for name, factor in self.slips:
+            if self.contains(v * factor):
+                return msg + f" (given in {name}? {v:g} {name} = {v * factor:.6g}{unit})"
+        return msg
+
+
+_MM, _CM, _G, _MS, _PCT = ("mm", 1e-3), ("cm", 1e-2), ("g", 1e-3), ("ms", 1e-3), ("%", 1e-2)
+
+#: Physical range of every parameter a problem file's ``[model]`` table may override
+#: (moment arms: :data:`MOMENT_ARM_LIMIT_M`). Sources in docs/model.md §10.
+PHYSICAL_RANGES: Mapping[str, PhysicalRange] = MappingProxyType({
+    "fmax": PhysicalRange(1.0, 500.0, "N", "PCSA 0.1-4.2 cm^2 (Chao et al. 1989 via Synek et al. 2019; "
+                          "Jacobson et al. 1992) x 35-45 N/cm^2, with margin", slips=(("kN", 1e3),)),
+    "l0": PhysicalRange(0.005, 0.2, "m", "finger-muscle fibre lengths 20-70 mm (Brand et al. 1981; Lieber et al. "
+                        "1992; Jacobson et al. 1992), with margin", slips=(_MM, _CM)),
+    "ia": PhysicalRange(0.05, 1.0, "", "definition: fibre length / muscle-belly length (Woittiez et al. "
+                        "1984), at most 1; finger muscles 0.3-0.9 (Lieber et al. 1992; Jacobson et al. 1992)",
+                        slips=(_PCT,)),
+    "shape_A": PhysicalRange(0.0, 0.12, "", "Manal & Buchanan 2003"),
+    "segment_length": PhysicalRange(0.005, 0.08, "m", "phalanx lengths 0.1-0.27 of a 0.16-0.22 m hand "
+                                    "(Buchholz et al. 1992), with margin", slips=(_MM, _CM)),
+    "segment_mass": PhysicalRange(0.0, 0.05, "kg", "the whole hand is 0.6 % of body mass (de Leva 1996)",
+                                  slips=(_G,)),
+    "com_fraction": PhysicalRange(0.1, 0.9, "", "estimate: well inside the phalanx (default 0.45)",
+                                  slips=(_PCT,)),
+    "passive_b1": PhysicalRange(0.0, np.inf, "", "the certificate (docs/model.md §8)", lo_open=True,
+                                hi_open=True, why=CERTIFICATE_PASSIVE),
+    "passive_b2": PhysicalRange(0.0, np.inf, "", "the certificate (docs/model.md §8)", lo_open=True,
+                                hi_open=True, why=CERTIFICATE_PASSIVE),
+    "strain_max": PhysicalRange(0.0, 1.0, "", "definition: a strain above -1 (Maurel's law needs 1 + ε > 0)",
+                                slips=(_PCT,), lo_open=True, hi_open=True),
+    "gravity": PhysicalRange(0.0, 20.0, "m/s^2", "standard gravity 9.80665 m/s^2; 0 to 2 g allowed",
+                             slips=(("ft/s^2", 0.3048),)),
+    "twitch_time": PhysicalRange(0.005, 0.2, "s", "twitch contraction times of human muscle 20-100 ms "
+                                 "(Buchthal & Schmalbruch 1970), with margin", slips=(_MS,)),
+    "emg_delay": PhysicalRange(0.0, 0.2, "s", "electromechanical delay 10-100 ms (Buchanan et al. 2004), "
+                               "with margin", slips=(_MS,)),
+})
+#: Largest moment-arm geometry h, |d| a problem file may give, m (An et al. 1979: 2-17 mm).
+MOMENT_ARM_LIMIT_M = 0.05
+
+
 def _frozen(values) -> np.ndarray:
     a = np.array(values, dtype=float)
     a.setflags(write=False)
@@ -165,6 +249,15 @@ class Parameters:
             raise ValueError("segment lengths must be positive and masses non-negative")
         if self.twitch_time <= 0 or self.emg_delay < 0:
             raise ValueError("twitch_time must be positive and emg_delay non-negative")
+        if not (self.passive_b1 > 0 and self.passive_b2 > 0):
+            bad = "passive_b1" if not self.passive_b1 > 0 else "passive_b2"
+            raise ValueError(f"{bad} must be positive: {CERTIFICATE_PASSIVE}")
+
+    @property
+    def muscle_length(self) -> np.ndarray:
+        """Optimal muscle-belly length l0 / ia per muscle, m: the length the strain ε is a
+        strain of (docs/model.md §5), since ia is fibre length over muscle-belly length."""
+        return self.l0 / self.ia
 
     def with_overrides(self, overrides: Mapping[str, Any]) -> "Parameters":
         """A copy with entries replaced, as a problem file's ``[model]`` table gives them.
@@ -251,8 +344,12 @@ def _moment_arm(key: str, spec: Any, current: MomentArm) -> MomentArm:
         d = _number(f"{key}.d", spec.get("d", current.d if law == "bowstring" else 0.0))
     else:
         law, h, d = "constant", _number(key, spec), 0.0
-    if h <= 0 or h > 0.05 or abs(d) > 0.05:
-        raise ValueError(f"{key}: moment-arm geometry must be positive and below 0.05 m (SI units), got h={h}, d={d}")
+    if h <= 0 or h > MOMENT_ARM_LIMIT_M or abs(d) > MOMENT_ARM_LIMIT_M:
+        slip = ""
+        if h > MOMENT_ARM_LIMIT_M and h * 1e-3 <= MOMENT_ARM_LIMIT_M and abs(d) * 1e-3 <= MOMENT_ARM_LIMIT_M:
+            slip = f" (given in mm? {h:g} mm = {h * 1e-3:g} m)"
+        raise ValueError(f"{key}: moment-arm geometry must be positive and below {MOMENT_ARM_LIMIT_M:g} m "
+                         f"(SI units), got h={h:g}, d={d:g}{slip}")
     return MomentArm(law, h, d, "problem file override")
 
 

@@ -24,8 +24,9 @@ from typing import Any, Mapping, Sequence
 import numpy as np
 
 from . import __version__
-from .geometry import fingertip_moments, gravity_moments, moment_arms
-from .params import DEFAULT, JOINTS, MOMENT_ARMS, MUSCLES, Parameters
+from .geometry import bowstring_peak, fingertip_moments, gravity_moments, moment_arms, past_bowstring_peak
+from .params import (DEFAULT, JOINTS, MOMENT_ARM_JOINT, MOMENT_ARMS, MUSCLES, PER_MUSCLE, PER_SEGMENT,
+                     PHYSICAL_RANGES, SCALARS, SEGMENTS, Parameters)
 
 __all__ = [
     "ProblemError",
@@ -343,7 +344,7 @@ def _from_dict(data: Mapping[str, Any], src: str, digest: str, base: Parameters)
         fingertip_force=force,
         params=params,
         solver=solver,
-        warnings=tuple(_range_warnings(theta)),
+        warnings=tuple(_range_warnings(theta) + _bowstring_warnings(theta, params)),
     )
 
 
@@ -357,6 +358,7 @@ def _params(src: str, model: Any, base: Parameters) -> Parameters:
             for muscle, v in table.items():
                 if muscle in MUSCLES and not isinstance(v, bool) and isinstance(v, (int, float)) and not v > 0:
                     raise ProblemError(src, f"model.{key}.{muscle}", f"expected {spec}, got {v!r}")
+    _check_physical(src, model)
     try:
         return base.with_overrides(model)
     except (KeyError, ValueError) as exc:
@@ -368,6 +370,29 @@ def _params(src: str, model: Any, base: Parameters) -> Parameters:
                 key = f"model.{first}"
             raise ProblemError(src, key, rest) from None
         raise ProblemError(src, "model", msg) from None
+
+
+def _check_physical(src: str, model: Mapping[str, Any]) -> None:
+    """Every number of ``[model]`` inside its physical range (params.PHYSICAL_RANGES),
+    so that a value in the wrong unit is refused, naming the likely unit. Other faults
+    (unknown names, non-numbers) are left to Parameters.with_overrides."""
+    for key, value in model.items():
+        rng = PHYSICAL_RANGES.get(key)
+        if rng is None:
+            continue
+        if key in SCALARS:
+            items = [(f"model.{key}", value)]
+        elif isinstance(value, dict):
+            names = MUSCLES if key in PER_MUSCLE else SEGMENTS
+            items = [(f"model.{key}.{n}", v) for n, v in value.items() if n in names]
+        else:
+            continue
+        for full, v in items:
+            if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
+                continue
+            problem = rng.problem(float(v))
+            if problem is not None:
+                raise ProblemError(src, full, problem)
 
 
 def _solver(src: str, solver: Any) -> dict[str, Any]:
@@ -453,7 +478,7 @@ def _postures_from_mot(src: str, mot: Any) -> np.ndarray:
         raise ProblemError(src, "postures.mot", f"{path}: {exc}") from None
     units = "deg" if in_degrees else "rad"
     theta = angles * _ANGLE_UNITS[units]
-    _check_limits(src, "postures.mot", theta, units)
+    _check_limits(src, "postures.mot", theta, units, deg_hint="say inDegrees=yes in the file's header")
     return theta
 
 
@@ -489,7 +514,7 @@ def _postures(src: str, postures: dict[str, Any]) -> np.ndarray:
             raise ProblemError(src, "postures.angles", "expected a list of [DIP, PIP, MCP] triples, e.g. [[0.1, 0.2, 0.3]], got a flat list")
         scale = _ANGLE_UNITS[units]
         theta = np.array([_vector(src, f"postures.angles[{i}]", t, 3, "[DIP, PIP, MCP]") for i, t in enumerate(angles)]) * scale
-        _check_limits(src, "postures.angles", theta, units)
+        _check_limits(src, "postures.angles", theta, units, deg_hint='set units = "deg" in [postures]')
         return theta
 
     traj = _table(src, "postures.trajectory", postures["trajectory"])
@@ -504,13 +529,21 @@ def _postures(src: str, postures: dict[str, Any]) -> np.ndarray:
                                 traj.get("max_flexion_deg", list(CLOSING_OPENING_DEFAULT_MAX_DEG)), 3, "[DIP, PIP, MCP] in deg"))
     peak = np.deg2rad(peak_deg)
     _check_limits(src, "postures.trajectory.max_flexion_deg", peak[None, :], "deg", indexed=False)
+    if np.all(np.abs(peak_deg) <= math.pi) and np.any(peak_deg != 0):
+        as_deg = ", ".join(f"{math.degrees(v):.1f}" for v in peak_deg)
+        raise ProblemError(src, "postures.trajectory.max_flexion_deg",
+                           f"peak flexion [{', '.join(f'{v:g}' for v in peak_deg)}] deg is at most 3.14 deg, not a "
+                           f"closing-opening motion (given in rad? that is [{as_deg}] deg)")
     k = np.arange(n)
     s = np.sin(np.pi * k / (n - 1)) ** 2
     s[0] = s[-1] = 0.0  # exact rest posture at both ends
     return s[:, None] * peak[None, :]
 
 
-def _check_limits(src: str, key: str, theta: np.ndarray, units: str, indexed: bool = True) -> None:
+def _check_limits(src: str, key: str, theta: np.ndarray, units: str, indexed: bool = True,
+                  deg_hint: str = "") -> None:
+    """Angles (rad) inside ANGLE_LIMITS_RAD. ``deg_hint`` says how to declare degrees; it
+    is shown when the angles, given in rad, would all be allowed read as degrees."""
     lo, hi = ANGLE_LIMITS_RAD
     bad = np.argwhere((theta < lo) | (theta > hi))
     if bad.size:
@@ -518,7 +551,11 @@ def _check_limits(src: str, key: str, theta: np.ndarray, units: str, indexed: bo
         v = theta[i, j]
         full = f"{key}[{i}][{j}]" if indexed else f"{key}[{j}]"
         given = f"{math.degrees(v):.6g} deg" if units == "deg" else f"{v:.6g} rad ({math.degrees(v):.1f} deg)"
-        raise ProblemError(src, full, f"{JOINTS[j]} angle {given} outside the allowed range [-pi/2, pi] rad (-90 to 180 deg)")
+        msg = f"{JOINTS[j]} angle {given} outside the allowed range [-pi/2, pi] rad (-90 to 180 deg)"
+        as_deg = np.deg2rad(theta)
+        if units == "rad" and deg_hint and np.all((as_deg >= lo) & (as_deg <= hi)):
+            msg += f" (given in degrees? {deg_hint})"
+        raise ProblemError(src, full, msg)
 
 
 def _load(src: str, load: Any, theta: np.ndarray, params: Parameters):
@@ -598,4 +635,30 @@ def _range_warnings(theta: np.ndarray) -> list[str]:
             span = (f"at {_deg1(vals.min())}" if _deg1(vals.min()) == _deg1(vals.max())
                     else f"from {_deg1(vals.min())} to {_deg1(vals.max())}")
             out.append(f"{len(idx)} of {len(col)} postures ({_runs(idx)}): {joint} {span} {rng}")
+    return out
+
+
+def _bowstring_warnings(theta: np.ndarray, params: Parameters) -> list[str]:
+    """One warning per posture whose bowstring moment arms are past their peak
+    θ* = 2 atan(d/h), naming them (geometry.bowstring_peak); postures with the same
+    arms past the peak share a line, summarised as the range warnings are when many."""
+    past = past_bowstring_peak(theta, params)
+    groups: dict[tuple[int, ...], list[int]] = {}
+    for k in range(theta.shape[0]):
+        arms = tuple(int(a) for a in np.flatnonzero(past[k]))
+        if arms:
+            groups.setdefault(arms, []).append(k)
+    out = []
+    for arms, idx in groups.items():
+        names = ", ".join(
+            f"{MOMENT_ARMS[a]} ({JOINTS[MOMENT_ARM_JOINT[a]]} > "
+            f"{_deg1(math.degrees(bowstring_peak(params.moment_arms[MOMENT_ARMS[a]])))})" for a in arms)
+        what = (f"{names}: past the peak \u03b8 = 2 atan(d/h) of the bowstring law "
+                "r = h cos(\u03b8/2) + d sin(\u03b8/2), where the law is an extrapolation")
+        if len(idx) == 1:
+            out.append(f"posture {idx[0]}: {what}")
+        elif len(idx) <= 4:
+            out.append(f"postures {', '.join(map(str, idx))}: {what}")
+        else:
+            out.append(f"{len(idx)} of {theta.shape[0]} postures ({_runs(idx)}): {what}")
     return out

@@ -18,6 +18,13 @@ from .params import BETA_MUSCLES, JOINTS, MOMENT_ARMS, MUSCLES
 STATUSES = ("optimal", "infeasible", "failed")
 
 
+def length_change_m(strain, params) -> np.ndarray:
+    """Δl = ε · l0/ia (m): ε is a strain of the muscle belly, whose optimal length is the
+    fibre length l0 over the index of architecture ia (Maurel's force-length law narrows
+    with ia in ε, as a belly strain does; docs/model.md §5)."""
+    return np.asarray(strain, dtype=float) * params.muscle_length
+
+
 def environment() -> dict[str, str]:
     """Versions of Python and of the numerical packages the answer depends on."""
     env = {"python": platform.python_version()}

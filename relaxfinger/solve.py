@@ -28,7 +28,7 @@ from .extensor import lifted_matrices
 from .feasibility import diagnose
 from .identifiability import beta_intervals
 from .params import BETA_INDEX
-from .results import PostureResult, SolveResult
+from .results import PostureResult, SolveResult, length_change_m
 from .solvers.base import RawSolution, SolverOptions
 
 
@@ -175,7 +175,7 @@ def assemble(problem, method: str, options: SolverOptions, raw: RawSolution, cer
                 message = diagnosis["message"]
         postures.append(PostureResult(
             index=k, status=status, angles_rad=problem.theta[k], mext_Nm=problem.mext[k], moment_arms_m=arms[k],
-            force_N=F[k], activation=a[k], strain=e[k], length_change_m=e[k] * params.l0,
+            force_N=F[k], activation=a[k], strain=e[k], length_change_m=length_change_m(e[k], params),
             neural_activation=u[k], beta=beta_rep[k], cost=float(cost[k]),
             residuals={"equilibrium_Nm": float(res.equilibrium_Nm[k]), "hill_N": float(res.hill_N[k]),
                        "bounds": float(res.bounds[k])},

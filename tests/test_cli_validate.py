@@ -54,7 +54,8 @@ def test_validate_many_postures_elides(capsys):
     assert "posture 150" not in out
     assert "294 postures elided" in out
     assert "0.371" in out and "2.263" in out and "9.361" in out  # gravity in N*mm at rest
-    assert "warnings: none" in out
+    # within the usual range; only FDS/MCP's bowstring law passes its peak (MCP 80° > 75.6°)
+    assert "warnings (1):" in out and "usual range" not in out and "FDS/MCP (MCP > 75.6°)" in out
 
 
 def test_validate_json_file(capsys, tmp_path):

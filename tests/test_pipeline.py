@@ -716,9 +716,9 @@ def test_json_document_has_every_contract_key(closing):
                 assert p["beta"][m] is None, (k, m)
             elif f > 1e-6 * FMAX[MUSCLES.index(m)]:
                 assert p["beta"][m] is not None and 0.0 <= p["beta"][m] <= BETA_MAX[j], (k, m)
-        # length change = strain × l0 (docs/model.md §5 l0)
+        # length change = strain × muscle-belly length l0/ia (docs/model.md §5)
         dl = np.array([p["length_change_m"][m] for m in MUSCLES])
-        np.testing.assert_allclose(dl, e * L0, rtol=1e-15, atol=0)
+        np.testing.assert_allclose(dl, e * L0 / IA, rtol=1e-15, atol=0)
         # residuals recomputed from the document itself
         a = np.array([p["activation"][m] for m in MUSCLES])
         b = np.array([np.nan if p["beta"][m] is None else p["beta"][m] for m in BETA_MUSCLES])

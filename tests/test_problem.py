@@ -70,7 +70,12 @@ def test_closing_opening_trajectory():
     k = np.arange(300)
     np.testing.assert_allclose(p.theta, np.sin(np.pi * k / 299)[:, None] ** 2 * peak, atol=1e-15)
     np.testing.assert_allclose(p.theta[:150], p.theta[::-1][:150], atol=1e-12)  # symmetric
-    assert p.warnings == ()  # the default motion stays within the usual range
+    # The default motion stays within the usual range; its MCP (80°) passes only the
+    # peak of FDS/MCP's bowstring law, 2 atan(9.3/12.0) = 75.55° (docs/model.md §4).
+    mcp = 80.0 * np.sin(np.pi * k / 299) ** 2
+    past = np.flatnonzero(mcp > math.degrees(2 * math.atan(9.3 / 12.0)))
+    (w,) = p.warnings
+    assert w.startswith(f"{past.size} of 300 postures ({past[0]}\u2013{past[-1]}): FDS/MCP (MCP > 75.6°): past the peak")
 
 
 def test_closing_opening_gravity_by_hand():
@@ -323,7 +328,7 @@ BAD = {
     "fmax_zero": (BASE + "[model]\nfmax = { FDP = 0 }\n", "model.fmax.FDP", "positive"),
     "fmax_not_table": (BASE + "[model]\nfmax = 3.0\n", "model.fmax", "table"),
     "fmax_string": (BASE + '[model]\nfmax = { LU = "big" }\n', "model.fmax.LU", "number"),
-    "ia_bad": (BASE + "[model]\nia = { LU = 1.5 }\n", "model.ia", "(0, 1]"),
+    "ia_bad": (BASE + "[model]\nia = { LU = 1.5 }\n", "model.ia.LU", "1.5 is outside 0.05…1"),
     "arm_mm": (BASE + '[model.moment_arms]\n"RI/MCP" = 5.0\n', "model.moment_arms.RI/MCP", "0.05 m"),
     "arm_law": (BASE + '[model.moment_arms]\n"RI/MCP" = { h = 0.005, law = "spline" }\n',
                 "model.moment_arms.RI/MCP.law", "bowstring"),
@@ -377,18 +382,18 @@ def test_directory_and_binary(tmp_path):
 
 def test_out_of_usual_range_warnings(tmp_path):
     p = load_text(tmp_path, 'name = "w"\n[postures]\nunits = "deg"\nangles = [[-25, 0, 0], [0, 115, 0], [0, 0, 95]]\n')
-    assert p.warnings == (
+    assert [w for w in p.warnings if "usual range" in w] == [
         "posture 0: DIP −25.0° outside the usual range −20°…90°",
         "posture 1: PIP 115.0° outside the usual range −10°…110°",
         "posture 2: MCP 95.0° outside the usual range −30°…90°",
-    )
+    ]
     p = load_text(tmp_path, 'name = "w"\n[postures]\nunits = "deg"\nangles = [[90, 110, 90], [-20, -10, -30]]\n')
-    assert p.warnings == ()  # the bounds themselves are usual
+    assert not [w for w in p.warnings if "usual range" in w]  # the bounds themselves are usual
 
 
 def test_many_warnings_are_summarised(tmp_path):
     p = load_text(tmp_path, 'name = "w"\n[postures]\ntrajectory = { kind = "closing_opening", n = 100, max_flexion_deg = [120, 100, 80] }\n')
-    (w,) = p.warnings
+    (w,) = [w for w in p.warnings if "usual range" in w]
     assert w.startswith("DIP") is False and "DIP" in w
     assert "of 100 postures" in w and "–" in w and "120.0°" in w
     assert len(w) < 200
