@@ -142,3 +142,103 @@ def test_emg_without_mvc_exits_2(tmp_path, capsys):
     assert main(["report", CLOSING, "--out", str(out), "--emg", str(rec)]) == 2
     assert "--mvc" in capsys.readouterr().err
     assert not out.exists()
+
+
+# ------------------------------------------------------- the problem's T and d, and u as excitation
+
+PRESS = """\
+name = "press"
+[postures]
+units = "deg"
+angles = [[20, 30, 30], [20, 30, 30], [20, 30, 30], [20, 30, 30]]
+[load]
+kind = "fingertip"
+force = [[0, 1], [0, 4], [0, 8], [0, 14]]
+"""
+
+
+def eq10_by_hand(e, fs, T, d):
+    """Paper Eq. 10 written out sample by sample (docs/model.md §7): a critically damped
+    twitch of time-to-peak T gives γ1 = γ2 = γ = −1/(1 + 1/(fs T)); β1 = 2γ, β2 = γ²,
+    α = 1 + β1 + β2; the input delayed by round(d fs) samples; at rest before the start."""
+    g = -1.0 / (1.0 + 1.0 / (fs * T))
+    b1, b2 = 2 * g, g * g
+    alpha = 1 + b1 + b2
+    nd = int(round(d * fs))
+    u = np.empty_like(e)
+    prev1 = prev2 = e[0]
+    for n in range(e.shape[0]):
+        x = e[n - nd] if n >= nd else e[0]
+        u[n] = alpha * x - b1 * prev1 - b2 * prev2
+        prev2, prev1 = prev1, u[n]
+    return u
+
+
+def back_to_back_recording(tmp_path, amplitudes, fs=1000.0, hold=0.25):
+    """Postures 0, 1, … held back to back (no rest between), a 100 Hz sinusoid of
+    amplitude A_k: each window starts from the previous level, so how fast u follows
+    (T and d) shapes the normalised curve."""
+    n = int(hold * fs)
+    sig = np.concatenate([a * np.sin(2 * np.pi * 100.0 * np.arange(k * n, (k + 1) * n) / fs)
+                          for k, a in enumerate(amplitudes)])
+    lead = int(0.5 * fs)  # rest before the first posture
+    sig = np.concatenate([np.zeros(lead), sig, np.zeros(lead)])
+    mark = np.concatenate([np.full(lead, -1), np.repeat(np.arange(len(amplitudes)), n), np.full(lead, -1)])
+    t = np.arange(sig.size) / fs
+    rec = tmp_path / "rec.csv"
+    write_csv(rec, ["time", "posture", "FDP"], zip(t, mark, sig))
+    tm = np.arange(int(2 * fs)) / fs
+    mvc = tmp_path / "mvc.csv"
+    write_csv(mvc, ["time", "FDP"], zip(tm, 2e-3 * np.sin(2 * np.pi * 100.0 * tm)))
+    return rec, mvc, sig, mark
+
+
+@pytest.mark.parametrize("twitch, delay", [(0.005, 0.0), (0.15, 0.06)])
+def test_report_emg_uses_the_problems_twitch_time_and_delay(tmp_path, capsys, twitch, delay):
+    import json
+
+    from relaxfinger.activation import normalised_excitation
+    from cli_cases import run
+
+    fs = 1000.0
+    rec, mvc, sig, mark = back_to_back_recording(tmp_path, [1e-3, 2e-4, 8e-4, 3e-4], fs)
+    prob = tmp_path / "press.toml"
+    prob.write_text(PRESS + f"[model]\ntwitch_time = {twitch}\nemg_delay = {delay}\n", encoding="utf-8")
+    out = tmp_path / "out"
+    code, _, err = run(capsys, "report", prob, "--out", out, "--emg", rec, "--mvc", mvc, "--quiet")
+    assert code == 0, err
+    got = np.array(json.loads((out / "emg_comparison.json").read_text())["experiment_normalised"])[:, 0]
+    tm = np.arange(int(2 * fs)) / fs
+    e = normalised_excitation(sig[:, None], fs, (2e-3 * np.sin(2 * np.pi * 100.0 * tm))[:, None])[:, 0]
+    u = eq10_by_hand(e, fs, twitch, delay)
+    means = np.array([u[mark == k].mean() for k in range(4)])
+    np.testing.assert_allclose(got, means / means.max(), rtol=1e-9)
+    # The default T = d = 40 ms gives another curve: the [model] values are used.
+    u40 = eq10_by_hand(e, fs, 0.040, 0.040)
+    m40 = np.array([u40[mark == k].mean() for k in range(4)])
+    assert np.max(np.abs(got - m40 / m40.max())) > 0.02
+
+
+def test_synthetic_recording_envelope_tracks_neural_activation_not_activation(tmp_path):
+    """FDP (A = 0.1) under growing fingertip loads: u/max u = 0.04, 0.17, 0.42, 1 while
+    a/max a = 0.07, 0.28, 0.57, 1, so a recording built from a differs visibly."""
+    from relaxfinger.emg import synthetic_recording
+
+    prob = tmp_path / "press.toml"
+    prob.write_text(PRESS, encoding="utf-8")
+    result = solve(load_problem(prob))
+    a, u = result.array("activation")[:, 0], result.array("neural_activation")[:, 0]
+    assert np.min(np.abs(u / u.max() - a / a.max())[:3] / (u / u.max())[:3]) > 0.3  # they differ
+    rec, mvc = tmp_path / "s.csv", tmp_path / "m.csv"
+    synthetic_recording(result, [0, 1, 2, 3], rec, mvc, seed=5, muscles=("FDP",))
+    data = np.loadtxt(rec, delimiter=",", skiprows=2)
+    mark, raw = data[:, 1], data[:, 2]
+    floor2 = np.mean(raw[mark == -1] ** 2)  # the amplifier floor, measured in the rests
+    # RMS over each hold (the floor removed in quadrature) / 1 mV: the excitation level.
+    level = np.array([np.sqrt(np.mean(raw[mark == k] ** 2) - floor2) / 1e-3 for k in range(4)])
+    # 30 % of MVC at the largest, each posture perturbed by at most ±20 % (and the RMS
+    # of 2 s of band-limited noise good to a few per cent).
+    ratio_u = level / (0.3 * u / u.max())
+    ratio_a = level / (0.3 * a / a.max())
+    assert np.all((ratio_u > 0.75) & (ratio_u < 1.25)), ratio_u
+    assert not np.all((ratio_a > 0.75) & (ratio_a < 1.25)), ratio_a
