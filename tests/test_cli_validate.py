@@ -177,3 +177,20 @@ def test_subprocess_validate_bad(tmp_path):
     assert proc.stderr.strip() == (
         f"relaxfinger: error: {path}: load.kind: expected one of moments, gravity, fingertip, got 'wind'"
     )
+
+
+def test_bowstring_warning_in_validate_and_the_result_json(capsys, tmp_path):
+    import json
+
+    path = tmp_path / "w.toml"
+    path.write_text('name = "w"\n[postures]\nunits = "deg"\nangles = [[10, 20, 76], [10, 20, 75]]\n', encoding="utf-8")
+    code, out, err = run(capsys, "validate", path)
+    assert code == 0 and "posture 0: FDS/MCP (MCP > 75.6°): past the peak" in out and "posture 1" not in out.split("warnings")[-1]
+    code, out, err = run(capsys, "validate", path, "--json", "-")
+    assert [w for w in json.loads(out)["warnings"] if "bowstring" in w] == [
+        "posture 0: FDS/MCP (MCP > 75.6°): past the peak θ = 2 atan(d/h) of the bowstring law "
+        "r = h cos(θ/2) + d sin(θ/2), where the law is an extrapolation"]
+    result = tmp_path / "r.json"
+    code, out, err = run(capsys, "solve", path, "--json", result, "--quiet", "--no-certify")
+    assert code == 0, err
+    assert any(w.startswith("posture 0: FDS/MCP (MCP > 75.6°)") for w in json.loads(result.read_text())["warnings"])

@@ -19,7 +19,7 @@ from relaxfinger.geometry import (
     moment_arms,
     segment_angles,
 )
-from relaxfinger.params import DEFAULT, MOMENT_ARMS, MUSCLES, SEGMENTS, Parameters
+from relaxfinger.params import DEFAULT, MOMENT_ARM_JOINT, MOMENT_ARMS, MUSCLES, SEGMENTS, Parameters
 
 DEG = math.pi / 180.0
 IDX = {name: k for k, name in enumerate(MOMENT_ARMS)}
@@ -420,3 +420,44 @@ def test_gravity_by_virtual_work_random(theta, masses, lengths, com):
         e[j] = h
         expected[j] = -(potential(th + e) - potential(th - e)) / (2 * h)
     np.testing.assert_allclose(gravity_moments(th, p), expected, rtol=0, atol=1e-11)
+
+
+# ------------------------------------------------------------------ the bowstring law's peak
+
+# θ* = 2 atan(d/h) by hand from the defaults of docs/model.md §4 (h, d in mm), in degrees,
+# as rounded in the docs: FDS/MCP 75.6°, FDP/MCP 81.4°, FDP/DIP 86.1°, LU 110.6°, FDP/PIP 115.8°.
+PEAKS_DEG = {"FDS/MCP": (12.0, 9.3, 75.6), "FDP/MCP": (10.0, 8.6, 81.4), "FDP/DIP": (4.6, 4.3, 86.1),
+             "LU/MCP": (9.9, 14.3, 110.6), "FDP/PIP": (6.4, 10.2, 115.8), "FDS/PIP": (5.1, 10.3, 127.3),
+             "RI/MCP": (8.2, 14.3, 120.3), "UI/MCP": (3.7, 12.7, 147.5)}
+
+
+def test_bowstring_peaks_are_two_atan_d_over_h():
+    from relaxfinger.geometry import bowstring_peak
+
+    for name, (h, d, deg) in PEAKS_DEG.items():
+        peak = bowstring_peak(DEFAULT.moment_arms[name])
+        assert math.degrees(peak) == pytest.approx(deg, abs=0.05), name
+        assert peak == pytest.approx(2 * math.atan(d / h), rel=1e-12), name
+        # a second method: the largest r on a fine grid of the law, r* = √(h² + d²)
+        grid = np.linspace(0.0, math.pi, 200001)
+        theta = np.zeros((grid.size, 3))
+        theta[:, MOMENT_ARM_JOINT[IDX[name]]] = grid
+        r = moment_arms(theta)[:, IDX[name]]
+        assert grid[np.argmax(r)] == pytest.approx(peak, abs=2e-5), name
+        assert r.max() == pytest.approx(math.hypot(h, d) * 1e-3, rel=1e-9), name
+    for name in ("TE/DIP", "ES/PIP", "RB/PIP", "UB/PIP", "EDC/MCP"):
+        assert bowstring_peak(DEFAULT.moment_arms[name]) is None
+
+
+def test_past_bowstring_peak_just_below_and_above():
+    from relaxfinger.geometry import past_bowstring_peak
+
+    fds = 2 * math.atan(9.3 / 12.0)  # FDS/MCP, the first MCP arm to peak
+    below = past_bowstring_peak([0.0, 0.0, fds - 1e-6])
+    above = past_bowstring_peak([0.0, 0.0, fds + 1e-6])
+    assert not below.any()
+    assert [MOMENT_ARMS[k] for k in np.flatnonzero(above)] == ["FDS/MCP"]
+    # Table 2's 118.8° at every joint is past five peaks (all below 118.8° in PEAKS_DEG)
+    t2 = past_bowstring_peak(np.full(3, 2.0735))
+    assert sorted(MOMENT_ARMS[k] for k in np.flatnonzero(t2)) == sorted(
+        n for n, (_, _, deg) in PEAKS_DEG.items() if deg < 118.8)

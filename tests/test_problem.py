@@ -397,3 +397,36 @@ def test_many_warnings_are_summarised(tmp_path):
     assert w.startswith("DIP") is False and "DIP" in w
     assert "of 100 postures" in w and "–" in w and "120.0°" in w
     assert len(w) < 200
+
+
+# --------------------------------------------------------------------------- bowstring peaks
+
+
+def _bowstring(p):
+    return [w for w in p.warnings if "bowstring" in w]
+
+
+def test_bowstring_warning_just_below_and_above_the_peak(tmp_path):
+    fds = math.degrees(2 * math.atan(9.3 / 12.0))  # FDS/MCP peaks at 75.55°
+    fdp = math.degrees(2 * math.atan(8.6 / 10.0))  # FDP/MCP at 81.39°
+    angles = [[0, 0, fds - 0.01], [0, 0, fds + 0.01], [0, 0, fdp + 0.01]]
+    p = load_text(tmp_path, 'name = "w"\n[postures]\nunits = "deg"\nangles = ' + repr(angles) + "\n")
+    assert _bowstring(p) == [
+        "posture 1: FDS/MCP (MCP > 75.6°): past the peak θ = 2 atan(d/h) of the bowstring law "
+        "r = h cos(θ/2) + d sin(θ/2), where the law is an extrapolation",
+        "posture 2: FDP/MCP (MCP > 81.4°), FDS/MCP (MCP > 75.6°): past the peak θ = 2 atan(d/h) of the "
+        "bowstring law r = h cos(θ/2) + d sin(θ/2), where the law is an extrapolation",
+    ]
+
+
+def test_bowstring_warning_of_table2_names_five_arms():
+    (w,) = _bowstring(load_problem(PROBLEMS / "table2.toml"))
+    assert w.startswith("posture 0: FDP/DIP (DIP > 86.1°), FDP/PIP (PIP > 115.8°), FDP/MCP (MCP > 81.4°), "
+                        "FDS/MCP (MCP > 75.6°), LU/MCP (MCP > 110.6°): past the peak")
+
+
+def test_bowstring_warning_follows_overridden_geometry(tmp_path):
+    # d = h puts the peak at 2 atan(1) = 90°: MCP 85° is then below it
+    p = load_text(tmp_path, 'name = "w"\n[postures]\nunits = "deg"\nangles = [[0, 0, 85]]\n'
+                  '[model.moment_arms]\n"FDS/MCP" = { h = 0.012, d = 0.012 }\n"FDP/MCP" = { h = 0.01, d = 0.01 }\n')
+    assert _bowstring(p) == []
