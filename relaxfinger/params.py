@@ -141,9 +141,11 @@ class PhysicalRange:
         if self.why:
             return f"{v:g}{unit} is not allowed: {self.why}"
         msg = f"{v:g}{unit} is outside {self.interval()}"
-        for name, factor in self.slips:
-            if self.contains(v * factor):
-                return msg + f" (given in {name}? {v:g} {name} = {v * factor:.6g}{unit})"
+        fits = [(name, factor) for name, factor in self.slips if self.contains(v * factor)]
+        if fits:
+            names = " or ".join(name for name, _ in fits)
+            values = ", ".join(f"{v:g} {name} = {v * factor:.6g}{unit}" for name, factor in fits)
+            msg += f" (given in {names}? {values})"
         return msg
 
 
