@@ -2,7 +2,8 @@
 
 Everything is SI (m, N, kg, s). A problem file's ``[model]`` table overrides entries by
 muscle or moment-arm name through :meth:`Parameters.with_overrides`; unknown names are
-errors. Numbers marked *estimate* are defensible choices, not measurements.
+errors, and a problem file's values must lie in :data:`PHYSICAL_RANGES`. Numbers marked
+*estimate* are defensible choices, not measurements.
 """
 
 from __future__ import annotations

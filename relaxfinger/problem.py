@@ -8,7 +8,11 @@ whose message names the file, the key and what was expected::
 
     problems/x.toml: postures.angles[1]: expected 3 numbers [DIP, PIP, MCP], got 2
 
-Units are converted here, at the edge: a :class:`Problem` holds SI values only.
+Units are converted here, at the edge: a :class:`Problem` holds SI values only. Every
+``[model]`` number must lie in its physical range (``params.PHYSICAL_RANGES``,
+docs/model.md §10), and a refused value names the likely unit slip::
+
+    problems/x.toml: model.segment_length.P3: 22 m is outside 0.005…0.08 m (given in mm? 22 mm = 0.022 m)
 """
 
 from __future__ import annotations
@@ -91,7 +95,8 @@ class Problem:
     is the total external moment (for ``fingertip`` loads: gravity + fingertip force).
     ``fingertip_force`` is (n, 2) N in the distal-phalanx frame, or None. ``solver``
     holds only the keys the file gave (the CLI's options override them). ``warnings``
-    are human-readable strings (angles outside the usual range of motion).
+    are human-readable strings (angles outside the usual range of motion; bowstring
+    moment arms past their peak, docs/model.md §4).
     """
 
     name: str
