@@ -1,5 +1,6 @@
-"""Tests of relaxfinger.activation against numbers from docs/model.md §6-7 and
-docs/activation.md §1.4 and §3 (computed independently of this code)."""
+"""Tests of relaxfinger.activation against the reference values of docs/model.md §6.1
+and §7.1: the published formulas (Manal & Buchanan 2003; Buchanan et al. 2004) evaluated
+by hand, independently of this code."""
 
 from __future__ import annotations
 
@@ -28,7 +29,8 @@ from relaxfinger.params import DEFAULT, MUSCLES
 
 # ------------------------------------------------------------------ Manal-Buchanan curve
 
-# activation.md §1.4: A, u0, a0, x, alpha, beta, m, c, alpha*beta, u(a = 0.04)
+# docs/model.md §6.1 (Manal & Buchanan 2003 evaluated by hand):
+# A, u0, a0, x, alpha, beta, m, c, alpha*beta, u(a = 0.04)
 TABLE = [
     (0.12, 0.2236, 0.3934, 1.92125, 0.20474, 26.0656, 0.78141, 0.21859, 5.337, 0.00828),
     (0.1, 0.2378, 0.3792, 1.53701, 0.24672, 15.3524, 0.81446, 0.18554, 3.788, 0.01146),
@@ -164,7 +166,7 @@ def test_vectorised_per_muscle_A():
     np.testing.assert_allclose(back, u, atol=1e-15, rtol=0)
     s = activation_slope(u, DEFAULT.shape_A)
     assert s.shape == u.shape
-    # FDP (A = 0.1) is strongly curved: at small u, a is ~3.5x u (activation.md §1.5)
+    # FDP (A = 0.1) is strongly curved: at small u, a is ~3.5x u (docs/model.md §6)
     assert activation_from_neural(0.01, DEFAULT.shape_A[0]) / 0.01 == pytest.approx(3.52, abs=0.01)
 
 
@@ -225,7 +227,7 @@ def test_property_monotone_and_concave(A, u1, u2):
 
 # ---------------------------------------------------------------------- EMG -> u filter
 
-# activation.md §3 table: gamma for (fs, T)
+# docs/model.md §7.1: gamma = -1/(1 + 1/(fs T)) for (fs, T), evaluated by hand
 GAMMA_TABLE = [
     (100, 0.020, -0.667), (100, 0.040, -0.800), (100, 0.060, -0.857),
     (1000, 0.020, -0.952), (1000, 0.040, -0.976), (1000, 0.060, -0.984),

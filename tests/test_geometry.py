@@ -1,7 +1,7 @@
 """Tests of relaxfinger.geometry and Parameters.with_overrides against independent
-derivations: the moment-arm tables of docs/model.md §4 and docs/params.md §3, the
-straight-tendon bowstring length by finite differences, gravity moments worked by hand
-(params.md §8 table), and fingertip moments by virtual work (J^T f)."""
+derivations: the moment-arm tables of docs/model.md §4.2 (the bowstring law evaluated by
+hand), the straight-tendon bowstring length by finite differences, gravity moments worked
+by hand (docs/model.md §4.3), and fingertip moments by virtual work (J^T f)."""
 
 from __future__ import annotations
 
@@ -34,7 +34,8 @@ def posture(angle_deg: float) -> np.ndarray:
 
 # ------------------------------------------------------------------ moment arms
 
-# docs/model.md §4 (= params.md §0): r(0°), r(45°), r(90°) in mm, rounded to 0.1 mm.
+# docs/model.md §4.2 (r = h cos(θ/2) + d sin(θ/2) by hand): r(0°), r(45°), r(90°) in mm,
+# rounded to 0.1 mm.
 TABLE_MM = {
     "FDP/DIP": (4.6, 5.9, 6.3),
     "FDP/PIP": (6.4, 9.8, 11.7),
@@ -63,9 +64,9 @@ def test_extensor_moment_arms_are_constant(name, value_mm, angle):
     assert moment_arms(posture(angle))[IDX[name]] * 1e3 == pytest.approx(value_mm, abs=1e-9)
 
 
-# params.md §3: "At the paper's posture (2.0735 rad = 118.8° at every joint) the
-# recommended law gives FDP/DIP 6.0, FDP/PIP 12.0, FDS/PIP 11.5, FDP/MCP 12.5 and
-# FDS/MCP 14.1 mm."
+# docs/model.md §4.2, last column: the bowstring law at the paper's posture (2.0735 rad =
+# 118.8° at every joint), rounded to 0.1 mm: FDP/DIP 6.0, FDP/PIP 12.0, FDS/PIP 11.5,
+# FDP/MCP 12.5 and FDS/MCP 14.1 mm.
 PAPER_POSTURE_MM = {"FDP/DIP": 6.0, "FDP/PIP": 12.0, "FDS/PIP": 11.5, "FDP/MCP": 12.5, "FDS/MCP": 14.1}
 
 
@@ -97,12 +98,12 @@ def test_bowstring_law_is_minus_dL_dtheta(name, angle):
     theta = angle * DEG
     step = 1e-5
     if d * math.cos(theta / 2) > h * math.sin(theta / 2):
-        # The closed form of L is the geometric pulley-to-pulley distance (params.md §3).
+        # The closed form of L is the geometric pulley-to-pulley distance (docs/model.md §4).
         assert _tendon_length_geometric(theta, h, d) == pytest.approx(_tendon_length_closed(theta, h, d), rel=1e-12)
         length = _tendon_length_geometric
     else:
         # Beyond the domain the straight line would cross the joint axis; the law is still
-        # −dL/dθ of the closed form (which params.md §3 and the code extend).
+        # −dL/dθ of the closed form (which docs/model.md §4 and the code extend).
         length = _tendon_length_closed
     dL = (length(theta + step, h, d) - length(theta - step, h, d)) / (2 * step)
     th = np.zeros(3)
@@ -215,7 +216,8 @@ def test_gravity_extended_finger_literal():
                                [37.8e-3 * G, 230.76e-3 * G, 954.56e-3 * G], rtol=1e-12)
 
 
-# params.md §8: all joints at one angle; N·mm to two decimals. Rows DIP, PIP, MCP.
+# docs/model.md §4.3, last column: all joints at one angle; N·mm to two decimals, g = 9.81.
+# Rows DIP, PIP, MCP.
 GRAVITY_TABLE = {
     0.0: (0.37, 2.26, 9.36),
     30.0: (0.00, 0.95, 7.10),

@@ -1,5 +1,5 @@
 """Tests of relaxfinger.muscle against independent derivations: the Maurel table of
-docs/params.md §6, the passive values of §7, the ia → 1 limit, central finite
+docs/model.md §5.2 (Maurel 1999 evaluated by hand), the passive values of §5.2, the ia → 1 limit, central finite
 differences for every derivative, hand-derived small-force asymptotics (docs/model.md §8), and
 the exact Hill inversion against an independent brute-force minimisation."""
 
@@ -113,7 +113,8 @@ def brute_roots(r, a, ia, b1=0.03, b2=7.0, em=EPS_MAX, n=40001):
 
 # ------------------------------------------------------------------ active force-length
 
-# params.md §6: f(ε) at ε = −0.5, −0.3, −0.1, 0, 0.1, 0.3, 0.5, to three decimals.
+# docs/model.md §5.2 (Maurel's law evaluated by hand): f(ε) at ε = −0.5, −0.3, −0.1, 0, 0.1,
+# 0.3, 0.5, to three decimals.
 EPS_TABLE = np.array([-0.5, -0.3, -0.1, 0.0, 0.1, 0.3, 0.5])
 MAUREL_TABLE = {
     1.0: (0.028, 0.388, 0.921, 1.0, 0.935, 0.599, 0.294),
@@ -129,7 +130,7 @@ def test_maurel_table(ia):
     assert np.all(np.abs(got - np.array(MAUREL_TABLE[ia])) <= 5e-4 + 1e-12), got
 
 
-# params.md §6: half-maximum strains, to three decimals.
+# docs/model.md §5.2: half-maximum strains (f = 0.5 by bisection of the formula), to three decimals.
 @pytest.mark.parametrize("ia, lo, hi", [(1.0, -0.263, 0.357), (0.6, -0.159, 0.215), (0.3, -0.080, 0.108)])
 def test_maurel_half_maximum(ia, lo, hi):
     for x in (lo, hi):
@@ -179,7 +180,7 @@ def test_maurel_precision_near_unit_ia(ia):
 
 
 def test_maurel_small_strain_width():
-    """params.md §6: for small ε, f ≈ exp(−(2.727 ε / ia)²). By Taylor expansion of
+    """docs/model.md §5: for small ε, f ≈ exp(−(2.727 ε / ia)²). By Taylor expansion of
     (1+ε)^p: z = (p ε + p(p−1) ε²/2 + …)/ω, and p/ω = −(0.96343/0.35327)/ia, so
     −ln f = (2.72718 ε/ia)² (1 + (p − 1) ε + O(ε²))."""
     for ia in (0.9, 0.6, 0.3):
@@ -282,7 +283,7 @@ def test_hill_force_by_hand():
 
 def test_max_force_ratio_unit_ia():
     """docs/model.md §5: ≈ 1.25 for ia = 1, reached by passive stretch at ε = 0.5; from the
-    tables of params.md §6-7: f(0.5) + fp(0.5) = 0.294 + 0.963 = 1.257."""
+    tables of docs/model.md §5.2: f(0.5) + fp(0.5) = 0.294 + 0.963 = 1.257."""
     rmax = max_force_ratio(UNIT)
     np.testing.assert_allclose(rmax, 1.25, atol=0.01)
     np.testing.assert_allclose(rmax, 0.294 + 0.963, atol=1e-3)
