@@ -202,3 +202,44 @@ def test_foreign_pattern_matches_what_it_must():
     assert _FOREIGN.search("see " + "MODEL" + ".md §3")
     assert _FOREIGN.search("(" + "params" + ".md §6)")
     assert not _FOREIGN.search("docs/model.md §3 and docs/contract.md")
+
+
+# --------------------------------------------------------------------------- docs/contract.md
+
+
+def _contract() -> str:
+    return (ROOT / "docs" / "contract.md").read_text(encoding="utf-8")
+
+
+def test_contract_names_every_option_of_every_command():
+    import argparse
+
+    from relaxfinger.cli import COMMANDS, _build_parser
+
+    parser = _build_parser()
+    sub = next(a for a in parser._actions if isinstance(a, argparse._SubParsersAction))
+    contract = _contract()
+    assert set(sub.choices) == set(COMMANDS)
+    for name, p in sub.choices.items():
+        assert f"### `{name}`" in contract, name
+        section = contract.split(f"### `{name}`", 1)[1].split("\n### ", 1)[0]
+        for action in p._actions:
+            for opt in action.option_strings:
+                if opt.startswith("--") and opt != "--help":
+                    assert f"`{opt}" in section, f"{name} {opt}"
+
+
+def test_contract_names_every_key_of_the_result_json(tmp_path):
+    from relaxfinger.problem import load_problem
+    from relaxfinger.solve import solve
+    from relaxfinger.solvers.base import SolverOptions
+
+    contract = _contract()
+    problem = load_problem(ROOT / "problems" / "table2.toml")
+    doc = solve(problem, "slsqp", SolverOptions(starts=2)).to_json()
+    keys = set(doc) | set(doc["postures"][0]) | set(doc["postures"][0]["certificate"] or {})
+    keys |= set(doc["multistart_summary"][0]) | set(doc["multistart"][0][0]) | set(doc["summary"])
+    missing = sorted(k for k in keys if f"`{k}`" not in contract and f"{k}," not in contract and f"{k}}}" not in contract)
+    assert not missing, f"docs/contract.md does not name {missing}"
+    validate = problem.to_validate_json()
+    assert all(f"`{k}`" in contract for k in validate), sorted(k for k in validate if f"`{k}`" not in contract)
