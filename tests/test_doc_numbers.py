@@ -612,3 +612,25 @@ def test_number_parser():
     with pytest.raises(AssertionError):
         assert_printed("0", 1e-9)
     assert math.isclose(printed("10⁻¹³")[0], 1e-13)
+
+
+# --------------------------------------------------------------------------- docs/sweep.md
+
+
+def test_sweep_significance_and_committed_correlations():
+    """The committed output of the Table 2 sweep (reports/sweep_table2, its manifest names
+    the command) against the correlations docs/sweep.md quotes."""
+    s1000, s100 = find("docs/sweep.md", rf"differs from 0 at the 5 % level\s+\(({_NUMBER}) for 1000 samples, ({_NUMBER}) for 100\)")
+    assert_printed(s1000, 1.96 / math.sqrt(999)), assert_printed(s100, 1.96 / math.sqrt(99))
+    folder = ROOT / "reports" / "sweep_table2"
+    with open(folder / "sensitivity.csv", encoding="utf-8") as fh:
+        rho = {(r["parameter"], r["output"]): r["rho_mean_over_postures"] for r in csv.DictReader(fh)}
+    te, fmax_edc, lu = find("docs/sweep.md", rf"DIP moment arm \(ρ = ({_NUMBER}):.*?EDC's F_max \(ρ = ({_NUMBER}) for both:.*?its own MCP moment arm \(ρ = ({_NUMBER})\)")
+    assert_printed(te, float(rho["moment_arms.TE/DIP", "force_N.EDC"]))
+    assert_printed(fmax_edc, float(rho["fmax.EDC", "activation.EDC"]))
+    assert_printed(fmax_edc, float(rho["fmax.EDC", "cost"]))
+    assert_printed(lu, float(rho["moment_arms.LU/MCP", "force_N.LU"]))
+    summary = json.loads((folder / "summary.json").read_text(encoding="utf-8"))
+    assert summary["samples"] == 1000
+    n_par, n_out = find("docs/sweep.md", r"with (\d+) parameters and (\d+) outputs, a few pairs pass")
+    assert len(summary["parameters"]) == int(n_par) and len(summary["outputs"]) == int(n_out)
