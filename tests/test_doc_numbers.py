@@ -634,3 +634,19 @@ def test_sweep_significance_and_committed_correlations():
     assert summary["samples"] == 1000
     n_par, n_out = find("docs/sweep.md", r"with (\d+) parameters and (\d+) outputs, a few pairs pass")
     assert len(summary["parameters"]) == int(n_par) and len(summary["outputs"]) == int(n_out)
+
+
+def test_readme_exit_status_examples(capsys, tmp_path, table2):
+    from cli_cases import run
+
+    name, status, msg = find("README.md", r"`relaxfinger (sweep)` with `--vary pcsa=20%` exits with status (\d) \(`(unknown parameter 'pcsa')`\)")
+    code, _, err = run(capsys, name, PROBLEMS / "table2.toml", "--samples", 2, "--vary", "pcsa=20%",
+                       "--out", tmp_path / "sweep", "--workers", 0)
+    assert code == int(status) and msg in err and err.startswith("relaxfinger: error: ")
+    (status,) = find("README.md", r"the paper's Table 2 moments read in N·m cannot be held by the muscles at all\s+\(exit status (\d), posture `infeasible`")
+    nm = tmp_path / "table2_nm.toml"
+    nm.write_text((PROBLEMS / "table2.toml").read_text(encoding="utf-8").replace('units = "N*mm"', 'units = "N*m"'),
+                  encoding="utf-8")
+    code, _, _ = run(capsys, "solve", nm, "--json", tmp_path / "r.json", "--quiet")
+    doc = json.loads((tmp_path / "r.json").read_text(encoding="utf-8"))
+    assert code == int(status) and doc["postures"][0]["status"] == "infeasible"
