@@ -357,9 +357,13 @@ def test_table2_multistart(t2, t2_slsqp, table2):
     assert_printed(b_lu, lu[0][2][BETA_MUSCLES.index("LU")])
 
 
-def test_table2_validate_warns_three_times(table2):
-    find(T2, r"so `relaxfinger validate`\s+warns three times")
-    assert len(table2.warnings) == 3
+def test_table2_validate_warnings(table2):
+    (arms,) = find(T2, r"past the peak of (\w+)\s+bowstring moment-arm laws")
+    find(T2, r"so `relaxfinger validate` warns four times \(once per joint, once for the moment arms\)")
+    ranges = [w for w in table2.warnings if "outside the usual range" in w]
+    peaks = [w for w in table2.warnings if "past the peak" in w]
+    assert len(table2.warnings) == 4 and len(ranges) == 3 and len(peaks) == 1
+    assert len(re.findall(r"[A-Z]+/[A-Z]+ \((?:DIP|PIP|MCP) > ", peaks[0])) == {"five": 5}[arms]
 
 
 # --------------------------------------------------------------------------- README.md
