@@ -125,6 +125,9 @@ def muscle_cost(force, a, eps, params: Parameters = DEFAULT):
 # Exact inversions
 # --------------------------------------------------------------------------------------
 
+_ULP = np.finfo(float).eps
+
+
 def _bisect(fun, lo, hi, iterations: int = 200, keep_lo: bool = False):
     """Vectorised bisection for a sign change of ``fun`` on [lo, hi] (arrays), to the
     last bit: stops when the midpoint equals an end point. Returns the midpoint, or
@@ -145,18 +148,23 @@ def _bisect(fun, lo, hi, iterations: int = 200, keep_lo: bool = False):
     return lo if keep_lo else 0.5 * (lo + hi)
 
 
-def _newton_bracketed(fun, lo, hi, iterations: int = 100):
+def _newton_bracketed(fun, lo, hi, iterations: int = 100, start=None):
     """Vectorised safeguarded Newton for a root of ``fun`` (returning value and slope) in
     [lo, hi] where ``fun(lo)`` and ``fun(hi)`` differ in sign: a Newton step when it
     stays inside the bracket, bisection otherwise; ends on a zero step or bracket width
-    of a few ulps. Elements without a valid bracket are left at the midpoint at once
-    (their callers discard them)."""
+    of a few ulps. Starts at the midpoint, or at ``start`` where that lies strictly
+    inside the bracket. Elements without a valid bracket are left at the midpoint at
+    once (their callers discard them)."""
     lo = np.array(lo, dtype=float)
     hi = np.array(hi, dtype=float)
     flo = fun(lo)[0]
     fhi = fun(hi)[0]
     done = ~(np.isfinite(flo) & np.isfinite(fhi) & (np.signbit(flo) != np.signbit(fhi)))
     x = 0.5 * (lo + hi)
+    if start is not None:
+        start = np.asarray(start, dtype=float)
+        inside = (start > np.minimum(lo, hi)) & (start < np.maximum(lo, hi))
+        x = np.where(inside & ~done, start, x)
     for _ in range(iterations):
         if np.all(done):
             break
@@ -485,21 +493,140 @@ def reduced_cost(r, params: Parameters = DEFAULT) -> np.ndarray:
     return invert_force(r, params).phi
 
 
+def _full_activation_point(r, e, muscle, params: Parameters):
+    """Where the interior branch runs past a = 1 (a muscle near its capacity): the a = 1
+    point next to it, the root of g(ε) = f(ε) + fp(ε) − r between ``e`` (the interior
+    point, or the last a = 1 point) and the nearest peak of f + fp above r. 1-D arrays of
+    one length; ``muscle`` the muscles' indices. Returns (ε, ok): ok where the root is a
+    local minimum of a² + (ε/ε_max)² on 0 ≤ a ≤ 1, i.e. h_ε points into the feasible side
+    (where g ≥ 0)."""
+    ia = params.ia[muscle]
+    b1, b2, em = params.passive_b1, params.passive_b2, params.strain_max
+    pk_all, top_all = _peaks(params)
+    pk, top = pk_all[muscle], top_all[muscle]                   # (m, 3)
+    pk_safe = np.nan_to_num(pk)
+    dist = np.where(top > r[:, None], np.abs(pk_safe - e[:, None]), np.inf)
+    j = np.argmin(dist, axis=1)
+    have = np.isfinite(dist[np.arange(r.size), j])
+    peak = pk_safe[np.arange(r.size), j]
+
+    def full(x):
+        fx, f1x = active_force_length(x, ia, derivatives=1)
+        px, p1x = passive_force_length(x, b1, b2, derivatives=1)
+        return fx + px - r, f1x + p1x
+
+    # g is concave beside the peak, so a Newton step from e falls short of the root when
+    # g(e) < 0 (a start) and lands beyond it, on the far side from the peak, when
+    # g(e) ≥ 0 (a bracket end; twice the step and a few ulps more, against rounding).
+    g, g1 = full(e)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        step = -g / g1
+    outside = g < 0
+    with np.errstate(divide="ignore", invalid="ignore"):
+        away = np.sign(e - peak) * 4 * _ULP * np.maximum(1.0, np.abs(r)) / np.abs(g1)
+    lo = np.where(have, np.where(outside, e, e + 2 * step + away), np.nan)
+    root = _newton_bracketed(full, lo, np.where(have, peak, np.nan), start=np.where(outside, e + step, e))
+    a, _, f1, _, fp1, he = _h_parts(root, r, ia, b1, b2, em)[:6]
+    ok = have & (np.abs(root) <= em) & (np.abs(a - 1.0) <= 1e-12) & ((f1 + fp1) * he >= 0)
+    return root, ok
+
+
+_PEAK_VALUES: dict = {}
+
+
+def _peaks(params: Parameters):
+    """The peaks of f + fp (the critical points where it is concave), shape (6, 3) with
+    NaN elsewhere, and the value of f + fp there (−inf elsewhere). Cached per parameter
+    set."""
+    key = (tuple(params.ia), params.passive_b1, params.passive_b2, params.strain_max)
+    if key not in _PEAK_VALUES:
+        pk = _peaks_and_troughs(params, 101)
+        safe = np.nan_to_num(pk)
+        f, _, f2 = active_force_length(safe, params.ia[:, None], derivatives=2)
+        fp, _, fp2 = passive_force_length(safe, params.passive_b1, params.passive_b2, derivatives=2)
+        peak = np.isfinite(pk) & (f2 + fp2 < 0)
+        if len(_PEAK_VALUES) > 64:
+            _PEAK_VALUES.clear()
+        _PEAK_VALUES[key] = (np.where(peak, pk, np.nan), np.where(peak, f + fp, -np.inf))
+    return _PEAK_VALUES[key]
+
+
+def _branch_derivatives(r, e, muscle, params: Parameters):
+    """φ' and φ'' on the a = 1 branch at force ratios r and strains e (1-D arrays):
+    dε/dr from f + fp = r (the implicit function theorem)."""
+    ia = params.ia[muscle]
+    em = params.strain_max
+    _, f1, f2 = active_force_length(e, ia, derivatives=2)
+    _, fp1, fp2 = passive_force_length(e, params.passive_b1, params.passive_b2, derivatives=2)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        de = 1.0 / (f1 + fp1)
+        e_rr = -(f2 + fp2) * de**3
+    return 2 * r + 2 * e / em**2 * de, 2 + 2 / em**2 * (de**2 + e * e_rr)
+
+
 def local_inversion(r, eps0, params: Parameters = DEFAULT, iterations: int = 30):
     """Fast local Hill inversion for the optimisation's inner loop: Newton on h_ε = 0 from
-    the strains ``eps0`` on the interior branch (no branch search; use
-    :func:`invert_force` for the global answer). Returns (ε, a, φ, φ', φ'')."""
+    the strains ``eps0`` (shape (..., 6)) on the interior branch (no global branch
+    search). Returns (ε, a, φ, φ', φ'') of the model: 0 ≤ a ≤ 1, |ε| ≤ ε_max.
+
+    Near a muscle's capacity the interior branch continues smoothly to a > 1 (at
+    r = cap (1 − 1e-9) it gives a ≈ 1.000002 and φ' ≈ 4 where the model's φ' is 26–89;
+    for LU, a up to 1.2): there the answer is the a = 1 point next to it (its φ' grows
+    without bound towards the capacity), or, where that is not a local optimum or the
+    interior point leaves the bounds otherwise, the exact inversion's
+    (:func:`invert_force`). At ε = ±ε_max only a moves with r, and φ'' is that branch's."""
     r = np.asarray(r, dtype=float)
     ia = np.broadcast_to(params.ia, r.shape)
     b1, b2, em = params.passive_b1, params.passive_b2, params.strain_max
     e = np.clip(np.array(eps0, dtype=float), -em, em)
+    # A start on the a = 1 branch (the last answer near capacity) stays on it: the
+    # interior Newton would only run past a = 1 again.
+    a, f, f1, fp, fp1, he, hee, her, hrr = _h_parts(e, r, ia, b1, b2, em)
+    pinned = (a >= 1.0 - 1e-9) & (he * (f1 + fp1) >= 0)
+    converged = False
     for _ in range(iterations):
         a, f, f1, fp, fp1, he, hee, her, hrr = _h_parts(e, r, ia, b1, b2, em)
         e_new = np.clip(e - np.where(hee > 0, he / hee, 0.0), -em, em)
+        e_new = np.where(pinned, e, e_new)
         if np.all(np.abs(e_new - e) <= 1e-15 * (1 + np.abs(e))):
+            converged = True
             break  # converged: the parts at e are those of the answer
         e = e_new
     else:
         a, f, f1, fp, fp1, he, hee, her, hrr = _h_parts(e, r, ia, b1, b2, em)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        # ε held at ±ε_max by h_ε pushing outwards: only a moves with r.
+        at_bound = (np.abs(e) >= em) & (np.sign(e) * he < 0)
+        d2phi = 2 + np.where(at_bound, hrr, hrr - her**2 / hee)
+        dphi = 2 * r + 2 * a / f
+    # Rounding may leave a a few ulps outside [0, 1]; more is another branch.
+    ok = (a >= -1e-13) & (a <= 1 + 1e-13) & np.isfinite(dphi) & np.isfinite(d2phi) & ((hee > 0) | at_bound)
+    if not converged:
+        ok &= np.abs(he) <= 1e-9 * np.maximum(1.0, np.abs(hee))
+    ok &= ~pinned
+    e, a, dphi, d2phi = (np.array(np.broadcast_to(v, r.shape), dtype=float) for v in (e, a, dphi, d2phi))
+    a = np.clip(a, 0.0, 1.0)
+    over = ~ok & ((a >= 1.0) | pinned) & np.isfinite(e)
+    if np.any(over):
+        muscle = np.broadcast_to(np.arange(6), r.shape)[over]
+        e_full, full_ok = _full_activation_point(r[over], e[over], muscle, params)
+        d1, d2 = _branch_derivatives(r[over], e_full, muscle, params)
+        full_ok &= np.isfinite(d1) & np.isfinite(d2)
+        for mine, theirs in ((e, e_full), (a, 1.0), (dphi, d1), (d2phi, d2)):
+            mine[over] = np.where(full_ok, theirs, mine[over])
+        ok[over] = full_ok
     phi = r**2 + a**2 + (e / em) ** 2
-    return e, a, phi, 2 * r + 2 * a / f, 2 + hrr - her**2 / hee
+    off = ~ok
+    if np.any(off):
+        # The postures (rows of six muscles) that still need it go to the exact inversion.
+        flat_off = off.reshape(-1, 6)
+        rows = np.flatnonzero(flat_off.any(axis=1))
+        exact = invert_force(r.reshape(-1, 6)[rows], params)
+        out = []
+        for mine, theirs in zip((e, a, phi, dphi, d2phi),
+                                (exact.strain, exact.activation, exact.phi, exact.dphi, exact.d2phi)):
+            view = mine.reshape(-1, 6)
+            view[rows] = np.where(flat_off[rows], theirs, view[rows])
+            out.append(view.reshape(r.shape))
+        e, a, phi, dphi, d2phi = out
+    return e, a, phi, dphi, d2phi

@@ -21,7 +21,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .muscle import local_inversion, max_force_ratio
+from .muscle import invert_force, local_inversion, max_force_ratio
 from .params import BETA_INDEX, Parameters
 
 _SEL = np.array(BETA_INDEX)
@@ -262,8 +262,14 @@ def polish(AF, Aw, mext, params: Parameters, x, beta, eps, *, tol_active: float 
     with np.errstate(divide="ignore", invalid="ignore"):
         beta_new = np.where(x[:, _SEL] > 0, om / x[:, _SEL], beta)
     beta = np.clip(np.where(w_hi, bmax, np.where(w_lo, 0.0, beta_new)), 0.0, bmax)
-    e, a, phi, dphi, d2phi = local_inversion(x, eps, params)
-    viol = kkt_violation(AF, Aw, mext, fmax, bmax, x, beta, lam, dphi, cap=cap)
+    # The certificate is checked against the model itself: φ' from the exact (global)
+    # inversion, and the Newton's φ must be the model's φ at every force (not another
+    # local branch of the inner problem).
+    e_loc, _, phi_loc, _, _ = local_inversion(x, eps, params)
+    exact = invert_force(x, params)
+    same = np.all(np.abs(phi_loc - exact.phi) <= 1e-12 * np.maximum(1.0, exact.phi), axis=1)
+    viol = kkt_violation(AF, Aw, mext, fmax, bmax, x, beta, lam, exact.dphi, cap=max_force_ratio(params))
     bal = np.abs(np.einsum("pjm,pm->pj", _matrix(AFd, Awd, beta), x) + mext).max(axis=1)
-    kkt = done & (viol <= 1e-7) & (bal <= 1e3 * balance_tol)
+    kkt = done & same & (viol <= 1e-7) & (bal <= 1e3 * balance_tol)
+    e = np.where(exact.feasible, exact.strain, e_loc)
     return PolishResult(x=x, beta=beta, lam=lam, eps=e, kkt=kkt, violation=viol, balance=bal, newton_iterations=total)

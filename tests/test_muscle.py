@@ -608,3 +608,42 @@ def test_property_round_trip_random_muscles(u, ia):
     F = r * p.fmax
     e_back = strain_for_activation(F, inv.activation, p)
     assert np.all(np.abs(e_back) <= np.abs(inv.strain) + 1e-9)
+
+
+@pytest.mark.parametrize("k", [3, 5, 7, 9])
+def test_local_inversion_near_capacity_stays_on_the_model(k):
+    """At r = cap (1 − 10⁻ᵏ) the interior branch runs past a = 1 (at k = 9: a = 1.000002,
+    φ' ≈ 4 where the model's is 26–89). local_inversion must give the model's point:
+    0 ≤ a ≤ 1 on the Hill curve, with φ and φ' of the exact (global) inversion. φ' to
+    1e-6: on the a = 1 branch dε/dr = 1/(f' + fp') is ill-conditioned this close to the
+    peak of f + fp, and the two roots agree only to rounding over that slope."""
+    cap = max_force_ratio(DEFAULT)
+    r = cap * (1 - 10.0**-k)
+    inv = invert_force(r)
+    for eps0 in (np.zeros(6), inv.strain, np.full(6, 0.01), np.full(6, -0.05)):
+        e, a, phi, dphi, d2phi = local_inversion(r, eps0)
+        assert np.all((a >= 0.0) & (a <= 1.0)), a
+        assert np.all(np.abs(e) <= EPS_MAX)
+        hill = [a[i] * _f(e[i], DEFAULT.ia[i]) + _fp(e[i]) for i in range(6)]
+        np.testing.assert_allclose(hill, r, rtol=0, atol=1e-13)
+        np.testing.assert_allclose(phi, inv.phi, rtol=1e-13)
+        np.testing.assert_allclose(dphi, inv.dphi, rtol=1e-6)
+        assert np.all(d2phi > 0)
+
+
+def test_local_inversion_lu_beyond_its_active_peak():
+    """LU (ia = 0.9) can exceed its active peak 1.0013 by passive stretch up to 1.199; from
+    ε = 0 the interior branch there gives a up to 1.198. local_inversion must return the
+    model's point (a ≤ 1, φ of the exact inversion and of a brute-force minimisation)."""
+    lu = MUSCLES.index("LU")
+    rs = np.linspace(1.002, 1.19, 20)
+    r = np.full((rs.size, 6), 0.3)
+    r[:, lu] = rs
+    inv = invert_force(r)
+    e, a, phi, dphi, _ = local_inversion(r, np.zeros_like(r))
+    assert np.all((a >= 0.0) & (a <= 1.0))
+    np.testing.assert_allclose(phi, inv.phi, rtol=1e-13)
+    np.testing.assert_allclose(dphi, inv.dphi, rtol=1e-9)
+    for k in (0, 9, 19):
+        ref, _ = brute_phi(rs[k], DEFAULT.ia[lu])
+        assert phi[k, lu] == pytest.approx(ref, rel=1e-9)
