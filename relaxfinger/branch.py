@@ -36,7 +36,9 @@ class BranchResult:
     ratios, ``beta``, ``eps``, ``cost``, ``lam``), whether it ``improved`` on the start,
     ``nodes`` bounded, ``closed`` (the gap reached the tolerance before the node limit),
     and ``starts``: the LP points (x, β) of the open nodes of least bound, for a local
-    method to try where the search stopped early."""
+    method to try where the search stopped early. ``unresolved`` counts the nodes whose
+    LP HiGHS did not solve (an iteration limit, numerical trouble: such a node keeps its
+    parent's bound and stays open), ``lp_message`` says why for the last of them."""
 
     lower: float
     cost: float
@@ -48,38 +50,58 @@ class BranchResult:
     nodes: int
     closed: bool
     starts: list
+    unresolved: int = 0
+    lp_message: str | None = None
+
+
+def root_box(params: Parameters):
+    """The branch and bound's root box (lo, hi), each (6,): the whole domain
+    0 ≤ x_i ≤ cap_i, the capacity included (a point at capacity is feasible: a = 1 at the
+    peak of f + fp), so that the nodes' bounds together bound every feasible point."""
+    return np.zeros(6), np.array(max_force_ratio(params))
 
 
 def branch_and_bound(AF, Aw, mext, params: Parameters, x, beta, eps, lam, *, rtol: float = 1e-6,
-                     max_nodes: int = 200, K: int = 17) -> BranchResult:
+                     max_nodes: int = 200, K: int = 17, lp_options: dict | None = None) -> BranchResult:
     """Search one posture (``AF`` (3, 6), ``Aw`` (3, 4), ``mext`` (3,)) from the
     incumbent KKT point (``x`` (6,) force ratios, ``beta`` (4,), ``eps`` (6,), ``lam``
     (3,) its multipliers) until the relative gap is at most ``rtol`` or ``max_nodes``
-    nodes have been bounded."""
-    cap = max_force_ratio(params) * (1 - 1e-9)
+    nodes have been bounded. The root box is the whole domain, 0 ≤ x_i ≤ cap_i (the
+    capacity itself included); ``lp_options`` go to HiGHS."""
+    lo, hi = (v[None, :] for v in root_box(params))
+    cap = hi[0]
     best = dict(x=np.array(x, float), beta=np.array(beta, float), eps=np.array(eps, float),
                 lam=np.array(lam, float))
     best["cost"] = float(invert_force(best["x"][None], params).phi.sum())
     improved = False
-    lo = np.zeros((1, 6))
-    hi = cap[None, :].copy()
     settled = np.inf          # least bound of the nodes dropped
     nodes = 0
     open_lb = np.array([-np.inf])
+    parent_lb = np.array([-np.inf])
     starts: list = []
+    unresolved = 0
+    lp_message = None
     while lo.shape[0] and nodes < max_nodes:
         m = lo.shape[0]
         nodes += m
         AFm, Awm, mm = (np.broadcast_to(v, (m,) + v.shape) for v in (AF, Aw, mext))
         # The LP and, for a better incumbent, the polish from each node's relaxed point.
-        rl, pol = polish_from_relaxation(AFm, Awm, mm, params, lo, hi, K=K, max_iterations=40)
-        lb = np.full(m, -np.inf)
+        rl, pol = polish_from_relaxation(AFm, Awm, mm, params, lo, hi, K=K, max_iterations=40,
+                                         lp_options=lp_options)
+        # A child's bound is at least its parent's (its box is smaller).
+        lb = parent_lb.copy()
         for lam_try in (rl.lam, np.broadcast_to(best["lam"], (m, 3))):
             if np.all(np.isnan(lam_try)):
                 continue
             lb = np.fmax(lb, exact_dual_bound(AFm, Awm, mm, params, np.nan_to_num(lam_try, nan=np.inf),
                                               lo=lo, hi=hi)[0])
-        lb[~rl.feasible] = np.inf          # an empty node holds no feasible point
+        # Only an LP proven infeasible shows a node empty; one HiGHS stopped early (an
+        # iteration limit, numerical trouble) stays open with the bounds it has.
+        lb[rl.empty] = np.inf
+        failed = ~rl.feasible & ~rl.empty
+        if failed.any():
+            unresolved += int(failed.sum())
+            lp_message = str(rl.message[int(np.flatnonzero(failed)[-1])])
         if pol is not None:
             costs = np.where(pol.kkt, invert_force(pol.x, params).phi.sum(axis=1), np.inf)
             k = int(np.argmin(costs))
@@ -102,6 +124,8 @@ def branch_and_bound(AF, Aw, mext, params: Parameters, x, beta, eps, lam, *, rto
         # the LP's force (or the middle of the interval when that is at an end).
         lo, hi, err, xr = lo[keep], hi[keep], np.nan_to_num(rl.envelope_error[keep], nan=0.0), rl.x[keep]
         width = hi - lo
+        # A node without an LP answer is split in its widest interval, at the middle.
+        err = np.where(failed[keep][:, None], 0.0, err)
         err = np.where(width > 1e-12 * cap, err, -np.inf)
         i = np.argmax(err + 1e-12 * width / cap, axis=1)
         rows = np.arange(lo.shape[0])
@@ -112,7 +136,9 @@ def branch_and_bound(AF, Aw, mext, params: Parameters, x, beta, eps, lam, *, rto
         hi1[rows, i] = s
         lo2[rows, i] = s
         lo, hi = np.concatenate([lo1, lo2]), np.concatenate([hi1, hi2])
+        parent_lb = np.concatenate([open_lb, open_lb])
     lower = min(settled, float(open_lb.min()) if open_lb.size else np.inf, best["cost"])
     closed = not open_lb.size or bool(np.all(open_lb >= best["cost"] - 0.5 * rtol * abs(best["cost"])))
     return BranchResult(lower=lower, cost=best["cost"], x=best["x"], beta=best["beta"], eps=best["eps"],
-                        lam=best["lam"], improved=improved, nodes=nodes, closed=closed, starts=starts)
+                        lam=best["lam"], improved=improved, nodes=nodes, closed=closed, starts=starts,
+                        unresolved=unresolved, lp_message=lp_message)

@@ -61,16 +61,27 @@ def _silent_beta_at_zero(x, beta):
     return np.where(silent, 0.0, beta), bool(silent.any())
 
 
+def _reason(bb, gap: float) -> str:
+    """Why the branch and bound ``bb`` left the relative ``gap``."""
+    if bb.unresolved:
+        return (f"branch and bound stopped at {bb.nodes} nodes with a relative gap of {gap:.1e}: HiGHS did not "
+                f"solve the LP relaxation of {bb.unresolved} nodes ({bb.lp_message}), which stay open with their "
+                "parents' bounds")
+    return (f"branch and bound stopped at its node limit ({bb.nodes} nodes) with a relative gap of {gap:.1e}: "
+            "a muscle's cost is not convex near its force (close to its capacity)")
+
+
 def _gap(cost, lower):
     with np.errstate(divide="ignore", invalid="ignore"):
         return np.where(cost > 0, (cost - lower) / cost, np.where(lower >= cost, 0.0, np.inf))
 
 
 def certify(theta, mext, AF, Aw, params, force, activation, strain, beta, ok, *, tol: float = GAP_TOLERANCE,
-            max_nodes: int = MAX_NODES) -> Certificate:
+            max_nodes: int = MAX_NODES, lp_options: dict | None = None) -> Certificate:
     """Lower bounds for the postures ``ok`` (n,) of an answer (``force`` (n, 6) N,
     ``activation``, ``strain`` (n, 6), ``beta`` (n, 4)); ``AF``, ``Aw`` the lifted
-    matrices (n, 3, 6), (n, 3, 4), ``mext`` (n, 3) N·m."""
+    matrices (n, 3, 6), (n, 3, 4), ``mext`` (n, 3) N·m; ``lp_options`` go to HiGHS in
+    the branch and bound."""
     n = force.shape[0]
     lower = np.full(n, np.nan)
     stage: list = [None] * n
@@ -163,7 +174,7 @@ def certify(theta, mext, AF, Aw, params, force, activation, strain, beta, ok, *,
                 continue
             F_s, a_s, e_s, b_s = better[p] if p in better else (F[k], activation[p], e[k], b[k])
             bb = branch_and_bound(AF[p], Aw[p], mext[p], params, F_s / params.fmax, b_s, e_s, lam_best[k],
-                                  rtol=tol, max_nodes=max_nodes)
+                                  rtol=tol, max_nodes=max_nodes, lp_options=lp_options)
             nodes[p] = bb.nodes
             lower[p] = max(lower[p], bb.lower)
             if bb.improved:
@@ -180,9 +191,7 @@ def certify(theta, mext, AF, Aw, params, force, activation, strain, beta, ok, *,
                 stage[p] = "branch and bound"
             else:
                 stage[p] = None
-                reason[p] = (f"branch and bound stopped at its node limit ({bb.nodes} nodes) with a relative gap "
-                             f"of {float(_gap(best_cost[k], lower[p])):.1e}: a muscle's cost is not convex "
-                             "near its force (close to its capacity)")
+                reason[p] = _reason(bb, float(_gap(best_cost[k], lower[p])))
     # A bound never exceeds a feasible point's cost (rounding aside).
     for k, p in enumerate(idx):
         lower[p] = min(lower[p], best_cost[k])

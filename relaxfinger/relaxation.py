@@ -40,7 +40,12 @@ class Relaxation:
     (ω = β x), ``lam`` (n, 3) the equilibrium multipliers in the sign convention of
     :mod:`relaxfinger.bounds` (NaN where the LP is infeasible), ``value`` (n,) the LP
     optimum, ``envelope_error`` (n, 6) φ_i(x_i) minus the interpolated cost at x_i (where
-    the relaxation is loose), ``feasible`` (n,)."""
+    the relaxation is loose), ``feasible`` (n,) where the LP was solved; ``status`` (n,)
+    scipy's linprog status (0 solved, 1 iteration limit, 2 infeasible, 3 unbounded,
+    4 numerical difficulties) and ``message`` (n,) HiGHS's words for it.
+
+    Only status 2 proves the node empty (:attr:`empty`); any other failure leaves it
+    unresolved: nothing is known about its points."""
 
     x: np.ndarray
     omega: np.ndarray
@@ -48,6 +53,14 @@ class Relaxation:
     value: np.ndarray
     envelope_error: np.ndarray
     feasible: np.ndarray
+    status: np.ndarray | None = None
+    message: list | None = None
+
+    @property
+    def empty(self) -> np.ndarray:
+        """Where HiGHS proved the LP infeasible: the box holds no feasible point (the
+        LP's constraints are the lifted problem's, restricted to the box)."""
+        return np.asarray(self.status) == 2
 
     @property
     def beta(self) -> np.ndarray:
@@ -71,7 +84,7 @@ def default_samples(params: Parameters, K: int):
     """The samples over each muscle's whole range [0, cap] (cached per parameter set)."""
     key = (tuple(params.ia), params.passive_b1, params.passive_b2, params.strain_max, K)
     if key not in _GRIDS:
-        cap = max_force_ratio(params) * (1 - 1e-9)
+        cap = max_force_ratio(params)
         r, phi = _samples(params, np.zeros(6), cap, K)
         if len(_GRIDS) > 16:
             _GRIDS.clear()
@@ -79,10 +92,12 @@ def default_samples(params: Parameters, K: int):
     return _GRIDS[key]
 
 
-def relax(AF, Aw, mext, params: Parameters, lo=None, hi=None, K: int = 33) -> Relaxation:
+def relax(AF, Aw, mext, params: Parameters, lo=None, hi=None, K: int = 33,
+          lp_options: dict | None = None) -> Relaxation:
     """Solve the LP of the module doc for n postures at once. ``AF`` (n, 3, 6), ``Aw``
     (n, 3, 4) N·m per N, ``mext`` (n, 3) N·m; ``lo``, ``hi`` (n, 6) force-ratio bounds
-    (default the whole range of each muscle)."""
+    (default the whole range of each muscle, up to its capacity); ``lp_options`` are
+    passed to HiGHS (scipy's linprog ``options``, e.g. ``maxiter``)."""
     n = AF.shape[0]
     fmax = params.fmax
     if lo is None and hi is None:
@@ -90,7 +105,7 @@ def relax(AF, Aw, mext, params: Parameters, lo=None, hi=None, K: int = 33) -> Re
         r = np.broadcast_to(r1, (n, 6, K))
         phi = np.broadcast_to(p1, (n, 6, K))
     else:
-        cap = max_force_ratio(params) * (1 - 1e-9)
+        cap = max_force_ratio(params)
         lo = np.zeros((n, 6)) if lo is None else np.asarray(lo, dtype=float)
         hi = np.broadcast_to(cap, (n, 6)) if hi is None else np.asarray(hi, dtype=float)
         r, phi = _samples(params, lo, hi, K)
@@ -121,13 +136,16 @@ def relax(AF, Aw, mext, params: Parameters, lo=None, hi=None, K: int = 33) -> Re
           np.r_[w_cols.ravel(), np.broadcast_to(mu_cols, (n, 4, K)).ravel()])),
         shape=(4 * n, n * nv))
     cost = np.concatenate([phi.reshape(n, 6 * K), np.zeros((n, 4))], axis=1).ravel()
-    res = linprog(cost, A_ub=A_ub, b_ub=np.zeros(4 * n), A_eq=A_eq, b_eq=b_eq, bounds=(0, None), method="highs")
+    res = linprog(cost, A_ub=A_ub, b_ub=np.zeros(4 * n), A_eq=A_eq, b_eq=b_eq, bounds=(0, None), method="highs",
+                  options=lp_options)
     x = np.full((n, 6), np.nan)
     om = np.full((n, 4), np.nan)
     lam = np.full((n, 3), np.nan)
     value = np.full(n, np.nan)
     err = np.full((n, 6), np.nan)
     feasible = np.zeros(n, dtype=bool)
+    status = np.full(n, res.status, dtype=int)
+    message = [res.message] * n
     if res.status == 0:
         z = res.x.reshape(n, nv)
         mu = np.maximum(z[:, :6 * K].reshape(n, 6, K), 0.0)
@@ -139,25 +157,27 @@ def relax(AF, Aw, mext, params: Parameters, lo=None, hi=None, K: int = 33) -> Re
         err = invert_force(x, params).phi - np.einsum("pik,pik->pi", mu, phi)
         feasible[:] = True
     elif n > 1:
-        # One posture the muscles cannot balance makes the stacked LP infeasible: solve
-        # each posture on its own.
+        # One posture the muscles cannot balance makes the stacked LP infeasible (and one
+        # hard posture can stop it early): solve each posture on its own.
         for p in range(n):
             one = relax(AF[p:p + 1], Aw[p:p + 1], mext[p:p + 1], params,
-                        None if lo is None else lo[p:p + 1], None if hi is None else hi[p:p + 1], K)
-            x[p], om[p], lam[p], value[p], err[p], feasible[p] = (
-                one.x[0], one.omega[0], one.lam[0], one.value[0], one.envelope_error[0], one.feasible[0])
-    return Relaxation(x=x, omega=om, lam=lam, value=value, envelope_error=err, feasible=feasible)
+                        None if lo is None else lo[p:p + 1], None if hi is None else hi[p:p + 1], K, lp_options)
+            x[p], om[p], lam[p], value[p], err[p], feasible[p], status[p], message[p] = (
+                one.x[0], one.omega[0], one.lam[0], one.value[0], one.envelope_error[0], one.feasible[0],
+                one.status[0], one.message[0])
+    return Relaxation(x=x, omega=om, lam=lam, value=value, envelope_error=err, feasible=feasible,
+                      status=status, message=message)
 
 
 def polish_from_relaxation(AF, Aw, mext, params: Parameters, lo=None, hi=None, K: int = 33,
-                           max_iterations: int = 100, timings: dict | None = None):
+                           max_iterations: int = 100, timings: dict | None = None, lp_options: dict | None = None):
     """The LP of :func:`relax`, then the active-set polish of the exact problem from its
     point at the postures where the LP is feasible (the LP lands in the global optimum's
     basin; the polish makes the point a KKT point). Returns (Relaxation, PolishResult of
     the feasible postures in order, or None if there are none); adds the times of the two
     to ``timings["lp"]`` and ``timings["polish"]`` when given."""
     t0 = time.perf_counter()
-    rl = relax(AF, Aw, mext, params, lo, hi, K=K)
+    rl = relax(AF, Aw, mext, params, lo, hi, K=K, lp_options=lp_options)
     t1 = time.perf_counter()
     ok = rl.feasible
     pol: PolishResult | None = None

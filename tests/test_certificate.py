@@ -240,3 +240,140 @@ def test_branch_and_bound_closes_a_gap_the_answer_left():
     assert cert["closed_by"] == "branch and bound" and cert["nodes"] > 0
     assert p["gap"] <= GAP
     assert cert["improved"] and p["cost"] < cert["method_cost"] * (1 - 1e-3)
+
+
+def _multistart_points(problem, k, starts: int, seed: int):
+    """Costs of the points that relaxfinger's direct NLP (SLSQP, and IPOPT where CasADi is
+    installed) reaches at posture k from the neutral start and ``starts`` random ones,
+    kept where relaxfinger's independent checks (relaxfinger.check) pass them."""
+    from relaxfinger.check import paper_cost, residuals
+    from relaxfinger.muscle import hill_force
+    from relaxfinger.solvers.slsqp import PostureNLP
+
+    AF, Aw = lifted_matrices(problem.moment_arms_m[k:k + 1], DEFAULT)
+    nlp = PostureNLP(AF[0], Aw[0], problem.mext[k], DEFAULT)
+    solvers = [lambda z0: nlp.solve(z0, 1e-14, 500)]
+    try:
+        from relaxfinger.solvers.ipopt import ipopt_nlp
+        ip = ipopt_nlp(DEFAULT, 1e-12, 3000)
+        solvers.append(lambda z0: ip.solve(nlp, z0))
+    except ImportError:
+        pass
+    rng = np.random.default_rng(seed)
+    z0s = [nlp.neutral_start()] + [nlp.random_start(rng) for _ in range(starts)]
+    costs = []
+    for run in solvers:
+        for z0 in z0s:
+            z, _ = run(z0)
+            if not np.all(np.isfinite(z)):
+                continue
+            eps, act, beta = z[None, :6], z[None, 6:12], z[None, 12:]
+            F = hill_force(act, eps)
+            if residuals(problem.theta[k:k + 1], problem.mext[k:k + 1], F, act, eps, beta, DEFAULT).passed()[0]:
+                costs.append(float(paper_cost(F, act, eps, DEFAULT)[0]))
+    return costs
+
+
+def test_certified_kkt_only_where_no_cheaper_feasible_point_exists():
+    """problems/bench/near_capacity.toml: where a muscle is a hair below its capacity the
+    KKT certificate must use the model's φ' (a ≤ 1; 10–89 there, not the interior
+    branch's ≈ 4). No posture reported ``certified_kkt`` may have a feasible point
+    cheaper by more than 1e-9 relative: points of multistart SLSQP and IPOPT that pass
+    relaxfinger's independent checks, and the certificate's own (a point it found, or
+    its proven bound, which here must meet the cost). Postures 2, 9, 12 and 14 were
+    certified 1.6e-8 to 2.8e-7 above cheaper points (12: 3.5082877 against 3.5082867)."""
+    whole = load_problem(ROOT / "problems" / "bench" / "near_capacity.toml")
+    sel = [0, 2, 5, 9, 12, 14, 16]
+    problem = problem_from_arrays("near_capacity_subset", whole.theta[sel], whole.mext[sel])
+    doc = solve(problem).to_json()
+    certified = [p for p in doc["postures"] if p["certified_kkt"]]
+    assert len(certified) >= 5
+    found = 0
+    for p in certified:
+        k, cost = p["index"], p["cost"]
+        cert = p["certificate"]
+        # The certificate's own search: a cheaper point it found, and its bound.
+        if cert.get("improved"):
+            assert cert["method_cost"] <= cost * (1 + 1e-9), (sel[k], cert["method_cost"], cost)
+        assert p["gap"] <= 1e-9, (sel[k], p["gap"])
+        others = _multistart_points(problem, k, starts=3, seed=k)
+        found += len(others)
+        assert cost <= min(others, default=np.inf) * (1 + 1e-9), (sel[k], cost, min(others))
+    assert found >= 4 * len(certified)
+
+
+def _table2_poor_local_optimum():
+    """Table 2 and SLSQP's worst local optimum of 20 random starts (more than 1 % above
+    the certified optimum): (problem, AF, Aw, optimum cost, F, a, ε, β, λ at the point)."""
+    from relaxfinger.bounds import stationarity_multipliers
+    from relaxfinger.muscle import hill_force, invert_force
+    from relaxfinger.solvers.slsqp import PostureNLP
+
+    problem = load_problem(ROOT / "problems" / "table2.toml")
+    ref = solve(problem).postures[0]
+    AF, Aw = lifted_matrices(problem.moment_arms_m, DEFAULT)
+    nlp = PostureNLP(AF[0], Aw[0], problem.mext[0], DEFAULT)
+    rng = np.random.default_rng(0)
+    ends = [nlp.solve(nlp.random_start(rng), 1e-12, 200) for _ in range(20)]
+    z = max((z for z, rec in ends if rec["success"]), key=nlp.cost)
+    assert nlp.cost(z) > ref.cost * 1.01
+    eps, act, beta = z[:6], z[6:12], z[12:]
+    F = hill_force(act, eps)
+    lam = stationarity_multipliers(AF, Aw, DEFAULT, F[None], beta[None], invert_force(F[None] / DEFAULT.fmax).dphi)[0]
+    return problem, AF, Aw, ref.cost, F, act, eps, beta, lam
+
+
+def test_branch_and_bound_keeps_nodes_open_when_highs_stops_early():
+    """An LP that HiGHS stops at its iteration limit (scipy's ``maxiter``: a real run
+    stopped after one simplex iteration) proves nothing about its node. From Table 2's
+    poor local optimum the search must then neither drop the nodes as empty (which
+    made the poor point's cost its 'bound', above the optimum, and the gap 'closed')
+    nor claim a bound above the optimum; the nodes stay open and are counted."""
+    from relaxfinger.branch import branch_and_bound
+
+    problem, AF, Aw, optimum, F, act, eps, beta, lam = _table2_poor_local_optimum()
+    bb = branch_and_bound(AF[0], Aw[0], problem.mext[0], DEFAULT, F / DEFAULT.fmax, beta, eps, lam,
+                          max_nodes=20, lp_options={"maxiter": 1})
+    assert bb.unresolved == bb.nodes > 0
+    assert "iteration limit" in bb.lp_message.lower()
+    assert not bb.closed
+    assert bb.lower <= optimum * (1 + 1e-12)
+    # With HiGHS unhindered the same search closes the gap (the LPs are solvable).
+    full = branch_and_bound(AF[0], Aw[0], problem.mext[0], DEFAULT, F / DEFAULT.fmax, beta, eps, lam)
+    assert full.closed and full.unresolved == 0
+
+
+def test_certificate_reports_the_lp_failure_as_the_reason_for_its_gap():
+    """The same through the certificate: the gap is reported with HiGHS's reason, and the
+    bound stays a bound (at most the optimum)."""
+    from relaxfinger.certify import certify
+
+    problem, AF, Aw, optimum, F, act, eps, beta, lam = _table2_poor_local_optimum()
+    cert = certify(problem.theta, problem.mext, AF, Aw, DEFAULT, F[None], act[None], eps[None], beta[None],
+                   np.array([True]), max_nodes=8, lp_options={"maxiter": 1})
+    assert cert.lower[0] <= optimum * (1 + 1e-12)
+    if cert.stage[0] is None:
+        assert "HiGHS" in cert.reason[0] and "iteration limit" in cert.reason[0].lower()
+    else:
+        # The refinement alone found the optimum and closed the gap, before any LP.
+        assert cert.stage[0] == "refinement" and cert.nodes[0] == 0
+
+
+def test_branch_and_bound_root_box_covers_the_capacity():
+    """The root box must hold every feasible point, a force at capacity included (there
+    a = 1 at the peak of f + fp; the inversion finds it). Weak duality at such a point:
+    the exact inner minimum over the root box of φ(r) + c r is at most its value at
+    r = cap. With a price c = −1000 that rewards force, a box ending at cap (1 − 1e-9)
+    gave a 'bound' 9e-10 relative (about 1e-6) above it."""
+    from relaxfinger.branch import root_box
+    from relaxfinger.muscle import invert_force
+
+    lo, hi = root_box(DEFAULT)
+    cap = max_force_ratio(DEFAULT)
+    assert np.all(lo == 0.0) and np.all(hi >= cap)
+    at_cap = invert_force(cap)
+    assert np.all(at_cap.feasible) and np.all((at_cap.activation == 1.0) | (at_cap.branch == 3))
+    c = np.full(6, -1000.0)
+    lower, _, _ = inner_minimum(c, np.arange(6), DEFAULT, lo=lo, hi=hi, tol=1e-12 * 1000.0)
+    value = at_cap.phi + c * cap
+    assert np.all(lower <= value + 1e-12 * np.abs(value)), (lower - value) / np.abs(value)
