@@ -19,10 +19,23 @@ from .params import BETA_INDEX, MOMENT_ARMS, Parameters
 
 _I = {name: k for k, name in enumerate(MOMENT_ARMS)}
 
-#: Acceptance thresholds of the checks (SI units).
-EQUILIBRIUM_TOL_NM = 1e-9
+#: Acceptance thresholds of the checks (SI units). The equilibrium residual must be at
+#: most max(EQUILIBRIUM_TOL_NM, EQUILIBRIUM_RTOL · max |M_ext|): relative to the load
+#: (1e-9, a thousand times tighter than the 1e-6 gap the certificate aims for, so that a
+#: point it certifies balances its load to far better than its gap), with an absolute
+#: floor for loads near zero. For Table 2 (5e-4 N·m) that is 1e-12 N·m where an
+#: absolute 1e-9 N·m alone would have allowed 2e-6 relative.
+EQUILIBRIUM_TOL_NM = 1e-12
+EQUILIBRIUM_RTOL = 1e-9
 HILL_TOL_N = 1e-8
 BOUNDS_TOL = 1e-9
+
+
+def equilibrium_tolerance(mext) -> np.ndarray:
+    """The equilibrium residual (N·m) each posture may have, from its load ``mext``
+    (..., 3) N·m: max(EQUILIBRIUM_TOL_NM, EQUILIBRIUM_RTOL · max |M_ext|)."""
+    scale = np.max(np.abs(np.asarray(mext, dtype=float)), axis=-1)
+    return np.maximum(EQUILIBRIUM_TOL_NM, EQUILIBRIUM_RTOL * scale)
 
 
 @dataclass
@@ -30,14 +43,17 @@ class Residuals:
     """Per-posture residuals (n,): ``equilibrium_Nm`` the largest |joint moment of the
     muscles + M_ext| (N·m), ``hill_N`` the largest |F − Fmax (a f(ε) + fp(ε))| (N),
     ``bounds`` the largest violation of 0 ≤ a ≤ 1, |ε| ≤ ε_max, 0 ≤ β ≤ β_max
-    (dimensionless) and F ≥ 0 (relative to Fmax)."""
+    (dimensionless) and F ≥ 0 (relative to Fmax); ``equilibrium_tol_Nm`` what the
+    equilibrium residual may be (:func:`equilibrium_tolerance`)."""
 
     equilibrium_Nm: np.ndarray
     hill_N: np.ndarray
     bounds: np.ndarray
+    equilibrium_tol_Nm: np.ndarray | float = EQUILIBRIUM_TOL_NM
 
     def passed(self) -> np.ndarray:
-        ok = (self.equilibrium_Nm <= EQUILIBRIUM_TOL_NM) & (self.hill_N <= HILL_TOL_N) & (self.bounds <= BOUNDS_TOL)
+        ok = ((self.equilibrium_Nm <= self.equilibrium_tol_Nm) & (self.hill_N <= HILL_TOL_N)
+              & (self.bounds <= BOUNDS_TOL))
         return ok & np.isfinite(self.equilibrium_Nm) & np.isfinite(self.hill_N) & np.isfinite(self.bounds)
 
 
@@ -73,7 +89,8 @@ def residuals(theta, mext, force, activation, strain, beta, params: Parameters) 
     with_force = F[..., list(BETA_INDEX)] > 0
     bv = np.maximum(-b, b - params.beta_max)
     viol = np.maximum(viol, np.max(np.where(with_force, bv, 0.0), axis=-1))
-    return Residuals(equilibrium_Nm=eq, hill_N=hill, bounds=np.maximum(viol, 0.0))
+    return Residuals(equilibrium_Nm=eq, hill_N=hill, bounds=np.maximum(viol, 0.0),
+                     equilibrium_tol_Nm=np.broadcast_to(equilibrium_tolerance(mext), eq.shape))
 
 
 def paper_cost(force, activation, strain, params: Parameters) -> np.ndarray:

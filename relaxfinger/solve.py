@@ -23,7 +23,7 @@ import numpy as np
 
 from .activation import neural_from_activation
 from .certify import GAP_TOLERANCE, certify as certify_answer
-from .check import BOUNDS_TOL, EQUILIBRIUM_TOL_NM, HILL_TOL_N, paper_cost, residuals
+from .check import BOUNDS_TOL, HILL_TOL_N, paper_cost, residuals
 from .extensor import lifted_matrices
 from .feasibility import diagnose
 from .identifiability import beta_intervals
@@ -167,7 +167,7 @@ def assemble(problem, method: str, options: SolverOptions, raw: RawSolution, cer
                 status = "infeasible"
                 message = diagnosis["message"]
             else:
-                failed = [name for name, v, tol in (("equilibrium", res.equilibrium_Nm[k], EQUILIBRIUM_TOL_NM),
+                failed = [name for name, v, tol in (("equilibrium", res.equilibrium_Nm[k], res.equilibrium_tol_Nm[k]),
                                                     ("Hill relation", res.hill_N[k], HILL_TOL_N),
                                                     ("bounds", res.bounds[k], BOUNDS_TOL)) if not (v <= tol)]
                 diagnosis = {"kind": "failed", "message": f"the returned point fails relaxfinger's checks: {', '.join(failed)}"
