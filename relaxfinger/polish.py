@@ -50,9 +50,12 @@ def _matrix(AF, Aw, beta):
     return M
 
 
-def kkt_violation(AF, Aw, mext, fmax, beta_max, x, beta, lam, dphi, cap=None):
+def kkt_violation(AF, Aw, mext, fmax, beta_max, x, beta, lam, dphi, cap=None, d2phi=None):
     """Worst violation of the lifted problem's KKT conditions at (x, β, λ), relative to
-    the largest |φ'| of the posture; 0 at an exact KKT point. Shapes (n, …).
+    the largest |φ'| of the posture; 0 at an exact KKT point. Shapes (n, …). With
+    ``d2phi``, stationarity is judged only to the resolution of x itself: φ' moves by
+    φ'' · 16 ulp(x) when x moves by its last bits, which near a muscle's capacity (φ''
+    up to 1e11 at 1e-10 from it) is more than 1e-7 of φ'.
 
     In the lifted variables w_j = β_j F_j: stationarity in x_i for the muscles with
     force; for a muscle without force the reduced gradient must be ≥ 0 for every β_j
@@ -61,12 +64,15 @@ def kkt_violation(AF, Aw, mext, fmax, beta_max, x, beta, lam, dphi, cap=None):
     M = _matrix(AF, Aw, beta)
     grad = dphi + fmax * np.einsum("pjm,pj->pm", M, lam)
     on = x > 0
-    viol = np.where(on, np.abs(grad), 0.0)
+    viol = np.abs(grad)
+    if d2phi is not None:
+        viol = np.maximum(viol - 16 * np.finfo(float).eps * x * np.abs(d2phi), 0.0)
+    viol = np.where(on, viol, 0.0)
     if cap is not None:
-        # At capacity the gradient may be negative (the bound holds the force down);
-        # above it the point is not admissible at all.
-        at_cap = x >= cap * (1 - 1e-12)
-        viol = np.where(at_cap, np.maximum(grad, 0.0), viol)
+        # Above capacity the point is not admissible. At or near it stationarity must
+        # hold as anywhere: φ' grows without bound towards the capacity, so a cheaper
+        # point lies between a force held at a hair below it and the capacity whenever
+        # the gradient there is negative.
         viol = np.where(x > cap * (1 + 1e-12), np.inf, viol)
     # Muscles without force: the column at its best β against λ.
     g0 = dphi + fmax * np.einsum("pjm,pj->pm", AF, lam)
@@ -106,7 +112,9 @@ def _lifted_system(AFd, Awd, mext, x, om, lam, dphi, d2phi, zero, top, w_lo, w_h
     # ω has no curvature: a tiny proximal term keeps K regular where β is not
     # identifiable; along such a direction the step is long and the ratio test stops
     # it at the first bound, as in the simplex method.
-    scale = np.abs(K).max(axis=(1, 2))[:, None]
+    # (The scale of the moment arms, not of φ'', which grows without bound near a
+    # muscle's capacity and would make the proximal term slow Newton down.)
+    scale = np.maximum(np.abs(Gx).max(axis=(1, 2)), 4.0)[:, None]
     K[:, 6 + idx4, 6 + idx4] = np.where(free_w, 1e-12 * scale, 1.0)
     K[:, 6:10, 10:] = np.where(free_w[:, :, None], np.swapaxes(Awd, 1, 2), 0.0)
     R[:, 6:10] = np.where(free_w, awl, 0.0)
@@ -224,9 +232,9 @@ def polish(AF, Aw, mext, params: Parameters, x, beta, eps, *, tol_active: float 
     beta = np.clip(np.array(beta, dtype=float), 0.0, bmax)
     eps = np.array(eps, dtype=float)
     xs = np.maximum(x.max(axis=1), 1e-300)
-    # Capacity: the largest force ratio the Hill curve reaches (a hair below it, where
-    # the inversion is still feasible).
-    cap = np.broadcast_to(max_force_ratio(params) * (1 - 1e-9), x.shape)
+    # Capacity: the largest force ratio the Hill curve reaches, less a hair (at the
+    # capacity itself φ' is infinite); the optimum may lie within 1e-9 of it.
+    cap = np.broadcast_to(max_force_ratio(params) * (1 - 1e-12), x.shape)
     x = np.minimum(x, cap)
     zero = x <= tol_active * xs[:, None]
     top = ~zero & (x >= cap * (1 - tol_active))
@@ -262,13 +270,17 @@ def polish(AF, Aw, mext, params: Parameters, x, beta, eps, *, tol_active: float 
     with np.errstate(divide="ignore", invalid="ignore"):
         beta_new = np.where(x[:, _SEL] > 0, om / x[:, _SEL], beta)
     beta = np.clip(np.where(w_hi, bmax, np.where(w_lo, 0.0, beta_new)), 0.0, bmax)
-    # The certificate is checked against the model itself: φ' from the exact (global)
-    # inversion, and the Newton's φ must be the model's φ at every force (not another
-    # local branch of the inner problem).
-    e_loc, _, phi_loc, _, _ = local_inversion(x, eps, params)
+    # The certificate is checked against the model itself: the Newton's φ and φ' must be
+    # those of the exact (global) inversion at every force, not of another local branch
+    # of the inner problem. φ' to 1e-3 only: near the peak of f + fp it is the slope of
+    # an ill-conditioned root (two evaluations agree to about 1e-6 at 1e-10 from the
+    # capacity); a wrong branch differs at first order.
+    e_loc, _, phi_loc, dphi_loc, d2phi_loc = local_inversion(x, eps, params)
     exact = invert_force(x, params)
-    same = np.all(np.abs(phi_loc - exact.phi) <= 1e-12 * np.maximum(1.0, exact.phi), axis=1)
-    viol = kkt_violation(AF, Aw, mext, fmax, bmax, x, beta, lam, exact.dphi, cap=max_force_ratio(params))
+    same = np.all((np.abs(phi_loc - exact.phi) <= 1e-12 * np.maximum(1.0, exact.phi))
+                  & (np.abs(dphi_loc - exact.dphi) <= 1e-3 * np.maximum(1.0, np.abs(exact.dphi))), axis=1)
+    viol = kkt_violation(AF, Aw, mext, fmax, bmax, x, beta, lam, dphi_loc, cap=max_force_ratio(params),
+                         d2phi=d2phi_loc)
     bal = np.abs(np.einsum("pjm,pm->pj", _matrix(AFd, Awd, beta), x) + mext).max(axis=1)
     kkt = done & same & (viol <= 1e-7) & (bal <= 1e3 * balance_tol)
     e = np.where(exact.feasible, exact.strain, e_loc)
