@@ -163,30 +163,27 @@ def test_certificates_are_valid_against_slsqp_and_ipopt_multistart(near_capacity
     assert checked >= 400
 
 
-def test_refinement_and_branch_and_bound_beyond_the_dual_bound():
-    """Five postures at 99–99.9 % of capacity where the bound at the answer's
-    multipliers leaves a gap: a muscle sits a hair below its capacity, where φ' grows
-    without bound. The refinement or the branch and bound then runs; each posture ends
-    within the target or with its gap and reason, and no bound lies above a feasible
-    point of 8-start SLSQP."""
+def test_near_capacity_postures_close_at_the_dual_stage():
+    """Five postures at 99–99.9 % of capacity where a muscle sits a hair below its
+    capacity (φ' grows without bound there). With φ' of the model (a ≤ 1) the polish
+    reaches the optimum itself — within 1e-9 of the capacity for some muscles — so the
+    dual bound at its multipliers closes the gap: every posture is certified at the
+    dual stage, and no bound lies above a feasible point of 8-start SLSQP. (With the
+    interior branch's φ' beyond a = 1 these needed the refinement or the branch and
+    bound.)"""
     whole = near_capacity_problem(5, 100, 0.99, 0.999)
     sel = [9, 50, 64, 70, 74]
     problem = problem_from_arrays("beyond_dual", whole.theta[sel], whole.mext[sel])
     doc = solve(problem).to_json()
-    stages = [p["certificate"]["closed_by"] for p in doc["postures"]]
-    assert "dual" not in stages
     for p in doc["postures"]:
         assert p["status"] == "optimal"
-        assert p["gap"] <= GAP or (p["certificate"]["reason"] and p["certificate"]["nodes"] > 0)
-    assert sum(p["gap"] <= GAP for p in doc["postures"]) >= 4
+        assert p["certificate"]["closed_by"] == "dual" and p["certified_kkt"]
+        assert p["gap"] <= 1e-9
     multistart = solve(problem, "slsqp", SolverOptions(starts=8, seed=0), certify=False).extra["multistart"]
     for p, runs in zip(doc["postures"], multistart):
         for run in runs:
             if run["feasible"]:
                 assert run["cost"] >= p["lower_bound"] * (1 - 1e-12)
-        # Where the certificate found a cheaper point, it replaced the answer.
-        if p["certificate"].get("improved"):
-            assert p["cost"] < p["certificate"]["method_cost"]
 
 
 def test_branch_and_bound_finds_the_global_optimum_from_a_poor_local_one():
