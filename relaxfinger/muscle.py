@@ -148,13 +148,15 @@ def _bisect(fun, lo, hi, iterations: int = 200, keep_lo: bool = False):
     return lo if keep_lo else 0.5 * (lo + hi)
 
 
-def _newton_bracketed(fun, lo, hi, iterations: int = 100, start=None):
+def _newton_bracketed(fun, lo, hi, iterations: int = 100, start=None, ftol=None):
     """Vectorised safeguarded Newton for a root of ``fun`` (returning value and slope) in
     [lo, hi] where ``fun(lo)`` and ``fun(hi)`` differ in sign: a Newton step when it
     stays inside the bracket, bisection otherwise; ends on a zero step or bracket width
     of a few ulps. Starts at the midpoint, or at ``start`` where that lies strictly
-    inside the bracket. Elements without a valid bracket are left at the midpoint at
-    once (their callers discard them)."""
+    inside the bracket; with ``ftol``, also ends where |fun| ≤ ftol (a root known only to
+    rounding, whose steps would otherwise wander by rounding over a small slope).
+    Elements without a valid bracket are left at the midpoint at once (their callers
+    discard them)."""
     lo = np.array(lo, dtype=float)
     hi = np.array(hi, dtype=float)
     flo = fun(lo)[0]
@@ -175,6 +177,8 @@ def _newton_bracketed(fun, lo, hi, iterations: int = 100, start=None):
         with np.errstate(divide="ignore", invalid="ignore"):
             xn = x - fx / dx
         converged = (fx == 0) | (np.abs(xn - x) <= 4e-16 * np.maximum(1.0, np.abs(x)))
+        if ftol is not None:
+            converged |= np.abs(fx) <= ftol
         bad = ~np.isfinite(xn) | (xn <= np.minimum(lo, hi)) | (xn >= np.maximum(lo, hi))
         xn = np.where(converged, x, np.where(bad, 0.5 * (lo + hi), xn))
         x = np.where(done, x, xn)
@@ -525,7 +529,8 @@ def _full_activation_point(r, e, muscle, params: Parameters):
     with np.errstate(divide="ignore", invalid="ignore"):
         away = np.sign(e - peak) * 4 * _ULP * np.maximum(1.0, np.abs(r)) / np.abs(g1)
     lo = np.where(have, np.where(outside, e, e + 2 * step + away), np.nan)
-    root = _newton_bracketed(full, lo, np.where(have, peak, np.nan), start=np.where(outside, e + step, e))
+    root = _newton_bracketed(full, lo, np.where(have, peak, np.nan), start=np.where(outside, e + step, e),
+                             ftol=2 * _ULP * np.maximum(1.0, np.abs(r)))
     a, _, f1, _, fp1, he = _h_parts(root, r, ia, b1, b2, em)[:6]
     ok = have & (np.abs(root) <= em) & (np.abs(a - 1.0) <= 1e-12) & ((f1 + fp1) * he >= 0)
     return root, ok
