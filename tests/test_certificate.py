@@ -5,6 +5,7 @@ trajectory, a seeded random set and near-capacity loads."""
 
 from __future__ import annotations
 
+import functools
 from pathlib import Path
 
 import numpy as np
@@ -299,6 +300,7 @@ def test_certified_kkt_only_where_no_cheaper_feasible_point_exists():
     assert found >= 4 * len(certified)
 
 
+@functools.lru_cache(maxsize=1)
 def _table2_poor_local_optimum():
     """Table 2 and SLSQP's worst local optimum of 20 random starts (more than 1 % above
     the certified optimum): (problem, AF, Aw, optimum cost, F, a, ε, β, λ at the point)."""
