@@ -76,10 +76,83 @@ def write_text(text: str, dest: str) -> None:
             fh.write(text)
 
 
+def _nearest_existing(path: Path) -> Path:
+    """``path`` or its nearest ancestor that exists (the folder a new path is made in)."""
+    path = Path(os.path.abspath(path))
+    while not path.exists() and path != path.parent:
+        path = path.parent
+    return path
+
+
+def _probe_writable(folder: Path, option: str, given) -> None:
+    """Make and remove an empty folder in ``folder``: the only test of writability that
+    holds for root too (permission bits do not stop root; a read-only file system does)."""
+    import tempfile
+
+    try:
+        os.rmdir(tempfile.mkdtemp(dir=folder, prefix=".relaxfinger-probe-"))
+    except OSError as exc:
+        raise CLIError(f"{option} {given}: cannot write in {folder} ({exc.strerror or exc})") from None
+
+
+def check_output_folder(given: str, option: str = "--out") -> None:
+    """Before any work: the folder ``given`` can be created (or exists) and written into,
+    and so can its parent (the files are staged beside it and moved in at the end).
+    Raises :class:`CLIError` naming the user's path."""
+    out = Path(given)
+    if out.exists() and not out.is_dir():
+        raise CLIError(f"{option} {given}: exists and is not a directory")
+    base = _nearest_existing(out.parent)
+    if not base.is_dir():
+        raise CLIError(f"{option} {given}: {base} is not a directory")
+    _probe_writable(base, option, given)
+    if out.is_dir():
+        _probe_writable(out, option, given)
+
+
+def check_output_file(given: str | None, option: str) -> None:
+    """Before any work: the file ``given`` (``-`` is standard output) can be written:
+    its folder exists and is writable, and it is not itself a folder."""
+    if given is None or given == "-":
+        return
+    path = Path(given)
+    if path.is_dir():
+        raise CLIError(f"{option} {given}: is a directory, expected a file name")
+    parent = path.parent
+    if not parent.exists():
+        base = _nearest_existing(parent)
+        if not base.is_dir():
+            raise CLIError(f"{option} {given}: {base} is not a directory")
+        raise CLIError(f"{option} {given}: the folder {parent} does not exist")
+    if not parent.is_dir():
+        raise CLIError(f"{option} {given}: {parent} is not a directory")
+    if path.exists():
+        if not os.access(path, os.W_OK):
+            raise CLIError(f"{option} {given}: cannot write the file (permission denied or read-only)")
+    else:
+        _probe_writable(parent, option, given)
+
+
 def human_stream(args: argparse.Namespace) -> TextIO:
     """Where human-readable text goes: stderr when a JSON document goes to stdout
     (``--json -``), so stdout holds only the JSON; otherwise stdout."""
     return sys.stderr if getattr(args, "json", None) == "-" else sys.stdout
+
+
+def why_incomplete(result) -> str:
+    """One line saying why a run exits 1: how many postures have no optimal answer, of
+    which kinds, and the first one with its message."""
+    c = result.counts
+    kinds = " and ".join(f"{c[s]} {s}" for s in ("infeasible", "failed") if c[s])
+    first = next(p for p in result.postures if p.status != "optimal")
+    n = len(result.postures)
+    return (f"{PROG}: {kinds} of {n} posture{'s' if n != 1 else ''} "
+            f"(first: posture {first.index}: {first.status}: {first.message})")
+
+
+def _say(line: str) -> None:
+    sys.stderr.write(line + "\n")
+    sys.stderr.flush()
 
 
 def _problem_arg(p: argparse.ArgumentParser) -> None:
@@ -156,6 +229,7 @@ def format_problem(problem: Problem) -> str:
 
 
 def _run_validate(args: argparse.Namespace) -> int:
+    check_output_file(args.json, "--json")
     problem = load_problem(args.problem)
     if args.json is not None:
         write_json(problem.to_validate_json(), args.json)
@@ -256,6 +330,8 @@ def _method_and_options(problem, args: argparse.Namespace, overrides: dict[str, 
 def _run_solve(args: argparse.Namespace) -> int:
     from .solve import solve
 
+    for option, dest in (("--json", args.json), ("--csv", args.csv), ("--trace", args.trace)):
+        check_output_file(dest, option)
     problem = load_problem(args.problem)
     for name, value in (("--tolerance", args.tolerance), ("--max-iterations", args.max_iterations),
                         ("--starts", args.starts)):
@@ -284,6 +360,8 @@ def _run_solve(args: argparse.Namespace) -> int:
         write_json(trace, args.trace)
     if not args.quiet:
         _print_solution(result, out)
+    elif not result.all_optimal:
+        _say(why_incomplete(result))
     return EXIT_OK if result.all_optimal else EXIT_INCOMPLETE
 
 
@@ -381,10 +459,9 @@ def _run_report(args: argparse.Namespace) -> int:
     from .report import write_report
     from .solve import solve
 
+    check_output_folder(args.out)
     problem = load_problem(args.problem)
     out = Path(args.out)
-    if out.exists() and not out.is_dir():
-        raise CLIError(f"{out}: exists and is not a folder")
     method, options = _method_and_options(problem, args, {"qp_solver": args.qp_solver})
     if (args.emg is None) != (args.mvc is None):
         raise CLIError("--emg and --mvc go together: the recording and its MVC recording")
@@ -404,6 +481,8 @@ def _run_report(args: argparse.Namespace) -> int:
         c = result.counts
         sys.stderr.write(f"{problem.name}: report in {out} ({len(names)} files); {c['optimal']} optimal, "
                          f"{c['infeasible']} infeasible, {c['failed']} failed\n")
+    elif not result.all_optimal:
+        _say(why_incomplete(result))
     return EXIT_OK if result.all_optimal else EXIT_INCOMPLETE
 
 
@@ -452,6 +531,7 @@ def _run_compare(args: argparse.Namespace) -> int:
     from .compare import configurations, write_comparison
     from .solve import UsageError
 
+    check_output_folder(args.out)
     for path in args.problems:
         load_problem(path)  # bad input is reported before anything runs
     try:
@@ -463,8 +543,6 @@ def _run_compare(args: argparse.Namespace) -> int:
     if not args.time_limit > 0:
         raise CLIError(f"--time-limit must be positive, got {args.time_limit}")
     out = Path(args.out)
-    if out.exists() and not out.is_dir():
-        raise CLIError(f"{out}: exists and is not a folder")
     try:
         configs, skipped = configurations(_csv_list(args.methods), _csv_list(args.qp_solvers), tolerances,
                                           _csv_list(args.starts))
@@ -510,6 +588,7 @@ def _run_explain(args: argparse.Namespace) -> int:
     from .explain import explain, explain_html
     from .solve import UsageError, check_names
 
+    check_output_file(args.html, "--html")
     problem = load_problem(args.problem)
     if not 0 <= args.posture < problem.n:
         raise CLIError(f"--posture {args.posture}: the problem has postures 0 … {problem.n - 1}")
@@ -627,6 +706,7 @@ def _run_sweep(args: argparse.Namespace) -> int:
     from .sweep import check_vary, iter_sweep, parse_vary, sensitivity, tabulate
     from .sweep_report import write_sweep
 
+    check_output_folder(args.out)
     problem = load_problem(args.problem)
     try:
         vary = parse_vary(args.vary)
@@ -649,8 +729,6 @@ def _run_sweep(args: argparse.Namespace) -> int:
     if not (math.isfinite(args.connect_timeout) and args.connect_timeout > 0):
         raise CLIError(f"--connect-timeout must be a positive number of seconds, got {args.connect_timeout}")
     out = Path(args.out)
-    if out.exists() and not out.is_dir():
-        raise CLIError(f"{out}: exists and is not a folder")
     results = []
     with _solver_output_to_stderr(), contextlib.ExitStack() as stack:
         client, where, workers = _dask_client(args, stack)
@@ -678,6 +756,9 @@ def _run_sweep(args: argparse.Namespace) -> int:
         sys.stderr.write(f"{problem.name}: sweep of {args.samples} samples in {out} ({len(names)} files); "
                          f"{args.samples * problem.n} posture solves in {elapsed:.1f} s on {where}"
                          + ("" if ok else f"; {bad} without an optimal answer") + "\n")
+    elif not ok:
+        from .sweep_report import infeasible_summary
+        _say(f"{PROG}: {infeasible_summary(table)}")
     return EXIT_OK if ok else EXIT_INCOMPLETE
 
 
@@ -743,8 +824,18 @@ exit status: 0 success; 1 the run completed but some posture is infeasible or fa
 """
 
 
+class _Parser(argparse.ArgumentParser):
+    """argparse with the one-line usage error the command line promises:
+    ``relaxfinger: error: MESSAGE (see 'relaxfinger COMMAND --help')``, exit status 2."""
+
+    def error(self, message: str):  # noqa: D401 - argparse's hook
+        sys.stderr.write(f"{PROG}: error: {message} (see '{self.prog} --help')\n")
+        sys.stderr.flush()
+        raise SystemExit(EXIT_BAD_INPUT)
+
+
 def _build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(
+    parser = _Parser(
         prog=PROG, description=_DESCRIPTION, epilog=_EPILOG,
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
@@ -755,7 +846,7 @@ def _build_parser() -> argparse.ArgumentParser:
         p = sub.add_parser(name, help=cmd.help, description=cmd.description,
                            formatter_class=argparse.RawDescriptionHelpFormatter)
         cmd.add_arguments(p)
-        p.set_defaults(_run=cmd.run)
+        p.set_defaults(_run=cmd.run, _parser=p)
     return parser
 
 
@@ -769,7 +860,9 @@ def main(argv: list[str] | None = None) -> int:
     """Run the command line with ``argv`` (default ``sys.argv[1:]``); returns the exit status."""
     parser = _build_parser()
     try:
-        args = parser.parse_args(argv)
+        args, extra = parser.parse_known_args(argv)
+        if extra:  # named by the command's parser, whose --help lists what it takes
+            args._parser.error(f"unrecognized arguments: {' '.join(extra)}")
     except SystemExit as exc:  # --help, --version, usage errors (argparse exits 2)
         code = exc.code
         return code if isinstance(code, int) else (0 if code is None else EXIT_BAD_INPUT)

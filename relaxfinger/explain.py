@@ -34,6 +34,89 @@ def _mat(a, fmt="{:10.4g}") -> str:
     return "\n".join("    [" + " ".join(fmt.format(v) for v in row) + " ]" for row in a)
 
 
+#: The symbols of the subproblems' variables and parameters (their CVXPY names on the left).
+SYMBOLS = {"beta": "β", "beta_max": "β_max", "gradient": "g", "sqrt_hessian": "√h", "cb": "r"}
+#: What each symbol stands for, printed beside its value.
+MEANINGS = {
+    "d": "the step of the scaled force ratios x = F/Fmax",
+    "z": "√h ∘ d, so that ½‖z‖² = ½ Σ h_i d_i²",
+    "c": "the scaled, √ρ-weighted equilibrium residual plus λ/√ρ",
+    "√h": "square root of the second derivative of φ_i at the current x",
+    "g": "gradient of Σ φ_i at the current x",
+    "lower": "lower bound of the step (x ≥ 0)",
+    "upper": "upper bound of the step (x below the muscle's capacity)",
+    "J": "Jacobian of the residual with respect to d",
+    "c0": "the residual at d = 0",
+    "β": "the extensor-mechanism coefficients EDC, LU, RI, UI",
+    "r": "the equilibrium residual at the forces of step 1",
+    "B": "the residual's matrix in β",
+    "b0": "the residual at β = 0",
+    "β_max": "upper bounds of β",
+}
+
+
+def symbol(name: str) -> str:
+    """The mathematical symbol of a subproblem's variable or parameter."""
+    return SYMBOLS.get(name, name)
+
+
+def _number(v) -> str:
+    v = float(v)
+    return {0.5: "½", 1.0: "1", 0.0: "0"}.get(v, f"{v:g}").replace("-", "−")
+
+
+def math_form(e) -> str:
+    """A CVXPY expression or constraint of the two subproblems as mathematics: ‖x‖² for a
+    sum of squares, gᵀd for an inner product, J d for a matrix product, √h ∘ d for an
+    elementwise product, = and ≤ for constraints."""
+    import cvxpy as cp
+    from cvxpy.atoms.affine.add_expr import AddExpression
+    from cvxpy.atoms.affine.binary_operators import MulExpression, multiply
+    from cvxpy.atoms.affine.unary_operators import NegExpression
+    from cvxpy.atoms.quad_over_lin import quad_over_lin
+
+    if isinstance(e, cp.constraints.Equality):
+        return f"{math_form(e.args[0])} = {math_form(e.args[1])}"
+    if isinstance(e, cp.constraints.Inequality):
+        return f"{math_form(e.args[0])} ≤ {math_form(e.args[1])}"
+    if isinstance(e, (cp.Variable, cp.Parameter)):
+        return symbol(e.name())
+    if isinstance(e, cp.Constant):
+        return _number(e.value) if np.size(e.value) == 1 else "[" + " ".join(_number(v) for v in np.ravel(e.value)) + "]"
+    if isinstance(e, AddExpression):
+        return " + ".join(math_form(a) for a in e.args).replace("+ −", "− ")
+    if isinstance(e, NegExpression):
+        return "−" + math_form(e.args[0])
+    if isinstance(e, quad_over_lin) and isinstance(e.args[1], cp.Constant) and float(e.args[1].value) == 1.0:
+        return f"‖{math_form(e.args[0])}‖²"
+    if isinstance(e, multiply):
+        a, b = e.args
+        if isinstance(a, cp.Constant) and np.size(a.value) == 1:
+            return f"{_number(a.value)} {math_form(b)}"
+        return f"{math_form(a)} ∘ {math_form(b)}"
+    if isinstance(e, MulExpression):
+        a, b = e.args
+        if a.ndim == 1:  # vector @ vector: an inner product
+            return f"{math_form(a)}ᵀ{math_form(b)}"
+        return f"{math_form(a)} {math_form(b)}"
+    raise ValueError(f"no mathematical form for {type(e).__name__}")
+
+
+def _subproblem_text(prob) -> list[str]:
+    """minimise … subject to …, one constraint a line, in the subproblem's symbols."""
+    lines = [f"minimise   {math_form(prob.objective.expr)}"]
+    for i, c in enumerate(prob.constraints):
+        lines.append(("subject to " if i == 0 else " " * 11) + math_form(c))
+    return lines
+
+
+def _cones(dims) -> str:
+    parts = [f"{dims.zero} equalities (the zero cone)", f"{dims.nonneg} inequalities (the nonnegative orthant)"]
+    if getattr(dims, "soc", None):
+        parts.append(f"second-order cones of sizes {', '.join(map(str, dims.soc))}")
+    return ", ".join(parts)
+
+
 def _qp_data(prob, solver: str):
     data, _, _ = prob.get_problem_data(solver)
     return data
@@ -74,17 +157,21 @@ def explain(problem, k: int = 0, qp_solver: str = "CLARABEL"):
                  stack.forces, ("sqrt_hessian", "gradient", "lower", "upper", "J", "c0")),
                 ("beta_qp", "4. Step 2, forces fixed: the β QP", stack.betas, ("B", "b0", "beta_max"))):
             w(title + "\n")
-            w("   " + str(prob).replace("\n", "\n   ") + "\n")
-            w(f"   variables: {sum(v.size for v in prob.variables())}, constraints: {len(prob.constraints)}, "
-              f"DPP: {prob.is_dpp()}, convex (DCP): {prob.is_dcp()}\n")
+            w("".join(f"   {line}\n" for line in _subproblem_text(prob)))
+            w("   (‖v‖² = Σ v_i², the sum of squares; ∘ the elementwise product)\n")
+            w("   variables:\n" + "".join(f"     {symbol(v.name())} ({v.size}): {MEANINGS.get(symbol(v.name()), '')}\n"
+                                          for v in prob.variables()))
+            w(f"   {sum(v.size for v in prob.variables())} unknowns, {len(prob.constraints)} constraints; "
+              f"parameters enter affinely (DPP): {prob.is_dpp()}, convex (DCP): {prob.is_dcp()}\n")
             w("   parameter values (the last sweep):\n")
             for par in prob.parameters():
                 if par.name() in names and par.value is not None:
-                    w(f"   {par.name()} =\n" + _mat(par.value) + "\n")
+                    sym = symbol(par.name())
+                    w(f"   {sym} ({MEANINGS.get(sym, par.name())}) =\n" + _mat(par.value) + "\n")
             data = _qp_data(prob, qp_solver)
             P, q, A, b = data.get("P"), data["c"], data["A"], data["b"]
-            w(f"   canonical QP for {qp_solver}: minimise ½ xᵀPx + qᵀx subject to A x + s = b, s in the cones "
-              f"{' '.join(str(data['dims']).split())}\n")
+            w(f"   canonical QP for {qp_solver}: minimise ½ xᵀPx + qᵀx subject to A x + s = b, s in the cones: "
+              f"{_cones(data['dims'])}\n")
             w(f"   P: {P.shape[0]}×{P.shape[1]}, {P.nnz} nonzeros; A: {A.shape[0]}×{A.shape[1]}, {A.nnz} nonzeros\n")
             w("   P (dense) =\n" + _mat(P.toarray()) + "\n   q =\n" + _mat(q) + "\n")
             w("   A (dense) =\n" + _mat(A.toarray()) + "\n   b =\n" + _mat(b) + "\n\n")
@@ -97,6 +184,9 @@ def explain(problem, k: int = 0, qp_solver: str = "CLARABEL"):
     for i, it in enumerate(trace):
         w(f"   {i + 1:5d}  {it['merit']:13.6e}  {it['cost']:13.6e}  {it['residual']:13.3e}    "
           + " ".join(f"{v:6.3f}" for v in it["beta"]) + "\n")
+    if p.status != "optimal":
+        _no_answer(w, p, params)
+        return out.getvalue(), facts
     w("   then the active-set polish: exact equilibrium and a KKT certificate"
       f" ({'certified' if p.certified else 'not certified'}).\n\n")
 
@@ -118,11 +208,34 @@ def explain(problem, k: int = 0, qp_solver: str = "CLARABEL"):
             w(f"   β_{m} at its bound {b:g}\n")
     w("   forces (N): " + ", ".join(f"{m} {f:.4g}" for m, f in zip(MUSCLES, p.force_N)) + "\n\n")
     w("8. The certificate\n")
-    w(f"   cost {p.cost:.10g}, proven lower bound {p.lower_bound:.10g}, relative gap "
-      f"{(p.cost - p.lower_bound) / p.cost if p.cost > 0 else 0.0:.2e}\n")
+    if p.lower_bound is None:
+        w(f"   cost {p.cost:.10g}; no proven lower bound" + (f": {p.certificate['reason']}" if (p.certificate or {}).get("reason") else "") + "\n")
+    else:
+        w(f"   cost {p.cost:.10g}, proven lower bound {p.lower_bound:.10g}, relative gap "
+          f"{(p.cost - p.lower_bound) / p.cost if p.cost > 0 else 0.0:.2e}\n")
     w("   (weak duality on the lifted problem with each muscle's exact cost φ_i bounded by branch and bound\n")
     w("   over its strain: docs/method.md §6.4)\n")
     return out.getvalue(), facts
+
+
+def _no_answer(w, p, params) -> None:
+    """Sections 6 on for a posture without an answer: the diagnosis instead of prices,
+    active constraints and certificate (there is no optimum to price or certify)."""
+    w(f"   then no answer: the posture is {p.status}.\n\n")
+    w(f"6. Why there is no answer ({p.status})\n")
+    w(f"   {p.message}\n")
+    joints = (p.diagnosis or {}).get("joints") or []
+    if joints:
+        w("   moment each joint needs from the muscles, and the range they can make there alone (N·mm):\n")
+        for j in joints:
+            lo, hi = j["range_Nm"]
+            w(f"   {j['joint']}: needs {j['required_Nm'] * 1e3:.4g}, range [{lo * 1e3:.4g}, {hi * 1e3:.4g}]"
+              f"{'' if j['within_range'] else '  (outside: no forces can make it)'}"
+              + (f"; short by {j['shortfall_Nm'] * 1e3:.4g} at the closest point" if j.get("shortfall_Nm") else "")
+              + "\n")
+    w("   forces of the closest point found (N; not an answer): "
+      + ", ".join(f"{m} {f:.4g}" for m, f in zip(MUSCLES, p.force_N)) + "\n")
+    w("   No prices, active constraints or certificate: there is no optimum at this posture.\n")
 
 
 def explain_html(problem, k: int, text: str, facts: dict, path) -> None:
@@ -169,10 +282,13 @@ def explain_html(problem, k: int, text: str, facts: dict, path) -> None:
         one = problem_from_arrays("one", problem.theta[k], problem.mext[k], params)
         ms = solve(one, "slsqp", SolverOptions(starts=20, seed=0), certify=False).extra["multistart"][0]
         costs = np.array(sorted(r["cost"] for r in ms if r["success"]))
-        best = facts["result"].postures[0].cost
+        answer = facts["result"].postures[0]
         fig, ax = plt.subplots(figsize=(6, 3.5), constrained_layout=True)
-        ax.plot(np.arange(1, costs.size + 1), costs, "o")
-        ax.axhline(best, color="r", ls=":", label="certified optimum")
+        ax.plot(np.arange(1, costs.size + 1), costs, "o", label="SLSQP local optima")
+        if answer.status == "optimal":
+            ax.axhline(answer.cost, color="r", ls=":", label="certified optimum")
+        else:
+            ax.set_title(f"no answer: the posture is {answer.status}", fontsize=9)
         ax.set_xlabel("SLSQP run (sorted)")
         ax.set_ylabel("cost of the local optimum")
         ax.legend()

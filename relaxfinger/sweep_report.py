@@ -73,6 +73,39 @@ def sensitivity_rows(table: SweepTable, sens: dict) -> list[tuple]:
     return rows
 
 
+def no_answer_per_posture(table: SweepTable) -> np.ndarray:
+    """(n,) the number of samples without an optimal answer at each posture."""
+    return (~table.optimal).sum(axis=0)
+
+
+def _posture_counts(per: np.ndarray) -> str:
+    """'0 (12), 1 (9), 24 (3)': each posture with samples lacking an answer, and how many;
+    runs of postures with the same count are joined ('3–7 (2 each)')."""
+    parts, k, n = [], 0, per.size
+    while k < n:
+        if not per[k]:
+            k += 1
+            continue
+        end = k
+        while end + 1 < n and per[end + 1] == per[k]:
+            end += 1
+        parts.append(f"{k} ({per[k]})" if end == k else f"{k}\u2013{end} ({per[k]} each)")
+        k = end + 1
+    return ", ".join(parts)
+
+
+def infeasible_summary(table: SweepTable) -> str:
+    """One sentence: how many samples had no optimal answer at some posture, how many
+    posture solves that is, of which kinds, and the samples lacking one at each posture."""
+    bad = ~table.optimal
+    S, n = bad.shape
+    c = table.counts
+    kinds = ", ".join(f"{c[k]} {k}" for k in ("infeasible", "failed") if c[k])
+    return (f"{int(bad.any(axis=1).sum())} of {S} samples have no optimal answer at some posture "
+            f"({int(bad.sum())} of {S * n} posture solves: {kinds}); samples without one, by posture: "
+            + _posture_counts(no_answer_per_posture(table)))
+
+
 def _float(v) -> float | None:
     return None if not np.isfinite(v) else float(v)
 
@@ -131,8 +164,17 @@ def _figures(table: SweepTable, bands: dict, sens: dict, nominal, folder: Path) 
             if c == 0:
                 ax.set_ylabel(_LABELS[q])
             ax.grid(alpha=0.3)
+    per = no_answer_per_posture(table)
+    if per.any() and n > 1:
+        # A tick at the foot of every panel where samples have no answer: the band there
+        # rests on fewer samples (conditional on feasibility).
+        for ax in axes.flat:
+            ax.plot(x[per > 0], np.zeros(int((per > 0).sum())), linestyle="none", marker="|", ms=8,
+                    color="crimson", transform=ax.get_xaxis_transform(), label="samples without an answer")
     axes[0, 0].legend(fontsize=7)
-    fig.suptitle(f"{len(table.index)} samples: percentile bands of the optimal answers")
+    fig.suptitle(f"{len(table.index)} samples: percentile bands of the optimal answers"
+                 + (f" (conditional on feasibility: {int((~table.optimal).any(axis=1).sum())} samples without "
+                    "an answer at some posture, red ticks)" if per.any() else ""))
     fig.savefig(folder / "fig_bands.png", dpi=100)
     plt.close(fig)
 
@@ -175,9 +217,14 @@ def _sections(problem, table, bands, count, rows, sens, files, run) -> list:
         f"Ran on {run['where']} in {run['time_s']:.1f} s: {run['posture_solves_per_s']:.0f} posture solves per second.",
         "", f"Largest proven relative gap of an optimal answer: {gaps.max():.1e}." if gaps.size else "No lower bound.",
     ])]
+    s.append(("Samples without an answer", _no_answer_lines(table)))
     lines = ["Per posture and muscle, the percentiles over the samples whose answer there is optimal: shaded "
              "5–95 % and 25–75 %, the median as a line and the nominal parameters' answer dashed. Every "
-             "posture is in `bands.csv`.", "", f"![bands]({files['bands']})", ""]
+             "posture is in `bands.csv`, with the number of samples behind it. The bands are conditional on "
+             "feasibility: a sample whose muscles cannot hold the load at a posture has no forces there and is "
+             "left out of that posture's band"
+             + (" (red ticks mark those postures)." if (~ok).any() else " (every sample had an answer here)."),
+             "", f"![bands]({files['bands']})", ""]
     header = ["posture", "samples"] + [f"F {m} (N)" for m in MUSCLES]
     body = [(k, int(count[k]), *(f"{_fmt(bands['force_N'][2, k, i], 3)} [{_fmt(bands['force_N'][0, k, i], 3)}, "
                                  f"{_fmt(bands['force_N'][4, k, i], 3)}]" for i in range(len(MUSCLES))))
@@ -196,18 +243,29 @@ def _sections(problem, table, bands, count, rows, sens, files, run) -> list:
         "|ρ| at a single posture and where.", "", f"![sensitivity]({files['sensitivity']})", "",
         "The three strongest parameters of each output:", ""] + _table(["output", "parameters (ρ)"], strongest)))
     warnings = []
-    bad = ~ok
-    if bad.any():
-        per = bad.sum(axis=0)
-        worst = np.argsort(-per)[:5]
-        warnings.append(f"{int(bad.any(axis=1).sum())} of {S} samples have a posture without an optimal answer "
-                        "(a load the sampled muscles cannot balance is infeasible); most at "
-                        + ", ".join(f"posture {k} ({per[k]} samples)" for k in worst if per[k]))
+    if (~ok).any():
+        warnings.append(infeasible_summary(table) + "; the bands are conditional on feasibility")
     open_gaps = int((ok & (table.gap > 1e-6)).sum())
     if open_gaps:
         warnings.append(f"{open_gaps} optimal answer(s) with a proven gap above 1e-6 (see samples.csv)")
     s.append(("Warnings", [f"- {w}" for w in warnings] or ["None."]))
     return s
+
+
+def _no_answer_lines(table: SweepTable) -> list[str]:
+    """The report's account of the samples without an optimal answer, and what that
+    means for the bands."""
+    bad = ~table.optimal
+    if not bad.any():
+        return [f"Every sample has an optimal answer at every posture: the bands are over all "
+                f"{bad.shape[0]} samples."]
+    return [infeasible_summary(table) + ".", "",
+            "A posture is infeasible in a sample when the sampled muscles (a smaller F_max, shorter moment "
+            "arms) cannot balance the load there, e.g. the finger's own weight at the extended postures: a "
+            "property of that parameter sample, not a failure of the solver. Its row in `samples.csv` has "
+            "the status and no numbers, and it is left out of that posture's bands and of the "
+            "sensitivities: **the bands are conditional on feasibility** (`samples` in `bands.csv` says how "
+            "many samples each posture's band rests on)."]
 
 
 def write_sweep(problem, table: SweepTable, sens: dict, out_dir, run: dict, nominal=None, input_path=None,
@@ -234,6 +292,12 @@ def write_sweep(problem, table: SweepTable, sens: dict, out_dir, run: dict, nomi
             "problem": problem.name, "samples": int(len(table.index)), "postures": problem.n, **man["sweep"],
             "parameters": table.parameters, "outputs": output_names(),
             "statuses": table.counts,
+            "without_optimal_answer": {
+                "samples": int((~table.optimal).any(axis=1).sum()),
+                "posture_solves": int((~table.optimal).sum()),
+                "per_posture": [int(c) for c in no_answer_per_posture(table)],
+                "bands": "conditional on feasibility: each posture's percentiles are over the samples "
+                         "optimal there (bands.csv: samples)"},
             "time_s": run["time_s"], "posture_solves_per_s": run["posture_solves_per_s"],
             "percentiles": list(PERCENTILES), "significance_abs_rho": _float(significance(sens["count"])),
             "sensitivity_samples": sens["count"],
