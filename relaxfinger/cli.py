@@ -2,10 +2,12 @@
 
 Structure, for whoever adds a command: each subcommand is a :class:`Command` in
 :data:`COMMANDS` — a help line, a description with examples, a function adding its
-arguments to its sub-parser, and a handler ``run(args) -> int``. :func:`_build_parser`
+arguments to its sub-parser, a handler ``run(args) -> int``, and the folders and files
+it writes, which :func:`check_outputs` checks before the handler runs. :func:`_build_parser`
 builds the parser from :data:`COMMANDS`; :func:`main` dispatches and turns
 :class:`~relaxfinger.problem.ProblemError`, :class:`CLIError` and :class:`OSError` into
-exit status 2 with one ``relaxfinger: error: ...`` line on stderr, never a traceback.
+exit status 2 with one ``relaxfinger: error: ...`` line on stderr, never a traceback
+(any other exception is a bug: one ``internal error`` line, exit status 1).
 
 Exit status: 0 success; 1 the run completed but some posture is infeasible or failed,
 or it could not be carried out (:class:`RunError`); 2 bad input or usage.
@@ -55,6 +57,8 @@ class Command:
     description: str
     add_arguments: Callable[[argparse.ArgumentParser], None]
     run: Callable[[argparse.Namespace], int]
+    #: What the command writes, checked before any work: (argument, option, "folder" or "file").
+    outputs: tuple[tuple[str, str, str], ...] = ()
 
 
 # --------------------------------------------------------------------------- output helpers
@@ -133,6 +137,16 @@ def check_output_file(given: str | None, option: str) -> None:
         _probe_writable(parent, option, given)
 
 
+def check_outputs(args: argparse.Namespace, outputs) -> None:
+    """The one check of every command's outputs, before any work: each folder or file
+    it will write can be written (a mistake found at the end would lose the run)."""
+    for dest, option, kind in outputs:
+        given = getattr(args, dest, None)
+        if given is None:
+            continue
+        (check_output_folder if kind == "folder" else check_output_file)(given, option)
+
+
 def human_stream(args: argparse.Namespace) -> TextIO:
     """Where human-readable text goes: stderr when a JSON document goes to stdout
     (``--json -``), so stdout holds only the JSON; otherwise stdout."""
@@ -143,11 +157,14 @@ def why_incomplete(result) -> str:
     """One line saying why a run exits 1: how many postures have no optimal answer, of
     which kinds, and the first one with its message."""
     c = result.counts
-    kinds = " and ".join(f"{c[s]} {s}" for s in ("infeasible", "failed") if c[s])
-    first = next(p for p in result.postures if p.status != "optimal")
     n = len(result.postures)
-    return (f"{PROG}: {kinds} of {n} posture{'s' if n != 1 else ''} "
-            f"(first: posture {first.index}: {first.status}: {first.message})")
+    first = next(p for p in result.postures if p.status != "optimal")
+    of = f"of {n} posture{'s' if n != 1 else ''}"
+    if c["infeasible"] and c["failed"]:
+        what = f"{c['infeasible'] + c['failed']} {of} without an answer ({c['infeasible']} infeasible, {c['failed']} failed)"
+    else:
+        what = f"{c['infeasible'] or c['failed']} {of} {'infeasible' if c['infeasible'] else 'failed'}"
+    return f"{PROG}: {what} (first: posture {first.index}: {first.message})"
 
 
 def _say(line: str) -> None:
@@ -229,7 +246,6 @@ def format_problem(problem: Problem) -> str:
 
 
 def _run_validate(args: argparse.Namespace) -> int:
-    check_output_file(args.json, "--json")
     problem = load_problem(args.problem)
     if args.json is not None:
         write_json(problem.to_validate_json(), args.json)
@@ -330,8 +346,6 @@ def _method_and_options(problem, args: argparse.Namespace, overrides: dict[str, 
 def _run_solve(args: argparse.Namespace) -> int:
     from .solve import solve
 
-    for option, dest in (("--json", args.json), ("--csv", args.csv), ("--trace", args.trace)):
-        check_output_file(dest, option)
     problem = load_problem(args.problem)
     for name, value in (("--tolerance", args.tolerance), ("--max-iterations", args.max_iterations),
                         ("--starts", args.starts)):
@@ -421,13 +435,15 @@ Solve a problem and write a self-contained report into a folder: index.html (fig
 embedded; opens offline), report.md with the figures beside it as PNG, results.json (the
 result document of 'solve --json'), results.csv (tidy) and one wide CSV per quantity,
 the OpenSim Storage files <name>_StaticOptimization_force.sto and
-<name>_StaticOptimization_activation.sto (time = posture index), and manifest.json
-(package and solver versions, options, seeds, CPU, SHA-256 of the input, the command
-line). The report has the inputs and parameters with their sources, forces,
-activations, strains, length changes and neural activations against position (the
-paper's Fig. 9), beta with the bands of beta over all optimal solutions, cost, proven
-lower bound and gap, residuals and solver statistics, the paper's Table 2 beside ours
-for a one-posture problem, and the warnings. With --emg and --mvc, also the sEMG
+<name>_StaticOptimization_activation.sto (time: the motion's time for a .mot input, else
+the posture index), and manifest.json (package and solver versions, options, seeds, CPU,
+SHA-256 of the input, the command line). The report has the inputs and parameters with
+their sources, forces, activations, strains, length changes and neural activations
+against the posture index (0-based) or the motion's time (the paper's Fig. 9), beta
+with the bands of beta over all optimal solutions, cost, proven lower bound and gap,
+residuals and solver statistics, the paper's Table 2 beside ours for a one-posture
+problem, and the warnings. A posture without an answer (infeasible or failed) is a gap
+marked by a red cross in every figure and NaN (CSV: empty) in the wide exports. With --emg and --mvc, also the sEMG
 comparison of the paper's Fig. 11: the recording's neural activations (processing chain
 and Eq. 10 filter, averaged per posture) beside the model's, each normalised to its
 maximum, with Pearson r and RMSE per muscle (input format: docs/emg.md). Files are
@@ -459,7 +475,6 @@ def _run_report(args: argparse.Namespace) -> int:
     from .report import write_report
     from .solve import solve
 
-    check_output_folder(args.out)
     problem = load_problem(args.problem)
     out = Path(args.out)
     method, options = _method_and_options(problem, args, {"qp_solver": args.qp_solver})
@@ -531,7 +546,6 @@ def _run_compare(args: argparse.Namespace) -> int:
     from .compare import configurations, write_comparison
     from .solve import UsageError
 
-    check_output_folder(args.out)
     for path in args.problems:
         load_problem(path)  # bad input is reported before anything runs
     try:
@@ -548,6 +562,10 @@ def _run_compare(args: argparse.Namespace) -> int:
                                           _csv_list(args.starts))
     except UsageError as exc:
         raise CLIError(str(exc)) from None
+    if not configs:
+        raise CLIError("nothing to compare: --methods, --qp-solvers, --tolerances and --starts leave no "
+                       "configuration to run" + (f" (skipped: {'; '.join(f'{n}: {w}' for n, w in skipped)})"
+                                                 if skipped else ""))
     progress = None if args.quiet else (lambda msg: (sys.stderr.write(f"compare: {msg}\n"), sys.stderr.flush()))
     with _solver_output_to_stderr():
         summary = write_comparison(args.problems, configs, skipped, out, args.time_limit,
@@ -588,7 +606,6 @@ def _run_explain(args: argparse.Namespace) -> int:
     from .explain import explain, explain_html
     from .solve import UsageError, check_names
 
-    check_output_file(args.html, "--html")
     problem = load_problem(args.problem)
     if not 0 <= args.posture < problem.n:
         raise CLIError(f"--posture {args.posture}: the problem has postures 0 … {problem.n - 1}")
@@ -706,7 +723,6 @@ def _run_sweep(args: argparse.Namespace) -> int:
     from .sweep import check_vary, iter_sweep, parse_vary, sensitivity, tabulate
     from .sweep_report import write_sweep
 
-    check_output_folder(args.out)
     problem = load_problem(args.problem)
     try:
         vary = parse_vary(args.vary)
@@ -771,36 +787,42 @@ COMMANDS: dict[str, Command] = {
         description=_VALIDATE_DESCRIPTION,
         add_arguments=_validate_arguments,
         run=_run_validate,
+        outputs=(("json", "--json", "file"),),
     ),
     "solve": Command(
         help="solve every posture: muscle forces, activations, strains, neural activations, beta",
         description=_SOLVE_DESCRIPTION,
         add_arguments=_solve_arguments,
         run=_run_solve,
+        outputs=(("json", "--json", "file"), ("csv", "--csv", "file"), ("trace", "--trace", "file")),
     ),
     "report": Command(
         help="solve and write a report folder: HTML, Markdown, figures, CSV, OpenSim .sto, manifest",
         description=_REPORT_DESCRIPTION,
         add_arguments=_report_arguments,
         run=_run_report,
+        outputs=(("out", "--out", "folder"),),
     ),
     "compare": Command(
         help="compare methods, QP solvers, tolerances and starts against the certified optimum",
         description=_COMPARE_DESCRIPTION,
         add_arguments=_compare_arguments,
         run=_run_compare,
+        outputs=(("out", "--out", "folder"),),
     ),
     "explain": Command(
         help="one posture step by step: the subproblems with their numbers, the trace, prices, certificate",
         description=_EXPLAIN_DESCRIPTION,
         add_arguments=_explain_arguments,
         run=_run_explain,
+        outputs=(("html", "--html", "file"),),
     ),
     "sweep": Command(
         help="Monte Carlo over uncertain parameters on Dask: percentile bands and sensitivities",
         description=_SWEEP_DESCRIPTION,
         add_arguments=_sweep_arguments,
         run=_run_sweep,
+        outputs=(("out", "--out", "folder"),),
     ),
 }
 
@@ -846,7 +868,7 @@ def _build_parser() -> argparse.ArgumentParser:
         p = sub.add_parser(name, help=cmd.help, description=cmd.description,
                            formatter_class=argparse.RawDescriptionHelpFormatter)
         cmd.add_arguments(p)
-        p.set_defaults(_run=cmd.run, _parser=p)
+        p.set_defaults(_run=cmd.run, _parser=p, _outputs=cmd.outputs)
     return parser
 
 
@@ -869,6 +891,7 @@ def main(argv: list[str] | None = None) -> int:
     # What reproduces the run, for the manifests: the arguments given, not the host's.
     args.command_line = [PROG, *(sys.argv[1:] if argv is None else [str(a) for a in argv])]
     try:
+        check_outputs(args, args._outputs)
         return int(args._run(args))
     except ProblemError as exc:
         return _error(str(exc))
@@ -882,6 +905,12 @@ def main(argv: list[str] | None = None) -> int:
         return _error(f"{where}{exc.strerror or exc}")
     except KeyboardInterrupt:
         return _error("interrupted")
+    except Exception as exc:  # a bug: one line, not a traceback (RELAXFINGER_TRACEBACK=1 shows it)
+        if os.environ.get("RELAXFINGER_TRACEBACK"):
+            raise
+        _error(f"internal error: {type(exc).__name__}: {exc} (please report it; "
+               "RELAXFINGER_TRACEBACK=1 shows where it happened)")
+        return EXIT_INCOMPLETE
 
 
 if __name__ == "__main__":  # pragma: no cover

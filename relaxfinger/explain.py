@@ -169,14 +169,22 @@ def explain(problem, k: int = 0, qp_solver: str = "CLARABEL"):
                     sym = symbol(par.name())
                     w(f"   {sym} ({MEANINGS.get(sym, par.name())}) =\n" + _mat(par.value) + "\n")
             data = _qp_data(prob, qp_solver)
-            P, q, A, b = data.get("P"), data["c"], data["A"], data["b"]
-            w(f"   canonical QP for {qp_solver}: minimise ½ xᵀPx + qᵀx subject to A x + s = b, s in the cones: "
-              f"{_cones(data['dims'])}\n")
+            P, A, b = data.get("P"), data["A"], data["b"]
+            if "c" in data:  # a conic solver (CLARABEL, SCS): A x + s = b, s in cones
+                q = data["c"]
+                w(f"   canonical QP for {qp_solver}: minimise ½ xᵀPx + qᵀx subject to A x + s = b, s in the "
+                  f"cones: {_cones(data['dims'])}\n")
+            else:  # a QP solver (OSQP, HiGHS): A x = b and F x ≤ g
+                q = data["q"]
+                w(f"   canonical QP for {qp_solver}: minimise ½ xᵀPx + qᵀx subject to A x = b "
+                  f"({data['n_eq']} equalities) and F x ≤ g ({data['n_ineq']} inequalities)\n")
             w(f"   P: {P.shape[0]}×{P.shape[1]}, {P.nnz} nonzeros; A: {A.shape[0]}×{A.shape[1]}, {A.nnz} nonzeros\n")
             w("   P (dense) =\n" + _mat(P.toarray()) + "\n   q =\n" + _mat(q) + "\n")
-            w("   A (dense) =\n" + _mat(A.toarray()) + "\n   b =\n" + _mat(b) + "\n\n")
-            facts[key] = {"P": P, "q": q, "A": A, "b": b,
-                                                                     "dims": data["dims"], "dpp": prob.is_dpp()}
+            w("   A (dense) =\n" + _mat(A.toarray()) + "\n   b =\n" + _mat(b) + "\n")
+            if "F" in data:
+                w("   F (dense) =\n" + _mat(data["F"].toarray()) + "\n   g =\n" + _mat(data["G"]) + "\n")
+            w("\n")
+            facts[key] = {"P": P, "q": q, "A": A, "b": b, "dims": data["dims"], "dpp": prob.is_dpp()}
     trace = (result.trace or [[]])[0]
     facts["trace"] = [trace_record(it) for it in trace]
     w("5. The alternation (merit L = Σφ + λᵀc + ρ/2‖c‖², c the equilibrium residual)\n")

@@ -13,6 +13,7 @@ Units are converted here, at the edge: a :class:`Problem` holds SI values only.
 
 from __future__ import annotations
 
+import dataclasses
 import hashlib
 import math
 import re
@@ -90,7 +91,9 @@ class Problem:
     is the total external moment (for ``fingertip`` loads: gravity + fingertip force).
     ``fingertip_force`` is (n, 2) N in the distal-phalanx frame, or None. ``solver``
     holds only the keys the file gave (the CLI's options override them). ``warnings``
-    are human-readable strings (angles outside the usual range of motion).
+    are human-readable strings (angles outside the usual range of motion). ``times``
+    (n,) s is the ``time`` column of a ``.mot`` input, or None (postures are then
+    numbered 0 … n−1).
     """
 
     name: str
@@ -104,6 +107,7 @@ class Problem:
     params: Parameters
     solver: dict[str, Any] = field(default_factory=dict)
     warnings: tuple[str, ...] = ()
+    times: np.ndarray | None = None
 
     @property
     def n(self) -> int:
@@ -119,10 +123,10 @@ class Problem:
         """The same postures and load with the parameters ``params``: a ``moments`` load
         stays as given; ``gravity`` and ``fingertip`` loads are recomputed with the new
         segment lengths and masses."""
-        return problem_from_arrays(
+        return dataclasses.replace(problem_from_arrays(
             self.name, self.theta, self.mext if self.load_kind == "moments" else None, params,
             description=self.description, fingertip_force=self.fingertip_force if self.load_kind == "fingertip" else None,
-            solver=self.solver, source=self.path)
+            solver=self.solver, source=self.path), times=self.times)
 
     def posture_json(self, k: int) -> dict[str, Any]:
         """The ``index``, ``angles_rad``, ``mext_Nm`` and ``moment_arms_m`` of posture k
@@ -324,6 +328,7 @@ def _from_dict(data: Mapping[str, Any], src: str, digest: str, base: Parameters)
         raise ProblemError(src, "postures", "missing; expected a [postures] table with angles or trajectory")
     theta = _postures(src, _table(src, "postures", data["postures"]))
     theta.setflags(write=False)
+    times = _motion_times(src, data["postures"])
 
     load_kind, mext, force = _load(src, data.get("load"), theta, params)
     mext.setflags(write=False)
@@ -344,6 +349,7 @@ def _from_dict(data: Mapping[str, Any], src: str, digest: str, base: Parameters)
         params=params,
         solver=solver,
         warnings=tuple(_range_warnings(theta)),
+        times=times,
     )
 
 
@@ -405,6 +411,36 @@ def read_mot(path, columns) -> tuple[np.ndarray, bool]:
     rows. Returns (angles (n, 3) in the file's unit for the ``columns`` [DIP, PIP, MCP]
     named, in that order; whether the file is in degrees). Raises ValueError saying
     what is wrong."""
+    names, rows, in_degrees = _mot_table(path)
+    missing = [c for c in columns if c not in names]
+    if missing:
+        raise ValueError(f"no column {', '.join(repr(c) for c in missing)} (columns: {', '.join(names)})")
+    data = _mot_columns(names, rows, columns)
+    if not np.all(np.isfinite(data)):
+        raise ValueError("NaN or inf among the angles")
+    return data, in_degrees
+
+
+def read_mot_time(path) -> np.ndarray | None:
+    """The ``time`` column (s) of an OpenSim motion file, or None without one."""
+    names, rows, _ = _mot_table(path)
+    if "time" not in names:
+        return None
+    time = _mot_columns(names, rows, ["time"])[:, 0]
+    if not np.all(np.isfinite(time)):
+        raise ValueError("NaN or inf in the time column")
+    return time
+
+
+def _mot_columns(names, rows, columns) -> np.ndarray:
+    try:
+        return np.array([[float(r[names.index(c)]) for c in columns] for r in rows])
+    except (ValueError, IndexError):
+        raise ValueError("a data row is short or holds a value that is not a number") from None
+
+
+def _mot_table(path):
+    """(column names, rows as lists of strings, whether in degrees) of a .mot file."""
     lines = Path(path).read_text(encoding="utf-8").splitlines()
     try:
         end = next(i for i, ln in enumerate(lines) if ln.strip().lower() == "endheader")
@@ -419,19 +455,25 @@ def read_mot(path, columns) -> tuple[np.ndarray, bool]:
     if end + 1 >= len(lines):
         raise ValueError("no column line after 'endheader'")
     names = lines[end + 1].split()
-    missing = [c for c in columns if c not in names]
-    if missing:
-        raise ValueError(f"no column {', '.join(repr(c) for c in missing)} (columns: {', '.join(names)})")
     rows = [ln.split() for ln in lines[end + 2:] if ln.strip()]
     if not rows:
         raise ValueError("no data rows")
+    return names, rows, in_degrees
+
+
+def _motion_times(src: str, postures: Mapping[str, Any]) -> np.ndarray | None:
+    """The motion's time column when the postures come from a .mot file (read and
+    checked by :func:`_postures_from_mot` already), else None."""
+    if "mot" not in postures:
+        return None
+    path = Path(src).parent / postures["mot"]["file"]
     try:
-        data = np.array([[float(r[names.index(c)]) for c in columns] for r in rows])
-    except (ValueError, IndexError):
-        raise ValueError("a data row is short or holds a value that is not a number") from None
-    if not np.all(np.isfinite(data)):
-        raise ValueError("NaN or inf among the angles")
-    return data, in_degrees
+        times = read_mot_time(path)
+    except ValueError as exc:
+        raise ProblemError(src, "postures.mot", f"{path}: {exc}") from None
+    if times is not None:
+        times.setflags(write=False)
+    return times
 
 
 def _postures_from_mot(src: str, mot: Any) -> np.ndarray:

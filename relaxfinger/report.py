@@ -4,8 +4,8 @@ The output folder gets ``index.html`` (figures embedded, opens offline), ``repor
 (figures beside it as PNG), ``results.json`` (docs/contract.md), the CSV and OpenSim exports
 of :mod:`relaxfinger.exports`, and ``manifest.json`` (what reproduces the run). The report
 has the inputs and parameters with their sources, the Fig. 9 analogue (forces,
-activations, strains and length changes, neural activations against position), β
-against position with the bands of β over all optimal solutions, cost and proven lower
+activations, strains and length changes, neural activations against the posture index or
+the motion's time), β against the same with the bands of β over all optimal solutions, cost and proven lower
 bound with the gap, residuals and solver statistics, the paper's Table 2 beside ours for
 a one-posture problem, and the warnings. Everything is written into a temporary folder
 first and moved into place at the end, so a failed run leaves nothing half-written.
@@ -71,48 +71,124 @@ def manifest(problem, result, input_path: Path | None, command_line: list[str] |
 
 # ----------------------------------------------------------------------------- figures
 
+#: How a figure marks a posture without an answer (its lines have a gap there).
+_NO_ANSWER = dict(linestyle="none", marker="x", ms=7, mew=1.6, color="crimson")
+
+
+def posture_axis(problem) -> tuple[np.ndarray, str]:
+    """The figures' x values and label: the motion's time for a .mot input, else the
+    posture index 0 … n−1 (the index of the JSON, the CSVs and ``--posture``)."""
+    if problem.times is not None:
+        return np.asarray(problem.times, dtype=float), "time (s)"
+    return np.arange(problem.n), "posture"
+
+
+def _no_answer(result) -> np.ndarray:
+    """(n,) True where the posture has no answer (infeasible or failed)."""
+    return np.array([p.status != "optimal" for p in result.postures])
+
+
+def _mark_no_answer(ax, x, bad, label=True) -> None:
+    """A cross at the foot of ``ax`` at each posture without an answer, where the lines
+    have a gap (NaN); labelled for the legend."""
+    if bad.any():
+        ax.plot(x[bad], np.zeros(int(bad.sum())), transform=ax.get_xaxis_transform(), clip_on=False,
+                label="no answer (infeasible or failed)" if label else None, **_NO_ANSWER)
+
+
+def _line(ax, x, y, **kw) -> None:
+    """``ax.plot`` of a line with gaps (NaN), with a dot at each point that has no
+    neighbour to draw a line to, so that no answer goes unseen."""
+    ax.plot(x, y, **kw)
+    y = np.asarray(y, dtype=float)
+    ok = np.isfinite(y)
+    left = np.r_[False, ok[:-1]]
+    right = np.r_[ok[1:], False]
+    alone = ok & ~left & ~right
+    if alone.any():
+        ax.plot(np.asarray(x)[alone], y[alone], linestyle="none", marker="o", ms=3.5, color=kw.get("color"))
+
+
+def _x_axis(ax, label: str) -> None:
+    ax.set_xlabel(label)
+    if label == "posture":  # whole numbers: postures are counted
+        from matplotlib.ticker import MaxNLocator
+        ax.xaxis.set_major_locator(MaxNLocator(integer=True))
+
+
+def _no_answer_text(ax, result) -> None:
+    """The one-posture panels: say there is no answer instead of drawing empty bars."""
+    p = result.postures[0]
+    if p.status != "optimal":
+        ax.text(0.5, 0.5, f"no answer: {p.status}", transform=ax.transAxes, ha="center", va="center",
+                color="crimson", fontsize=12)
+
+
 def _figures(problem, result, folder: Path, emg=None) -> dict[str, str]:
     """Write the PNG figures; returns {key: file name}."""
+    import matplotlib.pyplot as plt
+
+    files = {}
+    with warnings.catch_warnings():
+        # All-NaN panels (an infeasible posture has no forces) are drawn empty.
+        warnings.simplefilter("ignore")
+        drawn = figures(problem, result, emg)
+    for key, fig in drawn.items():
+        files[key] = f"fig_{key}.png"
+        fig.savefig(folder / files[key], dpi=110)
+        plt.close(fig)
+    return files
+
+
+def figures(problem, result, emg=None) -> dict:
+    """The report's matplotlib figures by key (muscles, beta, certificate, emg). The x
+    axis is :func:`posture_axis`; postures without an answer are gaps in every line,
+    marked by a cross at the foot of each panel."""
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
+    from .exports import answers
+
     n = problem.n
-    pos = np.arange(1, n + 1)
-    files = {}
+    pos, xlabel = posture_axis(problem)
+    bad = _no_answer(result)
+    figs = {}
     quantities = [("force_N", "force (N)", 1.0), ("activation", "activation a", 1.0),
                   ("strain", "strain ε", 1.0), ("length_change_m", "length change Δl (mm)", 1e3),
                   ("neural_activation", "neural activation u", 1.0)]
     fig, axes = plt.subplots(3, 2, figsize=(11, 10), constrained_layout=True)
     for ax, (field, label, scale) in zip(axes.flat, quantities):
-        values = result.array(field) * scale
+        values = answers(result, field) * scale
         if n == 1:
-            ax.bar(MUSCLES, values[0], color=[_COLORS[m] for m in MUSCLES])
+            ax.bar(MUSCLES, np.nan_to_num(values[0]), color=[_COLORS[m] for m in MUSCLES])
+            _no_answer_text(ax, result)
         else:
             for i, m in enumerate(MUSCLES):
-                ax.plot(pos, values[:, i], label=m, color=_COLORS[m], lw=1.6)
-            ax.set_xlabel("position")
+                _line(ax, pos, values[:, i], label=m, color=_COLORS[m], lw=1.6)
+            _mark_no_answer(ax, pos, bad)
+            _x_axis(ax, xlabel)
         ax.set_ylabel(label)
         ax.grid(alpha=0.3)
     if n > 1:
         axes.flat[0].legend(ncol=3, fontsize=9)
-    # The last panel: the joint angles, to read positions as postures.
+    # The last panel: the joint angles, to read the x axis as postures.
     ax = axes.flat[5]
     if n == 1:
         ax.bar(JOINTS, np.degrees(problem.theta[0]), color="0.5")
     else:
         for j, name in enumerate(JOINTS):
             ax.plot(pos, np.degrees(problem.theta[:, j]), label=name, lw=1.6)
+        _mark_no_answer(ax, pos, bad)
         ax.legend(fontsize=9)
-        ax.set_xlabel("position")
+        _x_axis(ax, xlabel)
     ax.set_ylabel("joint angle (°)")
     ax.grid(alpha=0.3)
-    fig.suptitle(f"{problem.name}: muscles against position (the paper's Fig. 9)")
-    files["muscles"] = "fig_muscles.png"
-    fig.savefig(folder / files["muscles"], dpi=110)
-    plt.close(fig)
+    fig.suptitle(f"{problem.name}: muscles against {xlabel.split(' ')[0]} (the paper's Fig. 9)"
+                 + (f"; {int(bad.sum())} posture(s) without an answer: gaps, red crosses" if bad.any() else ""))
+    figs["muscles"] = fig
 
-    beta = result.array("beta")
+    beta = answers(result, "beta")
     bands = np.array([p.beta_interval if p.beta_interval is not None else np.full((4, 2), np.nan)
                       for p in result.postures])
     colors = [_COLORS[m] for m in BETA_MUSCLES]
@@ -120,6 +196,7 @@ def _figures(problem, result, folder: Path, emg=None) -> dict[str, str]:
         fig, ax = plt.subplots(figsize=(8, 4), constrained_layout=True)
         x = np.arange(4)
         ax.bar(x, np.nan_to_num(beta[0]), color=colors, alpha=0.8, label="β of the answer")
+        _no_answer_text(ax, result)
         ax.errorbar(x, np.nanmean(bands[0], axis=1), yerr=np.abs(np.diff(bands[0], axis=1)[:, 0]) / 2,
                     fmt="none", ecolor="k", capsize=8, label="all optimal β")
         ax.set_xticks(x, BETA_MUSCLES)
@@ -133,58 +210,60 @@ def _figures(problem, result, folder: Path, emg=None) -> dict[str, str]:
         for j, (ax, m) in enumerate(zip(axes, BETA_MUSCLES)):
             ax.fill_between(pos, bands[:, j, 0], bands[:, j, 1], color=colors[j], alpha=0.2, lw=0,
                             label="all optimal β")
-            ax.plot(pos, beta[:, j], color=colors[j], lw=1.8, label="answer")
+            _line(ax, pos, beta[:, j], color=colors[j], lw=1.8, label="answer")
+            _mark_no_answer(ax, pos, bad)
             ax.set_title(f"β {m}")
-            ax.set_xlabel("position")
+            _x_axis(ax, xlabel)
             ax.set_ylim(-0.05, 1.05)
             ax.grid(alpha=0.3)
         axes[0].set_ylabel("β")
         axes[0].legend(fontsize=8)
-    files["beta"] = "fig_beta.png"
-    fig.savefig(folder / files["beta"], dpi=110)
-    plt.close(fig)
+    figs["beta"] = fig
 
-    cost = np.array([p.cost for p in result.postures])
+    cost = np.where(bad, np.nan, [p.cost for p in result.postures])
     lower = np.array([np.nan if p.lower_bound is None else p.lower_bound for p in result.postures])
     with np.errstate(divide="ignore", invalid="ignore"):
         gap = (cost - lower) / cost
-    eq = np.array([p.residuals["equilibrium_Nm"] for p in result.postures])
+    eq = np.where(bad, np.nan, [p.residuals["equilibrium_Nm"] for p in result.postures])
     fig, axes = plt.subplots(1, 3, figsize=(12, 3.8), constrained_layout=True)
     kind = dict(marker="o") if n == 1 else dict(lw=1.6)
-    axes[0].plot(pos, cost, label="cost", **kind)
-    axes[0].plot(pos, lower, "--", label="proven lower bound", **kind)
+    _line(axes[0], pos, cost, label="cost", color="C0", **kind)
+    _line(axes[0], pos, lower, linestyle="--", label="proven lower bound", color="C1", **kind)
     axes[0].set_ylabel("paper's cost")
-    axes[0].legend(fontsize=9)
-    axes[1].semilogy(pos, np.maximum(gap, 1e-17), **kind)
+    _line(axes[1], pos, np.maximum(gap, 1e-17), color="C0", **kind)
     axes[1].axhline(1e-6, color="r", lw=0.8, ls=":")
     axes[1].set_ylabel("relative gap (red: 1e-6 target)")
-    axes[2].semilogy(pos, np.maximum(eq, 1e-20), **kind)
+    _line(axes[2], pos, np.maximum(eq, 1e-20), color="C0", **kind)
     axes[2].set_ylabel("equilibrium residual (N·m)")
     for ax in axes:
-        ax.set_xlabel("position")
+        if n == 1:
+            _no_answer_text(ax, result)
+        _mark_no_answer(ax, pos, bad, label=ax is axes[0])
+        _x_axis(ax, xlabel)
         ax.grid(alpha=0.3)
-    files["certificate"] = "fig_certificate.png"
-    fig.savefig(folder / files["certificate"], dpi=110)
-    plt.close(fig)
+    if np.isfinite(gap).any():
+        axes[1].set_yscale("log")
+    if np.isfinite(eq).any():
+        axes[2].set_yscale("log")
+    axes[0].legend(fontsize=9)
+    figs["certificate"] = fig
     if emg is not None:
         k = len(emg.muscles)
         fig, axes = plt.subplots(1, k, figsize=(4 * k, 3.6), constrained_layout=True, squeeze=False)
         for j, (ax, m) in enumerate(zip(axes[0], emg.muscles)):
-            x = emg.postures + 1
+            x = pos[emg.postures]
             ax.plot(x, emg.model[:, j], "o-", color=_COLORS[m], label="model")
             ax.plot(x, emg.experiment[:, j], "s--", color="k", label="sEMG" + (" (SYNTHETIC)" if emg.synthetic else ""))
             ax.set_title(f"{m}: r = {emg.pearson_r[m]:.2f}, RMSE = {emg.rmse[m]:.2f}")
-            ax.set_xlabel("position")
+            _x_axis(ax, xlabel)
             ax.set_ylim(-0.05, 1.1)
             ax.grid(alpha=0.3)
         axes[0][0].set_ylabel("neural activation / its maximum")
         axes[0][0].legend(fontsize=8)
         if emg.synthetic:
             fig.suptitle("SYNTHETIC recording (generated, not measured): the comparison shows the method only")
-        files["emg"] = "fig_emg.png"
-        fig.savefig(folder / files["emg"], dpi=110)
-        plt.close(fig)
-    return files
+        figs["emg"] = fig
+    return figs
 
 
 # ----------------------------------------------------------------------------- text
@@ -199,6 +278,19 @@ def _fmt(v, digits=4) -> str:
     if v is None or (isinstance(v, float) and not np.isfinite(v)):
         return "–"
     return f"{v:.{digits}g}"
+
+
+def _indices(ks: list[int]) -> str:
+    """'postures 3, 7–9' (runs joined); the first 20 runs at most."""
+    runs, start = [], None
+    for i, k in enumerate(ks):
+        if start is None:
+            start = k
+        if i + 1 == len(ks) or ks[i + 1] != k + 1:
+            runs.append(f"{start}" if start == k else f"{start}–{k}")
+            start = None
+    more = f", … ({len(runs) - 20} more runs)" if len(runs) > 20 else ""
+    return ("posture " if len(ks) == 1 else "postures ") + ", ".join(runs[:20]) + more
 
 
 def _sections(problem, result, files, emg=None) -> list[tuple[str, list[str]]]:
@@ -227,7 +319,13 @@ def _sections(problem, result, files, emg=None) -> list[tuple[str, list[str]]]:
               f"PIP {theta[:, 1].min():.1f}–{theta[:, 1].max():.1f}, MCP {theta[:, 2].min():.1f}–{theta[:, 2].max():.1f}; "
               f"largest external moment {np.abs(problem.mext).max() * 1e3:.3g} N·mm."]
     s.append(("Inputs and parameters", lines))
-    s.append(("Muscles against position", [f"![muscles]({files['muscles']})"]))
+    axis = "the motion's time (s, from the .mot file)" if problem.times is not None else "the posture index (0-based, as in the JSON and CSVs)"
+    bad = [q["index"] for q in doc["postures"] if q["status"] != "optimal"]
+    gaps_note = ([f"Postures without an answer (infeasible or failed: {_indices(bad)}) are gaps in every line and "
+                  "a red cross at the foot of each panel; their rows in the wide CSVs and the .sto files are "
+                  "empty / NaN."] if bad else [])
+    s.append(("Muscles against posture", [f"Against {axis}."] + ([""] + gaps_note if gaps_note else [])
+              + ["", f"![muscles]({files['muscles']})"]))
     s.append(("Extensor mechanism: β", [
         "β of the answer, and shaded the interval of each β over all optimal solutions (β of a "
         "silent muscle is free).", "", f"![beta]({files['beta']})"]))
@@ -348,13 +446,19 @@ def staged_folder(out_dir, prefix: str = ".relaxfinger-report-"):
     (created; files of the same names replaced) when the block ends without an error,
     so that a failed run leaves nothing half-written."""
     out_dir = Path(out_dir)
-    out_dir.parent.mkdir(parents=True, exist_ok=True)
-    with tempfile.TemporaryDirectory(dir=out_dir.parent, prefix=prefix) as tmp:
-        folder = Path(tmp)
-        yield folder
-        out_dir.mkdir(exist_ok=True)
-        for f in sorted(folder.iterdir()):
-            shutil.move(str(f), str(out_dir / f.name))
+    try:
+        out_dir.parent.mkdir(parents=True, exist_ok=True)
+        with tempfile.TemporaryDirectory(dir=out_dir.parent, prefix=prefix) as tmp:
+            folder = Path(tmp)
+            yield folder
+            out_dir.mkdir(exist_ok=True)
+            for f in sorted(folder.iterdir()):
+                shutil.move(str(f), str(out_dir / f.name))
+    except OSError as exc:
+        if prefix not in str(exc.filename or "") and exc.filename not in (str(out_dir), str(out_dir.parent)):
+            raise
+        # Name the user's folder, not the hidden one beside it.
+        raise OSError(exc.errno, f"cannot write the folder ({exc.strerror or exc})", str(out_dir)) from None
 
 
 def write_report(problem, result, out_dir, input_path=None, command_line=None, emg=None,
@@ -364,10 +468,7 @@ def write_report(problem, result, out_dir, input_path=None, command_line=None, e
     the sEMG comparison ``emg`` (:class:`~relaxfinger.emg.EmgComparison`) of the
     recording files ``emg_files`` if given. Returns the names of the files written."""
     with staged_folder(out_dir) as folder:
-        with warnings.catch_warnings():
-            # All-NaN panels (an infeasible posture has no forces) are drawn empty.
-            warnings.simplefilter("ignore")
-            files = _figures(problem, result, folder, emg)
+        files = _figures(problem, result, folder, emg)
         sections = _sections(problem, result, files, emg)
         man = manifest(problem, result, input_path, command_line)
         if emg_files:
@@ -381,7 +482,7 @@ def write_report(problem, result, out_dir, input_path=None, command_line=None, e
         (folder / "index.html").write_text(_html(sections, folder, man), encoding="utf-8")
         (folder / "manifest.json").write_text(json.dumps(man, indent=2) + "\n", encoding="utf-8")
         (folder / "results.json").write_text(json.dumps(result.to_json(), indent=1) + "\n", encoding="utf-8")
-        write_exports(result, folder, problem.name)
+        write_exports(result, folder, problem.name, times=problem.times)
         names = sorted(f.name for f in folder.iterdir())
     return names
 

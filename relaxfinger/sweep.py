@@ -37,6 +37,9 @@ DEFAULT_VARY = "fmax=20%,moment_arms=15%,l0=10%"
 #: The per-muscle outputs of a sweep, with their units.
 QUANTITIES = MappingProxyType({"force_N": "N", "activation": "", "neural_activation": ""})
 
+#: The largest spread --vary takes (1000 %: factors mostly within ×1/11 … ×11).
+MAX_SPREAD = 10.0
+
 #: The percentiles of the bands.
 PERCENTILES = (5, 25, 50, 75, 95)
 
@@ -59,6 +62,8 @@ def parse_vary(text: str) -> dict[str, float]:
             raise ValueError(f"--vary: the spread of {name} must be a number or a percentage, got {spread!r}") from None
         if not (math.isfinite(value) and value > 0):
             raise ValueError(f"--vary: the spread of {name} must be positive, got {spread!r}")
+        if value > MAX_SPREAD:  # beyond, exp(σ z) leaves the range of floating point
+            raise ValueError(f"--vary: the spread of {name} must be at most {100 * MAX_SPREAD:g}%, got {spread!r}")
         out[name] = value
     if not out:
         raise ValueError("--vary: name at least one parameter, e.g. fmax=20%")

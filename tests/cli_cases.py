@@ -12,4 +12,5 @@ def run(capsys, *argv):
     out, err = capsys.readouterr()
     assert "Traceback" not in err, err
     assert "Traceback" not in out, out
+    assert "internal error" not in err, err
     return code, out, err
