@@ -236,10 +236,12 @@ def figures(problem, result, emg=None) -> dict:
     _line(axes[2], pos, np.maximum(eq, 1e-20), color="C0", **kind)
     axes[2].set_ylabel("equilibrium residual (N·m)")
     for ax in axes:
-        if n == 1:
-            _no_answer_text(ax, result)
         _mark_no_answer(ax, pos, bad, label=ax is axes[0])
         _x_axis(ax, xlabel)
+        if n == 1:
+            _no_answer_text(ax, result)
+            ax.set_xticks(pos)
+            ax.set_xlim(pos[0] - 0.5, pos[0] + 0.5)
         ax.grid(alpha=0.3)
     if np.isfinite(gap).any():
         axes[1].set_yscale("log")

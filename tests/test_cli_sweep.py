@@ -293,3 +293,41 @@ def test_committed_sweeps_reproduce():
                 for q in QUANTITIES:
                     for i, m in enumerate(MUSCLES):
                         assert float(row[f"{q}.{m}"]) == pytest.approx(mine[q][k][i], rel=1e-8, abs=1e-12), (name, k, q, m)
+
+
+def test_the_report_counts_the_samples_without_an_answer_per_posture(capsys, tmp_path):
+    """Posture 0 holds a light load, posture 1 the near-capacity one: only posture 1 loses
+    samples. summary.json, report.md and the one quiet line count them as samples.csv
+    does, and say that the bands are conditional on feasibility."""
+    theta = np.radians([30.0, 45.0, 30.0])
+    direction = np.array([0.2, 0.5, 1.0])
+    near = [float(v) for v in -0.97 * largest_load(theta, direction, DEFAULT) * direction * 1e3]
+    path = tmp_path / "two.toml"
+    path.write_text('name = "two"\n[postures]\nunits = "deg"\nangles = [[30.0, 45.0, 30.0], [30.0, 45.0, 30.0]]\n'
+                    '[load]\nkind = "moments"\nunits = "N*mm"\n'
+                    f'moments = [[0.5, 0.35, 0.15], [{near[0]!r}, {near[1]!r}, {near[2]!r}]]\n', encoding="utf-8")
+    code, _, err = run(capsys, "sweep", path, "--samples", "40", "--vary", "fmax=20%", "--workers", "0",
+                       "--quiet", "--out", tmp_path / "s")
+    assert code == 1
+    rows = read_csv(tmp_path / "s" / "samples.csv")
+    lost = [sum(r["status"] != "optimal" for r in rows if r["posture"] == str(k)) for k in (0, 1)]
+    assert lost[0] == 0 and 3 <= lost[1] <= 37, lost
+    summary = json.loads((tmp_path / "s" / "summary.json").read_text())
+    none = summary["without_optimal_answer"]
+    assert none["per_posture"] == lost and none["samples"] == lost[1] == none["posture_solves"]
+    assert "conditional on feasibility" in none["bands"]
+    bands = {(r["posture"], r["quantity"], r["muscle"]): int(r["samples"]) for r in read_csv(tmp_path / "s" / "bands.csv")}
+    assert bands[("0", "force_N", "FDP")] == 40 and bands[("1", "force_N", "FDP")] == 40 - lost[1]
+    sentence = (f"{lost[1]} of 40 samples have no optimal answer at some posture ({lost[1]} of 80 posture solves: "
+                f"{lost[1]} infeasible); samples without one, by posture: 1 ({lost[1]})")
+    md = (tmp_path / "s" / "report.md").read_text(encoding="utf-8")
+    assert "## Samples without an answer" in md and sentence in md
+    assert "**the bands are conditional on feasibility**" in md
+    assert err == f"relaxfinger: {sentence}\n"
+
+
+def test_posture_counts_are_listed_compactly():
+    from relaxfinger.sweep_report import _posture_counts
+
+    assert _posture_counts(np.array([3, 3, 2, 2, 0, 0, 1, 0, 2, 3, 3])) == "0–1 (3 each), 2–3 (2 each), 6 (1), 8 (2), 9–10 (3 each)"
+    assert _posture_counts(np.array([0, 0])) == ""

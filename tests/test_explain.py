@@ -78,3 +78,35 @@ def test_explain_command_and_html(tmp_path, capsys):
 def test_explain_bad_posture_exits_2(capsys):
     assert main(["explain", TABLE2, "--posture", "3"]) == 2
     assert "postures 0 … 0" in capsys.readouterr().err
+
+
+#: CVXPY's own words that must not reach a reader of explain: atoms, classes, its str().
+CVXPY_WORDS = ("quad_over_lin", "sum_squares", "power(", "Parameter(", "Variable(", "multiply(", "Minimize",
+               "minimize ", "@ ", "None, False", "Expression", "SOC constraints", "PSD constraints")
+
+
+def test_explain_prints_the_subproblems_as_mathematics(table2):
+    _, (text, _) = table2
+    for word in CVXPY_WORDS:
+        assert word not in text, word
+    assert "minimise   ½ ‖z‖² + gᵀd + ½ ‖c‖²" in text
+    for line in ("subject to z = √h ∘ d", "lower ≤ d", "d ≤ upper", "c = J d + c0"):
+        assert line in text, line
+    assert "minimise   ½ ‖r‖²" in text and "subject to r = B β + b0" in text and "β ≤ β_max" in text
+    assert "g (gradient of Σ φ_i at the current x) =" in text
+
+
+def test_math_form_of_hand_written_expressions():
+    import cvxpy as cp
+    from relaxfinger.explain import math_form
+
+    x = cp.Variable(3, name="x")
+    A = cp.Parameter((2, 3), name="A")
+    b = cp.Parameter(2, name="b")
+    g = cp.Parameter(3, name="gradient")
+    assert math_form(cp.sum_squares(x)) == "‖x‖²"
+    assert math_form(0.5 * cp.sum_squares(A @ x + b)) == "½ ‖A x + b‖²"
+    assert math_form(g @ x) == "gᵀx"
+    assert math_form(A @ x == b) == "A x = b"
+    assert math_form(x >= 0) == "0 ≤ x"
+    assert math_form(-x <= 2) == "−x ≤ 2"
