@@ -772,7 +772,7 @@ def _run_sweep(args: argparse.Namespace) -> int:
         sys.stderr.write(f"{problem.name}: sweep of {args.samples} samples in {out} ({len(names)} files); "
                          f"{args.samples * problem.n} posture solves in {elapsed:.1f} s on {where}"
                          + ("" if ok else f"; {bad} without an optimal answer") + "\n")
-    elif not ok:
+    if not ok:  # also with --quiet: why the status is 1
         from .sweep_report import infeasible_summary
         _say(f"{PROG}: {infeasible_summary(table)}")
     return EXIT_OK if ok else EXIT_INCOMPLETE
