@@ -18,7 +18,6 @@ from types import MappingProxyType
 from typing import Iterator
 
 import numpy as np
-from scipy.stats import rankdata
 
 from .params import MOMENT_ARMS, MUSCLES, SEGMENTS, Parameters
 from .results import STATUSES
@@ -265,6 +264,8 @@ def percentile_bands(table: SweepTable, quantity: str, q=PERCENTILES) -> np.ndar
 def rank_correlation(x: np.ndarray, y: np.ndarray) -> np.ndarray:
     """Spearman's rank correlation of every column of ``x`` (S, P) with every column of
     ``y`` (S, K): (P, K); ties get their average rank, and a constant column NaN."""
+    from scipy.stats import rankdata  # here: scipy.stats takes a second to import, and --help needs none of it
+
     rx = rankdata(x, axis=0)
     ry = rankdata(y, axis=0)
     rx -= rx.mean(axis=0)
