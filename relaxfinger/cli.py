@@ -413,14 +413,21 @@ def _print_solution(result, out: TextIO) -> None:
         if n > _SHOW_ALL_UP_TO and k == n - _SHOW_TAIL:
             out.write(f"   ... {n - _SHOW_HEAD - _SHOW_TAIL} postures not shown (see --json / --csv)\n")
         p = result.postures[k]
+        if p.status != "optimal":  # no answer: no numbers (the message follows the table)
+            out.write(f"{k:7d}  {p.status:<10} {'-':>10} " + "".join(f"{'-':>9}" for _ in p.force_N)
+                      + "   " + " ".join(f"{'-':>5}" for _ in p.beta) + "\n")
+            continue
         forces = "".join(f"{v:9.4f}" for v in p.force_N)
         betas = " ".join("    -" if not math.isfinite(b) else f"{b:5.3f}" for b in p.beta)
         out.write(f"{k:7d}  {p.status:<10} {p.cost:10.4e} {forces}   {betas}\n")
     c = result.counts
-    eq = max((p.residuals["equilibrium_Nm"] for p in result.postures), default=0.0)
-    hill = max((p.residuals["hill_N"] for p in result.postures), default=0.0)
+    answers = [p for p in result.postures if p.status == "optimal"]  # a non-answer's residual is no accuracy
+    eq = max((p.residuals["equilibrium_Nm"] for p in answers), default=0.0)
+    hill = max((p.residuals["hill_N"] for p in answers), default=0.0)
     out.write(f"summary: {c['optimal']} optimal, {c['infeasible']} infeasible, {c['failed']} failed; "
-              f"largest residuals: equilibrium {eq:.2e} N·m, Hill {hill:.2e} N; solve time {result.time_s:.3f} s\n")
+              + (f"largest residuals{'' if result.all_optimal else ' of the answers'}: equilibrium {eq:.2e} N·m, "
+                 f"Hill {hill:.2e} N; " if answers else "")
+              + f"solve time {result.time_s:.3f} s\n")
     for p in result.postures:
         if p.status != "optimal":
             out.write(f"posture {p.index}: {p.status}: {p.message}\n")

@@ -337,9 +337,11 @@ def _sections(problem, result, files, emg=None) -> list[tuple[str, list[str]]]:
         c = q.get("certificate") or {}
         stages[c.get("closed_by")] = stages.get(c.get("closed_by"), 0) + 1
     iters = [q["iterations"] for q in doc["postures"]]
+    answers = [q for q in doc["postures"] if q["status"] == "optimal"]  # a non-answer's residual is no accuracy
     s.append(("Solver statistics", _table(["quantity", "value"], [
-        ("largest equilibrium residual (N·m)", _fmt(max(q["residuals"]["equilibrium_Nm"] or 0.0 for q in doc["postures"]), 3)),
-        ("largest Hill residual (N)", _fmt(max(q["residuals"]["hill_N"] or 0.0 for q in doc["postures"]), 3)),
+        ("largest equilibrium residual of an answer (N·m)",
+         _fmt(max((q["residuals"]["equilibrium_Nm"] or 0.0 for q in answers), default=None), 3)),
+        ("largest Hill residual of an answer (N)", _fmt(max((q["residuals"]["hill_N"] or 0.0 for q in answers), default=None), 3)),
         ("iterations (min / max)", f"{min(iters)} / {max(iters)}"),
         ("gap closed by", ", ".join(f"{k}: {v}" for k, v in stages.items())),
     ])))

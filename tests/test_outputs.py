@@ -275,3 +275,20 @@ def test_explain_page_into_a_missing_folder_is_refused(tmp_path, capsys):
     page = tmp_path / "nowhere" / "page.html"
     code, stdout, err = run(capsys, "explain", TABLE2, "--html", page)
     assert code == 2 and stdout == "" and f"--html {page}: the folder {page.parent} does not exist" in err
+
+
+def test_solve_table_shows_no_numbers_for_a_posture_without_an_answer(infeasible_report, capsys, tmp_path):
+    problem_path, out = infeasible_report
+    code, text, _ = run(capsys, "solve", problem_path, "--json", tmp_path / "r.json")
+    assert code == 1
+    doc = json.loads((tmp_path / "r.json").read_text())
+    rows = {int(line.split()[0]): line.split()[1:] for line in text.splitlines() if line[:7].strip().isdigit()}
+    assert rows[1] == ["infeasible"] + ["-"] * 11  # cost, six forces, four β
+    assert rows[0][0] == "optimal" and float(rows[0][1]) == pytest.approx(doc["postures"][0]["cost"], rel=1e-4)
+    # The residuals summarised are those of the answers, not the closest point of posture 1.
+    eq = max(doc["postures"][k]["residuals"]["equilibrium_Nm"] for k in (0, 2))
+    assert f"largest residuals of the answers: equilibrium {eq:.2e} N·m" in text
+    md = (out / "report.md").read_text(encoding="utf-8")
+    report = json.loads((out / "results.json").read_text())
+    eq = max(report["postures"][k]["residuals"]["equilibrium_Nm"] for k in (0, 2))
+    assert f"| largest equilibrium residual of an answer (N·m) | {eq:.3g} |" in md
