@@ -197,8 +197,11 @@ def figures(problem, result, emg=None) -> dict:
         x = np.arange(4)
         ax.bar(x, np.nan_to_num(beta[0]), color=colors, alpha=0.8, label="β of the answer")
         _no_answer_text(ax, result)
-        ax.errorbar(x, np.nanmean(bands[0], axis=1), yerr=np.abs(np.diff(bands[0], axis=1)[:, 0]) / 2,
-                    fmt="none", ecolor="k", capsize=8, label="all optimal β")
+        known = np.isfinite(bands[0]).all(axis=1)  # none without an answer
+        if known.any():
+            b = bands[0][known]
+            ax.errorbar(x[known], b.mean(axis=1), yerr=(b[:, 1] - b[:, 0]) / 2, fmt="none", ecolor="k", capsize=8,
+                        label="all optimal β")
         ax.set_xticks(x, BETA_MUSCLES)
         ax.legend(fontsize=9)
         ax.set_ylabel("β")
