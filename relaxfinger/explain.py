@@ -38,15 +38,15 @@ def _mat(a, fmt="{:10.4g}") -> str:
 SYMBOLS = {"beta": "β", "beta_max": "β_max", "gradient": "g", "sqrt_hessian": "√h", "cb": "r"}
 #: What each symbol stands for, printed beside its value.
 MEANINGS = {
-    "d": "the step of the scaled force ratios x = F/Fmax",
+    "d": "the step of the scaled force ratios y = x/s (x = F/Fmax, s a per-posture scale)",
     "z": "√h ∘ d, so that ½‖z‖² = ½ Σ h_i d_i²",
-    "c": "the scaled, √ρ-weighted equilibrium residual plus λ/√ρ",
-    "√h": "square root of the second derivative of φ_i at the current x",
-    "g": "gradient of Σ φ_i at the current x",
-    "lower": "lower bound of the step (x ≥ 0)",
-    "upper": "upper bound of the step (x below the muscle's capacity)",
-    "J": "Jacobian of the residual with respect to d",
-    "c0": "the residual at d = 0",
+    "c": "the √ρ-weighted equilibrium residual after the step, plus λ/√ρ",
+    "√h": "square root of the curvature of φ_i at the current point, clipped below",
+    "g": "gradient of Σ φ_i at the current point, in the scaled units",
+    "lower": "−y: keeps x ≥ 0",
+    "upper": "cap/s − y: keeps x below the muscle's capacity",
+    "J": "Jacobian of the weighted residual with respect to d",
+    "c0": "the weighted residual at d = 0, plus λ/√ρ",
     "β": "the extensor-mechanism coefficients EDC, LU, RI, UI",
     "r": "the equilibrium residual at the forces of step 1",
     "B": "the residual's matrix in β",
