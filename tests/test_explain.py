@@ -93,7 +93,7 @@ def test_explain_prints_the_subproblems_as_mathematics(table2):
     for line in ("subject to z = √h ∘ d", "lower ≤ d", "d ≤ upper", "c = J d + c0"):
         assert line in text, line
     assert "minimise   ½ ‖r‖²" in text and "subject to r = B β + b0" in text and "β ≤ β_max" in text
-    assert "g (gradient of Σ φ_i at the current x) =" in text
+    assert "g (gradient of Σ φ_i at the current point, in the scaled units) =" in text
 
 
 def test_math_form_of_hand_written_expressions():
