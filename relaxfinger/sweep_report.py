@@ -6,6 +6,10 @@ gap, forces, activations, neural activations), ``bands.csv`` (per posture and mu
 there), ``sensitivity.csv`` (Spearman's rank correlation of each parameter with each
 output), ``summary.json``, ``manifest.json``, and a report (``report.md``, ``index.html``
 with the figures embedded) with the bands against posture and the sensitivity matrix.
+
+A sample can leave a posture without an answer (its muscles cannot hold the load there):
+the report, ``summary.json`` (``without_optimal_answer``) and the command's last line say
+how many samples, at which postures, and that the bands are conditional on feasibility.
 """
 
 from __future__ import annotations

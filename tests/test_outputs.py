@@ -292,3 +292,19 @@ def test_solve_table_shows_no_numbers_for_a_posture_without_an_answer(infeasible
     report = json.loads((out / "results.json").read_text())
     eq = max(report["postures"][k]["residuals"]["equilibrium_Nm"] for k in (0, 2))
     assert f"| largest equilibrium residual of an answer (N·m) | {eq:.3g} |" in md
+
+
+
+def test_writing_the_folder_names_it_not_the_hidden_one_beside_it():
+    """Called from Python (no command-line check first), a folder that cannot be written
+    is named in the error, not the hidden staging folder beside it."""
+    from relaxfinger.report import staged_folder
+
+    base = _unwritable_folder()
+    if base is None:
+        pytest.skip("no folder here refuses to be written")
+    out = base / "relaxfinger-out"
+    with pytest.raises(OSError) as info:
+        with staged_folder(out):
+            pass
+    assert info.value.filename == str(out) and ".relaxfinger-" not in str(info.value)
