@@ -329,7 +329,7 @@ def _sections(problem, result, files, emg=None) -> list[tuple[str, list[str]]]:
     gaps_note = ([f"Postures without an answer (infeasible or failed: {_indices(bad)}) are gaps in every line and "
                   "a red cross at the foot of each panel; their rows in the wide CSVs and the .sto files are "
                   "empty / NaN."] if bad else [])
-    s.append(("Muscles against posture", [f"Against {axis}."] + ([""] + gaps_note if gaps_note else [])
+    s.append((f"Muscles against {'time' if problem.times is not None else 'posture'}", [f"Against {axis}."] + ([""] + gaps_note if gaps_note else [])
               + ["", f"![muscles]({files['muscles']})"]))
     s.append(("Extensor mechanism: β", [
         "β of the answer, and shaded the interval of each β over all optimal solutions (β of a "
