@@ -91,9 +91,7 @@ class Problem:
     is the total external moment (for ``fingertip`` loads: gravity + fingertip force).
     ``fingertip_force`` is (n, 2) N in the distal-phalanx frame, or None. ``solver``
     holds only the keys the file gave (the CLI's options override them). ``warnings``
-    are human-readable strings (angles outside the usual range of motion). ``times``
-    (n,) s is the ``time`` column of a ``.mot`` input, or None (postures are then
-    numbered 0 … n−1).
+    are human-readable strings (angles outside the usual range of motion).
     """
 
     name: str
@@ -107,6 +105,8 @@ class Problem:
     params: Parameters
     solver: dict[str, Any] = field(default_factory=dict)
     warnings: tuple[str, ...] = ()
+    #: (n,) s: the ``time`` column of a ``.mot`` input, or None (postures are then
+    #: numbered 0 … n−1).
     times: np.ndarray | None = None
 
     @property
@@ -342,6 +342,7 @@ def _from_dict(data: Mapping[str, Any], src: str, digest: str, base: Parameters)
         description=description,
         path=src,
         sha256=digest,
+        times=times,
         theta=theta,
         mext=mext,
         load_kind=load_kind,
@@ -349,7 +350,6 @@ def _from_dict(data: Mapping[str, Any], src: str, digest: str, base: Parameters)
         params=params,
         solver=solver,
         warnings=tuple(_range_warnings(theta)),
-        times=times,
     )
 
 
