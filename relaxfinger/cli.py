@@ -2,10 +2,12 @@
 
 Structure, for whoever adds a command: each subcommand is a :class:`Command` in
 :data:`COMMANDS` — a help line, a description with examples, a function adding its
-arguments to its sub-parser, and a handler ``run(args) -> int``. :func:`_build_parser`
+arguments to its sub-parser, a handler ``run(args) -> int``, and the folders and files
+it writes, which :func:`check_outputs` checks before the handler runs. :func:`_build_parser`
 builds the parser from :data:`COMMANDS`; :func:`main` dispatches and turns
 :class:`~relaxfinger.problem.ProblemError`, :class:`CLIError` and :class:`OSError` into
-exit status 2 with one ``relaxfinger: error: ...`` line on stderr, never a traceback.
+exit status 2 with one ``relaxfinger: error: ...`` line on stderr, never a traceback
+(any other exception is a bug: one ``internal error`` line, exit status 1).
 
 Exit status: 0 success; 1 the run completed but some posture is infeasible or failed,
 or it could not be carried out (:class:`RunError`); 2 bad input or usage.
@@ -55,6 +57,8 @@ class Command:
     description: str
     add_arguments: Callable[[argparse.ArgumentParser], None]
     run: Callable[[argparse.Namespace], int]
+    #: What the command writes, checked before any work: (argument, option, "folder" or "file").
+    outputs: tuple[tuple[str, str, str], ...] = ()
 
 
 # --------------------------------------------------------------------------- output helpers
@@ -76,10 +80,96 @@ def write_text(text: str, dest: str) -> None:
             fh.write(text)
 
 
+def _nearest_existing(path: Path) -> Path:
+    """``path`` or its nearest ancestor that exists (the folder a new path is made in)."""
+    path = Path(os.path.abspath(path))
+    while not path.exists() and path != path.parent:
+        path = path.parent
+    return path
+
+
+def _probe_writable(folder: Path, option: str, given) -> None:
+    """Make and remove an empty folder in ``folder``: the only test of writability that
+    holds for root too (permission bits do not stop root; a read-only file system does)."""
+    import tempfile
+
+    try:
+        os.rmdir(tempfile.mkdtemp(dir=folder, prefix=".relaxfinger-probe-"))
+    except OSError as exc:
+        raise CLIError(f"{option} {given}: cannot write in {folder} ({exc.strerror or exc})") from None
+
+
+def check_output_folder(given: str, option: str = "--out") -> None:
+    """Before any work: the folder ``given`` can be created (or exists) and written into,
+    and so can its parent (the files are staged beside it and moved in at the end).
+    Raises :class:`CLIError` naming the user's path."""
+    out = Path(given)
+    if out.exists() and not out.is_dir():
+        raise CLIError(f"{option} {given}: exists and is not a directory")
+    base = _nearest_existing(out.parent)
+    if not base.is_dir():
+        raise CLIError(f"{option} {given}: {base} is not a directory")
+    _probe_writable(base, option, given)
+    if out.is_dir():
+        _probe_writable(out, option, given)
+
+
+def check_output_file(given: str | None, option: str) -> None:
+    """Before any work: the file ``given`` (``-`` is standard output) can be written:
+    its folder exists and is writable, and it is not itself a folder."""
+    if given is None or given == "-":
+        return
+    path = Path(given)
+    if path.is_dir():
+        raise CLIError(f"{option} {given}: is a directory, expected a file name")
+    parent = path.parent
+    if not parent.exists():
+        base = _nearest_existing(parent)
+        if not base.is_dir():
+            raise CLIError(f"{option} {given}: {base} is not a directory")
+        raise CLIError(f"{option} {given}: the folder {parent} does not exist")
+    if not parent.is_dir():
+        raise CLIError(f"{option} {given}: {parent} is not a directory")
+    if path.exists():
+        if not os.access(path, os.W_OK):
+            raise CLIError(f"{option} {given}: cannot write the file (permission denied or read-only)")
+    else:
+        _probe_writable(parent, option, given)
+
+
+def check_outputs(args: argparse.Namespace, outputs) -> None:
+    """The one check of every command's outputs, before any work: each folder or file
+    it will write can be written (a mistake found at the end would lose the run)."""
+    for dest, option, kind in outputs:
+        given = getattr(args, dest, None)
+        if given is None:
+            continue
+        (check_output_folder if kind == "folder" else check_output_file)(given, option)
+
+
 def human_stream(args: argparse.Namespace) -> TextIO:
     """Where human-readable text goes: stderr when a JSON document goes to stdout
     (``--json -``), so stdout holds only the JSON; otherwise stdout."""
     return sys.stderr if getattr(args, "json", None) == "-" else sys.stdout
+
+
+def why_incomplete(result) -> str:
+    """One line saying why a run exits 1: how many postures have no optimal answer, of
+    which kinds, and the first one with its message."""
+    c = result.counts
+    n = len(result.postures)
+    first = next(p for p in result.postures if p.status != "optimal")
+    of = f"of {n} posture{'s' if n != 1 else ''}"
+    if c["infeasible"] and c["failed"]:
+        what = f"{c['infeasible'] + c['failed']} {of} without an answer ({c['infeasible']} infeasible, {c['failed']} failed)"
+    else:
+        what = f"{c['infeasible'] or c['failed']} {of} {'infeasible' if c['infeasible'] else 'failed'}"
+    return f"{PROG}: {what} (first: posture {first.index}: {first.message})"
+
+
+def _say(line: str) -> None:
+    sys.stderr.write(line + "\n")
+    sys.stderr.flush()
 
 
 def _problem_arg(p: argparse.ArgumentParser) -> None:
@@ -284,6 +374,8 @@ def _run_solve(args: argparse.Namespace) -> int:
         write_json(trace, args.trace)
     if not args.quiet:
         _print_solution(result, out)
+    elif not result.all_optimal:
+        _say(why_incomplete(result))
     return EXIT_OK if result.all_optimal else EXIT_INCOMPLETE
 
 
@@ -321,14 +413,21 @@ def _print_solution(result, out: TextIO) -> None:
         if n > _SHOW_ALL_UP_TO and k == n - _SHOW_TAIL:
             out.write(f"   ... {n - _SHOW_HEAD - _SHOW_TAIL} postures not shown (see --json / --csv)\n")
         p = result.postures[k]
+        if p.status != "optimal":  # no answer: no numbers (the message follows the table)
+            out.write(f"{k:7d}  {p.status:<10} {'-':>10} " + "".join(f"{'-':>9}" for _ in p.force_N)
+                      + "   " + " ".join(f"{'-':>5}" for _ in p.beta) + "\n")
+            continue
         forces = "".join(f"{v:9.4f}" for v in p.force_N)
         betas = " ".join("    -" if not math.isfinite(b) else f"{b:5.3f}" for b in p.beta)
         out.write(f"{k:7d}  {p.status:<10} {p.cost:10.4e} {forces}   {betas}\n")
     c = result.counts
-    eq = max((p.residuals["equilibrium_Nm"] for p in result.postures), default=0.0)
-    hill = max((p.residuals["hill_N"] for p in result.postures), default=0.0)
+    answers = [p for p in result.postures if p.status == "optimal"]  # a non-answer's residual is no accuracy
+    eq = max((p.residuals["equilibrium_Nm"] for p in answers), default=0.0)
+    hill = max((p.residuals["hill_N"] for p in answers), default=0.0)
     out.write(f"summary: {c['optimal']} optimal, {c['infeasible']} infeasible, {c['failed']} failed; "
-              f"largest residuals: equilibrium {eq:.2e} N·m, Hill {hill:.2e} N; solve time {result.time_s:.3f} s\n")
+              + (f"largest residuals{'' if result.all_optimal else ' of the answers'}: equilibrium {eq:.2e} N·m, "
+                 f"Hill {hill:.2e} N; " if answers else "")
+              + f"solve time {result.time_s:.3f} s\n")
     for p in result.postures:
         if p.status != "optimal":
             out.write(f"posture {p.index}: {p.status}: {p.message}\n")
@@ -343,13 +442,15 @@ Solve a problem and write a self-contained report into a folder: index.html (fig
 embedded; opens offline), report.md with the figures beside it as PNG, results.json (the
 result document of 'solve --json'), results.csv (tidy) and one wide CSV per quantity,
 the OpenSim Storage files <name>_StaticOptimization_force.sto and
-<name>_StaticOptimization_activation.sto (time = posture index), and manifest.json
-(package and solver versions, options, seeds, CPU, SHA-256 of the input, the command
-line). The report has the inputs and parameters with their sources, forces,
-activations, strains, length changes and neural activations against position (the
-paper's Fig. 9), beta with the bands of beta over all optimal solutions, cost, proven
-lower bound and gap, residuals and solver statistics, the paper's Table 2 beside ours
-for a one-posture problem, and the warnings. With --emg and --mvc, also the sEMG
+<name>_StaticOptimization_activation.sto (time: the motion's time for a .mot input, else
+the posture index), and manifest.json (package and solver versions, options, seeds, CPU,
+SHA-256 of the input, the command line). The report has the inputs and parameters with
+their sources, forces, activations, strains, length changes and neural activations
+against the posture index (0-based) or the motion's time (the paper's Fig. 9), beta
+with the bands of beta over all optimal solutions, cost, proven lower bound and gap,
+residuals and solver statistics, the paper's Table 2 beside ours for a one-posture
+problem, and the warnings. A posture without an answer (infeasible or failed) is a gap
+marked by a red cross in every figure and NaN (CSV: empty) in the wide exports. With --emg and --mvc, also the sEMG
 comparison of the paper's Fig. 11: the recording's neural activations (processing chain
 and Eq. 10 filter, averaged per posture) beside the model's, each normalised to its
 maximum, with Pearson r and RMSE per muscle (input format: docs/emg.md). Files are
@@ -383,8 +484,6 @@ def _run_report(args: argparse.Namespace) -> int:
 
     problem = load_problem(args.problem)
     out = Path(args.out)
-    if out.exists() and not out.is_dir():
-        raise CLIError(f"{out}: exists and is not a folder")
     method, options = _method_and_options(problem, args, {"qp_solver": args.qp_solver})
     if (args.emg is None) != (args.mvc is None):
         raise CLIError("--emg and --mvc go together: the recording and its MVC recording")
@@ -404,6 +503,8 @@ def _run_report(args: argparse.Namespace) -> int:
         c = result.counts
         sys.stderr.write(f"{problem.name}: report in {out} ({len(names)} files); {c['optimal']} optimal, "
                          f"{c['infeasible']} infeasible, {c['failed']} failed\n")
+    elif not result.all_optimal:
+        _say(why_incomplete(result))
     return EXIT_OK if result.all_optimal else EXIT_INCOMPLETE
 
 
@@ -463,13 +564,15 @@ def _run_compare(args: argparse.Namespace) -> int:
     if not args.time_limit > 0:
         raise CLIError(f"--time-limit must be positive, got {args.time_limit}")
     out = Path(args.out)
-    if out.exists() and not out.is_dir():
-        raise CLIError(f"{out}: exists and is not a folder")
     try:
         configs, skipped = configurations(_csv_list(args.methods), _csv_list(args.qp_solvers), tolerances,
                                           _csv_list(args.starts))
     except UsageError as exc:
         raise CLIError(str(exc)) from None
+    if not configs:
+        raise CLIError("nothing to compare: --methods, --qp-solvers, --tolerances and --starts leave no "
+                       "configuration to run" + (f" (skipped: {'; '.join(f'{n}: {w}' for n, w in skipped)})"
+                                                 if skipped else ""))
     progress = None if args.quiet else (lambda msg: (sys.stderr.write(f"compare: {msg}\n"), sys.stderr.flush()))
     with _solver_output_to_stderr():
         summary = write_comparison(args.problems, configs, skipped, out, args.time_limit,
@@ -649,8 +752,6 @@ def _run_sweep(args: argparse.Namespace) -> int:
     if not (math.isfinite(args.connect_timeout) and args.connect_timeout > 0):
         raise CLIError(f"--connect-timeout must be a positive number of seconds, got {args.connect_timeout}")
     out = Path(args.out)
-    if out.exists() and not out.is_dir():
-        raise CLIError(f"{out}: exists and is not a folder")
     results = []
     with _solver_output_to_stderr(), contextlib.ExitStack() as stack:
         client, where, workers = _dask_client(args, stack)
@@ -678,6 +779,9 @@ def _run_sweep(args: argparse.Namespace) -> int:
         sys.stderr.write(f"{problem.name}: sweep of {args.samples} samples in {out} ({len(names)} files); "
                          f"{args.samples * problem.n} posture solves in {elapsed:.1f} s on {where}"
                          + ("" if ok else f"; {bad} without an optimal answer") + "\n")
+    if not ok:  # also with --quiet: why the status is 1
+        from .sweep_report import infeasible_summary
+        _say(f"{PROG}: {infeasible_summary(table)}")
     return EXIT_OK if ok else EXIT_INCOMPLETE
 
 
@@ -690,36 +794,42 @@ COMMANDS: dict[str, Command] = {
         description=_VALIDATE_DESCRIPTION,
         add_arguments=_validate_arguments,
         run=_run_validate,
+        outputs=(("json", "--json", "file"),),
     ),
     "solve": Command(
         help="solve every posture: muscle forces, activations, strains, neural activations, beta",
         description=_SOLVE_DESCRIPTION,
         add_arguments=_solve_arguments,
         run=_run_solve,
+        outputs=(("json", "--json", "file"), ("csv", "--csv", "file"), ("trace", "--trace", "file")),
     ),
     "report": Command(
         help="solve and write a report folder: HTML, Markdown, figures, CSV, OpenSim .sto, manifest",
         description=_REPORT_DESCRIPTION,
         add_arguments=_report_arguments,
         run=_run_report,
+        outputs=(("out", "--out", "folder"),),
     ),
     "compare": Command(
         help="compare methods, QP solvers, tolerances and starts against the certified optimum",
         description=_COMPARE_DESCRIPTION,
         add_arguments=_compare_arguments,
         run=_run_compare,
+        outputs=(("out", "--out", "folder"),),
     ),
     "explain": Command(
         help="one posture step by step: the subproblems with their numbers, the trace, prices, certificate",
         description=_EXPLAIN_DESCRIPTION,
         add_arguments=_explain_arguments,
         run=_run_explain,
+        outputs=(("html", "--html", "file"),),
     ),
     "sweep": Command(
         help="Monte Carlo over uncertain parameters on Dask: percentile bands and sensitivities",
         description=_SWEEP_DESCRIPTION,
         add_arguments=_sweep_arguments,
         run=_run_sweep,
+        outputs=(("out", "--out", "folder"),),
     ),
 }
 
@@ -743,8 +853,18 @@ exit status: 0 success; 1 the run completed but some posture is infeasible or fa
 """
 
 
+class _Parser(argparse.ArgumentParser):
+    """argparse with the one-line usage error the command line promises:
+    ``relaxfinger: error: MESSAGE (see 'relaxfinger COMMAND --help')``, exit status 2."""
+
+    def error(self, message: str):  # noqa: D401 - argparse's hook
+        sys.stderr.write(f"{PROG}: error: {message} (see '{self.prog} --help')\n")
+        sys.stderr.flush()
+        raise SystemExit(EXIT_BAD_INPUT)
+
+
 def _build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(
+    parser = _Parser(
         prog=PROG, description=_DESCRIPTION, epilog=_EPILOG,
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
@@ -755,7 +875,7 @@ def _build_parser() -> argparse.ArgumentParser:
         p = sub.add_parser(name, help=cmd.help, description=cmd.description,
                            formatter_class=argparse.RawDescriptionHelpFormatter)
         cmd.add_arguments(p)
-        p.set_defaults(_run=cmd.run)
+        p.set_defaults(_run=cmd.run, _parser=p, _outputs=cmd.outputs)
     return parser
 
 
@@ -769,13 +889,16 @@ def main(argv: list[str] | None = None) -> int:
     """Run the command line with ``argv`` (default ``sys.argv[1:]``); returns the exit status."""
     parser = _build_parser()
     try:
-        args = parser.parse_args(argv)
+        args, extra = parser.parse_known_args(argv)
+        if extra:  # named by the command's parser, whose --help lists what it takes
+            args._parser.error(f"unrecognized arguments: {' '.join(extra)}")
     except SystemExit as exc:  # --help, --version, usage errors (argparse exits 2)
         code = exc.code
         return code if isinstance(code, int) else (0 if code is None else EXIT_BAD_INPUT)
     # What reproduces the run, for the manifests: the arguments given, not the host's.
     args.command_line = [PROG, *(sys.argv[1:] if argv is None else [str(a) for a in argv])]
     try:
+        check_outputs(args, args._outputs)
         return int(args._run(args))
     except ProblemError as exc:
         return _error(str(exc))
@@ -789,6 +912,12 @@ def main(argv: list[str] | None = None) -> int:
         return _error(f"{where}{exc.strerror or exc}")
     except KeyboardInterrupt:
         return _error("interrupted")
+    except Exception as exc:  # a bug: one line, not a traceback (RELAXFINGER_TRACEBACK=1 shows it)
+        if os.environ.get("RELAXFINGER_TRACEBACK"):
+            raise
+        _error(f"internal error: {type(exc).__name__}: {exc} (please report it; "
+               "RELAXFINGER_TRACEBACK=1 shows where it happened)")
+        return EXIT_INCOMPLETE
 
 
 if __name__ == "__main__":  # pragma: no cover
