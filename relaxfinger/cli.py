@@ -259,8 +259,10 @@ _VALIDATE_DESCRIPTION = """\
 Parse and check a problem file without solving it. Prints, for each posture, the joint
 angles (deg and rad), the external moments M_ext (N*mm; flexing positive) and the 13
 moment arms (mm) at that posture, then any warnings (angles outside the usual range of
-motion). Exit status 0 if the file is valid, 2 otherwise (with a one-line message naming
-the file and the offending key).
+motion; bowstring moment arms past their peak, where the law is an extrapolation). A
+number outside its physical range is an error naming the likely unit slip
+(docs/model.md §10). Exit status 0 if the file is valid, 2 otherwise (with a one-line
+message naming the file and the offending key).
 
 examples:
   relaxfinger validate problems/table2.toml
