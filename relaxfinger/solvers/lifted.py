@@ -13,7 +13,9 @@ is min Σ φ_i(F_i/Fmax_i) under linear constraints. This method
 
 The proven lower bound that certifies global optimality is computed afterwards for every
 method alike (:mod:`relaxfinger.certify`). Options read: ``progress`` only; the LP is
-solved by HiGHS.
+solved by HiGHS. A posture whose LP HiGHS proves infeasible is reported so (the muscles
+cannot balance its load); one whose LP HiGHS stops early (an iteration limit, numerical
+trouble) proves nothing and is reported with HiGHS's message.
 """
 
 from __future__ import annotations
@@ -32,10 +34,19 @@ from .base import RawSolution, SolverOptions
 LP_SAMPLES = 17
 
 
-def solve_lifted(theta, mext, params, options: SolverOptions) -> RawSolution:
+def _lp_failure(empty: bool, highs_message: str) -> str:
+    """What an unsolved LP says about its posture: only a proof of infeasibility says the
+    load cannot be balanced; an LP stopped early says nothing about the posture."""
+    if empty:
+        return "the lifted relaxation is infeasible: the muscles cannot balance the load"
+    return f"the LP relaxation stopped: {highs_message}"
+
+
+def solve_lifted(theta, mext, params, options: SolverOptions, lp_options: dict | None = None) -> RawSolution:
     """Solve every posture by relaxation and polish. ``theta`` (n, 3) rad, ``mext`` (n, 3)
-    N·m. Returns a :class:`RawSolution`; ``certified`` where the polish's KKT
-    certificate holds."""
+    N·m; ``lp_options`` go to HiGHS (scipy's linprog ``options``, e.g. ``maxiter``).
+    Returns a :class:`RawSolution`; ``certified`` where the polish's KKT certificate
+    holds."""
     t0 = time.perf_counter()
     theta = np.atleast_2d(theta)
     mext = np.atleast_2d(mext)
@@ -50,9 +61,10 @@ def solve_lifted(theta, mext, params, options: SolverOptions) -> RawSolution:
     timings = {}
     todo = np.flatnonzero(~zero_load)
     if todo.size:
-        rl, pr = polish_from_relaxation(AF[todo], Aw[todo], mext[todo], params, K=LP_SAMPLES, timings=timings)
-        for p in todo[~rl.feasible]:
-            messages[p] = "the lifted relaxation is infeasible: the muscles cannot balance the load"
+        rl, pr = polish_from_relaxation(AF[todo], Aw[todo], mext[todo], params, K=LP_SAMPLES, timings=timings,
+                                        lp_options=lp_options)
+        for k in np.flatnonzero(~rl.feasible):
+            messages[todo[k]] = _lp_failure(bool(rl.empty[k]), str(rl.message[k]))
         rows = todo[rl.feasible]
         if pr is not None:
             x[rows], beta[rows] = pr.x, pr.beta
