@@ -512,7 +512,8 @@ def test_benchmark_ratios_agree_with_their_table():
 
 
 def test_benchmark_certificate_table(t2, closing, random200):
-    rows = table_rows(B, "| set | postures | optimal | largest gap")
+    # (The near-capacity rows: tests/test_certificate_gaps_doc.py.)
+    rows = [r for r in table_rows(B, "| set | postures | optimal | largest gap") if not r[0].startswith("near capacity")]
     docs = {"closing_opening": closing, "table2": t2, "random, 2–40 % Fmax (seed 1)": random200}
     assert [r[0] for r in rows] == list(docs)
     for r in rows:
