@@ -190,29 +190,13 @@ def test_near_capacity_postures_close_at_the_dual_stage():
 def test_branch_and_bound_finds_the_global_optimum_from_a_poor_local_one():
     """Table 2 from SLSQP's worst local optimum of 20 random starts: the search over
     force ratios finds the certified optimum and closes the gap."""
-    from relaxfinger.bounds import stationarity_multipliers
     from relaxfinger.branch import branch_and_bound
-    from relaxfinger.muscle import invert_force
 
-    from relaxfinger.muscle import hill_force
-    from relaxfinger.solvers.slsqp import PostureNLP
-
-    problem = load_problem(ROOT / "problems" / "table2.toml")
-    ref = solve(problem).postures[0]
-    AF, Aw = lifted_matrices(problem.moment_arms_m, DEFAULT)
-    nlp = PostureNLP(AF[0], Aw[0], problem.mext[0], DEFAULT)
-    rng = np.random.default_rng(0)
-    ends = [nlp.solve(nlp.random_start(rng), 1e-12, 200) for _ in range(20)]
-    z = max((z for z, rec in ends if rec["success"]), key=nlp.cost)
-    assert nlp.cost(z) > ref.cost * 1.01
-    eps, act, beta = z[:6], z[6:12], z[12:]
-    F = hill_force(act, eps)
-    x = F / DEFAULT.fmax
-    lam = stationarity_multipliers(AF, Aw, DEFAULT, F[None], beta[None], invert_force(x[None]).dphi)[0]
-    bb = branch_and_bound(AF[0], Aw[0], problem.mext[0], DEFAULT, x, beta, eps, lam)
+    problem, AF, Aw, optimum, F, _, eps, beta, lam = _table2_poor_local_optimum()
+    bb = branch_and_bound(AF[0], Aw[0], problem.mext[0], DEFAULT, F / DEFAULT.fmax, beta, eps, lam)
     assert bb.improved and bb.closed
-    assert bb.cost == pytest.approx(ref.cost, rel=1e-9)
-    assert bb.lower <= ref.cost and (bb.cost - bb.lower) / bb.cost <= GAP
+    assert bb.cost == pytest.approx(optimum, rel=1e-9)
+    assert bb.lower <= optimum and (bb.cost - bb.lower) / bb.cost <= GAP
 
 
 def test_lifted_method_agrees_with_alternating_and_certifies():
