@@ -103,7 +103,7 @@ def branch_and_bound(AF, Aw, mext, params: Parameters, x, beta, eps, lam, *, rto
             unresolved += int(failed.sum())
             lp_message = str(rl.message[int(np.flatnonzero(failed)[-1])])
         if pol is not None:
-            costs = np.where(pol.kkt, invert_force(pol.x, params).phi.sum(axis=1), np.inf)
+            costs = np.where(pol.kkt, pol.phi.sum(axis=1), np.inf)
             k = int(np.argmin(costs))
             if costs[k] < best["cost"] * (1 - 1e-13):
                 best = dict(x=pol.x[k], beta=pol.beta[k], eps=pol.eps[k], lam=pol.lam[k], cost=float(costs[k]))

@@ -54,12 +54,16 @@ def _num(v: float) -> str:
     return "NaN" if not np.isfinite(v) else repr(float(v))
 
 
+def no_answer(result) -> np.ndarray:
+    """(n,) True where the posture has no answer (infeasible or failed)."""
+    return np.array([p.status != "optimal" for p in result.postures])
+
+
 def answers(result, field: str) -> np.ndarray:
     """``result.array(field)`` with NaN in the rows of postures without an answer
     (infeasible or failed): what the method returned there is not an answer."""
     values = np.array(result.array(field), dtype=float)
-    bad = np.array([p.status != "optimal" for p in result.postures])
-    values[bad] = np.nan
+    values[no_answer(result)] = np.nan
     return values
 
 

@@ -536,24 +536,16 @@ def _full_activation_point(r, e, muscle, params: Parameters):
     return root, ok
 
 
-_PEAK_VALUES: dict = {}
-
-
 def _peaks(params: Parameters):
     """The peaks of f + fp (the critical points where it is concave), shape (6, 3) with
-    NaN elsewhere, and the value of f + fp there (−inf elsewhere). Cached per parameter
-    set."""
-    key = (tuple(params.ia), params.passive_b1, params.passive_b2, params.strain_max)
-    if key not in _PEAK_VALUES:
-        pk = _peaks_and_troughs(params, 101)
-        safe = np.nan_to_num(pk)
-        f, _, f2 = active_force_length(safe, params.ia[:, None], derivatives=2)
-        fp, _, fp2 = passive_force_length(safe, params.passive_b1, params.passive_b2, derivatives=2)
-        peak = np.isfinite(pk) & (f2 + fp2 < 0)
-        if len(_PEAK_VALUES) > 64:
-            _PEAK_VALUES.clear()
-        _PEAK_VALUES[key] = (np.where(peak, pk, np.nan), np.where(peak, f + fp, -np.inf))
-    return _PEAK_VALUES[key]
+    NaN elsewhere, and the value of f + fp there (−inf elsewhere). Derived from the
+    cached critical points of :func:`_peaks_and_troughs` (18 evaluations)."""
+    pk = _peaks_and_troughs(params, 101)
+    safe = np.nan_to_num(pk)
+    f, _, f2 = active_force_length(safe, params.ia[:, None], derivatives=2)
+    fp, _, fp2 = passive_force_length(safe, params.passive_b1, params.passive_b2, derivatives=2)
+    peak = np.isfinite(pk) & (f2 + fp2 < 0)
+    return np.where(peak, pk, np.nan), np.where(peak, f + fp, -np.inf)
 
 
 def _branch_derivatives(r, e, muscle, params: Parameters):

@@ -32,7 +32,9 @@ class PolishResult:
     """Polished points for n postures: ``x`` (n, 6) force ratios, ``beta`` (n, 4),
     ``lam`` (n, 3) multipliers of the equilibrium (per unit cost), ``eps`` (n, 6)
     strains; ``kkt`` (n,) where the certificate holds, ``violation`` (n,) its worst
-    relative violation, ``balance`` (n,) the largest equilibrium residual (N·m)."""
+    relative violation, ``balance`` (n,) the largest equilibrium residual (N·m);
+    ``phi`` (n, 6) each muscle's reduced cost φ_i(x_i) by the exact inversion (the
+    posture's cost is its row sum)."""
 
     x: np.ndarray
     beta: np.ndarray
@@ -42,6 +44,7 @@ class PolishResult:
     violation: np.ndarray
     balance: np.ndarray
     newton_iterations: int
+    phi: np.ndarray
 
 
 def _matrix(AF, Aw, beta):
@@ -284,4 +287,5 @@ def polish(AF, Aw, mext, params: Parameters, x, beta, eps, *, tol_active: float 
     bal = np.abs(np.einsum("pjm,pm->pj", _matrix(AFd, Awd, beta), x) + mext).max(axis=1)
     kkt = done & same & (viol <= 1e-7) & (bal <= 1e3 * balance_tol)
     e = np.where(exact.feasible, exact.strain, e_loc)
-    return PolishResult(x=x, beta=beta, lam=lam, eps=e, kkt=kkt, violation=viol, balance=bal, newton_iterations=total)
+    return PolishResult(x=x, beta=beta, lam=lam, eps=e, kkt=kkt, violation=viol, balance=bal, newton_iterations=total,
+                        phi=exact.phi)

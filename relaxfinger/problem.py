@@ -640,8 +640,9 @@ def _load(src: str, load: Any, theta: np.ndarray, params: Parameters):
     return kind, mext, force
 
 
-def _runs(indices: Sequence[int]) -> str:
-    """'0-3, 7, 9-12' for [0, 1, 2, 3, 7, 9, 10, 11, 12]."""
+def index_runs(indices: Sequence[int], most: int | None = None) -> str:
+    """'0–3, 7, 9–12' for [0, 1, 2, 3, 7, 9, 10, 11, 12]; with ``most``, the first
+    ``most`` runs and how many more."""
     parts = []
     start = prev = indices[0]
     for i in list(indices[1:]) + [None]:
@@ -651,6 +652,8 @@ def _runs(indices: Sequence[int]) -> str:
         parts.append(f"{start}" if start == prev else f"{start}\u2013{prev}")
         if i is not None:
             start = prev = i
+    if most is not None and len(parts) > most:
+        return ", ".join(parts[:most]) + f", … ({len(parts) - most} more runs)"
     return ", ".join(parts)
 
 
@@ -681,7 +684,7 @@ def _range_warnings(theta: np.ndarray) -> list[str]:
             vals = col[idx]
             span = (f"at {_deg1(vals.min())}" if _deg1(vals.min()) == _deg1(vals.max())
                     else f"from {_deg1(vals.min())} to {_deg1(vals.max())}")
-            out.append(f"{len(idx)} of {len(col)} postures ({_runs(idx)}): {joint} {span} {rng}")
+            out.append(f"{len(idx)} of {len(col)} postures ({index_runs(idx)}): {joint} {span} {rng}")
     return out
 
 
@@ -707,5 +710,5 @@ def _bowstring_warnings(theta: np.ndarray, params: Parameters) -> list[str]:
         elif len(idx) <= 4:
             out.append(f"postures {', '.join(map(str, idx))}: {what}")
         else:
-            out.append(f"{len(idx)} of {theta.shape[0]} postures ({_runs(idx)}): {what}")
+            out.append(f"{len(idx)} of {theta.shape[0]} postures ({index_runs(idx)}): {what}")
     return out

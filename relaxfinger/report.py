@@ -29,8 +29,9 @@ from pathlib import Path
 
 import numpy as np
 
-from .exports import write_exports
+from .exports import no_answer, write_exports
 from .params import BETA_MUSCLES, JOINTS, MUSCLES, SOURCES
+from .problem import index_runs
 
 #: Allouch et al. 2014, Table 2 as printed (docs/model.md §9): forces N, β, neural activations.
 PAPER_TABLE2 = {
@@ -81,11 +82,6 @@ def posture_axis(problem) -> tuple[np.ndarray, str]:
     if problem.times is not None:
         return np.asarray(problem.times, dtype=float), "time (s)"
     return np.arange(problem.n), "posture"
-
-
-def _no_answer(result) -> np.ndarray:
-    """(n,) True where the posture has no answer (infeasible or failed)."""
-    return np.array([p.status != "optimal" for p in result.postures])
 
 
 def _mark_no_answer(ax, x, bad, label=True) -> None:
@@ -152,7 +148,7 @@ def figures(problem, result, emg=None) -> dict:
 
     n = problem.n
     pos, xlabel = posture_axis(problem)
-    bad = _no_answer(result)
+    bad = no_answer(result)
     figs = {}
     quantities = [("force_N", "force (N)", 1.0), ("activation", "activation a", 1.0),
                   ("strain", "strain ε", 1.0), ("length_change_m", "length change Δl (mm)", 1e3),
@@ -287,15 +283,7 @@ def _fmt(v, digits=4) -> str:
 
 def _indices(ks: list[int]) -> str:
     """'postures 3, 7–9' (runs joined); the first 20 runs at most."""
-    runs, start = [], None
-    for i, k in enumerate(ks):
-        if start is None:
-            start = k
-        if i + 1 == len(ks) or ks[i + 1] != k + 1:
-            runs.append(f"{start}" if start == k else f"{start}–{k}")
-            start = None
-    more = f", … ({len(runs) - 20} more runs)" if len(runs) > 20 else ""
-    return ("posture " if len(ks) == 1 else "postures ") + ", ".join(runs[:20]) + more
+    return ("posture " if len(ks) == 1 else "postures ") + index_runs(ks, most=20)
 
 
 def _sections(problem, result, files, emg=None) -> list[tuple[str, list[str]]]:
