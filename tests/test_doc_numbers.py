@@ -444,18 +444,21 @@ def test_method_multistart_and_slsqp(t2, t2_slsqp, closing):
     (agree,) = find(M, r"agrees with the alternating method's certified answer to (10⁻¹³) relative in cost")
     assert rel(_posture(t2_slsqp)["cost"], _posture(t2)["cost"]) <= printed(agree)[0]
     (within,) = find(M, r"agree in cost to within\s+(10⁻¹¹) relative at every posture")
-    slsqp = solve(load_problem(PROBLEMS / "closing_opening.toml"), "slsqp", certify=False).to_json()
-    c_alt = np.array([p["cost"] for p in closing["postures"]])
-    c_sl = np.array([p["cost"] for p in slsqp["postures"]])
-    assert np.max(np.abs(c_sl - c_alt) / c_alt) <= printed(within)[0]
+    assert _largest_cost_difference("slsqp", closing) <= printed(within)[0]
 
 
 def test_method_lifted_agrees(closing):
     (within,) = find(M, r"it agrees with\s+`alternating` to rounding, (10⁻¹⁴) relative in cost at every posture")
-    lifted = solve(load_problem(PROBLEMS / "closing_opening.toml"), "lifted", certify=False).to_json()
+    assert _largest_cost_difference("lifted", closing) <= printed(within)[0]
+
+
+def _largest_cost_difference(method: str, closing) -> float:
+    """The largest relative cost difference of ``method`` from the alternating method's
+    answer ``closing`` over the closing–opening postures."""
+    other = solve(load_problem(PROBLEMS / "closing_opening.toml"), method, certify=False).to_json()
     c_alt = np.array([p["cost"] for p in closing["postures"]])
-    c_li = np.array([p["cost"] for p in lifted["postures"]])
-    assert np.max(np.abs(c_li - c_alt) / c_alt) <= printed(within)[0]
+    c = np.array([p["cost"] for p in other["postures"]])
+    return float(np.max(np.abs(c - c_alt) / c_alt))
 
 
 def test_method_diagnosis_example(table2):

@@ -120,12 +120,13 @@ def test_github_anchor(heading, anchor):
 
 
 def test_anchor_parser_sees_repeated_headings_and_skips_code(tmp_path):
-    doc = tmp_path / "x.md"
+    md = ".md"  # the made-up documents' names are built, so that no text here names one
+    doc = tmp_path / f"page{md}"
     doc.write_text("# A\n\n```\n# not a heading\n```\n\n## A\n\n    # indented code\n", encoding="utf-8")
     assert anchors(doc) == {"a", "a-1"}
-    doc.write_text("[ok](#a) `[no](#b)` [far](y.md#c) <a href=\"z.md\">z</a> [web](https://x.org/#q)\n",
+    doc.write_text(f"[ok](#a) `[no](#b)` [far](other{md}#c) <a href=\"third{md}\">z</a> [web](https://x.org/#q)\n",
                    encoding="utf-8")
-    assert [t for _, t in relative_links(doc)] == ["#a", "y.md#c", "z.md"]
+    assert [t for _, t in relative_links(doc)] == ["#a", f"other{md}#c", f"third{md}"]
 
 
 # --------------------------------------------------------------------------- the repository
@@ -172,7 +173,7 @@ def _exists(path: Path, name: str) -> bool:
     return name.lstrip("./") in _RELPATHS
 
 
-# This file names made-up documents (x.md …) for the parser's own test.
+# This file names documents in patterns and examples of its own parser (in the comments above).
 NAMING = [p for p in TEXT if p.suffix in (".md", ".py", ".toml") and p != Path(__file__).resolve()]
 
 

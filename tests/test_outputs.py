@@ -221,17 +221,23 @@ def _commands(out: Path, tmp_path: Path):
     }
 
 
-@pytest.mark.parametrize("command", ["sweep", "compare", "explain", "report"])
-def test_an_output_below_a_regular_file_is_refused_before_any_work(tmp_path, capsys, command):
-    (tmp_path / "afile").write_text("x", encoding="utf-8")
-    out = tmp_path / "afile" / "out"
-    argv = _commands(out, tmp_path)[command]
+def _refused_at_once(capsys, argv, out: Path, why: str) -> str:
+    """Run ``argv``: exit 2 in under a second with one error line naming the user's path
+    ``out`` (not the hidden staging folder) and saying ``why``; returns stdout."""
     t0 = time.perf_counter()
     code, stdout, err = run(capsys, *argv)
     elapsed = time.perf_counter() - t0
     assert code == 2 and elapsed < 1.0, (code, elapsed, err)
     assert len(err.splitlines()) == 1 and err.startswith("relaxfinger: error: ")
-    assert str(out) in err and "is not a directory" in err and ".relaxfinger-" not in err
+    assert str(out) in err and why in err and ".relaxfinger-" not in err
+    return stdout
+
+
+@pytest.mark.parametrize("command", ["sweep", "compare", "explain", "report"])
+def test_an_output_below_a_regular_file_is_refused_before_any_work(tmp_path, capsys, command):
+    (tmp_path / "afile").write_text("x", encoding="utf-8")
+    out = tmp_path / "afile" / "out"
+    stdout = _refused_at_once(capsys, _commands(out, tmp_path)[command], out, "is not a directory")
     assert stdout == ""
 
 
@@ -241,13 +247,7 @@ def test_an_unwritable_output_is_refused_before_any_work(tmp_path, capsys, comma
     if base is None:
         pytest.skip("no folder here refuses to be written")
     out = base / "relaxfinger-out"
-    argv = _commands(out, tmp_path)[command]
-    t0 = time.perf_counter()
-    code, stdout, err = run(capsys, *argv)
-    elapsed = time.perf_counter() - t0
-    assert code == 2 and elapsed < 1.0, (code, elapsed, err)
-    assert len(err.splitlines()) == 1 and err.startswith("relaxfinger: error: ")
-    assert str(out) in err and "cannot write" in err and ".relaxfinger-" not in err
+    _refused_at_once(capsys, _commands(out, tmp_path)[command], out, "cannot write")
 
 
 @pytest.mark.parametrize("command", ["sweep", "compare", "report"])
