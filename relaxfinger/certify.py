@@ -77,11 +77,13 @@ def _gap(cost, lower):
 
 
 def certify(theta, mext, AF, Aw, params, force, activation, strain, beta, ok, *, tol: float = GAP_TOLERANCE,
-            max_nodes: int = MAX_NODES, lp_options: dict | None = None) -> Certificate:
+            max_nodes: int = MAX_NODES, lp_options: dict | None = None, lam=None) -> Certificate:
     """Lower bounds for the postures ``ok`` (n,) of an answer (``force`` (n, 6) N,
     ``activation``, ``strain`` (n, 6), ``beta`` (n, 4)); ``AF``, ``Aw`` the lifted
     matrices (n, 3, 6), (n, 3, 4), ``mext`` (n, 3) N·m; ``lp_options`` go to HiGHS in
-    the branch and bound."""
+    the branch and bound; ``lam`` (n, 3), optional, the method's equilibrium multipliers
+    at its KKT points (NaN rows where it has none): the dual bound starts from them, and
+    only the other postures are polished for theirs."""
     n = force.shape[0]
     lower = np.full(n, np.nan)
     stage: list = [None] * n
@@ -97,15 +99,19 @@ def certify(theta, mext, AF, Aw, params, force, activation, strain, beta, ok, *,
     e = np.nan_to_num(strain[idx])
     inv = invert_force(x, params)
     lam_ls = stationarity_multipliers(AF[idx], Aw[idx], params, F, beta[idx], inv.dphi)
-    pol = polish(AF[idx], Aw[idx], mext[idx], params, x, b, e, max_iterations=25)
+    lam_kkt = np.full((idx.size, 3), np.nan) if lam is None else np.array(lam, dtype=float)[idx]
+    need = ~np.all(np.isfinite(lam_kkt), axis=1)
+    if need.any():
+        lam_kkt[need] = polish(AF[idx[need]], Aw[idx[need]], mext[idx[need]], params, x[need], b[need], e[need],
+                               max_iterations=25).lam
     lb = np.fmax(dual_lower_bound(AF[idx], Aw[idx], mext[idx], params, lam_ls),
-                 exact_dual_bound(AF[idx], Aw[idx], mext[idx], params, pol.lam)[0])
+                 exact_dual_bound(AF[idx], Aw[idx], mext[idx], params, lam_kkt)[0])
     cost = paper_cost(F, activation[idx], strain[idx], params)
     best_cost = cost.copy()
     for k, p in enumerate(idx):
         lower[p] = lb[k]
         stage[p] = "dual"
-    lam_best = pol.lam.copy()
+    lam_best = lam_kkt.copy()
     hard = np.flatnonzero(_gap(best_cost, lb) > tol)
     if hard.size:
         from .solvers.slsqp import PostureNLP  # the direct NLP, for the refinement only

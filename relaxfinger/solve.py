@@ -134,7 +134,7 @@ def assemble(problem, method: str, options: SolverOptions, raw: RawSolution, cer
     method_cost = {}
     if ok.any() and certify:
         AF, Aw = lifted_matrices(arms, params)
-        cert = certify_answer(problem.theta, problem.mext, AF, Aw, params, F, a, e, beta, ok)
+        cert = certify_answer(problem.theta, problem.mext, AF, Aw, params, F, a, e, beta, ok, lam=raw.lam)
         lower = cert.lower
         if method in ADOPT_BETTER and cert.better:
             F, a, e, beta = F.copy(), a.copy(), e.copy(), beta.copy()

@@ -356,7 +356,7 @@ def solve_alternating(theta, mext, params, options: SolverOptions) -> RawSolutio
                         timings["polish"] += time.perf_counter() - tp
                         for q, (k, p) in enumerate(zip(try_now, g)):
                             if pr.kkt[q]:
-                                polished[p] = (pr.x[q], pr.beta[q])
+                                polished[p] = (pr.x[q], pr.beta[q], pr.lam[q])
                                 done[p] = True
                                 active[k] = False
                     # Warm start from a neighbour: on a trajectory the posture next to a
@@ -406,7 +406,7 @@ def solve_alternating(theta, mext, params, options: SolverOptions) -> RawSolutio
             for k, p in enumerate(rows[rl.feasible]):
                 if pr.kkt[k]:
                     X[p], BETA[p], EPS[p], LAM[p] = pr.x[k], pr.beta[k], pr.eps[k], pr.lam[k]
-                    polished[p] = (pr.x[k], pr.beta[k])
+                    polished[p] = (pr.x[k], pr.beta[k], pr.lam[k])
                     done[p] = True
                     messages[p] = ""
         timings["polish"] += time.perf_counter() - tp
@@ -420,7 +420,7 @@ def solve_alternating(theta, mext, params, options: SolverOptions) -> RawSolutio
         timings["polish"] += time.perf_counter() - tp
         for q, p in enumerate(rows):
             if pr.kkt[q] and not done[p]:
-                polished[p] = (pr.x[q], pr.beta[q])
+                polished[p] = (pr.x[q], pr.beta[q], pr.lam[q])
                 done[p] = True
         return pr
 
@@ -480,21 +480,23 @@ def solve_alternating(theta, mext, params, options: SolverOptions) -> RawSolutio
         timings["polish"] += time.perf_counter() - tp
         for k, p in enumerate(rest):
             if np.isfinite(pr.balance[k]) and pr.balance[k] <= 1e-10 * max(np.abs(mext[p]).max(), 1e-300):
-                polished[p] = (pr.x[k], pr.beta[k])
+                # Balanced but not a KKT point: its multipliers are not the certificate's.
+                polished[p] = (pr.x[k], pr.beta[k], np.full(3, np.nan))
                 messages[p] = messages[p] or f"balanced, but without a KKT certificate (violation {pr.violation[k]:.2e})"
             else:
                 messages[p] = messages[p] or f"did not converge in {options.max_iterations} sweeps"
     x = X.copy()
     beta = BETA.copy()
+    lam = np.full((n, 3), np.nan)
     for p, pol in enumerate(polished):
         if pol is not None:
-            x[p], beta[p] = pol
+            x[p], beta[p], lam[p] = pol
     x[zero_load] = 0.0
     inv = invert_force(x, params)
     raw = RawSolution(
         force=x * fmax, activation=inv.activation, strain=inv.strain, beta=beta,
         iterations=iterations, messages=messages, time_s=time.perf_counter() - t0,
-        certified=certified | zero_load, trace=per_posture_trace,
+        certified=certified | zero_load, trace=per_posture_trace, lam=np.where(certified[:, None], lam, np.nan),
     )
     timings["total"] = raw.time_s
     raw.timings = timings

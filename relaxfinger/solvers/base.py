@@ -61,7 +61,10 @@ class RawSolution:
     (n, 6), ``beta`` (n, 4). ``iterations`` (n,), ``messages`` one string per posture
     (empty when the method has nothing to say), ``time_s`` the in-process solve time
     (total), ``certified`` (n,) where the method proved the point a KKT point of the
-    lifted problem, ``trace`` optional per-posture iteration records."""
+    lifted problem, ``trace`` optional per-posture iteration records; ``lam`` (n, 3) the
+    equilibrium multipliers (per unit cost, the sign convention of
+    :mod:`relaxfinger.bounds`) of the postures ``certified`` as KKT points, NaN elsewhere:
+    the certificate's dual bound starts from them instead of polishing again."""
 
     force: np.ndarray
     activation: np.ndarray
@@ -73,6 +76,7 @@ class RawSolution:
     certified: np.ndarray | None = None
     trace: list | None = None
     posture_time_s: np.ndarray | None = None
+    lam: np.ndarray | None = None
 
 
 class progress:

@@ -60,6 +60,7 @@ def solve_lifted(theta, mext, params, options: SolverOptions, lp_options: dict |
     iterations = np.zeros(n, dtype=int)
     timings = {}
     todo = np.flatnonzero(~zero_load)
+    lam = np.full((n, 3), np.nan)
     if todo.size:
         rl, pr = polish_from_relaxation(AF[todo], Aw[todo], mext[todo], params, K=LP_SAMPLES, timings=timings,
                                         lp_options=lp_options)
@@ -68,6 +69,7 @@ def solve_lifted(theta, mext, params, options: SolverOptions, lp_options: dict |
         rows = todo[rl.feasible]
         if pr is not None:
             x[rows], beta[rows] = pr.x, pr.beta
+            lam[rows] = np.where(pr.kkt[:, None], pr.lam, np.nan)
             certified[rows] = pr.kkt
             iterations[rows] = pr.newton_iterations
             for k, p in enumerate(rows):
@@ -76,7 +78,7 @@ def solve_lifted(theta, mext, params, options: SolverOptions, lp_options: dict |
     inv = invert_force(x, params)
     raw = RawSolution(force=x * params.fmax, activation=inv.activation, strain=inv.strain, beta=beta,
                       iterations=iterations, messages=messages, time_s=time.perf_counter() - t0,
-                      certified=certified)
+                      certified=certified, lam=lam)
     timings["total"] = raw.time_s
     raw.timings = timings
     return raw
