@@ -343,10 +343,39 @@ def invert_force(r, params: Parameters = DEFAULT, grid: int = 101) -> HillInvers
     Candidates: the interior minimum of h(ε) = a(ε)² + (ε/ε_max)² with
     a(ε) = (r − fp(ε))/f(ε); the purely passive point a = 0 (fp(ε) = r); the full-activation
     points a = 1 (f + fp = r) of least |ε| on either side of 0. The reported point satisfies
-    the Hill relation to rounding: a is computed from ε."""
+    the Hill relation to rounding: a is computed from ε.
+
+    Every element is inverted on its own (no step depends on the others), so each
+    distinct (muscle, r) is inverted once, in blocks of :data:`INVERT_BLOCK` (silent
+    muscles, r = 0, are common; the grid's memory stays bounded)."""
     r = np.asarray(r, dtype=float)
     r = np.array(np.broadcast_to(r, np.broadcast_shapes(r.shape, params.ia.shape)))
-    ia = np.broadcast_to(params.ia, r.shape)
+    cols = r.reshape(-1, params.ia.shape[-1]).T
+    distinct = [np.unique(col, return_inverse=True) for col in cols]
+    values = np.concatenate([v for v, _ in distinct])
+    muscles = np.concatenate([np.full(v.size, m) for m, (v, _) in enumerate(distinct)])
+    offsets = np.cumsum([0] + [v.size for v, _ in distinct])
+    where = np.stack([offsets[m] + inv.ravel() for m, (_, inv) in enumerate(distinct)], axis=1).ravel()
+    parts = [_invert_distinct(values[k:k + INVERT_BLOCK], muscles[k:k + INVERT_BLOCK], params, grid)
+             for k in range(0, values.size, INVERT_BLOCK)]
+    if not parts:  # no force ratios at all
+        empty = np.full(r.shape, np.nan)
+        return HillInversion(r=r, activation=empty, strain=empty, phi=empty, dphi=empty, d2phi=empty,
+                             branch=np.full(r.shape, -1), feasible=np.zeros(r.shape, dtype=bool))
+    act, eps, phi, dphi, d2phi, branch, feasible = (np.concatenate(v)[where].reshape(r.shape) for v in zip(*parts))
+    return HillInversion(r=r, activation=act, strain=eps, phi=phi, dphi=dphi, d2phi=d2phi, branch=branch,
+                         feasible=feasible)
+
+
+#: Distinct force ratios inverted at once by :func:`invert_force`.
+INVERT_BLOCK = 16384
+
+
+def _invert_distinct(r, muscle, params: Parameters, grid: int):
+    """:func:`invert_force` of the force ratios ``r`` of muscles ``muscle`` (1-D arrays):
+    the fields of :class:`HillInversion` after r, in its order."""
+    r = np.array(r, dtype=float)
+    ia = params.ia[muscle]
     b1, b2, em = params.passive_b1, params.passive_b2, params.strain_max
     rr, ii = r[..., None], ia[..., None]
 
@@ -364,10 +393,25 @@ def invert_force(r, params: Parameters = DEFAULT, grid: int = 101) -> HillInvers
     e0 = np.where(np.abs(e0) <= em, e0, np.nan)
     # (a hair below ε0, so that rounding cannot make the point itself infeasible)
     e0_in = e0 - 1e-12 * np.abs(e0)
-    crit = np.broadcast_to(_peaks_and_troughs(params, grid), r.shape + (3,))
-    g = _sorted_grid(np.linspace(-em, em, grid), np.concatenate([crit, e0_in[..., None]], axis=-1))
-    f_g = active_force_length(g, ii)
-    fp_g = passive_force_length(g, b1, b2)
+    crit = _peaks_and_troughs(params, grid)[muscle]
+    # f and fp on the fixed grid are the same for every r of a muscle: evaluated once per
+    # muscle, only the added points per element, merged into the grid's order.
+    lin = np.linspace(-em, em, grid)
+    extra = np.concatenate([crit, e0_in[..., None]], axis=-1)
+    extra = np.sort(np.where(np.isfinite(extra), extra, lin[0]), axis=-1)
+    at_x = np.zeros(r.shape + (grid + extra.shape[-1],), dtype=bool)
+    pos = np.searchsorted(lin, extra, side="right") + np.arange(extra.shape[-1])
+    np.put_along_axis(at_x, pos, True, axis=-1)
+
+    def merged(on_lin, on_extra):
+        out = np.empty(at_x.shape)
+        out[at_x] = on_extra.ravel()
+        out[~at_x] = np.broadcast_to(on_lin, r.shape + lin.shape).ravel()
+        return out
+
+    g = merged(lin, extra)
+    f_g = merged(active_force_length(lin, params.ia[:, None])[muscle], active_force_length(extra, ii))
+    fp_g = merged(passive_force_length(lin, b1, b2), passive_force_length(extra, b1, b2))
     with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
         a_g = (rr - fp_g) / f_g
         feas_g = (a_g >= 0.0) & (a_g <= 1.0)
@@ -485,10 +529,9 @@ def invert_force(r, params: Parameters = DEFAULT, grid: int = 101) -> HillInvers
                          [2.0 * act / f, 2 * eps / em**2 * de1, 2 * eps / em**2 * de2], np.nan)
         d2psi = np.select([branch == 0, branch == 3, branch == 1, branch == 2],
                           [hrr - her**2 / hee, hrr, 2 / em**2 * (de1**2 + eps * e_rr1), 2 / em**2 * (de2**2 + eps * e_rr2)], np.nan)
-    return HillInversion(r=r, activation=np.where(feasible, act, np.nan), strain=np.where(feasible, eps, np.nan),
-                         phi=phi, dphi=np.where(feasible, 2 * r + dpsi, np.nan),
-                         d2phi=np.where(feasible, 2 + d2psi, np.nan),
-                         branch=np.where(feasible, branch, -1), feasible=feasible)
+    return (np.where(feasible, act, np.nan), np.where(feasible, eps, np.nan), phi,
+            np.where(feasible, 2 * r + dpsi, np.nan), np.where(feasible, 2 + d2psi, np.nan),
+            np.where(feasible, branch, -1), feasible)
 
 
 def reduced_cost(r, params: Parameters = DEFAULT) -> np.ndarray:

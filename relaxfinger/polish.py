@@ -34,7 +34,8 @@ class PolishResult:
     strains; ``kkt`` (n,) where the certificate holds, ``violation`` (n,) its worst
     relative violation, ``balance`` (n,) the largest equilibrium residual (N·m);
     ``phi`` (n, 6) each muscle's reduced cost φ_i(x_i) by the exact inversion (the
-    posture's cost is its row sum)."""
+    posture's cost is its row sum); ``activation`` (n, 6) that inversion's activations
+    (NaN beyond a muscle's capacity; ``eps`` holds its strains where they are finite)."""
 
     x: np.ndarray
     beta: np.ndarray
@@ -45,6 +46,7 @@ class PolishResult:
     balance: np.ndarray
     newton_iterations: int
     phi: np.ndarray
+    activation: np.ndarray | None = None
 
 
 def _matrix(AF, Aw, beta):
@@ -288,4 +290,4 @@ def polish(AF, Aw, mext, params: Parameters, x, beta, eps, *, tol_active: float 
     kkt = done & same & (viol <= 1e-7) & (bal <= 1e3 * balance_tol)
     e = np.where(exact.feasible, exact.strain, e_loc)
     return PolishResult(x=x, beta=beta, lam=lam, eps=e, kkt=kkt, violation=viol, balance=bal, newton_iterations=total,
-                        phi=exact.phi)
+                        phi=exact.phi, activation=exact.activation)

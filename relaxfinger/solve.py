@@ -25,7 +25,7 @@ from .activation import neural_from_activation
 from .certify import GAP_TOLERANCE, certify as certify_answer
 from .check import BOUNDS_TOL, HILL_TOL_N, paper_cost, residuals
 from .extensor import lifted_matrices
-from .feasibility import diagnose
+from .feasibility import diagnose_all
 from .identifiability import beta_intervals
 from .params import BETA_INDEX
 from .results import PostureResult, SolveResult, length_change_m
@@ -157,12 +157,14 @@ def assemble(problem, method: str, options: SolverOptions, raw: RawSolution, cer
     certificate_time = time.perf_counter() - t_cert
     postures = []
     certified = raw.certified if raw.certified is not None else np.zeros(n, dtype=bool)
+    failed_rows = np.flatnonzero(~ok)
+    diagnoses = dict(zip(failed_rows, diagnose_all(problem.theta[failed_rows], problem.mext[failed_rows], params)))
     for k in range(n):
         status = "optimal" if ok[k] else "failed"
         diagnosis = None
         message = raw.messages[k] if raw.messages else ""
         if not ok[k]:
-            diagnosis = diagnose(problem.theta[k], problem.mext[k], params)
+            diagnosis = diagnoses[k]
             if diagnosis is not None:
                 status = "infeasible"
                 message = diagnosis["message"]

@@ -37,7 +37,7 @@ import numpy as np
 import osqp  # noqa: F401
 
 from ..extensor import lifted_matrices
-from ..feasibility import feasibility_gap
+from ..feasibility import balanced, feasibility_gaps
 from ..geometry import moment_arms
 from ..muscle import invert_force, local_inversion, max_force_ratio
 from ..relaxation import polish_from_relaxation
@@ -180,24 +180,38 @@ def _solve(problem: cp.Problem, options: SolverOptions):
     return problem.status
 
 
+#: The stack sizes: a chunk of open postures is solved on the smallest that holds it,
+#: padded with copies of its first posture, so that the size and the padding follow from
+#: the chunk alone (the same bits in any process, after any earlier solve).
+STACK_SIZES: tuple[int, ...] = tuple(2**k for k in range(9))
+#: The largest stack: more postures are split into chunks of at most this many.
+MAX_STACK = STACK_SIZES[-1]
+
 _CACHE: dict[int, StackedSubproblems] = {}
+
+
+def stack_size(real: int) -> int:
+    """The stack that solves ``real`` open postures (1 ≤ real ≤ MAX_STACK)."""
+    return next(k for k in STACK_SIZES if k >= real)
+
+
+def chunks(rows: np.ndarray) -> list[np.ndarray]:
+    """``rows`` split into consecutive chunks of near-equal length, at most MAX_STACK each."""
+    return np.array_split(rows, -(-rows.size // MAX_STACK)) if rows.size else []
 
 
 def stacked_subproblems(n: int) -> StackedSubproblems:
     """The stacked QPs for n postures, built once per size and process (CVXPY then
-    reuses its canonicalisation: later solves only map new parameter values)."""
+    reuses its canonicalisation: later solves only map new parameter values). The solves
+    use sizes of :data:`STACK_SIZES` only, so at most that many are built."""
     if n not in _CACHE:
-        if len(_CACHE) > 16:
-            _CACHE.pop(next(iter(_CACHE)))
         _CACHE[n] = SmallStackedSubproblems(n) if n <= SMALL_STACK else StackedSubproblems(n)
     return _CACHE[n]
 
 
 def forget_stacks() -> None:
-    """Drop the built stacks, so that the next solve starts from the state of a new
-    process: a stack reused (padded) from an earlier solve can change an answer in its
-    last bits, and its building is then timed again. For runs that must not depend on
-    what ran before them in the process (comparisons, sweep samples, explain)."""
+    """Drop the built stacks (their memory; the next solve builds them again). Answers
+    do not depend on it: a chunk's stack size and padding follow from the chunk alone."""
     _CACHE.clear()
 
 
@@ -249,22 +263,44 @@ def solve_alternating(theta, mext, params, options: SolverOptions) -> RawSolutio
     bar = progress(options.max_iterations, "alternating", options.progress and n > 1)
     sweep = 0
 
+    def answer(pr, k, lam=None):
+        """Posture k of a polish as kept: (x, β, λ, activation, strain), the last two by
+        the polish's exact inversion at x."""
+        feasible = np.isfinite(pr.activation[k])
+        return (pr.x[k], pr.beta[k], pr.lam[k] if lam is None else lam, pr.activation[k],
+                np.where(feasible, pr.eps[k], np.nan))
+
     def polish_budget(sweep):
         # Most postures certify within a few Newton steps of the polish; the few whose
         # working set needs many changes get more steps in later sweeps.
         return options.polish_iterations if sweep <= 3 else 4 * options.polish_iterations if sweep <= 6 else 100
 
+    def screen(rows):
+        """Drop the postures ``rows`` whose load the muscles cannot balance (one stacked
+        feasibility LP): they never certify, and sweeping them costs the most."""
+        if rows.size == 0:
+            return rows
+        gap, _ = feasibility_gaps(theta[rows], mext[rows], params)
+        bad = rows[~balanced(gap, mext[rows])]
+        done[bad] = infeasible[bad] = True
+        for p in bad:
+            messages[p] = "the muscles cannot balance the load (feasibility LP)"
+        return rows[~done[rows]]
+
     def run_sweeps(open_idx):
-        """Alternate on the postures ``open_idx`` until each is certified or the
-        sweeps run out; the state arrays are updated in place."""
+        """Alternate on the postures ``open_idx``, chunk by chunk, until each is
+        certified or the sweeps run out; the state arrays are updated in place."""
+        for chunk in chunks(screen(open_idx)):
+            run_chunk(chunk)
+
+    def run_chunk(open_idx):
         nonlocal sweep
         sweep = 0
         while open_idx.size and sweep < options.max_iterations:
-            # One stack for the postures still open; a stack already built for a few
-            # more postures is reused, padded with copies that are not worked on
-            # (building and canonicalising a new one costs more than solving them).
+            # One stack for the postures still open: the smallest size that holds them,
+            # padded with copies of the first that are not worked on.
             real = open_idx.size
-            size = min((k for k in _CACHE if real <= k <= max(2 * real, real + 8)), default=real)
+            size = stack_size(real)
             idx = np.r_[open_idx, np.full(size - real, open_idx[0])]
             m = idx.size
             tb = time.perf_counter()
@@ -356,7 +392,7 @@ def solve_alternating(theta, mext, params, options: SolverOptions) -> RawSolutio
                         timings["polish"] += time.perf_counter() - tp
                         for q, (k, p) in enumerate(zip(try_now, g)):
                             if pr.kkt[q]:
-                                polished[p] = (pr.x[q], pr.beta[q], pr.lam[q])
+                                polished[p] = answer(pr, q)
                                 done[p] = True
                                 active[k] = False
                     # Warm start from a neighbour: on a trajectory the posture next to a
@@ -368,20 +404,10 @@ def solve_alternating(theta, mext, params, options: SolverOptions) -> RawSolutio
                         ps = np.array([p for _, p, _ in seeds])
                         polish_from_certified(ps, np.array([q for _, _, q in seeds]), eps[ks], polish_budget(sweep))
                         active[ks[done[ps]]] = False
-                # A load the muscles cannot balance never certifies: after a few sweeps
-                # ask the feasibility LP, and stop the postures it rules out.
+                # The postures still open by now stall in the alternation (the loads
+                # the muscles cannot balance were screened out): try the relaxation's start.
                 if sweep == options.feasibility_check_after:
-                    for k in np.flatnonzero(active):
-                        p = idx[k]
-                        gap, _ = feasibility_gap(theta[p], mext[p], params)
-                        if not (gap <= 1e-9 * max(np.abs(mext[p]).max(), 1e-300)):
-                            active[k] = False
-                            done[p] = True
-                            infeasible[p] = True
-                            messages[p] = "the muscles cannot balance the load (feasibility LP)"
-                    # The others that are still open by now: try the relaxation's start.
-                    still = idx[active]
-                    rescue_from_relaxation(still)
+                    rescue_from_relaxation(idx[active])
                     active &= ~done[idx]
                 bar.update(sweep, int(done.sum()), n)
                 if not active.any() or (real > 8 and active.sum() <= real // 4):
@@ -398,17 +424,16 @@ def solve_alternating(theta, mext, params, options: SolverOptions) -> RawSolutio
         the global optimum's basin: for the few postures that stall in the alternation
         (near the muscles' capacity the penalty schedule shared by a stack suits them
         badly). The certified ones are done."""
-        if rows.size == 0:
-            return
         tp = time.perf_counter()
-        rl, pr = polish_from_relaxation(AF[rows], Aw[rows], mext[rows], params)
-        if pr is not None:
-            for k, p in enumerate(rows[rl.feasible]):
-                if pr.kkt[k]:
-                    X[p], BETA[p], EPS[p], LAM[p] = pr.x[k], pr.beta[k], pr.eps[k], pr.lam[k]
-                    polished[p] = (pr.x[k], pr.beta[k], pr.lam[k])
-                    done[p] = True
-                    messages[p] = ""
+        for part in chunks(rows):
+            rl, pr = polish_from_relaxation(AF[part], Aw[part], mext[part], params)
+            if pr is not None:
+                for k, p in enumerate(part[rl.feasible]):
+                    if pr.kkt[k]:
+                        X[p], BETA[p], EPS[p], LAM[p] = pr.x[k], pr.beta[k], pr.eps[k], pr.lam[k]
+                        polished[p] = answer(pr, k)
+                        done[p] = True
+                        messages[p] = ""
         timings["polish"] += time.perf_counter() - tp
 
     def polish_from_certified(rows, sources, eps0, budget):
@@ -420,7 +445,7 @@ def solve_alternating(theta, mext, params, options: SolverOptions) -> RawSolutio
         timings["polish"] += time.perf_counter() - tp
         for q, p in enumerate(rows):
             if pr.kkt[q] and not done[p]:
-                polished[p] = (pr.x[q], pr.beta[q], pr.lam[q])
+                polished[p] = answer(pr, q)
                 done[p] = True
         return pr
 
@@ -434,17 +459,18 @@ def solve_alternating(theta, mext, params, options: SolverOptions) -> RawSolutio
         certified_idx = np.flatnonzero([pol is not None for pol in polished])
         if certified_idx.size == 0 or targets.size == 0:
             return
-        dist = targets[:, None] - certified_idx[None, :]
+        # The certified neighbours on either side (targets are not certified).
+        pos = np.searchsorted(certified_idx, targets)
+        has_l, has_r = pos > 0, pos < certified_idx.size
+        left = certified_idx[np.maximum(pos - 1, 0)]
+        right = certified_idx[np.minimum(pos, certified_idx.size - 1)]
         if both_sides:
-            left = np.where(dist > 0, dist, np.inf).argmin(axis=1)
-            right = np.where(dist < 0, -dist, np.inf).argmin(axis=1)
-            has_l = (dist > 0).any(axis=1)
-            has_r = (dist < 0).any(axis=1)
             rows = np.r_[targets[has_l], targets[has_r]]
-            near = np.r_[certified_idx[left[has_l]], certified_idx[right[has_r]]]
+            near = np.r_[left[has_l], right[has_r]]
         else:
             rows = targets
-            near = certified_idx[np.argmin(np.abs(dist), axis=1)]
+            # The nearer one; the left one at equal distance.
+            near = np.where(has_l & (~has_r | (targets - left <= right - targets)), left, right)
         pr = polish_from_certified(rows, near, EPS[near], options.polish_iterations)
         for q, p in enumerate(rows):
             if not done[p]:
@@ -481,20 +507,25 @@ def solve_alternating(theta, mext, params, options: SolverOptions) -> RawSolutio
         for k, p in enumerate(rest):
             if np.isfinite(pr.balance[k]) and pr.balance[k] <= 1e-10 * max(np.abs(mext[p]).max(), 1e-300):
                 # Balanced but not a KKT point: its multipliers are not the certificate's.
-                polished[p] = (pr.x[k], pr.beta[k], np.full(3, np.nan))
+                polished[p] = answer(pr, k, lam=np.full(3, np.nan))
                 messages[p] = messages[p] or f"balanced, but without a KKT certificate (violation {pr.violation[k]:.2e})"
             else:
                 messages[p] = messages[p] or f"did not converge in {options.max_iterations} sweeps"
     x = X.copy()
     beta = BETA.copy()
     lam = np.full((n, 3), np.nan)
+    activation, strain = np.full((n, 6), np.nan), np.full((n, 6), np.nan)
     for p, pol in enumerate(polished):
         if pol is not None:
-            x[p], beta[p], lam[p] = pol
+            x[p], beta[p], lam[p], activation[p], strain[p] = pol
     x[zero_load] = 0.0
-    inv = invert_force(x, params)
+    # The polished points carry their exact inversion already.
+    uninverted = np.array([pol is None for pol in polished], dtype=bool)
+    if uninverted.any():
+        inv = invert_force(x[uninverted], params)
+        activation[uninverted], strain[uninverted] = inv.activation, inv.strain
     raw = RawSolution(
-        force=x * fmax, activation=inv.activation, strain=inv.strain, beta=beta,
+        force=x * fmax, activation=activation, strain=strain, beta=beta,
         iterations=iterations, messages=messages, time_s=time.perf_counter() - t0,
         certified=certified | zero_load, trace=per_posture_trace, lam=np.where(certified[:, None], lam, np.nan),
     )
