@@ -32,6 +32,8 @@ from .base import RawSolution, SolverOptions
 
 #: Force ratios per muscle at which φ is sampled for the LP (the polish does the rest).
 LP_SAMPLES = 17
+#: Postures per LP at most.
+LP_CHUNK = 512
 
 
 def _lp_failure(empty: bool, highs_message: str) -> str:
@@ -61,22 +63,31 @@ def solve_lifted(theta, mext, params, options: SolverOptions, lp_options: dict |
     timings = {}
     todo = np.flatnonzero(~zero_load)
     lam = np.full((n, 3), np.nan)
-    if todo.size:
-        rl, pr = polish_from_relaxation(AF[todo], Aw[todo], mext[todo], params, K=LP_SAMPLES, timings=timings,
+    activation, strain = np.full((n, 6), np.nan), np.full((n, 6), np.nan)
+    inverted = np.zeros(n, dtype=bool)  # by the polish, exactly, at the returned forces
+    # One LP per chunk: its size, and HiGHS's memory, stay bounded for any number of
+    # postures (the chunks follow from the postures alone).
+    for part in np.array_split(todo, -(-todo.size // LP_CHUNK)) if todo.size else []:
+        rl, pr = polish_from_relaxation(AF[part], Aw[part], mext[part], params, K=LP_SAMPLES, timings=timings,
                                         lp_options=lp_options)
         for k in np.flatnonzero(~rl.feasible):
-            messages[todo[k]] = _lp_failure(bool(rl.empty[k]), str(rl.message[k]))
-        rows = todo[rl.feasible]
+            messages[part[k]] = _lp_failure(bool(rl.empty[k]), str(rl.message[k]))
+        rows = part[rl.feasible]
         if pr is not None:
             x[rows], beta[rows] = pr.x, pr.beta
             lam[rows] = np.where(pr.kkt[:, None], pr.lam, np.nan)
             certified[rows] = pr.kkt
             iterations[rows] = pr.newton_iterations
+            activation[rows] = pr.activation
+            strain[rows] = np.where(np.isfinite(pr.activation), pr.eps, np.nan)
+            inverted[rows] = True
             for k, p in enumerate(rows):
                 if not pr.kkt[k]:
                     messages[p] = f"polished without a KKT certificate (violation {pr.violation[k]:.2e})"
-    inv = invert_force(x, params)
-    raw = RawSolution(force=x * params.fmax, activation=inv.activation, strain=inv.strain, beta=beta,
+    if not inverted.all():
+        inv = invert_force(x[~inverted], params)
+        activation[~inverted], strain[~inverted] = inv.activation, inv.strain
+    raw = RawSolution(force=x * params.fmax, activation=activation, strain=strain, beta=beta,
                       iterations=iterations, messages=messages, time_s=time.perf_counter() - t0,
                       certified=certified, lam=lam)
     timings["total"] = raw.time_s
