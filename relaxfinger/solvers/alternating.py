@@ -255,7 +255,10 @@ def solve_alternating(theta, mext, params, options: SolverOptions) -> RawSolutio
     RHO = np.full(n, float(options.rho0))
     done = zero_load.copy()
     infeasible = np.zeros(n, dtype=bool)
-    polished: list = [None] * n
+    # The kept answers (x, β, λ, and the exact inversion's activation and strain at x).
+    has_answer = np.zeros(n, dtype=bool)
+    PX, PB, PL = np.zeros((n, 6)), np.zeros((n, 4)), np.full((n, 3), np.nan)
+    PA, PE = np.full((n, 6), np.nan), np.full((n, 6), np.nan)
     iterations = np.zeros(n, dtype=int)
     messages = [""] * n
     per_posture_trace = [[] for _ in range(n)] if options.trace else None
@@ -263,12 +266,15 @@ def solve_alternating(theta, mext, params, options: SolverOptions) -> RawSolutio
     bar = progress(options.max_iterations, "alternating", options.progress and n > 1)
     sweep = 0
 
-    def answer(pr, k, lam=None):
-        """Posture k of a polish as kept: (x, β, λ, activation, strain), the last two by
-        the polish's exact inversion at x."""
-        feasible = np.isfinite(pr.activation[k])
-        return (pr.x[k], pr.beta[k], pr.lam[k] if lam is None else lam, pr.activation[k],
-                np.where(feasible, pr.eps[k], np.nan))
+    def keep(rows, pr, ks, certify=True):
+        """Keep rows ``ks`` of a polish as the answers of postures ``rows`` (distinct);
+        ``certify``: they are KKT points (done, with their multipliers)."""
+        has_answer[rows] = True
+        PX[rows], PB[rows], PA[rows] = pr.x[ks], pr.beta[ks], pr.activation[ks]
+        PE[rows] = np.where(np.isfinite(pr.activation[ks]), pr.eps[ks], np.nan)
+        PL[rows] = pr.lam[ks] if certify else np.nan
+        if certify:
+            done[rows] = True
 
     def polish_budget(sweep):
         # Most postures certify within a few Newton steps of the polish; the few whose
@@ -277,7 +283,7 @@ def solve_alternating(theta, mext, params, options: SolverOptions) -> RawSolutio
 
     def screen(rows):
         """Drop the postures ``rows`` whose load the muscles cannot balance (one stacked
-        feasibility LP): they never certify, and sweeping them costs the most."""
+        feasibility LP per chunk): they never certify, and sweeping them costs the most."""
         if rows.size == 0:
             return rows
         gap, _ = feasibility_gaps(theta[rows], mext[rows], params)
@@ -287,29 +293,49 @@ def solve_alternating(theta, mext, params, options: SolverOptions) -> RawSolutio
             messages[p] = "the muscles cannot balance the load (feasibility LP)"
         return rows[~done[rows]]
 
-    def run_sweeps(open_idx):
-        """Alternate on the postures ``open_idx``, chunk by chunk, until each is
-        certified or the sweeps run out; the state arrays are updated in place."""
-        for chunk in chunks(screen(open_idx)):
-            run_chunk(chunk)
+    def stacked(solve, data):
+        """Solve one step's QP for every open posture, chunk by chunk, each chunk on the
+        smallest stack that holds it, padded with copies of its first posture. ``data``
+        holds the step's arrays (one row per posture); returns the solutions (one row
+        per posture, NaN where the QP failed) and each failed posture's status."""
+        out, failed = None, {}
+        for part in chunks(np.arange(data[0].shape[0])):
+            size = stack_size(part.size)
+            rows = np.r_[part, np.full(size - part.size, part[0])]
+            tb = time.perf_counter()
+            sub = stacked_subproblems(size)
+            tq = time.perf_counter()
+            timings["build"] += tq - tb
+            sol, status = solve(sub, *(v[rows] for v in data))
+            timings["qp"] += time.perf_counter() - tq
+            if out is None:
+                out = np.full((data[0].shape[0],) + (sol if sol is not None else np.zeros((1, 6))).shape[1:], np.nan)
+            if sol is None:
+                failed.update((int(k), status) for k in part)
+            else:
+                out[part] = sol[:part.size]
+        return out, failed
 
-    def run_chunk(open_idx):
+    def solve_forces(sub, *data):
+        return sub.solve_forces(*data, options)
+
+    def solve_betas(sub, *data):
+        b = sub.solve_betas(*data, options)
+        return b, sub.betas.status
+
+    def run_sweeps(open_idx):
+        """Alternate on the postures ``open_idx`` until each is certified or the sweeps
+        run out; the state arrays are updated in place. Every sweep works on the
+        postures still open, its QPs in bounded chunks."""
         nonlocal sweep
         sweep = 0
-        while open_idx.size and sweep < options.max_iterations:
-            # One stack for the postures still open: the smallest size that holds them,
-            # padded with copies of the first that are not worked on.
-            real = open_idx.size
-            size = stack_size(real)
-            idx = np.r_[open_idx, np.full(size - real, open_idx[0])]
+        idx = open_idx
+        while idx.size and sweep < options.max_iterations:
             m = idx.size
-            tb = time.perf_counter()
-            sub = stacked_subproblems(m)
-            timings["build"] += time.perf_counter() - tb
             AFd, Awd, mx = AFd_all[idx], Awd_all[idx], mext[idx]
             s, ms, bmax = s_all[idx], ms_all[idx], bmax_all[idx]
             x, beta, eps, lam, rho = X[idx], BETA[idx], EPS[idx], LAM[idx], RHO[idx]
-            active = np.arange(m) < real
+            active = np.ones(m, dtype=bool)
 
             def matrix(beta):
                 M = AFd.copy()
@@ -325,99 +351,95 @@ def solve_alternating(theta, mext, params, options: SolverOptions) -> RawSolutio
                 r = np.sqrt(rho)[:, None]
                 return phi.sum(1) / s**2 + 0.5 * np.sum((r * c + lam / r) ** 2, axis=1), e, phi.sum(1)
 
-            while sweep < options.max_iterations:
-                sweep += 1
-                iterations[idx[active]] += 1
-                # 1. β fixed: forces (and through the Hill inversion, activations, strains).
-                e, a, phi, dphi, d2phi = local_inversion(x, eps, params)
-                eps = e
-                sr = np.sqrt(rho)
-                J = matrix(beta) * (s[:, None, None] / ms[:, None, None]) * sr[:, None, None]
-                c = residual(x, beta)
-                y = x / s[:, None]
-                tq = time.perf_counter()
-                d_step, status = sub.solve_forces(
-                    J, sr[:, None] * c + lam / sr[:, None], np.sqrt(np.clip(d2phi, options.min_curvature, None)),
-                    dphi / s[:, None], -y, np.maximum(cap / s[:, None] - y, 0.0), options)
-                timings["qp"] += time.perf_counter() - tq
-                if d_step is None:
-                    for p in idx[active]:
-                        messages[p] = f"QP solver {options.qp_solver} failed on the forces step: {status}"
+            sweep += 1
+            iterations[idx] += 1
+            # 1. β fixed: forces (and through the Hill inversion, activations, strains).
+            e, a, phi, dphi, d2phi = local_inversion(x, eps, params)
+            eps = e
+            sr = np.sqrt(rho)
+            J = matrix(beta) * (s[:, None, None] / ms[:, None, None]) * sr[:, None, None]
+            c = residual(x, beta)
+            y = x / s[:, None]
+            d_step, failed = stacked(solve_forces, (
+                J, sr[:, None] * c + lam / sr[:, None], np.sqrt(np.clip(d2phi, options.min_curvature, None)),
+                dphi / s[:, None], -y, np.maximum(cap / s[:, None] - y, 0.0)))
+            for k, status in failed.items():
+                messages[idx[k]] = f"QP solver {options.qp_solver} failed on the forces step: {status}"
+                active[k] = False
+            step = np.where(active[:, None], np.nan_to_num(d_step), 0.0) * s[:, None]
+            m0, _, _ = merit(x, beta, eps, lam, rho)
+            t = np.ones(m)
+            for _ in range(40):
+                xt = np.clip(x + t[:, None] * step, 0.0, cap)
+                m1, _, _ = merit(xt, beta, eps, lam, rho)
+                worse = m1 > m0 + 1e-13 * np.abs(m0)
+                if not worse.any():
                     break
-                step = d_step * s[:, None]
-                m0, _, _ = merit(x, beta, eps, lam, rho)
-                t = np.ones(m)
-                for _ in range(40):
-                    xt = np.clip(x + t[:, None] * step, 0.0, cap)
-                    m1, _, _ = merit(xt, beta, eps, lam, rho)
-                    worse = m1 > m0 + 1e-13 * np.abs(m0)
-                    if not worse.any():
-                        break
-                    t[worse] *= 0.5
-                t[worse] = 0.0
-                x = np.where(active[:, None], np.clip(x + t[:, None] * step, 0.0, cap), x)
-                m_mid, eps, _ = merit(x, beta, eps, lam, rho)
-                # 2. Forces fixed: β.
-                B = Awd * x[:, None, _SEL] / ms[:, None, None] * sr[:, None, None]
-                base = (np.einsum("pjm,pm->pj", AFd, x) + mx) / ms[:, None]
-                tq = time.perf_counter()
-                b_new = sub.solve_betas(B, sr[:, None] * base + lam / sr[:, None], bmax, options)
-                timings["qp"] += time.perf_counter() - tq
-                if b_new is not None:
-                    cand = np.clip(b_new, 0.0, bmax)
-                    m_new, _, _ = merit(x, cand, eps, lam, rho)
-                    # Keep the new β only where it does not raise the merit (solver tolerance).
-                    better = (m_new <= m_mid) & active
-                    beta = np.where(better[:, None], cand, beta)
-                m_end, _, cost = merit(x, beta, eps, lam, rho)
-                c = residual(x, beta)
-                if options.trace:
-                    for k in np.flatnonzero(active):
-                        per_posture_trace[idx[k]].append({
-                            "merit": float(m_end[k]), "cost": float(cost[k]), "residual": float(np.abs(c[k]).max() * ms[k]),
-                            "beta": [float(v) for v in beta[k]], "merit_before": float(m0[k]),
-                            "merit_after_forces": float(m_mid[k]), "rho": float(rho[k])})
-                # 3. Multipliers and penalty.
-                lam = np.where(active[:, None], lam + rho[:, None] * c, lam)
-                rho = np.where(active, np.minimum(rho * options.rho_growth, options.rho_max), rho)
-                # The polish, where the coupling residual is small enough to trust the
-                # active set; it certifies or the sweeps go on.
-                if sweep >= options.min_iterations:
-                    try_now = np.flatnonzero(active & (np.abs(c).max(1) <= options.polish_threshold))
-                    if try_now.size:
-                        tp = time.perf_counter()
-                        g = idx[try_now]
-                        pr = polish(AF[g], Aw[g], mext[g], params, x[try_now], beta[try_now], eps[try_now],
-                                    max_iterations=polish_budget(sweep))
-                        timings["polish"] += time.perf_counter() - tp
-                        for q, (k, p) in enumerate(zip(try_now, g)):
-                            if pr.kkt[q]:
-                                polished[p] = answer(pr, q)
-                                done[p] = True
-                                active[k] = False
-                    # Warm start from a neighbour: on a trajectory the posture next to a
-                    # certified one usually shares its active set, so polish from there too.
-                    seeds = [(k, p, q) for k, p in zip(np.flatnonzero(active), idx[active])
-                             for q in (p - 1, p + 1) if 0 <= q < n and polished[q] is not None]
-                    if seeds:
-                        ks = np.array([k for k, _, _ in seeds])
-                        ps = np.array([p for _, p, _ in seeds])
-                        polish_from_certified(ps, np.array([q for _, _, q in seeds]), eps[ks], polish_budget(sweep))
-                        active[ks[done[ps]]] = False
-                # The postures still open by now stall in the alternation (the loads
-                # the muscles cannot balance were screened out): try the relaxation's start.
-                if sweep == options.feasibility_check_after:
-                    rescue_from_relaxation(idx[active])
+                t[worse] *= 0.5
+            t[worse] = 0.0
+            x = np.where(active[:, None], np.clip(x + t[:, None] * step, 0.0, cap), x)
+            m_mid, eps, _ = merit(x, beta, eps, lam, rho)
+            # 2. Forces fixed: β.
+            B = Awd * x[:, None, _SEL] / ms[:, None, None] * sr[:, None, None]
+            base = (np.einsum("pjm,pm->pj", AFd, x) + mx) / ms[:, None]
+            b_new, b_failed = stacked(solve_betas, (B, sr[:, None] * base + lam / sr[:, None], bmax))
+            solved = np.all(np.isfinite(b_new), axis=1)
+            cand = np.clip(np.where(solved[:, None], b_new, beta), 0.0, bmax)
+            m_new, _, _ = merit(x, cand, eps, lam, rho)
+            # Keep the new β only where it does not raise the merit (solver tolerance).
+            better = (m_new <= m_mid) & active & solved
+            beta = np.where(better[:, None], cand, beta)
+            m_end, _, cost = merit(x, beta, eps, lam, rho)
+            c = residual(x, beta)
+            if options.trace:
+                for k in np.flatnonzero(active):
+                    per_posture_trace[idx[k]].append({
+                        "merit": float(m_end[k]), "cost": float(cost[k]), "residual": float(np.abs(c[k]).max() * ms[k]),
+                        "beta": [float(v) for v in beta[k]], "merit_before": float(m0[k]),
+                        "merit_after_forces": float(m_mid[k]), "rho": float(rho[k])})
+            # 3. Multipliers and penalty.
+            lam = np.where(active[:, None], lam + rho[:, None] * c, lam)
+            rho = np.where(active, np.minimum(rho * options.rho_growth, options.rho_max), rho)
+            X[idx], BETA[idx], EPS[idx], LAM[idx], RHO[idx] = x, beta, eps, lam, rho
+            # The polish, where the coupling residual is small enough to trust the
+            # active set; it certifies or the sweeps go on.
+            if sweep >= options.min_iterations:
+                try_now = np.flatnonzero(active & (np.abs(c).max(1) <= options.polish_threshold))
+                if try_now.size:
+                    tp = time.perf_counter()
+                    g = idx[try_now]
+                    pr = polish(AF[g], Aw[g], mext[g], params, x[try_now], beta[try_now], eps[try_now],
+                                max_iterations=polish_budget(sweep))
+                    timings["polish"] += time.perf_counter() - tp
+                    keep(g[pr.kkt], pr, np.flatnonzero(pr.kkt))
                     active &= ~done[idx]
-                bar.update(sweep, int(done.sum()), n)
-                if not active.any() or (real > 8 and active.sum() <= real // 4):
-                    break
-            mine = slice(0, real)
-            X[idx[mine]], BETA[idx[mine]], EPS[idx[mine]] = x[mine], beta[mine], eps[mine]
-            LAM[idx[mine]], RHO[idx[mine]] = lam[mine], rho[mine]
-            open_idx = idx[active]
-            if any(messages[p] for p in open_idx):
-                break
+                # Warm start from a neighbour: on a trajectory the posture next to a
+                # certified one usually shares its active set, so polish from there too.
+                open_rows = np.flatnonzero(active)
+                ks, qs = [], []
+                for side in (-1, 1):
+                    q = idx[open_rows] + side
+                    ok = (q >= 0) & (q < n)
+                    ok[ok] = has_answer[q[ok]]
+                    ks.append(open_rows[ok])
+                    qs.append(q[ok])
+                # (each posture's left neighbour first)
+                order = np.argsort(np.concatenate(ks), kind="stable")
+                ks, qs = np.concatenate(ks)[order], np.concatenate(qs)[order]
+                if ks.size:
+                    polish_from_certified(idx[ks], qs, eps[ks], polish_budget(sweep))
+                    active &= ~done[idx]
+            # The postures still open by now stall in the alternation (the loads
+            # the muscles cannot balance were screened out): try the relaxation's start.
+            if sweep == options.feasibility_check_after:
+                rescue_from_relaxation(idx[active])
+                active &= ~done[idx]
+            bar.update(sweep, int(done.sum()), n)
+            idx = idx[active]
+            if sweep == 1:
+                # Most feasible postures certify in the first sweep; of the others,
+                # those the muscles cannot balance never will.
+                idx = screen(idx)
 
     def rescue_from_relaxation(rows):
         """Polish postures ``rows`` from the lifted problem's LP relaxation, a start in
@@ -428,25 +450,24 @@ def solve_alternating(theta, mext, params, options: SolverOptions) -> RawSolutio
         for part in chunks(rows):
             rl, pr = polish_from_relaxation(AF[part], Aw[part], mext[part], params)
             if pr is not None:
-                for k, p in enumerate(part[rl.feasible]):
-                    if pr.kkt[k]:
-                        X[p], BETA[p], EPS[p], LAM[p] = pr.x[k], pr.beta[k], pr.eps[k], pr.lam[k]
-                        polished[p] = answer(pr, k)
-                        done[p] = True
-                        messages[p] = ""
+                ks = np.flatnonzero(pr.kkt)
+                rows = part[rl.feasible][ks]
+                X[rows], BETA[rows], EPS[rows], LAM[rows] = pr.x[ks], pr.beta[ks], pr.eps[ks], pr.lam[ks]
+                keep(rows, pr, ks)
+                for p in rows:
+                    messages[p] = ""
         timings["polish"] += time.perf_counter() - tp
 
     def polish_from_certified(rows, sources, eps0, budget):
         """Polish postures ``rows`` starting from the certified answers of ``sources``
         (one each; a posture may appear more than once) and keep those that certify."""
         tp = time.perf_counter()
-        pr = polish(AF[rows], Aw[rows], mext[rows], params, np.array([polished[q][0] for q in sources]),
-                    np.array([polished[q][1] for q in sources]), eps0, max_iterations=budget)
+        pr = polish(AF[rows], Aw[rows], mext[rows], params, PX[sources], PB[sources], eps0, max_iterations=budget)
         timings["polish"] += time.perf_counter() - tp
-        for q, p in enumerate(rows):
-            if pr.kkt[q] and not done[p]:
-                polished[p] = answer(pr, q)
-                done[p] = True
+        # Each posture's first polish that certifies.
+        ks = np.flatnonzero(pr.kkt & ~done[rows])
+        firsts, at = np.unique(rows[ks], return_index=True)
+        keep(firsts, pr, ks[at])
         return pr
 
     def seed_from_neighbours(targets, both_sides=False):
@@ -456,7 +477,7 @@ def solve_alternating(theta, mext, params, options: SolverOptions) -> RawSolutio
         what certifies."""
         # The postures with a polished answer (not those done for want of a load, nor
         # those the feasibility LP ruled out).
-        certified_idx = np.flatnonzero([pol is not None for pol in polished])
+        certified_idx = np.flatnonzero(has_answer)
         if certified_idx.size == 0 or targets.size == 0:
             return
         # The certified neighbours on either side (targets are not certified).
@@ -472,10 +493,11 @@ def solve_alternating(theta, mext, params, options: SolverOptions) -> RawSolutio
             # The nearer one; the left one at equal distance.
             near = np.where(has_l & (~has_r | (targets - left <= right - targets)), left, right)
         pr = polish_from_certified(rows, near, EPS[near], options.polish_iterations)
-        for q, p in enumerate(rows):
-            if not done[p]:
-                # The neighbour's point still starts the sweeps better than zero.
-                X[p], BETA[p], EPS[p] = pr.x[q], pr.beta[q], pr.eps[q]
+        # The neighbour's point still starts the sweeps better than zero (for a posture
+        # polished twice, its last polish).
+        last = rows.size - 1 - np.unique(rows[::-1], return_index=True)[1]
+        last = last[~done[rows[last]]]
+        X[rows[last]], BETA[rows[last]], EPS[rows[last]] = pr.x[last], pr.beta[last], pr.eps[last]
 
     # A trajectory (consecutive postures close together): alternate on every
     # ``stride``-th posture, warm-start the others from those, then alternate on what
@@ -504,23 +526,20 @@ def solve_alternating(theta, mext, params, options: SolverOptions) -> RawSolutio
         tp = time.perf_counter()
         pr = polish(AF[rest], Aw[rest], mext[rest], params, X[rest], BETA[rest], EPS[rest])
         timings["polish"] += time.perf_counter() - tp
+        bal = np.isfinite(pr.balance) & (pr.balance <= 1e-10 * np.maximum(np.abs(mext[rest]).max(axis=1), 1e-300))
+        # Balanced but not a KKT point: its multipliers are not the certificate's.
+        keep(rest[bal], pr, np.flatnonzero(bal), certify=False)
         for k, p in enumerate(rest):
-            if np.isfinite(pr.balance[k]) and pr.balance[k] <= 1e-10 * max(np.abs(mext[p]).max(), 1e-300):
-                # Balanced but not a KKT point: its multipliers are not the certificate's.
-                polished[p] = answer(pr, k, lam=np.full(3, np.nan))
+            if bal[k]:
                 messages[p] = messages[p] or f"balanced, but without a KKT certificate (violation {pr.violation[k]:.2e})"
             else:
                 messages[p] = messages[p] or f"did not converge in {options.max_iterations} sweeps"
-    x = X.copy()
-    beta = BETA.copy()
-    lam = np.full((n, 3), np.nan)
-    activation, strain = np.full((n, 6), np.nan), np.full((n, 6), np.nan)
-    for p, pol in enumerate(polished):
-        if pol is not None:
-            x[p], beta[p], lam[p], activation[p], strain[p] = pol
+    x = np.where(has_answer[:, None], PX, X)
+    beta = np.where(has_answer[:, None], PB, BETA)
+    lam, activation, strain = PL.copy(), PA.copy(), PE.copy()
     x[zero_load] = 0.0
     # The polished points carry their exact inversion already.
-    uninverted = np.array([pol is None for pol in polished], dtype=bool)
+    uninverted = ~has_answer
     if uninverted.any():
         inv = invert_force(x[uninverted], params)
         activation[uninverted], strain[uninverted] = inv.activation, inv.strain

@@ -1,0 +1,95 @@
+"""The alternating method on many postures: its stacked QPs stay bounded in size (chunks
+on a ladder of stack sizes), and its answer for a set of postures depends on those
+postures alone, not on what the process solved before."""
+
+import os
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from relaxfinger.check import paper_cost
+from relaxfinger.problem import load_problem
+from relaxfinger.solvers import alternating
+from relaxfinger.solvers.alternating import MAX_STACK, STACK_SIZES, chunks, solve_alternating, stack_size
+from relaxfinger.solvers.base import SolverOptions
+from relaxfinger.solvers.lifted import solve_lifted
+
+
+def random_problem(tmp_path, n, seed, force="[0.0, 5.0]"):
+    """n unrelated postures (explicit angles) under a fingertip load, as a user writes them."""
+    rng = np.random.default_rng(seed)
+    theta = rng.uniform([0, 0, 0], np.radians([90, 110, 90]), (n, 3))
+    rows = ",\n".join("[" + ", ".join(repr(float(v)) for v in t) + "]" for t in theta)
+    path = tmp_path / f"rand{n}_{seed}.toml"
+    path.write_text(f'name = "rand{n}"\n[postures]\nunits = "rad"\nangles = [\n{rows}\n]\n'
+                    f'[load]\nkind = "fingertip"\nforce = {force}\n')
+    return load_problem(path)
+
+
+def answer(raw):
+    return {k: np.asarray(getattr(raw, k)) for k in ("force", "activation", "strain", "beta")}
+
+
+def test_stack_ladder_and_chunks():
+    # Every count up to the largest stack has the smallest power of two that holds it.
+    assert STACK_SIZES == (1, 2, 4, 8, 16, 32, 64, 128, 256)
+    assert [stack_size(k) for k in (1, 2, 3, 5, 17, 129, 256)] == [1, 2, 4, 8, 32, 256, 256]
+    # 1000 rows: four consecutive chunks of 250, covering every row once.
+    parts = chunks(np.arange(1000))
+    assert [p.size for p in parts] == [250] * 4
+    assert np.array_equal(np.concatenate(parts), np.arange(1000))
+    assert [p.size for p in chunks(np.arange(257))] == [129, 128]
+    assert chunks(np.arange(0)) == []
+
+
+_FRESH = """
+import json, sys, numpy as np
+from relaxfinger.problem import load_problem
+from relaxfinger.solvers.alternating import solve_alternating
+from relaxfinger.solvers.base import SolverOptions
+p = load_problem(sys.argv[1])
+raw = solve_alternating(p.theta, p.mext, p.params, SolverOptions())
+np.savez(sys.argv[2], **{k: getattr(raw, k) for k in ("force", "activation", "strain", "beta")})
+"""
+
+
+def test_an_answer_does_not_depend_on_earlier_solves(tmp_path):
+    """B solved after A (whose stacks are then built and used) gives the same bits as B
+    after the stacks are dropped, and as B in a new process."""
+    a = random_problem(tmp_path, 70, seed=1)
+    b = random_problem(tmp_path, 37, seed=2)
+    solve_alternating(a.theta, a.mext, a.params, SolverOptions())
+    after_a = answer(solve_alternating(b.theta, b.mext, b.params, SolverOptions()))
+    alternating.forget_stacks()
+    alone = answer(solve_alternating(b.theta, b.mext, b.params, SolverOptions()))
+    out = tmp_path / "fresh.npz"
+    subprocess.run([sys.executable, "-c", _FRESH, str(tmp_path / "rand37_2.toml"), str(out)], check=True,
+                   env={**os.environ, "PYTHONHASHSEED": "0"})
+    fresh = np.load(out)
+    for key in after_a:
+        assert np.array_equal(after_a[key], alone[key]), key
+        assert np.array_equal(after_a[key], fresh[key]), key
+
+
+def test_five_thousand_unrelated_postures_in_bounded_stacks(tmp_path):
+    """5000 unrelated postures: every QP stack built has at most MAX_STACK postures, every
+    posture is certified, and each cost equals that of a second method (the lifted LP
+    relaxation and polish, which shares no code with the alternation but the polish)
+    and, for a sample, that of the posture solved on its own."""
+    problem = random_problem(tmp_path, 5000, seed=3)
+    alternating.forget_stacks()
+    raw = solve_alternating(problem.theta, problem.mext, problem.params, SolverOptions())
+    assert set(alternating._CACHE) <= set(STACK_SIZES) and max(alternating._CACHE) == MAX_STACK
+    assert raw.certified.all()
+    params = problem.params
+    cost = paper_cost(raw.force, raw.activation, raw.strain, params)
+    second = solve_lifted(problem.theta, problem.mext, params, SolverOptions())
+    assert second.certified.all()
+    other = paper_cost(second.force, second.activation, second.strain, params)
+    np.testing.assert_allclose(cost, other, rtol=1e-9)
+    for p in np.random.default_rng(0).choice(5000, 12, replace=False):
+        one = solve_alternating(problem.theta[p:p + 1], problem.mext[p:p + 1], params, SolverOptions())
+        alone = paper_cost(one.force, one.activation, one.strain, params)[0]
+        assert cost[p] == pytest.approx(alone, rel=1e-12)
