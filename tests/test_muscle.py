@@ -26,6 +26,7 @@ from relaxfinger.muscle import (
     reduced_cost,
     strain_for_activation,
 )
+import relaxfinger.muscle as muscle_module
 from relaxfinger.params import DEFAULT, MUSCLES
 
 EPS_MAX = 0.5
@@ -648,3 +649,26 @@ def test_local_inversion_lu_beyond_its_active_peak():
     for k in (0, 9, 19):
         ref, _ = brute_phi(rs[k], DEFAULT.ia[lu])
         assert phi[k, lu] == pytest.approx(ref, rel=1e-9)
+
+
+def test_invert_force_each_element_on_its_own(monkeypatch):
+    """invert_force inverts each distinct (muscle, r) once, in blocks: a large array with
+    repeated values (silent muscles, a force shared by postures), cut into blocks of 7,
+    gives the same bits as every row inverted alone."""
+    rng = np.random.default_rng(7)
+    cap = max_force_ratio(DEFAULT)
+    R = rng.uniform(0, 1, (40, 6)) * cap
+    R[rng.uniform(size=R.shape) < 0.4] = 0.0
+    R[5] = R[3]
+    R[6] = cap * (1 - 1e-10)
+    R[7, 2] = 1.3  # beyond capacity
+    whole = invert_force(R)
+    monkeypatch.setattr(muscle_module, "INVERT_BLOCK", 7)
+    blocked = invert_force(R)
+    for i in range(R.shape[0]):
+        alone = invert_force(R[i])
+        for field in ("activation", "strain", "phi", "dphi", "d2phi", "branch", "feasible"):
+            for got in (whole, blocked):
+                np.testing.assert_array_equal(getattr(got, field)[i], getattr(alone, field), err_msg=field)
+    assert not whole.feasible[7, 2] and np.all(whole.phi[R == 0.0] == 0.0)
+    assert invert_force(np.zeros((0, 6))).phi.shape == (0, 6)
