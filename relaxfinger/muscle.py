@@ -628,10 +628,13 @@ def local_inversion(r, eps0, params: Parameters = DEFAULT, iterations: int = 30)
         a, f, f1, fp, fp1, he, hee, her, hrr = _h_parts(e, r, ia, b1, b2, em)
         e_new = np.clip(e - np.where(hee > 0, he / hee, 0.0), -em, em)
         e_new = np.where(pinned, e, e_new)
-        if np.all(np.abs(e_new - e) <= 1e-15 * (1 + np.abs(e))):
+        # An element whose step is this small stays put (each element converges on its
+        # own, whatever else is inverted with it).
+        still = np.abs(e_new - e) <= 1e-15 * (1 + np.abs(e))
+        if np.all(still):
             converged = True
             break  # converged: the parts at e are those of the answer
-        e = e_new
+        e = np.where(still, e, e_new)
     else:
         a, f, f1, fp, fp1, he, hee, her, hrr = _h_parts(e, r, ia, b1, b2, em)
     with np.errstate(invalid="ignore", divide="ignore"):

@@ -219,17 +219,34 @@ def _polish_step(AFd, Awd, mext, params, bmax, cap, xs, balance_tol, x, om, lam,
     return x, om, lam, eps, zero, top, w_lo, w_hi, done
 
 
+#: Postures polished at once (the Newton systems of a block are (POLISH_BLOCK, 13, 13)).
+POLISH_BLOCK = 4096
+
+
 def polish(AF, Aw, mext, params: Parameters, x, beta, eps, *, tol_active: float = 1e-7,
-           max_iterations: int = 100) -> PolishResult:
+           max_iterations: int = 100, lam=None) -> PolishResult:
     """Polish n postures from approximate solutions ``x`` (n, 6) (F/Fmax) and ``beta``
-    (n, 4); ``eps`` (n, 6) starts the Hill inversion. ``AF`` (n, 3, 6) and ``Aw``
+    (n, 4); ``eps`` (n, 6) starts the Hill inversion; ``lam`` (n, 3), if given, the
+    multipliers (else the least-squares ones of the muscles with force). ``AF`` (n, 3, 6) and ``Aw``
     (n, 3, 4) are the lifted matrices in N·m per N, ``mext`` (n, 3) N·m.
 
     A primal active-set Newton method on the lifted problem, where the constraints are
     linear and the cost convex wherever φ is: the working set (forces at 0, β at a
     bound) starts from the input's near-active bounds; a step that would cross a bound
     is shortened to it (ratio test) and that bound joins the working set; at a Newton
-    fixed point the bound whose multiplier has the wrong sign by the most leaves it."""
+    fixed point the bound whose multiplier has the wrong sign by the most leaves it.
+
+    Each posture is polished on its own (no step depends on the others), in blocks of
+    :data:`POLISH_BLOCK` postures, so that the working memory stays bounded."""
+    n = np.shape(x)[0]
+    if n > POLISH_BLOCK:
+        parts = [polish(AF[k:k + POLISH_BLOCK], Aw[k:k + POLISH_BLOCK], mext[k:k + POLISH_BLOCK], params,
+                        x[k:k + POLISH_BLOCK], beta[k:k + POLISH_BLOCK], eps[k:k + POLISH_BLOCK],
+                        tol_active=tol_active, max_iterations=max_iterations,
+                        lam=None if lam is None else lam[k:k + POLISH_BLOCK]) for k in range(0, n, POLISH_BLOCK)]
+        fields = {f: np.concatenate([getattr(q, f) for q in parts])
+                  for f in ("x", "beta", "lam", "eps", "kkt", "violation", "balance", "phi", "activation")}
+        return PolishResult(newton_iterations=max(q.newton_iterations for q in parts), **fields)
     fmax = params.fmax
     bmax = np.broadcast_to(params.beta_max, beta.shape)
     n = x.shape[0]
@@ -255,8 +272,11 @@ def polish(AF, Aw, mext, params: Parameters, x, beta, eps, *, tol_active: float 
     # Least-squares multipliers from stationarity on the muscles with force.
     e, a, phi, dphi, d2phi = local_inversion(x, eps, params)
     eps = e
-    G = np.where(~zero[:, None, :], _matrix(AFd, Awd, beta), 0.0)
-    lam = np.einsum("pij,pj->pi", np.linalg.pinv(np.swapaxes(G, 1, 2), rcond=1e-13), np.where(~zero, -dphi, 0.0))
+    if lam is None:
+        G = np.where(~zero[:, None, :], _matrix(AFd, Awd, beta), 0.0)
+        lam = np.einsum("pij,pj->pi", np.linalg.pinv(np.swapaxes(G, 1, 2), rcond=1e-13), np.where(~zero, -dphi, 0.0))
+    else:
+        lam = np.array(lam, dtype=float)
     done = np.zeros(n, dtype=bool)
     total = 0
     full = (x, om, lam, eps, zero, top, w_lo, w_hi)

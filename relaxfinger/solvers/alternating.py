@@ -462,7 +462,10 @@ def solve_alternating(theta, mext, params, options: SolverOptions) -> RawSolutio
         """Polish postures ``rows`` starting from the certified answers of ``sources``
         (one each; a posture may appear more than once) and keep those that certify."""
         tp = time.perf_counter()
-        pr = polish(AF[rows], Aw[rows], mext[rows], params, PX[sources], PB[sources], eps0, max_iterations=budget)
+        # The neighbour's multipliers start the Newton iteration (closer than least squares).
+        lam0 = PL[sources] if np.isfinite(PL[sources]).all() else None
+        pr = polish(AF[rows], Aw[rows], mext[rows], params, PX[sources], PB[sources], eps0, max_iterations=budget,
+                    lam=lam0)
         timings["polish"] += time.perf_counter() - tp
         # Each posture's first polish that certifies.
         ks = np.flatnonzero(pr.kkt & ~done[rows])
