@@ -1,8 +1,11 @@
 """The alternating convex pipeline (the default method).
 
-For all postures at once (one stacked problem each, built once in CVXPY with Parameters
-so that CVXPY canonicalises it once and every later solve only maps new parameter
-values), block coordinate descent on the augmented-Lagrangian merit
+For all open postures at once (their QPs stacked in chunks of at most 256 postures, each
+on a stack of a power-of-two size built once per process in CVXPY with Parameters, so
+that CVXPY canonicalises it once and every later solve only maps new parameter values;
+the size and padding of a chunk's stack follow from the chunk alone, so an answer does
+not depend on what the process solved before), block coordinate descent on the
+augmented-Lagrangian merit
 
     L(x, β; λ, ρ) = Σ_i φ_i(x_i) + λᵀ c + (ρ/2) ‖c‖²,   c = M(θ, β) diag(Fmax) x + M_ext
 
@@ -219,12 +222,13 @@ def solve_alternating(theta, mext, params, options: SolverOptions) -> RawSolutio
     """Solve every posture with the alternating pipeline. ``theta`` (n, 3) rad, ``mext``
     (n, 3) N·m. Returns a :class:`RawSolution` (forces N, activations, strains, β).
 
-    The sweeps run on the stacked problem of the postures still open; once few remain
-    (a quarter of the stack), the rest continue on a smaller stack of their own. On a
-    trajectory (``SolverOptions.warm_start``) the sweeps first run on a few evenly spaced
-    postures and the others start from the nearest certified one. A posture still open
-    after ``feasibility_check_after`` sweeps is checked by the feasibility LP and dropped
-    if the muscles cannot balance its load."""
+    Every sweep works on the postures still open, its QPs in chunks (:func:`chunks`,
+    :func:`stack_size`). On a trajectory (``SolverOptions.warm_start``) the sweeps first
+    run on a few evenly spaced postures and the others start from the nearest certified
+    one. The postures still open after the first sweep (or the first round of seeds) are
+    screened by the stacked feasibility LP, and dropped if the muscles cannot balance
+    their load; those still open after ``feasibility_check_after`` sweeps are polished
+    from the LP relaxation's point."""
     t0 = time.perf_counter()
     timings = {"build": 0.0, "qp": 0.0, "polish": 0.0}
     theta = np.atleast_2d(theta)
@@ -515,6 +519,10 @@ def solve_alternating(theta, mext, params, options: SolverOptions) -> RawSolutio
         for round_ in range(options.seed_rounds):
             before = int(done.sum())
             seed_from_neighbours(np.flatnonzero(~done), both_sides=round_ > 0)
+            if round_ == 0:
+                # Most postures certify from their neighbour; of the others, those the
+                # muscles cannot balance never will.
+                screen(np.flatnonzero(~done))
             if done.sum() == before or done.all():
                 break
     run_sweeps(np.flatnonzero(~done))
