@@ -297,12 +297,12 @@ def solve_alternating(theta, mext, params, options: SolverOptions) -> RawSolutio
             messages[p] = "the muscles cannot balance the load (feasibility LP)"
         return rows[~done[rows]]
 
-    def stacked(solve, data):
+    def stacked(solve, data, width):
         """Solve one step's QP for every open posture, chunk by chunk, each chunk on the
         smallest stack that holds it, padded with copies of its first posture. ``data``
-        holds the step's arrays (one row per posture); returns the solutions (one row
-        per posture, NaN where the QP failed) and each failed posture's status."""
-        out, failed = None, {}
+        holds the step's arrays (one row per posture); returns the solutions (one row of
+        ``width`` per posture, NaN where the QP failed) and each failed posture's status."""
+        out, failed = np.full((data[0].shape[0], width), np.nan), {}
         for part in chunks(np.arange(data[0].shape[0])):
             size = stack_size(part.size)
             rows = np.r_[part, np.full(size - part.size, part[0])]
@@ -312,8 +312,6 @@ def solve_alternating(theta, mext, params, options: SolverOptions) -> RawSolutio
             timings["build"] += tq - tb
             sol, status = solve(sub, *(v[rows] for v in data))
             timings["qp"] += time.perf_counter() - tq
-            if out is None:
-                out = np.full((data[0].shape[0],) + (sol if sol is not None else np.zeros((1, 6))).shape[1:], np.nan)
             if sol is None:
                 failed.update((int(k), status) for k in part)
             else:
@@ -366,7 +364,7 @@ def solve_alternating(theta, mext, params, options: SolverOptions) -> RawSolutio
             y = x / s[:, None]
             d_step, failed = stacked(solve_forces, (
                 J, sr[:, None] * c + lam / sr[:, None], np.sqrt(np.clip(d2phi, options.min_curvature, None)),
-                dphi / s[:, None], -y, np.maximum(cap / s[:, None] - y, 0.0)))
+                dphi / s[:, None], -y, np.maximum(cap / s[:, None] - y, 0.0)), 6)
             for k, status in failed.items():
                 messages[idx[k]] = f"QP solver {options.qp_solver} failed on the forces step: {status}"
                 active[k] = False
@@ -386,7 +384,7 @@ def solve_alternating(theta, mext, params, options: SolverOptions) -> RawSolutio
             # 2. Forces fixed: β.
             B = Awd * x[:, None, _SEL] / ms[:, None, None] * sr[:, None, None]
             base = (np.einsum("pjm,pm->pj", AFd, x) + mx) / ms[:, None]
-            b_new, b_failed = stacked(solve_betas, (B, sr[:, None] * base + lam / sr[:, None], bmax))
+            b_new, _ = stacked(solve_betas, (B, sr[:, None] * base + lam / sr[:, None], bmax), 4)
             solved = np.all(np.isfinite(b_new), axis=1)
             cand = np.clip(np.where(solved[:, None], b_new, beta), 0.0, bmax)
             m_new, _, _ = merit(x, cand, eps, lam, rho)
