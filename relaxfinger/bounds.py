@@ -127,25 +127,32 @@ def _span(v0, v1):
 
 
 def _mul(alo, ahi, blo, bhi):
-    p = np.stack([alo * blo, alo * bhi, ahi * blo, ahi * bhi])
-    return p.min(axis=0), p.max(axis=0)
+    p1, p2, p3, p4 = alo * blo, alo * bhi, ahi * blo, ahi * bhi
+    return (np.minimum(np.minimum(p1, p2), np.minimum(p3, p4)),
+            np.maximum(np.maximum(p1, p2), np.maximum(p3, p4)))
 
 
-def _cell_enclosures(e0, e1, ia, b1, b2):
-    """Enclosures over ε ∈ [e0, e1] of f, f', f'' and fp, fp', fp'' (each a (lo, hi)
+def _end_values(e, ia, b1, b2):
+    """What the cell bounds need at a strain ε (one cell end), as rows of one array
+    (7, ...): z, z', z'' of f = exp(−z²), f itself, and fp, fp', fp''. Cells share their
+    ends, so each end is evaluated once."""
+    z = _z_derivatives(e, ia, 2)
+    d = b1 * b2 * np.exp(b2 * e)
+    return np.stack([z[0], z[1], z[2], np.exp(-z[0] * z[0]), b1 * np.expm1(b2 * e), d, b2 * d])
+
+
+def _cell_enclosures(V0, V1):
+    """Enclosures over a cell [e0, e1] of f, f', f'' and fp, fp', fp'' (each a (lo, hi)
     pair), from the monotone pieces: z, z', z'' of f = exp(−z²) and fp, fp', fp'' are
-    each monotone in ε, so their ranges are spanned by the cell's ends; f' = −2 z z' f
-    and f'' = f (4z²z'² − 2z'² − 2 z z'') are then enclosed by interval arithmetic."""
-    z0 = _z_derivatives(e0, ia, 2)
-    z1 = _z_derivatives(e1, ia, 2)
-    zl, zh = _span(z0[0], z1[0])
-    dl, dh = _span(z0[1], z1[1])
-    sl, sh = _span(z0[2], z1[2])
-    z2h = np.maximum(zl * zl, zh * zh)
-    z2l = np.where((zl <= 0) & (zh >= 0), 0.0, np.minimum(zl * zl, zh * zh))
+    each monotone in ε, so their ranges are spanned by the cell's ends (``V0``, ``V1``
+    from :func:`_end_values`); f' = −2 z z' f and f'' = f (4z²z'² − 2z'² − 2 z z'') are
+    then enclosed by interval arithmetic."""
+    zl, zh = _span(V0[0], V1[0])
+    dl, dh = _span(V0[1], V1[1])
+    sl, sh = _span(V0[2], V1[2])
+    z2l, z2h = _sq(zl, zh)
     fl, fh = np.exp(-z2h), np.exp(-z2l)
-    d2h = np.maximum(dl * dl, dh * dh)
-    d2l = np.where((dl <= 0) & (dh >= 0), 0.0, np.minimum(dl * dl, dh * dh))
+    d2l, d2h = _sq(dl, dh)
     tl, th = _mul(z2l, z2h, d2l, d2h)               # z² z'²
     ul, uh = _mul(zl, zh, sl, sh)                   # z z''
     gl = 4.0 * tl - 2.0 * d2h - 2.0 * uh
@@ -153,37 +160,37 @@ def _cell_enclosures(e0, e1, ia, b1, b2):
     f2l, f2h = _mul(fl, fh, gl, gh)
     vl, vh = _mul(zl, zh, dl, dh)                   # z z'
     f1l, f1h = _mul(fl, fh, -2.0 * vh, -2.0 * vl)
-    p0, p1 = b1 * np.expm1(b2 * e0), b1 * np.expm1(b2 * e1)
-    d0, d1 = b1 * b2 * np.exp(b2 * e0), b1 * b2 * np.exp(b2 * e1)
-    q0, q1 = b2 * d0, b2 * d1
-    return (fl, fh), (f1l, f1h), (f2l, f2h), (p0, p1), (d0, d1), (q0, q1)
+    return (fl, fh), (f1l, f1h), (f2l, f2h), (V0[4], V1[4]), (V0[5], V1[5]), (V0[6], V1[6])
 
 
 def _div(nl, nh, dl, dh):
     """[nl, nh] / [dl, dh] for a positive denominator interval."""
     dl = np.maximum(dl, 1e-300)
     with np.errstate(over="ignore", invalid="ignore"):
-        q = np.stack([nl / dl, nl / dh, nh / dl, nh / dh])
-    return q.min(axis=0), q.max(axis=0)
+        q1, q2, q3, q4 = nl / dl, nl / dh, nh / dl, nh / dh
+    return (np.minimum(np.minimum(q1, q2), np.minimum(q3, q4)),
+            np.maximum(np.maximum(q1, q2), np.maximum(q3, q4)))
 
 
 def _sq(lo, hi):
-    top = np.maximum(lo * lo, hi * hi)
-    return np.where((lo <= 0) & (hi >= 0), 0.0, np.minimum(lo * lo, hi * hi)), top
+    a, b = lo * lo, hi * hi
+    return np.where((lo <= 0) & (hi >= 0), 0.0, np.minimum(a, b)), np.maximum(a, b)
 
 
-def _cell_bound(e0, e1, c, lo, hi, ia, b1, b2, em):
+def _cell_bound(e0, e1, V0, V1, c, lo, hi, em):
     """Lower bound of G = X² + cX + a² + (ε/ε_max)², X = a f(ε) + fp(ε), over the cell
-    ε ∈ [e0, e1] and the a ∈ [0, 1] with lo ≤ X ≤ hi; its rounding margin; and the
-    least G found at a feasible point of the cell's ends (with its X).
+    ε ∈ [e0, e1] and the a ∈ [0, 1] with lo ≤ X ≤ hi, as computed and less its rounding
+    margin (the proven one); and the least G found at a feasible point of the cell's ends (with its X). ``V0``, ``V1``
+    are the ends' :func:`_end_values`.
 
-    Two bounds, the larger kept. In (a, ε): the a of the cell's feasible points lie in
+    Three bounds, the largest kept. In (a, ε): the a of the cell's feasible points lie in
     an enclosure [a_min, a_max]; for each such a, ∂²G/∂ε² ≤ μ on the cell, so G(a, ε) ≥
     min(G(a, e0), G(a, e1)) − μ w²/8 (w = e1 − e0), and each end's minimum over a is that
     of a convex quadratic. In (X, ε), with a = (X − fp)/f: the same argument at fixed X
     over an enclosure of the cell's X — tight where the force bounds lo, hi are the
-    active constraints (a silent muscle), as the first is where a's bounds are."""
-    (fl, fh), (f1l, f1h), (f2l, f2h), (pl, ph), (dl, dh), (ql, qh) = _cell_enclosures(e0, e1, ia, b1, b2)
+    active constraints (a silent muscle), as the first is where a's bounds are. Along
+    the valley of G in a (:func:`_reduced_curvature`): tight where a is free."""
+    (fl, fh), (f1l, f1h), (f2l, f2h), (pl, ph), (dl, dh), (ql, qh) = _cell_enclosures(V0, V1)
     w2 = (e1 - e0) ** 2 / 8.0
     with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
         nlo = lo - ph
@@ -213,58 +220,129 @@ def _cell_bound(e0, e1, c, lo, hi, ia, b1, b2, em):
     t3 = _mul(Al, Ah, f2l, f2h)
     A2l, A2h = _div(-(qh + 2.0 * t2[1] + t3[1]), -(ql + 2.0 * t2[0] + t3[0]), fl, fh)
     mu_x = np.maximum(0.0, 2.0 * _sq(A1l, A1h)[1] + 2.0 * _mul(Al, Ah, A2l, A2h)[1] + 2.0 / em**2)
-    lb_a = np.full(e0.shape, np.inf)
-    lb_x = np.full(e0.shape, np.inf)
-    best_ub = np.full(e0.shape, np.inf)
-    best_x = np.full(e0.shape, np.nan)
-    scale = np.zeros(e0.shape)
-    for e in (e0, e1):
-        f = active_force_length(e, ia)
-        fp = passive_force_length(e, b1, b2)
+    mu_h = _reduced_curvature(c, (fl, fh), (f1l, f1h), (f2l, f2h), (pl, ph), (dl, dh), (ql, qh), em)
+    lb_a = lb_x = lb_h = best_ub = np.inf
+    best_x = np.nan
+    scale_a = scale_h = scale_x = 0.0
+    for e, V in ((e0, V0), (e1, V1)):
+        f, fp = V[3], V[4]
+        e2 = (e / em) ** 2
         qa = f * f + 1.0
-        qb = 2.0 * f * fp + c * f
-        qc = fp * fp + c * fp + (e / em) ** 2
+        qb = (2.0 * fp + c) * f
+        cfp = c * fp
+        qc = fp * fp + cfp + e2
         a_free = -qb / (2.0 * qa)
         a = np.clip(a_free, a_min, a_max)
         lb_a = np.minimum(lb_a, (qa * a + qb) * a + qc)
-        scale = np.maximum(scale, qa * a * a + np.abs(qb * a) + fp * fp + np.abs(c * fp) + (e / em) ** 2)
+        lb_h = np.minimum(lb_h, (qa * a_free + qb) * a_free + qc)
+        rest = fp * fp + np.abs(cfp) + e2
+        scale_a = np.maximum(scale_a, qa * a * a + np.abs(qb * a) + rest)
+        scale_h = np.maximum(scale_h, qa * a_free * a_free + np.abs(qb * a_free) + rest)
         # In X: G = X² + cX + ((X − fp)/f)² + (ε/ε_max)², convex in X.
         with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
             inv_f2 = 1.0 / (f * f)
             X = np.clip((2.0 * fp * inv_f2 - c) / (2.0 * (1.0 + inv_f2)), x_lo, x_hi)
-            gx = X * X + c * X + (X - fp) ** 2 * inv_f2 + (e / em) ** 2
-            scale = np.maximum(scale, np.nan_to_num(X * X + np.abs(c * X) + (np.abs(X) + np.abs(fp)) ** 2 * inv_f2, nan=np.inf))
-        lb_x = np.minimum(lb_x, np.nan_to_num(gx, nan=-np.inf))
-        # A feasible point at this end (its own a-range, not the cell's).
-        with np.errstate(divide="ignore", invalid="ignore"):
+            gx = X * X + c * X + (X - fp) ** 2 * inv_f2 + e2
+            scale_x = np.maximum(scale_x, np.nan_to_num(X * X + np.abs(c * X) + (np.abs(X) + np.abs(fp)) ** 2 * inv_f2 + e2,
+                                                        nan=np.inf))
+            # A feasible point at this end (its own a-range, not the cell's).
             lo_e = np.clip((lo - fp) / f, 0.0, 1.0)
             hi_e = np.clip((hi - fp) / f, 0.0, 1.0)
-        ok = lo_e <= hi_e
+        lb_x = np.minimum(lb_x, np.nan_to_num(gx, nan=-np.inf))
         ae = np.clip(a_free, lo_e, hi_e)
         xe = ae * f + fp
-        ok &= (xe >= lo) & (xe <= hi)
+        ok = (lo_e <= hi_e) & (xe >= lo) & (xe <= hi)
         ge = np.where(ok, (qa * ae + qb) * ae + qc, np.inf)
         better = ge < best_ub
         best_ub = np.where(better, ge, best_ub)
         best_x = np.where(better, xe, best_x)
-    lb = np.maximum(lb_a - mu_a * w2, np.nan_to_num(lb_x - mu_x * w2, nan=-np.inf))
-    # Rounding in the few operations above (relative to the size of the terms summed):
-    # a margin no refinement can remove.
-    margin = 1e3 * _ULP * scale
-    return np.where(empty, np.inf, lb), margin, best_ub, best_x
+    # Each bound less the rounding in the few operations above (relative to the size of
+    # the terms summed): a margin no refinement can remove. The drop test uses the bounds
+    # without it (a dropped cell's proven bound still enters the result).
+    raw_a, raw_h = lb_a - mu_a * w2, lb_h - mu_h * w2
+    raw_x = np.nan_to_num(lb_x - mu_x * w2, nan=-np.inf)
+    raw = np.maximum(np.maximum(raw_a, raw_h), raw_x)
+    proven = np.maximum(np.maximum(raw_a - 1e3 * _ULP * scale_a, raw_h - 1e3 * _ULP * scale_h),
+                        raw_x - 1e3 * _ULP * scale_x)
+    return np.where(empty, np.inf, raw), np.where(empty, np.inf, proven), best_ub, best_x
+
+
+def _reduced_curvature(c, f, f1, f2, p, p1, p2, em):
+    """An upper bound μ_h on h''(ε) over a cell, h(ε) = min over every real a of G(a, ε)
+    = (ε/ε_max)² − c²/4 + u²/(4v) with u = 2fp + c, v = 1 + f² (G is a convex quadratic
+    in a). So G(a, ε) ≥ h(ε) ≥ min(h(e0), h(e1)) − μ_h w²/8 on the cell for every a: the
+    curvature along the valley of G, not across it, which is what makes a cell near the
+    minimiser drop at once where a is free there. Arguments are (lo, hi) enclosures of
+    f, f', f'', fp, fp', fp''; by interval arithmetic on
+    h'' = 2/ε_max² + (u'² + u u'')/(2v) − u u' v'/v² − u² v''/(4v²) + u² v'²/(2v³)."""
+    u = (2.0 * p[0] + c, 2.0 * p[1] + c)
+    u1 = (2.0 * p1[0], 2.0 * p1[1])
+    u2 = (2.0 * p2[0], 2.0 * p2[1])
+    v = (1.0 + f[0] * f[0], 1.0 + f[1] * f[1])              # f > 0
+    ff1 = _mul(*f, *f1)
+    v1 = (2.0 * ff1[0], 2.0 * ff1[1])
+    sf1, ff2 = _sq(*f1), _mul(*f, *f2)
+    v2 = (2.0 * (sf1[0] + ff2[0]), 2.0 * (sf1[1] + ff2[1]))
+    su, su1 = _sq(*u), _sq(*u1)
+    uu2 = _mul(*u, *u2)
+    t1 = _div(su1[0] + uu2[0], su1[1] + uu2[1], 2.0 * v[0], 2.0 * v[1])[1]
+    w = _mul(*_mul(*u, *u1), *v1)
+    vv = (v[0] * v[0], v[1] * v[1])
+    t2 = _div(-w[1], -w[0], *vv)[1]
+    q = _mul(*su, *v2)
+    t3 = _div(-q[1], -q[0], 4.0 * vv[0], 4.0 * vv[1])[1]
+    sv1 = _sq(*v1)
+    t4 = _div(su[0] * sv1[0], su[1] * sv1[1], 2.0 * vv[0] * v[0], 2.0 * vv[1] * v[1])[1]
+    return np.maximum(0.0, 2.0 / em**2 + t1 + t2 + t3 + t4)
+
+
+def _initial_edges(m, em, cells, eps_hint, graded: int, coarse: int):
+    """The first partition of [−ε_max, ε_max] for each of m minima, as sorted edges (m, E)
+    (repeated edges make empty cells, which are skipped): ``cells`` uniform cells; or,
+    where ``eps_hint`` (m,) is finite, a partition graded around it — ε* and
+    ε* ± ε_max 2^−k (k = 1 … ``graded``) over ``coarse`` uniform cells — so that at the
+    hint (where the minimiser lies at the answer's multipliers) the cells are already
+    narrow and far from it few. Any partition gives a valid bound; this one needs few
+    halvings."""
+    uniform = np.linspace(-em, em, cells + 1)
+    if eps_hint is None:
+        return np.broadcast_to(uniform, (m, cells + 1))
+    h = np.asarray(eps_hint, dtype=float)
+    known = np.isfinite(h)
+    steps = em * 2.0 ** -np.arange(1, graded + 1)
+    near = np.clip(h[known, None] + np.concatenate([[0.0], steps, -steps])[None, :], -em, em)
+    grid = np.concatenate([np.broadcast_to(np.linspace(-em, em, coarse + 1), (near.shape[0], coarse + 1)), near],
+                          axis=1)
+    grid.sort(axis=1)
+    out = np.full((m, max(grid.shape[1], cells + 1)), em)
+    out[~known, :cells + 1] = uniform
+    out[known, :grid.shape[1]] = grid
+    return out
+
+
+def _segments(owner):
+    """Starts of the runs of equal owners (cells of one minimum are contiguous)."""
+    return np.flatnonzero(np.r_[True, owner[1:] != owner[:-1]])
 
 
 def inner_minimum(c, muscle, params: Parameters, lo=None, hi=None, tol=1e-12,
-                  max_rounds: int = 48, cells: int = 64, max_cells: int = 48):
+                  max_rounds: int = 48, cells: int = 64, max_cells: int = 48, eps_hint=None,
+                  chunk: int = 20000):
     """Proven bounds on q(c) = min over the Hill curve of r² + cr + a² + (ε/ε_max)² with
     lo ≤ r ≤ hi (r = a f + fp the force ratio; default the whole range [0, cap]), for
     arrays ``c`` and ``muscle`` (muscle indices) of one shape.
 
-    Branch and bound over ε: cells are bounded by :func:`_cell_bound`, those that cannot
-    hold a value below the best found minus ``tol`` are dropped, the others halved, for
-    at most ``max_rounds`` rounds (and at most ``max_cells`` live cells per minimum; a
-    bound within its rounding margin of the best value is not refined). Returns (lower, upper, r_at_upper): lower ≤ q(c) ≤
-    upper, and upper − lower ≤ tol unless the rounds ran out."""
+    Where c ≥ 0 and lo = 0 the minimum is 0 exactly (r ≥ 0 makes every term ≥ 0, and
+    a = ε = 0 attains it). Elsewhere, branch and bound over ε: cells are bounded by
+    :func:`_cell_bound`, those that cannot hold a value below the best found minus
+    ``tol`` are dropped, the others halved, for at most ``max_rounds`` rounds (and at
+    most ``max_cells`` live cells per minimum; a bound within its rounding margin of the
+    best value is not refined). The first partition is uniform (``cells`` cells), or
+    graded around ``eps_hint`` (same shape as ``c``, NaN for none) where it is given: the
+    strain of the answer, where the minimiser lies at the answer's multipliers; a wrong
+    hint costs rounds, never validity. Minima are processed ``chunk`` at a time.
+    Returns (lower, upper, r_at_upper): lower ≤ q(c) ≤ upper, and upper − lower ≤ tol
+    unless the rounds ran out."""
     c = np.asarray(c, dtype=float)
     shape = c.shape
     c = c.ravel()
@@ -274,46 +352,74 @@ def inner_minimum(c, muscle, params: Parameters, lo=None, hi=None, tol=1e-12,
     lo = np.zeros(m) if lo is None else np.broadcast_to(np.asarray(lo, dtype=float), shape).ravel()
     hi = cap[muscle] if hi is None else np.broadcast_to(np.asarray(hi, dtype=float), shape).ravel()
     tol = np.broadcast_to(np.asarray(tol, dtype=float), shape).ravel()
+    hint = None if eps_hint is None else np.broadcast_to(np.asarray(eps_hint, dtype=float), shape).ravel()
+    lower = np.zeros(m)
+    upper = np.zeros(m)
+    x_up = np.zeros(m)
+    # c ≥ 0 with lo = 0: G ≥ 0 on the feasible set, and G(a = 0, ε = 0) = 0 with r = 0.
+    trivial = (c >= 0.0) & (lo == 0.0) & (hi >= 0.0)
+    rest = np.flatnonzero(~trivial)
+    for s in range(0, rest.size, chunk):
+        k = rest[s:s + chunk]
+        lower[k], upper[k], x_up[k] = _branch_in_strain(
+            c[k], muscle[k], params, lo[k], hi[k], tol[k], max_rounds, cells, max_cells,
+            None if hint is None else hint[k])
+    return lower.reshape(shape), upper.reshape(shape), x_up.reshape(shape)
+
+
+def _branch_in_strain(c, muscle, params: Parameters, lo, hi, tol, max_rounds, cells, max_cells, hint,
+                      graded: int = 20, coarse: int = 8):
+    """The branch and bound over ε of :func:`inner_minimum` for m minima (flat arrays)."""
+    m = c.size
     em, b1, b2 = params.strain_max, params.passive_b1, params.passive_b2
-    ia_all = params.ia
-    edges = np.linspace(-em, em, cells + 1)
-    owner = np.repeat(np.arange(m), cells)
-    e0 = np.tile(edges[:-1], m)
-    e1 = np.tile(edges[1:], m)
+    ia = params.ia[muscle]
+    edges = _initial_edges(m, em, cells, hint, graded, coarse)
+    V = _end_values(edges, ia[:, None], b1, b2)
+    real = edges[:, 1:] > edges[:, :-1]
+    owner = np.broadcast_to(np.arange(m)[:, None], real.shape)[real]
+    e0, e1 = edges[:, :-1][real], edges[:, 1:][real]
+    V0, V1 = V[:, :, :-1][:, real], V[:, :, 1:][:, real]
     upper = np.full(m, np.inf)
     x_up = np.full(m, np.nan)
     settled = np.full(m, np.inf)   # least bound of the cells dropped so far
     lower = np.full(m, -np.inf)
-    for _ in range(max_rounds + 1):
-        lb_raw, margin, ub, xb = _cell_bound(e0, e1, c[owner], lo[owner], hi[owner], ia_all[muscle[owner]], b1, b2, em)
-        lb = lb_raw - margin
-        order = np.argsort(ub, kind="stable")
-        first = np.unique(owner[order], return_index=True)
-        cand_owner, cand_idx = first[0], order[first[1]]
-        better = ub[cand_idx] < upper[cand_owner]
-        upper[cand_owner[better]] = ub[cand_idx][better]
-        x_up[cand_owner[better]] = xb[cand_idx][better]
+    for rnd in range(max_rounds + 1):
+        co = c[owner]
+        lb_raw, lb, ub, xb = _cell_bound(e0, e1, V0, V1, co, lo[owner], hi[owner], em)
+        starts = _segments(owner)
+        seg = np.cumsum(np.r_[True, owner[1:] != owner[:-1]]) - 1
+        so = owner[starts]
+        ub_seg = np.minimum.reduceat(ub, starts)
+        better = ub_seg < upper[so]
+        upper[so] = np.where(better, ub_seg, upper[so])
+        at = (ub == ub_seg[seg]) & better[seg]
+        x_up[owner[at]] = xb[at]
         drop = lb_raw >= upper[owner] - tol[owner]
-        np.minimum.at(settled, owner[drop], lb[drop])
+        settled[so] = np.minimum(settled[so], np.minimum.reduceat(np.where(drop, lb, np.inf), starts))
         live = ~drop
         lower = settled.copy()
-        np.minimum.at(lower, owner[live], lb[live])
-        if not live.any() or _ == max_rounds:
+        lower[so] = np.minimum(lower[so], np.minimum.reduceat(np.where(live, lb, np.inf), starts))
+        if not live.any() or rnd == max_rounds:
             break
         # Owners with too many live cells stop refining (their bound stands as is).
-        count = np.bincount(owner[live], minlength=m)
-        crowded = count[owner] > max_cells
+        count = np.add.reduceat(live.astype(np.int64), starts)
+        crowded = (count > max_cells)[seg]
         if np.any(live & crowded):
-            np.minimum.at(settled, owner[live & crowded], lb[live & crowded])
+            settled[so] = np.minimum(settled[so], np.minimum.reduceat(np.where(live & crowded, lb, np.inf), starts))
             live &= ~crowded
             if not live.any():
                 break
-        mid = 0.5 * (e0[live] + e1[live])
-        owner = np.repeat(owner[live], 2)
-        e0 = np.stack([e0[live], mid], axis=1).ravel()
-        e1 = np.stack([mid, e1[live]], axis=1).ravel()
+        a0, a1 = e0[live], e1[live]
+        mid = 0.5 * (a0 + a1)
+        ol = owner[live]
+        Vm = _end_values(mid, ia[ol], b1, b2)
+        owner = np.repeat(ol, 2)
+        e0 = np.stack([a0, mid], axis=1).ravel()
+        e1 = np.stack([mid, a1], axis=1).ravel()
+        V0 = np.stack([V0[:, live], Vm], axis=2).reshape(7, -1)
+        V1 = np.stack([Vm, V1[:, live]], axis=2).reshape(7, -1)
     lower = np.minimum(lower, upper)
-    return lower.reshape(shape), upper.reshape(shape), x_up.reshape(shape)
+    return lower, upper, x_up
 
 
 def _costs(AF, Aw, params: Parameters, lam):
@@ -326,14 +432,16 @@ def _costs(AF, Aw, params: Parameters, lam):
 
 
 def exact_dual_bound(AF, Aw, mext, params: Parameters, lam, lo=None, hi=None, rtol: float = 1e-10,
-                     max_rounds: int = 40):
+                     max_rounds: int = 40, eps_hint=None):
     """The dual function LB(λ) of the module doc with φ itself (not an under-estimator):
     each muscle's minimum bounded from below by :func:`inner_minimum`. Optional ``lo``,
     ``hi`` (n, 6) restrict the force ratios (a node of the branch and bound over forces).
     Returns (lower bound (n,), the dual value's upper end (n,), the inner minimisers (n, 6));
     the lower bound is at most the global optimum of the posture (restricted to the
     node) for any finite λ, and at the optimum's multipliers equals it to ``rtol``
-    wherever the muscles' costs are convex near their forces."""
+    wherever the muscles' costs are convex near their forces. ``eps_hint`` (n, 6),
+    optional: the strains of the point whose multipliers λ are, where the inner minima
+    lie (it only speeds the search; any hint gives a valid bound)."""
     lam = np.asarray(lam, dtype=float)
     good = np.all(np.isfinite(lam), axis=1)
     lam = np.where(good[:, None], lam, 0.0)
@@ -345,7 +453,7 @@ def exact_dual_bound(AF, Aw, mext, params: Parameters, lam, lo=None, hi=None, rt
     rough = np.abs(dual_lower_bound(AF, Aw, mext, params, lam))
     tol = np.maximum(rtol * rough / 6.0, 1e-300)[:, None] * np.ones((1, 6))
     q_lo, q_hi, x = inner_minimum(c, np.arange(6)[None, :] * np.ones((n, 1), dtype=int), params, lo, hi,
-                                  tol=tol, max_rounds=max_rounds)
+                                  tol=tol, max_rounds=max_rounds, eps_hint=eps_hint)
     lower = base + q_lo.sum(axis=1)
     upper = base + q_hi.sum(axis=1)
     return np.where(good, lower, -np.inf), np.where(good, upper, np.inf), x

@@ -105,7 +105,7 @@ def certify(theta, mext, AF, Aw, params, force, activation, strain, beta, ok, *,
         lam_kkt[need] = polish(AF[idx[need]], Aw[idx[need]], mext[idx[need]], params, x[need], b[need], e[need],
                                max_iterations=25).lam
     lb = np.fmax(dual_lower_bound(AF[idx], Aw[idx], mext[idx], params, lam_ls),
-                 exact_dual_bound(AF[idx], Aw[idx], mext[idx], params, lam_kkt)[0])
+                 exact_dual_bound(AF[idx], Aw[idx], mext[idx], params, lam_kkt, eps_hint=e)[0])
     cost = paper_cost(F, activation[idx], strain[idx], params)
     best_cost = cost.copy()
     for k, p in enumerate(idx):
