@@ -296,26 +296,28 @@ def _reduced_curvature(c, f, f1, f2, p, p1, p2, em):
     return np.maximum(0.0, 2.0 / em**2 + t1 + t2 + t3 + t4)
 
 
-def _initial_edges(m, em, cells, eps_hint, graded: int, coarse: int):
-    """The first partition of [−ε_max, ε_max] for each of m minima, as sorted edges (m, E)
-    (repeated edges make empty cells, which are skipped): ``cells`` uniform cells; or,
-    where ``eps_hint`` (m,) is finite, a partition graded around it — ε* and
-    ε* ± ε_max 2^−k (k = 1 … ``graded``) over ``coarse`` uniform cells — so that at the
-    hint (where the minimiser lies at the answer's multipliers) the cells are already
-    narrow and far from it few. Any partition gives a valid bound; this one needs few
-    halvings."""
-    uniform = np.linspace(-em, em, cells + 1)
+def _initial_edges(e_lo, e_hi, em, cells, eps_hint, graded: int, coarse: int):
+    """The first partition of each minimum's strain range [e_lo, e_hi] (m,), as sorted
+    edges (m, E) (repeated edges make empty cells, which are skipped): ``cells``
+    uniform cells; or, where ``eps_hint`` (m,) is finite, a partition graded around it —
+    ε* and ε* ± ε_max 2^−k (k = 1 … ``graded``) over ``coarse`` uniform cells — so that at
+    the hint (where the minimiser lies at the answer's multipliers) the cells are
+    already narrow and far from it few. Any partition gives a valid bound; this one
+    needs few halvings."""
+    m = e_lo.size
+    span = (e_hi - e_lo)[:, None]
+    uniform = e_lo[:, None] + span * np.linspace(0.0, 1.0, cells + 1)
     if eps_hint is None:
-        return np.broadcast_to(uniform, (m, cells + 1))
+        return uniform
     h = np.asarray(eps_hint, dtype=float)
     known = np.isfinite(h)
     steps = em * 2.0 ** -np.arange(1, graded + 1)
-    near = np.clip(h[known, None] + np.concatenate([[0.0], steps, -steps])[None, :], -em, em)
-    grid = np.concatenate([np.broadcast_to(np.linspace(-em, em, coarse + 1), (near.shape[0], coarse + 1)), near],
-                          axis=1)
+    near = np.clip(h[known, None] + np.concatenate([[0.0], steps, -steps])[None, :], e_lo[known, None],
+                   e_hi[known, None])
+    grid = np.concatenate([e_lo[known, None] + span[known] * np.linspace(0.0, 1.0, coarse + 1), near], axis=1)
     grid.sort(axis=1)
-    out = np.full((m, max(grid.shape[1], cells + 1)), em)
-    out[~known, :cells + 1] = uniform
+    out = np.broadcast_to(e_hi[:, None], (m, max(grid.shape[1], cells + 1))).copy()
+    out[~known, :cells + 1] = uniform[~known]
     out[known, :grid.shape[1]] = grid
     return out
 
@@ -327,7 +329,7 @@ def _segments(owner):
 
 def inner_minimum(c, muscle, params: Parameters, lo=None, hi=None, tol=1e-12,
                   max_rounds: int = 48, cells: int = 64, max_cells: int = 48, eps_hint=None,
-                  chunk: int = 20000):
+                  eps_range=None, chunk: int = 512):
     """Proven bounds on q(c) = min over the Hill curve of r² + cr + a² + (ε/ε_max)² with
     lo ≤ r ≤ hi (r = a f + fp the force ratio; default the whole range [0, cap]), for
     arrays ``c`` and ``muscle`` (muscle indices) of one shape.
@@ -340,7 +342,10 @@ def inner_minimum(c, muscle, params: Parameters, lo=None, hi=None, tol=1e-12,
     best value is not refined). The first partition is uniform (``cells`` cells), or
     graded around ``eps_hint`` (same shape as ``c``, NaN for none) where it is given: the
     strain of the answer, where the minimiser lies at the answer's multipliers; a wrong
-    hint costs rounds, never validity. Minima are processed ``chunk`` at a time.
+    hint costs rounds, never validity. ``eps_range`` (e_lo, e_hi), each of c's shape,
+    restricts the strain (default |ε| ≤ ε_max): a node of the branch and bound that
+    separates a muscle's active branch from its passive one. Minima are processed
+    ``chunk`` at a time.
     Returns (lower, upper, r_at_upper): lower ≤ q(c) ≤ upper, and upper − lower ≤ tol
     unless the rounds ran out."""
     c = np.asarray(c, dtype=float)
@@ -353,27 +358,34 @@ def inner_minimum(c, muscle, params: Parameters, lo=None, hi=None, tol=1e-12,
     hi = cap[muscle] if hi is None else np.broadcast_to(np.asarray(hi, dtype=float), shape).ravel()
     tol = np.broadcast_to(np.asarray(tol, dtype=float), shape).ravel()
     hint = None if eps_hint is None else np.broadcast_to(np.asarray(eps_hint, dtype=float), shape).ravel()
+    em = params.strain_max
+    e_lo, e_hi = (np.full(m, v) for v in (-em, em)) if eps_range is None else (
+        np.clip(np.broadcast_to(np.asarray(v, dtype=float), shape).ravel(), -em, em) for v in eps_range)
     lower = np.zeros(m)
     upper = np.zeros(m)
     x_up = np.zeros(m)
     # c ≥ 0 with lo = 0: G ≥ 0 on the feasible set, and G(a = 0, ε = 0) = 0 with r = 0.
-    trivial = (c >= 0.0) & (lo == 0.0) & (hi >= 0.0)
-    rest = np.flatnonzero(~trivial)
+    trivial = (c >= 0.0) & (lo == 0.0) & (hi >= 0.0) & (e_lo <= 0.0) & (e_hi >= 0.0)
+    # An empty strain range holds no point.
+    empty = e_lo > e_hi
+    lower[empty] = upper[empty] = np.inf
+    x_up[empty] = np.nan
+    rest = np.flatnonzero(~trivial & ~empty)
     for s in range(0, rest.size, chunk):
         k = rest[s:s + chunk]
         lower[k], upper[k], x_up[k] = _branch_in_strain(
             c[k], muscle[k], params, lo[k], hi[k], tol[k], max_rounds, cells, max_cells,
-            None if hint is None else hint[k])
+            None if hint is None else hint[k], e_lo[k], e_hi[k])
     return lower.reshape(shape), upper.reshape(shape), x_up.reshape(shape)
 
 
-def _branch_in_strain(c, muscle, params: Parameters, lo, hi, tol, max_rounds, cells, max_cells, hint,
+def _branch_in_strain(c, muscle, params: Parameters, lo, hi, tol, max_rounds, cells, max_cells, hint, e_lo, e_hi,
                       graded: int = 20, coarse: int = 8):
     """The branch and bound over ε of :func:`inner_minimum` for m minima (flat arrays)."""
     m = c.size
     em, b1, b2 = params.strain_max, params.passive_b1, params.passive_b2
     ia = params.ia[muscle]
-    edges = _initial_edges(m, em, cells, hint, graded, coarse)
+    edges = _initial_edges(e_lo, e_hi, em, cells, hint, graded, coarse)
     V = _end_values(edges, ia[:, None], b1, b2)
     real = edges[:, 1:] > edges[:, :-1]
     owner = np.broadcast_to(np.arange(m)[:, None], real.shape)[real]
@@ -432,7 +444,7 @@ def _costs(AF, Aw, params: Parameters, lam):
 
 
 def exact_dual_bound(AF, Aw, mext, params: Parameters, lam, lo=None, hi=None, rtol: float = 1e-10,
-                     max_rounds: int = 40, eps_hint=None):
+                     max_rounds: int = 40, eps_hint=None, eps_lo=None, eps_hi=None):
     """The dual function LB(λ) of the module doc with φ itself (not an under-estimator):
     each muscle's minimum bounded from below by :func:`inner_minimum`. Optional ``lo``,
     ``hi`` (n, 6) restrict the force ratios (a node of the branch and bound over forces).
@@ -441,7 +453,8 @@ def exact_dual_bound(AF, Aw, mext, params: Parameters, lam, lo=None, hi=None, rt
     node) for any finite λ, and at the optimum's multipliers equals it to ``rtol``
     wherever the muscles' costs are convex near their forces. ``eps_hint`` (n, 6),
     optional: the strains of the point whose multipliers λ are, where the inner minima
-    lie (it only speeds the search; any hint gives a valid bound)."""
+    lie (it only speeds the search; any hint gives a valid bound). Optional ``eps_lo``,
+    ``eps_hi`` (n, 6) restrict the strains (a node that separates the branches)."""
     lam = np.asarray(lam, dtype=float)
     good = np.all(np.isfinite(lam), axis=1)
     lam = np.where(good[:, None], lam, 0.0)
@@ -453,7 +466,8 @@ def exact_dual_bound(AF, Aw, mext, params: Parameters, lam, lo=None, hi=None, rt
     rough = np.abs(dual_lower_bound(AF, Aw, mext, params, lam))
     tol = np.maximum(rtol * rough / 6.0, 1e-300)[:, None] * np.ones((1, 6))
     q_lo, q_hi, x = inner_minimum(c, np.arange(6)[None, :] * np.ones((n, 1), dtype=int), params, lo, hi,
-                                  tol=tol, max_rounds=max_rounds, eps_hint=eps_hint)
+                                  tol=tol, max_rounds=max_rounds, eps_hint=eps_hint,
+                                  eps_range=None if eps_lo is None else (eps_lo, eps_hi))
     lower = base + q_lo.sum(axis=1)
     upper = base + q_hi.sum(axis=1)
     return np.where(good, lower, -np.inf), np.where(good, upper, np.inf), x

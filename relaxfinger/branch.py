@@ -25,7 +25,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .bounds import exact_dual_bound
-from .muscle import invert_force, max_force_ratio
+from .muscle import _peaks, _peaks_and_troughs, invert_force, max_force_ratio
 from .params import Parameters
 from .relaxation import polish_from_relaxation
 
@@ -61,6 +61,38 @@ def root_box(params: Parameters):
     return np.zeros(6), np.array(max_force_ratio(params))
 
 
+def root_boxes(params: Parameters):
+    """The root nodes: force-ratio boxes (lo, hi) and strain ranges (e_lo, e_hi), each
+    (k, 6). A muscle whose f + fp has a peak x_p below its capacity makes forces above
+    x_p only on its passive branch (a long stretch, beyond the trough ε_t of f + fp), so
+    φ_i jumps up at x_p and no convex under-estimator is tight on both sides; splitting
+    its force anywhere leaves the jump, or the single point x_p, inside a box. Such a
+    muscle's strain is split at the trough instead: ε ≤ ε_t (where the force is at most
+    x_p, kept with a relative margin of 1e-12) and ε ≥ ε_t. The nodes together hold
+    every feasible point."""
+    lo, hi = root_box(params)
+    em = params.strain_max
+    crit = _peaks_and_troughs(params, 101)
+    peak, peak_force = _peaks(params)
+    nodes = [(lo, hi, np.full(6, -em), np.full(6, em))]
+    for i in range(6):
+        inner = np.isfinite(peak[i]) & (peak_force[i] < hi[i] * (1 - 1e-9))
+        if not inner.any():
+            continue
+        ep, xp = peak[i][inner].max(), peak_force[i][inner].max()
+        troughs = crit[i][np.isfinite(crit[i]) & (crit[i] > ep)]
+        if troughs.size != 1 or np.nanmax(crit[i]) > troughs[0]:
+            continue          # a shape other than peak, trough, rise: left to the search
+        split = []
+        for a, b, ea, eb in nodes:
+            b1, ea2, eb1 = b.copy(), ea.copy(), eb.copy()
+            b1[i] = min(b[i], xp * (1 + 1e-12))
+            eb1[i], ea2[i] = troughs[0], troughs[0]
+            split += [(a, b1, ea, eb1), (a, b, ea2, eb)]
+        nodes = split
+    return tuple(np.array([n[k] for n in nodes]) for k in range(4))
+
+
 def branch_and_bound(AF, Aw, mext, params: Parameters, x, beta, eps, lam, *, rtol: float = 1e-6,
                      max_nodes: int = 200, K: int = 17, lp_options: dict | None = None) -> BranchResult:
     """Search one posture (``AF`` (3, 6), ``Aw`` (3, 4), ``mext`` (3,)) from the
@@ -68,16 +100,16 @@ def branch_and_bound(AF, Aw, mext, params: Parameters, x, beta, eps, lam, *, rto
     (3,) its multipliers) until the relative gap is at most ``rtol`` or ``max_nodes``
     nodes have been bounded. The root box is the whole domain, 0 ≤ x_i ≤ cap_i (the
     capacity itself included); ``lp_options`` go to HiGHS."""
-    lo, hi = (v[None, :] for v in root_box(params))
-    cap = hi[0]
+    lo, hi, elo, ehi = root_boxes(params)
+    cap = root_box(params)[1]
     best = dict(x=np.array(x, float), beta=np.array(beta, float), eps=np.array(eps, float),
                 lam=np.array(lam, float))
     best["cost"] = float(invert_force(best["x"][None], params).phi.sum())
     improved = False
     settled = np.inf          # least bound of the nodes dropped
     nodes = 0
-    open_lb = np.array([-np.inf])
-    parent_lb = np.array([-np.inf])
+    open_lb = np.full(lo.shape[0], -np.inf)
+    parent_lb = np.full(lo.shape[0], -np.inf)
     starts: list = []
     unresolved = 0
     lp_message = None
@@ -94,7 +126,7 @@ def branch_and_bound(AF, Aw, mext, params: Parameters, x, beta, eps, lam, *, rto
             if np.all(np.isnan(lam_try)):
                 continue
             lb = np.fmax(lb, exact_dual_bound(AFm, Awm, mm, params, np.nan_to_num(lam_try, nan=np.inf),
-                                              lo=lo, hi=hi)[0])
+                                              lo=lo, hi=hi, eps_lo=elo, eps_hi=ehi)[0])
         # Only an LP proven infeasible shows a node empty; one HiGHS stopped early (an
         # iteration limit, numerical trouble) stays open with the bounds it has.
         lb[rl.empty] = np.inf
@@ -118,11 +150,12 @@ def branch_and_bound(AF, Aw, mext, params: Parameters, x, beta, eps, lam, *, rto
             order = np.argsort(lb[keep])[:8]
             xk, bk = rl.x[keep][order], rl.beta[keep][order]
             starts = [(xk[j], bk[j]) for j in range(len(order)) if np.all(np.isfinite(xk[j]))]
-            lo, hi = lo[keep], hi[keep]
+            lo, hi, elo, ehi = lo[keep], hi[keep], elo[keep], ehi[keep]
             break
         # Split each open node in the muscle whose cost the LP underestimates most, at
         # the LP's force (or the middle of the interval when that is at an end).
         lo, hi, err, xr = lo[keep], hi[keep], np.nan_to_num(rl.envelope_error[keep], nan=0.0), rl.x[keep]
+        elo, ehi = np.concatenate([elo[keep], elo[keep]]), np.concatenate([ehi[keep], ehi[keep]])
         width = hi - lo
         # A node without an LP answer is split in its widest interval, at the middle.
         err = np.where(failed[keep][:, None], 0.0, err)

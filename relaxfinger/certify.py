@@ -25,11 +25,12 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from .bounds import dual_lower_bound, exact_dual_bound, stationarity_multipliers
-from .branch import branch_and_bound
+from .branch import branch_and_bound, root_boxes
 from .check import paper_cost, residuals
 from .muscle import hill_force, invert_force
 from .params import BETA_INDEX
 from .polish import polish
+from .relaxation import relax
 
 _SEL = list(BETA_INDEX)
 
@@ -71,6 +72,20 @@ def _reason(bb, gap: float) -> str:
             "a muscle's cost is not convex near its force (close to its capacity)")
 
 
+def _root_starts(AF, Aw, mext, params, cost: float, lp_options=None) -> list:
+    """Starts (x, β) for a local method at one posture: the LP points of the branch and
+    bound's root nodes (:func:`~relaxfinger.branch.root_boxes`; none where there is one
+    root node) whose LP value is below ``cost``, least first."""
+    lo, hi, _, _ = root_boxes(params)
+    if lo.shape[0] < 2:
+        return []
+    m = lo.shape[0]
+    rl = relax(np.broadcast_to(AF, (m,) + AF.shape), np.broadcast_to(Aw, (m,) + Aw.shape),
+               np.broadcast_to(mext, (m,) + mext.shape), params, lo, hi, lp_options=lp_options)
+    order = [j for j in np.argsort(rl.value) if rl.feasible[j] and rl.value[j] < cost]
+    return [(rl.x[j], rl.beta[j]) for j in order]
+
+
 def _gap(cost, lower):
     with np.errstate(divide="ignore", invalid="ignore"):
         return np.where(cost > 0, (cost - lower) / cost, np.where(lower >= cost, 0.0, np.inf))
@@ -97,20 +112,24 @@ def certify(theta, mext, AF, Aw, params, force, activation, strain, beta, ok, *,
     x = F / params.fmax
     b = np.nan_to_num(beta[idx], nan=0.0)
     e = np.nan_to_num(strain[idx])
-    inv = invert_force(x, params)
-    lam_ls = stationarity_multipliers(AF[idx], Aw[idx], params, F, beta[idx], inv.dphi)
     lam_kkt = np.full((idx.size, 3), np.nan) if lam is None else np.array(lam, dtype=float)[idx]
     need = ~np.all(np.isfinite(lam_kkt), axis=1)
     if need.any():
         lam_kkt[need] = polish(AF[idx[need]], Aw[idx[need]], mext[idx[need]], params, x[need], b[need], e[need],
                                max_iterations=25).lam
-    lb = np.fmax(dual_lower_bound(AF[idx], Aw[idx], mext[idx], params, lam_ls),
-                 exact_dual_bound(AF[idx], Aw[idx], mext[idx], params, lam_kkt, eps_hint=e)[0])
+    lb = exact_dual_bound(AF[idx], Aw[idx], mext[idx], params, lam_kkt, eps_hint=e)[0]
     cost = paper_cost(F, activation[idx], strain[idx], params)
+    # Where that leaves a gap: the quadratic floor bound at the answer's least-squares
+    # multipliers too.
+    rest = np.flatnonzero(_gap(cost, lb) > tol)
+    if rest.size:
+        sub = idx[rest]
+        lam_ls = stationarity_multipliers(AF[sub], Aw[sub], params, F[rest], beta[sub],
+                                          invert_force(x[rest], params).dphi)
+        lb[rest] = np.fmax(lb[rest], dual_lower_bound(AF[sub], Aw[sub], mext[sub], params, lam_ls))
     best_cost = cost.copy()
-    for k, p in enumerate(idx):
-        lower[p] = lb[k]
-        stage[p] = "dual"
+    lower[idx] = lb
+    stage = ["dual" if k else None for k in np.isin(np.arange(n), idx)]
     lam_best = lam_kkt.copy()
     hard = np.flatnonzero(_gap(best_cost, lb) > tol)
     if hard.size:
@@ -176,6 +195,14 @@ def certify(theta, mext, AF, Aw, params, force, activation, strain, beta, ok, *,
             b_zero, any_silent = _silent_beta_at_zero(x[k], b[k])
             if any_silent and _gap(best_cost[k], lower[p]) > tol:
                 take(k, p, refine(p, activation[p], strain[p], b_zero), "refinement")
+            if _gap(best_cost[k], lower[p]) > tol:
+                # From the relaxed points of the root nodes that separate a muscle's
+                # active branch from its passive one: the direct NLP stays on a branch.
+                for xs, bs in _root_starts(AF[p], Aw[p], mext[p], params, best_cost[k], lp_options):
+                    inv_s = invert_force(xs[None], params)
+                    take(k, p, refine(p, inv_s.activation[0], inv_s.strain[0], bs), "refinement")
+                    if _gap(best_cost[k], lower[p]) <= tol:
+                        break
             if _gap(best_cost[k], lower[p]) <= tol:
                 continue
             F_s, a_s, e_s, b_s = better[p] if p in better else (F[k], activation[p], e[k], b[k])
@@ -199,6 +226,5 @@ def certify(theta, mext, AF, Aw, params, force, activation, strain, beta, ok, *,
                 stage[p] = None
                 reason[p] = _reason(bb, float(_gap(best_cost[k], lower[p])))
     # A bound never exceeds a feasible point's cost (rounding aside).
-    for k, p in enumerate(idx):
-        lower[p] = min(lower[p], best_cost[k])
+    lower[idx] = np.minimum(lower[idx], best_cost)
     return Certificate(lower, better, stage, nodes, reason)

@@ -210,18 +210,21 @@ def test_lifted_method_agrees_with_alternating_and_certifies():
         assert max(p.to_json()["gap"] for p in lif.postures) <= GAP
 
 
-def test_branch_and_bound_closes_a_gap_the_answer_left():
+def test_root_nodes_close_a_gap_the_answer_left():
     """A posture at 90–99 % of capacity (seed 6, posture 152 of 300) where the
-    alternating answer is a local optimum 0.24 % above the global one and the refinement
-    from it does not get out: the branch and bound's relaxed points lead the direct NLP
-    to the global optimum, whose multipliers close the gap."""
+    alternating answer is a local optimum 0.24 % above the global one (the lumbrical on
+    its passive branch, stretched to ε = 0.5) and the refinement from it does not get
+    out: the relaxed point of the root node that keeps that muscle on its active branch
+    leads the direct NLP to the global optimum (the lumbrical at full activation just
+    below its peak force), whose multipliers close the gap without a search."""
     whole = near_capacity_problem(6, 300)
     problem = problem_from_arrays("bb_closes", whole.theta[[152]], whole.mext[[152]])
     p = solve(problem).to_json()["postures"][0]
     cert = p["certificate"]
-    assert cert["closed_by"] == "branch and bound" and cert["nodes"] > 0
+    assert cert["closed_by"] == "refinement" and cert["nodes"] == 0
     assert p["gap"] <= GAP
     assert cert["improved"] and p["cost"] < cert["method_cost"] * (1 - 1e-3)
+    assert p["strain"]["LU"] < 0.05 and p["activation"]["LU"] == pytest.approx(1.0, abs=1e-6)
 
 
 def _multistart_points(problem, k, starts: int, seed: int):
