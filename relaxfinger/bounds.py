@@ -177,20 +177,61 @@ def _sq(lo, hi):
     return np.where((lo <= 0) & (hi >= 0), 0.0, np.minimum(a, b)), np.maximum(a, b)
 
 
-def _cell_bound(e0, e1, V0, V1, c, lo, hi, em):
-    """Lower bound of G = X² + cX + a² + (ε/ε_max)², X = a f(ε) + fp(ε), over the cell
-    ε ∈ [e0, e1] and the a ∈ [0, 1] with lo ≤ X ≤ hi, as computed and less its rounding
-    margin (the proven one); and the least G found at a feasible point of the cell's ends (with its X). ``V0``, ``V1``
-    are the ends' :func:`_end_values`.
+def _ends(e, V, c, em):
+    """At a cell end: G = qa a² + qb a + qc as a quadratic in a, and its minimiser over
+    every real a."""
+    f, fp = V[3], V[4]
+    qa = f * f + 1.0
+    qb = (2.0 * fp + c) * f
+    qc = fp * fp + c * fp + (e / em) ** 2
+    return f, fp, qa, qb, qc, -qb / (2.0 * qa)
 
-    Three bounds, the largest kept. In (a, ε): the a of the cell's feasible points lie in
+
+def _reduced_bound(e0, e1, V0, V1, enc, c, lo, hi, em):
+    """The cheap first bound of a cell, along the valley of G in a (every real a, so it
+    needs no enclosure of the feasible a; :func:`_reduced_curvature`): (as computed, less
+    its rounding margin); and the least G found at a feasible point of the cell's ends
+    (with its X). Tight where a is free at the minimiser, which is where most cells are
+    dropped; :func:`_cell_bound` adds the bounds that see a's and the force's limits."""
+    mu_h = _reduced_curvature(c, *enc, em)
+    w2 = (e1 - e0) ** 2 / 8.0
+    lb_h = best_ub = np.inf
+    best_x = np.nan
+    scale_h = 0.0
+    for e, V in ((e0, V0), (e1, V1)):
+        f, fp, qa, qb, qc, a_free = _ends(e, V, c, em)
+        lb_h = np.minimum(lb_h, (qa * a_free + qb) * a_free + qc)
+        scale_h = np.maximum(scale_h, qa * a_free * a_free + np.abs(qb * a_free) + fp * fp + np.abs(c * fp)
+                             + (e / em) ** 2)
+        # A feasible point at this end (its own a-range).
+        with np.errstate(divide="ignore", invalid="ignore"):
+            lo_e = np.clip((lo - fp) / f, 0.0, 1.0)
+            hi_e = np.clip((hi - fp) / f, 0.0, 1.0)
+        ae = np.clip(a_free, lo_e, hi_e)
+        xe = ae * f + fp
+        ok = (lo_e <= hi_e) & (xe >= lo) & (xe <= hi)
+        ge = np.where(ok, (qa * ae + qb) * ae + qc, np.inf)
+        better = ge < best_ub
+        best_ub = np.where(better, ge, best_ub)
+        best_x = np.where(better, xe, best_x)
+    raw = lb_h - mu_h * w2
+    return raw, raw - 1e3 * _ULP * scale_h, best_ub, best_x
+
+
+def _cell_bound(e0, e1, V0, V1, enc, c, lo, hi, em):
+    """Lower bounds of G = X² + cX + a² + (ε/ε_max)², X = a f(ε) + fp(ε), over the cell
+    ε ∈ [e0, e1] and the a ∈ [0, 1] with lo ≤ X ≤ hi, as computed and less their
+    rounding margin (the proven one), +inf where the cell holds no feasible point.
+    ``V0``, ``V1`` are the ends' :func:`_end_values`, ``enc`` the cell's
+    :func:`_cell_enclosures`.
+
+    Two bounds, the larger kept. In (a, ε): the a of the cell's feasible points lie in
     an enclosure [a_min, a_max]; for each such a, ∂²G/∂ε² ≤ μ on the cell, so G(a, ε) ≥
     min(G(a, e0), G(a, e1)) − μ w²/8 (w = e1 − e0), and each end's minimum over a is that
     of a convex quadratic. In (X, ε), with a = (X − fp)/f: the same argument at fixed X
     over an enclosure of the cell's X — tight where the force bounds lo, hi are the
-    active constraints (a silent muscle), as the first is where a's bounds are. Along
-    the valley of G in a (:func:`_reduced_curvature`): tight where a is free."""
-    (fl, fh), (f1l, f1h), (f2l, f2h), (pl, ph), (dl, dh), (ql, qh) = _cell_enclosures(V0, V1)
+    active constraints (a silent muscle), as the first is where a's bounds are."""
+    (fl, fh), (f1l, f1h), (f2l, f2h), (pl, ph), (dl, dh), (ql, qh) = enc
     w2 = (e1 - e0) ** 2 / 8.0
     with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
         nlo = lo - ph
@@ -220,51 +261,30 @@ def _cell_bound(e0, e1, V0, V1, c, lo, hi, em):
     t3 = _mul(Al, Ah, f2l, f2h)
     A2l, A2h = _div(-(qh + 2.0 * t2[1] + t3[1]), -(ql + 2.0 * t2[0] + t3[0]), fl, fh)
     mu_x = np.maximum(0.0, 2.0 * _sq(A1l, A1h)[1] + 2.0 * _mul(Al, Ah, A2l, A2h)[1] + 2.0 / em**2)
-    mu_h = _reduced_curvature(c, (fl, fh), (f1l, f1h), (f2l, f2h), (pl, ph), (dl, dh), (ql, qh), em)
-    lb_a = lb_x = lb_h = best_ub = np.inf
-    best_x = np.nan
-    scale_a = scale_h = scale_x = 0.0
+    lb_a = lb_x = np.inf
+    scale_a = scale_x = 0.0
     for e, V in ((e0, V0), (e1, V1)):
-        f, fp = V[3], V[4]
+        f, fp, qa, qb, qc, a_free = _ends(e, V, c, em)
         e2 = (e / em) ** 2
-        qa = f * f + 1.0
-        qb = (2.0 * fp + c) * f
-        cfp = c * fp
-        qc = fp * fp + cfp + e2
-        a_free = -qb / (2.0 * qa)
         a = np.clip(a_free, a_min, a_max)
         lb_a = np.minimum(lb_a, (qa * a + qb) * a + qc)
-        lb_h = np.minimum(lb_h, (qa * a_free + qb) * a_free + qc)
-        rest = fp * fp + np.abs(cfp) + e2
-        scale_a = np.maximum(scale_a, qa * a * a + np.abs(qb * a) + rest)
-        scale_h = np.maximum(scale_h, qa * a_free * a_free + np.abs(qb * a_free) + rest)
+        scale_a = np.maximum(scale_a, qa * a * a + np.abs(qb * a) + fp * fp + np.abs(c * fp) + e2)
         # In X: G = X² + cX + ((X − fp)/f)² + (ε/ε_max)², convex in X.
         with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
             inv_f2 = 1.0 / (f * f)
             X = np.clip((2.0 * fp * inv_f2 - c) / (2.0 * (1.0 + inv_f2)), x_lo, x_hi)
             gx = X * X + c * X + (X - fp) ** 2 * inv_f2 + e2
-            scale_x = np.maximum(scale_x, np.nan_to_num(X * X + np.abs(c * X) + (np.abs(X) + np.abs(fp)) ** 2 * inv_f2 + e2,
-                                                        nan=np.inf))
-            # A feasible point at this end (its own a-range, not the cell's).
-            lo_e = np.clip((lo - fp) / f, 0.0, 1.0)
-            hi_e = np.clip((hi - fp) / f, 0.0, 1.0)
+            scale_x = np.maximum(scale_x, np.nan_to_num(X * X + np.abs(c * X) + (np.abs(X) + np.abs(fp)) ** 2 * inv_f2
+                                                        + e2, nan=np.inf))
         lb_x = np.minimum(lb_x, np.nan_to_num(gx, nan=-np.inf))
-        ae = np.clip(a_free, lo_e, hi_e)
-        xe = ae * f + fp
-        ok = (lo_e <= hi_e) & (xe >= lo) & (xe <= hi)
-        ge = np.where(ok, (qa * ae + qb) * ae + qc, np.inf)
-        better = ge < best_ub
-        best_ub = np.where(better, ge, best_ub)
-        best_x = np.where(better, xe, best_x)
     # Each bound less the rounding in the few operations above (relative to the size of
     # the terms summed): a margin no refinement can remove. The drop test uses the bounds
     # without it (a dropped cell's proven bound still enters the result).
-    raw_a, raw_h = lb_a - mu_a * w2, lb_h - mu_h * w2
+    raw_a = lb_a - mu_a * w2
     raw_x = np.nan_to_num(lb_x - mu_x * w2, nan=-np.inf)
-    raw = np.maximum(np.maximum(raw_a, raw_h), raw_x)
-    proven = np.maximum(np.maximum(raw_a - 1e3 * _ULP * scale_a, raw_h - 1e3 * _ULP * scale_h),
-                        raw_x - 1e3 * _ULP * scale_x)
-    return np.where(empty, np.inf, raw), np.where(empty, np.inf, proven), best_ub, best_x
+    raw = np.maximum(raw_a, raw_x)
+    proven = np.maximum(raw_a - 1e3 * _ULP * scale_a, raw_x - 1e3 * _ULP * scale_x)
+    return np.where(empty, np.inf, raw), np.where(empty, np.inf, proven)
 
 
 def _reduced_curvature(c, f, f1, f2, p, p1, p2, em):
@@ -396,8 +416,9 @@ def _branch_in_strain(c, muscle, params: Parameters, lo, hi, tol, max_rounds, ce
     settled = np.full(m, np.inf)   # least bound of the cells dropped so far
     lower = np.full(m, -np.inf)
     for rnd in range(max_rounds + 1):
-        co = c[owner]
-        lb_raw, lb, ub, xb = _cell_bound(e0, e1, V0, V1, co, lo[owner], hi[owner], em)
+        co, lo_o, hi_o = c[owner], lo[owner], hi[owner]
+        enc = _cell_enclosures(V0, V1)
+        lb_raw, lb, ub, xb = _reduced_bound(e0, e1, V0, V1, enc, co, lo_o, hi_o, em)
         starts = _segments(owner)
         seg = np.cumsum(np.r_[True, owner[1:] != owner[:-1]]) - 1
         so = owner[starts]
@@ -406,6 +427,13 @@ def _branch_in_strain(c, muscle, params: Parameters, lo, hi, tol, max_rounds, ce
         upper[so] = np.where(better, ub_seg, upper[so])
         at = (ub == ub_seg[seg]) & better[seg]
         x_up[owner[at]] = xb[at]
+        # The cells the first bound leaves get the other two.
+        more = np.flatnonzero(lb_raw < upper[owner] - tol[owner])
+        if more.size:
+            raw2, proven2 = _cell_bound(e0[more], e1[more], V0[:, more], V1[:, more],
+                                        tuple((u[more], v[more]) for u, v in enc), co[more], lo_o[more], hi_o[more], em)
+            lb_raw[more] = np.maximum(lb_raw[more], raw2)
+            lb[more] = np.maximum(lb[more], proven2)
         drop = lb_raw >= upper[owner] - tol[owner]
         settled[so] = np.minimum(settled[so], np.minimum.reduceat(np.where(drop, lb, np.inf), starts))
         live = ~drop

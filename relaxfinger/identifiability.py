@@ -103,6 +103,26 @@ _COMBOS = _vertex_combos()
 _EDGE0, _EDGE1 = _box_edges()
 
 
+def _pinv_small(M):
+    """The pseudo-inverse (rcond 1e-12) of each (2, k) matrix of ``M`` (n, 2, k), k ≤ 2, in
+    closed form: a column's is its transpose over its squared norm, a well-conditioned
+    2×2's its inverse (σ_min > 1e-9 σ_max); the few others by SVD."""
+    if M.shape[2] == 1:
+        nn = np.einsum("nik,nik->nk", M, M)[:, :, None]
+        return np.where(nn > 0, np.swapaxes(M, 1, 2) / np.where(nn > 0, nn, 1.0), 0.0)
+    a, b, c, d = M[:, 0, 0], M[:, 0, 1], M[:, 1, 0], M[:, 1, 1]
+    det = a * d - b * c
+    fro = a * a + b * b + c * c + d * d
+    # σ_min/σ_max from det = σ1 σ2 and fro = σ1² + σ2²: well conditioned when det² is not
+    # small against fro² (σ2/σ1 > 1e-9 ⇔ det²/fro² > about 1e-18).
+    good = det * det > 1e-18 * fro * fro
+    inv = np.stack([np.stack([d, -b], axis=-1), np.stack([-c, a], axis=-1)], axis=1)
+    P = inv / np.where(good, det, 1.0)[:, None, None]
+    if not good.all():
+        P[~good] = np.linalg.pinv(M[~good], rcond=1e-12)
+    return P
+
+
 def _extremes(B, b, u, tol):
     """Min and max of each β_j over {β in [0, u] : B β = b} by vertex enumeration.
 
@@ -117,7 +137,7 @@ def _extremes(B, b, u, tol):
         beta = np.broadcast_to(V, (n, m, _NB)).copy()
         if K:
             rhs = b[:, None, :] - np.einsum("nij,mj->nmi", B, V)
-            P = np.linalg.pinv(B[:, :, K], rcond=1e-12)  # (n, k, 2)
+            P = _pinv_small(B[:, :, K])  # (n, k, 2)
             beta[:, :, K] = np.einsum("nki,nmi->nmk", P, rhs)
         res = np.abs(np.einsum("nij,nmj->nmi", B, beta) - b[:, None, :]).max(axis=-1)
         ok = (res <= tol) & np.all((beta >= -tol * u) & (beta <= u * (1 + tol)), axis=-1)
