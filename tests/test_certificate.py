@@ -363,3 +363,74 @@ def test_branch_and_bound_root_box_covers_the_capacity():
     lower, _, _ = inner_minimum(c, np.arange(6), DEFAULT, lo=lo, hi=hi, tol=1e-12 * 1000.0)
     value = at_cap.phi + c * cap
     assert np.all(lower <= value + 1e-12 * np.abs(value)), (lower - value) / np.abs(value)
+
+
+def test_graded_partition_agrees_with_the_uniform_one_for_any_hint():
+    """The inner minima from a partition graded around a hint equal those from the
+    uniform partition to 1e-10 of the cost scale, for the answer's strains as hints, for
+    wrong hints (random strains) and for none; and no lower bound exceeds the value G
+    at a feasible point (the upper end, and a brute-force grid of (a, ε))."""
+    from relaxfinger.bounds import _costs, stationarity_multipliers
+    from relaxfinger.muscle import invert_force
+
+    problem = random_problem(5, 20)
+    res = solve(problem)
+    AF, Aw = lifted_matrices(problem.moment_arms_m, DEFAULT)
+    F = res.array("force_N")
+    lam = stationarity_multipliers(AF, Aw, DEFAULT, F, res.array("beta"), invert_force(F / DEFAULT.fmax).dphi)
+    rng = np.random.default_rng(4)
+    muscle = np.broadcast_to(np.arange(6), (20, 6))
+    e = np.linspace(-0.5, 0.5, 2001)[:, None]
+    a = np.linspace(0.0, 1.0, 401)[None, :]
+    for scale in (1.0, 0.3, 3.0):
+        c = _costs(AF, Aw, DEFAULT, lam * scale + (scale != 1.0) * rng.normal(size=lam.shape) * 20.0)
+        ref_lo, ref_up, _ = inner_minimum(c, muscle, DEFAULT, tol=1e-13)
+        for hint in (res.array("strain"), rng.uniform(-0.5, 0.5, (20, 6)), np.full((20, 6), 0.5)):
+            lo, up, x = inner_minimum(c, muscle, DEFAULT, tol=1e-13, eps_hint=hint)
+            size = np.maximum(np.abs(ref_up), 1e-3)
+            assert np.all(np.abs(lo - ref_lo) <= 1e-10 * size)
+            assert np.all(lo <= up) and np.all(up - lo <= 1e-10 * size)
+        for k in rng.choice(120, 12, replace=False):
+            p, i = divmod(int(k), 6)
+            X, G = _G(a, e, c[p, i], DEFAULT.ia[i])
+            brute = G[(X >= 0) & (X <= max_force_ratio(DEFAULT)[i])].min()
+            assert lo[p, i] <= brute + 1e-15
+
+
+def test_strain_range_restricts_the_inner_minimum():
+    """Restricted to ε ≥ ε_t (the trough of f + fp of the lumbrical, its passive branch)
+    with a price that makes a large force pay, the bounds bracket a brute-force minimum
+    over that range, and lie above the unrestricted minimum (which the active branch at
+    the peak attains)."""
+    from relaxfinger.branch import root_boxes
+
+    lo, hi, elo, ehi = root_boxes(DEFAULT)
+    assert lo.shape[0] == 2 and np.flatnonzero(elo[1] > -0.5).tolist() == [2]
+    et = elo[1, 2]
+    assert ehi[0, 2] == et and 0.2 < et < 0.45
+    c = np.array([-4.74])
+    e = np.linspace(et, 0.5, 4001)[:, None]
+    a = np.linspace(0.0, 1.0, 2001)[None, :]
+    X, G = _G(a, e, c[0], DEFAULT.ia[2])
+    brute = G[(X >= 0) & (X <= hi[1, 2])].min()
+    low, up, _ = inner_minimum(c, np.array([2]), DEFAULT, tol=1e-13, eps_range=(np.array([et]), np.array([0.5])))
+    assert low[0] <= brute + 1e-15 and brute - low[0] <= 1e-4
+    assert up[0] - low[0] <= 1e-11
+    free, _, _ = inner_minimum(c, np.array([2]), DEFAULT, tol=1e-13)
+    assert free[0] < low[0] - 1e-5
+
+
+@pytest.mark.parametrize("seed, k, lo, hi", [(7, 78, 0.99, 0.999), (6, 152, 0.90, 0.99)])
+def test_near_capacity_postures_left_open_before_are_certified(seed, k, lo, hi):
+    """Two near-capacity postures where the certificate stopped with a gap (seed 7 posture
+    78: 6.5e-5 at the node limit; its lumbrical on the passive branch above its peak
+    force) or needed 231 nodes (seed 6 posture 152): both certified to 1e-6, with few
+    nodes, and no bound above a feasible point of 6-start SLSQP."""
+    whole = near_capacity_problem(seed, {7: 200, 6: 300}[seed], lo, hi)
+    problem = problem_from_arrays("near_capacity_open", whole.theta[[k]], whole.mext[[k]])
+    p = solve(problem).to_json()["postures"][0]
+    assert p["status"] == "optimal" and p["gap"] <= GAP
+    assert p["certificate"]["nodes"] <= 8
+    for run in solve(problem, "slsqp", SolverOptions(starts=6, seed=1), certify=False).extra["multistart"][0]:
+        if run["feasible"]:
+            assert run["cost"] >= p["lower_bound"] * (1 - 1e-12)
