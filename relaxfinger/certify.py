@@ -148,25 +148,33 @@ def certify(theta, mext, AF, Aw, params, force, activation, strain, beta, ok, *,
             c_r = float(paper_cost(F_r[None], act_r[None], eps_r[None], params)[0])
             inv_r = invert_force(F_r[None] / params.fmax, params)
             lam_r = stationarity_multipliers(AF[p:p + 1], Aw[p:p + 1], params, F_r[None], beta_r[None], inv_r.dphi)
-            lb_r = float(exact_dual_bound(AF[p:p + 1], Aw[p:p + 1], mext[p:p + 1], params, lam_r)[0][0])
+            lb_r = float(exact_dual_bound(AF[p:p + 1], Aw[p:p + 1], mext[p:p + 1], params, lam_r,
+                                          eps_hint=eps_r[None])[0][0])
             lb_p, lam_p = bound_from_polish(p, F_r / params.fmax, beta_r, eps_r)
-            if lb_p > lb_r:
-                lb_r, lam_r = lb_p, lam_p[None]
+            if lb_p[0] > lb_r:
+                lb_r, lam_r = float(lb_p[0]), lam_p
             return F_r, act_r, eps_r, beta_r, c_r, lb_r, lam_r[0]
 
         def bound_from_polish(p, x_p, beta_p, eps_p):
             """The best exact dual bound at the multipliers of the KKT points the polish
             reaches from (x, β): as given, and with the β of silent muscles at 0 (where
             the point is degenerate its multipliers are not unique, and the start picks
-            them)."""
-            best = (-np.inf, np.full(3, np.nan))
-            for bet in (beta_p, _silent_beta_at_zero(x_p, beta_p)[0]):
-                pr = polish(AF[p:p + 1], Aw[p:p + 1], mext[p:p + 1], params, x_p[None], np.nan_to_num(bet)[None],
-                            np.nan_to_num(eps_p)[None], max_iterations=25)
-                v = float(exact_dual_bound(AF[p:p + 1], Aw[p:p + 1], mext[p:p + 1], params, pr.lam)[0][0])
-                if v > best[0]:
-                    best = (v, pr.lam[0])
-            return best
+            them). ``p`` (m,) postures, the others (m, ·); returns (bound (m,), λ (m, 3)).
+            All in one polish and one bound."""
+            p = np.atleast_1d(p)
+            x_p, beta_p, eps_p = (np.atleast_2d(np.nan_to_num(v)) for v in (x_p, beta_p, eps_p))
+            b_zero = np.where(x_p[:, _SEL] <= 1e-9, 0.0, beta_p)
+            other = np.flatnonzero(np.any(b_zero != beta_p, axis=1))   # where the variant differs
+            rows = np.r_[np.arange(p.size), other]
+            q = p[rows]
+            pr = polish(AF[q], Aw[q], mext[q], params, x_p[rows], np.concatenate([beta_p, b_zero[other]]),
+                        eps_p[rows], max_iterations=25)
+            v = exact_dual_bound(AF[q], Aw[q], mext[q], params, pr.lam, eps_hint=pr.eps)[0]
+            best, lam_b = v[:p.size].copy(), pr.lam[:p.size].copy()
+            second = v[p.size:] > best[other]
+            best[other[second]] = v[p.size:][second]
+            lam_b[other[second]] = pr.lam[p.size:][second]
+            return best, lam_b
 
         def take(k, p, found, label):
             """Keep a refined point and its bound where they improve on what is known."""
@@ -182,11 +190,12 @@ def certify(theta, mext, AF, Aw, params, force, activation, strain, beta, ok, *,
             if _gap(best_cost[k], lower[p]) <= tol:
                 stage[p] = label
 
+        # The polish from the answer, for all of them at once.
+        v, lam_v = bound_from_polish(idx[hard], x[hard], b[hard], e[hard])
+        up = v > lower[idx[hard]]
+        lower[idx[hard[up]]], lam_best[hard[up]] = v[up], lam_v[up]
         for k in hard:
             p = idx[k]
-            v, lam_v = bound_from_polish(p, x[k], b[k], e[k])
-            if v > lower[p]:
-                lower[p], lam_best[k] = v, lam_v
             if _gap(best_cost[k], lower[p]) <= tol:
                 continue
             # From the answer, and with the β of its silent muscles at 0 (a free β
