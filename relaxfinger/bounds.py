@@ -132,6 +132,11 @@ def _mul(alo, ahi, blo, bhi):
             np.maximum(np.maximum(p1, p2), np.maximum(p3, p4)))
 
 
+def _mul_pos(alo, ahi, blo, bhi):
+    """[alo, ahi] · [blo, bhi] for a nonnegative first interval."""
+    return np.minimum(alo * blo, ahi * blo), np.maximum(alo * bhi, ahi * bhi)
+
+
 def _end_values(e, ia, b1, b2):
     """What the cell bounds need at a strain ε (one cell end), as rows of one array
     (7, ...): z, z', z'' of f = exp(−z²), f itself, and fp, fp', fp''. Cells share their
@@ -153,13 +158,13 @@ def _cell_enclosures(V0, V1):
     z2l, z2h = _sq(zl, zh)
     fl, fh = np.exp(-z2h), np.exp(-z2l)
     d2l, d2h = _sq(dl, dh)
-    tl, th = _mul(z2l, z2h, d2l, d2h)               # z² z'²
+    tl, th = z2l * d2l, z2h * d2h                   # z² z'² (both ≥ 0)
     ul, uh = _mul(zl, zh, sl, sh)                   # z z''
     gl = 4.0 * tl - 2.0 * d2h - 2.0 * uh
     gh = 4.0 * th - 2.0 * d2l - 2.0 * ul
-    f2l, f2h = _mul(fl, fh, gl, gh)
+    f2l, f2h = _mul_pos(fl, fh, gl, gh)
     vl, vh = _mul(zl, zh, dl, dh)                   # z z'
-    f1l, f1h = _mul(fl, fh, -2.0 * vh, -2.0 * vl)
+    f1l, f1h = _mul_pos(fl, fh, -2.0 * vh, -2.0 * vl)
     return (fl, fh), (f1l, f1h), (f2l, f2h), (V0[4], V1[4]), (V0[5], V1[5]), (V0[6], V1[6])
 
 
@@ -299,9 +304,9 @@ def _reduced_curvature(c, f, f1, f2, p, p1, p2, em):
     u1 = (2.0 * p1[0], 2.0 * p1[1])
     u2 = (2.0 * p2[0], 2.0 * p2[1])
     v = (1.0 + f[0] * f[0], 1.0 + f[1] * f[1])              # f > 0
-    ff1 = _mul(*f, *f1)
+    ff1 = _mul_pos(*f, *f1)
     v1 = (2.0 * ff1[0], 2.0 * ff1[1])
-    sf1, ff2 = _sq(*f1), _mul(*f, *f2)
+    sf1, ff2 = _sq(*f1), _mul_pos(*f, *f2)
     v2 = (2.0 * (sf1[0] + ff2[0]), 2.0 * (sf1[1] + ff2[1]))
     su, su1 = _sq(*u), _sq(*u1)
     uu2 = _mul(*u, *u2)
@@ -309,14 +314,14 @@ def _reduced_curvature(c, f, f1, f2, p, p1, p2, em):
     w = _mul(*_mul(*u, *u1), *v1)
     vv = (v[0] * v[0], v[1] * v[1])
     t2 = _div(-w[1], -w[0], *vv)[1]
-    q = _mul(*su, *v2)
+    q = _mul_pos(*su, *v2)
     t3 = _div(-q[1], -q[0], 4.0 * vv[0], 4.0 * vv[1])[1]
     sv1 = _sq(*v1)
     t4 = _div(su[0] * sv1[0], su[1] * sv1[1], 2.0 * vv[0] * v[0], 2.0 * vv[1] * v[1])[1]
     return np.maximum(0.0, 2.0 / em**2 + t1 + t2 + t3 + t4)
 
 
-def _initial_edges(e_lo, e_hi, em, cells, eps_hint, graded: int, coarse: int):
+def _initial_edges(e_lo, e_hi, em, cells, eps_hint, graded: int, coarse: int, ratio: float):
     """The first partition of each minimum's strain range [e_lo, e_hi] (m,), as sorted
     edges (m, E) (repeated edges make empty cells, which are skipped): ``cells``
     uniform cells; or, where ``eps_hint`` (m,) is finite, a partition graded around it —
@@ -331,7 +336,7 @@ def _initial_edges(e_lo, e_hi, em, cells, eps_hint, graded: int, coarse: int):
         return uniform
     h = np.asarray(eps_hint, dtype=float)
     known = np.isfinite(h)
-    steps = em * 2.0 ** -np.arange(1, graded + 1)
+    steps = em * ratio ** -np.arange(1, int(np.ceil(graded * np.log(2.0) / np.log(ratio))) + 1)
     near = np.clip(h[known, None] + np.concatenate([[0.0], steps, -steps])[None, :], e_lo[known, None],
                    e_hi[known, None])
     grid = np.concatenate([e_lo[known, None] + span[known] * np.linspace(0.0, 1.0, coarse + 1), near], axis=1)
@@ -400,12 +405,12 @@ def inner_minimum(c, muscle, params: Parameters, lo=None, hi=None, tol=1e-12,
 
 
 def _branch_in_strain(c, muscle, params: Parameters, lo, hi, tol, max_rounds, cells, max_cells, hint, e_lo, e_hi,
-                      graded: int = 20, coarse: int = 8):
+                      graded: int = 20, coarse: int = 8, ratio: float = 2.5):
     """The branch and bound over ε of :func:`inner_minimum` for m minima (flat arrays)."""
     m = c.size
     em, b1, b2 = params.strain_max, params.passive_b1, params.passive_b2
     ia = params.ia[muscle]
-    edges = _initial_edges(e_lo, e_hi, em, cells, hint, graded, coarse)
+    edges = _initial_edges(e_lo, e_hi, em, cells, hint, graded, coarse, ratio)
     V = _end_values(edges, ia[:, None], b1, b2)
     real = edges[:, 1:] > edges[:, :-1]
     owner = np.broadcast_to(np.arange(m)[:, None], real.shape)[real]

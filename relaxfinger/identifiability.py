@@ -136,10 +136,10 @@ def _extremes(B, b, u, tol):
         m = V.shape[0]
         beta = np.broadcast_to(V, (n, m, _NB)).copy()
         if K:
-            rhs = b[:, None, :] - np.einsum("nij,mj->nmi", B, V)
+            rhs = b[:, None, :] - V @ np.swapaxes(B, 1, 2)            # (n, m, 2)
             P = _pinv_small(B[:, :, K])  # (n, k, 2)
-            beta[:, :, K] = np.einsum("nki,nmi->nmk", P, rhs)
-        res = np.abs(np.einsum("nij,nmj->nmi", B, beta) - b[:, None, :]).max(axis=-1)
+            beta[:, :, K] = rhs @ np.swapaxes(P, 1, 2)
+        res = np.abs(beta @ np.swapaxes(B, 1, 2) - b[:, None, :]).max(axis=-1)
         ok = (res <= tol) & np.all((beta >= -tol * u) & (beta <= u * (1 + tol)), axis=-1)
         beta = np.clip(beta, 0.0, u)
         lo = np.minimum(lo, np.where(ok[..., None], beta, np.inf).min(axis=1))
