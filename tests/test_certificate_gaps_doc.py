@@ -49,34 +49,36 @@ def _left_with_a_gap(doc):
     return [p for p in doc["postures"] if p["certificate"] and p["certificate"].get("reason")]
 
 
-def test_the_posture_left_with_a_gap(near_capacity_docs):
-    """The one posture the script names, in benchmarks/README.md and docs/method.md §6.5."""
-    name, k, gap, nodes = find(B, rf"(near capacity 99–99\.9 % \(seed 7\)), posture (\d+): gap ({_NUMBER}); "
-                                  r"branch and bound stopped at its node limit \((\d+) nodes\)")
-    left = [p for doc in near_capacity_docs.values() for p in _left_with_a_gap(doc)]
-    assert [p["index"] for p in left] == [int(k)]
-    p = left[0]
-    assert_printed(gap, p["gap"], "gap")
-    assert p["certificate"]["nodes"] == int(nodes) and f"({nodes} nodes)" in p["certificate"]["reason"]
-    k2, gap2, nodes2 = find(M, rf"posture (\d+) of seed 7 .*? keeps a gap of ({_NUMBER}) after (\d+) nodes")
-    assert (k2, nodes2) == (k, nodes)
-    assert_printed(gap2, p["gap"], "method.md gap")
-    # Why: UI and EDC within 1e-8 of their capacity, LU where its φ is not convex.
-    (lu,) = find(M, r"UI and EDC within 10⁻⁸ of their capacity, LU at (\d\.\d+) Fmax where its φ is not convex")
+def test_no_posture_left_with_a_gap(near_capacity_docs):
+    """No posture keeps a gap; docs/method.md §6.5 names the two that used to need the
+    search, with LU on its passive branch in the answer, and how they close."""
+    assert not [p for doc in near_capacity_docs.values() for p in _left_with_a_gap(doc)]
+    assert "No posture is left with a gap" in open(M, encoding="utf-8").read()
+    doc6, doc7 = near_capacity_docs.values()
+    (k6,) = find(M, r"posture (\d+) of seed 6, where that answer is a\s+local optimum, is refined")
+    p6 = doc6["postures"][int(k6)]
+    assert p6["certificate"]["closed_by"] == "refinement" and p6["certificate"]["improved"]
+    assert p6["activation"]["LU"] == pytest.approx(1.0, abs=1e-6)
+    k, lu, nodes = find(M, r"posture (\d+) of seed 7 \(UI and\s+EDC within 10⁻⁸ of their capacity, LU at (\d\.\d+) Fmax on "
+                           r"its passive branch\) closes after\s+(\d+) nodes")
+    p = doc7["postures"][int(k)]
+    assert p["certificate"]["closed_by"] == "branch and bound" and p["certificate"]["nodes"] == int(nodes)
     cap = max_force_ratio(DEFAULT)
     ratio = {m: p["force_N"][m] / DEFAULT.fmax[i] for i, m in enumerate(MUSCLES)}
     for m in ("UI", "EDC"):
         assert 0 <= 1 - ratio[m] / cap[MUSCLES.index(m)] <= 1e-8, m
     assert_printed(lu, ratio["LU"], "LU")
-    assert ratio["LU"] > 1.001  # beyond where φ_LU is convex (docs/method.md §4)
+    assert ratio["LU"] > 1.0014  # above LU's peak force 1.0013 (docs/method.md §4)
 
 
 def test_method_md_near_capacity_counts(near_capacity_docs):
     d6, n6, g6, d7, n7 = find(M, rf"most postures still close by the dual bound: (\d+) of\s+(\d+) \(seed 6; the other by "
-                                 rf"the branch and bound, largest gap ({_NUMBER})\) and (\d+) of (\d+)\s+\(seed 7\)")
+                                 rf"the refinement, largest gap ({_NUMBER})\) and (\d+) of (\d+)\s+\(seed 7; the other by "
+                                 rf"the branch and bound\)")
     doc6, doc7 = near_capacity_docs.values()
     assert (int(d6), int(n6)) == (_closed_by(doc6)["dual"], len(doc6["postures"]))
-    assert _closed_by(doc6) == Counter({"dual": int(d6), "branch and bound": int(n6) - int(d6)})
+    assert _closed_by(doc6) == Counter({"dual": int(d6), "refinement": int(n6) - int(d6)})
+    assert _closed_by(doc7) == Counter({"dual": int(d7), "branch and bound": int(n7) - int(d7)})
     assert_printed(g6, max(p["gap"] for p in doc6["postures"]))
     assert (int(d7), int(n7)) == (_closed_by(doc7)["dual"], len(doc7["postures"]))
     assert np.isfinite([p["gap"] for p in doc7["postures"]]).all()
