@@ -79,10 +79,13 @@ def root_boxes(params: Parameters):
         inner = np.isfinite(peak[i]) & (peak_force[i] < hi[i] * (1 - 1e-9))
         if not inner.any():
             continue
-        ep, xp = peak[i][inner].max(), peak_force[i][inner].max()
-        troughs = crit[i][np.isfinite(crit[i]) & (crit[i] > ep)]
-        if troughs.size != 1 or np.nanmax(crit[i]) > troughs[0]:
-            continue          # a shape other than peak, trough, rise: left to the search
+        points = np.sort(crit[i][np.isfinite(crit[i])])
+        if points.size != 2 or points[0] != peak[i][inner].max():
+            continue          # a shape other than rise, peak, trough, rise: left to the search
+        # f + fp rises to the peak, falls to the trough ε_t and rises again: for ε ≤ ε_t
+        # the largest force is the peak's.
+        troughs = points[1:]
+        xp = peak_force[i][inner].max()
         split = []
         for a, b, ea, eb in nodes:
             b1, ea2, eb1 = b.copy(), ea.copy(), eb.copy()
