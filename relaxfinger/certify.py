@@ -3,12 +3,16 @@
 For the postures whose answer passed relaxfinger's checks:
 
 1. the exact dual bound (:func:`relaxfinger.bounds.exact_dual_bound`) at the multipliers
-   of the KKT point nearest the answer (the active-set polish from it), and the cheap
-   quadratic-floor bound at the answer's least-squares multipliers; the larger stands;
+   of the KKT point nearest the answer (the method's, or the active-set polish's from
+   it), for all postures at once; where it leaves a gap, the cheap quadratic-floor bound
+   at the answer's least-squares multipliers and the polish again (stacked); the larger
+   stands;
 2. where the gap is still above the tolerance: a local refinement in the paper's own
-   variables (SLSQP on (ε, a, β) from the answer). Near a muscle's capacity φ' grows
-   without bound, and a method working in force ratios stops a hair above the optimum;
-   the direct NLP is smooth there. Its point's multipliers give another bound;
+   variables (SLSQP on (ε, a, β) from the answer, and from the relaxed points of the
+   branch and bound's root nodes, which keep a muscle's active and passive branches
+   apart). Near a muscle's capacity φ' grows without bound, and a method working in
+   force ratios stops a hair above the optimum; the direct NLP is smooth there. Its
+   point's multipliers give another bound;
 3. where it is still above: branch and bound over force ratios
    (:mod:`relaxfinger.branch`), which may also find a better point.
 
