@@ -156,9 +156,11 @@ def human_stream(args: argparse.Namespace) -> TextIO:
 def why_incomplete(result) -> str:
     """One line saying why a run exits 1: how many postures have no optimal answer, of
     which kinds, and the first one with its message."""
+    import numpy as np
+
     c = result.counts
     n = len(result.postures)
-    first = next(p for p in result.postures if p.status != "optimal")
+    first = result.postures[int(np.flatnonzero(result.statuses() != 0)[0])]
     of = f"of {n} posture{'s' if n != 1 else ''}"
     if c["infeasible"] and c["failed"]:
         what = f"{c['infeasible'] + c['failed']} {of} without an answer ({c['infeasible']} infeasible, {c['failed']} failed)"
@@ -328,6 +330,31 @@ def _solve_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--no-certify", action="store_true",
                    help="skip the proven lower bound of each posture's optimum (lower_bound is then null)")
     p.add_argument("--quiet", action="store_true", help="no summary table and no progress bar")
+    p.add_argument("--chunk-size", type=int, default=None, metavar="N",
+                   help="postures solved, certified and written at a time (default 10000; a chunk's answer "
+                        "depends on the chunk only)")
+    _dask_arguments(p, "the chunks of the trial", default="this process")
+
+
+def _dask_arguments(p: argparse.ArgumentParser, what: str, default: str) -> None:
+    p.add_argument("--scheduler", default=None, metavar="ADDRESS",
+                   help=f"address of a running Dask scheduler to run {what} on, e.g. tcp://10.0.0.5:8786 "
+                        f"(default: {default})")
+    p.add_argument("--workers", type=int, default=None, metavar="K",
+                   help="worker processes of a local Dask cluster started for the run"
+                        + (" (default: one per CPU)" if default != "this process" else "")
+                        + "; 0: in this process, no Dask")
+    p.add_argument("--connect-timeout", type=float, default=10.0, metavar="SECONDS",
+                   help="how long to wait for the scheduler and a first worker (default 10)")
+
+
+def _check_dask_options(args: argparse.Namespace) -> None:
+    if args.workers is not None and args.workers < 0:
+        raise CLIError(f"--workers must be 0 or more, got {args.workers}")
+    if args.scheduler is not None and args.workers is not None:
+        raise CLIError("--workers sets up the local cluster; with --scheduler the cluster's own workers run")
+    if not (math.isfinite(args.connect_timeout) and args.connect_timeout > 0):
+        raise CLIError(f"--connect-timeout must be a positive number of seconds, got {args.connect_timeout}")
 
 
 def _method_and_options(problem, args: argparse.Namespace, overrides: dict[str, Any]):
@@ -346,28 +373,47 @@ def _method_and_options(problem, args: argparse.Namespace, overrides: dict[str, 
 
 
 def _run_solve(args: argparse.Namespace) -> int:
-    from .solve import solve
+    from .results import document_head
+    from .solve import CHUNK_SIZE, solve
+    from .stream import CsvWriter, JsonWriter
 
     problem = load_problem(args.problem)
     for name, value in (("--tolerance", args.tolerance), ("--max-iterations", args.max_iterations),
-                        ("--starts", args.starts)):
+                        ("--starts", args.starts), ("--chunk-size", args.chunk_size)):
         if value is not None and not value > 0:
             raise CLIError(f"{name} must be positive, got {value}")
     if args.seed is not None and args.seed < 0:
         raise CLIError(f"--seed must be non-negative, got {args.seed}")
     if sum(dest == "-" for dest in (args.json, args.csv) if dest) > 1:
         raise CLIError("only one of --json and --csv can write to stdout")
+    _check_dask_options(args)
     method, options = _method_and_options(problem, args, {
         "qp_solver": args.qp_solver, "tolerance": args.tolerance, "max_iterations": args.max_iterations,
         "starts": args.starts, "seed": args.seed})
     options.trace = bool(args.trace)
     out = human_stream(args) if not (args.csv == "-") else sys.stderr
-    with _solver_output_to_stderr():
-        result = solve(problem, method, options, certify=not args.no_certify)
+    qp = options.qp_solver.upper() if method == "alternating" else None
+    # The document and the CSV are written chunk by chunk as the answers come (opened
+    # before standard output is lent to the numerical libraries' chatter).
+    writers = []
     if args.json:
-        write_json(result.to_json(), args.json)
+        writers.append(JsonWriter(args.json, document_head(problem.name, method, qp)))
     if args.csv:
-        write_text(result.to_csv(), args.csv)
+        writers.append(CsvWriter(args.csv))
+    with _solver_output_to_stderr(), contextlib.ExitStack() as stack:
+        try:
+            client = None
+            if args.scheduler is not None or args.workers:
+                client, _, _ = _dask_client(args, stack)
+            result = solve(problem, method, options, certify=not args.no_certify,
+                           chunk_size=args.chunk_size or CHUNK_SIZE, client=client,
+                           on_chunk=(lambda columns: [w.write(columns) for w in writers]) if writers else None)
+        except BaseException:
+            for w in writers:
+                w.discard()
+            raise
+        for w in writers:
+            w.finish(result)
     if args.trace:
         from .explain import trace_record
         trace = {"problem": problem.name, "method": method,
@@ -402,6 +448,8 @@ def _solver_output_to_stderr():
 
 
 def _print_solution(result, out: TextIO) -> None:
+    import numpy as np
+
     from .params import BETA_MUSCLES, MUSCLES
 
     n = len(result.postures)
@@ -423,16 +471,17 @@ def _print_solution(result, out: TextIO) -> None:
         betas = " ".join("    -" if not math.isfinite(b) else f"{b:5.3f}" for b in p.beta)
         out.write(f"{k:7d}  {p.status:<10} {p.cost:10.4e} {forces}   {betas}\n")
     c = result.counts
-    answers = [p for p in result.postures if p.status == "optimal"]  # a non-answer's residual is no accuracy
-    eq = max((p.residuals["equilibrium_Nm"] for p in answers), default=0.0)
-    hill = max((p.residuals["hill_N"] for p in answers), default=0.0)
+    status = result.statuses()
+    answers = status == 0  # a non-answer's residual is no accuracy
+    eq = float(np.max(result.residual("equilibrium_Nm")[answers], initial=0.0))
+    hill = float(np.max(result.residual("hill_N")[answers], initial=0.0))
     out.write(f"summary: {c['optimal']} optimal, {c['infeasible']} infeasible, {c['failed']} failed; "
               + (f"largest residuals{'' if result.all_optimal else ' of the answers'}: equilibrium {eq:.2e} N·m, "
-                 f"Hill {hill:.2e} N; " if answers else "")
+                 f"Hill {hill:.2e} N; " if answers.any() else "")
               + f"solve time {result.time_s:.3f} s\n")
-    for p in result.postures:
-        if p.status != "optimal":
-            out.write(f"posture {p.index}: {p.status}: {p.message}\n")
+    for k in np.flatnonzero(~answers).tolist():
+        p = result.postures[k]
+        out.write(f"posture {p.index}: {p.status}: {p.message}\n")
     for w in result.warnings:
         out.write(f"warning: {w}\n")
 
@@ -676,24 +725,20 @@ def _sweep_arguments(p: argparse.ArgumentParser) -> None:
                    help=f"what to vary and by how much (default {DEFAULT_VARY.replace('%', '%%')}); names listed above")
     p.add_argument("--seed", type=int, default=0, metavar="S", help="seed of the samples (default 0)")
     p.add_argument("--out", required=True, metavar="DIR", help="folder to write the sweep into (created)")
-    p.add_argument("--scheduler", default=None, metavar="ADDRESS",
-                   help="address of a running Dask scheduler, e.g. tcp://10.0.0.5:8786 (default: a local cluster)")
-    p.add_argument("--workers", type=int, default=None, metavar="K",
-                   help="worker processes of the local cluster (default: one per CPU); 0: in this process, no Dask")
-    p.add_argument("--connect-timeout", type=float, default=10.0, metavar="SECONDS",
-                   help="how long to wait for the scheduler and a first worker (default 10)")
+    _dask_arguments(p, "the samples", default="a local cluster")
     p.add_argument("--quiet", action="store_true", help="no progress bar and no summary line")
 
 
 def _dask_client(args: argparse.Namespace, stack: contextlib.ExitStack):
-    """The client the sweep runs on (None: in this process), a description of where, and
-    the number of workers (0: in this process)."""
+    """The client the sweep or the solve runs on (None: in this process), a description
+    of where, and the number of workers (0: in this process)."""
     if args.workers == 0:
         return None, "this process (no Dask)", 0
     try:
         import distributed
     except ImportError:
-        raise CLIError("sweep runs on Dask, which is not installed: pip install 'relaxfinger[dist]' "
+        what = "sweep runs" if args.command == "sweep" else "--workers and --scheduler run"
+        raise CLIError(f"{what} on Dask, which is not installed: pip install 'relaxfinger[dist]' "
                        "(or --workers 0 to run in this process)") from None
     from .sweep import check_workers, local_cluster
 
@@ -747,12 +792,7 @@ def _run_sweep(args: argparse.Namespace) -> int:
         raise CLIError(f"--samples must be at least 1, got {args.samples}")
     if args.seed < 0:
         raise CLIError(f"--seed must be non-negative, got {args.seed}")
-    if args.workers is not None and args.workers < 0:
-        raise CLIError(f"--workers must be 0 or more, got {args.workers}")
-    if args.scheduler is not None and args.workers is not None:
-        raise CLIError("--workers sets up the local cluster; with --scheduler the cluster's own workers run the sweep")
-    if not (math.isfinite(args.connect_timeout) and args.connect_timeout > 0):
-        raise CLIError(f"--connect-timeout must be a positive number of seconds, got {args.connect_timeout}")
+    _check_dask_options(args)
     out = Path(args.out)
     results = []
     with _solver_output_to_stderr(), contextlib.ExitStack() as stack:
@@ -865,7 +905,10 @@ class _Parser(argparse.ArgumentParser):
         raise SystemExit(EXIT_BAD_INPUT)
 
 
-def _build_parser() -> argparse.ArgumentParser:
+def _build_parser(only: str | None = None) -> argparse.ArgumentParser:
+    """The parser of every command, or with ``only`` of that command's arguments alone
+    (the others are listed, not built: what a command imports to describe its options
+    is then imported only when it runs)."""
     parser = _Parser(
         prog=PROG, description=_DESCRIPTION, epilog=_EPILOG,
         formatter_class=argparse.RawDescriptionHelpFormatter,
@@ -876,7 +919,8 @@ def _build_parser() -> argparse.ArgumentParser:
     for name, cmd in COMMANDS.items():
         p = sub.add_parser(name, help=cmd.help, description=cmd.description,
                            formatter_class=argparse.RawDescriptionHelpFormatter)
-        cmd.add_arguments(p)
+        if only is None or only == name:
+            cmd.add_arguments(p)
         p.set_defaults(_run=cmd.run, _parser=p, _outputs=cmd.outputs)
     return parser
 
@@ -889,7 +933,9 @@ def _error(message: str) -> int:
 
 def main(argv: list[str] | None = None) -> int:
     """Run the command line with ``argv`` (default ``sys.argv[1:]``); returns the exit status."""
-    parser = _build_parser()
+    given = sys.argv[1:] if argv is None else [str(a) for a in argv]
+    command = next((a for a in given if not a.startswith("-")), None)
+    parser = _build_parser(command if command in COMMANDS else "")
     try:
         args, extra = parser.parse_known_args(argv)
         if extra:  # named by the command's parser, whose --help lists what it takes
@@ -898,7 +944,7 @@ def main(argv: list[str] | None = None) -> int:
         code = exc.code
         return code if isinstance(code, int) else (0 if code is None else EXIT_BAD_INPUT)
     # What reproduces the run, for the manifests: the arguments given, not the host's.
-    args.command_line = [PROG, *(sys.argv[1:] if argv is None else [str(a) for a in argv])]
+    args.command_line = [PROG, *given]
     try:
         check_outputs(args, args._outputs)
         return int(args._run(args))

@@ -1,13 +1,19 @@
 """One honest result type for every method: what was found, whether relaxfinger's own
-checks passed, and why not where they did not (docs/contract.md, result JSON)."""
+checks passed, and why not where they did not (docs/contract.md, result JSON).
+
+The answers are kept by column (:class:`PostureColumns`, one array row per posture, one
+object per chunk of postures); :attr:`SolveResult.postures` builds a
+:class:`PostureResult` only for the posture asked for, so a long trial costs the memory
+of its numbers only."""
 
 from __future__ import annotations
 
+import bisect
 import csv
 import io
-import platform
+import json
+from collections.abc import Sequence
 from dataclasses import dataclass, field
-from importlib import metadata
 from typing import Any
 
 import numpy as np
@@ -27,6 +33,9 @@ def length_change_m(strain, params) -> np.ndarray:
 
 def environment() -> dict[str, str]:
     """Versions of Python and of the numerical packages the answer depends on."""
+    import platform
+    from importlib import metadata  # 60 ms to import: not at start-up
+
     env = {"python": platform.python_version()}
     for pkg in ("numpy", "scipy", "cvxpy", "clarabel", "osqp", "casadi"):
         try:
@@ -109,16 +118,271 @@ class PostureResult:
         }
 
 
+#: The per-muscle (and per-joint, per-arm, per-β) arrays of a posture, with their names.
+VECTORS = (("angles_rad", JOINTS), ("mext_Nm", JOINTS), ("moment_arms_m", MOMENT_ARMS), ("beta", BETA_MUSCLES),
+           ("force_N", MUSCLES), ("activation", MUSCLES), ("strain", MUSCLES), ("length_change_m", MUSCLES),
+           ("neural_activation", MUSCLES))
+#: The residuals of relaxfinger's checks, in the order of a posture's ``residuals``.
+RESIDUALS = ("equilibrium_Nm", "hill_N", "bounds")
+#: Quantities of the tidy CSV, in its row order.
+CSV_QUANTITIES = ("force_N", "activation", "strain", "length_change_m", "neural_activation")
+
+
+@dataclass
+class PostureColumns:
+    """The answers at postures ``start`` … ``start + n − 1`` by column: one row per
+    posture of each array (the fields of :class:`PostureResult`). ``status`` holds
+    indices into STATUSES; ``lower_bound`` and ``beta_interval`` are NaN where the
+    posture has none; ``diagnosis`` and ``method_cost`` only hold the postures that have
+    one (by row); ``closed_by``, ``nodes``, ``reason`` the certificate's record, None when
+    the certificate did not run."""
+
+    start: int
+    angles_rad: np.ndarray
+    mext_Nm: np.ndarray
+    moment_arms_m: np.ndarray
+    force_N: np.ndarray
+    activation: np.ndarray
+    strain: np.ndarray
+    length_change_m: np.ndarray
+    neural_activation: np.ndarray
+    beta: np.ndarray
+    cost: np.ndarray
+    residuals: dict[str, np.ndarray]
+    iterations: np.ndarray
+    time_s: np.ndarray | None
+    status: np.ndarray
+    certified: np.ndarray
+    lower_bound: np.ndarray
+    beta_interval: np.ndarray
+    message: list[str]
+    diagnosis: dict[int, dict] = field(default_factory=dict)
+    tolerance: float | None = None
+    closed_by: list | None = None
+    nodes: np.ndarray | None = None
+    reason: list | None = None
+    method_cost: dict[int, float] = field(default_factory=dict)
+
+    def __len__(self) -> int:
+        return int(self.cost.shape[0])
+
+    @property
+    def optimal(self) -> np.ndarray:
+        return self.status == 0
+
+    def counts(self) -> dict[str, int]:
+        return {s: int(np.sum(self.status == i)) for i, s in enumerate(STATUSES)}
+
+    def certificate(self, k: int) -> dict | None:
+        """Row ``k``'s certificate record (docs/contract.md), or None."""
+        if self.closed_by is None or self.status[k] != 0:
+            return None
+        out = {"tolerance": self.tolerance, "closed_by": self.closed_by[k], "nodes": int(self.nodes[k])}
+        if self.reason[k]:
+            out["reason"] = self.reason[k]
+        if k in self.method_cost:
+            out["method_cost"] = self.method_cost[k]
+            out["improved"] = True
+        return out
+
+    def posture(self, k: int) -> PostureResult:
+        """Row ``k`` as a :class:`PostureResult`."""
+        ok = self.status[k] == 0
+        interval = self.beta_interval[k]
+        lower = self.lower_bound[k]
+        return PostureResult(
+            index=self.start + k, status=STATUSES[self.status[k]], angles_rad=self.angles_rad[k],
+            mext_Nm=self.mext_Nm[k], moment_arms_m=self.moment_arms_m[k], force_N=self.force_N[k],
+            activation=self.activation[k], strain=self.strain[k], length_change_m=self.length_change_m[k],
+            neural_activation=self.neural_activation[k], beta=self.beta[k], cost=float(self.cost[k]),
+            residuals={name: float(self.residuals[name][k]) for name in RESIDUALS},
+            iterations=int(self.iterations[k]), time_s=None if self.time_s is None else float(self.time_s[k]),
+            certified=bool(self.certified[k]), diagnosis=self.diagnosis.get(k), message=self.message[k],
+            beta_interval=interval if ok and np.all(np.isfinite(interval)) else None,
+            lower_bound=float(lower) if np.isfinite(lower) else None, certificate=self.certificate(k))
+
+    def gap(self) -> np.ndarray:
+        """(n,) the proven relative gap, NaN where :attr:`PostureResult.gap` is None."""
+        with np.errstate(invalid="ignore", divide="ignore"):
+            g = (self.cost - self.lower_bound) / self.cost
+        return np.where(np.isfinite(self.lower_bound) & np.isfinite(self.cost) & (self.cost > 0), g, np.nan)
+
+    # ----------------------------------------------------------------- text output
+
+    def json_records(self) -> list[str]:
+        """Each row's record as ``json.dumps(posture.to_json(), indent=2)`` writes it inside
+        the result document's ``postures`` list (4 spaces in), built from the columns at
+        once: the same bytes, without a dict per posture."""
+        n = len(self)
+        tok = {name: _float_tokens(getattr(self, name)) for name, _ in VECTORS}
+        cost, lower, gap = _float_tokens(self.cost), _float_tokens(self.lower_bound), _float_tokens(self.gap())
+        res = {name: _float_tokens(self.residuals[name]) for name in RESIDUALS}
+        times = ["null"] * n if self.time_s is None else _float_tokens(self.time_s)
+        intervals = _interval_blocks(self)
+        enc = json.encoder.encode_basestring_ascii
+        out = []
+        width = {name: len(names) for name, names in VECTORS}
+        for k in range(n):
+            values = [str(self.start + k), enc(STATUSES[self.status[k]])]
+            for name, _ in VECTORS[:4]:
+                values.extend(tok[name][k * width[name]:(k + 1) * width[name]])
+            values.append(intervals[k])
+            for name, _ in VECTORS[4:]:
+                values.extend(tok[name][k * width[name]:(k + 1) * width[name]])
+            values += [cost[k], lower[k], gap[k], "true" if self.certified[k] else "false",
+                       _nested(self.certificate(k)), res["equilibrium_Nm"][k], res["hill_N"][k], res["bounds"][k],
+                       str(int(self.iterations[k])), times[k], _nested(self.diagnosis.get(k)), enc(self.message[k])]
+            out.append(_POSTURE_TEMPLATE % tuple(values))
+        return out
+
+    def csv_text(self) -> str:
+        """The rows of the tidy CSV (:meth:`SolveResult.to_csv`) of these postures."""
+        parts = [_fmt_tokens(getattr(self, q)) for q in CSV_QUANTITIES]
+        beta = _fmt_tokens(self.beta)
+        cost = _fmt_tokens(self.cost)
+        res = [_fmt_tokens(self.residuals[name]) for name in RESIDUALS]
+        lines = []
+        for k in range(len(self)):
+            values = [str(self.start + k)]
+            for tokens in parts:
+                values.extend(tokens[6 * k:6 * k + 6])
+            values.extend(beta[4 * k:4 * k + 4])
+            values += [cost[k], res[0][k], res[1][k], res[2][k], STATUSES[self.status[k]]]
+            lines.append(_CSV_TEMPLATE.format(*values))
+        return "".join(lines)
+
+
+def _float_tokens(values) -> list[str]:
+    """JSON's text of each number (row-major), ``null`` where it is not finite."""
+    arr = np.asarray(values, dtype=float).ravel()
+    out = list(map(float.__repr__, arr.tolist()))
+    for i in np.flatnonzero(~np.isfinite(arr)).tolist():
+        out[i] = "null"
+    return out
+
+
+def _fmt_tokens(values) -> list[str]:
+    """The CSV's text of each number (row-major): repr, empty where it is not finite."""
+    return [t if t != "null" else "" for t in _float_tokens(values)]
+
+
+def _nested(value) -> str:
+    """A posture's dict-valued entry as it stands 6 spaces in, or null."""
+    if value is None:
+        return "null"
+    return json.dumps(value, indent=2, allow_nan=False).replace("\n", "\n      ")
+
+
+def _interval_blocks(cols: PostureColumns) -> list[str]:
+    """Each row's ``beta_interval`` text (null where the posture has none)."""
+    iv = cols.beta_interval
+    has = (cols.status == 0) & np.all(np.isfinite(iv.reshape(len(cols), -1)), axis=1)
+    tokens = _float_tokens(iv)
+    return [_INTERVAL_TEMPLATE % tuple(tokens[8 * k:8 * k + 8]) if has[k] else "null" for k in range(len(cols))]
+
+
+def _templates() -> tuple[str, str, str]:
+    """The text of a posture record, of its beta_interval and of its CSV rows, with a
+    slot for each value, made by json.dumps itself from a record of placeholders (so the
+    layout is json's)."""
+    slot = "\x00"
+
+    def vec(names):
+        return {n: slot for n in names}
+
+    record = {"index": slot, "status": slot}
+    for name, names in VECTORS[:4]:
+        record[name] = vec(names)
+    record["beta_interval"] = slot
+    for name, names in VECTORS[4:]:
+        record[name] = vec(names)
+    record.update({"cost": slot, "lower_bound": slot, "gap": slot, "certified_kkt": slot, "certificate": slot,
+                   "residuals": vec(RESIDUALS), "iterations": slot, "time_s": slot, "diagnosis": slot,
+                   "message": slot})
+
+    def template(obj, indent):
+        text = json.dumps(obj, indent=2).replace("%", "%%").replace("\n", "\n" + " " * indent)
+        return text.replace(json.dumps(slot), "%s")
+
+    posture = " " * 4 + template(record, 4)
+    interval = template({m: [slot, slot] for m in BETA_MUSCLES}, 6)
+    names = [(m, q) for q in CSV_QUANTITIES for m in MUSCLES] + [(m, "beta") for m in BETA_MUSCLES]
+    names += [("", "cost")] + [("", f"residual_{r}") for r in RESIDUALS] + [("", "status")]
+    rows = "".join(f"{{0}},{m},{q},{{{i}}}\n" for i, (m, q) in enumerate(names, start=1))
+    return posture, interval, rows
+
+
+_POSTURE_TEMPLATE, _INTERVAL_TEMPLATE, _CSV_TEMPLATE = _templates()
+
+
+def concat_columns(chunks: list[PostureColumns]) -> PostureColumns:
+    """One :class:`PostureColumns` of consecutive chunks (their rows in order)."""
+    if len(chunks) == 1:
+        return chunks[0]
+    first = chunks[0]
+    offsets = np.cumsum([0] + [len(c) for c in chunks])
+
+    def cat(name):
+        return np.concatenate([getattr(c, name) for c in chunks])
+
+    def by_row(name):
+        return {int(off) + k: v for off, c in zip(offsets, chunks) for k, v in getattr(c, name).items()}
+
+    ran = all(c.closed_by is not None for c in chunks)
+    return PostureColumns(
+        start=first.start, **{name: cat(name) for name, _ in VECTORS}, cost=cat("cost"),
+        residuals={r: np.concatenate([c.residuals[r] for c in chunks]) for r in RESIDUALS},
+        iterations=cat("iterations"), time_s=None if first.time_s is None else cat("time_s"), status=cat("status"),
+        certified=cat("certified"), lower_bound=cat("lower_bound"), beta_interval=cat("beta_interval"),
+        message=[m for c in chunks for m in c.message], diagnosis=by_row("diagnosis"), tolerance=first.tolerance,
+        closed_by=[s for c in chunks for s in c.closed_by] if ran else None, nodes=cat("nodes") if ran else None,
+        reason=[s for c in chunks for s in c.reason] if ran else None, method_cost=by_row("method_cost"))
+
+
+class Postures(Sequence):
+    """The postures of a result as a sequence of :class:`PostureResult`, each built when
+    it is asked for from the columns of its chunk."""
+
+    def __init__(self, chunks: list[PostureColumns]):
+        self.chunks = list(chunks)
+        self._starts = [c.start for c in self.chunks]
+        self._n = sum(len(c) for c in self.chunks)
+
+    def __len__(self) -> int:
+        return self._n
+
+    def __getitem__(self, k):
+        if isinstance(k, slice):
+            return [self[i] for i in range(*k.indices(self._n))]
+        k = int(k)
+        if k < 0:
+            k += self._n
+        if not 0 <= k < self._n:
+            raise IndexError("posture index out of range")
+        c = bisect.bisect_right(self._starts, self._starts[0] + k) - 1
+        chunk = self.chunks[c]
+        return chunk.posture(self._starts[0] + k - chunk.start)
+
+    def __iter__(self):
+        for chunk in self.chunks:
+            for k in range(len(chunk)):
+                yield chunk.posture(k)
+
+    def __repr__(self) -> str:
+        return f"<{self._n} postures in {len(self.chunks)} chunk(s)>"
+
+
 @dataclass
 class SolveResult:
     """A method's validated answers for every posture of a problem, like
     ``scipy.optimize.OptimizeResult`` but per posture: ``status`` and ``message`` come
-    from relaxfinger's own checks, not from the solver."""
+    from relaxfinger's own checks, not from the solver. ``postures`` is a sequence of
+    :class:`PostureResult` (built on access from the columns, :class:`Postures`)."""
 
     problem: str
     method: str
     qp_solver: str | None
-    postures: list[PostureResult]
+    postures: Sequence[PostureResult]
     time_s: float
     options: dict[str, Any] = field(default_factory=dict)
     warnings: list[str] = field(default_factory=list)
@@ -126,26 +390,57 @@ class SolveResult:
     extra: dict[str, Any] = field(default_factory=dict)
 
     @property
+    def chunks(self) -> list[PostureColumns] | None:
+        """The columns of the answers, chunk by chunk (None for a plain list of postures)."""
+        return self.postures.chunks if isinstance(self.postures, Postures) else None
+
+    @property
     def counts(self) -> dict[str, int]:
+        if self.chunks is not None:
+            total = dict.fromkeys(STATUSES, 0)
+            for c in self.chunks:
+                for s, v in c.counts().items():
+                    total[s] += v
+            return total
         return {s: sum(p.status == s for p in self.postures) for s in STATUSES}
 
     @property
     def all_optimal(self) -> bool:
-        return all(p.status == "optimal" for p in self.postures)
+        c = self.counts
+        return c["optimal"] == len(self.postures)
+
+    def statuses(self) -> np.ndarray:
+        """(n,) each posture's status, an index into STATUSES."""
+        if self.chunks is not None:
+            return np.concatenate([c.status for c in self.chunks])
+        return np.array([STATUSES.index(p.status) for p in self.postures], dtype=np.int8)
+
+    def residual(self, name: str) -> np.ndarray:
+        """(n,) one residual of relaxfinger's checks (``equilibrium_Nm``, ``hill_N``, ``bounds``)."""
+        if self.chunks is not None:
+            return np.concatenate([c.residuals[name] for c in self.chunks])
+        return np.array([p.residuals[name] for p in self.postures], dtype=float)
 
     def array(self, name: str) -> np.ndarray:
         """Stack a per-posture quantity, e.g. ``array("force_N")`` → (n, 6)."""
+        if self.chunks is not None and (name in dict(VECTORS) or name == "cost"):
+            return np.concatenate([getattr(c, name) for c in self.chunks]).astype(float)
         return np.array([getattr(p, name) for p in self.postures])
 
     def to_json(self) -> dict[str, Any]:
-        c = self.counts
+        doc = self.json_head()
+        doc["postures"] = [p.to_json() for p in self.postures]
+        doc.update(self.json_tail())
+        return doc
+
+    def json_head(self) -> dict[str, Any]:
+        """The keys of the document before ``postures``."""
+        return document_head(self.problem, self.method, self.qp_solver)
+
+    def json_tail(self) -> dict[str, Any]:
+        """The keys of the document after ``postures``."""
         doc = {
-            "problem": self.problem,
-            "method": self.method,
-            "qp_solver": self.qp_solver,
-            "relaxfinger_version": __version__,
-            "postures": [p.to_json() for p in self.postures],
-            "summary": {"n": len(self.postures), **c, "time_s": self.time_s},
+            "summary": {"n": len(self.postures), **self.counts, "time_s": self.time_s},
             "environment": environment(),
             "options": {k: _json_value(v) for k, v in self.options.items()},
             "warnings": list(self.warnings),
@@ -156,11 +451,13 @@ class SolveResult:
     def to_csv(self) -> str:
         """Tidy CSV: one row per (posture, muscle, quantity) with its value; posture-wide
         quantities (cost, residuals) have an empty muscle."""
+        if self.chunks is not None:
+            return CSV_HEADER + "".join(c.csv_text() for c in self.chunks)
         buf = io.StringIO()
         w = csv.writer(buf, lineterminator="\n")
         w.writerow(["posture", "muscle", "quantity", "value"])
         for p in self.postures:
-            for q in ("force_N", "activation", "strain", "length_change_m", "neural_activation"):
+            for q in CSV_QUANTITIES:
                 for m, v in zip(MUSCLES, getattr(p, q)):
                     w.writerow([p.index, m, q, _fmt(v)])
             for m, v in zip(BETA_MUSCLES, p.beta):
@@ -170,6 +467,14 @@ class SolveResult:
                 w.writerow([p.index, "", f"residual_{k}", _fmt(v)])
             w.writerow([p.index, "", "status", p.status])
         return buf.getvalue()
+
+
+CSV_HEADER = "posture,muscle,quantity,value\n"
+
+
+def document_head(problem: str, method: str, qp_solver: str | None) -> dict[str, Any]:
+    """The keys of the result document before ``postures``, known before the solve."""
+    return {"problem": problem, "method": method, "qp_solver": qp_solver, "relaxfinger_version": __version__}
 
 
 def _json_value(v):

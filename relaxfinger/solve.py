@@ -14,9 +14,10 @@ feasibility LPs whether the load can be balanced at all.
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import time
-from typing import Any, Callable
+from typing import Any, Callable, Iterator
 
 import cvxpy as cp
 import numpy as np
@@ -28,8 +29,8 @@ from .extensor import lifted_matrices
 from .feasibility import diagnose
 from .identifiability import beta_intervals
 from .params import BETA_INDEX
-from .results import PostureResult, SolveResult, length_change_m
-from .solvers.base import RawSolution, SolverOptions
+from .results import STATUSES, PostureColumns, Postures, SolveResult, length_change_m
+from .solvers.base import RawSolution, SolverOptions, progress
 
 
 def _alternating(*args):
@@ -66,17 +67,6 @@ PLANNED_METHODS: tuple[str, ...] = ()
 ADOPT_BETTER = ("alternating", "lifted")
 
 
-def _certificate_record(cert, k: int, method_cost: float | None) -> dict:
-    """The JSON record of posture ``k``'s certificate."""
-    out = {"tolerance": GAP_TOLERANCE, "closed_by": cert.stage[k], "nodes": int(cert.nodes[k])}
-    if cert.reason[k]:
-        out["reason"] = cert.reason[k]
-    if method_cost is not None:
-        out["method_cost"] = method_cost
-        out["improved"] = True
-    return out
-
-
 class UsageError(ValueError):
     """An unknown method or QP solver: the message lists the valid names."""
 
@@ -95,27 +85,182 @@ def check_names(method: str, qp_solver: str | None) -> None:
         raise UsageError(f"QP solver '{qp_solver}' is not installed; installed QP solvers: {', '.join(qp_solvers())}")
 
 
+#: Postures per chunk of a long trial: each chunk is solved, checked, certified and
+#: written before the next, so memory stays bounded; a problem of up to this many
+#: postures is one chunk. A chunk's answer depends on the chunk only.
+CHUNK_SIZE = 10_000
+
+
+def chunk_bounds(n: int, size: int = CHUNK_SIZE) -> list[tuple[int, int]]:
+    """The chunks of ``n`` postures, (start, stop) each: as few as hold at most ``size``
+    postures, of sizes that differ by one at most (no short last chunk)."""
+    if size < 1:
+        raise UsageError(f"the chunk size must be at least 1, got {size}")
+    k = max(1, -(-n // size))
+    edges = [n * i // k for i in range(k + 1)]
+    return list(zip(edges[:-1], edges[1:]))
+
+
+def sub_problem(problem, start: int, stop: int):
+    """The postures ``start`` … ``stop − 1`` of ``problem`` as a problem of their own."""
+    if start == 0 and stop == problem.n:
+        return problem
+    sl = slice(start, stop)
+    return dataclasses.replace(
+        problem, theta=problem.theta[sl], mext=problem.mext[sl],
+        fingertip_force=None if problem.fingertip_force is None else problem.fingertip_force[sl],
+        times=None if problem.times is None else problem.times[sl])
+
+
+@dataclasses.dataclass
+class ChunkResult:
+    """One chunk's validated answers (its rows start at ``columns.start``) and what the
+    run's document sums or lists over chunks."""
+
+    columns: PostureColumns
+    solve_time_s: float
+    certificate_time_s: float
+    validation_time_s: float | None = None
+    trace: list | None = None
+    multistart: list | None = None
+    multistart_summary: list | None = None
+
+
+def solve_chunk(problem, start: int, method: str, options: SolverOptions, certify: bool = True,
+                fresh: bool = False) -> ChunkResult:
+    """Solve, check and certify every posture of ``problem`` (a chunk whose first
+    posture is posture ``start`` of the run). With ``fresh`` the alternation starts from
+    the state of a new process, so the answer does not depend on what ran before it
+    here (on a Dask worker, or after the previous chunk)."""
+    if fresh and method == "alternating":
+        from .solvers.alternating import forget_stacks
+        forget_stacks()
+    t0 = time.perf_counter()
+    raw = METHODS[method](problem.theta, problem.mext, problem.params, options)
+    out = assemble_chunk(problem, method, options, raw, certify, start)
+    out.validation_time_s = time.perf_counter() - t0 - raw.time_s
+    return out
+
+
+def iter_chunks(problem, method: str, options: SolverOptions, certify: bool = True, chunk_size: int = CHUNK_SIZE,
+                client=None, bar=None, task=None) -> Iterator[ChunkResult]:
+    """The chunks of ``problem``'s answer (:func:`chunk_bounds`) in order, each as soon
+    as it and those before it are done. With a ``dask.distributed`` client the chunks
+    run as tasks on its workers (a task whose worker dies runs again elsewhere, so no
+    posture is lost), else here one after the other; both give the same numbers.
+    ``task`` replaces :func:`solve_chunk` (same signature)."""
+    task = task or solve_chunk
+    bounds = chunk_bounds(problem.n, chunk_size)
+    if client is None:
+        for start, stop in bounds:
+            with bar.solving(start) if bar else contextlib.nullcontext():
+                chunk = task(sub_problem(problem, start, stop), start, method, options, certify, len(bounds) > 1)
+            if bar:
+                bar.advance(solved=len(chunk.columns), certified=len(chunk.columns))
+            yield chunk
+        return
+    yield from _chunks_on_dask(client, problem, method, options, certify, bounds, bar, task)
+
+
+def _chunks_on_dask(client, problem, method, options, certify, bounds, bar, task) -> Iterator[ChunkResult]:
+    from distributed import as_completed
+
+    quiet = dataclasses.replace(options, progress=False)  # a worker's stderr is nobody's terminal
+    # Each task carries its postures: a task's arguments survive the death of a worker.
+    futures = [client.submit(task, sub_problem(problem, a, b), a, method, quiet, certify, True,
+                             pure=False, retries=3) for a, b in bounds]
+    order = {f.key: i for i, f in enumerate(futures)}
+    arrived: dict[int, ChunkResult] = {}
+    following = 0
+    for future in as_completed(futures):
+        i = order[future.key]
+        arrived[i] = future.result()
+        future.release()
+        if bar:
+            n = len(arrived[i].columns)
+            bar.advance(solved=n, certified=n)
+        while following in arrived:  # written in chunk order
+            yield arrived.pop(following)
+            following += 1
+
+
 def solve(problem, method: str = "alternating", options: SolverOptions | None = None,
-          certify: bool = True) -> SolveResult:
+          certify: bool = True, *, chunk_size: int = CHUNK_SIZE, client=None, on_chunk=None) -> SolveResult:
     """Solve every posture of ``problem`` (a :class:`~relaxfinger.problem.Problem`) with
     ``method`` and validate the answers; with ``certify`` (the default) every optimal
     posture also gets a proven lower bound on its global optimum. Raises
-    :class:`UsageError` for unknown names."""
+    :class:`UsageError` for unknown names.
+
+    The postures are solved in chunks of at most ``chunk_size`` (:func:`iter_chunks`;
+    on the Dask ``client``'s workers if given); ``on_chunk(columns)`` receives each
+    chunk's :class:`~relaxfinger.results.PostureColumns` in order, e.g. to write it."""
     options = options or SolverOptions()
     check_names(method, options.qp_solver)
     options = dataclasses.replace(options, qp_solver=options.qp_solver.upper())
-    params = problem.params
-    t0 = time.perf_counter()
-    raw = METHODS[method](problem.theta, problem.mext, params, options)
-    solve_time = raw.time_s
-    result = assemble(problem, method, options, raw, certify=certify)
-    result.time_s = solve_time
-    result.extra["validation_time_s"] = time.perf_counter() - t0 - solve_time
+    chunk_bounds(problem.n, chunk_size)  # a bad size before any work
+    stages = ("solved",) + (("certified",) if certify else ()) + (("written",) if on_chunk else ())
+    chunks = []
+    with progress.pipeline(problem.n, problem.name, options.progress and problem.n > 1, stages) as bar:
+        for chunk in iter_chunks(problem, method, options, certify, chunk_size, client, bar):
+            chunks.append(chunk)
+            if on_chunk:
+                bar.doing("writing")
+                on_chunk(chunk.columns)
+                bar.advance(written=len(chunk.columns))
+    return _result(problem, method, options, chunks)
+
+
+def _result(problem, method: str, options: SolverOptions, chunks: list[ChunkResult]) -> SolveResult:
+    """The run's result from its chunks: answers by column, times summed."""
+    opts = {k: v for k, v in dataclasses.asdict(options).items() if k not in ("progress",)}
+    traces = [c.trace for c in chunks]
+    result = SolveResult(problem=problem.name, method=method,
+                         qp_solver=options.qp_solver if method == "alternating" else None,
+                         postures=Postures([c.columns for c in chunks]),
+                         time_s=sum(c.solve_time_s for c in chunks), options=opts,
+                         warnings=list(problem.warnings),
+                         trace=None if any(t is None for t in traces) else [r for t in traces for r in t])
+    result.extra["certificate_time_s"] = sum(c.certificate_time_s for c in chunks)
+    if all(c.validation_time_s is not None for c in chunks):
+        result.extra["validation_time_s"] = sum(c.validation_time_s for c in chunks)
+    if all(c.multistart is not None for c in chunks):
+        result.extra["multistart"] = [r for c in chunks for r in c.multistart]
+        result.extra["multistart_summary"] = [r for c in chunks for r in c.multistart_summary]
     return result
 
 
 def assemble(problem, method: str, options: SolverOptions, raw: RawSolution, certify: bool = True) -> SolveResult:
-    """Validate a method's raw answer and build the result."""
+    """Validate a method's raw answer for every posture of ``problem`` and build the
+    result (one chunk)."""
+    chunk = assemble_chunk(problem, method, options, raw, certify, 0)
+    return _result(problem, method, options, [chunk])
+
+
+def _certificate(problem, arms, F, a, e, beta, ok, raw):
+    """The certificate of the answers ``ok`` (relaxfinger.certify)."""
+    AF, Aw = lifted_matrices(arms, problem.params)
+    return certify_answer(problem.theta, problem.mext, AF, Aw, problem.params, F, a, e, beta, ok, lam=raw.lam)
+
+
+def _no_answer(problem, k: int, res, message: str) -> tuple[int, dict, str]:
+    """Status (index into STATUSES), diagnosis and message of posture ``k``, whose
+    answer failed the checks: infeasible where the feasibility LPs say the load cannot
+    be balanced, else failed, naming the checks."""
+    diagnosis = diagnose(problem.theta[k], problem.mext[k], problem.params)
+    if diagnosis is not None:
+        return STATUSES.index("infeasible"), diagnosis, diagnosis["message"]
+    failed = [name for name, v, tol in (("equilibrium", res.equilibrium_Nm[k], res.equilibrium_tol_Nm[k]),
+                                        ("Hill relation", res.hill_N[k], HILL_TOL_N),
+                                        ("bounds", res.bounds[k], BOUNDS_TOL)) if not (v <= tol)]
+    diagnosis = {"kind": "failed", "message": f"the returned point fails relaxfinger's checks: {', '.join(failed)}"
+                 + (f" ({message})" if message else ""), "checks_failed": failed}
+    return STATUSES.index("failed"), diagnosis, diagnosis["message"]
+
+
+def assemble_chunk(problem, method: str, options: SolverOptions, raw: RawSolution, certify: bool = True,
+                   start: int = 0) -> ChunkResult:
+    """Validate a method's raw answer for the postures of ``problem`` (posture ``start``
+    of the run onwards) and keep them by column."""
     params = problem.params
     n = problem.n
     F = np.asarray(raw.force, dtype=float)
@@ -133,8 +278,7 @@ def assemble(problem, method: str, options: SolverOptions, raw: RawSolution, cer
     cert = None
     method_cost = {}
     if ok.any() and certify:
-        AF, Aw = lifted_matrices(arms, params)
-        cert = certify_answer(problem.theta, problem.mext, AF, Aw, params, F, a, e, beta, ok, lam=raw.lam)
+        cert = _certificate(problem, arms, F, a, e, beta, ok, raw)
         lower = cert.lower
         if method in ADOPT_BETTER and cert.better:
             F, a, e, beta = F.copy(), a.copy(), e.copy(), beta.copy()
@@ -155,49 +299,33 @@ def assemble(problem, method: str, options: SolverOptions, raw: RawSolution, cer
     if ok.any():
         intervals[ok] = beta_intervals(problem.theta[ok], F[ok], problem.mext[ok], params, unbalanced="nan")
     certificate_time = time.perf_counter() - t_cert
-    postures = []
+    status = np.zeros(n, dtype=np.int8)
+    messages = list(raw.messages) if raw.messages else [""] * n
+    diagnoses = {}
+    for k in np.flatnonzero(~ok).tolist():
+        status[k], diagnoses[k], messages[k] = _no_answer(problem, k, res, messages[k])
     certified = raw.certified if raw.certified is not None else np.zeros(n, dtype=bool)
-    for k in range(n):
-        status = "optimal" if ok[k] else "failed"
-        diagnosis = None
-        message = raw.messages[k] if raw.messages else ""
-        if not ok[k]:
-            diagnosis = diagnose(problem.theta[k], problem.mext[k], params)
-            if diagnosis is not None:
-                status = "infeasible"
-                message = diagnosis["message"]
-            else:
-                failed = [name for name, v, tol in (("equilibrium", res.equilibrium_Nm[k], res.equilibrium_tol_Nm[k]),
-                                                    ("Hill relation", res.hill_N[k], HILL_TOL_N),
-                                                    ("bounds", res.bounds[k], BOUNDS_TOL)) if not (v <= tol)]
-                diagnosis = {"kind": "failed", "message": f"the returned point fails relaxfinger's checks: {', '.join(failed)}"
-                             + (f" ({message})" if message else ""), "checks_failed": failed}
-                message = diagnosis["message"]
-        postures.append(PostureResult(
-            index=k, status=status, angles_rad=problem.theta[k], mext_Nm=problem.mext[k], moment_arms_m=arms[k],
-            force_N=F[k], activation=a[k], strain=e[k], length_change_m=length_change_m(e[k], params),
-            neural_activation=u[k], beta=beta_rep[k], cost=float(cost[k]),
-            residuals={"equilibrium_Nm": float(res.equilibrium_Nm[k]), "hill_N": float(res.hill_N[k]),
-                       "bounds": float(res.bounds[k])},
-            iterations=int(raw.iterations[k]),
-            time_s=None if raw.posture_time_s is None else float(raw.posture_time_s[k]),
-            certified=bool(certified[k]) and bool(ok[k]), diagnosis=diagnosis, message=message,
-            beta_interval=intervals[k] if ok[k] and np.all(np.isfinite(intervals[k])) else None,
-            lower_bound=float(lower[k]) if ok[k] and np.isfinite(lower[k]) else None,
-            certificate=None if cert is None or not ok[k] else _certificate_record(cert, k, method_cost.get(k)),
-        ))
-    opts = {k: v for k, v in dataclasses.asdict(options).items() if k not in ("progress",)}
-    result = SolveResult(problem=problem.name, method=method,
-                         qp_solver=options.qp_solver if method == "alternating" else None,
-                         postures=postures, time_s=raw.time_s, options=opts, warnings=list(problem.warnings),
-                         trace=raw.trace)
-    result.extra["certificate_time_s"] = certificate_time
+    columns = PostureColumns(
+        start=start, angles_rad=problem.theta, mext_Nm=problem.mext, moment_arms_m=arms, force_N=F, activation=a,
+        strain=e, length_change_m=length_change_m(e, params), neural_activation=u, beta=beta_rep, cost=cost,
+        residuals={"equilibrium_Nm": np.asarray(res.equilibrium_Nm, dtype=float),
+                   "hill_N": np.asarray(res.hill_N, dtype=float), "bounds": np.asarray(res.bounds, dtype=float)},
+        iterations=np.asarray(raw.iterations, dtype=np.int64),
+        time_s=None if raw.posture_time_s is None else np.asarray(raw.posture_time_s, dtype=float),
+        status=status, certified=np.asarray(certified, dtype=bool) & ok,
+        lower_bound=np.where(ok & np.isfinite(lower), lower, np.nan), beta_interval=intervals, message=messages,
+        diagnosis=diagnoses)
+    if cert is not None:
+        columns.tolerance, columns.closed_by, columns.reason = GAP_TOLERANCE, list(cert.stage), list(cert.reason)
+        columns.nodes, columns.method_cost = np.asarray(cert.nodes, dtype=np.int64), method_cost
+    chunk = ChunkResult(columns, raw.time_s, certificate_time, trace=raw.trace)
     multistart = getattr(raw, "multistart", None)
     if multistart is not None and options.starts > 1:
-        result.extra["multistart"] = multistart
-        result.extra["multistart_summary"] = [
-            multistart_summary(runs, p.lower_bound) for runs, p in zip(multistart, postures)]
-    return result
+        chunk.multistart = multistart
+        chunk.multistart_summary = [
+            multistart_summary(runs, float(lb) if np.isfinite(lb) else None)
+            for runs, lb in zip(multistart, columns.lower_bound)]
+    return chunk
 
 
 def solver_options_from(problem, overrides: dict[str, Any]) -> SolverOptions:

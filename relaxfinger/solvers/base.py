@@ -2,8 +2,11 @@
 
 from __future__ import annotations
 
+import contextlib
+import contextvars
 import os
 import sys
+import threading
 import time
 from dataclasses import dataclass, field
 from typing import Any
@@ -80,35 +83,199 @@ class RawSolution:
 
 
 class progress:
-    """A minimal progress bar on stderr (only when ``enabled`` and stderr is a terminal,
-    or RELAXFINGER_PROGRESS=1); ``update(i, done, n)`` redraws it (step ``i``, or no step
-    when None; ``done`` of ``n`` ``unit``)."""
+    """Progress on stderr, for a person watching: drawn as a bar where stderr is a
+    terminal (or RELAXFINGER_PROGRESS=1), else a plain line every few seconds once a run
+    has taken that long (a short run stays silent); nothing unless ``enabled``.
+
+    A method's bar: ``update(i, done, n)`` redraws it (step ``i``, or no step when None;
+    ``done`` of ``n`` ``unit``); the steps shown are counted over the whole run, so they
+    never go back when a method starts a new round of sweeps. Inside a run's pipeline
+    (:meth:`pipeline`) a method's bar draws nothing itself: its counts go to the run's
+    bar, which counts the postures solved, certified and written over the whole run."""
+
+    #: Seconds between the plain lines where stderr is not a terminal (the first one too).
+    LINE_EVERY_S = 5.0
+    _pipeline: contextvars.ContextVar = contextvars.ContextVar("relaxfinger_pipeline", default=None)
 
     def __init__(self, total: int, label: str, enabled: bool, unit: str = "postures"):
         self.total = max(int(total), 1)
         self.label = label
         self.unit = unit
-        # Only for a person watching: a terminal on stderr, or RELAXFINGER_PROGRESS=1.
-        forced = os.environ.get("RELAXFINGER_PROGRESS", "") == "1"
-        self.enabled = enabled and (forced or sys.stderr.isatty())
+        self.terminal = os.environ.get("RELAXFINGER_PROGRESS", "") == "1" or sys.stderr.isatty()
+        self.outer = self._pipeline.get()
+        self.enabled = enabled and self.outer is None
         self.t0 = time.perf_counter()
         self._last = 0.0
+        self._lines = 0
+        self._step = self._step_base = self._last_i = 0
 
-    def update(self, i: int, done: int, n: int, final: bool = False) -> None:
+    def _steps(self, i) -> int | None:
+        """Step ``i`` of the method as a count over the run: a method that starts its
+        sweeps again from 0 continues the count."""
+        if i is None:
+            return None
+        if i < self._last_i:
+            self._step_base += self._last_i
+        self._last_i = i
+        self._step = max(self._step, self._step_base + i)
+        return self._step
+
+    def update(self, i: int | None, done: int, n: int, final: bool = False) -> None:
+        step = self._steps(i)
+        if self.outer is not None:
+            self.outer.method_update(step, done, n, final)
         if not self.enabled:
             return
         now = time.perf_counter()
-        if now - self._last < 0.1 and done < n and not final:
-            return
-        self._last = now
-        width = 30
-        frac = done / max(n, 1)
-        bar = "#" * int(width * frac) + "-" * (width - int(width * frac))
-        step = "" if i is None else f"  step {i}"
-        sys.stderr.write(f"\r{self.label} [{bar}] {done}/{n} {self.unit}{step}  {now - self.t0:6.2f} s")
+        if self.terminal:
+            if now - self._last < 0.1 and done < n and not final:
+                return
+            self._last = now
+            step_text = "" if step is None else f"  step {step}"
+            self._draw(f"{self.label} [{_bar(done / max(n, 1))}] {done}/{n} {self.unit}{step_text}  "
+                       f"{now - self.t0:6.2f} s")
+        elif now - self.t0 >= self.LINE_EVERY_S and now - self._last >= self.LINE_EVERY_S:
+            self._last = now
+            self._line(f"{self.label}: {done}/{n} {self.unit}" + ("" if step is None else f", step {step}")
+                       + f" ({now - self.t0:.1f} s)")
+
+    def _draw(self, text: str) -> None:
+        sys.stderr.write("\r" + text)
         sys.stderr.flush()
+        self._lines = max(self._lines, 1)
+
+    def _line(self, text: str) -> None:
+        sys.stderr.write(text + "\n")
+        sys.stderr.flush()
+        self._lines += 1
 
     def close(self) -> None:
-        if self.enabled:
+        if self.enabled and self.terminal and self._lines:
             sys.stderr.write("\n")
             sys.stderr.flush()
+
+    @classmethod
+    @contextlib.contextmanager
+    def pipeline(cls, total: int, label: str, enabled: bool, stages=("solved", "certified", "written")):
+        """The bar of a whole run of ``total`` postures through ``stages``, for the
+        duration of the ``with`` block; methods' bars inside it report to it."""
+        bar = _PipelineBar(total, label, enabled, tuple(stages))
+        token = cls._pipeline.set(bar if bar.enabled else None)
+        try:
+            yield bar
+        finally:
+            cls._pipeline.reset(token)
+            bar.close()
+
+
+def _bar(frac: float, width: int = 30) -> str:
+    filled = int(width * min(max(frac, 0.0), 1.0))
+    return "#" * filled + "-" * (width - filled)
+
+
+class _PipelineBar(progress):
+    """A run's bar (:meth:`progress.pipeline`): each posture counts once per stage, so
+    the bar reaches its end when every posture is solved, certified and written; a
+    clock redraws it (or prints the plain line) while a long step reports nothing."""
+
+    def __init__(self, total: int, label: str, enabled: bool, stages: tuple[str, ...]):
+        super().__init__(total, label, enabled)
+        self.outer = None
+        self.stages = stages
+        self.count = dict.fromkeys(stages, 0)
+        self.current = ""
+        self._base = 0          # postures solved before the chunk being solved here
+        self._in_chunk = 0      # of that chunk, solved so far (its method's count)
+        self._steps_before = 0  # the methods' steps in the chunks before this one
+        self._chunk_step = None
+        self._lock = threading.Lock()
+        self._stop = threading.Event()
+        self._clock = None
+        if self.enabled:
+            self._clock = threading.Thread(target=self._tick, daemon=True, name="relaxfinger-progress")
+            self._clock.start()
+
+    # what the pipeline reports
+    @contextlib.contextmanager
+    def solving(self, start: int):
+        """A chunk from posture ``start`` is being solved here; its method reports to the bar."""
+        with self._lock:
+            self._base, self._in_chunk, self.current = self.count["solved"], 0, "solving"
+        try:
+            yield self
+        finally:
+            with self._lock:
+                self._steps_before += self._chunk_step or 0
+                self._chunk_step = None
+
+    def method_update(self, step, done: int, n: int, final: bool = False) -> None:
+        with self._lock:
+            # Once the method has finished, every posture of the chunk has been through
+            # the solve (with an answer or not), and the certificate runs.
+            finished = final or done >= n
+            self._in_chunk = max(self._in_chunk, n if finished else done)
+            if step is not None:
+                self._chunk_step = max(self._chunk_step or 0, step)
+            if finished:
+                self.current = "certifying" if "certified" in self.stages else "checking"
+        self._render(force=finished)
+
+    def doing(self, what: str) -> None:
+        with self._lock:
+            self.current = what
+        self._render(force=True)
+
+    def advance(self, **counts: int) -> None:
+        with self._lock:
+            for stage, k in counts.items():
+                if stage in self.count:
+                    self.count[stage] = min(self.total, self.count[stage] + int(k))
+        self._render(force=True)
+
+    # drawing
+    def _shown(self) -> tuple[dict[str, int], float]:
+        shown = dict(self.count)
+        shown["solved"] = min(self.total, max(shown["solved"], self._base + self._in_chunk))
+        return shown, sum(shown.values()) / (self.total * len(self.stages))
+
+    def _text(self, now: float, terminal: bool) -> str:
+        shown, frac = self._shown()
+        counts = ", ".join(f"{s} {shown[s]}/{self.total}" for s in self.stages)
+        steps = self._steps_before + (self._chunk_step or 0)
+        step = f", step {steps}" if steps else ""
+        doing = f" ({self.current})" if self.current and frac < 1 else ""
+        if terminal:
+            return f"{self.label} [{_bar(frac)}] {counts}{step}{doing}  {now - self.t0:6.1f} s"
+        return f"{self.label}: {counts}{step}{doing} ({now - self.t0:.1f} s)"
+
+    def _render(self, force: bool = False) -> None:
+        if not self.enabled:
+            return
+        with self._lock:
+            now = time.perf_counter()
+            if self.terminal:
+                if force or now - self._last >= 0.1:
+                    self._last = now
+                    self._draw(self._text(now, True))
+            elif now - self.t0 >= self.LINE_EVERY_S and now - self._last >= self.LINE_EVERY_S:
+                self._last = now
+                self._line(self._text(now, False))
+
+    def _tick(self) -> None:
+        while not self._stop.wait(0.5):
+            self._render()
+
+    def close(self) -> None:
+        if self._clock is not None:
+            self._stop.set()
+            self._clock.join()
+        if not self.enabled:
+            return
+        now = time.perf_counter()
+        if self.terminal:
+            if self._lines:
+                self._draw(self._text(now, True))
+                sys.stderr.write("\n")
+                sys.stderr.flush()
+        elif self._lines:  # a run long enough to have said something says that it ended
+            self._line(self._text(now, False))

@@ -1,0 +1,291 @@
+"""Long trials in chunks: the streamed JSON and CSV are the document's bytes, the lazy
+postures are the assembled ones, chunks solved over Dask equal chunks solved here bit
+for bit (also when a worker is killed mid-run), the progress counts never go back, and
+the command line starts without the heavy imports."""
+
+from __future__ import annotations
+
+import json
+import os
+import re
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from cli_cases import run
+from relaxfinger.problem import load_problem
+from relaxfinger.results import STATUSES, PostureColumns, Postures, SolveResult, document_head
+from relaxfinger.solve import chunk_bounds, iter_chunks, solve, solve_chunk
+from relaxfinger.solvers.base import SolverOptions, progress
+from relaxfinger.stream import CsvWriter, JsonWriter
+
+ROOT = Path(__file__).resolve().parents[1]
+CLOSING = ROOT / "problems" / "closing_opening.toml"
+
+
+def _trajectory(tmp_path, n, force="[0.0, 5.0]", name="traj"):
+    path = tmp_path / f"{name}{n}.toml"
+    path.write_text(f'name = "{name}{n}"\n[postures]\ntrajectory = {{ kind = "closing_opening", n = {n}, '
+                    f'max_flexion_deg = [70, 100, 80] }}\n[load]\nkind = "fingertip"\nforce = {force}\n')
+    return path
+
+
+def _streamed(problem, tmp_path, **kw):
+    """Solve with the JSON and CSV writers attached; returns (result, JSON text, CSV text)."""
+    writers = (JsonWriter(str(tmp_path / "out.json"), document_head(problem.name, "alternating", "CLARABEL")),
+               CsvWriter(str(tmp_path / "out.csv")))
+    result = solve(problem, on_chunk=lambda cols: [w.write(cols) for w in writers], **kw)
+    for w in writers:
+        w.finish(result)
+    return result, (tmp_path / "out.json").read_text(), (tmp_path / "out.csv").read_text()
+
+
+def _as_list(result: SolveResult) -> SolveResult:
+    """The same result with its postures as a plain list: the dict-by-dict path."""
+    import dataclasses
+    return dataclasses.replace(result, postures=list(result.postures))
+
+
+# --------------------------------------------------------------------------- chunks
+
+
+def test_chunk_bounds_are_balanced_and_cover_every_posture():
+    assert chunk_bounds(300, 10_000) == [(0, 300)]
+    assert chunk_bounds(30_001, 10_000) == [(0, 7500), (7500, 15000), (15000, 22500), (22500, 30001)]
+    b = chunk_bounds(97, 10)
+    assert b[0][0] == 0 and b[-1][1] == 97 and all(s1 == e0 for (_, e0), (s1, _) in zip(b, b[1:]))
+    assert {e - s for s, e in b} == {9, 10}
+
+
+@pytest.mark.parametrize("chunk_size", [10_000, 70])
+def test_streamed_json_and_csv_are_the_documents_bytes(tmp_path, chunk_size):
+    """Infeasible postures too (10 N at the fingertip: diagnosis records); several
+    chunks or one."""
+    problem = load_problem(_trajectory(tmp_path, 200, "[0.0, 10.0]"))
+
+    result, text, csv_text = _streamed(problem, tmp_path, chunk_size=chunk_size)
+    assert len(result.chunks) == len(chunk_bounds(200, chunk_size))
+    assert 0 < result.counts["infeasible"] < 200
+    doc = {**result.json_head(), "postures": [p.to_json() for p in result.postures], **result.json_tail()}
+    assert text == json.dumps(doc, indent=2, allow_nan=False) + "\n"
+    assert csv_text == _as_list(result).to_csv()
+    assert json.loads(text)["summary"]["infeasible"] == result.counts["infeasible"]
+
+
+def test_posture_records_with_every_optional_key_are_jsons_bytes():
+    """A hand-made chunk: a certificate with reason, method_cost and improved, a failed
+    posture's diagnosis, a posture without a bound, per-posture times, a message with
+    characters JSON escapes."""
+    n = 3
+    rng = np.random.default_rng(4)
+    f = lambda *shape: rng.uniform(0.1, 2.0, shape)  # noqa: E731
+    beta = f(n, 4)
+    beta[1, 2] = np.nan
+    cols = PostureColumns(
+        start=5, angles_rad=f(n, 3), mext_Nm=f(n, 3), moment_arms_m=f(n, 13), force_N=f(n, 6), activation=f(n, 6),
+        strain=f(n, 6), length_change_m=f(n, 6), neural_activation=f(n, 6), beta=beta, cost=np.array([1.5, 2.5, np.inf]),
+        residuals={"equilibrium_Nm": f(n), "hill_N": np.array([0.0, 1e-300, np.nan]), "bounds": f(n)},
+        iterations=np.array([3, 0, 7]), time_s=np.array([0.25, 1e-5, 3.0]), status=np.array([0, 0, 2], np.int8),
+        certified=np.array([True, False, False]), lower_bound=np.array([1.25, np.nan, np.nan]),
+        beta_interval=np.stack([f(4, 2), np.full((4, 2), np.nan), f(4, 2)]),
+        message=["", 'said "no" \\ twice\u00b5', "failed"],
+        diagnosis={2: {"kind": "failed", "message": "the returned point fails", "checks_failed": ["bounds"]}},
+        tolerance=1e-6, closed_by=[None, "dual", None], nodes=np.array([400, 0, 0]),
+        reason=["node limit (400 nodes)", None, None], method_cost={0: 1.75})
+    records = cols.json_records()
+    for k in range(n):
+        expected = json.dumps(cols.posture(k).to_json(), indent=2, allow_nan=False)
+        assert records[k] == "\n".join("    " + line for line in expected.split("\n"))
+    p0 = cols.posture(0).to_json()
+    assert p0["certificate"] == {"tolerance": 1e-6, "closed_by": None, "nodes": 400, "reason": "node limit (400 nodes)",
+                                 "method_cost": 1.75, "improved": True}
+    assert p0["gap"] == (1.5 - 1.25) / 1.5 and p0["index"] == 5
+    assert cols.posture(1).beta_interval is None and cols.posture(2).cost == np.inf
+
+
+def test_lazy_postures_index_like_a_list(tmp_path):
+    result = solve(load_problem(_trajectory(tmp_path, 60)), chunk_size=25)
+    postures = result.postures
+    assert isinstance(postures, Postures) and len(postures) == 60 and len(result.chunks) == 3
+    listed = list(postures)
+    assert [p.index for p in listed] == list(range(60))
+    assert postures[-1].index == 59 and [p.index for p in postures[18:23]] == [18, 19, 20, 21, 22]
+    assert postures[40].to_json() == listed[40].to_json()
+    with pytest.raises(IndexError):
+        postures[60]
+    np.testing.assert_array_equal(result.array("force_N"), np.array([p.force_N for p in listed]))
+    assert result.counts == _as_list(result).counts
+
+
+def test_committed_problem_is_one_chunk_and_its_answer_unchanged_by_the_columns():
+    """closing_opening (300 postures) is one chunk; assembling it and listing its
+    postures gives what the one-chunk document says."""
+    result = solve(load_problem(CLOSING))
+    assert len(result.chunks) == 1
+    doc = result.to_json()
+    assert doc["summary"]["n"] == 300 and doc["summary"]["optimal"] == 300
+    assert [p["cost"] for p in doc["postures"]] == result.array("cost").tolist()
+
+
+# --------------------------------------------------------------------------- Dask
+
+_MARKER = "RELAXFINGER_TEST_KILL_MARKER"
+
+
+def chunk_that_kills_its_worker_once(problem, start, method, options, certify, fresh):
+    """The chunk from posture 24: the first time, its worker process dies (no goodbye,
+    as a killed machine) before it answers; afterwards the plain chunk task."""
+    marker = Path(os.environ[_MARKER])
+    if start == 24 and not marker.exists():
+        marker.write_text(str(os.getpid()))
+        os._exit(1)
+    return solve_chunk(problem, start, method, options, certify, fresh)
+
+
+@pytest.fixture(scope="module")
+def trajectory_96(tmp_path_factory):
+    return load_problem(_trajectory(tmp_path_factory.mktemp("traj"), 96))
+
+
+@pytest.fixture(scope="module")
+def in_process(trajectory_96):
+    return list(iter_chunks(trajectory_96, "alternating", SolverOptions(), True, chunk_size=24))
+
+
+@pytest.fixture(scope="module")
+def cluster(tmp_path_factory):
+    distributed = pytest.importorskip("distributed")
+    import cloudpickle
+
+    from relaxfinger.sweep import local_cluster
+
+    # The killing task travels by value: the workers need not import this test module.
+    cloudpickle.register_pickle_by_value(sys.modules[__name__])
+    marker = tmp_path_factory.mktemp("kill") / "killed"
+    os.environ[_MARKER] = str(marker)  # the workers inherit it
+    with local_cluster(2) as c, distributed.Client(c) as client:
+        yield client, marker
+
+
+def _same_chunks(a, b):
+    assert [c.columns.start for c in a] == [c.columns.start for c in b]
+    for x, y in zip(a, b):
+        assert x.columns.json_records() == y.columns.json_records()  # every number's repr
+        for name in ("force_N", "activation", "strain", "beta", "cost", "lower_bound", "beta_interval"):
+            np.testing.assert_array_equal(getattr(x.columns, name), getattr(y.columns, name))
+
+
+def test_chunks_on_dask_equal_chunks_in_process_bit_for_bit(trajectory_96, in_process, cluster):
+    client, _ = cluster
+    on_dask = list(iter_chunks(trajectory_96, "alternating", SolverOptions(), True, chunk_size=24, client=client))
+    assert len(on_dask) == 4 and sum(len(c.columns) for c in on_dask) == 96
+    _same_chunks(in_process, on_dask)
+    assert all(c.columns.counts()["optimal"] == 24 for c in on_dask)
+
+
+def test_a_worker_killed_mid_run_loses_no_posture(trajectory_96, in_process, cluster):
+    client, marker = cluster
+    got = list(iter_chunks(trajectory_96, "alternating", SolverOptions(), True, chunk_size=24, client=client,
+                           task=chunk_that_kills_its_worker_once))
+    assert marker.exists()  # a worker did die with the chunk from posture 24
+    assert int(marker.read_text()) not in client.run(os.getpid).values()
+    _same_chunks(in_process, got)
+    result_postures = Postures([c.columns for c in got])
+    assert [p.index for p in result_postures] == list(range(96))
+
+
+def test_cli_solve_on_a_local_cluster_writes_the_in_process_document(tmp_path, trajectory_96):
+    """--workers 2 and --chunk-size: the document equals the in-process one but for times
+    and environment."""
+    path = _trajectory(tmp_path, 96)
+    docs = []
+    for extra in ([], ["--workers", "2"]):
+        out = tmp_path / f"out{len(docs)}.json"
+        proc = subprocess.run([sys.executable, "-m", "relaxfinger", "solve", str(path), "--json", str(out),
+                               "--chunk-size", "24", "--quiet", *extra], capture_output=True, text=True, timeout=600)
+        assert proc.returncode == 0, proc.stderr
+        doc = json.loads(out.read_text())
+        for key in ("environment", "certificate_time_s", "validation_time_s"):
+            doc.pop(key)
+        doc["summary"].pop("time_s")
+        docs.append(doc)
+    assert docs[0] == docs[1]
+    assert len(docs[0]["postures"]) == 96
+
+
+# --------------------------------------------------------------------------- progress
+
+_COUNTS = re.compile(r"solved (\d+)/(\d+)(?:, certified (\d+)/\d+)?(?:, written (\d+)/\d+)?(?:, step (\d+))?")
+
+
+def _progress_states(stderr: str):
+    return [tuple(int(v) if v else -1 for v in m.groups()) for m in _COUNTS.finditer(stderr)]
+
+
+def test_progress_counts_every_stage_and_never_goes_back(tmp_path):
+    path = _trajectory(tmp_path, 90)
+    env = {**os.environ, "RELAXFINGER_PROGRESS": "1"}
+    proc = subprocess.run([sys.executable, "-m", "relaxfinger", "solve", str(path), "--json", str(tmp_path / "o.json"),
+                           "--chunk-size", "30"], capture_output=True, text=True, env=env, timeout=600)
+    assert proc.returncode == 0, proc.stderr
+    states = _progress_states(proc.stderr)
+    assert len(states) >= 3, proc.stderr
+    for column in range(5):
+        seq = [s[column] for s in states if s[column] >= 0]
+        assert seq == sorted(seq), (column, seq)
+    solved, total, certified, written, step = states[-1]
+    assert (solved, total, certified, written) == (90, 90, 90, 90)
+    assert step > 0
+    # Written never runs ahead of certified, nor certified ahead of solved.
+    assert all(s[0] >= s[2] >= s[3] for s in states)
+
+
+def test_plain_lines_where_stderr_is_no_terminal(monkeypatch, capsys, tmp_path):
+    """Not a terminal: a plain line at most every LINE_EVERY_S, the counts never going
+    back; a run shorter than that prints nothing (the default: a test's runs)."""
+    problem = load_problem(_trajectory(tmp_path, 40))
+    monkeypatch.delenv("RELAXFINGER_PROGRESS", raising=False)
+    solve(problem, options=SolverOptions(progress=True), chunk_size=20)
+    assert capsys.readouterr().err == ""
+    monkeypatch.setattr(progress, "LINE_EVERY_S", 0.0)
+    solve(problem, options=SolverOptions(progress=True), chunk_size=20)
+    err = capsys.readouterr().err
+    assert "\r" not in err and err.endswith("\n")
+    states = _progress_states(err)
+    assert states and states[-1][:3] == (40, 40, 40)
+    assert [s[0] for s in states] == sorted(s[0] for s in states)
+
+
+def test_a_methods_steps_never_go_back_when_its_sweeps_start_again(monkeypatch, capsys):
+    monkeypatch.setenv("RELAXFINGER_PROGRESS", "1")
+    bar = progress(200, "alternating", True)
+    for i, done in ((0, 1), (3, 2), (7, 5), (0, 6), (2, 8), (1, 9)):
+        bar.update(i, done, 10, final=True)
+    bar.close()
+    steps = [int(s) for s in re.findall(r"step (\d+)", capsys.readouterr().err)]
+    assert steps == [0, 3, 7, 7, 9, 10]
+
+
+# --------------------------------------------------------------------------- start-up
+
+
+@pytest.mark.parametrize("argv", [["--help"], ["--version"], ["validate", str(ROOT / "problems" / "table2.toml")]])
+def test_quick_commands_do_not_import_the_solvers(argv):
+    code = ("import sys\nfrom relaxfinger.cli import main\ntry:\n    main(%r)\nexcept SystemExit:\n    pass\n"
+            "heavy = ('cvxpy', 'scipy', 'dask', 'distributed', 'relaxfinger.sweep', 'relaxfinger.solvers', "
+            "'relaxfinger.solve', 'importlib.metadata')\n"
+            "print(sorted(m for m in sys.modules if m.startswith(heavy)))" % argv)
+    proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60)
+    assert proc.returncode == 0, proc.stderr
+    assert proc.stdout.strip().splitlines()[-1] == "[]"
+
+
+def test_solve_to_stdout_streams_the_document(capsys, tmp_path):
+    code, out, _ = run(capsys, "solve", _trajectory(tmp_path, 30), "--json", "-", "--chunk-size", "10", "--quiet")
+    assert code == 0
+    doc = json.loads(out)
+    assert [p["index"] for p in doc["postures"]] == list(range(30)) and doc["summary"]["optimal"] == 30
+    assert STATUSES[0] == "optimal"
