@@ -301,6 +301,12 @@ methods:
   ipopt        the same NLP with IPOPT through CasADi (exact derivatives and Hessian);
                needs the extra: pip install 'relaxfinger[ipopt]'; --starts N as slsqp
 
+long trials: the postures are solved, checked, certified and written to --json and
+--csv in chunks of --chunk-size (default 10000; a chunk's answer depends on its postures
+only), so memory stays bounded; --workers K (a local Dask cluster) or --scheduler ADDRESS
+(a running one) solve the chunks on Dask workers with the same numbers, bit for bit, and a
+chunk whose worker dies runs again on another.
+
 exit status: 0 every posture optimal; 1 some posture infeasible or failed; 2 bad input.
 
 examples:
@@ -309,6 +315,8 @@ examples:
   relaxfinger solve problems/table2.toml --method slsqp --starts 20 --seed 1
   relaxfinger solve problems/closing_opening.toml --qp-solver OSQP --trace trace.json
   relaxfinger solve problems/table2.toml --json - | python -m json.tool
+  relaxfinger solve trial.toml --json trial.json --workers 2
+  relaxfinger solve trial.toml --json trial.json --scheduler tcp://10.0.0.5:8786
 """
 
 

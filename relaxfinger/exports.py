@@ -56,7 +56,7 @@ def _num(v: float) -> str:
 
 def no_answer(result) -> np.ndarray:
     """(n,) True where the posture has no answer (infeasible or failed)."""
-    return np.array([p.status != "optimal" for p in result.postures])
+    return result.statuses() != 0
 
 
 def answers(result, field: str) -> np.ndarray:

@@ -162,6 +162,7 @@ class PostureColumns:
     nodes: np.ndarray | None = None
     reason: list | None = None
     method_cost: dict[int, float] = field(default_factory=dict)
+    _text: dict | None = field(default=None, repr=False, compare=False)
 
     def __len__(self) -> int:
         return int(self.cost.shape[0])
@@ -209,61 +210,74 @@ class PostureColumns:
 
     # ----------------------------------------------------------------- text output
 
+    def _tokens(self) -> dict[str, np.ndarray]:
+        """The JSON text of every number (object arrays, one row per posture), made once
+        for the document and the CSV alike."""
+        if self._text is None:
+            self._text = {name: _float_tokens(getattr(self, name)) for name, _ in VECTORS}
+            self._text.update({name: _float_tokens(self.residuals[name]) for name in RESIDUALS})
+            self._text.update(cost=_float_tokens(self.cost), lower_bound=_float_tokens(self.lower_bound),
+                              gap=_float_tokens(self.gap()))
+        return self._text
+
+    def release_text(self) -> None:
+        """Forget the text of the numbers (once the chunk is written)."""
+        self._text = None
+
     def json_records(self) -> list[str]:
         """Each row's record as ``json.dumps(posture.to_json(), indent=2)`` writes it inside
         the result document's ``postures`` list (4 spaces in), built from the columns at
         once: the same bytes, without a dict per posture."""
         n = len(self)
-        tok = {name: _float_tokens(getattr(self, name)) for name, _ in VECTORS}
-        cost, lower, gap = _float_tokens(self.cost), _float_tokens(self.lower_bound), _float_tokens(self.gap())
-        res = {name: _float_tokens(self.residuals[name]) for name in RESIDUALS}
-        times = ["null"] * n if self.time_s is None else _float_tokens(self.time_s)
-        intervals = _interval_blocks(self)
+        tok = self._tokens()
         enc = json.encoder.encode_basestring_ascii
-        out = []
-        width = {name: len(names) for name, names in VECTORS}
-        for k in range(n):
-            values = [str(self.start + k), enc(STATUSES[self.status[k]])]
-            for name, _ in VECTORS[:4]:
-                values.extend(tok[name][k * width[name]:(k + 1) * width[name]])
-            values.append(intervals[k])
-            for name, _ in VECTORS[4:]:
-                values.extend(tok[name][k * width[name]:(k + 1) * width[name]])
-            values += [cost[k], lower[k], gap[k], "true" if self.certified[k] else "false",
-                       _nested(self.certificate(k)), res["equilibrium_Nm"][k], res["hill_N"][k], res["bounds"][k],
-                       str(int(self.iterations[k])), times[k], _nested(self.diagnosis.get(k)), enc(self.message[k])]
-            out.append(_POSTURE_TEMPLATE % tuple(values))
-        return out
+        column = _object_column
+        table = [column(str(self.start + k) for k in range(n)), _status_tokens(self.status)]
+        table += [tok[name] for name, _ in VECTORS[:4]] + [column(_interval_blocks(self))]
+        table += [tok[name] for name, _ in VECTORS[4:]]
+        table += [tok["cost"], tok["lower_bound"], tok["gap"],
+                  np.where(self.certified, "true", "false").astype(object)[:, None],
+                  column(_nested(self.certificate(k)) for k in range(n))]
+        table += [tok[name] for name in RESIDUALS]
+        table += [column(str(int(i)) for i in self.iterations.tolist()),
+                  column(["null"] * n) if self.time_s is None else _float_tokens(self.time_s),
+                  column(_nested(self.diagnosis.get(k)) for k in range(n)), column(map(enc, self.message))]
+        rows = np.concatenate([t.reshape(n, -1) for t in table], axis=1).tolist()
+        return [_POSTURE_TEMPLATE % tuple(row) for row in rows]
 
     def csv_text(self) -> str:
         """The rows of the tidy CSV (:meth:`SolveResult.to_csv`) of these postures."""
-        parts = [_fmt_tokens(getattr(self, q)) for q in CSV_QUANTITIES]
-        beta = _fmt_tokens(self.beta)
-        cost = _fmt_tokens(self.cost)
-        res = [_fmt_tokens(self.residuals[name]) for name in RESIDUALS]
-        lines = []
-        for k in range(len(self)):
-            values = [str(self.start + k)]
-            for tokens in parts:
-                values.extend(tokens[6 * k:6 * k + 6])
-            values.extend(beta[4 * k:4 * k + 4])
-            values += [cost[k], res[0][k], res[1][k], res[2][k], STATUSES[self.status[k]]]
-            lines.append(_CSV_TEMPLATE.format(*values))
-        return "".join(lines)
+        n = len(self)
+        tok = self._tokens()
+        table = [_object_column(str(self.start + k) for k in range(n))]
+        table += [tok[q] for q in CSV_QUANTITIES] + [tok["beta"], tok["cost"]] + [tok[r] for r in RESIDUALS]
+        table.append(np.array(STATUSES, dtype=object)[self.status][:, None])
+        rows = np.concatenate([t.reshape(n, -1) for t in table], axis=1)
+        rows[rows == "null"] = ""  # the CSV's empty value for a number that is not finite
+        return "".join(_CSV_TEMPLATE.format(*row) for row in rows.tolist())
 
 
-def _float_tokens(values) -> list[str]:
-    """JSON's text of each number (row-major), ``null`` where it is not finite."""
-    arr = np.asarray(values, dtype=float).ravel()
-    out = list(map(float.__repr__, arr.tolist()))
-    for i in np.flatnonzero(~np.isfinite(arr)).tolist():
-        out[i] = "null"
+def _object_column(values) -> np.ndarray:
+    values = list(values)
+    out = np.empty((len(values), 1), dtype=object)
+    out[:, 0] = values
     return out
 
 
-def _fmt_tokens(values) -> list[str]:
-    """The CSV's text of each number (row-major): repr, empty where it is not finite."""
-    return [t if t != "null" else "" for t in _float_tokens(values)]
+def _status_tokens(status) -> np.ndarray:
+    return np.array([json.dumps(s) for s in STATUSES], dtype=object)[status][:, None]
+
+
+def _float_tokens(values) -> np.ndarray:
+    """JSON's text of each number (an object array of the same shape), ``null`` where
+    it is not finite. Each distinct number is written once (a trajectory repeats many:
+    silent muscles, constant moment arms, β at its bounds)."""
+    arr = np.ascontiguousarray(values, dtype=float)
+    bits, inverse = np.unique(arr.view(np.int64).ravel(), return_inverse=True)  # bits: 0.0 and -0.0 differ
+    distinct = bits.view(np.float64)
+    text = np.array(list(map(float.__repr__, distinct.tolist())), dtype=object)
+    text[~np.isfinite(distinct)] = "null"
+    return text[inverse].reshape(arr.shape)
 
 
 def _nested(value) -> str:
@@ -277,8 +291,11 @@ def _interval_blocks(cols: PostureColumns) -> list[str]:
     """Each row's ``beta_interval`` text (null where the posture has none)."""
     iv = cols.beta_interval
     has = (cols.status == 0) & np.all(np.isfinite(iv.reshape(len(cols), -1)), axis=1)
-    tokens = _float_tokens(iv)
-    return [_INTERVAL_TEMPLATE % tuple(tokens[8 * k:8 * k + 8]) if has[k] else "null" for k in range(len(cols))]
+    tokens = _float_tokens(iv[has]).reshape(-1, 8).tolist()
+    out = ["null"] * len(cols)
+    for k, row in zip(np.flatnonzero(has).tolist(), tokens):
+        out[k] = _INTERVAL_TEMPLATE % tuple(row)
+    return out
 
 
 def _templates() -> tuple[str, str, str]:

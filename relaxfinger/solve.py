@@ -23,7 +23,7 @@ import cvxpy as cp
 import numpy as np
 
 from .activation import neural_from_activation
-from .certify import GAP_TOLERANCE, certify as certify_answer
+from .certify import GAP_TOLERANCE, Certificate, certify as certify_answer
 from .check import BOUNDS_TOL, HILL_TOL_N, paper_cost, residuals
 from .extensor import lifted_matrices
 from .feasibility import diagnose
@@ -170,6 +170,8 @@ def _chunks_on_dask(client, problem, method, options, certify, bounds, bar, task
     futures = [client.submit(task, sub_problem(problem, a, b), a, method, quiet, certify, True,
                              pure=False, retries=3) for a, b in bounds]
     order = {f.key: i for i, f in enumerate(futures)}
+    if bar:
+        bar.doing("on the Dask workers")
     arrived: dict[int, ChunkResult] = {}
     following = 0
     for future in as_completed(futures):
@@ -206,6 +208,7 @@ def solve(problem, method: str = "alternating", options: SolverOptions | None = 
             if on_chunk:
                 bar.doing("writing")
                 on_chunk(chunk.columns)
+                chunk.columns.release_text()
                 bar.advance(written=len(chunk.columns))
     return _result(problem, method, options, chunks)
 
@@ -236,10 +239,29 @@ def assemble(problem, method: str, options: SolverOptions, raw: RawSolution, cer
     return _result(problem, method, options, [chunk])
 
 
+#: Postures certified at a time within a chunk: the certificate's work arrays grow with
+#: the postures it is given (about 0.2 MB each), and it treats each posture on its own.
+CERTIFY_BLOCK = 1_000
+
+
 def _certificate(problem, arms, F, a, e, beta, ok, raw):
-    """The certificate of the answers ``ok`` (relaxfinger.certify)."""
-    AF, Aw = lifted_matrices(arms, problem.params)
-    return certify_answer(problem.theta, problem.mext, AF, Aw, problem.params, F, a, e, beta, ok, lam=raw.lam)
+    """The certificate of the answers ``ok`` (relaxfinger.certify), ``CERTIFY_BLOCK``
+    postures at a time."""
+    n = problem.n
+    lam = raw.lam if raw.lam is not None else np.full((n, 3), np.nan)
+    parts = []
+    for b0 in range(0, n, CERTIFY_BLOCK):
+        b = slice(b0, min(n, b0 + CERTIFY_BLOCK))
+        AF, Aw = lifted_matrices(arms[b], problem.params)
+        parts.append(certify_answer(problem.theta[b], problem.mext[b], AF, Aw, problem.params, F[b], a[b], e[b],
+                                    beta[b], ok[b], lam=lam[b]))
+    if len(parts) == 1:
+        return parts[0]
+    return Certificate(
+        lower=np.concatenate([c.lower for c in parts]),
+        better={b0 + p: v for b0, c in zip(range(0, n, CERTIFY_BLOCK), parts) for p, v in c.better.items()},
+        stage=[s for c in parts for s in c.stage], nodes=np.concatenate([c.nodes for c in parts]),
+        reason=[r for c in parts for r in c.reason])
 
 
 def _no_answer(problem, k: int, res, message: str) -> tuple[int, dict, str]:
