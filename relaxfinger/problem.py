@@ -693,11 +693,11 @@ def _bowstring_warnings(theta: np.ndarray, params: Parameters) -> list[str]:
     θ* = 2 atan(d/h), naming them (geometry.bowstring_peak); postures with the same
     arms past the peak share a line, summarised as the range warnings are when many."""
     past = past_bowstring_peak(theta, params)
+    rows = np.flatnonzero(past.any(axis=1))
+    patterns, first, inverse = np.unique(past[rows], axis=0, return_index=True, return_inverse=True)
     groups: dict[tuple[int, ...], list[int]] = {}
-    for k in range(theta.shape[0]):
-        arms = tuple(int(a) for a in np.flatnonzero(past[k]))
-        if arms:
-            groups.setdefault(arms, []).append(k)
+    for g in np.argsort(first):  # in the order the postures first show them
+        groups[tuple(np.flatnonzero(patterns[g]).tolist())] = rows[inverse.ravel() == g].tolist()
     out = []
     for arms, idx in groups.items():
         names = ", ".join(

@@ -181,6 +181,7 @@ def _chunks_on_dask(client, problem, method, options, certify, bounds, bar, task
         if bar:
             n = len(arrived[i].columns)
             bar.advance(solved=n, certified=n)
+            bar.doing("on the Dask workers")
         while following in arrived:  # written in chunk order
             yield arrived.pop(following)
             following += 1

@@ -230,6 +230,7 @@ class _PipelineBar(progress):
             for stage, k in counts.items():
                 if stage in self.count:
                     self.count[stage] = min(self.total, self.count[stage] + int(k))
+            self.current = ""  # until the pipeline says what comes next
         self._render(force=True)
 
     # drawing
