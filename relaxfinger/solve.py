@@ -256,6 +256,7 @@ def _certificate(problem, arms, F, a, e, beta, ok, raw):
         AF, Aw = lifted_matrices(arms[b], problem.params)
         parts.append(certify_answer(problem.theta[b], problem.mext[b], AF, Aw, problem.params, F[b], a[b], e[b],
                                     beta[b], ok[b], lam=lam[b]))
+        progress.passed("certified", b.stop - b.start)
     if len(parts) == 1:
         return parts[0]
     return Certificate(

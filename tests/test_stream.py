@@ -17,7 +17,7 @@ import pytest
 
 from cli_cases import run
 from relaxfinger.problem import load_problem
-from relaxfinger.results import STATUSES, PostureColumns, Postures, SolveResult, document_head
+from relaxfinger.results import PostureColumns, Postures, SolveResult, document_head
 from relaxfinger.solve import chunk_bounds, iter_chunks, solve, solve_chunk
 from relaxfinger.solvers.base import SolverOptions, progress
 from relaxfinger.stream import CsvWriter, JsonWriter
@@ -197,7 +197,7 @@ def test_a_worker_killed_mid_run_loses_no_posture(trajectory_96, in_process, clu
     assert [p.index for p in result_postures] == list(range(96))
 
 
-def test_cli_solve_on_a_local_cluster_writes_the_in_process_document(tmp_path, trajectory_96):
+def test_cli_solve_on_a_local_cluster_writes_the_in_process_document(tmp_path):
     """--workers 2 and --chunk-size: the document equals the in-process one but for times
     and environment."""
     path = _trajectory(tmp_path, 96)
@@ -288,4 +288,17 @@ def test_solve_to_stdout_streams_the_document(capsys, tmp_path):
     assert code == 0
     doc = json.loads(out)
     assert [p["index"] for p in doc["postures"]] == list(range(30)) and doc["summary"]["optimal"] == 30
-    assert STATUSES[0] == "optimal"
+
+
+@pytest.mark.parametrize("argv, code, words", [
+    (["--chunk-size", "0"], 2, "--chunk-size must be positive"),
+    (["--workers", "-1"], 2, "--workers must be 0 or more"),
+    (["--workers", "2", "--scheduler", "tcp://127.0.0.1:9"], 2, "with --scheduler"),
+    (["--connect-timeout", "0"], 2, "--connect-timeout must be a positive"),
+    (["--scheduler", "tcp://127.0.0.1:9", "--connect-timeout", "0.5"], 1, "cannot connect to the Dask scheduler"),
+])
+def test_solve_refuses_bad_chunk_and_dask_options_in_one_line(capsys, tmp_path, argv, code, words):
+    out_file = tmp_path / "never.json"
+    got, out, err = run(capsys, "solve", ROOT / "problems" / "table2.toml", "--json", out_file, *argv)
+    assert got == code and out == "" and len(err.splitlines()) == 1 and words in err, err
+    assert list(tmp_path.iterdir()) == []  # neither the document nor a partial one

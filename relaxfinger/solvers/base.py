@@ -155,6 +155,14 @@ class progress:
             sys.stderr.flush()
 
     @classmethod
+    def passed(cls, stage: str, k: int) -> None:
+        """``k`` more postures of the chunk being solved here went through ``stage``
+        (e.g. a block of the certificate): counted on the run's bar, if one is drawn."""
+        bar = cls._pipeline.get()
+        if bar is not None:
+            bar.chunk_passed(stage, k)
+
+    @classmethod
     @contextlib.contextmanager
     def pipeline(cls, total: int, label: str, enabled: bool, stages=("solved", "certified", "written")):
         """The bar of a whole run of ``total`` postures through ``stages``, for the
@@ -184,8 +192,8 @@ class _PipelineBar(progress):
         self.stages = stages
         self.count = dict.fromkeys(stages, 0)
         self.current = ""
-        self._base = 0          # postures solved before the chunk being solved here
-        self._in_chunk = 0      # of that chunk, solved so far (its method's count)
+        self._base = dict(self.count)            # per stage, before the chunk being solved here
+        self._in_chunk = dict.fromkeys(stages, 0)  # of that chunk, so far
         self._steps_before = 0  # the methods' steps in the chunks before this one
         self._chunk_step = None
         self._lock = threading.Lock()
@@ -200,7 +208,7 @@ class _PipelineBar(progress):
     def solving(self, start: int):
         """A chunk from posture ``start`` is being solved here; its method reports to the bar."""
         with self._lock:
-            self._base, self._in_chunk, self.current = self.count["solved"], 0, "solving"
+            self._base, self._in_chunk, self.current = dict(self.count), dict.fromkeys(self.stages, 0), "solving"
         try:
             yield self
         finally:
@@ -213,12 +221,18 @@ class _PipelineBar(progress):
             # Once the method has finished, every posture of the chunk has been through
             # the solve (with an answer or not), and the certificate runs.
             finished = final or done >= n
-            self._in_chunk = max(self._in_chunk, n if finished else done)
+            self._in_chunk["solved"] = max(self._in_chunk["solved"], n if finished else done)
             if step is not None:
                 self._chunk_step = max(self._chunk_step or 0, step)
             if finished:
                 self.current = "certifying" if "certified" in self.stages else "checking"
         self._render(force=finished)
+
+    def chunk_passed(self, stage: str, k: int) -> None:
+        with self._lock:
+            if stage in self._in_chunk:
+                self._in_chunk[stage] += int(k)
+        self._render(force=True)
 
     def doing(self, what: str) -> None:
         with self._lock:
@@ -235,8 +249,7 @@ class _PipelineBar(progress):
 
     # drawing
     def _shown(self) -> tuple[dict[str, int], float]:
-        shown = dict(self.count)
-        shown["solved"] = min(self.total, max(shown["solved"], self._base + self._in_chunk))
+        shown = {s: min(self.total, max(self.count[s], self._base[s] + self._in_chunk[s])) for s in self.stages}
         return shown, sum(shown.values()) / (self.total * len(self.stages))
 
     def _text(self, now: float, terminal: bool) -> str:
