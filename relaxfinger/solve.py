@@ -225,11 +225,11 @@ def _result(problem, method: str, options: SolverOptions, chunks: list[ChunkResu
                          warnings=list(problem.warnings),
                          trace=None if any(t is None for t in traces) else [r for t in traces for r in t])
     result.extra["certificate_time_s"] = sum(c.certificate_time_s for c in chunks)
-    if all(c.validation_time_s is not None for c in chunks):
-        result.extra["validation_time_s"] = sum(c.validation_time_s for c in chunks)
     if all(c.multistart is not None for c in chunks):
         result.extra["multistart"] = [r for c in chunks for r in c.multistart]
         result.extra["multistart_summary"] = [r for c in chunks for r in c.multistart_summary]
+    if all(c.validation_time_s is not None for c in chunks):  # the document's last key, as before
+        result.extra["validation_time_s"] = sum(c.validation_time_s for c in chunks)
     return result
 
 

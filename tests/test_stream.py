@@ -302,3 +302,18 @@ def test_solve_refuses_bad_chunk_and_dask_options_in_one_line(capsys, tmp_path, 
     got, out, err = run(capsys, "solve", ROOT / "problems" / "table2.toml", "--json", out_file, *argv)
     assert got == code and out == "" and len(err.splitlines()) == 1 and words in err, err
     assert list(tmp_path.iterdir()) == []  # neither the document nor a partial one
+
+
+def test_multistart_document_keeps_its_key_order_and_streams_the_same(tmp_path):
+    """slsqp with starts: the per-posture times and the multistart keys, which follow the
+    certificate's time, with the validation time last."""
+    problem = load_problem(ROOT / "problems" / "table2.toml")
+    writer = JsonWriter(str(tmp_path / "ms.json"), document_head(problem.name, "slsqp", None))
+    result = solve(problem, "slsqp", SolverOptions(starts=2), on_chunk=writer.write)
+    writer.finish(result)
+    text = (tmp_path / "ms.json").read_text()
+    doc = json.loads(text)
+    assert list(doc)[-4:] == ["certificate_time_s", "multistart", "multistart_summary", "validation_time_s"]
+    assert doc["postures"][0]["time_s"] > 0 and len(doc["multistart"][0]) == 2
+    assert text == json.dumps({**result.json_head(), "postures": [p.to_json() for p in result.postures],
+                               **result.json_tail()}, indent=2) + "\n"
