@@ -12,6 +12,18 @@ and prints the wall time, the peak resident memory, the method's solve time
 (``summary.time_s``), the certificate and β intervals (``certificate_time_s``), and the
 rest: start-up, loading, checks, writing (wall − solve − certificate). The document's
 keys after ``postures`` are read from its end, so a long document is never loaded.
+
+Measured 2026-12-15 on the project machine (2 cores, shared with other runs, so the
+times are upper bounds), chunks of 10000 postures, certificate 1000 postures at a time:
+
+| frames | certified | wall (s) | peak RSS (MB) | solve (s) | certificate + β intervals (s) | start-up, loading, checks, writing (s) | optimal |
+|---|---|---|---|---|---|---|---|
+| 3000 | yes | 4.7 | 362 | 0.5 | 2.5 | 1.7 | 3000 |
+| 30000 | yes | 32.9 | 529 | 5.2 | 23.9 | 3.7 | 30000 |
+| 300000 | yes | 481.9 | 742 | 65.1 | 374.1 | 42.7 | 300000 |
+
+Before the chunks (one stack of every posture, one document in memory): 3000 frames
+7.5 s and 826 MB, 30000 frames 58.6 s and 7.0 GB.
 """
 
 from __future__ import annotations
