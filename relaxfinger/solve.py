@@ -126,15 +126,11 @@ class ChunkResult:
     multistart_summary: list | None = None
 
 
-def solve_chunk(problem, start: int, method: str, options: SolverOptions, certify: bool = True,
-                fresh: bool = False) -> ChunkResult:
+def solve_chunk(problem, start: int, method: str, options: SolverOptions, certify: bool = True) -> ChunkResult:
     """Solve, check and certify every posture of ``problem`` (a chunk whose first
-    posture is posture ``start`` of the run). With ``fresh`` the alternation starts from
-    the state of a new process, so the answer does not depend on what ran before it
-    here (on a Dask worker, or after the previous chunk)."""
-    if fresh and method == "alternating":
-        from .solvers.alternating import forget_stacks
-        forget_stacks()
+    posture is posture ``start`` of the run). The answer depends on the chunk only, not
+    on what ran before it in the process (the alternation's stacks are chosen from the
+    chunk's postures alone), so a Dask worker gives the same bits as this process."""
     t0 = time.perf_counter()
     raw = METHODS[method](problem.theta, problem.mext, problem.params, options)
     out = assemble_chunk(problem, method, options, raw, certify, start)
@@ -154,7 +150,7 @@ def iter_chunks(problem, method: str, options: SolverOptions, certify: bool = Tr
     if client is None:
         for start, stop in bounds:
             with bar.solving(start) if bar else contextlib.nullcontext():
-                chunk = task(sub_problem(problem, start, stop), start, method, options, certify, len(bounds) > 1)
+                chunk = task(sub_problem(problem, start, stop), start, method, options, certify)
             if bar:
                 bar.advance(solved=len(chunk.columns), certified=len(chunk.columns))
             yield chunk
@@ -167,7 +163,7 @@ def _chunks_on_dask(client, problem, method, options, certify, bounds, bar, task
 
     quiet = dataclasses.replace(options, progress=False)  # a worker's stderr is nobody's terminal
     # Each task carries its postures: a task's arguments survive the death of a worker.
-    futures = [client.submit(task, sub_problem(problem, a, b), a, method, quiet, certify, True,
+    futures = [client.submit(task, sub_problem(problem, a, b), a, method, quiet, certify,
                              pure=False, retries=3) for a, b in bounds]
     order = {f.key: i for i, f in enumerate(futures)}
     if bar:

@@ -135,14 +135,14 @@ def test_committed_problem_is_one_chunk_and_its_answer_unchanged_by_the_columns(
 _MARKER = "RELAXFINGER_TEST_KILL_MARKER"
 
 
-def chunk_that_kills_its_worker_once(problem, start, method, options, certify, fresh):
+def chunk_that_kills_its_worker_once(problem, start, method, options, certify):
     """The chunk from posture 24: the first time, its worker process dies (no goodbye,
     as a killed machine) before it answers; afterwards the plain chunk task."""
     marker = Path(os.environ[_MARKER])
     if start == 24 and not marker.exists():
         marker.write_text(str(os.getpid()))
         os._exit(1)
-    return solve_chunk(problem, start, method, options, certify, fresh)
+    return solve_chunk(problem, start, method, options, certify)
 
 
 @pytest.fixture(scope="module")
