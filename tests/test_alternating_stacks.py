@@ -93,3 +93,22 @@ def test_five_thousand_unrelated_postures_in_bounded_stacks(tmp_path):
         one = solve_alternating(problem.theta[p:p + 1], problem.mext[p:p + 1], params, SolverOptions())
         alone = paper_cost(one.force, one.activation, one.strain, params)[0]
         assert cost[p] == pytest.approx(alone, rel=1e-12)
+
+
+@pytest.mark.parametrize("qp_solver", ["CLARABEL", "OSQP"])
+def test_a_trajectory_chunk_does_not_depend_on_the_chunk_before(tmp_path, qp_solver):
+    """Frames 24–47 of a closing–opening under a fingertip force, solved right after
+    frames 0–23 (the same stacks, their solvers' state from the last solve of the chunk
+    before), give the same bits as with the stacks dropped first: each call starts its
+    QP solvers afresh."""
+    path = tmp_path / "traj.toml"
+    path.write_text('name = "traj"\n[postures]\ntrajectory = { kind = "closing_opening", n = 96, '
+                    'max_flexion_deg = [70, 100, 80] }\n[load]\nkind = "fingertip"\nforce = [0.0, 5.0]\n')
+    p = load_problem(path)
+    options = SolverOptions(qp_solver=qp_solver)
+    solve_alternating(p.theta[:24], p.mext[:24], p.params, options)
+    after = answer(solve_alternating(p.theta[24:48], p.mext[24:48], p.params, options))
+    alternating.forget_stacks()
+    alone = answer(solve_alternating(p.theta[24:48], p.mext[24:48], p.params, options))
+    for key in after:
+        assert np.array_equal(after[key], alone[key]), key

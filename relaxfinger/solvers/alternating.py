@@ -93,6 +93,18 @@ class StackedSubproblems:
         self.betas = cp.Problem(cp.Minimize(0.5 * cp.sum_squares(rb)), consb)
         self.b = b
         assert self.forces.is_dpp() and self.betas.is_dpp()
+        self.cold()
+
+    def cold(self) -> None:
+        """The next solve of each QP starts the solver afresh; later ones warm-start from
+        the one before. CVXPY keeps the solver's state with the problem, so without
+        this an answer would depend on what an earlier call solved last."""
+        self._warm = {"forces": False, "betas": False}
+
+    def _solve(self, which: str, options):
+        status = _solve(self.forces if which == "forces" else self.betas, options, self._warm[which])
+        self._warm[which] = True
+        return status
 
     def solve_forces(self, J, c0, sqrt_h, grad, lower, upper, options):
         """Set the forces step's data (J (n, 3, 6), the others (n, ·)) and solve it;
@@ -102,7 +114,7 @@ class StackedSubproblems:
                 self.jac[j][i].value = J[:, j, i]
         self.c0.value, self.sqrt_h.value, self.grad.value = c0, sqrt_h, grad
         self.lower.value, self.upper.value = lower, upper
-        status = _solve(self.forces, options)
+        status = self._solve("forces", options)
         return self.d.value, status
 
     def solve_betas(self, B, b0, bmax, options):
@@ -112,7 +124,7 @@ class StackedSubproblems:
             for i in range(4):
                 self.bjac[j][i].value = B[:, j, i]
         self.b0.value, self.bmax.value = b0, np.array(bmax)
-        _solve(self.betas, options)
+        self._solve("betas", options)
         return self.b.value
 
 
@@ -145,6 +157,7 @@ class SmallStackedSubproblems(StackedSubproblems):
         self.b = b
         self._rows = np.arange(n)
         assert self.forces.is_dpp() and self.betas.is_dpp()
+        self.cold()
 
     def _block_diagonal(self, blocks):
         n, r, c = blocks.shape
@@ -157,13 +170,13 @@ class SmallStackedSubproblems(StackedSubproblems):
         self.c0.value = c0.ravel()
         self.sqrt_h.value, self.grad.value = sqrt_h.ravel(), grad.ravel()
         self.lower.value, self.upper.value = lower.ravel(), upper.ravel()
-        status = _solve(self.forces, options)
+        status = self._solve("forces", options)
         return (None if self.d.value is None else self.d.value.reshape(self.n, 6)), status
 
     def solve_betas(self, B, b0, bmax, options):
         self.B.value = self._block_diagonal(B)
         self.b0.value, self.bmax.value = b0.ravel(), np.array(bmax).ravel()
-        _solve(self.betas, options)
+        self._solve("betas", options)
         return None if self.b.value is None else self.b.value.reshape(self.n, 4)
 
 
@@ -171,7 +184,7 @@ class SmallStackedSubproblems(StackedSubproblems):
 SMALL_STACK = 16
 
 
-def _solve(problem: cp.Problem, options: SolverOptions):
+def _solve(problem: cp.Problem, options: SolverOptions, warm: bool):
     kwargs = dict(options.qp_solver_options)
     if options.canon_backend:
         # CVXPY's COO backend canonicalises these parameter-heavy problems several
@@ -179,7 +192,7 @@ def _solve(problem: cp.Problem, options: SolverOptions):
         kwargs.setdefault("canon_backend", options.canon_backend)
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
-        problem.solve(solver=options.qp_solver, warm_start=True, **kwargs)
+        problem.solve(solver=options.qp_solver, warm_start=warm, **kwargs)
     return problem.status
 
 
@@ -231,6 +244,8 @@ def solve_alternating(theta, mext, params, options: SolverOptions) -> RawSolutio
     from the LP relaxation's point."""
     t0 = time.perf_counter()
     timings = {"build": 0.0, "qp": 0.0, "polish": 0.0}
+    for sub in _CACHE.values():
+        sub.cold()  # this call's answer must not depend on the ones before it
     theta = np.atleast_2d(theta)
     mext = np.atleast_2d(mext)
     n = theta.shape[0]
