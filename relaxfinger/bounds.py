@@ -192,22 +192,53 @@ def _ends(e, V, c, em):
     return f, fp, qa, qb, qc, -qb / (2.0 * qa)
 
 
+def _valley_slope(e, V, c, em):
+    """h'(ε) at a cell end (h of :func:`_reduced_curvature`), h' = 2ε/ε_max² + u u'/(2v)
+    − u² v'/(4v²), and the sum of its terms' sizes (for its rounding margin)."""
+    f = V[3]
+    u, u1 = 2.0 * V[4] + c, 2.0 * V[5]
+    v = 1.0 + f * f
+    v1 = -4.0 * V[0] * V[1] * f * f                       # 2 f f', f' = −2 z z' f
+    t0, t1, t2 = 2.0 * e / em**2, u * u1 / (2.0 * v), u * u * v1 / (4.0 * v * v)
+    return t0 + t1 - t2, np.abs(t0) + np.abs(t1) + np.abs(t2)
+
+
+def _tangent_bound(h0, d, m, w):
+    """min over t ∈ [0, w] of h0 + d t + m t²/2: a lower bound of h on a cell of width w
+    from one end (value h0, slope d into the cell) when m ≤ h'' on the cell."""
+    with np.errstate(divide="ignore", invalid="ignore"):
+        t = np.where(m > 0.0, np.clip(-d / np.where(m > 0.0, m, 1.0), 0.0, w), 0.0)
+    return np.minimum(np.minimum(h0, h0 + (d + 0.5 * m * w) * w), h0 + (d + 0.5 * m * t) * t)
+
+
 def _reduced_bound(e0, e1, V0, V1, enc, c, lo, hi, em):
     """The cheap first bound of a cell, along the valley of G in a (every real a, so it
     needs no enclosure of the feasible a; :func:`_reduced_curvature`): (as computed, less
     its rounding margin); and the least G found at a feasible point of the cell's ends
-    (with its X). Tight where a is free at the minimiser, which is where most cells are
-    dropped; :func:`_cell_bound` adds the bounds that see a's and the force's limits."""
-    mu_h = _reduced_curvature(c, *enc, em)
-    w2 = (e1 - e0) ** 2 / 8.0
+    (with its X). Two bounds on the valley h, the larger kept: the secant one,
+    min(h(e0), h(e1)) − μ_h w²/8, and the tangent one from each end with a lower bound on
+    h'' (:func:`_tangent_bound`), which is tight on a wide cell where h is convex and
+    its minimiser lies at an end or inside (a hair from the hint). Tight where a is free
+    at the minimiser, which is where most cells are dropped; :func:`_cell_bound` adds the
+    bounds that see a's and the force's limits."""
+    mu_h, mu_l = _reduced_curvature(c, *enc, em, lower=True)
+    w = e1 - e0
+    w2 = w * w / 8.0
     lb_h = best_ub = np.inf
     best_x = np.nan
     scale_h = 0.0
-    for e, V in ((e0, V0), (e1, V1)):
+    tan = tan_proven = -np.inf
+    for e, V, sign in ((e0, V0, 1.0), (e1, V1, -1.0)):
         f, fp, qa, qb, qc, a_free = _ends(e, V, c, em)
-        lb_h = np.minimum(lb_h, (qa * a_free + qb) * a_free + qc)
-        scale_h = np.maximum(scale_h, qa * a_free * a_free + np.abs(qb * a_free) + fp * fp + np.abs(c * fp)
-                             + (e / em) ** 2)
+        h_end = (qa * a_free + qb) * a_free + qc
+        lb_h = np.minimum(lb_h, h_end)
+        s_end = qa * a_free * a_free + np.abs(qb * a_free) + fp * fp + np.abs(c * fp) + (e / em) ** 2
+        scale_h = np.maximum(scale_h, s_end)
+        d, d_size = _valley_slope(e, V, c, em)
+        t_raw = _tangent_bound(h_end, sign * d, mu_l, w)
+        t_raw = np.where(np.isfinite(mu_l), t_raw, -np.inf)
+        tan = np.maximum(tan, t_raw)
+        tan_proven = np.maximum(tan_proven, t_raw - 1e3 * _ULP * (s_end + d_size * w + np.abs(mu_l) * w * w))
         # A feasible point at this end (its own a-range).
         with np.errstate(divide="ignore", invalid="ignore"):
             lo_e = np.clip((lo - fp) / f, 0.0, 1.0)
@@ -220,7 +251,8 @@ def _reduced_bound(e0, e1, V0, V1, enc, c, lo, hi, em):
         best_ub = np.where(better, ge, best_ub)
         best_x = np.where(better, xe, best_x)
     raw = lb_h - mu_h * w2
-    return raw, raw - 1e3 * _ULP * scale_h, best_ub, best_x
+    proven = raw - 1e3 * _ULP * scale_h
+    return np.maximum(raw, tan), np.maximum(proven, tan_proven), best_ub, best_x
 
 
 def _cell_bound(e0, e1, V0, V1, enc, c, lo, hi, em):
@@ -292,14 +324,15 @@ def _cell_bound(e0, e1, V0, V1, enc, c, lo, hi, em):
     return np.where(empty, np.inf, raw), np.where(empty, np.inf, proven)
 
 
-def _reduced_curvature(c, f, f1, f2, p, p1, p2, em):
+def _reduced_curvature(c, f, f1, f2, p, p1, p2, em, lower: bool = False):
     """An upper bound μ_h on h''(ε) over a cell, h(ε) = min over every real a of G(a, ε)
     = (ε/ε_max)² − c²/4 + u²/(4v) with u = 2fp + c, v = 1 + f² (G is a convex quadratic
     in a). So G(a, ε) ≥ h(ε) ≥ min(h(e0), h(e1)) − μ_h w²/8 on the cell for every a: the
     curvature along the valley of G, not across it, which is what makes a cell near the
     minimiser drop at once where a is free there. Arguments are (lo, hi) enclosures of
     f, f', f'', fp, fp', fp''; by interval arithmetic on
-    h'' = 2/ε_max² + (u'² + u u'')/(2v) − u u' v'/v² − u² v''/(4v²) + u² v'²/(2v³)."""
+    h'' = 2/ε_max² + (u'² + u u'')/(2v) − u u' v'/v² − u² v''/(4v²) + u² v'²/(2v³).
+    With ``lower`` also a lower bound on h'' over the cell (for :func:`_tangent_bound`)."""
     u = (2.0 * p[0] + c, 2.0 * p[1] + c)
     u1 = (2.0 * p1[0], 2.0 * p1[1])
     u2 = (2.0 * p2[0], 2.0 * p2[1])
@@ -310,15 +343,22 @@ def _reduced_curvature(c, f, f1, f2, p, p1, p2, em):
     v2 = (2.0 * (sf1[0] + ff2[0]), 2.0 * (sf1[1] + ff2[1]))
     su, su1 = _sq(*u), _sq(*u1)
     uu2 = _mul(*u, *u2)
-    t1 = _div(su1[0] + uu2[0], su1[1] + uu2[1], 2.0 * v[0], 2.0 * v[1])[1]
+    t1 = _div(su1[0] + uu2[0], su1[1] + uu2[1], 2.0 * v[0], 2.0 * v[1])
     w = _mul(*_mul(*u, *u1), *v1)
     vv = (v[0] * v[0], v[1] * v[1])
-    t2 = _div(-w[1], -w[0], *vv)[1]
+    t2 = _div(-w[1], -w[0], *vv)
     q = _mul_pos(*su, *v2)
-    t3 = _div(-q[1], -q[0], 4.0 * vv[0], 4.0 * vv[1])[1]
+    t3 = _div(-q[1], -q[0], 4.0 * vv[0], 4.0 * vv[1])
     sv1 = _sq(*v1)
-    t4 = _div(su[0] * sv1[0], su[1] * sv1[1], 2.0 * vv[0] * v[0], 2.0 * vv[1] * v[1])[1]
-    return np.maximum(0.0, 2.0 / em**2 + t1 + t2 + t3 + t4)
+    t4 = _div(su[0] * sv1[0], su[1] * sv1[1], 2.0 * vv[0] * v[0], 2.0 * vv[1] * v[1])
+    hi = np.maximum(0.0, 2.0 / em**2 + t1[1] + t2[1] + t3[1] + t4[1])
+    if not lower:
+        return hi
+    # The lower end less the rounding of the sum (relative to its terms' sizes).
+    terms = (t1, t2, t3, t4)
+    size = 2.0 / em**2 + sum(np.maximum(np.abs(t[0]), np.abs(t[1])) for t in terms)
+    low = 2.0 / em**2 + sum(t[0] for t in terms) - 1e3 * _ULP * size
+    return hi, np.where(np.isfinite(low), low, -np.inf)
 
 
 def _initial_edges(e_lo, e_hi, em, cells, eps_hint, graded: int, coarse: int, ratio: float):
@@ -405,7 +445,7 @@ def inner_minimum(c, muscle, params: Parameters, lo=None, hi=None, tol=1e-12,
 
 
 def _branch_in_strain(c, muscle, params: Parameters, lo, hi, tol, max_rounds, cells, max_cells, hint, e_lo, e_hi,
-                      graded: int = 20, coarse: int = 8, ratio: float = 2.5):
+                      graded: int = 4, coarse: int = 8, ratio: float = 2.5):
     """The branch and bound over ε of :func:`inner_minimum` for m minima (flat arrays)."""
     m = c.size
     em, b1, b2 = params.strain_max, params.passive_b1, params.passive_b2

@@ -106,7 +106,8 @@ _EDGE0, _EDGE1 = _box_edges()
 def _pinv_small(M):
     """The pseudo-inverse (rcond 1e-12) of each (2, k) matrix of ``M`` (n, 2, k), k ≤ 2, in
     closed form: a column's is its transpose over its squared norm, a well-conditioned
-    2×2's its inverse (σ_min > 1e-9 σ_max); the few others by SVD."""
+    2×2's its inverse (σ_min > 1e-9 σ_max), a rank-one one's its transpose over its
+    squared Frobenius norm; the few between by SVD."""
     if M.shape[2] == 1:
         nn = np.einsum("nik,nik->nk", M, M)[:, :, None]
         return np.where(nn > 0, np.swapaxes(M, 1, 2) / np.where(nn > 0, nn, 1.0), 0.0)
@@ -118,32 +119,60 @@ def _pinv_small(M):
     good = det * det > 1e-18 * fro * fro
     inv = np.stack([np.stack([d, -b], axis=-1), np.stack([-c, a], axis=-1)], axis=1)
     P = inv / np.where(good, det, 1.0)[:, None, None]
-    if not good.all():
-        P[~good] = np.linalg.pinv(M[~good], rcond=1e-12)
+    # Rank one to rounding (σ2/σ1 ≈ |det|/fro below 1e-14, so pinv drops σ2): M = σ1 u vᵀ
+    # and its pseudo-inverse v uᵀ/σ1 = Mᵀ/fro (to σ2/σ1 relative); a zero matrix's is zero.
+    # This is the common case (a β muscle without force has a zero column).
+    rank_one = ~good & (det * det <= 1e-28 * fro * fro)
+    if rank_one.any():
+        P[rank_one] = np.swapaxes(M[rank_one], 1, 2) / np.where(fro[rank_one] > 0, fro[rank_one], 1.0)[:, None, None]
+    rest = ~good & ~rank_one
+    if rest.any():
+        P[rest] = np.linalg.pinv(M[rest], rcond=1e-12)
     return P
 
 
-def _extremes(B, b, u, tol):
+def _extremes(B, b, u, tol, chunk: int = 2048):
+    """:func:`_extremes_chunk` ``chunk`` postures at a time (its temporaries stay in cache)."""
+    parts = [_extremes_chunk(B[s:s + chunk], b[s:s + chunk], u, tol) for s in range(0, B.shape[0], chunk)]
+    if not parts:
+        return np.full((0, _NB), np.inf), np.full((0, _NB), -np.inf), np.zeros(0, dtype=bool)
+    return tuple(np.concatenate(v) for v in zip(*parts))
+
+
+def _extremes_chunk(B, b, u, tol):
     """Min and max of each β_j over {β in [0, u] : B β = b} by vertex enumeration.
 
     B (n, 2, 4), b (n, 2), u (4,). Returns lo, hi (n, 4) (inf / -inf where no candidate
-    is feasible) and ``found`` (n,)."""
+    is feasible) and ``found`` (n,). The fixed coordinates of a candidate are at a bound
+    (0 or u_j), so they enter the extremes through counts of the feasible candidates;
+    only the free ones (at most two) are reduced over."""
     n = B.shape[0]
     lo = np.full((n, _NB), np.inf)
     hi = np.full((n, _NB), -np.inf)
+    rows = [np.ascontiguousarray(B[:, i, :]) for i in range(2)]
     for K, frac in _COMBOS:
-        V = frac * u  # (m, 4)
-        m = V.shape[0]
-        beta = np.broadcast_to(V, (n, m, _NB)).copy()
+        # Residual rows (n, m) of the candidates with the free coordinates at zero …
+        V = (frac * u).T
+        r = [b[:, i, None] - rows[i] @ V for i in range(2)]
         if K:
-            rhs = b[:, None, :] - V @ np.swapaxes(B, 1, 2)            # (n, m, 2)
-            P = _pinv_small(B[:, :, K])  # (n, k, 2)
-            beta[:, :, K] = rhs @ np.swapaxes(P, 1, 2)
-        res = np.abs(beta @ np.swapaxes(B, 1, 2) - b[:, None, :]).max(axis=-1)
-        ok = (res <= tol) & np.all((beta >= -tol * u) & (beta <= u * (1 + tol)), axis=-1)
-        beta = np.clip(beta, 0.0, u)
-        lo = np.minimum(lo, np.where(ok[..., None], beta, np.inf).min(axis=1))
-        hi = np.maximum(hi, np.where(ok[..., None], beta, -np.inf).max(axis=1))
+            # … their free coordinates by the pseudo-inverse, and the residual after them.
+            P = _pinv_small(B[:, :, K])
+            free = [P[:, a, 0, None] * r[0] + P[:, a, 1, None] * r[1] for a in range(len(K))]
+            r = [r[i] - sum(B[:, i, j, None] * free[a] for a, j in enumerate(K)) for i in range(2)]
+        ok = np.maximum(np.abs(r[0]), np.abs(r[1])) <= tol
+        for a, j in enumerate(K):
+            ok &= (free[a] >= -tol * u[j]) & (free[a] <= u[j] * (1 + tol))
+        for a, j in enumerate(K):
+            v = np.clip(free[a], 0.0, u[j])
+            lo[:, j] = np.minimum(lo[:, j], np.where(ok, v, np.inf).min(axis=1))
+            hi[:, j] = np.maximum(hi[:, j], np.where(ok, v, -np.inf).max(axis=1))
+        fixed = [j for j in range(_NB) if j not in K]
+        okf = ok.astype(float)
+        at_top = (okf @ frac[:, fixed]) > 0                          # a feasible one with β_j = u_j
+        at_zero = (okf @ (1.0 - frac[:, fixed])) > 0                 # … with β_j = 0
+        uf = u[fixed]
+        lo[:, fixed] = np.minimum(lo[:, fixed], np.where(at_zero, 0.0, np.where(at_top, uf, np.inf)))
+        hi[:, fixed] = np.maximum(hi[:, fixed], np.where(at_top, uf, np.where(at_zero, 0.0, -np.inf)))
     return lo, hi, np.isfinite(lo[:, 0])
 
 
