@@ -371,19 +371,21 @@ def _initial_edges(e_lo, e_hi, em, cells, eps_hint, graded: int, coarse: int, ra
     needs few halvings."""
     m = e_lo.size
     span = (e_hi - e_lo)[:, None]
-    uniform = e_lo[:, None] + span * np.linspace(0.0, 1.0, cells + 1)
-    if eps_hint is None:
-        return uniform
-    h = np.asarray(eps_hint, dtype=float)
-    known = np.isfinite(h)
-    steps = em * ratio ** -np.arange(1, int(np.ceil(graded * np.log(2.0) / np.log(ratio))) + 1)
-    near = np.clip(h[known, None] + np.concatenate([[0.0], steps, -steps])[None, :], e_lo[known, None],
-                   e_hi[known, None])
-    grid = np.concatenate([e_lo[known, None] + span[known] * np.linspace(0.0, 1.0, coarse + 1), near], axis=1)
-    grid.sort(axis=1)
-    out = np.broadcast_to(e_hi[:, None], (m, max(grid.shape[1], cells + 1))).copy()
-    out[~known, :cells + 1] = uniform[~known]
-    out[known, :grid.shape[1]] = grid
+    known = np.zeros(m, dtype=bool) if eps_hint is None else np.isfinite(np.asarray(eps_hint, dtype=float))
+    width = cells + 1 if not known.all() else 0
+    if known.any():
+        h = np.asarray(eps_hint, dtype=float)[known]
+        steps = em * ratio ** -np.arange(1, int(np.ceil(graded * np.log(2.0) / np.log(ratio))) + 1)
+        near = np.clip(h[:, None] + np.concatenate([[0.0], steps, -steps])[None, :], e_lo[known, None],
+                       e_hi[known, None])
+        grid = np.concatenate([e_lo[known, None] + span[known] * np.linspace(0.0, 1.0, coarse + 1), near], axis=1)
+        grid.sort(axis=1)
+        width = max(width, grid.shape[1])
+    out = np.broadcast_to(e_hi[:, None], (m, width)).copy()
+    if not known.all():
+        out[~known, :cells + 1] = e_lo[~known, None] + span[~known] * np.linspace(0.0, 1.0, cells + 1)
+    if known.any():
+        out[known, :grid.shape[1]] = grid
     return out
 
 
@@ -436,6 +438,9 @@ def inner_minimum(c, muscle, params: Parameters, lo=None, hi=None, tol=1e-12,
     lower[empty] = upper[empty] = np.inf
     x_up[empty] = np.nan
     rest = np.flatnonzero(~trivial & ~empty)
+    if hint is not None:
+        # Hinted minima first, so that a chunk's partitions have one width.
+        rest = rest[np.argsort(~np.isfinite(hint[rest]), kind="stable")]
     for s in range(0, rest.size, chunk):
         k = rest[s:s + chunk]
         lower[k], upper[k], x_up[k] = _branch_in_strain(
@@ -445,7 +450,7 @@ def inner_minimum(c, muscle, params: Parameters, lo=None, hi=None, tol=1e-12,
 
 
 def _branch_in_strain(c, muscle, params: Parameters, lo, hi, tol, max_rounds, cells, max_cells, hint, e_lo, e_hi,
-                      graded: int = 4, coarse: int = 8, ratio: float = 2.5):
+                      graded: int = 3, coarse: int = 1, ratio: float = 1.7):
     """The branch and bound over ε of :func:`inner_minimum` for m minima (flat arrays)."""
     m = c.size
     em, b1, b2 = params.strain_max, params.passive_b1, params.passive_b2

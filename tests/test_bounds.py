@@ -132,3 +132,78 @@ def test_multistart_summary_against_the_bound():
     # from the global optimum a single random start can end.
     assert 0.0 <= s["best_gap_to_bound"] <= s["worst_gap_to_bound"]
     assert s["best_gap_to_bound"] <= 2e-5
+
+
+def _valley(e, c, ia):
+    """h(ε) = min over every real a of X² + cX + a² + (ε/0.5)², X = a f(ε) + fp(ε), with
+    Maurel's f and the passive law written out here: (ε/0.5)² − c²/4 + u²/(4(1 + f²)),
+    u = 2fp + c (G is a convex quadratic in a)."""
+    if ia >= 1.0:
+        f = np.exp(-(2.727277 * np.log1p(e)) ** 2)
+    else:
+        p = 0.96343 * (1 - 1 / ia)
+        f = np.exp(-(((1 + e) ** p - 1) / (0.35327 * (1 - ia))) ** 2)
+    u = 2.0 * 0.03 * (np.exp(7.0 * e) - 1) + c
+    return (e / 0.5) ** 2 - c * c / 4 + u * u / (4 * (1 + f * f))
+
+
+def test_valley_curvature_bounds_and_tangent_bound_against_samples():
+    """On random cells (widths 1e-4 … 0.5): every second difference of the valley h over
+    the cell lies between the cell's lower and upper curvature bounds times the step²;
+    the cell's first bound (secant and tangent) is below every sampled h and below a
+    brute-force least G over the feasible (a, ε); and on a cell of width 0.02 that starts
+    or ends at h's minimiser (found by scipy's bounded Brent search) the bound is within
+    1e-9 of the minimum — the tangent bound from that end, which lets one round of wide
+    cells settle a minimum (the secant bound alone is μ w²/8 ≈ 5e-4 below there)."""
+    from relaxfinger.bounds import _cell_enclosures, _end_values, _reduced_bound, _reduced_curvature
+    from relaxfinger.muscle import max_force_ratio
+
+    rng = np.random.default_rng(11)
+    n = 400
+    muscle = rng.integers(0, 6, n)
+    c = rng.uniform(-5.0, 0.5, n)
+    e0 = rng.uniform(-0.5, 0.45, n)
+    e1 = np.minimum(e0 + 10.0 ** rng.uniform(-4, np.log10(0.5), n), 0.5)
+    ia = DEFAULT.ia[muscle]
+    V0 = _end_values(e0, ia, DEFAULT.passive_b1, DEFAULT.passive_b2)
+    V1 = _end_values(e1, ia, DEFAULT.passive_b1, DEFAULT.passive_b2)
+    enc = _cell_enclosures(V0, V1)
+    mu_h, mu_l = _reduced_curvature(c, *enc, DEFAULT.strain_max, lower=True)
+    cap = max_force_ratio(DEFAULT)[muscle]
+    raw, proven, _, _ = _reduced_bound(e0, e1, V0, V1, enc, c, np.zeros(n), cap, DEFAULT.strain_max)
+    assert np.all(proven <= raw)
+    a = np.linspace(0.0, 1.0, 201)[None, :]
+    for k in range(n):
+        t = np.linspace(e0[k], e1[k], 801)
+        h = _valley(t, c[k], ia[k])
+        for step in (200, 100, 25):
+            d2 = h[:-2 * step] + h[2 * step:] - 2 * h[step:-step]
+            dt2 = (t[step] - t[0]) ** 2
+            slack = 1e-12 * (1 + np.abs(h).max())
+            assert np.all(d2 >= mu_l[k] * dt2 - slack), k
+            assert np.all(d2 <= mu_h[k] * dt2 + slack), k
+        assert proven[k] <= h.min() + 1e-15, k
+        fine = np.linspace(e0[k], e1[k], 401)[:, None]
+        if ia[k] >= 1.0:
+            f = np.exp(-(2.727277 * np.log1p(fine)) ** 2)
+        else:
+            p = 0.96343 * (1 - 1 / ia[k])
+            f = np.exp(-(((1 + fine) ** p - 1) / (0.35327 * (1 - ia[k]))) ** 2)
+        X = a * f + 0.03 * (np.exp(7.0 * fine) - 1)
+        G = X * X + c[k] * X + a * a + (fine / 0.5) ** 2
+        feas = (X >= 0) & (X <= cap[k])
+        if feas.any():
+            assert proven[k] <= G[feas].min() + 1e-15, k
+    # Cells that start or end at the minimiser of h (the hint is a cell edge).
+    for k in range(60):
+        i, ck = k % 6, -0.5 - 4.0 * (k / 60)
+        r = minimize_scalar(lambda x: _valley(x, ck, DEFAULT.ia[i]), bounds=(-0.45, 0.45), method="bounded",
+                            options={"xatol": 1e-10})
+        ends = (np.array([r.x, r.x - 0.02]), np.array([r.x + 0.02, r.x]))
+        ia2 = np.full(2, DEFAULT.ia[i])
+        W0, W1 = (_end_values(x, ia2, DEFAULT.passive_b1, DEFAULT.passive_b2) for x in ends)
+        enc2 = _cell_enclosures(W0, W1)
+        _, pr, _, _ = _reduced_bound(*ends, W0, W1, enc2, np.full(2, ck), np.zeros(2), np.full(2, 10.0),
+                                     DEFAULT.strain_max)
+        assert np.all(pr <= r.fun + 1e-15)
+        assert np.all(r.fun - pr <= 1e-9 * (1 + abs(r.fun))), (i, ck, r.fun - pr)
