@@ -240,3 +240,45 @@ def test_solve_reports_intervals_that_contain_the_answer():
         if name == "table2":
             widths = [hi - lo for lo, hi in doc["postures"][0]["beta_interval"].values()]
             assert max(widths) < 1e-9
+
+
+def test_small_pseudo_inverses_match_numpy():
+    """The closed-form pseudo-inverses of (2, k) matrices (k ≤ 2) — a column, a
+    well-conditioned 2×2, a rank-one 2×2 (a silent β muscle's zero column, or two
+    proportional columns), zero — equal numpy's SVD-based pinv (rcond 1e-12)."""
+    from relaxfinger.identifiability import _pinv_small
+
+    rng = np.random.default_rng(5)
+    full = rng.normal(size=(40, 2, 2))
+    u, v = rng.normal(size=(40, 2)), rng.normal(size=(40, 2))
+    rank_one = u[:, :, None] * v[:, None, :]
+    zero_col = full.copy()
+    zero_col[:, :, 1] = 0.0
+    M = np.concatenate([full, rank_one, zero_col, np.zeros((3, 2, 2))])
+    np.testing.assert_allclose(_pinv_small(M), np.linalg.pinv(M, rcond=1e-12), rtol=0, atol=1e-12 * np.abs(M).max())
+    cols = np.concatenate([rng.normal(size=(10, 2, 1)), np.zeros((2, 2, 1))])
+    np.testing.assert_allclose(_pinv_small(cols), np.linalg.pinv(cols, rcond=1e-12), atol=1e-14)
+
+
+def test_chunked_enumeration_matches_linprog_and_is_chunk_free():
+    """β intervals of 300 random postures (a third of the β muscles silent, so B is often
+    rank one or has a unique solution) are the same whatever the chunk of postures, and
+    equal linprog's on a sample."""
+    from relaxfinger.identifiability import _extremes
+
+    rng = np.random.default_rng(17)
+    theta, F, beta, mext = _random_case(rng, 300)
+    F[rng.random((300, 6)) < 0.35] = 0.0
+    mext = -muscle_moments(F, beta, moment_arms(theta))
+    B = np.stack([_beta_system(theta[i], F[i], mext[i])[0] for i in range(300)])
+    b = np.stack([_beta_system(theta[i], F[i], mext[i])[1] for i in range(300)])
+    whole = _extremes(B, b, UMAX, 1e-9, chunk=1000)
+    for chunk in (1, 7, 128):
+        for x, y in zip(_extremes(B, b, UMAX, 1e-9, chunk=chunk), whole):
+            np.testing.assert_array_equal(x, y)
+    assert whole[2].all()
+    widths = whole[1] - whole[0]
+    assert np.any(widths < 1e-9) and np.any(widths > 0.3)
+    for i in rng.choice(300, 40, replace=False):
+        np.testing.assert_allclose(np.stack([whole[0][i], whole[1][i]], axis=-1), _lp_intervals(B[i], b[i]),
+                                   atol=1e-6, err_msg=f"posture {i}")
