@@ -203,12 +203,24 @@ def _valley_slope(e, V, c, em):
     return t0 + t1 - t2, np.abs(t0) + np.abs(t1) + np.abs(t2)
 
 
-def _tangent_bound(h0, d, m, w):
+def _tangent_bound(h0, s0, d, d_size, m, w):
     """min over t ∈ [0, w] of h0 + d t + m t²/2: a lower bound of h on a cell of width w
-    from one end (value h0, slope d into the cell) when m ≤ h'' on the cell."""
-    with np.errstate(divide="ignore", invalid="ignore"):
-        t = np.where(m > 0.0, np.clip(-d / np.where(m > 0.0, m, 1.0), 0.0, w), 0.0)
-    return np.minimum(np.minimum(h0, h0 + (d + 0.5 * m * w) * w), h0 + (d + 0.5 * m * t) * t)
+    from one end (value h0, slope d into the cell) when m ≤ h'' on the cell; as computed,
+    and less the rounding margin of the candidate it comes from (relative to the sizes
+    of its terms: ``s0`` those of h0, ``d_size`` those of d). The minimum is at an end,
+    or inside at t* = −d/m (where it is h0 − d²/(2m)); a margin only as large as the
+    candidate's own terms keeps the bound tight at the hint, where t* ≈ 0."""
+    marg = 1e3 * _ULP
+    at_w = h0 + (d + 0.5 * m * w) * w
+    with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
+        pos = m > 0.0
+        t_in = np.where(pos, -d / np.where(pos, m, 1.0), -1.0)
+        inside = pos & (t_in > 0.0) & (t_in < w)
+        at_in = np.where(inside, h0 + 0.5 * d * t_in, np.inf)          # h0 − d²/(2m)
+        raw = np.minimum(np.minimum(h0, at_w), at_in)
+        proven = np.minimum(np.minimum(h0 - marg * s0, at_w - marg * (s0 + d_size * w + np.abs(m) * w * w)),
+                            at_in - marg * (s0 + np.abs(d * t_in) + t_in * d_size))
+    return np.where(np.isnan(raw), -np.inf, raw), np.where(np.isnan(proven), -np.inf, proven)
 
 
 def _reduced_bound(e0, e1, V0, V1, enc, c, lo, hi, em):
@@ -235,10 +247,9 @@ def _reduced_bound(e0, e1, V0, V1, enc, c, lo, hi, em):
         s_end = qa * a_free * a_free + np.abs(qb * a_free) + fp * fp + np.abs(c * fp) + (e / em) ** 2
         scale_h = np.maximum(scale_h, s_end)
         d, d_size = _valley_slope(e, V, c, em)
-        t_raw = _tangent_bound(h_end, sign * d, mu_l, w)
-        t_raw = np.where(np.isfinite(mu_l), t_raw, -np.inf)
+        t_raw, t_proven = _tangent_bound(h_end, s_end, sign * d, d_size, mu_l, w)
         tan = np.maximum(tan, t_raw)
-        tan_proven = np.maximum(tan_proven, t_raw - 1e3 * _ULP * (s_end + d_size * w + np.abs(mu_l) * w * w))
+        tan_proven = np.maximum(tan_proven, t_proven)
         # A feasible point at this end (its own a-range).
         with np.errstate(divide="ignore", invalid="ignore"):
             lo_e = np.clip((lo - fp) / f, 0.0, 1.0)
