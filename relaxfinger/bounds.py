@@ -223,6 +223,32 @@ def _tangent_bound(h0, s0, d, d_size, m, w):
     return np.where(np.isnan(raw), -np.inf, raw), np.where(np.isnan(proven), -np.inf, proven)
 
 
+def _end_data(e, V, c, lo, hi, em):
+    """What :func:`_reduced_bound` needs at a cell end for the price ``c`` and the force
+    window [lo, hi], as rows (6, ...) to append to its :func:`_end_values`: the valley
+    h(ε) (G at the best real a) and the sizes of its terms, its slope h'(ε) and that of
+    its terms (:func:`_valley_slope`), and the least G at a feasible point of this ε (its
+    own a-range; +inf if none) with that point's X. Cells share their ends, so each is
+    computed once."""
+    f, fp, qa, qb, qc, a_free = _ends(e, V, c, em)
+    h = (qa * a_free + qb) * a_free + qc
+    size = qa * a_free * a_free + np.abs(qb * a_free) + fp * fp + np.abs(c * fp) + (e / em) ** 2
+    d, d_size = _valley_slope(e, V, c, em)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        lo_e = np.clip((lo - fp) / f, 0.0, 1.0)
+        hi_e = np.clip((hi - fp) / f, 0.0, 1.0)
+    ae = np.clip(a_free, lo_e, hi_e)
+    xe = ae * f + fp
+    ok = (lo_e <= hi_e) & (xe >= lo) & (xe <= hi)
+    ge = np.where(ok, (qa * ae + qb) * ae + qc, np.inf)
+    return np.stack([h, size, d, d_size, ge, xe])
+
+
+def _with_end_data(e, V, c, lo, hi, em):
+    """:func:`_end_values` rows ``V`` (7, ...) with the :func:`_end_data` rows below (13, ...)."""
+    return np.concatenate([V, _end_data(e, V, c, lo, hi, em)])
+
+
 def _reduced_bound(e0, e1, V0, V1, enc, c, lo, hi, em):
     """The cheap first bound of a cell, along the valley of G in a (every real a, so it
     needs no enclosure of the feasible a; :func:`_reduced_curvature`): (as computed, less
@@ -232,38 +258,21 @@ def _reduced_bound(e0, e1, V0, V1, enc, c, lo, hi, em):
     h'' (:func:`_tangent_bound`), which is tight on a wide cell where h is convex and
     its minimiser lies at an end or inside (a hair from the hint). Tight where a is free
     at the minimiser, which is where most cells are dropped; :func:`_cell_bound` adds the
-    bounds that see a's and the force's limits."""
+    bounds that see a's and the force's limits. ``V0``, ``V1`` may carry the ends'
+    :func:`_end_data` (13 rows; else it is computed here)."""
+    D0 = V0[7:] if V0.shape[0] > 7 else _end_data(e0, V0, c, lo, hi, em)
+    D1 = V1[7:] if V1.shape[0] > 7 else _end_data(e1, V1, c, lo, hi, em)
     mu_h, mu_l = _reduced_curvature(c, *enc, em, lower=True)
     w = e1 - e0
-    w2 = w * w / 8.0
-    lb_h = best_ub = np.inf
-    best_x = np.nan
-    scale_h = 0.0
-    tan = tan_proven = -np.inf
-    for e, V, sign in ((e0, V0, 1.0), (e1, V1, -1.0)):
-        f, fp, qa, qb, qc, a_free = _ends(e, V, c, em)
-        h_end = (qa * a_free + qb) * a_free + qc
-        lb_h = np.minimum(lb_h, h_end)
-        s_end = qa * a_free * a_free + np.abs(qb * a_free) + fp * fp + np.abs(c * fp) + (e / em) ** 2
-        scale_h = np.maximum(scale_h, s_end)
-        d, d_size = _valley_slope(e, V, c, em)
-        t_raw, t_proven = _tangent_bound(h_end, s_end, sign * d, d_size, mu_l, w)
-        tan = np.maximum(tan, t_raw)
-        tan_proven = np.maximum(tan_proven, t_proven)
-        # A feasible point at this end (its own a-range).
-        with np.errstate(divide="ignore", invalid="ignore"):
-            lo_e = np.clip((lo - fp) / f, 0.0, 1.0)
-            hi_e = np.clip((hi - fp) / f, 0.0, 1.0)
-        ae = np.clip(a_free, lo_e, hi_e)
-        xe = ae * f + fp
-        ok = (lo_e <= hi_e) & (xe >= lo) & (xe <= hi)
-        ge = np.where(ok, (qa * ae + qb) * ae + qc, np.inf)
-        better = ge < best_ub
-        best_ub = np.where(better, ge, best_ub)
-        best_x = np.where(better, xe, best_x)
-    raw = lb_h - mu_h * w2
-    proven = raw - 1e3 * _ULP * scale_h
-    return np.maximum(raw, tan), np.maximum(proven, tan_proven), best_ub, best_x
+    t0 = _tangent_bound(D0[0], D0[1], D0[2], D0[3], mu_l, w)
+    t1 = _tangent_bound(D1[0], D1[1], -D1[2], D1[3], mu_l, w)
+    raw = np.minimum(D0[0], D1[0]) - mu_h * (w * w / 8.0)
+    proven = raw - 1e3 * _ULP * np.maximum(D0[1], D1[1])
+    second = D1[4] < D0[4]
+    best_ub = np.where(second, D1[4], D0[4])
+    best_x = np.where(second, D1[5], np.where(np.isfinite(D0[4]), D0[5], np.nan))
+    return (np.maximum(raw, np.maximum(t0[0], t1[0])), np.maximum(proven, np.maximum(t0[1], t1[1])),
+            best_ub, best_x)
 
 
 def _cell_bound(e0, e1, V0, V1, enc, c, lo, hi, em):
@@ -467,7 +476,8 @@ def _branch_in_strain(c, muscle, params: Parameters, lo, hi, tol, max_rounds, ce
     em, b1, b2 = params.strain_max, params.passive_b1, params.passive_b2
     ia = params.ia[muscle]
     edges = _initial_edges(e_lo, e_hi, em, cells, hint, graded, coarse, ratio)
-    V = _end_values(edges, ia[:, None], b1, b2)
+    V = _with_end_data(edges, _end_values(edges, ia[:, None], b1, b2), c[:, None], lo[:, None], hi[:, None], em)
+    rows = V.shape[0]
     real = edges[:, 1:] > edges[:, :-1]
     owner = np.broadcast_to(np.arange(m)[:, None], real.shape)[real]
     e0, e1 = edges[:, :-1][real], edges[:, 1:][real]
@@ -513,12 +523,12 @@ def _branch_in_strain(c, muscle, params: Parameters, lo, hi, tol, max_rounds, ce
         a0, a1 = e0[live], e1[live]
         mid = 0.5 * (a0 + a1)
         ol = owner[live]
-        Vm = _end_values(mid, ia[ol], b1, b2)
+        Vm = _with_end_data(mid, _end_values(mid, ia[ol], b1, b2), c[ol], lo[ol], hi[ol], em)
         owner = np.repeat(ol, 2)
         e0 = np.stack([a0, mid], axis=1).ravel()
         e1 = np.stack([mid, a1], axis=1).ravel()
-        V0 = np.stack([V0[:, live], Vm], axis=2).reshape(7, -1)
-        V1 = np.stack([Vm, V1[:, live]], axis=2).reshape(7, -1)
+        V0 = np.stack([V0[:, live], Vm], axis=2).reshape(rows, -1)
+        V1 = np.stack([Vm, V1[:, live]], axis=2).reshape(rows, -1)
     lower = np.minimum(lower, upper)
     return lower, upper, x_up
 
