@@ -385,10 +385,11 @@ def _initial_edges(e_lo, e_hi, em, cells, eps_hint, graded: int, coarse: int, ra
     """The first partition of each minimum's strain range [e_lo, e_hi] (m,), as sorted
     edges (m, E) (repeated edges make empty cells, which are skipped): ``cells``
     uniform cells; or, where ``eps_hint`` (m,) is finite, a partition graded around it —
-    ε* and ε* ± ε_max 2^−k (k = 1 … ``graded``) over ``coarse`` uniform cells — so that at
-    the hint (where the minimiser lies at the answer's multipliers) the cells are
-    already narrow and far from it few. Any partition gives a valid bound; this one
-    needs few halvings."""
+    ε* and ε* ± ε_max ``ratio``^−k down to ε_max 2^−``graded``, over ``coarse`` uniform
+    cells — so that beside the hint (where the minimiser lies at the answer's
+    multipliers) the tangent bound of :func:`_reduced_bound` settles the cells, and far
+    from it they are few. Any partition gives a valid bound; this one needs few
+    halvings."""
     m = e_lo.size
     span = (e_hi - e_lo)[:, None]
     known = np.zeros(m, dtype=bool) if eps_hint is None else np.isfinite(np.asarray(eps_hint, dtype=float))
@@ -416,7 +417,7 @@ def _segments(owner):
 
 def inner_minimum(c, muscle, params: Parameters, lo=None, hi=None, tol=1e-12,
                   max_rounds: int = 48, cells: int = 64, max_cells: int = 48, eps_hint=None,
-                  eps_range=None, chunk: int = 512):
+                  eps_range=None, chunk: int = 1024):
     """Proven bounds on q(c) = min over the Hill curve of r² + cr + a² + (ε/ε_max)² with
     lo ≤ r ≤ hi (r = a f + fp the force ratio; default the whole range [0, cap]), for
     arrays ``c`` and ``muscle`` (muscle indices) of one shape.
