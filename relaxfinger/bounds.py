@@ -192,35 +192,87 @@ def _ends(e, V, c, em):
     return f, fp, qa, qb, qc, -qb / (2.0 * qa)
 
 
+def _valley_slope(e, V, c, em):
+    """h'(ε) at a cell end (h of :func:`_reduced_curvature`), h' = 2ε/ε_max² + u u'/(2v)
+    − u² v'/(4v²), and the sum of its terms' sizes (for its rounding margin)."""
+    f = V[3]
+    u, u1 = 2.0 * V[4] + c, 2.0 * V[5]
+    v = 1.0 + f * f
+    v1 = -4.0 * V[0] * V[1] * f * f                       # 2 f f', f' = −2 z z' f
+    t0, t1, t2 = 2.0 * e / em**2, u * u1 / (2.0 * v), u * u * v1 / (4.0 * v * v)
+    return t0 + t1 - t2, np.abs(t0) + np.abs(t1) + np.abs(t2)
+
+
+def _tangent_bound(h0, s0, d, d_size, m, w):
+    """min over t ∈ [0, w] of h0 + d t + m t²/2: a lower bound of h on a cell of width w
+    from one end (value h0, slope d into the cell) when m ≤ h'' on the cell; as computed,
+    and less the rounding margin of the candidate it comes from (relative to the sizes
+    of its terms: ``s0`` those of h0, ``d_size`` those of d). The minimum is at an end,
+    or inside at t* = −d/m (where it is h0 − d²/(2m)); a margin only as large as the
+    candidate's own terms keeps the bound tight at the hint, where t* ≈ 0."""
+    marg = 1e3 * _ULP
+    at_w = h0 + (d + 0.5 * m * w) * w
+    with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
+        pos = m > 0.0
+        t_in = np.where(pos, -d / np.where(pos, m, 1.0), -1.0)
+        inside = pos & (t_in > 0.0) & (t_in < w)
+        at_in = np.where(inside, h0 + 0.5 * d * t_in, np.inf)          # h0 − d²/(2m)
+        raw = np.minimum(np.minimum(h0, at_w), at_in)
+        proven = np.minimum(np.minimum(h0 - marg * s0, at_w - marg * (s0 + d_size * w + np.abs(m) * w * w)),
+                            at_in - marg * (s0 + np.abs(d * t_in) + t_in * d_size))
+    return np.where(np.isnan(raw), -np.inf, raw), np.where(np.isnan(proven), -np.inf, proven)
+
+
+def _end_data(e, V, c, lo, hi, em):
+    """What :func:`_reduced_bound` needs at a cell end for the price ``c`` and the force
+    window [lo, hi], as rows (6, ...) to append to its :func:`_end_values`: the valley
+    h(ε) (G at the best real a) and the sizes of its terms, its slope h'(ε) and that of
+    its terms (:func:`_valley_slope`), and the least G at a feasible point of this ε (its
+    own a-range; +inf if none) with that point's X. Cells share their ends, so each is
+    computed once."""
+    f, fp, qa, qb, qc, a_free = _ends(e, V, c, em)
+    h = (qa * a_free + qb) * a_free + qc
+    size = qa * a_free * a_free + np.abs(qb * a_free) + fp * fp + np.abs(c * fp) + (e / em) ** 2
+    d, d_size = _valley_slope(e, V, c, em)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        lo_e = np.clip((lo - fp) / f, 0.0, 1.0)
+        hi_e = np.clip((hi - fp) / f, 0.0, 1.0)
+    ae = np.clip(a_free, lo_e, hi_e)
+    xe = ae * f + fp
+    ok = (lo_e <= hi_e) & (xe >= lo) & (xe <= hi)
+    ge = np.where(ok, (qa * ae + qb) * ae + qc, np.inf)
+    return np.stack([h, size, d, d_size, ge, xe])
+
+
+def _with_end_data(e, V, c, lo, hi, em):
+    """:func:`_end_values` rows ``V`` (7, ...) with the :func:`_end_data` rows below (13, ...)."""
+    return np.concatenate([V, _end_data(e, V, c, lo, hi, em)])
+
+
 def _reduced_bound(e0, e1, V0, V1, enc, c, lo, hi, em):
     """The cheap first bound of a cell, along the valley of G in a (every real a, so it
     needs no enclosure of the feasible a; :func:`_reduced_curvature`): (as computed, less
     its rounding margin); and the least G found at a feasible point of the cell's ends
-    (with its X). Tight where a is free at the minimiser, which is where most cells are
-    dropped; :func:`_cell_bound` adds the bounds that see a's and the force's limits."""
-    mu_h = _reduced_curvature(c, *enc, em)
-    w2 = (e1 - e0) ** 2 / 8.0
-    lb_h = best_ub = np.inf
-    best_x = np.nan
-    scale_h = 0.0
-    for e, V in ((e0, V0), (e1, V1)):
-        f, fp, qa, qb, qc, a_free = _ends(e, V, c, em)
-        lb_h = np.minimum(lb_h, (qa * a_free + qb) * a_free + qc)
-        scale_h = np.maximum(scale_h, qa * a_free * a_free + np.abs(qb * a_free) + fp * fp + np.abs(c * fp)
-                             + (e / em) ** 2)
-        # A feasible point at this end (its own a-range).
-        with np.errstate(divide="ignore", invalid="ignore"):
-            lo_e = np.clip((lo - fp) / f, 0.0, 1.0)
-            hi_e = np.clip((hi - fp) / f, 0.0, 1.0)
-        ae = np.clip(a_free, lo_e, hi_e)
-        xe = ae * f + fp
-        ok = (lo_e <= hi_e) & (xe >= lo) & (xe <= hi)
-        ge = np.where(ok, (qa * ae + qb) * ae + qc, np.inf)
-        better = ge < best_ub
-        best_ub = np.where(better, ge, best_ub)
-        best_x = np.where(better, xe, best_x)
-    raw = lb_h - mu_h * w2
-    return raw, raw - 1e3 * _ULP * scale_h, best_ub, best_x
+    (with its X). Two bounds on the valley h, the larger kept: the secant one,
+    min(h(e0), h(e1)) − μ_h w²/8, and the tangent one from each end with a lower bound on
+    h'' (:func:`_tangent_bound`), which is tight on a wide cell where h is convex and
+    its minimiser lies at an end or inside (a hair from the hint). Tight where a is free
+    at the minimiser, which is where most cells are dropped; :func:`_cell_bound` adds the
+    bounds that see a's and the force's limits. ``V0``, ``V1`` may carry the ends'
+    :func:`_end_data` (13 rows; else it is computed here)."""
+    D0 = V0[7:] if V0.shape[0] > 7 else _end_data(e0, V0, c, lo, hi, em)
+    D1 = V1[7:] if V1.shape[0] > 7 else _end_data(e1, V1, c, lo, hi, em)
+    mu_h, mu_l = _reduced_curvature(c, *enc, em, lower=True)
+    w = e1 - e0
+    t0 = _tangent_bound(D0[0], D0[1], D0[2], D0[3], mu_l, w)
+    t1 = _tangent_bound(D1[0], D1[1], -D1[2], D1[3], mu_l, w)
+    raw = np.minimum(D0[0], D1[0]) - mu_h * (w * w / 8.0)
+    proven = raw - 1e3 * _ULP * np.maximum(D0[1], D1[1])
+    second = D1[4] < D0[4]
+    best_ub = np.where(second, D1[4], D0[4])
+    best_x = np.where(second, D1[5], np.where(np.isfinite(D0[4]), D0[5], np.nan))
+    return (np.maximum(raw, np.maximum(t0[0], t1[0])), np.maximum(proven, np.maximum(t0[1], t1[1])),
+            best_ub, best_x)
 
 
 def _cell_bound(e0, e1, V0, V1, enc, c, lo, hi, em):
@@ -292,14 +344,15 @@ def _cell_bound(e0, e1, V0, V1, enc, c, lo, hi, em):
     return np.where(empty, np.inf, raw), np.where(empty, np.inf, proven)
 
 
-def _reduced_curvature(c, f, f1, f2, p, p1, p2, em):
+def _reduced_curvature(c, f, f1, f2, p, p1, p2, em, lower: bool = False):
     """An upper bound μ_h on h''(ε) over a cell, h(ε) = min over every real a of G(a, ε)
     = (ε/ε_max)² − c²/4 + u²/(4v) with u = 2fp + c, v = 1 + f² (G is a convex quadratic
     in a). So G(a, ε) ≥ h(ε) ≥ min(h(e0), h(e1)) − μ_h w²/8 on the cell for every a: the
     curvature along the valley of G, not across it, which is what makes a cell near the
     minimiser drop at once where a is free there. Arguments are (lo, hi) enclosures of
     f, f', f'', fp, fp', fp''; by interval arithmetic on
-    h'' = 2/ε_max² + (u'² + u u'')/(2v) − u u' v'/v² − u² v''/(4v²) + u² v'²/(2v³)."""
+    h'' = 2/ε_max² + (u'² + u u'')/(2v) − u u' v'/v² − u² v''/(4v²) + u² v'²/(2v³).
+    With ``lower`` also a lower bound on h'' over the cell (for :func:`_tangent_bound`)."""
     u = (2.0 * p[0] + c, 2.0 * p[1] + c)
     u1 = (2.0 * p1[0], 2.0 * p1[1])
     u2 = (2.0 * p2[0], 2.0 * p2[1])
@@ -310,40 +363,50 @@ def _reduced_curvature(c, f, f1, f2, p, p1, p2, em):
     v2 = (2.0 * (sf1[0] + ff2[0]), 2.0 * (sf1[1] + ff2[1]))
     su, su1 = _sq(*u), _sq(*u1)
     uu2 = _mul(*u, *u2)
-    t1 = _div(su1[0] + uu2[0], su1[1] + uu2[1], 2.0 * v[0], 2.0 * v[1])[1]
+    t1 = _div(su1[0] + uu2[0], su1[1] + uu2[1], 2.0 * v[0], 2.0 * v[1])
     w = _mul(*_mul(*u, *u1), *v1)
     vv = (v[0] * v[0], v[1] * v[1])
-    t2 = _div(-w[1], -w[0], *vv)[1]
+    t2 = _div(-w[1], -w[0], *vv)
     q = _mul_pos(*su, *v2)
-    t3 = _div(-q[1], -q[0], 4.0 * vv[0], 4.0 * vv[1])[1]
+    t3 = _div(-q[1], -q[0], 4.0 * vv[0], 4.0 * vv[1])
     sv1 = _sq(*v1)
-    t4 = _div(su[0] * sv1[0], su[1] * sv1[1], 2.0 * vv[0] * v[0], 2.0 * vv[1] * v[1])[1]
-    return np.maximum(0.0, 2.0 / em**2 + t1 + t2 + t3 + t4)
+    t4 = _div(su[0] * sv1[0], su[1] * sv1[1], 2.0 * vv[0] * v[0], 2.0 * vv[1] * v[1])
+    hi = np.maximum(0.0, 2.0 / em**2 + t1[1] + t2[1] + t3[1] + t4[1])
+    if not lower:
+        return hi
+    # The lower end less the rounding of the sum (relative to its terms' sizes).
+    terms = (t1, t2, t3, t4)
+    size = 2.0 / em**2 + sum(np.maximum(np.abs(t[0]), np.abs(t[1])) for t in terms)
+    low = 2.0 / em**2 + sum(t[0] for t in terms) - 1e3 * _ULP * size
+    return hi, np.where(np.isfinite(low), low, -np.inf)
 
 
 def _initial_edges(e_lo, e_hi, em, cells, eps_hint, graded: int, coarse: int, ratio: float):
     """The first partition of each minimum's strain range [e_lo, e_hi] (m,), as sorted
     edges (m, E) (repeated edges make empty cells, which are skipped): ``cells``
     uniform cells; or, where ``eps_hint`` (m,) is finite, a partition graded around it —
-    ε* and ε* ± ε_max 2^−k (k = 1 … ``graded``) over ``coarse`` uniform cells — so that at
-    the hint (where the minimiser lies at the answer's multipliers) the cells are
-    already narrow and far from it few. Any partition gives a valid bound; this one
-    needs few halvings."""
+    ε* and ε* ± ε_max ``ratio``^−k down to ε_max 2^−``graded``, over ``coarse`` uniform
+    cells — so that beside the hint (where the minimiser lies at the answer's
+    multipliers) the tangent bound of :func:`_reduced_bound` settles the cells, and far
+    from it they are few. Any partition gives a valid bound; this one needs few
+    halvings."""
     m = e_lo.size
     span = (e_hi - e_lo)[:, None]
-    uniform = e_lo[:, None] + span * np.linspace(0.0, 1.0, cells + 1)
-    if eps_hint is None:
-        return uniform
-    h = np.asarray(eps_hint, dtype=float)
-    known = np.isfinite(h)
-    steps = em * ratio ** -np.arange(1, int(np.ceil(graded * np.log(2.0) / np.log(ratio))) + 1)
-    near = np.clip(h[known, None] + np.concatenate([[0.0], steps, -steps])[None, :], e_lo[known, None],
-                   e_hi[known, None])
-    grid = np.concatenate([e_lo[known, None] + span[known] * np.linspace(0.0, 1.0, coarse + 1), near], axis=1)
-    grid.sort(axis=1)
-    out = np.broadcast_to(e_hi[:, None], (m, max(grid.shape[1], cells + 1))).copy()
-    out[~known, :cells + 1] = uniform[~known]
-    out[known, :grid.shape[1]] = grid
+    known = np.zeros(m, dtype=bool) if eps_hint is None else np.isfinite(np.asarray(eps_hint, dtype=float))
+    width = cells + 1 if not known.all() else 0
+    if known.any():
+        h = np.asarray(eps_hint, dtype=float)[known]
+        steps = em * ratio ** -np.arange(1, int(np.ceil(graded * np.log(2.0) / np.log(ratio))) + 1)
+        near = np.clip(h[:, None] + np.concatenate([[0.0], steps, -steps])[None, :], e_lo[known, None],
+                       e_hi[known, None])
+        grid = np.concatenate([e_lo[known, None] + span[known] * np.linspace(0.0, 1.0, coarse + 1), near], axis=1)
+        grid.sort(axis=1)
+        width = max(width, grid.shape[1])
+    out = np.broadcast_to(e_hi[:, None], (m, width)).copy()
+    if not known.all():
+        out[~known, :cells + 1] = e_lo[~known, None] + span[~known] * np.linspace(0.0, 1.0, cells + 1)
+    if known.any():
+        out[known, :grid.shape[1]] = grid
     return out
 
 
@@ -354,7 +417,7 @@ def _segments(owner):
 
 def inner_minimum(c, muscle, params: Parameters, lo=None, hi=None, tol=1e-12,
                   max_rounds: int = 48, cells: int = 64, max_cells: int = 48, eps_hint=None,
-                  eps_range=None, chunk: int = 512):
+                  eps_range=None, chunk: int = 1024):
     """Proven bounds on q(c) = min over the Hill curve of r² + cr + a² + (ε/ε_max)² with
     lo ≤ r ≤ hi (r = a f + fp the force ratio; default the whole range [0, cap]), for
     arrays ``c`` and ``muscle`` (muscle indices) of one shape.
@@ -396,6 +459,9 @@ def inner_minimum(c, muscle, params: Parameters, lo=None, hi=None, tol=1e-12,
     lower[empty] = upper[empty] = np.inf
     x_up[empty] = np.nan
     rest = np.flatnonzero(~trivial & ~empty)
+    if hint is not None:
+        # Hinted minima first, so that a chunk's partitions have one width.
+        rest = rest[np.argsort(~np.isfinite(hint[rest]), kind="stable")]
     for s in range(0, rest.size, chunk):
         k = rest[s:s + chunk]
         lower[k], upper[k], x_up[k] = _branch_in_strain(
@@ -405,13 +471,14 @@ def inner_minimum(c, muscle, params: Parameters, lo=None, hi=None, tol=1e-12,
 
 
 def _branch_in_strain(c, muscle, params: Parameters, lo, hi, tol, max_rounds, cells, max_cells, hint, e_lo, e_hi,
-                      graded: int = 20, coarse: int = 8, ratio: float = 2.5):
+                      graded: int = 3, coarse: int = 1, ratio: float = 1.7):
     """The branch and bound over ε of :func:`inner_minimum` for m minima (flat arrays)."""
     m = c.size
     em, b1, b2 = params.strain_max, params.passive_b1, params.passive_b2
     ia = params.ia[muscle]
     edges = _initial_edges(e_lo, e_hi, em, cells, hint, graded, coarse, ratio)
-    V = _end_values(edges, ia[:, None], b1, b2)
+    V = _with_end_data(edges, _end_values(edges, ia[:, None], b1, b2), c[:, None], lo[:, None], hi[:, None], em)
+    rows = V.shape[0]
     real = edges[:, 1:] > edges[:, :-1]
     owner = np.broadcast_to(np.arange(m)[:, None], real.shape)[real]
     e0, e1 = edges[:, :-1][real], edges[:, 1:][real]
@@ -457,12 +524,12 @@ def _branch_in_strain(c, muscle, params: Parameters, lo, hi, tol, max_rounds, ce
         a0, a1 = e0[live], e1[live]
         mid = 0.5 * (a0 + a1)
         ol = owner[live]
-        Vm = _end_values(mid, ia[ol], b1, b2)
+        Vm = _with_end_data(mid, _end_values(mid, ia[ol], b1, b2), c[ol], lo[ol], hi[ol], em)
         owner = np.repeat(ol, 2)
         e0 = np.stack([a0, mid], axis=1).ravel()
         e1 = np.stack([mid, a1], axis=1).ravel()
-        V0 = np.stack([V0[:, live], Vm], axis=2).reshape(7, -1)
-        V1 = np.stack([Vm, V1[:, live]], axis=2).reshape(7, -1)
+        V0 = np.stack([V0[:, live], Vm], axis=2).reshape(rows, -1)
+        V1 = np.stack([Vm, V1[:, live]], axis=2).reshape(rows, -1)
     lower = np.minimum(lower, upper)
     return lower, upper, x_up
 
