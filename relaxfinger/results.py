@@ -237,11 +237,11 @@ class PostureColumns:
         table += [tok[name] for name, _ in VECTORS[4:]]
         table += [tok["cost"], tok["lower_bound"], tok["gap"],
                   np.where(self.certified, "true", "false").astype(object)[:, None],
-                  column(_nested(self.certificate(k)) for k in range(n))]
+                  _nested_column(self.certificate(k) for k in range(n))]
         table += [tok[name] for name in RESIDUALS]
         table += [column(str(int(i)) for i in self.iterations.tolist()),
                   column(["null"] * n) if self.time_s is None else _float_tokens(self.time_s),
-                  column(_nested(self.diagnosis.get(k)) for k in range(n)), column(map(enc, self.message))]
+                  _nested_column(map(self.diagnosis.get, range(n))), column(map(enc, self.message))]
         rows = np.concatenate([t.reshape(n, -1) for t in table], axis=1).tolist()
         return [_POSTURE_TEMPLATE % tuple(row) for row in rows]
 
@@ -252,9 +252,11 @@ class PostureColumns:
         table = [_object_column(str(self.start + k) for k in range(n))]
         table += [tok[q] for q in CSV_QUANTITIES] + [tok["beta"], tok["cost"]] + [tok[r] for r in RESIDUALS]
         table.append(np.array(STATUSES, dtype=object)[self.status][:, None])
-        rows = np.concatenate([t.reshape(n, -1) for t in table], axis=1)
-        rows[rows == "null"] = ""  # the CSV's empty value for a number that is not finite
-        return "".join(_CSV_TEMPLATE.format(*row) for row in rows.tolist())
+        values = np.concatenate([t.reshape(n, -1) for t in table], axis=1)
+        values[values == "null"] = ""  # the CSV's empty value for a number that is not finite
+        rows = np.empty((n, 2 * (values.shape[1] - 1)), dtype=object)  # each value after its posture's index
+        rows[:, 0::2], rows[:, 1::2] = values[:, :1], values[:, 1:]
+        return "".join(_CSV_TEMPLATE % tuple(row) for row in rows.tolist())
 
 
 def _object_column(values) -> np.ndarray:
@@ -285,6 +287,24 @@ def _nested(value) -> str:
     if value is None:
         return "null"
     return json.dumps(value, indent=2, allow_nan=False).replace("\n", "\n      ")
+
+
+def _nested_column(values) -> np.ndarray:
+    """:func:`_nested` of each value as a column, each distinct value written once (the
+    postures of a chunk mostly share one certificate record). A value's repr stands for
+    it: two records of the same repr are the same JSON."""
+    known: dict[str, str] = {}
+    out = []
+    for value in values:
+        if value is None:
+            out.append("null")
+            continue
+        key = repr(value)
+        text = known.get(key)
+        if text is None:
+            text = known[key] = _nested(value)
+        out.append(text)
+    return _object_column(out)
 
 
 def _interval_blocks(cols: PostureColumns) -> list[str]:
@@ -325,7 +345,7 @@ def _templates() -> tuple[str, str, str]:
     interval = template({m: [slot, slot] for m in BETA_MUSCLES}, 6)
     names = [(m, q) for q in CSV_QUANTITIES for m in MUSCLES] + [(m, "beta") for m in BETA_MUSCLES]
     names += [("", "cost")] + [("", f"residual_{r}") for r in RESIDUALS] + [("", "status")]
-    rows = "".join(f"{{0}},{m},{q},{{{i}}}\n" for i, (m, q) in enumerate(names, start=1))
+    rows = "".join(f"%s,{m},{q},%s\n" for m, q in names)  # the names hold no '%'
     return posture, interval, rows
 
 
