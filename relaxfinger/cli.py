@@ -382,8 +382,8 @@ def _method_and_options(problem, args: argparse.Namespace, overrides: dict[str, 
 
 def _run_solve(args: argparse.Namespace) -> int:
     from .results import document_head
-    from .solve import CHUNK_SIZE, solve
-    from .stream import CsvWriter, JsonWriter
+    from .solve import CHUNK_SIZE, chunk_bounds, solve
+    from .stream import CsvWriter, JsonWriter, WriterError, in_background
 
     problem = load_problem(args.problem)
     for name, value in (("--tolerance", args.tolerance), ("--max-iterations", args.max_iterations),
@@ -402,26 +402,31 @@ def _run_solve(args: argparse.Namespace) -> int:
     out = human_stream(args) if not (args.csv == "-") else sys.stderr
     qp = options.qp_solver.upper() if method == "alternating" else None
     # The document and the CSV are written chunk by chunk as the answers come (opened
-    # before standard output is lent to the numerical libraries' chatter).
+    # before standard output is lent to the numerical libraries' chatter), by a process
+    # of their own while the next chunk solves where the run has several.
+    chunk_size = args.chunk_size or CHUNK_SIZE
     writers = []
     if args.json:
         writers.append(JsonWriter(args.json, document_head(problem.name, method, qp)))
     if args.csv:
         writers.append(CsvWriter(args.csv))
+    writers = in_background(writers, len(chunk_bounds(problem.n, chunk_size)))
     with _solver_output_to_stderr(), contextlib.ExitStack() as stack:
         try:
             client = None
             if args.scheduler is not None or args.workers:
                 client, _, _ = _dask_client(args, stack)
-            result = solve(problem, method, options, certify=not args.no_certify,
-                           chunk_size=args.chunk_size or CHUNK_SIZE, client=client,
+            result = solve(problem, method, options, certify=not args.no_certify, chunk_size=chunk_size,
+                           client=client,
                            on_chunk=(lambda columns: [w.write(columns) for w in writers]) if writers else None)
+            for w in writers:
+                w.finish(result)
+        except WriterError as exc:
+            raise RunError(str(exc)) from None
         except BaseException:
             for w in writers:
                 w.discard()
             raise
-        for w in writers:
-            w.finish(result)
     if args.trace:
         from .explain import trace_record
         trace = {"problem": problem.name, "method": method,

@@ -1,15 +1,19 @@
 """Long trials in chunks: the streamed JSON and CSV are the document's bytes, the lazy
-postures are the assembled ones, chunks solved over Dask equal chunks solved here bit
-for bit (also when a worker is killed mid-run), the progress counts never go back, and
-the command line starts without the heavy imports."""
+postures are the assembled ones, the writer process writes the same bytes and fails a
+run whose output it cannot write (leaving no file, never hanging), chunks solved over
+Dask equal chunks solved here bit for bit (also when a worker is killed mid-run), the
+progress counts never go back, and the command line starts without the heavy imports."""
 
 from __future__ import annotations
 
 import json
 import os
 import re
+import shutil
+import signal
 import subprocess
 import sys
+import time
 from pathlib import Path
 
 import numpy as np
@@ -20,7 +24,7 @@ from relaxfinger.problem import load_problem
 from relaxfinger.results import PostureColumns, Postures, SolveResult, document_head
 from relaxfinger.solve import chunk_bounds, iter_chunks, solve, solve_chunk
 from relaxfinger.solvers.base import SolverOptions, progress
-from relaxfinger.stream import CsvWriter, JsonWriter
+from relaxfinger.stream import CsvWriter, JsonWriter, WriterError, WriterProcess
 
 ROOT = Path(__file__).resolve().parents[1]
 CLOSING = ROOT / "problems" / "closing_opening.toml"
@@ -33,13 +37,22 @@ def _trajectory(tmp_path, n, force="[0.0, 5.0]", name="traj"):
     return path
 
 
-def _streamed(problem, tmp_path, **kw):
-    """Solve with the JSON and CSV writers attached; returns (result, JSON text, CSV text)."""
-    writers = (JsonWriter(str(tmp_path / "out.json"), document_head(problem.name, "alternating", "CLARABEL")),
-               CsvWriter(str(tmp_path / "out.csv")))
+def _writers(problem, where: Path):
+    return [JsonWriter(str(where / "out.json"), document_head(problem.name, "alternating", "CLARABEL")),
+            CsvWriter(str(where / "out.csv"))]
+
+
+def _streamed(problem, tmp_path, background=False, **kw):
+    """Solve with the JSON and CSV writers attached (in a writer process with
+    ``background``); returns (result, JSON text, CSV text)."""
+    writers = _writers(problem, tmp_path)
+    if background:
+        writers = [WriterProcess(writers)]
     result = solve(problem, on_chunk=lambda cols: [w.write(cols) for w in writers], **kw)
     for w in writers:
         w.finish(result)
+    if background:
+        assert writers[0].process.pid != os.getpid() and writers[0].process.exitcode == 0
     return result, (tmp_path / "out.json").read_text(), (tmp_path / "out.csv").read_text()
 
 
@@ -60,13 +73,13 @@ def test_chunk_bounds_are_balanced_and_cover_every_posture():
     assert {e - s for s, e in b} == {9, 10}
 
 
-@pytest.mark.parametrize("chunk_size", [10_000, 70])
-def test_streamed_json_and_csv_are_the_documents_bytes(tmp_path, chunk_size):
+@pytest.mark.parametrize("chunk_size, background", [(10_000, False), (70, False), (70, True), (25, True)])
+def test_streamed_json_and_csv_are_the_documents_bytes(tmp_path, chunk_size, background):
     """Infeasible postures too (10 N at the fingertip: diagnosis records); several
-    chunks or one."""
+    chunks or one; written here or by the writer process."""
     problem = load_problem(_trajectory(tmp_path, 200, "[0.0, 10.0]"))
 
-    result, text, csv_text = _streamed(problem, tmp_path, chunk_size=chunk_size)
+    result, text, csv_text = _streamed(problem, tmp_path, background, chunk_size=chunk_size)
     assert len(result.chunks) == len(chunk_bounds(200, chunk_size))
     assert 0 < result.counts["infeasible"] < 200
     doc = {**result.json_head(), "postures": [p.to_json() for p in result.postures], **result.json_tail()}
@@ -104,6 +117,147 @@ def test_posture_records_with_every_optional_key_are_jsons_bytes():
                                  "method_cost": 1.75, "improved": True}
     assert p0["gap"] == (1.5 - 1.25) / 1.5 and p0["index"] == 5
     assert cols.posture(1).beta_interval is None and cols.posture(2).cost == np.inf
+
+
+def _dies_writing_after_the_first_chunk(monkeypatch, action):
+    """Let the run's chunks after the first be solved only after ``action()``."""
+    import relaxfinger.solve as pipeline
+
+    plain = pipeline.solve_chunk
+
+    def chunk(problem, start, *args):
+        if start > 0:
+            action()
+        return plain(problem, start, *args)
+
+    monkeypatch.setattr(pipeline, "solve_chunk", chunk)
+
+
+def test_a_destination_gone_mid_run_fails_the_run_in_one_line_and_leaves_no_file(tmp_path, capsys, monkeypatch):
+    """The output folder is removed and made again while the second chunk solves: the
+    written files are gone with it, so the document cannot be moved into place."""
+    path = _trajectory(tmp_path, 60)
+    out = tmp_path / "out"
+    out.mkdir()
+
+    def replace_folder():
+        if out.exists() and not (out / "again").exists():
+            shutil.rmtree(out)
+            out.mkdir()
+            (out / "again").touch()
+
+    _dies_writing_after_the_first_chunk(monkeypatch, replace_folder)
+    code, stdout, err = run(capsys, "solve", path, "--json", out / "r.json", "--csv", out / "r.csv",
+                            "--chunk-size", "20", "--quiet")
+    assert code == 1 and stdout == "" and len(err.splitlines()) == 1, err
+    assert f"cannot write {out / 'r.json'}: No such file or directory; nothing was written" in err
+    assert sorted(p.name for p in out.iterdir()) == ["again"]
+
+
+def test_a_killed_writer_process_fails_the_run_in_one_line_and_leaves_no_file(tmp_path):
+    """The writer process is killed (SIGKILL) after it was handed the first chunk: the
+    next hand-over finds it gone."""
+    problem = load_problem(_trajectory(tmp_path, 60))
+    out = tmp_path / "out"
+    out.mkdir()
+    writer = WriterProcess(_writers(problem, out))
+
+    def on_chunk(cols):
+        writer.write(cols)
+        if cols.start == 0:
+            os.kill(writer.process.pid, signal.SIGKILL)
+            writer.process.join(30)
+
+    with pytest.raises(WriterError) as exc:
+        solve(problem, chunk_size=20, on_chunk=on_chunk)
+    assert str(exc.value) == "the process writing %s, %s stopped (killed by SIGKILL); nothing was written" % (
+        out / "out.json", out / "out.csv")
+    assert list(out.iterdir()) == []
+    writer.discard()  # a second time: nothing left to do
+
+
+def test_a_run_that_fails_mid_way_stops_its_writer_process_and_leaves_no_file(tmp_path):
+    problem = load_problem(_trajectory(tmp_path, 60))
+    out = tmp_path / "out"
+    out.mkdir()
+    writer = WriterProcess(_writers(problem, out))
+
+    def on_chunk(cols):
+        writer.write(cols)
+        if cols.start > 0:
+            raise RuntimeError("stopped")
+
+    with pytest.raises(RuntimeError, match="stopped"):
+        solve(problem, chunk_size=20, on_chunk=on_chunk)
+    writer.discard()
+    assert writer.process.exitcode == 0  # it discarded and left, not killed
+    assert list(out.iterdir()) == []
+
+
+def _children(pid: int) -> list[int]:
+    found = []
+    for stat in Path("/proc").glob("[0-9]*/stat"):
+        try:
+            fields = stat.read_text().rsplit(")", 1)[1].split()
+        except OSError:
+            continue
+        if int(fields[1]) == pid:
+            found.append(int(stat.parent.name))
+    return found
+
+
+def _writer_of(proc, timeout_s=60.0) -> int:
+    """The pid of the writer process of the command line run ``proc``."""
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        children = _children(proc.pid)
+        if children:
+            return children[0]
+        assert proc.poll() is None, proc.communicate()
+        time.sleep(0.02)
+    raise AssertionError("no writer process")
+
+
+@pytest.mark.skipif(not Path("/proc/self/stat").exists(), reason="finds processes in /proc")
+@pytest.mark.parametrize("victim", ["writer", "run"])
+def test_cli_run_or_writer_killed_mid_run_leaves_no_file(tmp_path, victim):
+    """A command-line run of 6 chunks: its writer process killed, the run fails in one
+    line (exit 1); the run itself killed, its writer process discards the files and
+    exits."""
+    path = _trajectory(tmp_path, 120)
+    out = tmp_path / "out"
+    out.mkdir()
+    proc = subprocess.Popen([sys.executable, "-m", "relaxfinger", "solve", str(path), "--json", str(out / "r.json"),
+                             "--csv", str(out / "r.csv"), "--chunk-size", "20", "--quiet"],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    writer = _writer_of(proc)
+    assert sorted(p.name for p in out.iterdir()) == [".r.csv.relaxfinger-partial", ".r.json.relaxfinger-partial"]
+    os.kill(writer if victim == "writer" else proc.pid, signal.SIGKILL)
+    stdout, stderr = proc.communicate(timeout=300)
+    if victim == "writer":
+        assert proc.returncode == 1 and stdout == "" and len(stderr.splitlines()) == 1, stderr
+        assert "stopped (killed by SIGKILL); nothing was written" in stderr
+    else:
+        assert proc.returncode == -signal.SIGKILL
+        deadline = time.monotonic() + 60
+        while Path(f"/proc/{writer}").exists() and time.monotonic() < deadline:
+            time.sleep(0.05)  # an orphan: reaped by init once it exits
+    assert list(out.iterdir()) == []
+
+
+def test_cli_json_to_stdout_from_the_writer_process(tmp_path):
+    """--json - in a real process (its standard output a pipe): the document of the
+    chunks, from the writer process."""
+    path = _trajectory(tmp_path, 30)
+    proc = subprocess.run([sys.executable, "-m", "relaxfinger", "solve", str(path), "--json", "-", "--csv",
+                           str(tmp_path / "r.csv"), "--chunk-size", "10", "--quiet"],
+                          capture_output=True, text=True, timeout=300)
+    assert proc.returncode == 0, proc.stderr
+    doc = json.loads(proc.stdout)
+    assert [p["index"] for p in doc["postures"]] == list(range(30)) and doc["summary"]["optimal"] == 30
+    csv_rows = (tmp_path / "r.csv").read_text().splitlines()
+    assert len(csv_rows) == 1 + 30 * (5 * 6 + 4 + 1 + 3 + 1)
+    assert csv_rows[-1] == "29,,status,optimal"
 
 
 def test_lazy_postures_index_like_a_list(tmp_path):
