@@ -15,7 +15,6 @@ core while the next one is solved."""
 from __future__ import annotations
 
 import json
-import multiprocessing
 import os
 import signal
 import sys
@@ -154,6 +153,8 @@ class WriterProcess:
     and a run that stops (or dies) makes the writer process discard them."""
 
     def __init__(self, writers: list):
+        import multiprocessing  # 7 ms: only for a run of several chunks
+
         ctx = multiprocessing.get_context("fork")
         self.names = ", ".join(w.out.dest if w.out.dest != "-" else "standard output" for w in writers)
         self._tmp = [w.out.tmp for w in writers if w.out.tmp is not None]
@@ -263,8 +264,11 @@ def in_background(writers: list, n_chunks: int) -> list:
     """``writers`` as one :class:`WriterProcess` where that helps and works: a run of
     several chunks (one chunk has nothing to overlap), on a system that forks, to
     destinations a forked process can write. Else ``writers`` as they are (in process)."""
-    if n_chunks > 1 and writers and "fork" in multiprocessing.get_all_start_methods() \
-            and all(w.out.forkable for w in writers):
+    if n_chunks < 2 or not writers or not all(w.out.forkable for w in writers):
+        return writers
+    import multiprocessing
+
+    if "fork" in multiprocessing.get_all_start_methods():
         try:
             return [WriterProcess(writers)]
         except OSError:  # no process to be had: write here, as a run of one chunk does
