@@ -94,9 +94,13 @@ class JsonWriter:
             self.pending = ",\n"
 
     def finish(self, result) -> None:
+        self.end(result)
+        self.out.commit()
+
+    def end(self, result) -> None:
+        """Write the rest of the document (the keys after ``postures``)."""
         text = _dumps({"postures": _SLOT, **result.json_tail()})
         self.out.write("\n  ]" + text[text.index(json.dumps(_SLOT)) + len(json.dumps(_SLOT)):] + "\n")
-        self.out.commit()
 
     def discard(self) -> None:
         self.out.discard()
@@ -115,6 +119,9 @@ class CsvWriter:
 
     def finish(self, result=None) -> None:
         self.out.commit()
+
+    def end(self, result=None) -> None:
+        pass
 
     def discard(self) -> None:
         self.out.discard()
@@ -158,6 +165,8 @@ class WriterProcess:
         ctx = multiprocessing.get_context("fork")
         self.names = ", ".join(w.out.dest if w.out.dest != "-" else "standard output" for w in writers)
         self._tmp = [w.out.tmp for w in writers if w.out.tmp is not None]
+        self._left = ", ".join((["standard output holds an incomplete document"] if len(self._tmp) < len(writers)
+                                else []) + (["no file was written"] if self._tmp else []))
         chunks_in, self._chunks = ctx.Pipe(duplex=False)
         self._replies, replies_out = ctx.Pipe(duplex=False)
         self.process = ctx.Process(target=_serve, name="relaxfinger-writer", daemon=True,
@@ -219,7 +228,7 @@ class WriterProcess:
             how = (f"killed by {signal.Signals(-code).name}" if code is not None and code < 0 and
                    -code in signal.valid_signals() else f"exit status {code}")
             reply = f"the process writing {self.names} stopped ({how})"
-        return WriterError(f"{reply}; nothing was written")
+        return WriterError(f"{reply}; {self._left}")
 
     def _close(self) -> None:
         self._chunks.close()
@@ -228,28 +237,42 @@ class WriterProcess:
 
 
 def _serve(writers, chunks, replies, parent_ends) -> None:
-    """The writer process: write each chunk as it comes; at the end commit, or on the
-    run's end of file (it stopped or died) or an error discard, and say which."""
+    """The writer process: write each chunk as it comes; at the end commit every file,
+    or on the run's end of file (it stopped or died) or an error discard them, and say
+    which."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # an interrupt is the run's to handle
     for end in parent_ends:  # else the run's death would not end this pipe
         end.close()
     writer = None
     try:
-        while True:
-            message = chunks.recv()
+        while (message := _receive(chunks)) is not None:
             if isinstance(message, _Finish):
+                for writer in writers:  # every document complete before any is moved into place
+                    writer.end(message)
                 for writer in writers:
-                    writer.finish(message)
+                    writer.out.commit()
                 replies.send("done")
                 return
             for writer in writers:
                 writer.write(message)
             del message  # the chunk's columns and text, before the next arrives
+        for w in writers:
+            w.discard()
     except BaseException as exc:
         for w in writers:
             w.discard()
-        if not isinstance(exc, EOFError):
+        try:
             replies.send(_describe(exc, writer))
+        except OSError:  # the run has gone too
+            pass
+
+
+def _receive(chunks):
+    """The next message from the run, or None at its end of file (it stopped or died)."""
+    try:
+        return chunks.recv()
+    except (EOFError, OSError):
+        return None
 
 
 def _describe(exc: BaseException, writer) -> str:

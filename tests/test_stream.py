@@ -150,7 +150,7 @@ def test_a_destination_gone_mid_run_fails_the_run_in_one_line_and_leaves_no_file
     code, stdout, err = run(capsys, "solve", path, "--json", out / "r.json", "--csv", out / "r.csv",
                             "--chunk-size", "20", "--quiet")
     assert code == 1 and stdout == "" and len(err.splitlines()) == 1, err
-    assert f"cannot write {out / 'r.json'}: No such file or directory; nothing was written" in err
+    assert f"cannot write {out / 'r.json'}: No such file or directory; no file was written" in err
     assert sorted(p.name for p in out.iterdir()) == ["again"]
 
 
@@ -170,7 +170,7 @@ def test_a_killed_writer_process_fails_the_run_in_one_line_and_leaves_no_file(tm
 
     with pytest.raises(WriterError) as exc:
         solve(problem, chunk_size=20, on_chunk=on_chunk)
-    assert str(exc.value) == "the process writing %s, %s stopped (killed by SIGKILL); nothing was written" % (
+    assert str(exc.value) == "the process writing %s, %s stopped (killed by SIGKILL); no file was written" % (
         out / "out.json", out / "out.csv")
     assert list(out.iterdir()) == []
     writer.discard()  # a second time: nothing left to do
@@ -236,7 +236,7 @@ def test_cli_run_or_writer_killed_mid_run_leaves_no_file(tmp_path, victim):
     stdout, stderr = proc.communicate(timeout=300)
     if victim == "writer":
         assert proc.returncode == 1 and stdout == "" and len(stderr.splitlines()) == 1, stderr
-        assert "stopped (killed by SIGKILL); nothing was written" in stderr
+        assert "stopped (killed by SIGKILL); no file was written" in stderr
     else:
         assert proc.returncode == -signal.SIGKILL
         deadline = time.monotonic() + 60
