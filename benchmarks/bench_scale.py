@@ -12,8 +12,9 @@ result document reports (``summary.time_s``, ``certificate_time_s``):
   the phalanges' weights) at 300, 3,000, 30,000 and 300,000 frames;
 - 1,000, 10,000 and 100,000 unrelated postures (seeded uniform angles, DIP 0–90°,
   PIP 0–110°, MCP 0–90°, explicit ``angles``) under a 5 N fingertip force;
-- the closing–opening with a 5 N and a 10 N fingertip force (98 of its 300 postures
-  cannot be balanced at 10 N): what an infeasible posture costs;
+- the closing–opening at 300 and 30,000 frames with a 5 N and a 10 N fingertip force
+  (about a third of the postures cannot be balanced at 10 N): what an infeasible
+  posture costs;
 - ``relaxfinger --help``, ``--version`` and ``validate``: start-up.
 
 Then, in this process, the certified trajectory against IPOPT warm-started along it
@@ -70,10 +71,15 @@ def unrelated_file(folder: Path, n: int, seed: int = 2026) -> Path:
 def tail_of_document(path: Path) -> dict:
     """The keys after ``postures`` of a result document, read from its end (a long
     document is never loaded whole)."""
-    with path.open("rb") as fh:
-        fh.seek(max(0, path.stat().st_size - 65536))
-        text = fh.read().decode("utf-8", errors="ignore")
-    return json.loads("{" + text[text.rindex('\n  ],\n  "summary"') + len("\n  ],\n"):])
+    size, window = path.stat().st_size, 65536
+    while True:  # the warnings after the postures can be long: widen the window until found
+        with path.open("rb") as fh:
+            fh.seek(max(0, size - window))
+            text = fh.read().decode("utf-8", errors="ignore")
+        at = text.rfind('\n  ],\n  "summary"')
+        if at >= 0 or window >= size:
+            return json.loads("{" + text[at + len("\n  ],\n"):])
+        window *= 8
 
 
 def largest_gap(path: Path) -> float | None:
@@ -175,9 +181,9 @@ def main(argv=None) -> int:
         for n in unrelated:
             rows.append(solve_row(f"{n:,} unrelated postures", unrelated_file(folder, n), folder))
             print(f"# {rows[-1]}", file=sys.stderr)
-        for f in (5.0, 10.0):
-            rows.append(solve_row(f"closing–opening, 300 frames, {f:g} N fingertip force",
-                                  trajectory_file(folder, 300, (0.0, f)), folder))
+        for n, f in ((300, 5.0), (300, 10.0), (30_000, 5.0), (30_000, 10.0)):
+            rows.append(solve_row(f"closing–opening, {n:,} frames, {f:g} N fingertip force",
+                                  trajectory_file(folder, n, (0.0, f)), folder))
             print(f"# {rows[-1]}", file=sys.stderr)
     starts = startup_rows()
     ipopt = [r for r in (ipopt_ratio(int(v)) for v in args.ipopt_frames.split(",") if v) if r]

@@ -543,8 +543,9 @@ def solve_alternating(theta, mext, params, options: SolverOptions) -> RawSolutio
     bar.update(sweep, int(done.sum()), n, final=True)
     bar.close()
     certified = done & ~infeasible
-    done = done & ~infeasible  # they get the last polish below, like any uncertified one
-    # Postures that never certified: polish what there is, keep it if it balances.
+    # Postures that never certified: polish what there is, keep it if it balances (not
+    # those the feasibility LP ruled out: no point balances their load, and the polish
+    # would spend all its steps finding that out).
     rest = np.flatnonzero(~done)
     if rest.size:
         tp = time.perf_counter()
