@@ -508,10 +508,15 @@ def test_benchmark_ratios_agree_with_their_table():
     clar, osqp = find(B, rf"this table\s+({_NUMBER})× CLARABEL and ({_NUMBER})× OSQP\)")
     assert_printed(clar, rows["alternating CLARABEL, stacked, fresh process"][1])
     assert_printed(osqp, rows["alternating OSQP, stacked, fresh process"][1])
-    certified = [t for name, (t, _) in rows.items() if name.startswith("alternating CLARABEL + lower bounds")]
-    for lo, hi in (find(B, rf"takes ({_NUMBER})–({_NUMBER}) s \(the \*\+ lower bounds\* rows\)"),
-                   find(B, rf"at most 2 s — met \(({_NUMBER})–({_NUMBER}) s\)")):
-        assert_printed(lo, min(certified)), assert_printed(hi, max(certified))
+    built, fresh = find(B, rf"takes ({_NUMBER}) s in process and ({_NUMBER}) s in a fresh process")
+    assert_printed(built, rows["alternating CLARABEL + lower bounds (already built)"][0])
+    assert_printed(fresh, rows["alternating CLARABEL + lower bounds, fresh process"][0])
+    built, fresh = find(B, rf"rows: ({_NUMBER})× and ({_NUMBER})× faster than warm-started SLSQP")
+    assert_printed(built, rows["alternating CLARABEL + lower bounds (already built)"][1])
+    assert_printed(fresh, rows["alternating CLARABEL + lower bounds, fresh process"][1])
+    ratio, ipopt = find(B, rf"is ({_NUMBER})× faster than IPOPT warm-started per posture \(({_NUMBER}) s\)")
+    assert_printed(ipopt, rows["ipopt, single start, warm-started"][0])
+    assert_printed(ratio, rows["ipopt, single start, warm-started"][0] / rows["alternating CLARABEL + lower bounds (already built)"][0])
 
 
 def test_benchmark_certificate_table(t2, closing, random200):
