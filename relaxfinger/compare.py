@@ -107,7 +107,7 @@ def run_comparison(problem_paths, configs, time_limit: float = 10.0, progress=No
     refs = {}
     for path in problem_paths:
         problem = load_problem(path)
-        alternating.forget_stacks()  # every run from a new process's state
+        alternating.forget_stacks()  # every run's time includes building its stacks, as in a new process
         ref = solve(problem)  # the certified optimum: the default pipeline and its certificate
         ref_cost = np.array([p.cost if p.status == "optimal" else np.nan for p in ref.postures])
         refs[problem.name] = {"cost": ref_cost.tolist(),

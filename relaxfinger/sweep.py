@@ -119,11 +119,9 @@ def solve_sample(problem, vary: dict[str, float], seed: int, index: int) -> dict
     :func:`parameter_names` order), forces (N), activations, neural activations (n × 6),
     costs, proven gaps (NaN without a bound) and statuses (n)."""
     from .solve import solve, solver_options_from
-    from .solvers import alternating
 
-    # Each sample from a clean state, so that its result does not depend on which
-    # worker ran what before it.
-    alternating.forget_stacks()
+    # (A sample's result does not depend on which worker ran what before it: the
+    # alternation's stacks follow from the postures and its QP solvers start afresh.)
     factors = sample_factors(vary, seed, index)
     res = solve(problem.with_params(sample_parameters(problem.params, factors)), "alternating",
                 solver_options_from(problem, {}))

@@ -226,8 +226,9 @@ def stacked_subproblems(n: int) -> StackedSubproblems:
 
 
 def forget_stacks() -> None:
-    """Drop the built stacks (their memory; the next solve builds them again). Answers
-    do not depend on it: a chunk's stack size and padding follow from the chunk alone."""
+    """Drop the built stacks (their memory; the next solve builds and canonicalises them
+    again, and times that). Answers do not depend on it: a chunk's stack size and padding
+    follow from the chunk alone, and each solve starts the QP solvers afresh."""
     _CACHE.clear()
 
 
