@@ -502,21 +502,26 @@ def test_benchmark_ratios_agree_with_their_table():
         exact = ref / t
         err = exact * (0.0005 / t + 0.0005 / ref)  # the times are printed to 1 ms
         assert abs(exact - ratio) <= 0.005 + err, name
-    clar, osqp = find(B, rf"\(this table: ({_NUMBER})× CLARABEL, ({_NUMBER})× OSQP\)")
-    assert_printed(clar, rows["alternating CLARABEL, stacked (already built)"][1])
-    assert_printed(osqp, rows["alternating OSQP, stacked (already built)"][1])
-    clar, osqp = find(B, rf"this table\s+({_NUMBER})× CLARABEL and ({_NUMBER})× OSQP\)")
-    assert_printed(clar, rows["alternating CLARABEL, stacked, fresh process"][1])
-    assert_printed(osqp, rows["alternating OSQP, stacked, fresh process"][1])
-    built, fresh = find(B, rf"takes ({_NUMBER}) s in process and ({_NUMBER}) s in a fresh process")
-    assert_printed(built, rows["alternating CLARABEL + lower bounds (already built)"][0])
-    assert_printed(fresh, rows["alternating CLARABEL + lower bounds, fresh process"][0])
-    built, fresh = find(B, rf"rows: ({_NUMBER})× and ({_NUMBER})× faster than warm-started SLSQP")
-    assert_printed(built, rows["alternating CLARABEL + lower bounds (already built)"][1])
-    assert_printed(fresh, rows["alternating CLARABEL + lower bounds, fresh process"][1])
-    ratio, ipopt = find(B, rf"is ({_NUMBER})× faster than IPOPT warm-started per posture \(({_NUMBER}) s\)")
-    assert_printed(ipopt, rows["ipopt, single start, warm-started"][0])
-    assert_printed(ratio, rows["ipopt, single start, warm-started"][0] / rows["alternating CLARABEL + lower bounds (already built)"][0])
+    def secs(name):
+        return rows[name][0]
+
+    def ratio(name):
+        return rows[name][1]
+
+    certified, ipopt = "alternating CLARABEL + lower bounds (already built)", "ipopt, single start, warm-started"
+    for pattern, values in (
+            (rf"\(this table: ({_NUMBER})× CLARABEL, ({_NUMBER})× OSQP\)",
+             (ratio("alternating CLARABEL, stacked (already built)"), ratio("alternating OSQP, stacked (already built)"))),
+            (rf"this table\s+({_NUMBER})× CLARABEL and ({_NUMBER})× OSQP\)",
+             (ratio("alternating CLARABEL, stacked, fresh process"), ratio("alternating OSQP, stacked, fresh process"))),
+            (rf"takes ({_NUMBER}) s in process and ({_NUMBER}) s in a fresh process",
+             (secs(certified), secs("alternating CLARABEL + lower bounds, fresh process"))),
+            (rf"rows: ({_NUMBER})× and ({_NUMBER})× faster than warm-started SLSQP",
+             (ratio(certified), ratio("alternating CLARABEL + lower bounds, fresh process"))),
+            (rf"is ({_NUMBER})× faster than IPOPT warm-started per posture \(({_NUMBER}) s\)",
+             (secs(ipopt) / secs(certified), secs(ipopt)))):
+        for printed_value, value in zip(find(B, pattern), values, strict=True):
+            assert_printed(printed_value, value)
 
 
 def test_benchmark_certificate_table(t2, closing, random200):

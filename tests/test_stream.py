@@ -154,13 +154,18 @@ def test_a_destination_gone_mid_run_fails_the_run_in_one_line_and_leaves_no_file
     assert sorted(p.name for p in out.iterdir()) == ["again"]
 
 
-def test_a_killed_writer_process_fails_the_run_in_one_line_and_leaves_no_file(tmp_path):
-    """The writer process is killed (SIGKILL) after it was handed the first chunk: the
-    next hand-over finds it gone."""
+def _writer_process(tmp_path):
+    """A 60-frame trajectory, an empty folder ``out`` and a writer process for both files there."""
     problem = load_problem(_trajectory(tmp_path, 60))
     out = tmp_path / "out"
     out.mkdir()
-    writer = WriterProcess(_writers(problem, out))
+    return problem, out, WriterProcess(_writers(problem, out))
+
+
+def test_a_killed_writer_process_fails_the_run_in_one_line_and_leaves_no_file(tmp_path):
+    """The writer process is killed (SIGKILL) after it was handed the first chunk: the
+    next hand-over finds it gone."""
+    problem, out, writer = _writer_process(tmp_path)
 
     def on_chunk(cols):
         writer.write(cols)
@@ -177,10 +182,7 @@ def test_a_killed_writer_process_fails_the_run_in_one_line_and_leaves_no_file(tm
 
 
 def test_a_run_that_fails_mid_way_stops_its_writer_process_and_leaves_no_file(tmp_path):
-    problem = load_problem(_trajectory(tmp_path, 60))
-    out = tmp_path / "out"
-    out.mkdir()
-    writer = WriterProcess(_writers(problem, out))
+    problem, out, writer = _writer_process(tmp_path)
 
     def on_chunk(cols):
         writer.write(cols)
