@@ -142,9 +142,9 @@ def ipopt_ratio(n: int) -> dict | None:
         import casadi  # noqa: F401
     except ImportError:
         return None
-    from relaxfinger.problem import load_problem
-    from relaxfinger.solve import solve
-    from relaxfinger.solvers.base import SolverOptions
+    from relaxfinger.io.problem import load_problem
+    from relaxfinger.pipeline import solve
+    from relaxfinger.methods.base import SolverOptions
 
     with tempfile.TemporaryDirectory() as tmp:
         problem = load_problem(trajectory_file(Path(tmp), n))

@@ -6,7 +6,7 @@ on a local Dask cluster of 1 and 2 worker processes.
 Each sample solves every posture of problems/closing_opening.toml (300 postures) with
 the alternating method and its certificate, under the default --vary of
 ``relaxfinger sweep``. The clusters are made as ``relaxfinger sweep`` makes them
-(``relaxfinger.sweep.local_cluster``), plus one with Dask's default worker environment
+(``relaxfinger.studies.sweep.local_cluster``), plus one with Dask's default worker environment
 for comparison. The cluster is started and every worker has solved one sample
 before the clock starts (start-up is printed separately); the time is that of
 ``run_sweep`` for all samples, best of the repeats. Prints the solves per second and the
@@ -28,8 +28,8 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from relaxfinger.problem import load_problem  # noqa: E402
-from relaxfinger.sweep import DEFAULT_VARY, local_cluster, parse_vary, run_sweep, solve_sample  # noqa: E402
+from relaxfinger.io.problem import load_problem  # noqa: E402
+from relaxfinger.studies.sweep import DEFAULT_VARY, local_cluster, parse_vary, run_sweep, solve_sample  # noqa: E402
 
 
 def dask_default(workers: int):

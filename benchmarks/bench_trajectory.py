@@ -43,10 +43,10 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from relaxfinger.problem import load_problem  # noqa: E402
-from relaxfinger.solve import solve  # noqa: E402
-from relaxfinger.solvers import alternating  # noqa: E402
-from relaxfinger.solvers.base import SolverOptions  # noqa: E402
+from relaxfinger.io.problem import load_problem  # noqa: E402
+from relaxfinger.pipeline import solve  # noqa: E402
+from relaxfinger.methods import alternating  # noqa: E402
+from relaxfinger.methods.base import SolverOptions  # noqa: E402
 
 
 def run(problem, method, certified=False, **kw):
@@ -87,7 +87,7 @@ def per_posture(problem, **kw):
     for k in range(problem.n):
         raw = alternating.solve_alternating(problem.theta[k:k + 1], problem.mext[k:k + 1], problem.params, SolverOptions(**kw))
         t += raw.time_s
-        from relaxfinger.check import paper_cost
+        from relaxfinger.certificate.check import paper_cost
         costs.append(paper_cost(raw.force, raw.activation, raw.strain, problem.params)[0])
     return t, np.array(costs)
 

@@ -24,8 +24,8 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 sys.path.insert(0, str(ROOT / "tests"))
 
-from relaxfinger.problem import load_problem  # noqa: E402
-from relaxfinger.solve import solve  # noqa: E402
+from relaxfinger.io.problem import load_problem  # noqa: E402
+from relaxfinger.pipeline import solve  # noqa: E402
 from test_bounds import random_problem  # noqa: E402
 from test_certificate import near_capacity_problem  # noqa: E402
 

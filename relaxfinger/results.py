@@ -19,7 +19,7 @@ from typing import Any
 import numpy as np
 
 from . import __version__
-from .params import BETA_MUSCLES, JOINTS, MOMENT_ARMS, MUSCLES
+from .model.params import BETA_MUSCLES, JOINTS, MOMENT_ARMS, MUSCLES
 
 STATUSES = ("optimal", "infeasible", "failed")
 
@@ -74,7 +74,7 @@ class PostureResult:
     #: (4, 2): [min, max] of each β over all optimal solutions (the β that balance the
     #: load at the optimal forces), or None where the posture is not optimal.
     beta_interval: np.ndarray | None = None
-    #: How the lower bound was reached (relaxfinger.certify): the gap tolerance, the
+    #: How the lower bound was reached (relaxfinger.certificate.certify): the gap tolerance, the
     #: stage that closed it, branch-and-bound nodes, the reason a larger gap remains, and
     #: the method's own cost where the certificate found a cheaper point that replaced it.
     certificate: dict | None = None

@@ -4,10 +4,10 @@ from __future__ import annotations
 
 import numpy as np
 
-from relaxfinger.extensor import muscle_moments
-from relaxfinger.geometry import moment_arms
-from relaxfinger.muscle import muscle_cost
-from relaxfinger.params import DEFAULT
+from relaxfinger.model.extensor import muscle_moments
+from relaxfinger.model.geometry import moment_arms
+from relaxfinger.model.muscle import muscle_cost
+from relaxfinger.model.params import DEFAULT
 
 THETA_MAX = np.radians([70.0, 100.0, 80.0])
 
@@ -42,7 +42,7 @@ def check_raw_fields(s, n: int) -> None:
     relation of its own (a, ε), no KKT certificate and no trace, per-posture times within
     the total, bounds (forces non-negative to the feasibility tolerance), and on a
     trajectory the first posture from the neutral start, the others warm."""
-    from relaxfinger.muscle import hill_force
+    from relaxfinger.model.muscle import hill_force
 
     assert s.force.shape == s.activation.shape == s.strain.shape == (n, 6)
     assert s.beta.shape == (n, 4) and s.iterations.shape == (n,)

@@ -1,4 +1,4 @@
-"""Tests of relaxfinger.activation against the reference values of docs/model.md §6.1
+"""Tests of relaxfinger.model.activation against the reference values of docs/model.md §6.1
 and §7.1: the published formulas (Manal & Buchanan 2003; Buchanan et al. 2004) evaluated
 by hand, independently of this code."""
 
@@ -12,7 +12,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from scipy.optimize import brentq
 
-from relaxfinger.activation import (
+from relaxfinger.model.activation import (
     ManalBuchanan,
     activation_from_neural,
     activation_slope,
@@ -25,7 +25,7 @@ from relaxfinger.activation import (
     synthetic_mvc,
     synthetic_semg,
 )
-from relaxfinger.params import DEFAULT, MUSCLES
+from relaxfinger.model.params import DEFAULT, MUSCLES
 
 # ------------------------------------------------------------------ Manal-Buchanan curve
 

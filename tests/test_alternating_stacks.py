@@ -9,12 +9,12 @@ import sys
 import numpy as np
 import pytest
 
-from relaxfinger.check import paper_cost
-from relaxfinger.problem import load_problem
-from relaxfinger.solvers import alternating
-from relaxfinger.solvers.alternating import MAX_STACK, STACK_SIZES, chunks, solve_alternating, stack_size
-from relaxfinger.solvers.base import SolverOptions
-from relaxfinger.solvers.lifted import solve_lifted
+from relaxfinger.certificate.check import paper_cost
+from relaxfinger.io.problem import load_problem
+from relaxfinger.methods import alternating
+from relaxfinger.methods.alternating import MAX_STACK, STACK_SIZES, chunks, solve_alternating, stack_size
+from relaxfinger.methods.base import SolverOptions
+from relaxfinger.methods.lifted import solve_lifted
 
 
 def random_problem(tmp_path, n, seed, force="[0.0, 5.0]"):
@@ -46,9 +46,9 @@ def test_stack_ladder_and_chunks():
 
 _FRESH = """
 import json, sys, numpy as np
-from relaxfinger.problem import load_problem
-from relaxfinger.solvers.alternating import solve_alternating
-from relaxfinger.solvers.base import SolverOptions
+from relaxfinger.io.problem import load_problem
+from relaxfinger.methods.alternating import solve_alternating
+from relaxfinger.methods.base import SolverOptions
 p = load_problem(sys.argv[1])
 raw = solve_alternating(p.theta, p.mext, p.params, SolverOptions())
 np.savez(sys.argv[2], **{k: getattr(raw, k) for k in ("force", "activation", "strain", "beta")})

@@ -1,4 +1,4 @@
-"""The proven lower bound (relaxfinger.bounds): the quadratic floor, weak duality for any
+"""The proven lower bound (relaxfinger.certificate.bounds): the quadratic floor, weak duality for any
 multipliers, validity against every feasible point the direct methods find. The gap
 target and the exact dual bound are tested in test_certificate.py."""
 
@@ -10,14 +10,14 @@ import numpy as np
 import pytest
 from scipy.optimize import minimize_scalar
 
-from relaxfinger.bounds import dual_lower_bound, quadratic_floor, stationarity_multipliers
-from relaxfinger.extensor import lifted_matrices, muscle_moments
-from relaxfinger.geometry import moment_arms
-from relaxfinger.muscle import active_force_length, invert_force, passive_force_length
-from relaxfinger.params import DEFAULT, MUSCLES
-from relaxfinger.problem import load_problem, problem_from_arrays
-from relaxfinger.solve import solve
-from relaxfinger.solvers.base import SolverOptions
+from relaxfinger.certificate.bounds import dual_lower_bound, quadratic_floor, stationarity_multipliers
+from relaxfinger.model.extensor import lifted_matrices, muscle_moments
+from relaxfinger.model.geometry import moment_arms
+from relaxfinger.model.muscle import active_force_length, invert_force, passive_force_length
+from relaxfinger.model.params import DEFAULT, MUSCLES
+from relaxfinger.io.problem import load_problem, problem_from_arrays
+from relaxfinger.pipeline import solve
+from relaxfinger.methods.base import SolverOptions
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -155,8 +155,8 @@ def test_valley_curvature_bounds_and_tangent_bound_against_samples():
     or ends at h's minimiser (found by scipy's bounded Brent search) the bound is within
     1e-9 of the minimum — the tangent bound from that end, which lets one round of wide
     cells settle a minimum (the secant bound alone is μ w²/8 ≈ 5e-4 below there)."""
-    from relaxfinger.bounds import _cell_enclosures, _end_values, _reduced_bound, _reduced_curvature
-    from relaxfinger.muscle import max_force_ratio
+    from relaxfinger.certificate.bounds import _cell_enclosures, _end_values, _reduced_bound, _reduced_curvature
+    from relaxfinger.model.muscle import max_force_ratio
 
     rng = np.random.default_rng(11)
     n = 400

@@ -1,5 +1,5 @@
-"""The certificate of global optimality (relaxfinger.bounds exact dual, relaxfinger.branch,
-relaxfinger.certify) and the lifted method: bounds checked against brute force and
+"""The certificate of global optimality (relaxfinger.certificate.bounds exact dual, relaxfinger.certificate.branch,
+relaxfinger.certificate.certify) and the lifted method: bounds checked against brute force and
 against every feasible point the direct-NLP methods find, the gap target measured on the
 trajectory, a seeded random set and near-capacity loads."""
 
@@ -12,15 +12,15 @@ import numpy as np
 import pytest
 from scipy.optimize import linprog
 
-from relaxfinger.bounds import exact_dual_bound, inner_minimum
-from relaxfinger.extensor import lifted_matrices
-from relaxfinger.geometry import moment_arms
-from relaxfinger.muscle import max_force_ratio
-from relaxfinger.params import DEFAULT
-from relaxfinger.problem import load_problem, problem_from_arrays
-from relaxfinger.relaxation import relax
-from relaxfinger.solve import solve
-from relaxfinger.solvers.base import SolverOptions
+from relaxfinger.certificate.bounds import exact_dual_bound, inner_minimum
+from relaxfinger.model.extensor import lifted_matrices
+from relaxfinger.model.geometry import moment_arms
+from relaxfinger.model.muscle import max_force_ratio
+from relaxfinger.model.params import DEFAULT
+from relaxfinger.io.problem import load_problem, problem_from_arrays
+from relaxfinger.formulation.relaxation import relax
+from relaxfinger.pipeline import solve
+from relaxfinger.methods.base import SolverOptions
 from test_bounds import random_problem
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -190,7 +190,7 @@ def test_near_capacity_postures_close_at_the_dual_stage():
 def test_branch_and_bound_finds_the_global_optimum_from_a_poor_local_one():
     """Table 2 from SLSQP's worst local optimum of 20 random starts: the search over
     force ratios finds the certified optimum and closes the gap."""
-    from relaxfinger.branch import branch_and_bound
+    from relaxfinger.certificate.branch import branch_and_bound
 
     problem, AF, Aw, optimum, F, _, eps, beta, lam = _table2_poor_local_optimum()
     bb = branch_and_bound(AF[0], Aw[0], problem.mext[0], DEFAULT, F / DEFAULT.fmax, beta, eps, lam)
@@ -230,16 +230,16 @@ def test_root_nodes_close_a_gap_the_answer_left():
 def _multistart_points(problem, k, starts: int, seed: int):
     """Costs of the points that relaxfinger's direct NLP (SLSQP, and IPOPT where CasADi is
     installed) reaches at posture k from the neutral start and ``starts`` random ones,
-    kept where relaxfinger's independent checks (relaxfinger.check) pass them."""
-    from relaxfinger.check import paper_cost, residuals
-    from relaxfinger.muscle import hill_force
-    from relaxfinger.solvers.slsqp import PostureNLP
+    kept where relaxfinger's independent checks (relaxfinger.certificate.check) pass them."""
+    from relaxfinger.certificate.check import paper_cost, residuals
+    from relaxfinger.model.muscle import hill_force
+    from relaxfinger.methods.slsqp import PostureNLP
 
     AF, Aw = lifted_matrices(problem.moment_arms_m[k:k + 1], DEFAULT)
     nlp = PostureNLP(AF[0], Aw[0], problem.mext[k], DEFAULT)
     solvers = [lambda z0: nlp.solve(z0, 1e-14, 500)]
     try:
-        from relaxfinger.solvers.ipopt import ipopt_nlp
+        from relaxfinger.methods.ipopt import ipopt_nlp
         ip = ipopt_nlp(DEFAULT, 1e-12, 3000)
         solvers.append(lambda z0: ip.solve(nlp, z0))
     except ImportError:
@@ -291,9 +291,9 @@ def test_certified_kkt_only_where_no_cheaper_feasible_point_exists():
 def _table2_poor_local_optimum():
     """Table 2 and SLSQP's worst local optimum of 20 random starts (more than 1 % above
     the certified optimum): (problem, AF, Aw, optimum cost, F, a, ε, β, λ at the point)."""
-    from relaxfinger.bounds import stationarity_multipliers
-    from relaxfinger.muscle import hill_force, invert_force
-    from relaxfinger.solvers.slsqp import PostureNLP
+    from relaxfinger.certificate.bounds import stationarity_multipliers
+    from relaxfinger.model.muscle import hill_force, invert_force
+    from relaxfinger.methods.slsqp import PostureNLP
 
     problem = load_problem(ROOT / "problems" / "table2.toml")
     ref = solve(problem).postures[0]
@@ -315,7 +315,7 @@ def test_branch_and_bound_keeps_nodes_open_when_highs_stops_early():
     poor local optimum the search must then neither drop the nodes as empty (which
     made the poor point's cost its 'bound', above the optimum, and the gap 'closed')
     nor claim a bound above the optimum; the nodes stay open and are counted."""
-    from relaxfinger.branch import branch_and_bound
+    from relaxfinger.certificate.branch import branch_and_bound
 
     problem, AF, Aw, optimum, F, act, eps, beta, lam = _table2_poor_local_optimum()
     bb = branch_and_bound(AF[0], Aw[0], problem.mext[0], DEFAULT, F / DEFAULT.fmax, beta, eps, lam,
@@ -332,7 +332,7 @@ def test_branch_and_bound_keeps_nodes_open_when_highs_stops_early():
 def test_certificate_reports_the_lp_failure_as_the_reason_for_its_gap():
     """The same through the certificate: the gap is reported with HiGHS's reason, and the
     bound stays a bound (at most the optimum)."""
-    from relaxfinger.certify import certify
+    from relaxfinger.certificate.certify import certify
 
     problem, AF, Aw, optimum, F, act, eps, beta, lam = _table2_poor_local_optimum()
     cert = certify(problem.theta, problem.mext, AF, Aw, DEFAULT, F[None], act[None], eps[None], beta[None],
@@ -351,8 +351,8 @@ def test_branch_and_bound_root_box_covers_the_capacity():
     the exact inner minimum over the root box of φ(r) + c r is at most its value at
     r = cap. With a price c = −1000 that rewards force, a box ending at cap (1 − 1e-9)
     gave a 'bound' 9e-10 relative (about 1e-6) above it."""
-    from relaxfinger.branch import root_box
-    from relaxfinger.muscle import invert_force
+    from relaxfinger.certificate.branch import root_box
+    from relaxfinger.model.muscle import invert_force
 
     lo, hi = root_box(DEFAULT)
     cap = max_force_ratio(DEFAULT)
@@ -370,8 +370,8 @@ def test_graded_partition_agrees_with_the_uniform_one_for_any_hint():
     uniform partition to 1e-10 of the cost scale, for the answer's strains as hints, for
     wrong hints (random strains) and for none; and no lower bound exceeds the value G
     at a feasible point (the upper end, and a brute-force grid of (a, ε))."""
-    from relaxfinger.bounds import _costs, stationarity_multipliers
-    from relaxfinger.muscle import invert_force
+    from relaxfinger.certificate.bounds import _costs, stationarity_multipliers
+    from relaxfinger.model.muscle import invert_force
 
     problem = random_problem(5, 20)
     res = solve(problem)
@@ -402,7 +402,7 @@ def test_strain_range_restricts_the_inner_minimum():
     with a price that makes a large force pay, the bounds bracket a brute-force minimum
     over that range, and lie above the unrestricted minimum (which the active branch at
     the peak attains)."""
-    from relaxfinger.branch import root_boxes
+    from relaxfinger.certificate.branch import root_boxes
 
     lo, hi, elo, ehi = root_boxes(DEFAULT)
     assert lo.shape[0] == 2 and np.flatnonzero(elo[1] > -0.5).tolist() == [2]

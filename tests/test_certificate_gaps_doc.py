@@ -10,9 +10,9 @@ from collections import Counter
 import numpy as np
 import pytest
 
-from relaxfinger.muscle import max_force_ratio
-from relaxfinger.params import DEFAULT, MUSCLES
-from relaxfinger.solve import solve
+from relaxfinger.model.muscle import max_force_ratio
+from relaxfinger.model.params import DEFAULT, MUSCLES
+from relaxfinger.pipeline import solve
 from test_certificate import near_capacity_problem
 from test_doc_numbers import _NUMBER, assert_printed, find, table_rows
 

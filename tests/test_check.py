@@ -1,4 +1,4 @@
-"""The independent checks of relaxfinger.check at the scale of the load: the equilibrium
+"""The independent checks of relaxfinger.certificate.check at the scale of the load: the equilibrium
 residual is judged relative to max |M_ext| (with an absolute floor near zero load), so
 that Table 2's load of 5e-4 N·m is checked as tightly as a load of 1 N·m."""
 
@@ -9,11 +9,11 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from relaxfinger.check import residuals
-from relaxfinger.muscle import active_force_length, passive_force_length
-from relaxfinger.params import DEFAULT
-from relaxfinger.problem import load_problem, problem_from_arrays
-from relaxfinger.solve import solve
+from relaxfinger.certificate.check import residuals
+from relaxfinger.model.muscle import active_force_length, passive_force_length
+from relaxfinger.model.params import DEFAULT
+from relaxfinger.io.problem import load_problem, problem_from_arrays
+from relaxfinger.pipeline import solve
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -61,7 +61,7 @@ def test_equilibrium_check_is_relative_to_the_load(answers, name, delta, passes)
 def test_equilibrium_tolerance_has_an_absolute_floor_at_zero_load():
     """No load: the forces are zero and the residual too; a residual of 1e-13 N·m still
     passes (the floor, 1e-12 N·m), one of 1e-11 N·m does not."""
-    from relaxfinger.check import EQUILIBRIUM_TOL_NM, equilibrium_tolerance
+    from relaxfinger.certificate.check import EQUILIBRIUM_TOL_NM, equilibrium_tolerance
 
     assert equilibrium_tolerance(np.zeros((1, 3)))[0] == EQUILIBRIUM_TOL_NM == 1e-12
     assert equilibrium_tolerance(np.array([[5e-4, -1e-4, 0.0]]))[0] == 1e-12

@@ -19,7 +19,7 @@ import pytest
 
 from cli_cases import run
 from relaxfinger.cli import main
-from relaxfinger.params import BETA_MUSCLES, JOINTS, MUSCLES
+from relaxfinger.model.params import BETA_MUSCLES, JOINTS, MUSCLES
 
 ROOT = Path(__file__).resolve().parents[1]
 TABLE2 = str(ROOT / "problems" / "table2.toml")

@@ -18,11 +18,11 @@ import pytest
 from scipy.stats import spearmanr
 
 from cli_cases import run
-from relaxfinger.feasibility import largest_load
-from relaxfinger.params import DEFAULT, MUSCLES
-from relaxfinger.problem import load_problem
-from relaxfinger.solve import solve
-from relaxfinger.sweep import rank_correlation
+from relaxfinger.formulation.feasibility import largest_load
+from relaxfinger.model.params import DEFAULT, MUSCLES
+from relaxfinger.io.problem import load_problem
+from relaxfinger.pipeline import solve
+from relaxfinger.studies.sweep import rank_correlation
 
 ROOT = Path(__file__).resolve().parents[1]
 TABLE2 = str(ROOT / "problems" / "table2.toml")
@@ -268,7 +268,7 @@ def test_committed_sweeps_reproduce():
     one by one: the same factors to the last digit, the same statuses and numbers."""
     import importlib.util
 
-    from relaxfinger.sweep import DEFAULT_VARY, QUANTITIES, parse_vary, solve_sample
+    from relaxfinger.studies.sweep import DEFAULT_VARY, QUANTITIES, parse_vary, solve_sample
 
     spec = importlib.util.spec_from_file_location("regenerate", ROOT / "reports" / "regenerate.py")
     module = importlib.util.module_from_spec(spec)
@@ -327,7 +327,7 @@ def test_the_report_counts_the_samples_without_an_answer_per_posture(capsys, tmp
 
 
 def test_posture_counts_are_listed_compactly():
-    from relaxfinger.sweep_report import _posture_counts
+    from relaxfinger.render.sweep_report import _posture_counts
 
     assert _posture_counts(np.array([3, 3, 2, 2, 0, 0, 1, 0, 2, 3, 3])) == "0–1 (3 each), 2–3 (2 each), 6 (1), 8 (2), 9–10 (3 each)"
     assert _posture_counts(np.array([0, 0])) == ""

@@ -13,7 +13,7 @@ import pytest
 from relaxfinger import __version__
 from cli_cases import run
 from relaxfinger.cli import COMMANDS, _build_parser, main
-from relaxfinger.params import JOINTS, MOMENT_ARMS
+from relaxfinger.model.params import JOINTS, MOMENT_ARMS
 
 
 def _load_bad_catalogue():

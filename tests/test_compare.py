@@ -12,9 +12,9 @@ from pathlib import Path
 import pytest
 
 from relaxfinger.cli import main
-from relaxfinger.compare import COLUMNS, configurations, rows_csv, run_comparison, shifted_geometric_mean
-from relaxfinger.problem import load_problem
-from relaxfinger.solve import solve
+from relaxfinger.studies.compare import COLUMNS, configurations, rows_csv, run_comparison, shifted_geometric_mean
+from relaxfinger.io.problem import load_problem
+from relaxfinger.pipeline import solve
 
 ROOT = Path(__file__).resolve().parents[1]
 BENCH = ROOT / "problems" / "bench"

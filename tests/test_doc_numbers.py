@@ -20,15 +20,15 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from relaxfinger.activation import neural_from_activation
-from relaxfinger.bounds import quadratic_floor
-from relaxfinger.muscle import hill_force, max_force_ratio
-from relaxfinger.params import BETA_MUSCLES, DEFAULT, MOMENT_ARMS, MUSCLES
-from relaxfinger.problem import load_problem, problem_from_arrays
-from relaxfinger.report import PAPER_TABLE2
-from relaxfinger.solve import solve
-from relaxfinger.solvers.base import SolverOptions
-from relaxfinger.solvers.slsqp import posture_nlp
+from relaxfinger.model.activation import neural_from_activation
+from relaxfinger.certificate.bounds import quadratic_floor
+from relaxfinger.model.muscle import hill_force, max_force_ratio
+from relaxfinger.model.params import BETA_MUSCLES, DEFAULT, MOMENT_ARMS, MUSCLES
+from relaxfinger.io.problem import load_problem, problem_from_arrays
+from relaxfinger.render.report import PAPER_TABLE2
+from relaxfinger.pipeline import solve
+from relaxfinger.methods.base import SolverOptions
+from relaxfinger.methods.slsqp import posture_nlp
 
 ROOT = Path(__file__).resolve().parents[1]
 PROBLEMS = ROOT / "problems"

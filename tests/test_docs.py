@@ -231,9 +231,9 @@ def test_contract_names_every_option_of_every_command():
 
 
 def test_contract_names_every_key_of_the_result_json(tmp_path):
-    from relaxfinger.problem import load_problem
-    from relaxfinger.solve import solve
-    from relaxfinger.solvers.base import SolverOptions
+    from relaxfinger.io.problem import load_problem
+    from relaxfinger.pipeline import solve
+    from relaxfinger.methods.base import SolverOptions
 
     contract = _contract()
     problem = load_problem(ROOT / "problems" / "table2.toml")

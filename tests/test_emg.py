@@ -1,4 +1,4 @@
-"""The sEMG comparison (relaxfinger.emg, `report --emg --mvc`): processing checked on
+"""The sEMG comparison (relaxfinger.studies.emg, `report --emg --mvc`): processing checked on
 sinusoidal recordings whose answer is known by hand, and every bad input refused."""
 
 from __future__ import annotations
@@ -9,9 +9,9 @@ import numpy as np
 import pytest
 
 from relaxfinger.cli import main
-from relaxfinger.emg import EmgError, compare
-from relaxfinger.problem import load_problem
-from relaxfinger.solve import solve
+from relaxfinger.studies.emg import EmgError, compare
+from relaxfinger.io.problem import load_problem
+from relaxfinger.pipeline import solve
 
 ROOT = Path(__file__).resolve().parents[1]
 CLOSING = str(ROOT / "problems" / "closing_opening.toml")
@@ -83,7 +83,7 @@ def test_report_with_emg_writes_the_comparison(tmp_path, closing):
 
 
 def test_synthetic_recordings_are_labelled(tmp_path, closing):
-    from relaxfinger.emg import synthetic_recording
+    from relaxfinger.studies.emg import synthetic_recording
 
     rec, mvc = tmp_path / "s.csv", tmp_path / "m.csv"
     synthetic_recording(closing, [0, 75, 150, 225, 299], rec, mvc, seed=3)
@@ -197,7 +197,7 @@ def back_to_back_recording(tmp_path, amplitudes, fs=1000.0, hold=0.25):
 def test_report_emg_uses_the_problems_twitch_time_and_delay(tmp_path, capsys, twitch, delay):
     import json
 
-    from relaxfinger.activation import normalised_excitation
+    from relaxfinger.model.activation import normalised_excitation
     from cli_cases import run
 
     fs = 1000.0
@@ -222,7 +222,7 @@ def test_report_emg_uses_the_problems_twitch_time_and_delay(tmp_path, capsys, tw
 def test_synthetic_recording_envelope_tracks_neural_activation_not_activation(tmp_path):
     """FDP (A = 0.1) under growing fingertip loads: u/max u = 0.04, 0.17, 0.42, 1 while
     a/max a = 0.07, 0.28, 0.57, 1, so a recording built from a differs visibly."""
-    from relaxfinger.emg import synthetic_recording
+    from relaxfinger.studies.emg import synthetic_recording
 
     prob = tmp_path / "press.toml"
     prob.write_text(PRESS, encoding="utf-8")

@@ -10,10 +10,10 @@ import numpy as np
 import pytest
 
 from relaxfinger.cli import main
-from relaxfinger.explain import explain
-from relaxfinger.params import BETA_MUSCLES
-from relaxfinger.problem import load_problem, problem_from_arrays
-from relaxfinger.solve import solve
+from relaxfinger.studies.explain import explain
+from relaxfinger.model.params import BETA_MUSCLES
+from relaxfinger.io.problem import load_problem, problem_from_arrays
+from relaxfinger.pipeline import solve
 
 ROOT = Path(__file__).resolve().parents[1]
 TABLE2 = str(ROOT / "problems" / "table2.toml")
@@ -98,7 +98,7 @@ def test_explain_prints_the_subproblems_as_mathematics(table2):
 
 def test_math_form_of_hand_written_expressions():
     import cvxpy as cp
-    from relaxfinger.explain import math_form
+    from relaxfinger.studies.explain import math_form
 
     x = cp.Variable(3, name="x")
     A = cp.Parameter((2, 3), name="A")

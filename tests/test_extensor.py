@@ -1,4 +1,4 @@
-"""Tests of relaxfinger.extensor: the equilibrium matrix of paper Table 1 re-derived from
+"""Tests of relaxfinger.model.extensor: the equilibrium matrix of paper Table 1 re-derived from
 the band equations of docs/model.md §2 (joint moments computed from band tensions directly),
 and the lifted form M(β)F = A_F F + A_w w with w = β ∘ F[BETA_INDEX]."""
 
@@ -11,9 +11,9 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from relaxfinger.extensor import band_tensions, extensor_matrix, lifted_matrices, muscle_moments
-from relaxfinger.geometry import moment_arms
-from relaxfinger.params import BETA_INDEX, BETA_MUSCLES, DEFAULT, MOMENT_ARMS, MUSCLES
+from relaxfinger.model.extensor import band_tensions, extensor_matrix, lifted_matrices, muscle_moments
+from relaxfinger.model.geometry import moment_arms
+from relaxfinger.model.params import BETA_INDEX, BETA_MUSCLES, DEFAULT, MOMENT_ARMS, MUSCLES
 
 IDX = {name: k for k, name in enumerate(MOMENT_ARMS)}
 COL = {name: k for k, name in enumerate(MUSCLES)}

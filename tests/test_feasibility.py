@@ -4,7 +4,7 @@ joint ranges give what the one-posture LPs give, and diagnose_all what diagnose 
 import numpy as np
 import pytest
 
-from relaxfinger.feasibility import (
+from relaxfinger.formulation.feasibility import (
     diagnose,
     diagnose_all,
     feasibility_gap,
@@ -12,8 +12,8 @@ from relaxfinger.feasibility import (
     joint_ranges,
     joint_ranges_all,
 )
-from relaxfinger.geometry import fingertip_moments
-from relaxfinger.params import DEFAULT
+from relaxfinger.model.geometry import fingertip_moments
+from relaxfinger.model.params import DEFAULT
 
 
 def closing_opening(n, force):

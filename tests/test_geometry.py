@@ -1,4 +1,4 @@
-"""Tests of relaxfinger.geometry and Parameters.with_overrides against independent
+"""Tests of relaxfinger.model.geometry and Parameters.with_overrides against independent
 derivations: the moment-arm tables of docs/model.md §4.2 (the bowstring law evaluated by
 hand), the straight-tendon bowstring length by finite differences, gravity moments worked
 by hand (docs/model.md §4.3), and fingertip moments by virtual work (J^T f)."""
@@ -12,14 +12,14 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from relaxfinger.geometry import (
+from relaxfinger.model.geometry import (
     fingertip_moments,
     gravity_moments,
     joint_positions,
     moment_arms,
     segment_angles,
 )
-from relaxfinger.params import DEFAULT, MOMENT_ARM_JOINT, MOMENT_ARMS, MUSCLES, SEGMENTS, Parameters
+from relaxfinger.model.params import DEFAULT, MOMENT_ARM_JOINT, MOMENT_ARMS, MUSCLES, SEGMENTS, Parameters
 
 DEG = math.pi / 180.0
 IDX = {name: k for k, name in enumerate(MOMENT_ARMS)}
@@ -434,7 +434,7 @@ PEAKS_DEG = {"FDS/MCP": (12.0, 9.3, 75.6), "FDP/MCP": (10.0, 8.6, 81.4), "FDP/DI
 
 
 def test_bowstring_peaks_are_two_atan_d_over_h():
-    from relaxfinger.geometry import bowstring_peak
+    from relaxfinger.model.geometry import bowstring_peak
 
     for name, (h, d, deg) in PEAKS_DEG.items():
         peak = bowstring_peak(DEFAULT.moment_arms[name])
@@ -452,7 +452,7 @@ def test_bowstring_peaks_are_two_atan_d_over_h():
 
 
 def test_past_bowstring_peak_just_below_and_above():
-    from relaxfinger.geometry import past_bowstring_peak
+    from relaxfinger.model.geometry import past_bowstring_peak
 
     fds = 2 * math.atan(9.3 / 12.0)  # FDS/MCP, the first MCP arm to peak
     below = past_bowstring_peak([0.0, 0.0, fds - 1e-6])

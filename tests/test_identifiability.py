@@ -1,4 +1,4 @@
-"""Tests of relaxfinger.identifiability: the β intervals by vertex enumeration checked
+"""Tests of relaxfinger.certificate.identifiability: the β intervals by vertex enumeration checked
 against scipy's linprog (min and max of each β_j subject to the DIP, PIP equalities and
 the box, built here from M(θ, β) directly), a case worked by hand, zero-force muscles
 and unbalanced forces (projection onto the least-residual set, checked with lsq_linear)."""
@@ -11,10 +11,10 @@ import numpy as np
 import pytest
 from scipy.optimize import linprog, lsq_linear
 
-from relaxfinger.extensor import extensor_matrix, muscle_moments
-from relaxfinger.geometry import moment_arms
-from relaxfinger.identifiability import beta_identified, beta_intervals
-from relaxfinger.params import BETA_INDEX, BETA_MUSCLES, DEFAULT, MUSCLES
+from relaxfinger.model.extensor import extensor_matrix, muscle_moments
+from relaxfinger.model.geometry import moment_arms
+from relaxfinger.certificate.identifiability import beta_identified, beta_intervals
+from relaxfinger.model.params import BETA_INDEX, BETA_MUSCLES, DEFAULT, MUSCLES
 
 COL = {name: k for k, name in enumerate(MUSCLES)}
 BCOL = {name: k for k, name in enumerate(BETA_MUSCLES)}
@@ -218,8 +218,8 @@ def test_solve_reports_intervals_that_contain_the_answer():
     without force, and is what beta_intervals gives at the reported forces."""
     from pathlib import Path
 
-    from relaxfinger.problem import load_problem
-    from relaxfinger.solve import solve
+    from relaxfinger.io.problem import load_problem
+    from relaxfinger.pipeline import solve
 
     root = Path(__file__).resolve().parents[1]
     for name in ("table2", "closing_opening"):
@@ -246,7 +246,7 @@ def test_small_pseudo_inverses_match_numpy():
     """The closed-form pseudo-inverses of (2, k) matrices (k ≤ 2) — a column, a
     well-conditioned 2×2, a rank-one 2×2 (a silent β muscle's zero column, or two
     proportional columns), zero — equal numpy's SVD-based pinv (rcond 1e-12)."""
-    from relaxfinger.identifiability import _pinv_small
+    from relaxfinger.certificate.identifiability import _pinv_small
 
     rng = np.random.default_rng(5)
     full = rng.normal(size=(40, 2, 2))
@@ -264,7 +264,7 @@ def test_chunked_enumeration_matches_linprog_and_is_chunk_free():
     """β intervals of 300 random postures (a third of the β muscles silent, so B is often
     rank one or has a unique solution) are the same whatever the chunk of postures, and
     equal linprog's on a sample."""
-    from relaxfinger.identifiability import _extremes
+    from relaxfinger.certificate.identifiability import _extremes
 
     rng = np.random.default_rng(17)
     theta, F, beta, mext = _random_case(rng, 300)

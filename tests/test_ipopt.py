@@ -12,11 +12,11 @@ import pytest
 
 pytest.importorskip("casadi")
 
-from relaxfinger.geometry import gravity_moments  # noqa: E402
-from relaxfinger.params import DEFAULT  # noqa: E402
-from relaxfinger.solvers.alternating import solve_alternating  # noqa: E402
-from relaxfinger.solvers.base import RawSolution, SolverOptions  # noqa: E402
-from relaxfinger.solvers.ipopt import solve_ipopt  # noqa: E402
+from relaxfinger.model.geometry import gravity_moments  # noqa: E402
+from relaxfinger.model.params import DEFAULT  # noqa: E402
+from relaxfinger.methods.alternating import solve_alternating  # noqa: E402
+from relaxfinger.methods.base import RawSolution, SolverOptions  # noqa: E402
+from relaxfinger.methods.ipopt import solve_ipopt  # noqa: E402
 from direct_nlp_cases import balance, check_raw_fields, closing_opening, cost_of, random_loads  # noqa: E402
 
 
@@ -97,7 +97,7 @@ def test_max_iterations_is_raised_to_200():
 
 def test_missing_casadi_says_how_to_install():
     code = ("import sys; sys.modules['casadi'] = None\n"
-            "try:\n    import relaxfinger.solvers.ipopt\n"
+            "try:\n    import relaxfinger.methods.ipopt\n"
             "except ImportError as exc:\n    print(exc)\n")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout
     assert "pip install 'relaxfinger[ipopt]'" in out

@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 from cli_cases import run
-from relaxfinger.params import DEFAULT, MUSCLES
+from relaxfinger.model.params import DEFAULT, MUSCLES
 from relaxfinger.results import length_change_m
 
 # l0/ia by hand from the defaults (l0 in mm: 66, 70, 60, 25, 25, 60; ia 0.33, 0.38, 0.90,

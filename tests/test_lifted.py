@@ -7,11 +7,11 @@ from pathlib import Path
 
 import numpy as np
 
-from relaxfinger.feasibility import diagnose
-from relaxfinger.problem import load_problem, problem_from_arrays
-from relaxfinger.solve import assemble, solve
-from relaxfinger.solvers.base import SolverOptions
-from relaxfinger.solvers.lifted import solve_lifted
+from relaxfinger.formulation.feasibility import diagnose
+from relaxfinger.io.problem import load_problem, problem_from_arrays
+from relaxfinger.pipeline import assemble, solve
+from relaxfinger.methods.base import SolverOptions
+from relaxfinger.methods.lifted import solve_lifted
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -43,7 +43,7 @@ def test_lp_stopped_early_is_a_failure_with_highs_message_not_infeasibility():
 def test_lp_proven_infeasible_still_says_the_load_cannot_be_balanced():
     """Table 2's moments read in N·m instead of N·mm (a thousand times the load) are beyond
     what the muscles can make: HiGHS proves the LP infeasible, and the message says so; the
-    independent feasibility LP of relaxfinger.feasibility agrees (status infeasible). The
+    independent feasibility LP of relaxfinger.formulation.feasibility agrees (status infeasible). The
     posture solved beside it in the same stacked LP is unaffected."""
     table2 = load_problem(ROOT / "problems" / "table2.toml")
     theta = np.repeat(table2.theta, 2, axis=0)

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from relaxfinger.cli import main
-from relaxfinger.problem import ProblemError, load_problem
+from relaxfinger.io.problem import ProblemError, load_problem
 
 
 def write_mot(path, n=12, in_degrees=True, names=("time", "dip_flexion", "pip_flexion", "mcp_flexion", "wrist_flexion")):

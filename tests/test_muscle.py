@@ -1,4 +1,4 @@
-"""Tests of relaxfinger.muscle against independent derivations: the Maurel table of
+"""Tests of relaxfinger.model.muscle against independent derivations: the Maurel table of
 docs/model.md §5.2 (Maurel 1999 evaluated by hand), the passive values of §5.2, the ia → 1 limit, central finite
 differences for every derivative, hand-derived small-force asymptotics (docs/model.md §8), and
 the exact Hill inversion against an independent brute-force minimisation."""
@@ -13,7 +13,7 @@ from hypothesis import example, given, settings
 from hypothesis import strategies as st
 from scipy.optimize import brentq, minimize_scalar
 
-from relaxfinger.muscle import (
+from relaxfinger.model.muscle import (
     active_force_length,
     force_ratio,
     hill_force,
@@ -26,8 +26,8 @@ from relaxfinger.muscle import (
     reduced_cost,
     strain_for_activation,
 )
-import relaxfinger.muscle as muscle_module
-from relaxfinger.params import DEFAULT, MUSCLES
+import relaxfinger.model.muscle as muscle_module
+from relaxfinger.model.params import DEFAULT, MUSCLES
 
 EPS_MAX = 0.5
 

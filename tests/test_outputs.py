@@ -14,10 +14,10 @@ import numpy as np
 import pytest
 
 from cli_cases import run
-from relaxfinger.params import BETA_MUSCLES, MUSCLES
-from relaxfinger.problem import load_problem
-from relaxfinger.report import figures
-from relaxfinger.solve import solve
+from relaxfinger.model.params import BETA_MUSCLES, MUSCLES
+from relaxfinger.io.problem import load_problem
+from relaxfinger.render.report import figures
+from relaxfinger.pipeline import solve
 
 ROOT = Path(__file__).resolve().parents[1]
 TABLE2 = ROOT / "problems" / "table2.toml"
@@ -182,7 +182,7 @@ def test_a_motion_without_a_time_column_is_numbered_from_0(tmp_path):
     (tmp_path / "motion.mot").write_text(text, encoding="utf-8")
     problem = load_problem(path)
     assert problem.times is None
-    from relaxfinger.report import posture_axis
+    from relaxfinger.render.report import posture_axis
     x, label = posture_axis(problem)
     assert list(x) == [0, 1, 2] and label == "posture"
 
@@ -298,7 +298,7 @@ def test_solve_table_shows_no_numbers_for_a_posture_without_an_answer(infeasible
 def test_writing_the_folder_names_it_not_the_hidden_one_beside_it():
     """Called from Python (no command-line check first), a folder that cannot be written
     is named in the error, not the hidden staging folder beside it."""
-    from relaxfinger.report import staged_folder
+    from relaxfinger.render.report import staged_folder
 
     base = _unwritable_folder()
     if base is None:

@@ -12,8 +12,8 @@ import numpy as np
 import pytest
 
 from cli_cases import run
-from relaxfinger.params import DEFAULT
-from relaxfinger.problem import ProblemError, load_problem
+from relaxfinger.model.params import DEFAULT
+from relaxfinger.io.problem import ProblemError, load_problem
 
 BASE = 'name = "slip"\n[postures]\nangles = [[0.1, 0.2, 0.3]]\n'
 

@@ -4,7 +4,7 @@ Every number the package reports is checked here against an independent derivati
 written out in this file from docs/model.md: the band tensions of the extensor mechanism
 (§2), the joint moments (§3), Maurel's active force-length law and the passive law (§5),
 the paper's cost (§8), the Manal-Buchanan forward map (§6) and the force capacities.
-Only the moment arms come from the package (``relaxfinger.geometry.moment_arms``; they
+Only the moment arms come from the package (``relaxfinger.model.geometry.moment_arms``; they
 are spot-checked against the bowstring law in the JSON test). The real solvers are used
 throughout; nothing is mocked.
 
@@ -22,11 +22,11 @@ import pytest
 from scipy.optimize import brentq, linprog, minimize_scalar
 
 import relaxfinger
-from relaxfinger.geometry import moment_arms
-from relaxfinger.params import BETA_MUSCLES, DEFAULT, JOINTS, MOMENT_ARMS, MUSCLES
-from relaxfinger.problem import load_problem, problem_from_arrays
-from relaxfinger.solve import solve
-from relaxfinger.solvers.base import SolverOptions
+from relaxfinger.model.geometry import moment_arms
+from relaxfinger.model.params import BETA_MUSCLES, DEFAULT, JOINTS, MOMENT_ARMS, MUSCLES
+from relaxfinger.io.problem import load_problem, problem_from_arrays
+from relaxfinger.pipeline import solve
+from relaxfinger.methods.base import SolverOptions
 
 ROOT = Path(__file__).resolve().parents[1]
 TABLE2 = ROOT / "problems" / "table2.toml"
@@ -404,7 +404,7 @@ def test_near_capacity_feasible_loads_are_solved_within_capacity():
     muscle's capacity Fmax max(f + fp).
 
     Fails at the time of writing (4 of 40 postures 'failed', RI or FDS at 1.005–1.15 ×
-    capacity, NaN activation): the active-set polish (relaxfinger/polish.py) has no
+    capacity, NaN activation): the active-set polish (relaxfinger/formulation/polish.py) has no
     upper bound x ≤ capacity (a ≤ 1) in its working set or ratio test, and its KKT
     certificate accepts the point, so the alternation stops after one sweep with a
     'certified' point outside the Hill model's domain."""

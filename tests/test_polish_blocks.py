@@ -4,15 +4,15 @@ polish's activations are the exact Hill inversion's at its forces."""
 
 import numpy as np
 
-import relaxfinger.polish as polish_module
-from relaxfinger.extensor import lifted_matrices
-from relaxfinger.geometry import fingertip_moments, moment_arms
-from relaxfinger.muscle import invert_force
-from relaxfinger.params import DEFAULT
-from relaxfinger.polish import polish
-from relaxfinger.relaxation import relax
-from relaxfinger.solvers import lifted
-from relaxfinger.solvers.base import SolverOptions
+import relaxfinger.formulation.polish as polish_module
+from relaxfinger.model.extensor import lifted_matrices
+from relaxfinger.model.geometry import fingertip_moments, moment_arms
+from relaxfinger.model.muscle import invert_force
+from relaxfinger.model.params import DEFAULT
+from relaxfinger.formulation.polish import polish
+from relaxfinger.formulation.relaxation import relax
+from relaxfinger.methods import lifted
+from relaxfinger.methods.base import SolverOptions
 
 FIELDS = ("x", "beta", "lam", "eps", "kkt", "violation", "balance", "phi", "activation")
 

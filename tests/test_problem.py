@@ -9,9 +9,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from relaxfinger.geometry import fingertip_moments, gravity_moments
-from relaxfinger.params import DEFAULT, JOINTS, MOMENT_ARMS
-from relaxfinger.problem import Problem, ProblemError, load_problem, problem_from_arrays
+from relaxfinger.model.geometry import fingertip_moments, gravity_moments
+from relaxfinger.model.params import DEFAULT, JOINTS, MOMENT_ARMS
+from relaxfinger.io.problem import Problem, ProblemError, load_problem, problem_from_arrays
 
 ROOT = Path(__file__).resolve().parents[1]
 PROBLEMS = ROOT / "problems"

@@ -14,7 +14,7 @@ import numpy as np
 import pytest
 
 from relaxfinger.cli import main
-from relaxfinger.params import BETA_MUSCLES, MUSCLES
+from relaxfinger.model.params import BETA_MUSCLES, MUSCLES
 
 ROOT = Path(__file__).resolve().parents[1]
 TABLE2 = str(ROOT / "problems" / "table2.toml")

@@ -6,11 +6,11 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from relaxfinger.geometry import gravity_moments
-from relaxfinger.params import DEFAULT
-from relaxfinger.solvers.alternating import solve_alternating
-from relaxfinger.solvers.base import RawSolution, SolverOptions
-from relaxfinger.solvers.slsqp import MIN_ITERATIONS, posture_nlp, solve_slsqp
+from relaxfinger.model.geometry import gravity_moments
+from relaxfinger.model.params import DEFAULT
+from relaxfinger.methods.alternating import solve_alternating
+from relaxfinger.methods.base import RawSolution, SolverOptions
+from relaxfinger.methods.slsqp import MIN_ITERATIONS, posture_nlp, solve_slsqp
 from direct_nlp_cases import balance, check_raw_fields, closing_opening, cost_of, random_loads
 
 

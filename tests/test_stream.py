@@ -20,11 +20,11 @@ import numpy as np
 import pytest
 
 from cli_cases import run
-from relaxfinger.problem import load_problem
+from relaxfinger.io.problem import load_problem
 from relaxfinger.results import PostureColumns, Postures, SolveResult, document_head
-from relaxfinger.solve import chunk_bounds, iter_chunks, solve, solve_chunk
-from relaxfinger.solvers.base import SolverOptions, progress
-from relaxfinger.stream import CsvWriter, JsonWriter, WriterError, WriterProcess
+from relaxfinger.pipeline import chunk_bounds, iter_chunks, solve, solve_chunk
+from relaxfinger.methods.base import SolverOptions, progress
+from relaxfinger.io.stream import CsvWriter, JsonWriter, WriterError, WriterProcess
 
 ROOT = Path(__file__).resolve().parents[1]
 CLOSING = ROOT / "problems" / "closing_opening.toml"
@@ -121,7 +121,7 @@ def test_posture_records_with_every_optional_key_are_jsons_bytes():
 
 def _dies_writing_after_the_first_chunk(monkeypatch, action):
     """Let the run's chunks after the first be solved only after ``action()``."""
-    import relaxfinger.solve as pipeline
+    import relaxfinger.pipeline as pipeline
 
     plain = pipeline.solve_chunk
 
@@ -316,7 +316,7 @@ def cluster(tmp_path_factory):
     distributed = pytest.importorskip("distributed")
     import cloudpickle
 
-    from relaxfinger.sweep import local_cluster
+    from relaxfinger.studies.sweep import local_cluster
 
     # The killing task travels by value: the workers need not import this test module.
     cloudpickle.register_pickle_by_value(sys.modules[__name__])
@@ -431,8 +431,8 @@ def test_a_methods_steps_never_go_back_when_its_sweeps_start_again(monkeypatch, 
 @pytest.mark.parametrize("argv", [["--help"], ["--version"], ["validate", str(ROOT / "problems" / "table2.toml")]])
 def test_quick_commands_do_not_import_the_solvers(argv):
     code = ("import sys\nfrom relaxfinger.cli import main\ntry:\n    main(%r)\nexcept SystemExit:\n    pass\n"
-            "heavy = ('cvxpy', 'scipy', 'dask', 'distributed', 'relaxfinger.sweep', 'relaxfinger.solvers', "
-            "'relaxfinger.solve', 'importlib.metadata')\n"
+            "heavy = ('cvxpy', 'scipy', 'dask', 'distributed', 'relaxfinger.studies.sweep', 'relaxfinger.methods', "
+            "'relaxfinger.pipeline', 'importlib.metadata')\n"
             "print(sorted(m for m in sys.modules if m.startswith(heavy)))" % argv)
     proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60)
     assert proc.returncode == 0, proc.stderr

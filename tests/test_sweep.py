@@ -1,4 +1,4 @@
-"""Parameter sampling for sweeps (relaxfinger.sweep): spreads parsed, distributions as
+"""Parameter sampling for sweeps (relaxfinger.studies.sweep): spreads parsed, distributions as
 documented, samples reproducible by seed and index."""
 
 from __future__ import annotations
@@ -8,10 +8,10 @@ import math
 import numpy as np
 import pytest
 
-from relaxfinger.params import DEFAULT, MOMENT_ARMS
-from relaxfinger.problem import problem_from_arrays
-from relaxfinger.solve import solve
-from relaxfinger.sweep import parse_vary, sample_factors, sample_parameters
+from relaxfinger.model.params import DEFAULT, MOMENT_ARMS
+from relaxfinger.io.problem import problem_from_arrays
+from relaxfinger.pipeline import solve
+from relaxfinger.studies.sweep import parse_vary, sample_factors, sample_parameters
 
 
 def test_parse_vary():
@@ -56,7 +56,7 @@ def test_serial_and_distributed_sweeps_agree_and_a_killed_worker_loses_nothing()
     import signal
 
     distributed = pytest.importorskip("distributed")
-    from relaxfinger.sweep import iter_sweep, local_cluster, run_sweep
+    from relaxfinger.studies.sweep import iter_sweep, local_cluster, run_sweep
 
     problem = problem_from_arrays("sweep", np.radians([[10.0, 20.0, 30.0], [40.0, 60.0, 20.0], [70.0, 90.0, 60.0]]),
                                   [[0.01, 0.02, 0.03], [0.0, 0.02, 0.05], [0.005, 0.01, 0.04]])
@@ -90,7 +90,7 @@ def test_serial_and_distributed_sweeps_agree_and_a_killed_worker_loses_nothing()
 def test_a_sample_recomputes_gravity_and_fingertip_loads_but_keeps_given_moments():
     """The DIP carries P3's weight alone, so its gravity moment scales with P3's mass
     factor; a fingertip load adds the same force's moments; given moments stay."""
-    from relaxfinger.geometry import fingertip_moments, gravity_moments
+    from relaxfinger.model.geometry import fingertip_moments, gravity_moments
 
     theta = np.radians([[10.0, 20.0, 30.0], [60.0, 80.0, 40.0]])
     f = sample_factors({"segment_mass": 0.3, "segment_length": 0.1}, 2, 5)
@@ -107,7 +107,7 @@ def test_a_sample_recomputes_gravity_and_fingertip_loads_but_keeps_given_moments
 
 
 def test_segments_cannot_be_varied_under_given_moments():
-    from relaxfinger.sweep import check_vary
+    from relaxfinger.studies.sweep import check_vary
 
     moments = problem_from_arrays("m", np.radians([10.0, 20.0, 30.0]), [0.01, 0.02, 0.03])
     with pytest.raises(ValueError, match="segment_mass: the load of m is given as joint moments"):

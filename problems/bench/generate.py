@@ -24,10 +24,10 @@ HERE = Path(__file__).resolve().parent
 ROOT = HERE.parents[1]
 sys.path.insert(0, str(ROOT))
 
-from relaxfinger.extensor import muscle_moments  # noqa: E402
-from relaxfinger.feasibility import largest_load  # noqa: E402
-from relaxfinger.geometry import moment_arms  # noqa: E402
-from relaxfinger.params import DEFAULT  # noqa: E402
+from relaxfinger.model.extensor import muscle_moments  # noqa: E402
+from relaxfinger.formulation.feasibility import largest_load  # noqa: E402
+from relaxfinger.model.geometry import moment_arms  # noqa: E402
+from relaxfinger.model.params import DEFAULT  # noqa: E402
 
 
 def submaximal(rng, theta):

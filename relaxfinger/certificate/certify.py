@@ -1,0 +1,243 @@
+"""The certificate of every answer: a proven lower bound on each posture's global optimum.
+
+For the postures whose answer passed relaxfinger's checks:
+
+1. the exact dual bound (:func:`relaxfinger.certificate.bounds.exact_dual_bound`) at the multipliers
+   of the KKT point nearest the answer (the method's, or the active-set polish's from
+   it), for all postures at once; where it leaves a gap, the cheap quadratic-floor bound
+   at the answer's least-squares multipliers and the polish again (stacked); the larger
+   stands;
+2. where the gap is still above the tolerance: a local refinement in the paper's own
+   variables (SLSQP on (ε, a, β) from the answer, and from the relaxed points of the
+   branch and bound's root nodes, which keep a muscle's active and passive branches
+   apart). Near a muscle's capacity φ' grows without bound, and a method working in
+   force ratios stops a hair above the optimum; the direct NLP is smooth there. Its
+   point's multipliers give another bound;
+3. where it is still above: branch and bound over force ratios
+   (:mod:`relaxfinger.certificate.branch`), which may also find a better point.
+
+Every bound holds for the posture whatever point produced the multipliers, so the best
+one is kept. A better point found on the way is returned with the bound; whether it
+replaces the method's answer is the caller's choice (the convex pipeline adopts it; a
+baseline keeps its own answer and reports its own gap).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .bounds import dual_lower_bound, exact_dual_bound, stationarity_multipliers
+from .branch import branch_and_bound, root_boxes
+from .check import paper_cost, residuals
+from ..model.muscle import hill_force, invert_force
+from ..model.params import BETA_INDEX
+from ..formulation.polish import polish
+from ..formulation.relaxation import relax
+
+_SEL = list(BETA_INDEX)
+
+#: The default relative gap the certificate aims for (issue: 1e-6 relative).
+GAP_TOLERANCE = 1e-6
+#: Nodes the branch and bound may bound per posture before it reports the gap it has.
+MAX_NODES = 200
+
+
+@dataclass
+class Certificate:
+    """Per posture (n,): ``lower`` the proven lower bound (NaN where not computed);
+    ``better`` a dict posture → (force N, activation, strain, β) of a point cheaper than
+    the answer that passed the checks; ``stage`` what closed the gap ("dual",
+    "refinement", "branch and bound") or None; ``nodes`` branch-and-bound nodes;
+    ``reason`` why a gap above the tolerance remains, or None."""
+
+    lower: np.ndarray
+    better: dict = field(default_factory=dict)
+    stage: list = field(default_factory=list)
+    nodes: np.ndarray | None = None
+    reason: list = field(default_factory=list)
+
+
+def _silent_beta_at_zero(x, beta):
+    """β with the coefficients of silent muscles (force ratio ≤ 1e-9) at 0, and whether
+    there are any: at such a degenerate point a free β steers where a local method goes."""
+    silent = np.asarray(x)[_SEL] <= 1e-9
+    return np.where(silent, 0.0, beta), bool(silent.any())
+
+
+def _reason(bb, gap: float) -> str:
+    """Why the branch and bound ``bb`` left the relative ``gap``."""
+    if bb.unresolved:
+        return (f"branch and bound stopped at {bb.nodes} nodes with a relative gap of {gap:.1e}: HiGHS did not "
+                f"solve the LP relaxation of {bb.unresolved} nodes ({bb.lp_message}), which stay open with their "
+                "parents' bounds")
+    return (f"branch and bound stopped at its node limit ({bb.nodes} nodes) with a relative gap of {gap:.1e}: "
+            "a muscle's cost is not convex near its force (close to its capacity)")
+
+
+def _root_starts(AF, Aw, mext, params, cost: float, lp_options=None) -> list:
+    """Starts (x, β) for a local method at one posture: the LP points of the branch and
+    bound's root nodes (:func:`~relaxfinger.certificate.branch.root_boxes`; none where there is one
+    root node) whose LP value is below ``cost``, least first."""
+    lo, hi, _, _ = root_boxes(params)
+    if lo.shape[0] < 2:
+        return []
+    m = lo.shape[0]
+    rl = relax(np.broadcast_to(AF, (m,) + AF.shape), np.broadcast_to(Aw, (m,) + Aw.shape),
+               np.broadcast_to(mext, (m,) + mext.shape), params, lo, hi, lp_options=lp_options)
+    order = [j for j in np.argsort(rl.value) if rl.feasible[j] and rl.value[j] < cost]
+    return [(rl.x[j], rl.beta[j]) for j in order]
+
+
+def _gap(cost, lower):
+    with np.errstate(divide="ignore", invalid="ignore"):
+        return np.where(cost > 0, (cost - lower) / cost, np.where(lower >= cost, 0.0, np.inf))
+
+
+def certify(theta, mext, AF, Aw, params, force, activation, strain, beta, ok, *, tol: float = GAP_TOLERANCE,
+            max_nodes: int = MAX_NODES, lp_options: dict | None = None, lam=None) -> Certificate:
+    """Lower bounds for the postures ``ok`` (n,) of an answer (``force`` (n, 6) N,
+    ``activation``, ``strain`` (n, 6), ``beta`` (n, 4)); ``AF``, ``Aw`` the lifted
+    matrices (n, 3, 6), (n, 3, 4), ``mext`` (n, 3) N·m; ``lp_options`` go to HiGHS in
+    the branch and bound; ``lam`` (n, 3), optional, the method's equilibrium multipliers
+    at its KKT points (NaN rows where it has none): the dual bound starts from them, and
+    only the other postures are polished for theirs."""
+    n = force.shape[0]
+    lower = np.full(n, np.nan)
+    stage: list = [None] * n
+    reason: list = [None] * n
+    nodes = np.zeros(n, dtype=int)
+    better: dict = {}
+    idx = np.flatnonzero(ok)
+    if idx.size == 0:
+        return Certificate(lower, better, stage, nodes, reason)
+    F = force[idx]
+    x = F / params.fmax
+    b = np.nan_to_num(beta[idx], nan=0.0)
+    e = np.nan_to_num(strain[idx])
+    lam_kkt = np.full((idx.size, 3), np.nan) if lam is None else np.array(lam, dtype=float)[idx]
+    need = ~np.all(np.isfinite(lam_kkt), axis=1)
+    if need.any():
+        lam_kkt[need] = polish(AF[idx[need]], Aw[idx[need]], mext[idx[need]], params, x[need], b[need], e[need],
+                               max_iterations=25).lam
+    lb = exact_dual_bound(AF[idx], Aw[idx], mext[idx], params, lam_kkt, eps_hint=e)[0]
+    cost = paper_cost(F, activation[idx], strain[idx], params)
+    # Where that leaves a gap: the quadratic floor bound at the answer's least-squares
+    # multipliers too.
+    rest = np.flatnonzero(_gap(cost, lb) > tol)
+    if rest.size:
+        sub = idx[rest]
+        lam_ls = stationarity_multipliers(AF[sub], Aw[sub], params, F[rest], beta[sub],
+                                          invert_force(x[rest], params).dphi)
+        lb[rest] = np.fmax(lb[rest], dual_lower_bound(AF[sub], Aw[sub], mext[sub], params, lam_ls))
+    best_cost = cost.copy()
+    lower[idx] = lb
+    stage = ["dual" if k else None for k in np.isin(np.arange(n), idx)]
+    lam_best = lam_kkt.copy()
+    hard = np.flatnonzero(_gap(best_cost, lb) > tol)
+    if hard.size:
+        from ..methods.slsqp import PostureNLP  # the direct NLP, for the refinement only
+
+        def refine(p, act, eps, bet):
+            """SLSQP from (a, ε, β) at posture p: (F, a, ε, β, cost, bound, λ) of the point
+            it reaches if that passes the checks, else None."""
+            nlp = PostureNLP(AF[p], Aw[p], mext[p], params)
+            z, _ = nlp.solve(np.r_[np.nan_to_num(eps), np.nan_to_num(act), np.nan_to_num(bet)], 1e-14, 500)
+            eps_r, act_r, beta_r = z[:6], z[6:12], z[12:]
+            F_r = hill_force(act_r, eps_r, params)
+            res = residuals(theta[p:p + 1], mext[p:p + 1], F_r[None], act_r[None], eps_r[None], beta_r[None], params)
+            if not res.passed()[0]:
+                return None
+            c_r = float(paper_cost(F_r[None], act_r[None], eps_r[None], params)[0])
+            inv_r = invert_force(F_r[None] / params.fmax, params)
+            lam_r = stationarity_multipliers(AF[p:p + 1], Aw[p:p + 1], params, F_r[None], beta_r[None], inv_r.dphi)
+            lb_r = float(exact_dual_bound(AF[p:p + 1], Aw[p:p + 1], mext[p:p + 1], params, lam_r,
+                                          eps_hint=eps_r[None])[0][0])
+            lb_p, lam_p = bound_from_polish(p, F_r / params.fmax, beta_r, eps_r)
+            if lb_p[0] > lb_r:
+                lb_r, lam_r = float(lb_p[0]), lam_p
+            return F_r, act_r, eps_r, beta_r, c_r, lb_r, lam_r[0]
+
+        def bound_from_polish(p, x_p, beta_p, eps_p):
+            """The best exact dual bound at the multipliers of the KKT points the polish
+            reaches from (x, β): as given, and with the β of silent muscles at 0 (where
+            the point is degenerate its multipliers are not unique, and the start picks
+            them). ``p`` (m,) postures, the others (m, ·); returns (bound (m,), λ (m, 3)).
+            All in one polish and one bound."""
+            p = np.atleast_1d(p)
+            x_p, beta_p, eps_p = (np.atleast_2d(np.nan_to_num(v)) for v in (x_p, beta_p, eps_p))
+            b_zero = np.where(x_p[:, _SEL] <= 1e-9, 0.0, beta_p)
+            other = np.flatnonzero(np.any(b_zero != beta_p, axis=1))   # where the variant differs
+            rows = np.r_[np.arange(p.size), other]
+            q = p[rows]
+            pr = polish(AF[q], Aw[q], mext[q], params, x_p[rows], np.concatenate([beta_p, b_zero[other]]),
+                        eps_p[rows], max_iterations=25)
+            v = exact_dual_bound(AF[q], Aw[q], mext[q], params, pr.lam, eps_hint=pr.eps)[0]
+            best, lam_b = v[:p.size].copy(), pr.lam[:p.size].copy()
+            second = v[p.size:] > best[other]
+            best[other[second]] = v[p.size:][second]
+            lam_b[other[second]] = pr.lam[p.size:][second]
+            return best, lam_b
+
+        def take(k, p, found, label):
+            """Keep a refined point and its bound where they improve on what is known."""
+            if found is None:
+                return
+            F_r, act_r, eps_r, beta_r, c_r, lb_r, lam_r = found
+            if lb_r > lower[p]:
+                lower[p] = lb_r
+                lam_best[k] = lam_r
+            if c_r < best_cost[k]:
+                best_cost[k] = c_r
+                better[p] = (F_r, act_r, eps_r, beta_r)
+            if _gap(best_cost[k], lower[p]) <= tol:
+                stage[p] = label
+
+        # The polish from the answer, for all of them at once.
+        v, lam_v = bound_from_polish(idx[hard], x[hard], b[hard], e[hard])
+        up = v > lower[idx[hard]]
+        lower[idx[hard[up]]], lam_best[hard[up]] = v[up], lam_v[up]
+        for k in hard:
+            p = idx[k]
+            if _gap(best_cost[k], lower[p]) <= tol:
+                continue
+            # From the answer, and with the β of its silent muscles at 0 (a free β
+            # steers where SLSQP goes from there).
+            take(k, p, refine(p, activation[p], strain[p], b[k]), "refinement")
+            b_zero, any_silent = _silent_beta_at_zero(x[k], b[k])
+            if any_silent and _gap(best_cost[k], lower[p]) > tol:
+                take(k, p, refine(p, activation[p], strain[p], b_zero), "refinement")
+            if _gap(best_cost[k], lower[p]) > tol:
+                # From the relaxed points of the root nodes that separate a muscle's
+                # active branch from its passive one: the direct NLP stays on a branch.
+                for xs, bs in _root_starts(AF[p], Aw[p], mext[p], params, best_cost[k], lp_options):
+                    inv_s = invert_force(xs[None], params)
+                    take(k, p, refine(p, inv_s.activation[0], inv_s.strain[0], bs), "refinement")
+                    if _gap(best_cost[k], lower[p]) <= tol:
+                        break
+            if _gap(best_cost[k], lower[p]) <= tol:
+                continue
+            F_s, a_s, e_s, b_s = better[p] if p in better else (F[k], activation[p], e[k], b[k])
+            bb = branch_and_bound(AF[p], Aw[p], mext[p], params, F_s / params.fmax, b_s, e_s, lam_best[k],
+                                  rtol=tol, max_nodes=max_nodes, lp_options=lp_options)
+            nodes[p] = bb.nodes
+            lower[p] = max(lower[p], bb.lower)
+            if bb.improved:
+                # The branch and bound's point, refined in the paper's variables too.
+                inv_b = invert_force(bb.x[None], params)
+                take(k, p, refine(p, inv_b.activation[0], inv_b.strain[0], bb.beta), "branch and bound")
+            if _gap(best_cost[k], lower[p]) > tol:
+                # Stopped early: the direct NLP from the open nodes' relaxed points may
+                # still find a cheaper point (the bound stands as it is).
+                for xs, bs in bb.starts:
+                    inv_s = invert_force(xs[None], params)
+                    take(k, p, refine(p, inv_s.activation[0], inv_s.strain[0], bs), "branch and bound")
+            if _gap(best_cost[k], lower[p]) <= tol:
+                stage[p] = "branch and bound"
+            else:
+                stage[p] = None
+                reason[p] = _reason(bb, float(_gap(best_cost[k], lower[p])))
+    # A bound never exceeds a feasible point's cost (rounding aside).
+    lower[idx] = np.minimum(lower[idx], best_cost)
+    return Certificate(lower, better, stage, nodes, reason)

@@ -1,0 +1,99 @@
+"""Independent validation of an answer, whatever method produced it.
+
+The checks recompute everything from the model's first principles — moment arms, band
+tensions of the extensor mechanism (paper Eqs. 1-2) and the Hill relation (Eq. 4) — and
+share no code with any solver's formulation (not the lifted matrices, not the reduced
+cost). A point is ``optimal`` only when all of them pass, whatever the solver said.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..model.extensor import band_tensions
+from ..model.geometry import moment_arms
+from ..model.muscle import active_force_length, passive_force_length
+from ..model.params import BETA_INDEX, MOMENT_ARMS, Parameters
+
+_I = {name: k for k, name in enumerate(MOMENT_ARMS)}
+
+#: Acceptance thresholds of the checks (SI units). The equilibrium residual must be at
+#: most max(EQUILIBRIUM_TOL_NM, EQUILIBRIUM_RTOL · max |M_ext|): relative to the load
+#: (1e-9, a thousand times tighter than the 1e-6 gap the certificate aims for, so that a
+#: point it certifies balances its load to far better than its gap), with an absolute
+#: floor for loads near zero. For Table 2 (5e-4 N·m) that is 1e-12 N·m where an
+#: absolute 1e-9 N·m alone would have allowed 2e-6 relative.
+EQUILIBRIUM_TOL_NM = 1e-12
+EQUILIBRIUM_RTOL = 1e-9
+HILL_TOL_N = 1e-8
+BOUNDS_TOL = 1e-9
+
+
+def equilibrium_tolerance(mext) -> np.ndarray:
+    """The equilibrium residual (N·m) each posture may have, from its load ``mext``
+    (..., 3) N·m: max(EQUILIBRIUM_TOL_NM, EQUILIBRIUM_RTOL · max |M_ext|)."""
+    scale = np.max(np.abs(np.asarray(mext, dtype=float)), axis=-1)
+    return np.maximum(EQUILIBRIUM_TOL_NM, EQUILIBRIUM_RTOL * scale)
+
+
+@dataclass
+class Residuals:
+    """Per-posture residuals (n,): ``equilibrium_Nm`` the largest |joint moment of the
+    muscles + M_ext| (N·m), ``hill_N`` the largest |F − Fmax (a f(ε) + fp(ε))| (N),
+    ``bounds`` the largest violation of 0 ≤ a ≤ 1, |ε| ≤ ε_max, 0 ≤ β ≤ β_max
+    (dimensionless) and F ≥ 0 (relative to Fmax); ``equilibrium_tol_Nm`` what the
+    equilibrium residual may be (:func:`equilibrium_tolerance`)."""
+
+    equilibrium_Nm: np.ndarray
+    hill_N: np.ndarray
+    bounds: np.ndarray
+    equilibrium_tol_Nm: np.ndarray | float = EQUILIBRIUM_TOL_NM
+
+    def passed(self) -> np.ndarray:
+        ok = ((self.equilibrium_Nm <= self.equilibrium_tol_Nm) & (self.hill_N <= HILL_TOL_N)
+              & (self.bounds <= BOUNDS_TOL))
+        return ok & np.isfinite(self.equilibrium_Nm) & np.isfinite(self.hill_N) & np.isfinite(self.bounds)
+
+
+def joint_moments(theta, force, beta, params: Parameters) -> np.ndarray:
+    """Joint moments (N·m) the muscles make, from the band tensions and the moment arms:
+
+    DIP = FDP r − TE r_TE;  PIP = FDP r + FDS r − RB r_RB − UB r_UB − ES r_ES;
+    MCP = FDP r + FDS r + LU r + RI r + UI r − EDC r_EDC."""
+    r = moment_arms(theta, params)
+    F = np.asarray(force, dtype=float)
+    rb, ub, te, es = band_tensions(F, beta, params)
+    dip = F[..., 0] * r[..., _I["FDP/DIP"]] - te * r[..., _I["TE/DIP"]]
+    pip = (F[..., 0] * r[..., _I["FDP/PIP"]] + F[..., 1] * r[..., _I["FDS/PIP"]]
+           - rb * r[..., _I["RB/PIP"]] - ub * r[..., _I["UB/PIP"]] - es * r[..., _I["ES/PIP"]])
+    mcp = (F[..., 0] * r[..., _I["FDP/MCP"]] + F[..., 1] * r[..., _I["FDS/MCP"]] + F[..., 2] * r[..., _I["LU/MCP"]]
+           + F[..., 3] * r[..., _I["RI/MCP"]] + F[..., 4] * r[..., _I["UI/MCP"]] - F[..., 5] * r[..., _I["EDC/MCP"]])
+    return np.stack([dip, pip, mcp], axis=-1)
+
+
+def residuals(theta, mext, force, activation, strain, beta, params: Parameters) -> Residuals:
+    """Residuals of n answers (arrays with a leading posture axis). β of a muscle without
+    force does not matter; NaN there is allowed."""
+    F = np.asarray(force, dtype=float)
+    a = np.asarray(activation, dtype=float)
+    e = np.asarray(strain, dtype=float)
+    b = np.nan_to_num(np.asarray(beta, dtype=float), nan=0.0)
+    eq = np.max(np.abs(joint_moments(theta, F, b, params) + mext), axis=-1)
+    hill_F = params.fmax * (a * active_force_length(e, params.ia) + passive_force_length(e, params.passive_b1, params.passive_b2))
+    hill = np.max(np.abs(F - hill_F), axis=-1)
+    viol = np.zeros(F.shape[:-1])
+    for v in (-a, a - 1, np.abs(e) - params.strain_max, -F / params.fmax):
+        viol = np.maximum(viol, np.max(np.where(np.isnan(v), np.inf, v), axis=-1))
+    with_force = F[..., list(BETA_INDEX)] > 0
+    bv = np.maximum(-b, b - params.beta_max)
+    viol = np.maximum(viol, np.max(np.where(with_force, bv, 0.0), axis=-1))
+    return Residuals(equilibrium_Nm=eq, hill_N=hill, bounds=np.maximum(viol, 0.0),
+                     equilibrium_tol_Nm=np.broadcast_to(equilibrium_tolerance(mext), eq.shape))
+
+
+def paper_cost(force, activation, strain, params: Parameters) -> np.ndarray:
+    """The paper's cost Σ (F/Fmax)² + a² + (ε/ε_max)² of each posture (docs/model.md §8)."""
+    r = np.asarray(force) / params.fmax
+    return np.sum(r * r + np.asarray(activation) ** 2 + (np.asarray(strain) / params.strain_max) ** 2, axis=-1)

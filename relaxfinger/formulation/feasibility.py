@@ -1,0 +1,193 @@
+"""Can the muscles balance a load at all? Linear programs over the force capacities.
+
+In the lifted variables (F, w = β∘F) the moments the muscles can make at a posture form a
+polytope: A_F F + A_w w with 0 ≤ F ≤ capacity and 0 ≤ w ≤ β_max F (docs/model.md §3). A load
+outside it cannot be balanced by any method; :func:`diagnose` says which joint's moment
+is out of reach and the range the muscles can make there. :func:`feasibility_gaps` and
+:func:`diagnose_all` do the same for many postures with one LP per chunk of postures
+(the postures' LPs are independent, so their block-diagonal stack is solved at once).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from scipy import sparse
+from scipy.optimize import linprog
+
+from ..model.extensor import lifted_matrices
+from ..model.geometry import moment_arms
+from ..model.muscle import max_force_ratio
+from ..model.params import BETA_INDEX, JOINTS, Parameters
+
+
+def _lp_data(theta, params: Parameters):
+    AF, Aw = lifted_matrices(moment_arms(theta, params), params)
+    A = np.hstack([AF, Aw])  # (3, 10)
+    cap = params.fmax * max_force_ratio(params)
+    # w_j − β_max_j F_j ≤ 0
+    G = np.zeros((4, 10))
+    for j, i in enumerate(BETA_INDEX):
+        G[j, 6 + j] = 1.0
+        G[j, i] = -params.beta_max[j]
+    bounds = [(0.0, c) for c in cap] + [(0.0, None)] * 4
+    return A, G, bounds
+
+
+def joint_ranges(theta, params: Parameters) -> np.ndarray:
+    """The least and largest moment (N·m) the muscles can make at each joint of one
+    posture, each joint on its own: shape (3, 2)."""
+    A, G, bounds = _lp_data(theta, params)
+    out = np.zeros((3, 2))
+    for j in range(3):
+        for k, sign in enumerate((1.0, -1.0)):
+            res = linprog(sign * A[j], A_ub=G, b_ub=np.zeros(4), bounds=bounds, method="highs")
+            out[j, k] = sign * res.fun if res.status == 0 else np.nan
+    return out
+
+
+def feasibility_gap(theta, mext, params: Parameters):
+    """The least total moment (N·m, summed over the joints) that must be added for the
+    muscles to balance ``mext``, and that slack per joint. 0 where the load is feasible."""
+    A, G, bounds = _lp_data(theta, params)
+    # A x + s⁺ − s⁻ = −mext, minimise Σ s⁺ + s⁻
+    A_eq = np.hstack([A, np.eye(3), -np.eye(3)])
+    G_ub = np.hstack([G, np.zeros((4, 6))])
+    c = np.concatenate([np.zeros(10), np.ones(6)])
+    res = linprog(c, A_ub=G_ub, b_ub=np.zeros(4), A_eq=A_eq, b_eq=-np.asarray(mext, dtype=float),
+                  bounds=bounds + [(0.0, None)] * 6, method="highs")
+    if res.status != 0:
+        return np.nan, np.full(3, np.nan)
+    s = res.x[10:13] - res.x[13:16]
+    return float(res.fun), s
+
+
+#: Postures per stacked feasibility LP (HiGHS's time per posture is flat up to here).
+LP_CHUNK = 256
+
+
+def joint_ranges_all(theta, params: Parameters) -> np.ndarray:
+    """:func:`joint_ranges` of n postures ``theta`` (n, 3), shape (n, 3, 2), in closed form:
+    the polytope is a product over the muscles (F_i in [0, cap_i], its w_j in
+    [0, β_max,j F_i]), so each joint's extreme moment takes every muscle at 0 or at its
+    capacity, with its w at the end of its range that helps."""
+    AF, Aw = lifted_matrices(moment_arms(np.atleast_2d(theta), params), params)
+    cap = params.fmax * max_force_ratio(params)
+    up, down = AF.copy(), AF.copy()  # (n, 3, 6): the best moment per newton of each muscle
+    up[..., list(BETA_INDEX)] += params.beta_max * np.maximum(Aw, 0.0)
+    down[..., list(BETA_INDEX)] += params.beta_max * np.minimum(Aw, 0.0)
+    lo = np.einsum("pjm,m->pj", np.minimum(down, 0.0), cap)
+    hi = np.einsum("pjm,m->pj", np.maximum(up, 0.0), cap)
+    return np.stack([lo, hi], axis=-1)
+
+
+def _stacked_gap_lp(theta, mext, params: Parameters):
+    """One LP for the feasibility gaps of n postures: the block-diagonal stack of
+    :func:`feasibility_gap`'s LPs (variables F, w, s⁺, s⁻ per posture). Returns the
+    (gap (n,), slack (n, 3)), or None if HiGHS did not solve it."""
+    n = theta.shape[0]
+    AF, Aw = lifted_matrices(moment_arms(theta, params), params)
+    nv = 16
+    block_eq = np.concatenate([AF, Aw, np.broadcast_to(np.eye(3), (n, 3, 3)),
+                               np.broadcast_to(-np.eye(3), (n, 3, 3))], axis=2)  # (n, 3, 16)
+    rows = np.arange(n)[:, None, None] * 3 + np.arange(3)[None, :, None]
+    cols = np.arange(n)[:, None, None] * nv + np.arange(nv)[None, None, :]
+    A_eq = sparse.csr_matrix((block_eq.ravel(), (np.broadcast_to(rows, block_eq.shape).ravel(),
+                                                 np.broadcast_to(cols, block_eq.shape).ravel())), shape=(3 * n, nv * n))
+    # w_j − β_max,j F_i ≤ 0 for the muscle i of each w_j.
+    ub_rows = np.arange(4 * n).reshape(n, 4)
+    base = np.arange(n)[:, None] * nv
+    A_ub = sparse.csr_matrix(
+        (np.r_[np.ones(4 * n), np.tile(-params.beta_max, n)],
+         (np.r_[ub_rows.ravel(), ub_rows.ravel()],
+          np.r_[(base + 6 + np.arange(4)).ravel(), (base + np.array(BETA_INDEX)).ravel()])), shape=(4 * n, nv * n))
+    cap = params.fmax * max_force_ratio(params)
+    upper = np.tile(np.r_[cap, np.full(10, np.inf)], n)
+    c = np.tile(np.r_[np.zeros(10), np.ones(6)], n)
+    res = linprog(c, A_ub=A_ub, b_ub=np.zeros(4 * n), A_eq=A_eq, b_eq=-np.asarray(mext, dtype=float).ravel(),
+                  bounds=np.stack([np.zeros(nv * n), upper], axis=1), method="highs")
+    if res.status != 0:
+        return None
+    z = res.x.reshape(n, nv)
+    return z[:, 10:].sum(axis=1), z[:, 10:13] - z[:, 13:16]
+
+
+def feasibility_gaps(theta, mext, params: Parameters, chunk: int = LP_CHUNK):
+    """:func:`feasibility_gap` for n postures ``theta`` (n, 3) rad, ``mext`` (n, 3) N·m:
+    (gap (n,), slack (n, 3)), one stacked LP per ``chunk`` postures (a chunk HiGHS does
+    not solve falls back to one LP per posture)."""
+    theta = np.atleast_2d(np.asarray(theta, dtype=float))
+    mext = np.atleast_2d(np.asarray(mext, dtype=float))
+    n = theta.shape[0]
+    gap, slack = np.full(n, np.nan), np.full((n, 3), np.nan)
+    for start in range(0, n, chunk):
+        part = slice(start, min(start + chunk, n))
+        out = _stacked_gap_lp(theta[part], mext[part], params)
+        if out is None:
+            out = tuple(np.array(v) for v in zip(*(feasibility_gap(t, m, params)
+                                                    for t, m in zip(theta[part], mext[part]))))
+        gap[part], slack[part] = out
+    return gap, slack
+
+
+def balanced(gap, mext) -> np.ndarray:
+    """Where a feasibility gap (n,) says the muscles balance the load ``mext`` (n, 3):
+    within 1e-9 of the load's size."""
+    scale = np.maximum(np.max(np.abs(np.atleast_2d(mext)), axis=1), 1e-300)
+    return np.isfinite(gap) & (gap <= 1e-9 * scale)
+
+
+def diagnose(theta, mext, params: Parameters) -> dict | None:
+    """None where the muscles can balance ``mext`` (N·m) at posture ``theta`` (rad);
+    otherwise a JSON-ready diagnosis naming the joints whose moment is out of reach."""
+    gap, slack = feasibility_gap(theta, mext, params)
+    if balanced(np.array([gap]), mext)[0]:
+        return None
+    return _diagnosis(mext, gap, slack, joint_ranges(theta, params))
+
+
+def diagnose_all(theta, mext, params: Parameters) -> list[dict | None]:
+    """:func:`diagnose` of n postures ``theta`` (n, 3) rad, ``mext`` (n, 3) N·m: one
+    stacked LP per chunk for the gaps, the joint ranges in closed form."""
+    theta = np.atleast_2d(np.asarray(theta, dtype=float))
+    mext = np.atleast_2d(np.asarray(mext, dtype=float))
+    out: list[dict | None] = [None] * theta.shape[0]
+    if theta.shape[0] == 0:
+        return out
+    gap, slack = feasibility_gaps(theta, mext, params)
+    bad = np.flatnonzero(~balanced(gap, mext))
+    ranges = joint_ranges_all(theta[bad], params) if bad.size else None
+    for k, p in enumerate(bad):
+        out[p] = _diagnosis(mext[p], float(gap[p]), slack[p], ranges[k])
+    return out
+
+
+def _diagnosis(mext, gap, slack, ranges) -> dict:
+    """The JSON-ready diagnosis of a load the muscles cannot balance."""
+    need = -np.asarray(mext, dtype=float)
+    joints = []
+    for j, name in enumerate(JOINTS):
+        lo, hi = ranges[j]
+        joints.append({"joint": name, "required_Nm": float(need[j]), "range_Nm": [float(lo), float(hi)],
+                       "within_range": bool(lo - 1e-12 <= need[j] <= hi + 1e-12),
+                       "shortfall_Nm": float(abs(slack[j])) if np.isfinite(slack[j]) else None})
+    out_of_range = [d["joint"] for d in joints if not d["within_range"]]
+    if out_of_range:
+        parts = [f"{d['joint']} needs {d['required_Nm']:.4g} N·m, the muscles make {d['range_Nm'][0]:.4g} to {d['range_Nm'][1]:.4g} N·m"
+                 for d in joints if not d["within_range"]]
+        message = "the muscles cannot balance the load: " + "; ".join(parts)
+    else:
+        worst = JOINTS[int(np.nanargmax(np.abs(slack)))]
+        message = (f"the muscles cannot balance the three moments together (each joint alone is within range); "
+                   f"the largest shortfall is at the {worst}, {float(np.nanmax(np.abs(slack))):.4g} N·m")
+    return {"kind": "infeasible", "message": message, "joints": joints, "shortfall_Nm": gap}
+
+
+def largest_load(theta, direction, params: Parameters) -> float:
+    """The largest s such that the muscles can balance the external moment −s·d at
+    posture ``theta`` (rad) for the direction ``d`` (3,): the size of the load they can
+    hold that way (N·m per unit of d). An LP over (F, w, s)."""
+    A, G, bounds = _lp_data(theta, params)
+    d = np.asarray(direction, dtype=float)
+    res = linprog(np.r_[np.zeros(10), -1.0], A_ub=np.hstack([G, np.zeros((4, 1))]), b_ub=np.zeros(4),
+                  A_eq=np.hstack([A, -d[:, None]]), b_eq=np.zeros(3), bounds=bounds + [(0.0, None)], method="highs")
+    return float(-res.fun) if res.status == 0 else float("nan")

@@ -1,0 +1,714 @@
+"""Problem files: parse, validate and evaluate a ``problems/*.toml`` file.
+
+A problem is a list of postures (joint angles, rad) with the external moment at each
+(N·m, flexing positive), the model parameters to use and optional solver settings. The
+file format is described in ``problems/README.md`` and in the outside contract; this
+module is its single reader. Everything a file may get wrong is a :class:`ProblemError`
+whose message names the file, the key and what was expected::
+
+    problems/x.toml: postures.angles[1]: expected 3 numbers [DIP, PIP, MCP], got 2
+
+Units are converted here, at the edge: a :class:`Problem` holds SI values only. Every
+``[model]`` number must lie in its physical range (``params.PHYSICAL_RANGES``,
+docs/model.md §10), and a refused value names the likely unit slip::
+
+    problems/x.toml: model.segment_length.P3: 22 m is outside 0.005…0.08 m (given in mm? 22 mm = 0.022 m)
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import hashlib
+import math
+import re
+import tomllib
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Mapping, Sequence
+
+import numpy as np
+
+from .. import __version__
+from ..model.geometry import bowstring_peak, fingertip_moments, gravity_moments, moment_arms, past_bowstring_peak
+from ..model.params import (DEFAULT, JOINTS, MOMENT_ARM_JOINT, MOMENT_ARMS, MUSCLES, PER_MUSCLE, PER_SEGMENT,
+                     PHYSICAL_RANGES, SCALARS, SEGMENTS, Parameters)
+
+__all__ = [
+    "ProblemError",
+    "Problem",
+    "load_problem",
+    "problem_from_arrays",
+    "METHODS",
+    "LOAD_KINDS",
+    "ANGLE_LIMITS_RAD",
+    "USUAL_RANGE_DEG",
+    "CLOSING_OPENING_DEFAULT_MAX_DEG",
+    "CLOSING_OPENING_DEFAULT_N",
+]
+
+#: Solution methods of the contract (``[solver] method``).
+METHODS: tuple[str, ...] = ("alternating", "lifted", "slsqp", "ipopt")
+#: Load kinds (``[load] kind``); ``gravity`` is the default.
+LOAD_KINDS: tuple[str, ...] = ("moments", "gravity", "fingertip")
+#: Angles outside this closed interval (rad) are errors (docs/model.md §1).
+ANGLE_LIMITS_RAD: tuple[float, float] = (-math.pi / 2, math.pi)
+#: Usual range of motion per joint in degrees, for warnings only (docs/model.md §1).
+USUAL_RANGE_DEG: Mapping[str, tuple[float, float]] = {"DIP": (-20.0, 90.0), "PIP": (-10.0, 110.0), "MCP": (-30.0, 90.0)}
+#: Default peak flexion (deg) of the ``closing_opening`` trajectory, [DIP, PIP, MCP] (docs/model.md §9).
+CLOSING_OPENING_DEFAULT_MAX_DEG: tuple[float, float, float] = (70.0, 100.0, 80.0)
+#: Default number of positions of the ``closing_opening`` trajectory (docs/model.md §9).
+CLOSING_OPENING_DEFAULT_N = 300
+
+_NAME_RE = re.compile(r"[a-z0-9_-]+")
+_TOP_KEYS = ("name", "description", "postures", "load", "model", "solver")
+_POSTURE_KEYS = ("units", "angles", "trajectory", "mot")
+_MOT_KEYS = ("file", "columns")
+_TRAJECTORY_KEYS = ("kind", "n", "max_flexion_deg")
+_TRAJECTORY_KINDS = ("closing_opening",)
+_LOAD_KEYS = ("kind", "units", "moments", "force")
+_ANGLE_UNITS = {"rad": 1.0, "deg": math.pi / 180.0}
+_MOMENT_UNITS = {"N*m": 1.0, "N*mm": 1e-3, "N*cm": 1e-2}
+_SOLVER_KEYS = ("method", "qp_solver", "tolerance", "max_iterations", "starts", "seed")
+#: Per-muscle quantities that must be strictly positive when overridden in ``[model]``.
+_POSITIVE_PER_MUSCLE = {"fmax": "a positive force in N", "l0": "a positive length in m"}
+
+
+class ProblemError(Exception):
+    """A problem file (or array input) is unusable. ``str(err)`` is one line naming the
+    file, the key and what was expected; ``err.file`` and ``err.key`` hold the parts."""
+
+    def __init__(self, file: str, key: str | None, message: str):
+        self.file = str(file)
+        self.key = key
+        self.detail = message
+        text = f"{self.file}: {key}: {message}" if key else f"{self.file}: {message}"
+        super().__init__(text)
+
+    def __reduce__(self):  # keep picklable (multiprocessing, dask)
+        return (type(self), (self.file, self.key, self.detail))
+
+
+@dataclass(frozen=True, eq=False)
+class Problem:
+    """A validated problem, SI units throughout. Arrays are read-only.
+
+    ``theta`` (n, 3) rad and ``mext`` (n, 3) N·m are in [DIP, PIP, MCP] order; ``mext``
+    is the total external moment (for ``fingertip`` loads: gravity + fingertip force).
+    ``fingertip_force`` is (n, 2) N in the distal-phalanx frame, or None. ``solver``
+    holds only the keys the file gave (the CLI's options override them). ``warnings``
+    are human-readable strings (angles outside the usual range of motion; bowstring
+    moment arms past their peak, docs/model.md §4).
+    """
+
+    name: str
+    description: str
+    path: str
+    sha256: str
+    theta: np.ndarray
+    mext: np.ndarray
+    load_kind: str
+    fingertip_force: np.ndarray | None
+    params: Parameters
+    solver: dict[str, Any] = field(default_factory=dict)
+    warnings: tuple[str, ...] = ()
+    #: (n,) s: the ``time`` column of a ``.mot`` input, or None (postures are then
+    #: numbered 0 … n−1).
+    times: np.ndarray | None = None
+
+    @property
+    def n(self) -> int:
+        """Number of postures."""
+        return int(self.theta.shape[0])
+
+    @property
+    def moment_arms_m(self) -> np.ndarray:
+        """The 13 moment arms (m) at each posture, shape (n, 13), MOMENT_ARMS order."""
+        return moment_arms(self.theta, self.params)
+
+    def with_params(self, params: Parameters) -> "Problem":
+        """The same postures and load with the parameters ``params``: a ``moments`` load
+        stays as given; ``gravity`` and ``fingertip`` loads are recomputed with the new
+        segment lengths and masses."""
+        return dataclasses.replace(problem_from_arrays(
+            self.name, self.theta, self.mext if self.load_kind == "moments" else None, params,
+            description=self.description, fingertip_force=self.fingertip_force if self.load_kind == "fingertip" else None,
+            solver=self.solver, source=self.path), times=self.times)
+
+    def posture_json(self, k: int) -> dict[str, Any]:
+        """The ``index``, ``angles_rad``, ``mext_Nm`` and ``moment_arms_m`` of posture k
+        (the keys a result posture shares with ``validate``)."""
+        arms = moment_arms(self.theta[k], self.params)
+        return {
+            "index": int(k),
+            "angles_rad": {j: float(v) for j, v in zip(JOINTS, self.theta[k])},
+            "mext_Nm": {j: float(v) for j, v in zip(JOINTS, self.mext[k])},
+            "moment_arms_m": {a: float(v) for a, v in zip(MOMENT_ARMS, arms)},
+        }
+
+    def to_validate_json(self) -> dict[str, Any]:
+        """The document ``relaxfinger validate --json`` writes (docs/contract.md)."""
+        postures = []
+        for k in range(self.n):
+            p = self.posture_json(k)
+            if self.fingertip_force is not None:
+                p["fingertip_force_N"] = {"fx": float(self.fingertip_force[k, 0]), "fy": float(self.fingertip_force[k, 1])}
+            postures.append(p)
+        return {
+            "problem": self.name,
+            "description": self.description,
+            "relaxfinger_version": __version__,
+            "path": self.path,
+            "sha256": self.sha256,
+            "n": self.n,
+            "load_kind": self.load_kind,
+            "solver": dict(self.solver),
+            "postures": postures,
+            "warnings": list(self.warnings),
+        }
+
+
+# --------------------------------------------------------------------------- public API
+
+
+def load_problem(path) -> Problem:
+    """Read, validate and evaluate a problem file. Raises :class:`ProblemError`."""
+    src = str(path)
+    try:
+        raw = Path(path).read_bytes()
+    except FileNotFoundError:
+        raise ProblemError(src, None, "file not found") from None
+    except IsADirectoryError:
+        raise ProblemError(src, None, "is a directory, expected a problem file (TOML)") from None
+    except OSError as exc:
+        raise ProblemError(src, None, f"cannot read file: {exc.strerror or exc}") from None
+    try:
+        text = raw.decode("utf-8")
+    except UnicodeDecodeError as exc:
+        raise ProblemError(src, None, f"not valid TOML: not UTF-8 text (byte {exc.start})") from None
+    try:
+        data = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise ProblemError(src, None, f"not valid TOML: {exc}") from None
+    return _from_dict(data, src, hashlib.sha256(raw).hexdigest(), DEFAULT)
+
+
+def problem_from_arrays(
+    name: str,
+    theta,
+    mext=None,
+    params: Parameters = DEFAULT,
+    *,
+    description: str = "",
+    fingertip_force=None,
+    solver: Mapping[str, Any] | None = None,
+    source: str = "<arrays>",
+) -> Problem:
+    """A :class:`Problem` built in code, validated like a file.
+
+    ``theta``: one [DIP, PIP, MCP] posture (3,) or n postures (n, 3), rad.
+    ``mext``: external moments in N·m, (3,) for all postures or (n, 3); when given the
+    load kind is ``moments``. Without ``mext`` the load is ``gravity``, or ``fingertip``
+    when ``fingertip_force`` ([fx, fy] N, (2,) or (n, 2)) is given.
+    ``params`` is used as is (a :class:`~relaxfinger.model.params.Parameters`).
+    ``source`` names the input in error messages and in ``Problem.path``.
+    """
+    if not isinstance(params, Parameters):
+        raise ProblemError(source, "params", f"expected a relaxfinger.model.params.Parameters, got {type(params).__name__}")
+    t = _array_to_list(source, "postures.angles", theta)
+    if t and not isinstance(t[0], list):
+        t = [t]
+    data: dict[str, Any] = {"name": name, "postures": {"units": "rad", "angles": t}}
+    if description:
+        data["description"] = description
+    if mext is not None and fingertip_force is not None:
+        raise ProblemError(source, "load", "give either mext (kind moments) or fingertip_force (kind fingertip), not both")
+    if mext is not None:
+        data["load"] = {"kind": "moments", "units": "N*m", "moments": _array_to_list(source, "load.moments", mext)}
+    elif fingertip_force is not None:
+        data["load"] = {"kind": "fingertip", "force": _array_to_list(source, "load.force", fingertip_force)}
+    else:
+        data["load"] = {"kind": "gravity"}
+    if solver is not None:
+        data["solver"] = dict(solver)
+    digest = hashlib.sha256(repr(data).encode()).hexdigest()
+    return _from_dict(data, source, digest, params)
+
+
+# --------------------------------------------------------------------------- validation
+
+
+def _array_to_list(src: str, key: str, value):
+    try:
+        arr = np.asarray(value, dtype=float)
+    except (TypeError, ValueError):
+        raise ProblemError(src, key, f"expected an array of numbers, got {value!r}") from None
+    return arr.tolist()
+
+
+def _type_name(value: Any) -> str:
+    if isinstance(value, bool):
+        return "a boolean"
+    if isinstance(value, str):
+        return f"the string {value!r}"
+    if isinstance(value, dict):
+        return "a table"
+    if isinstance(value, list):
+        return f"a list of {len(value)}"
+    if isinstance(value, (int, float)):
+        return f"the number {value!r}"
+    return f"a {type(value).__name__}"
+
+
+def _check_keys(src: str, where: str, table: Mapping[str, Any], allowed: Sequence[str]) -> None:
+    for key in table:
+        if key not in allowed:
+            full = f"{where}.{key}" if where else key
+            raise ProblemError(src, full, f"unknown key; expected one of {', '.join(allowed)}")
+
+
+def _table(src: str, key: str, value: Any) -> dict[str, Any]:
+    if not isinstance(value, dict):
+        raise ProblemError(src, key, f"expected a table ([{key}] or {key} = {{ ... }}), got {_type_name(value)}")
+    return value
+
+
+def _string(src: str, key: str, value: Any) -> str:
+    if not isinstance(value, str):
+        raise ProblemError(src, key, f"expected a string, got {_type_name(value)}")
+    return value
+
+
+def _number(src: str, key: str, value: Any) -> float:
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        raise ProblemError(src, key, f"expected a number, got {_type_name(value)}")
+    v = float(value)
+    if not math.isfinite(v):
+        raise ProblemError(src, key, f"expected a finite number, got {value!r}")
+    return v
+
+
+def _integer(src: str, key: str, value: Any, minimum: int | None, what: str = "an integer") -> int:
+    if isinstance(value, bool) or not isinstance(value, int):
+        raise ProblemError(src, key, f"expected {what}, got {_type_name(value)}")
+    if minimum is not None and value < minimum:
+        raise ProblemError(src, key, f"expected {what}, got {value}")
+    return value
+
+
+def _vector(src: str, key: str, value: Any, length: int, what: str) -> list[float]:
+    if not isinstance(value, list):
+        raise ProblemError(src, key, f"expected {length} numbers {what}, got {_type_name(value)}")
+    if len(value) != length:
+        raise ProblemError(src, key, f"expected {length} numbers {what}, got {len(value)}")
+    return [_number(src, f"{key}[{i}]", v) for i, v in enumerate(value)]
+
+
+def _per_posture(src: str, key: str, value: Any, length: int, what: str, n: int) -> np.ndarray:
+    """One vector for all postures, or a list of n vectors: returns (n, length)."""
+    if isinstance(value, list) and value and all(isinstance(v, list) for v in value):
+        if len(value) != n:
+            raise ProblemError(
+                src, key,
+                f"expected one {what} for all postures or one per posture ({n}), got {len(value)}",
+            )
+        return np.array([_vector(src, f"{key}[{i}]", v, length, what) for i, v in enumerate(value)])
+    if isinstance(value, list) and any(isinstance(v, list) for v in value):
+        raise ProblemError(src, key, f"expected one {what} for all postures or a list of them, got a mixture of numbers and lists")
+    return np.tile(_vector(src, key, value, length, what), (n, 1))
+
+
+def _from_dict(data: Mapping[str, Any], src: str, digest: str, base: Parameters) -> Problem:
+    _check_keys(src, "", data, _TOP_KEYS)
+
+    if "name" not in data:
+        raise ProblemError(src, "name", "missing; expected a name matching [a-z0-9_-]+, e.g. name = \"table2\"")
+    name = _string(src, "name", data["name"])
+    if not _NAME_RE.fullmatch(name):
+        raise ProblemError(src, "name", f"expected lower-case letters, digits, '_' or '-' ([a-z0-9_-]+), got {name!r}")
+    description = _string(src, "description", data.get("description", ""))
+
+    params = _params(src, data.get("model"), base)
+    solver = _solver(src, data.get("solver"))
+
+    if "postures" not in data:
+        raise ProblemError(src, "postures", "missing; expected a [postures] table with angles or trajectory")
+    theta = _postures(src, _table(src, "postures", data["postures"]))
+    theta.setflags(write=False)
+    times = _motion_times(src, data["postures"])
+
+    load_kind, mext, force = _load(src, data.get("load"), theta, params)
+    mext.setflags(write=False)
+    if force is not None:
+        force.setflags(write=False)
+    if not np.all(np.isfinite(mext)):  # cannot happen for finite inputs; guard anyway
+        raise ProblemError(src, "load", "the external moments are not finite")
+
+    return Problem(
+        name=name,
+        description=description,
+        path=src,
+        sha256=digest,
+        times=times,
+        theta=theta,
+        mext=mext,
+        load_kind=load_kind,
+        fingertip_force=force,
+        params=params,
+        solver=solver,
+        warnings=tuple(_range_warnings(theta) + _bowstring_warnings(theta, params)),
+    )
+
+
+def _params(src: str, model: Any, base: Parameters) -> Parameters:
+    if model is None:
+        return base
+    model = _table(src, "model", model)
+    for key, spec in _POSITIVE_PER_MUSCLE.items():
+        table = model.get(key)
+        if isinstance(table, dict):
+            for muscle, v in table.items():
+                if muscle in MUSCLES and not isinstance(v, bool) and isinstance(v, (int, float)) and not v > 0:
+                    raise ProblemError(src, f"model.{key}.{muscle}", f"expected {spec}, got {v!r}")
+    _check_physical(src, model)
+    try:
+        return base.with_overrides(model)
+    except (KeyError, ValueError) as exc:
+        msg = str(exc.args[0]) if exc.args else str(exc)
+        key, sep, rest = msg.partition(": ")
+        if sep and key.startswith("model"):
+            first = rest.split(" ", 1)[0]
+            if key == "model" and first in model:  # e.g. "model: ia must lie in (0, 1]"
+                key = f"model.{first}"
+            raise ProblemError(src, key, rest) from None
+        raise ProblemError(src, "model", msg) from None
+
+
+def _check_physical(src: str, model: Mapping[str, Any]) -> None:
+    """Every number of ``[model]`` inside its physical range (params.PHYSICAL_RANGES),
+    so that a value in the wrong unit is refused, naming the likely unit. Other faults
+    (unknown names, non-numbers) are left to Parameters.with_overrides."""
+    for key, value in model.items():
+        rng = PHYSICAL_RANGES.get(key)
+        if rng is None:
+            continue
+        if key in SCALARS:
+            items = [(f"model.{key}", value)]
+        elif isinstance(value, dict):
+            names = MUSCLES if key in PER_MUSCLE else SEGMENTS
+            items = [(f"model.{key}.{n}", v) for n, v in value.items() if n in names]
+        else:
+            continue
+        for full, v in items:
+            if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
+                continue
+            problem = rng.problem(float(v))
+            if problem is not None:
+                raise ProblemError(src, full, problem)
+
+
+def _solver(src: str, solver: Any) -> dict[str, Any]:
+    if solver is None:
+        return {}
+    solver = _table(src, "solver", solver)
+    _check_keys(src, "solver", solver, _SOLVER_KEYS)
+    out: dict[str, Any] = {}
+    if "method" in solver:
+        m = _string(src, "solver.method", solver["method"])
+        if m not in METHODS:
+            raise ProblemError(src, "solver.method", f"expected one of {', '.join(METHODS)}, got {m!r}")
+        out["method"] = m
+    if "qp_solver" in solver:
+        s = _string(src, "solver.qp_solver", solver["qp_solver"])
+        if not re.fullmatch(r"[A-Za-z][A-Za-z0-9_]*", s):
+            raise ProblemError(src, "solver.qp_solver", f"expected a solver name such as \"CLARABEL\" or \"OSQP\", got {s!r}")
+        out["qp_solver"] = s
+    if "tolerance" in solver:
+        t = _number(src, "solver.tolerance", solver["tolerance"])
+        if not t > 0:
+            raise ProblemError(src, "solver.tolerance", f"expected a positive number, got {solver['tolerance']!r}")
+        out["tolerance"] = t
+    for key in ("max_iterations", "starts"):
+        if key in solver:
+            out[key] = _integer(src, f"solver.{key}", solver[key], 1, "a positive integer")
+    if "seed" in solver:
+        out["seed"] = _integer(src, "solver.seed", solver["seed"], 0, "a non-negative integer")
+    return out
+
+
+def read_mot(path, columns) -> tuple[np.ndarray, bool]:
+    """Joint angles from an OpenSim motion (.mot) or storage file: the header up to
+    ``endheader`` (``inDegrees=yes|no``), a line of column names, whitespace-separated
+    rows. Returns (angles (n, 3) in the file's unit for the ``columns`` [DIP, PIP, MCP]
+    named, in that order; whether the file is in degrees). Raises ValueError saying
+    what is wrong."""
+    names, rows, in_degrees = _mot_table(path)
+    missing = [c for c in columns if c not in names]
+    if missing:
+        raise ValueError(f"no column {', '.join(repr(c) for c in missing)} (columns: {', '.join(names)})")
+    data = _mot_columns(names, rows, columns)
+    if not np.all(np.isfinite(data)):
+        raise ValueError("NaN or inf among the angles")
+    return data, in_degrees
+
+
+def read_mot_time(path) -> np.ndarray | None:
+    """The ``time`` column (s) of an OpenSim motion file, or None without one."""
+    names, rows, _ = _mot_table(path)
+    if "time" not in names:
+        return None
+    time = _mot_columns(names, rows, ["time"])[:, 0]
+    if not np.all(np.isfinite(time)):
+        raise ValueError("NaN or inf in the time column")
+    return time
+
+
+def _mot_columns(names, rows, columns) -> np.ndarray:
+    try:
+        return np.array([[float(r[names.index(c)]) for c in columns] for r in rows])
+    except (ValueError, IndexError):
+        raise ValueError("a data row is short or holds a value that is not a number") from None
+
+
+def _mot_table(path):
+    """(column names, rows as lists of strings, whether in degrees) of a .mot file."""
+    lines = Path(path).read_text(encoding="utf-8").splitlines()
+    try:
+        end = next(i for i, ln in enumerate(lines) if ln.strip().lower() == "endheader")
+    except StopIteration:
+        raise ValueError("no 'endheader' line (not an OpenSim .mot/.sto file)") from None
+    header = {}
+    for ln in lines[:end]:
+        if "=" in ln:
+            k, v = ln.split("=", 1)
+            header[k.strip().lower()] = v.strip().lower()
+    in_degrees = header.get("indegrees", "no") == "yes"
+    if end + 1 >= len(lines):
+        raise ValueError("no column line after 'endheader'")
+    names = lines[end + 1].split()
+    rows = [ln.split() for ln in lines[end + 2:] if ln.strip()]
+    if not rows:
+        raise ValueError("no data rows")
+    return names, rows, in_degrees
+
+
+def _motion_times(src: str, postures: Mapping[str, Any]) -> np.ndarray | None:
+    """The motion's time column when the postures come from a .mot file (read and
+    checked by :func:`_postures_from_mot` already), else None."""
+    if "mot" not in postures:
+        return None
+    path = Path(src).parent / postures["mot"]["file"]
+    try:
+        times = read_mot_time(path)
+    except ValueError as exc:
+        raise ProblemError(src, "postures.mot", f"{path}: {exc}") from None
+    if times is not None:
+        times.setflags(write=False)
+    return times
+
+
+def _postures_from_mot(src: str, mot: Any) -> np.ndarray:
+    table = _table(src, "postures.mot", mot)
+    _check_keys(src, "postures.mot", table, _MOT_KEYS)
+    if "file" not in table:
+        raise ProblemError(src, "postures.mot.file", "missing; the .mot file, relative to the problem file")
+    fname = _string(src, "postures.mot.file", table["file"])
+    columns = table.get("columns")
+    if (not isinstance(columns, list) or len(columns) != 3 or not all(isinstance(c, str) for c in columns)):
+        raise ProblemError(src, "postures.mot.columns", "expected the three column names [DIP, PIP, MCP], "
+                           "e.g. [\"dip_flexion\", \"pip_flexion\", \"mcp_flexion\"]")
+    path = Path(src).parent / fname
+    try:
+        angles, in_degrees = read_mot(path, columns)
+    except OSError as exc:
+        raise ProblemError(src, "postures.mot.file", f"{path}: cannot read ({exc.strerror or exc})") from None
+    except ValueError as exc:
+        raise ProblemError(src, "postures.mot", f"{path}: {exc}") from None
+    units = "deg" if in_degrees else "rad"
+    theta = angles * _ANGLE_UNITS[units]
+    _check_limits(src, "postures.mot", theta, units, deg_hint="say inDegrees=yes in the file's header")
+    return theta
+
+
+def _postures(src: str, postures: dict[str, Any]) -> np.ndarray:
+    _check_keys(src, "postures", postures, _POSTURE_KEYS)
+    given = [k for k in ("angles", "trajectory", "mot") if k in postures]
+    if len(given) > 1:
+        raise ProblemError(src, "postures", f"give only one of angles, trajectory or mot, not both {' and '.join(given)}")
+    if not given:
+        raise ProblemError(src, "postures", "expected angles = [[DIP, PIP, MCP], ...], trajectory = { kind = \"closing_opening\" } "
+                           "or mot = { file = \"motion.mot\", columns = [...] }")
+    if "mot" in postures:
+        if "units" in postures:
+            raise ProblemError(src, "postures.units", "a .mot file says its unit in its header (inDegrees)")
+        return _postures_from_mot(src, postures["mot"])
+    has_angles, has_traj = "angles" in postures, "trajectory" in postures
+    if "units" in postures:
+        units = _string(src, "postures.units", postures["units"])
+        if units not in _ANGLE_UNITS:
+            raise ProblemError(src, "postures.units", f"expected \"rad\" or \"deg\", got {units!r}")
+        if has_traj:
+            raise ProblemError(src, "postures.units", "applies to angles only; a trajectory's peak angles are given by max_flexion_deg")
+    else:
+        units = "rad"
+
+    if has_angles:
+        angles = postures["angles"]
+        if not isinstance(angles, list):
+            raise ProblemError(src, "postures.angles", f"expected a list of [DIP, PIP, MCP] triples, got {_type_name(angles)}")
+        if not angles:
+            raise ProblemError(src, "postures.angles", "expected at least one posture, got an empty list")
+        if not isinstance(angles[0], list):
+            raise ProblemError(src, "postures.angles", "expected a list of [DIP, PIP, MCP] triples, e.g. [[0.1, 0.2, 0.3]], got a flat list")
+        scale = _ANGLE_UNITS[units]
+        theta = np.array([_vector(src, f"postures.angles[{i}]", t, 3, "[DIP, PIP, MCP]") for i, t in enumerate(angles)]) * scale
+        _check_limits(src, "postures.angles", theta, units, deg_hint='set units = "deg" in [postures]')
+        return theta
+
+    traj = _table(src, "postures.trajectory", postures["trajectory"])
+    _check_keys(src, "postures.trajectory", traj, _TRAJECTORY_KEYS)
+    if "kind" not in traj:
+        raise ProblemError(src, "postures.trajectory.kind", f"missing; expected one of {', '.join(_TRAJECTORY_KINDS)}")
+    kind = _string(src, "postures.trajectory.kind", traj["kind"])
+    if kind not in _TRAJECTORY_KINDS:
+        raise ProblemError(src, "postures.trajectory.kind", f"expected one of {', '.join(_TRAJECTORY_KINDS)}, got {kind!r}")
+    n = _integer(src, "postures.trajectory.n", traj.get("n", CLOSING_OPENING_DEFAULT_N), 2, "an integer >= 2")
+    peak_deg = np.array(_vector(src, "postures.trajectory.max_flexion_deg",
+                                traj.get("max_flexion_deg", list(CLOSING_OPENING_DEFAULT_MAX_DEG)), 3, "[DIP, PIP, MCP] in deg"))
+    peak = np.deg2rad(peak_deg)
+    _check_limits(src, "postures.trajectory.max_flexion_deg", peak[None, :], "deg", indexed=False)
+    if np.all(np.abs(peak_deg) <= math.pi) and np.any(peak_deg != 0):
+        as_deg = ", ".join(f"{math.degrees(v):.1f}" for v in peak_deg)
+        raise ProblemError(src, "postures.trajectory.max_flexion_deg",
+                           f"peak flexion [{', '.join(f'{v:g}' for v in peak_deg)}] deg is at most 3.14 deg, not a "
+                           f"closing-opening motion (given in rad? that is [{as_deg}] deg)")
+    k = np.arange(n)
+    s = np.sin(np.pi * k / (n - 1)) ** 2
+    s[0] = s[-1] = 0.0  # exact rest posture at both ends
+    return s[:, None] * peak[None, :]
+
+
+def _check_limits(src: str, key: str, theta: np.ndarray, units: str, indexed: bool = True,
+                  deg_hint: str = "") -> None:
+    """Angles (rad) inside ANGLE_LIMITS_RAD. ``deg_hint`` says how to declare degrees; it
+    is shown when the angles, given in rad, would all be allowed read as degrees."""
+    lo, hi = ANGLE_LIMITS_RAD
+    bad = np.argwhere((theta < lo) | (theta > hi))
+    if bad.size:
+        i, j = (int(x) for x in bad[0])
+        v = theta[i, j]
+        full = f"{key}[{i}][{j}]" if indexed else f"{key}[{j}]"
+        given = f"{math.degrees(v):.6g} deg" if units == "deg" else f"{v:.6g} rad ({math.degrees(v):.1f} deg)"
+        msg = f"{JOINTS[j]} angle {given} outside the allowed range [-pi/2, pi] rad (-90 to 180 deg)"
+        as_deg = np.deg2rad(theta)
+        if units == "rad" and deg_hint and np.all((as_deg >= lo) & (as_deg <= hi)):
+            msg += f" (given in degrees? {deg_hint})"
+        raise ProblemError(src, full, msg)
+
+
+def _load(src: str, load: Any, theta: np.ndarray, params: Parameters):
+    n = theta.shape[0]
+    load = {} if load is None else _table(src, "load", load)
+    _check_keys(src, "load", load, _LOAD_KEYS)
+    kind = _string(src, "load.kind", load.get("kind", "gravity"))
+    if kind not in LOAD_KINDS:
+        raise ProblemError(src, "load.kind", f"expected one of {', '.join(LOAD_KINDS)}, got {kind!r}")
+
+    if kind == "moments":
+        if "force" in load:
+            raise ProblemError(src, "load.force", "only for kind = \"fingertip\"; kind \"moments\" takes moments")
+        if "moments" not in load:
+            raise ProblemError(src, "load.moments", "missing; kind \"moments\" needs moments = [DIP, PIP, MCP] (or one triple per posture)")
+        units = _string(src, "load.units", load.get("units", "N*m"))
+        if units not in _MOMENT_UNITS:
+            raise ProblemError(src, "load.units", f"expected one of {', '.join(repr(u) for u in _MOMENT_UNITS)}, got {units!r}")
+        mext = _per_posture(src, "load.moments", load["moments"], 3, "[DIP, PIP, MCP]", n) * _MOMENT_UNITS[units]
+        return kind, mext, None
+
+    for key in ("moments", "units"):
+        if key in load:
+            raise ProblemError(src, f"load.{key}", f"only for kind = \"moments\", not {kind!r}")
+    mext = np.array(gravity_moments(theta, params), dtype=float)
+    if kind == "gravity":
+        if "force" in load:
+            raise ProblemError(src, "load.force", "only for kind = \"fingertip\", not 'gravity'")
+        return kind, mext, None
+
+    if "force" not in load:
+        raise ProblemError(src, "load.force", "missing; kind \"fingertip\" needs force = [fx, fy] in N (or one pair per posture)")
+    force = _per_posture(src, "load.force", load["force"], 2, "[fx, fy] in N", n)
+    mext = mext + fingertip_moments(theta, force, params)
+    return kind, mext, force
+
+
+def index_runs(indices: Sequence[int], most: int | None = None) -> str:
+    """'0–3, 7, 9–12' for [0, 1, 2, 3, 7, 9, 10, 11, 12]; with ``most``, the first
+    ``most`` runs and how many more."""
+    parts = []
+    start = prev = indices[0]
+    for i in list(indices[1:]) + [None]:
+        if i is not None and i == prev + 1:
+            prev = i
+            continue
+        parts.append(f"{start}" if start == prev else f"{start}\u2013{prev}")
+        if i is not None:
+            start = prev = i
+    if most is not None and len(parts) > most:
+        return ", ".join(parts[:most]) + f", … ({len(parts) - most} more runs)"
+    return ", ".join(parts)
+
+
+def _fmt_deg(v: float) -> str:
+    return f"{v:g}".replace("-", "\u2212") + "\u00b0"
+
+
+def _deg1(v: float) -> str:
+    return f"{v:.1f}".replace("-", "\u2212") + "\u00b0"
+
+
+def _range_warnings(theta: np.ndarray) -> list[str]:
+    out = []
+    deg = np.degrees(theta)
+    for j, joint in enumerate(JOINTS):
+        lo, hi = USUAL_RANGE_DEG[joint]
+        col = deg[:, j]
+        idx = [int(i) for i in np.flatnonzero((col < lo - 1e-9) | (col > hi + 1e-9))]
+        if not idx:
+            continue
+        rng = f"outside the usual range {_fmt_deg(lo)}\u2026{_fmt_deg(hi)}"
+        if len(idx) == 1:
+            out.append(f"posture {idx[0]}: {joint} {_deg1(col[idx[0]])} {rng}")
+        elif len(idx) <= 4:
+            vals = ", ".join(_deg1(col[i]) for i in idx)
+            out.append(f"postures {', '.join(map(str, idx))}: {joint} {vals} {rng}")
+        else:
+            vals = col[idx]
+            span = (f"at {_deg1(vals.min())}" if _deg1(vals.min()) == _deg1(vals.max())
+                    else f"from {_deg1(vals.min())} to {_deg1(vals.max())}")
+            out.append(f"{len(idx)} of {len(col)} postures ({index_runs(idx)}): {joint} {span} {rng}")
+    return out
+
+
+def _bowstring_warnings(theta: np.ndarray, params: Parameters) -> list[str]:
+    """One warning per posture whose bowstring moment arms are past their peak
+    θ* = 2 atan(d/h), naming them (geometry.bowstring_peak); postures with the same
+    arms past the peak share a line, summarised as the range warnings are when many."""
+    past = past_bowstring_peak(theta, params)
+    rows = np.flatnonzero(past.any(axis=1))
+    patterns, first, inverse = np.unique(past[rows], axis=0, return_index=True, return_inverse=True)
+    groups: dict[tuple[int, ...], list[int]] = {}
+    for g in np.argsort(first):  # in the order the postures first show them
+        groups[tuple(np.flatnonzero(patterns[g]).tolist())] = rows[inverse.ravel() == g].tolist()
+    out = []
+    for arms, idx in groups.items():
+        names = ", ".join(
+            f"{MOMENT_ARMS[a]} ({JOINTS[MOMENT_ARM_JOINT[a]]} > "
+            f"{_deg1(math.degrees(bowstring_peak(params.moment_arms[MOMENT_ARMS[a]])))})" for a in arms)
+        what = (f"{names}: past the peak \u03b8 = 2 atan(d/h) of the bowstring law "
+                "r = h cos(\u03b8/2) + d sin(\u03b8/2), where the law is an extrapolation")
+        if len(idx) == 1:
+            out.append(f"posture {idx[0]}: {what}")
+        elif len(idx) <= 4:
+            out.append(f"postures {', '.join(map(str, idx))}: {what}")
+        else:
+            out.append(f"{len(idx)} of {theta.shape[0]} postures ({index_runs(idx)}): {what}")
+    return out

@@ -1,0 +1,295 @@
+"""What every method shares: its options, its raw answer, and a progress bar."""
+
+from __future__ import annotations
+
+import contextlib
+import contextvars
+import os
+import sys
+import threading
+import time
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+
+@dataclass
+class SolverOptions:
+    """Options of the methods; each method reads the ones that concern it.
+
+    ``qp_solver``: a CVXPY solver name (CLARABEL, OSQP, …) for the alternating QPs;
+    ``canon_backend`` the CVXPY canonicalisation backend they are built with.
+    ``max_iterations``: alternation sweeps (alternating) or SLSQP iterations.
+    ``tolerance``: SLSQP's ``ftol``. ``starts``/``seed``: seeded multistart of the
+    direct NLP. ``rho0``, ``rho_growth``, ``rho_max``: the penalty continuation of the
+    alternation (scaled units). ``polish_threshold``: the scaled coupling residual below
+    which the alternation tries its active-set polish, for at most ``polish_iterations``
+    Newton steps (the last polish after the sweeps takes up to 100). ``trace``: keep the per-sweep
+    merit, cost, residual and β.
+    ``warm_start``: the direct NLP methods start each posture from the previous one's
+    solution (off: from the neutral start); on a trajectory (at least 16 postures whose consecutive angles
+    differ by at most ``trajectory_step`` rad) the alternation first runs on one posture
+    in ``trajectory_stride`` (evenly spaced, the first and last included) and the others
+    start from the nearest certified one, in up to ``seed_rounds`` rounds."""
+
+    qp_solver: str = "CLARABEL"
+    qp_solver_options: dict[str, Any] = field(default_factory=dict)
+    canon_backend: str | None = "COO"
+    max_iterations: int = 200
+    min_iterations: int = 1
+    tolerance: float = 1e-12
+    starts: int = 1
+    seed: int = 0
+    rho0: float = 2000.0
+    rho_growth: float = 5.0
+    rho_max: float = 1e6
+    min_curvature: float = 1e-2
+    polish_threshold: float = float("inf")
+    polish_iterations: int = 8
+    trace: bool = False
+    progress: bool = False
+    warm_start: bool = True
+    trajectory_stride: int = 40
+    feasibility_check_after: int = 8
+    seed_rounds: int = 6
+    trajectory_step: float = 0.1
+
+
+@dataclass
+class RawSolution:
+    """A method's answer for all postures, before relaxfinger's own checks.
+
+    Arrays have one row per posture: ``force`` (n, 6) N, ``activation`` and ``strain``
+    (n, 6), ``beta`` (n, 4). ``iterations`` (n,), ``messages`` one string per posture
+    (empty when the method has nothing to say), ``time_s`` the in-process solve time
+    (total), ``certified`` (n,) where the method proved the point a KKT point of the
+    lifted problem, ``trace`` optional per-posture iteration records; ``lam`` (n, 3) the
+    equilibrium multipliers (per unit cost, the sign convention of
+    :mod:`relaxfinger.certificate.bounds`) of the postures ``certified`` as KKT points, NaN elsewhere:
+    the certificate's dual bound starts from them instead of polishing again."""
+
+    force: np.ndarray
+    activation: np.ndarray
+    strain: np.ndarray
+    beta: np.ndarray
+    iterations: np.ndarray
+    messages: list[str]
+    time_s: float
+    certified: np.ndarray | None = None
+    trace: list | None = None
+    posture_time_s: np.ndarray | None = None
+    lam: np.ndarray | None = None
+
+
+class progress:
+    """Progress on stderr, for a person watching: drawn as a bar where stderr is a
+    terminal (or RELAXFINGER_PROGRESS=1), else a plain line every few seconds once a run
+    has taken that long (a short run stays silent); nothing unless ``enabled``.
+
+    A method's bar: ``update(i, done, n)`` redraws it (step ``i``, or no step when None;
+    ``done`` of ``n`` ``unit``); the steps shown are counted over the whole run, so they
+    never go back when a method starts a new round of sweeps. Inside a run's pipeline
+    (:meth:`pipeline`) a method's bar draws nothing itself: its counts go to the run's
+    bar, which counts the postures solved, certified and written over the whole run."""
+
+    #: Seconds between the plain lines where stderr is not a terminal (the first one too).
+    LINE_EVERY_S = 5.0
+    _pipeline: contextvars.ContextVar = contextvars.ContextVar("relaxfinger_pipeline", default=None)
+
+    def __init__(self, total: int, label: str, enabled: bool, unit: str = "postures"):
+        self.total = max(int(total), 1)
+        self.label = label
+        self.unit = unit
+        self.terminal = os.environ.get("RELAXFINGER_PROGRESS", "") == "1" or sys.stderr.isatty()
+        self.outer = self._pipeline.get()
+        self.enabled = enabled and self.outer is None
+        self.t0 = time.perf_counter()
+        self._last = 0.0
+        self._lines = 0
+        self._step = self._step_base = self._last_i = 0
+
+    def _steps(self, i) -> int | None:
+        """Step ``i`` of the method as a count over the run: a method that starts its
+        sweeps again from 0 continues the count."""
+        if i is None:
+            return None
+        if i < self._last_i:
+            self._step_base += self._last_i
+        self._last_i = i
+        self._step = max(self._step, self._step_base + i)
+        return self._step
+
+    def update(self, i: int | None, done: int, n: int, final: bool = False) -> None:
+        step = self._steps(i)
+        if self.outer is not None:
+            self.outer.method_update(step, done, n, final)
+        if not self.enabled:
+            return
+        now = time.perf_counter()
+        if self.terminal:
+            if now - self._last < 0.1 and done < n and not final:
+                return
+            self._last = now
+            step_text = "" if step is None else f"  step {step}"
+            self._draw(f"{self.label} [{_bar(done / max(n, 1))}] {done}/{n} {self.unit}{step_text}  "
+                       f"{now - self.t0:6.2f} s")
+        elif now - self.t0 >= self.LINE_EVERY_S and now - self._last >= self.LINE_EVERY_S:
+            self._last = now
+            self._line(f"{self.label}: {done}/{n} {self.unit}" + ("" if step is None else f", step {step}")
+                       + f" ({now - self.t0:.1f} s)")
+
+    def _draw(self, text: str) -> None:
+        sys.stderr.write("\r" + text)
+        sys.stderr.flush()
+        self._lines = max(self._lines, 1)
+
+    def _line(self, text: str) -> None:
+        sys.stderr.write(text + "\n")
+        sys.stderr.flush()
+        self._lines += 1
+
+    def close(self) -> None:
+        if self.enabled and self.terminal and self._lines:
+            sys.stderr.write("\n")
+            sys.stderr.flush()
+
+    @classmethod
+    def passed(cls, stage: str, k: int) -> None:
+        """``k`` more postures of the chunk being solved here went through ``stage``
+        (e.g. a block of the certificate): counted on the run's bar, if one is drawn."""
+        bar = cls._pipeline.get()
+        if bar is not None:
+            bar.chunk_passed(stage, k)
+
+    @classmethod
+    @contextlib.contextmanager
+    def pipeline(cls, total: int, label: str, enabled: bool, stages=("solved", "certified", "written")):
+        """The bar of a whole run of ``total`` postures through ``stages``, for the
+        duration of the ``with`` block; methods' bars inside it report to it."""
+        bar = _PipelineBar(total, label, enabled, tuple(stages))
+        token = cls._pipeline.set(bar if bar.enabled else None)
+        try:
+            yield bar
+        finally:
+            cls._pipeline.reset(token)
+            bar.close()
+
+
+def _bar(frac: float, width: int = 30) -> str:
+    filled = int(width * min(max(frac, 0.0), 1.0))
+    return "#" * filled + "-" * (width - filled)
+
+
+class _PipelineBar(progress):
+    """A run's bar (:meth:`progress.pipeline`): each posture counts once per stage, so
+    the bar reaches its end when every posture is solved, certified and written; a
+    clock redraws it (or prints the plain line) while a long step reports nothing."""
+
+    def __init__(self, total: int, label: str, enabled: bool, stages: tuple[str, ...]):
+        super().__init__(total, label, enabled)
+        self.outer = None
+        self.stages = stages
+        self.count = dict.fromkeys(stages, 0)
+        self.current = ""
+        self._base = dict(self.count)            # per stage, before the chunk being solved here
+        self._in_chunk = dict.fromkeys(stages, 0)  # of that chunk, so far
+        self._steps_before = 0  # the methods' steps in the chunks before this one
+        self._chunk_step = None
+        self._lock = threading.Lock()
+        self._stop = threading.Event()
+        self._clock = None
+        if self.enabled:
+            self._clock = threading.Thread(target=self._tick, daemon=True, name="relaxfinger-progress")
+            self._clock.start()
+
+    # what the pipeline reports
+    @contextlib.contextmanager
+    def solving(self, start: int):
+        """A chunk from posture ``start`` is being solved here; its method reports to the bar."""
+        with self._lock:
+            self._base, self._in_chunk, self.current = dict(self.count), dict.fromkeys(self.stages, 0), "solving"
+        try:
+            yield self
+        finally:
+            with self._lock:
+                self._steps_before += self._chunk_step or 0
+                self._chunk_step = None
+
+    def method_update(self, step, done: int, n: int, final: bool = False) -> None:
+        with self._lock:
+            # Once the method has finished, every posture of the chunk has been through
+            # the solve (with an answer or not), and the certificate runs.
+            finished = final or done >= n
+            self._in_chunk["solved"] = max(self._in_chunk["solved"], n if finished else done)
+            if step is not None:
+                self._chunk_step = max(self._chunk_step or 0, step)
+            if finished:
+                self.current = "certifying" if "certified" in self.stages else "checking"
+        self._render(force=finished)
+
+    def chunk_passed(self, stage: str, k: int) -> None:
+        with self._lock:
+            if stage in self._in_chunk:
+                self._in_chunk[stage] += int(k)
+        self._render(force=True)
+
+    def doing(self, what: str) -> None:
+        with self._lock:
+            self.current = what
+        self._render(force=True)
+
+    def advance(self, **counts: int) -> None:
+        with self._lock:
+            for stage, k in counts.items():
+                if stage in self.count:
+                    self.count[stage] = min(self.total, self.count[stage] + int(k))
+            self.current = ""  # until the pipeline says what comes next
+        self._render(force=True)
+
+    # drawing
+    def _shown(self) -> tuple[dict[str, int], float]:
+        shown = {s: min(self.total, max(self.count[s], self._base[s] + self._in_chunk[s])) for s in self.stages}
+        return shown, sum(shown.values()) / (self.total * len(self.stages))
+
+    def _text(self, now: float, terminal: bool) -> str:
+        shown, frac = self._shown()
+        counts = ", ".join(f"{s} {shown[s]}/{self.total}" for s in self.stages)
+        steps = self._steps_before + (self._chunk_step or 0)
+        step = f", step {steps}" if steps else ""
+        doing = f" ({self.current})" if self.current and frac < 1 else ""
+        if terminal:
+            return f"{self.label} [{_bar(frac)}] {counts}{step}{doing}  {now - self.t0:6.1f} s"
+        return f"{self.label}: {counts}{step}{doing} ({now - self.t0:.1f} s)"
+
+    def _render(self, force: bool = False) -> None:
+        if not self.enabled:
+            return
+        with self._lock:
+            now = time.perf_counter()
+            if self.terminal:
+                if force or now - self._last >= 0.1:
+                    self._last = now
+                    self._draw(self._text(now, True))
+            elif now - self.t0 >= self.LINE_EVERY_S and now - self._last >= self.LINE_EVERY_S:
+                self._last = now
+                self._line(self._text(now, False))
+
+    def _tick(self) -> None:
+        while not self._stop.wait(0.5):
+            self._render()
+
+    def close(self) -> None:
+        if self._clock is not None:
+            self._stop.set()
+            self._clock.join()
+        if not self.enabled:
+            return
+        now = time.perf_counter()
+        if self.terminal:
+            if self._lines:
+                self._draw(self._text(now, True))
+                sys.stderr.write("\n")
+                sys.stderr.flush()
+        elif self._lines:  # a run long enough to have said something says that it ended
+            self._line(self._text(now, False))

@@ -1,0 +1,95 @@
+"""The ``lifted`` method: the lifted problem's convex relaxation, then the exact polish.
+
+With w_j = β_j F_j (docs/model.md §3) the extensor mechanism is linear, so the posture problem
+is min Σ φ_i(F_i/Fmax_i) under linear constraints. This method
+
+1. solves its convex relaxation — every φ_i replaced by the piecewise-linear interpolant
+   of its values at ``LP_SAMPLES`` force ratios, one LP for all postures
+   (:mod:`relaxfinger.formulation.relaxation`) — which lands in the global optimum's basin without a
+   start;
+2. polishes that point by the active-set Newton method on the exact lifted problem
+   (:mod:`relaxfinger.formulation.polish`), whose KKT certificate marks the posture certified;
+3. inverts the Hill relation exactly at the polished forces.
+
+The proven lower bound that certifies global optimality is computed afterwards for every
+method alike (:mod:`relaxfinger.certificate.certify`). Options read: ``progress`` only; the LP is
+solved by HiGHS. A posture whose LP HiGHS proves infeasible is reported so (the muscles
+cannot balance its load); one whose LP HiGHS stops early (an iteration limit, numerical
+trouble) proves nothing and is reported with HiGHS's message.
+"""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+
+from ..model.extensor import lifted_matrices
+from ..model.geometry import moment_arms
+from ..model.muscle import invert_force
+from ..formulation.relaxation import polish_from_relaxation
+from .base import RawSolution, SolverOptions
+
+#: Force ratios per muscle at which φ is sampled for the LP (the polish does the rest).
+LP_SAMPLES = 17
+#: Postures per LP at most.
+LP_CHUNK = 512
+
+
+def _lp_failure(empty: bool, highs_message: str) -> str:
+    """What an unsolved LP says about its posture: only a proof of infeasibility says the
+    load cannot be balanced; an LP stopped early says nothing about the posture."""
+    if empty:
+        return "the lifted relaxation is infeasible: the muscles cannot balance the load"
+    return f"the LP relaxation stopped: {highs_message}"
+
+
+def solve_lifted(theta, mext, params, options: SolverOptions, lp_options: dict | None = None) -> RawSolution:
+    """Solve every posture by relaxation and polish. ``theta`` (n, 3) rad, ``mext`` (n, 3)
+    N·m; ``lp_options`` go to HiGHS (scipy's linprog ``options``, e.g. ``maxiter``).
+    Returns a :class:`RawSolution`; ``certified`` where the polish's KKT certificate
+    holds."""
+    t0 = time.perf_counter()
+    theta = np.atleast_2d(theta)
+    mext = np.atleast_2d(mext)
+    n = theta.shape[0]
+    AF, Aw = lifted_matrices(moment_arms(theta, params), params)
+    zero_load = np.max(np.abs(mext), axis=1) == 0.0
+    x = np.zeros((n, 6))
+    beta = np.broadcast_to(0.5 * params.beta_max, (n, 4)).copy()
+    certified = zero_load.copy()
+    messages = [""] * n
+    iterations = np.zeros(n, dtype=int)
+    timings = {}
+    todo = np.flatnonzero(~zero_load)
+    lam = np.full((n, 3), np.nan)
+    activation, strain = np.full((n, 6), np.nan), np.full((n, 6), np.nan)
+    inverted = np.zeros(n, dtype=bool)  # by the polish, exactly, at the returned forces
+    # One LP per chunk: its size, and HiGHS's memory, stay bounded for any number of
+    # postures (the chunks follow from the postures alone).
+    for part in np.array_split(todo, -(-todo.size // LP_CHUNK)) if todo.size else []:
+        rl, pr = polish_from_relaxation(AF[part], Aw[part], mext[part], params, K=LP_SAMPLES, timings=timings,
+                                        lp_options=lp_options)
+        for k in np.flatnonzero(~rl.feasible):
+            messages[part[k]] = _lp_failure(bool(rl.empty[k]), str(rl.message[k]))
+        rows = part[rl.feasible]
+        if pr is not None:
+            x[rows], beta[rows] = pr.x, pr.beta
+            lam[rows] = np.where(pr.kkt[:, None], pr.lam, np.nan)
+            certified[rows] = pr.kkt
+            iterations[rows] = pr.newton_iterations
+            activation[rows] = pr.activation
+            strain[rows] = np.where(np.isfinite(pr.activation), pr.eps, np.nan)
+            inverted[rows] = True
+            for k, p in enumerate(rows):
+                if not pr.kkt[k]:
+                    messages[p] = f"polished without a KKT certificate (violation {pr.violation[k]:.2e})"
+    if not inverted.all():
+        inv = invert_force(x[~inverted], params)
+        activation[~inverted], strain[~inverted] = inv.activation, inv.strain
+    raw = RawSolution(force=x * params.fmax, activation=activation, strain=strain, beta=beta,
+                      iterations=iterations, messages=messages, time_s=time.perf_counter() - t0,
+                      certified=certified, lam=lam)
+    timings["total"] = raw.time_s
+    raw.timings = timings
+    return raw
