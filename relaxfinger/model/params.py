@@ -23,6 +23,10 @@ MUSCLES: tuple[str, ...] = ("FDP", "FDS", "LU", "RI", "UI", "EDC")
 BETA_MUSCLES: tuple[str, ...] = ("EDC", "LU", "RI", "UI")
 #: Column of each β muscle in the force vector (F[BETA_INDEX] are the β muscles' forces).
 BETA_INDEX: tuple[int, ...] = tuple(MUSCLES.index(m) for m in BETA_MUSCLES)
+#: The same columns as a read-only integer array, to pick the β muscles out of an array
+#: (``F[..., BETA_COLUMNS]``; a tuple there would index several axes).
+BETA_COLUMNS: np.ndarray = np.array(BETA_INDEX)
+BETA_COLUMNS.setflags(write=False)
 #: The 13 moment arms, in the order of docs/model.md §4.
 MOMENT_ARMS: tuple[str, ...] = (
     "FDP/DIP", "FDP/PIP", "FDS/PIP", "FDP/MCP", "FDS/MCP",
