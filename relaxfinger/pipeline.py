@@ -31,6 +31,7 @@ from .certificate.identifiability import beta_intervals
 from .model.params import BETA_INDEX
 from .results import STATUSES, PostureColumns, Postures, SolveResult, length_change_m
 from .methods.base import RawSolution, SolverOptions, progress
+from .methods.workspace import Workspace
 
 
 def _alternating(*args):
@@ -40,12 +41,12 @@ def _alternating(*args):
 
 def _slsqp(*args):
     from .methods.slsqp import solve_slsqp
-    return solve_slsqp(*args)
+    return solve_slsqp(*args, Workspace())
 
 
 def _lifted(*args):
     from .methods.lifted import solve_lifted
-    return solve_lifted(*args)
+    return solve_lifted(*args, Workspace())
 
 
 def _ipopt(*args):
@@ -53,7 +54,7 @@ def _ipopt(*args):
         from .methods.ipopt import solve_ipopt
     except ImportError as exc:
         raise UsageError(str(exc)) from None
-    return solve_ipopt(*args)
+    return solve_ipopt(*args, Workspace())
 
 
 #: The methods of this version, by name.
@@ -326,7 +327,7 @@ def assemble_chunk(problem, method: str, options: SolverOptions, raw: RawSolutio
     found = diagnose_all(problem.theta[failed_rows], problem.mext[failed_rows], params)
     for k, diagnosis in zip(failed_rows.tolist(), found):
         status[k], diagnoses[k], messages[k] = _no_answer(k, diagnosis, res, messages[k])
-    certified = raw.certified if raw.certified is not None else np.zeros(n, dtype=bool)
+    certified = raw.kkt_point if raw.kkt_point is not None else np.zeros(n, dtype=bool)
     columns = PostureColumns(
         start=start, angles_rad=problem.theta, mext_Nm=problem.mext, moment_arms_m=arms, force_N=F, activation=a,
         strain=e, length_change_m=length_change_m(e, params), neural_activation=u, beta=beta_rep, cost=cost,

@@ -15,6 +15,7 @@ from relaxfinger.methods import alternating
 from relaxfinger.methods.alternating import MAX_STACK, STACK_SIZES, chunks, solve_alternating, stack_size
 from relaxfinger.methods.base import SolverOptions
 from relaxfinger.methods.lifted import solve_lifted
+from relaxfinger.methods.workspace import Workspace
 
 
 def random_problem(tmp_path, n, seed, force="[0.0, 5.0]"):
@@ -82,11 +83,11 @@ def test_five_thousand_unrelated_postures_in_bounded_stacks(tmp_path):
     alternating.forget_stacks()
     raw = solve_alternating(problem.theta, problem.mext, problem.params, SolverOptions())
     assert set(alternating._CACHE) <= set(STACK_SIZES) and max(alternating._CACHE) == MAX_STACK
-    assert raw.certified.all()
+    assert raw.kkt_point.all()
     params = problem.params
     cost = paper_cost(raw.force, raw.activation, raw.strain, params)
-    second = solve_lifted(problem.theta, problem.mext, params, SolverOptions())
-    assert second.certified.all()
+    second = solve_lifted(problem.theta, problem.mext, params, SolverOptions(), Workspace())
+    assert second.kkt_point.all()
     other = paper_cost(second.force, second.activation, second.strain, params)
     np.testing.assert_allclose(cost, other, rtol=1e-9)
     for p in np.random.default_rng(0).choice(5000, 12, replace=False):

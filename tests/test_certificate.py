@@ -233,14 +233,15 @@ def _multistart_points(problem, k, starts: int, seed: int):
     kept where relaxfinger's independent checks (relaxfinger.certificate.check) pass them."""
     from relaxfinger.certificate.check import paper_cost, residuals
     from relaxfinger.model.muscle import hill_force
-    from relaxfinger.methods.slsqp import PostureNLP
+    from relaxfinger.formulation.direct_nlp import PostureNLP
 
     AF, Aw = lifted_matrices(problem.moment_arms_m[k:k + 1], DEFAULT)
     nlp = PostureNLP(AF[0], Aw[0], problem.mext[k], DEFAULT)
     solvers = [lambda z0: nlp.solve(z0, 1e-14, 500)]
     try:
         from relaxfinger.methods.ipopt import ipopt_nlp
-        ip = ipopt_nlp(DEFAULT, 1e-12, 3000)
+        from relaxfinger.methods.workspace import Workspace
+        ip = ipopt_nlp(Workspace(), DEFAULT, 1e-12, 3000)
         solvers.append(lambda z0: ip.solve(nlp, z0))
     except ImportError:
         pass
@@ -293,7 +294,7 @@ def _table2_poor_local_optimum():
     the certified optimum): (problem, AF, Aw, optimum cost, F, a, ε, β, λ at the point)."""
     from relaxfinger.certificate.bounds import stationarity_multipliers
     from relaxfinger.model.muscle import hill_force, invert_force
-    from relaxfinger.methods.slsqp import PostureNLP
+    from relaxfinger.formulation.direct_nlp import PostureNLP
 
     problem = load_problem(ROOT / "problems" / "table2.toml")
     ref = solve(problem).postures[0]

@@ -28,7 +28,7 @@ from relaxfinger.io.problem import load_problem, problem_from_arrays
 from relaxfinger.render.report import PAPER_TABLE2
 from relaxfinger.pipeline import solve
 from relaxfinger.methods.base import SolverOptions
-from relaxfinger.methods.slsqp import posture_nlp
+from relaxfinger.formulation.direct_nlp import posture_nlp
 
 ROOT = Path(__file__).resolve().parents[1]
 PROBLEMS = ROOT / "problems"

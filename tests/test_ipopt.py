@@ -12,12 +12,14 @@ import pytest
 
 pytest.importorskip("casadi")
 
-from relaxfinger.model.geometry import gravity_moments  # noqa: E402
-from relaxfinger.model.params import DEFAULT  # noqa: E402
+from direct_nlp_cases import balance, check_raw_fields, closing_opening, cost_of, random_loads  # noqa: E402
+
 from relaxfinger.methods.alternating import solve_alternating  # noqa: E402
 from relaxfinger.methods.base import RawSolution, SolverOptions  # noqa: E402
 from relaxfinger.methods.ipopt import solve_ipopt  # noqa: E402
-from direct_nlp_cases import balance, check_raw_fields, closing_opening, cost_of, random_loads  # noqa: E402
+from relaxfinger.methods.workspace import Workspace  # noqa: E402
+from relaxfinger.model.geometry import gravity_moments  # noqa: E402
+from relaxfinger.model.params import DEFAULT  # noqa: E402
 
 
 @pytest.fixture(scope="module", params=["gravity", "random"])
@@ -27,7 +29,7 @@ def case(request):
         mext = gravity_moments(theta)
     else:
         theta, mext = random_loads(4, 13)
-    return (theta, mext, solve_ipopt(theta, mext, DEFAULT, SolverOptions()),
+    return (theta, mext, solve_ipopt(theta, mext, DEFAULT, SolverOptions(), Workspace()),
             solve_alternating(theta, mext, DEFAULT, SolverOptions()))
 
 
@@ -51,8 +53,8 @@ def test_raw_solution_fields(case):
 
 def test_multistart_is_reproducible_and_keeps_the_best_success():
     theta, mext = random_loads(2, 11)
-    r1 = solve_ipopt(theta, mext, DEFAULT, SolverOptions(starts=3, seed=5))
-    r2 = solve_ipopt(theta, mext, DEFAULT, SolverOptions(starts=3, seed=5))
+    r1 = solve_ipopt(theta, mext, DEFAULT, SolverOptions(starts=3, seed=5), Workspace())
+    r2 = solve_ipopt(theta, mext, DEFAULT, SolverOptions(starts=3, seed=5), Workspace())
     for name in ("force", "activation", "strain", "beta", "iterations"):
         np.testing.assert_array_equal(getattr(r1, name), getattr(r2, name))
     assert r1.messages == r2.messages == ["", ""]
@@ -66,11 +68,30 @@ def test_multistart_is_reproducible_and_keeps_the_best_success():
         assert all(run["message"] == "" for run in runs if run["success"])
     assert np.all(balance(r1, theta, mext) <= 1e-9)
     # Posture p uses default_rng(seed + p), independently of the batch.
-    alone = solve_ipopt(theta[1:], mext[1:], DEFAULT, SolverOptions(starts=3, seed=6))
+    alone = solve_ipopt(theta[1:], mext[1:], DEFAULT, SolverOptions(starts=3, seed=6), Workspace())
     assert alone.multistart[0] == r1.multistart[1]
     # Another seed draws other starts.
-    r3 = solve_ipopt(theta, mext, DEFAULT, SolverOptions(starts=3, seed=7))
+    r3 = solve_ipopt(theta, mext, DEFAULT, SolverOptions(starts=3, seed=7), Workspace())
     assert r3.multistart != r1.multistart
+
+
+def test_built_solver_is_kept_in_the_workspace_and_does_not_change_the_answer():
+    """The IPOPT NLP is built once per parameter set and tolerance and kept in the caller's
+    workspace (under a key starting with "ipopt"): a second solve in the same workspace
+    builds nothing and gives the answer of a solve in a fresh one, bit for bit."""
+    theta, mext = random_loads(2, 17)
+    workspace = Workspace()
+    first = solve_ipopt(theta, mext, DEFAULT, SolverOptions(), workspace)
+    (built,) = workspace.items("ipopt")
+    again = solve_ipopt(theta[::-1], mext[::-1], DEFAULT, SolverOptions(), workspace)
+    assert workspace.items("ipopt") == [built] and len(workspace) == 1
+    fresh = solve_ipopt(theta[::-1], mext[::-1], DEFAULT, SolverOptions(), Workspace())
+    for name in ("force", "activation", "strain", "beta", "iterations"):
+        np.testing.assert_array_equal(getattr(again, name), getattr(fresh, name))
+    np.testing.assert_allclose(cost_of(again)[::-1], cost_of(first), rtol=1e-9)
+    # Another tolerance is another solver, beside the first.
+    solve_ipopt(theta[:1], mext[:1], DEFAULT, SolverOptions(tolerance=1e-8), workspace)
+    assert len(workspace.items("ipopt")) == 2 and workspace.items("ipopt")[0] is built
 
 
 def test_nothing_on_stdout_even_on_failure(capfd):
@@ -78,7 +99,7 @@ def test_nothing_on_stdout_even_on_failure(capfd):
     # An impossible load, a zero load, a feasible one.
     mext = np.array([[50.0, 50.0, 50.0], [0.0, 0.0, 0.0], [0.01, 0.02, 0.03]])
     capfd.readouterr()
-    s = solve_ipopt(theta, mext, DEFAULT, SolverOptions(progress=True))
+    s = solve_ipopt(theta, mext, DEFAULT, SolverOptions(progress=True), Workspace())
     out, _ = capfd.readouterr()
     assert out == ""
     assert s.messages[0].startswith("IPOPT:") and s.messages[1:] == ["", ""]
@@ -90,7 +111,7 @@ def test_nothing_on_stdout_even_on_failure(capfd):
 def test_max_iterations_is_raised_to_200():
     theta = closing_opening(9)[2:4]
     mext = gravity_moments(theta)
-    few = solve_ipopt(theta, mext, DEFAULT, SolverOptions(max_iterations=2))
+    few = solve_ipopt(theta, mext, DEFAULT, SolverOptions(max_iterations=2), Workspace())
     assert few.messages == ["", ""]
     assert np.all(balance(few, theta, mext) <= 1e-9)
 

@@ -137,7 +137,7 @@ def certify(theta, mext, AF, Aw, params, force, activation, strain, beta, ok, *,
     lam_best = lam_kkt.copy()
     hard = np.flatnonzero(_gap(best_cost, lb) > tol)
     if hard.size:
-        from ..methods.slsqp import PostureNLP  # the direct NLP, for the refinement only
+        from ..formulation.direct_nlp import PostureNLP  # the direct NLP, for the refinement only
 
         def refine(p, act, eps, bet):
             """SLSQP from (a, ε, β) at posture p: (F, a, ε, β, cost, bound, λ) of the point

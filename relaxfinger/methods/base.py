@@ -63,11 +63,13 @@ class RawSolution:
     Arrays have one row per posture: ``force`` (n, 6) N, ``activation`` and ``strain``
     (n, 6), ``beta`` (n, 4). ``iterations`` (n,), ``messages`` one string per posture
     (empty when the method has nothing to say), ``time_s`` the in-process solve time
-    (total), ``certified`` (n,) where the method proved the point a KKT point of the
+    (total), ``kkt_point`` (n,) where the method proved the point a KKT point of the
     lifted problem, ``trace`` optional per-posture iteration records; ``lam`` (n, 3) the
     equilibrium multipliers (per unit cost, the sign convention of
-    :mod:`relaxfinger.certificate.bounds`) of the postures ``certified`` as KKT points, NaN elsewhere:
-    the certificate's dual bound starts from them instead of polishing again."""
+    :mod:`relaxfinger.certificate.bounds`) of the postures proved KKT points, NaN
+    elsewhere: the certificate's dual bound starts from them instead of polishing again.
+    ``timings`` the seconds the method spent by stage ("build", "qp", "polish", "lp",
+    "total", …; empty where it does not say)."""
 
     force: np.ndarray
     activation: np.ndarray
@@ -76,10 +78,11 @@ class RawSolution:
     iterations: np.ndarray
     messages: list[str]
     time_s: float
-    certified: np.ndarray | None = None
+    kkt_point: np.ndarray | None = None
     trace: list | None = None
     posture_time_s: np.ndarray | None = None
     lam: np.ndarray | None = None
+    timings: dict[str, float] = field(default_factory=dict)
 
 
 class progress:
@@ -121,6 +124,7 @@ class progress:
         return self._step
 
     def update(self, i: int | None, done: int, n: int, final: bool = False) -> None:
+        """Step ``i`` (or None), ``done`` of ``n`` done; ``final`` draws it whatever the clock."""
         step = self._steps(i)
         if self.outer is not None:
             self.outer.method_update(step, done, n, final)
@@ -150,6 +154,7 @@ class progress:
         self._lines += 1
 
     def close(self) -> None:
+        """End the bar's line (where one was drawn)."""
         if self.enabled and self.terminal and self._lines:
             sys.stderr.write("\n")
             sys.stderr.flush()

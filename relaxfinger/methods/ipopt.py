@@ -1,19 +1,20 @@
 """The direct NLP of docs/model.md §8 with IPOPT through CasADi, with exact second derivatives.
 
-The problem per posture is that of :mod:`relaxfinger.methods.slsqp`, z = (ε (6), a (6),
-β (4)):
+The problem per posture is the direct NLP of :mod:`relaxfinger.formulation.direct_nlp`,
+z = (ε (6), a (6), β (4)):
 
     minimise   J(z) = Σ_i r_i² + a_i² + (ε_i/ε_max)²,   r = F/Fmax = a f(ε) + fp(ε)
     subject to M(θ, β) F + M_ext = 0,  r ≥ 0,  0 ≤ a ≤ 1,  |ε| ≤ ε_max,  0 ≤ β ≤ β_max
 
 posed in the same scaled units (objective J/c_s, equalities /m_s, inequalities r/√c_s,
-variables u = z/D; the scales come from :class:`~relaxfinger.methods.slsqp.PostureNLP`,
+variables u = z/D; the scales come from :class:`~relaxfinger.formulation.direct_nlp.PostureNLP`,
 which also supplies the bounds, the starts and the feasibility test). The NLP is written
 once symbolically in CasADi (``SX``), so IPOPT gets the exact gradient, Jacobian and
 Hessian of the Lagrangian by algorithmic differentiation. Everything that depends on the
 posture — the lifted matrices A_F (3×6) and A_w (3×4), M_ext and the two scales — is a
-CasADi *parameter* ``p`` (35 numbers), so the solver is built once per parameter set (and
-cached) and each posture costs one IPOPT run (plus the small NNLS of the cost scale).
+CasADi *parameter* ``p`` (35 numbers), so the solver is built once per parameter set (and kept
+in the caller's :class:`~relaxfinger.methods.workspace.Workspace`) and each posture costs
+one IPOPT run (plus the small NNLS of the cost scale).
 
 Options read
 ------------
@@ -28,20 +29,23 @@ the answer back into the bounds would cost ~1e-8 N·m of balance.
 
 Starts
 ------
-As in :mod:`~relaxfinger.methods.slsqp`: ``starts == 1`` warm-starts each posture from the
+As in :mod:`~relaxfinger.formulation.direct_nlp`: ``starts == 1`` warm-starts each posture from the
 previous posture's solution (primal point only; the first posture, and any posture after a
 failure or whose warm run fails, from the neutral start); ``starts = N > 1`` draws N
 uniform starts from ``numpy.random.default_rng(seed + posture)`` and keeps the best
-successful run. ``raw.multistart`` records every run (same keys as
-:class:`~relaxfinger.methods.slsqp.SlsqpSolution`; ``message`` is "" on success, the
-IPOPT return status otherwise). A zero load is answered exactly (a = ε = 0) without IPOPT.
+successful run. ``raw.multistart`` records every run (the keys of
+:attr:`~relaxfinger.formulation.direct_nlp.DirectSolution.multistart`; ``message`` is ""
+on success, the IPOPT return status otherwise). A zero load is answered exactly (a = ε = 0) without IPOPT.
 
-IPOPT finds a local KKT point of the non-convex NLP; ``certified`` is all False.
+IPOPT finds a local KKT point of the non-convex NLP, not of the lifted problem;
+``kkt_point`` is all False.
 """
 
 from __future__ import annotations
 
 import time
+from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 
@@ -52,12 +56,13 @@ except ImportError as exc:  # pragma: no cover - depends on the environment
         "the 'ipopt' method needs CasADi (which ships IPOPT): pip install 'relaxfinger[ipopt]'"
     ) from exc
 
+from ..formulation.direct_nlp import MIN_ITERATIONS, PostureNLP, solve_postures
 from ..model.muscle import MAUREL_K, MAUREL_P, MAUREL_W
-from ..model.params import BETA_INDEX, Parameters
-from .base import SolverOptions
-from .slsqp import MIN_ITERATIONS, PostureNLP, SlsqpSolution, solve_direct
+from ..model.params import BETA_COLUMNS, Parameters
+from .base import RawSolution, SolverOptions, progress
+from .workspace import Workspace
 
-__all__ = ["solve_ipopt", "IpoptNLP", "IpoptSolution", "TOL_FLOOR", "MIN_ITERATIONS"]
+__all__ = ["solve_ipopt", "IpoptNLP", "IpoptSolution", "ipopt_nlp", "TOL_FLOOR"]
 
 #: IPOPT's ``tol`` (and ``constr_viol_tol``) is at least this.
 TOL_FLOOR = 1e-10
@@ -65,9 +70,13 @@ TOL_FLOOR = 1e-10
 N_PARAMS = 35
 
 
-class IpoptSolution(SlsqpSolution):
-    """A :class:`~relaxfinger.methods.base.RawSolution` with ``multistart``, exactly as
-    :class:`~relaxfinger.methods.slsqp.SlsqpSolution` (one dict per IPOPT run)."""
+@dataclass
+class IpoptSolution(RawSolution):
+    """A :class:`~relaxfinger.methods.base.RawSolution` with the record of every IPOPT
+    run: ``multistart[p]`` lists the runs of posture p as in
+    :attr:`relaxfinger.formulation.direct_nlp.DirectSolution.multistart`."""
+
+    multistart: list = field(default_factory=list)
 
 
 def _active_force_length_sx(eps, ia: float):
@@ -97,7 +106,7 @@ class IpoptNLP:
         ia = np.asarray(params.ia, dtype=float)
         em = float(params.strain_max)
         b1, b2 = float(params.passive_b1), float(params.passive_b2)
-        sel = list(BETA_INDEX)
+        sel = BETA_COLUMNS.tolist()
 
         u = ca.SX.sym("u", 16)
         p = ca.SX.sym("p", N_PARAMS)
@@ -111,12 +120,12 @@ class IpoptNLP:
         r = ca.vertcat(*[act[i] * _active_force_length_sx(eps[i], float(ia[i])) + b1 * ca.expm1(b2 * eps[i])
                          for i in range(6)])
         force = ca.DM(fmax) * r
-        # M(θ, β) F = A_F F + A_w (β ∘ F[BETA_INDEX]).
+        # M(θ, β) F = A_F F + A_w (β ∘ F[BETA_COLUMNS]).
         w = beta * ca.vertcat(*[force[j] for j in sel])
         resid = ca.mtimes(AF, force) + ca.mtimes(Aw, w) + mext
         cost = ca.sumsqr(r) + ca.sumsqr(act) + ca.sumsqr(eps) / em**2
         nlp = {"x": u, "p": p, "f": cost / cs, "g": ca.vertcat(resid / ms, r / rs)}
-        opts = {
+        opts: dict[str, Any] = {
             "print_time": False,
             "verbose": False,
             "error_on_fail": False,
@@ -137,7 +146,8 @@ class IpoptNLP:
 
     def solve(self, nlp: PostureNLP, z0):
         """One IPOPT run from ``z0`` (clipped to the bounds). Returns (z, record) with the
-        record keys of :class:`SlsqpSolution` (without ``start``)."""
+        record keys of :attr:`~relaxfinger.formulation.direct_nlp.DirectSolution.multistart`
+        (without ``start``)."""
         D = nlp.var_scale
         z0 = np.clip(np.asarray(z0, dtype=float), nlp.lower, nlp.upper)
         pv = _parameter_vector(nlp.AF, nlp.Aw, nlp.mext, nlp.moment_scale, nlp.cost_scale)
@@ -153,33 +163,34 @@ class IpoptNLP:
         return z, nlp.run_record(z, converged, f"IPOPT: {status}", iterations, "IPOPT")
 
 
-_SOLVERS: dict = {}
-
-
-def ipopt_nlp(params: Parameters, tol: float, max_iter: int) -> IpoptNLP:
-    """The (cached) :class:`IpoptNLP` of a parameter set and IPOPT settings."""
-    key = (tuple(np.asarray(params.fmax, float)), tuple(np.asarray(params.ia, float)),
+def ipopt_nlp(workspace: Workspace, params: Parameters, tol: float, max_iter: int) -> IpoptNLP:
+    """The :class:`IpoptNLP` of a parameter set and IPOPT settings, built the first time
+    and kept in ``workspace`` (under a key starting with "ipopt")."""
+    key = ("ipopt", tuple(np.asarray(params.fmax, float)), tuple(np.asarray(params.ia, float)),
            float(params.strain_max), float(params.passive_b1), float(params.passive_b2),
            float(tol), int(max_iter))
-    if key not in _SOLVERS:
-        if len(_SOLVERS) > 16:
-            _SOLVERS.clear()
-        _SOLVERS[key] = IpoptNLP(params, tol, max_iter)
-    return _SOLVERS[key]
+    return workspace.get(key, lambda: IpoptNLP(params, tol, max_iter))
 
 
-def solve_ipopt(theta, mext, params, options: SolverOptions) -> IpoptSolution:
+def solve_ipopt(theta, mext, params: Parameters, options: SolverOptions, workspace: Workspace) -> IpoptSolution:
     """Solve every posture's direct NLP with IPOPT (exact Hessian via CasADi); see the
-    module doc. ``theta`` (n, 3) rad, ``mext`` (n, 3) N·m.
+    module doc. ``theta`` (n, 3) rad, ``mext`` (n, 3) N·m; the built solver is kept in
+    ``workspace`` for later solves.
 
     Returns an :class:`IpoptSolution`: forces N (= ``hill_force(activation, strain)``),
     activations, strains, β; ``iterations`` the IPOPT iterations (of the kept run with
     multistart, of all runs of the posture on a trajectory), ``messages`` "" on success and
-    the reason otherwise, ``time_s`` the total (including building the solver the first
-    time) and ``posture_time_s`` per posture, ``certified`` all False, ``trace`` None,
-    ``multistart`` the record of every run."""
+    the reason otherwise, ``time_s`` the total (including building the solver when the
+    workspace does not hold it yet) and ``posture_time_s`` per posture, ``kkt_point`` all
+    False, ``trace`` None, ``multistart`` the record of every run."""
     t0 = time.perf_counter()
     tol = max(float(options.tolerance), TOL_FLOOR)
     max_iter = max(int(options.max_iterations), MIN_ITERATIONS)
-    solver = ipopt_nlp(params, tol, max_iter)  # built once per parameter set (timed)
-    return solve_direct(theta, mext, params, options, "ipopt", solver.solve, IpoptSolution, t0=t0)
+    solver = ipopt_nlp(workspace, params, tol, max_iter)  # built once per parameter set (timed)
+    n = np.atleast_2d(theta).shape[0]
+    bar = progress(n, "ipopt", options.progress and n > 1)
+    solution = solve_postures(theta, mext, params, solver.solve, starts=options.starts, seed=options.seed,
+                              warm_start=options.warm_start, on_posture=lambda done, m: bar.update(done, done, m))
+    bar.close()
+    return IpoptSolution(**solution.fields(params), kkt_point=np.zeros(n, dtype=bool), trace=None,
+                         time_s=time.perf_counter() - t0)

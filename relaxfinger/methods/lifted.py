@@ -8,7 +8,7 @@ is min Σ φ_i(F_i/Fmax_i) under linear constraints. This method
    (:mod:`relaxfinger.formulation.relaxation`) — which lands in the global optimum's basin without a
    start;
 2. polishes that point by the active-set Newton method on the exact lifted problem
-   (:mod:`relaxfinger.formulation.polish`), whose KKT certificate marks the posture certified;
+   (:mod:`relaxfinger.formulation.polish`), whose KKT certificate marks the posture a KKT point;
 3. inverts the Hill relation exactly at the polished forces.
 
 The proven lower bound that certifies global optimality is computed afterwards for every
@@ -24,11 +24,13 @@ import time
 
 import numpy as np
 
+from ..formulation.relaxation import polish_from_relaxation
 from ..model.extensor import lifted_matrices
 from ..model.geometry import moment_arms
 from ..model.muscle import invert_force
-from ..formulation.relaxation import polish_from_relaxation
+from ..model.params import Parameters
 from .base import RawSolution, SolverOptions
+from .workspace import Workspace
 
 #: Force ratios per muscle at which φ is sampled for the LP (the polish does the rest).
 LP_SAMPLES = 17
@@ -44,11 +46,14 @@ def _lp_failure(empty: bool, highs_message: str) -> str:
     return f"the LP relaxation stopped: {highs_message}"
 
 
-def solve_lifted(theta, mext, params, options: SolverOptions, lp_options: dict | None = None) -> RawSolution:
+def solve_lifted(theta, mext, params: Parameters, options: SolverOptions, workspace: Workspace,
+                 lp_options: dict | None = None) -> RawSolution:
     """Solve every posture by relaxation and polish. ``theta`` (n, 3) rad, ``mext`` (n, 3)
-    N·m; ``lp_options`` go to HiGHS (scipy's linprog ``options``, e.g. ``maxiter``).
-    Returns a :class:`RawSolution`; ``certified`` where the polish's KKT certificate
-    holds."""
+    N·m; ``workspace`` is not used (the LP is built afresh per solve); ``lp_options`` go
+    to HiGHS (scipy's linprog ``options``, e.g. ``maxiter``). Returns a
+    :class:`RawSolution`: ``kkt_point`` where the polish's KKT certificate holds,
+    ``timings`` the seconds of the LPs ("lp"), the polishes ("polish") and the whole
+    ("total")."""
     t0 = time.perf_counter()
     theta = np.atleast_2d(theta)
     mext = np.atleast_2d(mext)
@@ -57,10 +62,10 @@ def solve_lifted(theta, mext, params, options: SolverOptions, lp_options: dict |
     zero_load = np.max(np.abs(mext), axis=1) == 0.0
     x = np.zeros((n, 6))
     beta = np.broadcast_to(0.5 * params.beta_max, (n, 4)).copy()
-    certified = zero_load.copy()
+    kkt_point = zero_load.copy()
     messages = [""] * n
     iterations = np.zeros(n, dtype=int)
-    timings = {}
+    timings: dict[str, float] = {}
     todo = np.flatnonzero(~zero_load)
     lam = np.full((n, 3), np.nan)
     activation, strain = np.full((n, 6), np.nan), np.full((n, 6), np.nan)
@@ -76,20 +81,19 @@ def solve_lifted(theta, mext, params, options: SolverOptions, lp_options: dict |
         if pr is not None:
             x[rows], beta[rows] = pr.x, pr.beta
             lam[rows] = np.where(pr.kkt[:, None], pr.lam, np.nan)
-            certified[rows] = pr.kkt
+            kkt_point[rows] = pr.kkt
             iterations[rows] = pr.newton_iterations
             activation[rows] = pr.activation
             strain[rows] = np.where(np.isfinite(pr.activation), pr.eps, np.nan)
             inverted[rows] = True
-            for k, p in enumerate(rows):
-                if not pr.kkt[k]:
-                    messages[p] = f"polished without a KKT certificate (violation {pr.violation[k]:.2e})"
+            for j, p in enumerate(rows):
+                if not pr.kkt[j]:
+                    messages[p] = f"polished without a KKT certificate (violation {pr.violation[j]:.2e})"
     if not inverted.all():
         inv = invert_force(x[~inverted], params)
         activation[~inverted], strain[~inverted] = inv.activation, inv.strain
     raw = RawSolution(force=x * params.fmax, activation=activation, strain=strain, beta=beta,
                       iterations=iterations, messages=messages, time_s=time.perf_counter() - t0,
-                      certified=certified, lam=lam)
+                      kkt_point=kkt_point, lam=lam, timings=timings)
     timings["total"] = raw.time_s
-    raw.timings = timings
     return raw

@@ -1,378 +1,69 @@
-"""The paper's approach: the direct NLP of docs/model.md §8, posture by posture, with SciPy's
-SLSQP (the baseline the convex pipeline is measured against).
+"""The paper's approach: the direct NLP of docs/model.md §8
+(:mod:`relaxfinger.formulation.direct_nlp`), posture by posture, with SciPy's SLSQP (the
+baseline the convex pipeline is measured against).
 
-Per posture the variables are z = (ε (6), a (6), β (4)) and the problem is
-
-    minimise   J(z) = Σ_i r_i² + a_i² + (ε_i/ε_max)²,   r = F/Fmax = a f(ε) + fp(ε)
-    subject to M(θ, β) F + M_ext = 0          (3 equalities)
-               F ≥ 0                          (6 inequalities, written r ≥ 0)
-               0 ≤ a ≤ 1,  |ε| ≤ ε_max,  0 ≤ β ≤ β_max   (bounds)
-
-with the gradient of J and the Jacobians of both constraint blocks in closed form
-(:class:`PostureNLP`; ``tests/test_slsqp.py`` checks them against finite differences).
-
-Scaling
--------
-SLSQP's ``ftol`` is an *absolute* test on the change of the objective and on the
-constraint violation, and its quasi-Newton matrix starts from the identity, so the
-problem is posed in units where all of these are O(1). Two per-posture scales:
-
-- the **moment scale** ``m_s = max(max_j |M_ext,j|, 1e-9 · max_ij |A_F,ij| Fmax_j)``
-  (N·m; the floor, about 2e-9 N·m with the default parameters, only matters for a
-  vanishing load);
-- the **cost scale** ``c_s = 2 ‖x₀‖²``, with x₀ the non-negative force ratios of least
-  norm that balance the load at mid-box β (a small penalised NNLS; φ_i(r) ≈ 2 r² for
-  small r, docs/model.md §8). It estimates the optimal cost: within a factor 0.3–1 on the
-  gravity-loaded trajectory and on random submaximal loads. (The *unconstrained*
-  least-norm ratios are a poor estimate — 50× too small on the gravity trajectory, where
-  the answer is an FDP–EDC co-contraction.)
-
-SLSQP then sees
-
-    objective  J(z) / c_s,   equalities (M(β) F + M_ext) / m_s,   inequalities r / √c_s,
-    variables  u = z / D,    D = (ε_max √c_s (6), √c_s (6), 1 (4)),
-
-so the scaled Hessian of the objective is O(1) in u (J ≈ Σ 2a² + (ε/ε_max)², a ~ √c_s),
-``ftol`` acts as a *relative* accuracy of the cost and of the balance, and the method is
-invariant to the size of the load. Scaling the objective without the variables is worse
-than no scaling at all (SLSQP stalls with "Positive directional derivative for
-linesearch" on every gravity posture); no scaling at all is fine for loads of ~0.1 N·m
-but loses 1–20 % of the cost at 1e-3 of that, because ``ftol`` is then absolute.
+The problem, its scaling (in which SLSQP's ``ftol`` is a relative accuracy of the cost
+and of the balance) and the starts are those of :mod:`relaxfinger.formulation.direct_nlp`.
 
 Options read
 ------------
-``tolerance`` → ``ftol``: the shared default 1e-12 works with this scaling (it is a
-relative accuracy here), so no per-method default is needed; values below
+``tolerance`` → ``ftol``: the shared default 1e-12 works with that scaling (it is a
+relative accuracy there), so no per-method default is needed; values below
 :data:`FTOL_FLOOR` are raised to it. ``max_iterations`` → ``maxiter =
-max(max_iterations, 200)`` (:data:`MIN_ITERATIONS`; that option counts sweeps for the
-default method). ``starts``, ``seed``, ``progress``.
+max(max_iterations, 200)`` (:data:`~relaxfinger.formulation.direct_nlp.MIN_ITERATIONS`;
+that option counts sweeps for the default method). ``starts``, ``seed``, ``warm_start``,
+``progress``. With ``starts`` > 1 every run is listed in ``raw.multistart``.
 
-Starts
-------
-``starts == 1``: a trajectory. The first posture starts from the neutral point
-(a = 0.05, ε = 0, β mid-box); each later posture is warm-started from the previous
-posture's solution. If the previous posture failed, or the warm-started run fails, the
-posture is (also) solved from the neutral point and the better run is kept.
-``starts = N > 1``: per posture N starts drawn uniformly in the bounds from
-``numpy.random.default_rng(seed + posture index)``; the best *successful* local optimum
-(SLSQP reports success and the point is feasible to 1e-9 relative, :data:`FEASIBILITY_TOL`)
-is kept, and every run is listed in ``raw.multistart``.
-
-A posture whose external moment is exactly zero has the exact answer a = ε = 0 (cost 0,
-β unidentified, reported mid-box) and is not handed to SLSQP.
-
-SLSQP proves nothing about optimality, so ``certified`` is all False.
+SLSQP proves nothing about optimality, so ``kkt_point`` is all False.
 """
 
 from __future__ import annotations
 
 import time
-import warnings
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
-from scipy.optimize import minimize, nnls
 
-from ..model.extensor import lifted_matrices
-from ..model.geometry import moment_arms
-from ..model.muscle import active_force_length, hill_force, passive_force_length
-from ..model.params import BETA_INDEX, Parameters
+from ..formulation.direct_nlp import MIN_ITERATIONS, solve_postures
+from ..model.params import Parameters
 from .base import RawSolution, SolverOptions, progress
+from .workspace import Workspace
 
-__all__ = ["solve_slsqp", "posture_nlp", "PostureNLP", "SlsqpSolution", "FEASIBILITY_TOL",
-           "MIN_ITERATIONS", "FTOL_FLOOR", "NEUTRAL_ACTIVATION"]
+__all__ = ["solve_slsqp", "SlsqpSolution", "FTOL_FLOOR"]
 
-_SEL = np.array(BETA_INDEX)
-#: A returned point is feasible when its equilibrium residual is at most this times the
-#: moment scale, no force ratio is below −this × √c_s and the bounds hold.
-FEASIBILITY_TOL = 1e-9
-#: SLSQP gets at least this many iterations, whatever ``options.max_iterations`` says.
-MIN_ITERATIONS = 200
 #: ``ftol`` below this is raised to it (it is already below the rounding of the scaled
 #: objective, where SLSQP can only end with "Positive directional derivative").
 FTOL_FLOOR = 1e-14
-#: Activation of the neutral start.
-NEUTRAL_ACTIVATION = 0.05
-#: Relative floor of the moment scale (times the largest |A_F| Fmax entry).
-_MOMENT_FLOOR = 1e-9
 
 
 @dataclass
 class SlsqpSolution(RawSolution):
-    """A :class:`RawSolution` with the record of every SLSQP run: ``multistart[p]`` lists,
-    for posture p, one dict per run: ``cost`` (the paper's cost at the returned point),
-    ``success`` (SLSQP converged *and* the point is feasible), ``converged`` (SLSQP's own
-    flag), ``feasible``, ``residual_Nm`` (largest |M F + M_ext|), ``iterations``,
-    ``message`` ("" on success) and ``start`` ("neutral", "warm", "random" or "zero
-    load")."""
+    """A :class:`RawSolution` with the record of every SLSQP run: ``multistart[p]`` lists
+    the runs of posture p as in
+    :attr:`relaxfinger.formulation.direct_nlp.DirectSolution.multistart`."""
 
-    multistart: list | None = None
+    multistart: list = field(default_factory=list)
 
 
-def _scales(AF, Aw, mext, params: Parameters):
-    """(moment scale m_s in N·m, cost scale c_s) of one posture; see the module doc."""
-    fmax = np.asarray(params.fmax, dtype=float)
-    capacity = float(np.abs(AF * fmax).max())
-    ms = max(float(np.abs(mext).max()), _MOMENT_FLOOR * capacity, 1e-300)
-    M0 = AF.copy()
-    M0[:, _SEL] += Aw * (0.5 * np.asarray(params.beta_max))[None, :]
-    M0 = M0 * fmax
-    # Non-negative least-norm balance by a penalised NNLS in y = x capacity / m_s (O(1)):
-    # min ‖1e3 (M0 y / capacity + M_ext / m_s)‖² + ‖y‖², y ≥ 0.
-    A = np.vstack([1e3 * M0 / capacity, np.eye(6)])
-    b = np.concatenate([-1e3 * np.asarray(mext) / ms, np.zeros(6)])
-    try:
-        y, _ = nnls(A, b)
-    except RuntimeError:  # iteration limit: fall back on the unconstrained least norm
-        y = np.linalg.lstsq(M0 / capacity, -np.asarray(mext) / ms, rcond=None)[0]
-    x0 = y * ms / capacity
-    cs = 2.0 * float(x0 @ x0)
-    # Never below the cost of the smallest balance the scale floor allows.
-    cs = max(cs, 2.0 * (ms / capacity) ** 2)
-    return ms, cs
-
-
-class PostureNLP:
-    """The NLP of one posture in z = (ε (6), a (6), β (4)), with analytic derivatives.
-
-    ``AF`` (3, 6) and ``Aw`` (3, 4) are the lifted matrices (m), ``mext`` (3,) N·m.
-    Unscaled: :meth:`cost` (the paper's J), :meth:`residual` (N·m). Scaled, in z:
-    :meth:`objective` = J/c_s, :meth:`equality` = (M(β) F + M_ext)/m_s,
-    :meth:`inequality` = r/√c_s, with their derivatives. :meth:`slsqp_functions` wraps
-    them in the SLSQP variables u = z / D."""
-
-    def __init__(self, AF, Aw, mext, params: Parameters):
-        self.AF = np.asarray(AF, dtype=float)
-        self.Aw = np.asarray(Aw, dtype=float)
-        self.mext = np.asarray(mext, dtype=float)
-        self.params = params
-        self.fmax = np.asarray(params.fmax, dtype=float)
-        self.ia = np.asarray(params.ia, dtype=float)
-        self.em = float(params.strain_max)
-        self.bmax = np.asarray(params.beta_max, dtype=float)
-        #: m_s (N·m) and c_s (dimensionless), see the module doc.
-        self.moment_scale, self.cost_scale = _scales(self.AF, self.Aw, self.mext, params)
-        #: Force-ratio scale √c_s.
-        self.ratio_scale = float(np.sqrt(self.cost_scale))
-        #: Variable scale D: SLSQP works in u = z / D.
-        self.var_scale = np.concatenate([np.full(6, self.em * self.ratio_scale), np.full(6, self.ratio_scale), np.ones(4)])
-        self.lower = np.concatenate([np.full(6, -self.em), np.zeros(6), np.zeros(4)])
-        self.upper = np.concatenate([np.full(6, self.em), np.ones(6), self.bmax])
-        self._key = None
-        self._cache = None
-
-    # ---------------------------------------------------------------- pieces
-    def matrix(self, beta):
-        """M(θ, β), (3, 6) in m."""
-        M = self.AF.copy()
-        M[:, _SEL] += self.Aw * np.asarray(beta)[None, :]
-        return M
-
-    def _parts(self, z):
-        z = np.asarray(z, dtype=float)
-        key = z.tobytes()
-        if key != self._key:
-            eps, a, beta = z[:6], z[6:12], z[12:]
-            f, f1 = active_force_length(eps, self.ia, derivatives=1)
-            fp, fp1 = passive_force_length(eps, self.params.passive_b1, self.params.passive_b2, derivatives=1)
-            # r = a f + fp and its derivatives ∂r/∂a = f, ∂r/∂ε = a f' + fp'.
-            self._cache = (eps, a, beta, a * f + fp, f, a * f1 + fp1)
-            self._key = key
-        return self._cache
-
-    # ---------------------------------------------------------------- unscaled
-    def cost(self, z) -> float:
-        """The paper's cost J(z) = Σ r² + a² + (ε/ε_max)² (unscaled)."""
-        eps, a, _, r, _, _ = self._parts(z)
-        return float(r @ r + a @ a + (eps @ eps) / self.em**2)
-
-    def residual(self, z) -> np.ndarray:
-        """M(θ, β) F + M_ext in N·m (unscaled), F = Fmax r."""
-        _, _, beta, r, _, _ = self._parts(z)
-        return self.matrix(beta) @ (self.fmax * r) + self.mext
-
-    # ---------------------------------------------------------------- scaled, in z
-    def objective(self, z) -> float:
-        return self.cost(z) / self.cost_scale
-
-    def objective_grad(self, z) -> np.ndarray:
-        eps, a, _, r, f, r_e = self._parts(z)
-        g = np.zeros(16)
-        g[:6] = 2.0 * r * r_e + 2.0 * eps / self.em**2
-        g[6:12] = 2.0 * r * f + 2.0 * a
-        return g / self.cost_scale  # J does not depend on β
-
-    def equality(self, z) -> np.ndarray:
-        return self.residual(z) / self.moment_scale
-
-    def equality_jac(self, z) -> np.ndarray:
-        _, _, beta, r, f, r_e = self._parts(z)
-        M = self.matrix(beta)
-        J = np.empty((3, 16))
-        J[:, :6] = M * (self.fmax * r_e)
-        J[:, 6:12] = M * (self.fmax * f)
-        J[:, 12:] = self.Aw * (self.fmax * r)[_SEL]  # β_j multiplies only F_j
-        return J / self.moment_scale
-
-    def inequality(self, z) -> np.ndarray:
-        return self._parts(z)[3] / self.ratio_scale
-
-    def inequality_jac(self, z) -> np.ndarray:
-        _, _, _, _, f, r_e = self._parts(z)
-        J = np.zeros((6, 16))
-        J[:, :6] = np.diag(r_e)
-        J[:, 6:12] = np.diag(f)
-        return J / self.ratio_scale
-
-    # ---------------------------------------------------------------- SLSQP
-    def slsqp_functions(self):
-        """``(fun, jac, constraints, bounds)`` in u = z / D, as passed to
-        :func:`scipy.optimize.minimize`."""
-        D = self.var_scale
-        cons = [
-            {"type": "eq", "fun": lambda u: self.equality(D * u), "jac": lambda u: self.equality_jac(D * u) * D},
-            {"type": "ineq", "fun": lambda u: self.inequality(D * u), "jac": lambda u: self.inequality_jac(D * u) * D},
-        ]
-        bounds = list(zip(self.lower / D, self.upper / D))
-        return (lambda u: self.objective(D * u)), (lambda u: self.objective_grad(D * u) * D), cons, bounds
-
-    def neutral_start(self) -> np.ndarray:
-        """a = 0.05, ε = 0, β mid-box."""
-        return np.concatenate([np.zeros(6), np.full(6, NEUTRAL_ACTIVATION), 0.5 * self.bmax])
-
-    def random_start(self, rng) -> np.ndarray:
-        """Uniform in the bounds."""
-        return rng.uniform(self.lower, self.upper)
-
-    def feasibility(self, z):
-        """(feasible, residual N·m); see :data:`FEASIBILITY_TOL`."""
-        res = float(np.abs(self.residual(z)).max())
-        r = self._parts(z)[3]
-        inside = bool(np.all(z >= self.lower) and np.all(z <= self.upper))
-        ok = (res <= FEASIBILITY_TOL * self.moment_scale
-              and bool(r.min() >= -FEASIBILITY_TOL * self.ratio_scale) and inside)
-        return ok, res
-
-    def solve(self, z0, ftol: float, maxiter: int):
-        """One SLSQP run from ``z0`` (clipped to the bounds). Returns (z, record), the
-        record as in :class:`SlsqpSolution` (without ``start``)."""
-        D = self.var_scale
-        z0 = np.clip(np.asarray(z0, dtype=float), self.lower, self.upper)
-        fun, jac, cons, bounds = self.slsqp_functions()
-        with warnings.catch_warnings():
-            warnings.simplefilter("ignore")
-            res = minimize(fun, z0 / D, jac=jac, method="SLSQP", bounds=bounds, constraints=cons,
-                           options={"ftol": ftol, "maxiter": maxiter})
-        z = np.clip(D * res.x, self.lower, self.upper)
-        return z, self.run_record(z, bool(res.success), f"SLSQP: {res.message}", int(res.nit), "SLSQP")
-
-    def run_record(self, z, converged: bool, failure: str, iterations: int, solver: str) -> dict:
-        """The record of one local solve ending at ``z``: cost, whether the solver
-        converged and the point is feasible (``success`` needs both), the equilibrium
-        residual, the iterations and a message ("" on success, else ``failure`` or the
-        infeasibility)."""
-        finite = bool(np.all(np.isfinite(z)))
-        converged = converged and finite
-        feasible, resid = self.feasibility(z) if finite else (False, float("nan"))
-        if converged and feasible:
-            message = ""
-        elif not converged:
-            message = failure
-        else:
-            message = f"{solver} converged to an infeasible point (equilibrium residual {resid:.3e} N*m)"
-        return {"cost": self.cost(z) if finite else float("nan"), "success": converged and feasible,
-                "converged": converged, "feasible": feasible, "residual_Nm": resid,
-                "iterations": iterations, "message": message}
-
-
-def posture_nlp(theta, mext, params: Parameters) -> PostureNLP:
-    """The NLP of one posture: ``theta`` (3,) rad, ``mext`` (3,) N·m."""
-    AF, Aw = lifted_matrices(moment_arms(np.asarray(theta, dtype=float), params), params)
-    return PostureNLP(AF, Aw, mext, params)
-
-
-def _rank(rec):
-    cost = rec["cost"] if np.isfinite(rec["cost"]) else np.inf
-    resid = rec["residual_Nm"] if np.isfinite(rec["residual_Nm"]) else np.inf
-    return (not rec["success"], not rec["feasible"], cost, resid)
-
-
-def solve_slsqp(theta, mext, params, options: SolverOptions) -> RawSolution:
-    """Solve every posture's direct NLP with SLSQP (see the module doc for scaling, starts
-    and defaults). ``theta`` (n, 3) rad, ``mext`` (n, 3) N·m.
+def solve_slsqp(theta, mext, params: Parameters, options: SolverOptions, workspace: Workspace) -> SlsqpSolution:
+    """Solve every posture's direct NLP with SLSQP (see the module doc for the options).
+    ``theta`` (n, 3) rad, ``mext`` (n, 3) N·m; ``workspace`` is not used (SLSQP builds
+    nothing worth keeping).
 
     Returns a :class:`SlsqpSolution` (a :class:`RawSolution` plus ``multistart``): forces
     N (= ``hill_force(activation, strain)``, possibly −1e-9 √c_s Fmax at worst), activations,
     strains, β; ``iterations`` the SLSQP iterations (of the kept run with multistart, of
     all runs of the posture on a trajectory), ``messages`` "" on success and the reason
-    otherwise, ``time_s`` the total and ``posture_time_s`` per posture, ``certified`` all
+    otherwise, ``time_s`` the total and ``posture_time_s`` per posture, ``kkt_point`` all
     False, ``trace`` None."""
+    t0 = time.perf_counter()
     ftol = max(float(options.tolerance), FTOL_FLOOR)
     maxiter = max(int(options.max_iterations), MIN_ITERATIONS)
-    return solve_direct(theta, mext, params, options, "slsqp",
-                        lambda nlp, z0: nlp.solve(z0, ftol, maxiter), SlsqpSolution)
-
-
-def solve_direct(theta, mext, params, options: SolverOptions, label: str, solve_one, solution_type,
-                 t0: float | None = None):
-    """The posture loop shared by the direct-NLP methods: ``solve_one(nlp, z0)`` runs one
-    local solve of a :class:`PostureNLP` from ``z0`` and returns ``(z, record)``.
-
-    A posture with no external moment has the exact answer a = ε = 0. With one start,
-    each posture starts from the previous posture's solution when that succeeded, and
-    from the neutral start otherwise (or when the warm run fails); with N starts, from N
-    seeded random points (``default_rng(seed + posture)``), keeping the best successful
-    run. Returns ``solution_type`` (a :class:`SlsqpSolution`-like result)."""
-    t0 = time.perf_counter() if t0 is None else t0
-    theta = np.atleast_2d(np.asarray(theta, dtype=float))
-    mext = np.atleast_2d(np.asarray(mext, dtype=float))
-    n = theta.shape[0]
-    AF, Aw = lifted_matrices(moment_arms(theta, params), params)
-    starts = max(int(options.starts), 1)
-
-    Z = np.full((n, 16), np.nan)
-    iterations = np.zeros(n, dtype=int)
-    messages = [""] * n
-    posture_time = np.zeros(n)
-    record: list[list[dict]] = []
-    bar = progress(n, label, options.progress and n > 1)
-    previous = None  # the previous posture's solution, when it succeeded
-    for p in range(n):
-        tp = time.perf_counter()
-        nlp = PostureNLP(AF[p], Aw[p], mext[p], params)
-        runs: list[tuple[np.ndarray, dict]] = []
-        if not np.any(mext[p]):
-            z = nlp.neutral_start()
-            z[6:12] = 0.0
-            runs.append((z, {"cost": 0.0, "success": True, "converged": True, "feasible": True,
-                             "residual_Nm": float(np.abs(nlp.residual(z)).max()), "iterations": 0,
-                             "message": "", "start": "zero load"}))
-        elif starts == 1:
-            if previous is not None and options.warm_start:
-                runs.append(solve_one(nlp, previous))
-                runs[-1][1]["start"] = "warm"
-            if not runs or not runs[-1][1]["success"]:
-                runs.append(solve_one(nlp, nlp.neutral_start()))
-                runs[-1][1]["start"] = "neutral"
-        else:
-            rng = np.random.default_rng(int(options.seed) + p)
-            for _ in range(starts):
-                runs.append(solve_one(nlp, nlp.random_start(rng)))
-                runs[-1][1]["start"] = "random"
-        k = min(range(len(runs)), key=lambda i: _rank(runs[i][1]))
-        z, best = runs[k]
-        Z[p] = z
-        messages[p] = best["message"]
-        iterations[p] = best["iterations"] if starts > 1 else sum(r["iterations"] for _, r in runs)
-        previous = z if best["success"] else None
-        record.append([r for _, r in runs])
-        posture_time[p] = time.perf_counter() - tp
-        bar.update(p + 1, p + 1, n)
+    n = np.atleast_2d(theta).shape[0]
+    bar = progress(n, "slsqp", options.progress and n > 1)
+    solution = solve_postures(theta, mext, params, lambda nlp, z0: nlp.solve(z0, ftol, maxiter),
+                              starts=options.starts, seed=options.seed, warm_start=options.warm_start,
+                              on_posture=lambda done, m: bar.update(done, done, m))
     bar.close()
-    eps, act, beta = Z[:, :6].copy(), Z[:, 6:12].copy(), Z[:, 12:].copy()
-    return solution_type(
-        force=hill_force(act, eps, params), activation=act, strain=eps, beta=beta,
-        iterations=iterations, messages=messages, time_s=time.perf_counter() - t0,
-        certified=np.zeros(n, dtype=bool), trace=None, posture_time_s=posture_time,
-        multistart=record,
-    )
+    return SlsqpSolution(**solution.fields(params), kkt_point=np.zeros(n, dtype=bool), trace=None,
+                         time_s=time.perf_counter() - t0)
