@@ -259,6 +259,8 @@ def solve_alternating(theta, mext, params, options: SolverOptions) -> RawSolutio
 
     # Per-posture scales: force ratios of the least-norm balance at mid-box β, and the
     # moment those ratios make, so that scaled forces, cost and residual are all O(1).
+    # (Only orders of magnitude are needed here; the direct NLP's cost scale,
+    # formulation.direct_nlp.scales, must estimate the optimal cost, which takes the non-negative balance.)
     beta0 = np.broadcast_to(0.5 * params.beta_max, (n, 4)).copy()
     M0 = AFd_all.copy()
     M0[:, :, _SEL] += Awd_all * beta0[:, None, :]
@@ -572,7 +574,7 @@ def solve_alternating(theta, mext, params, options: SolverOptions) -> RawSolutio
     raw = RawSolution(
         force=x * fmax, activation=activation, strain=strain, beta=beta,
         iterations=iterations, messages=messages, time_s=time.perf_counter() - t0,
-        certified=certified | zero_load, trace=per_posture_trace, lam=np.where(certified[:, None], lam, np.nan),
+        kkt_point=certified | zero_load, trace=per_posture_trace, lam=np.where(certified[:, None], lam, np.nan),
     )
     timings["total"] = raw.time_s
     raw.timings = timings
