@@ -36,7 +36,7 @@ def test_joint_ranges_in_closed_form_equal_the_lps():
 def test_stacked_gaps_equal_the_one_posture_lps(chunk):
     theta, mext = closing_opening(60, [0.0, 10.0])
     gap, slack = feasibility_gaps(theta, mext, DEFAULT, chunk=chunk)
-    one = [feasibility_gap(t, m, DEFAULT) for t, m in zip(theta, mext)]
+    one = [feasibility_gap(t, m, DEFAULT) for t, m in zip(theta, mext, strict=True)]
     np.testing.assert_allclose(gap, [g for g, _ in one], rtol=1e-9, atol=1e-12)
     # Some loads out of reach, some within.
     assert (gap > 1e-3).sum() >= 10 and (gap == 0).sum() >= 10
@@ -47,18 +47,20 @@ def test_stacked_gaps_equal_the_one_posture_lps(chunk):
 def test_diagnose_all_is_diagnose_for_each_posture():
     theta, mext = closing_opening(60, [0.0, 10.0])
     many = diagnose_all(theta, mext, DEFAULT)
-    one = [diagnose(t, m, DEFAULT) for t, m in zip(theta, mext)]
+    one = [diagnose(t, m, DEFAULT) for t, m in zip(theta, mext, strict=True)]
     assert [d is None for d in many] == [d is None for d in one]
     assert sum(d is not None for d in one) >= 10
-    for a, b in zip(many, one):
+    for a, b in zip(many, one, strict=True):
         if b is None:
             continue
+        assert a is not None
         assert a["message"] == b["message"] and a["kind"] == b["kind"] == "infeasible"
         assert a["shortfall_Nm"] == pytest.approx(b["shortfall_Nm"], rel=1e-9, abs=1e-12)
         assert len(a["joints"]) == len(b["joints"])
-        for ja, jb in zip(a["joints"], b["joints"]):
+        for ja, jb in zip(a["joints"], b["joints"], strict=True):
             assert ja.keys() == jb.keys()
-            assert (ja["joint"], ja["within_range"], ja["required_Nm"]) == (jb["joint"], jb["within_range"], jb["required_Nm"])
+            keys = ("joint", "within_range", "required_Nm")
+            assert [ja[k] for k in keys] == [jb[k] for k in keys]
             np.testing.assert_allclose(ja["range_Nm"], jb["range_Nm"], rtol=1e-12, atol=1e-14)
             assert ja["shortfall_Nm"] == pytest.approx(jb["shortfall_Nm"], rel=1e-9, abs=1e-12)
     assert diagnose_all(np.zeros((0, 3)), np.zeros((0, 3)), DEFAULT) == []

@@ -5,14 +5,14 @@ polish's activations are the exact Hill inversion's at its forces."""
 import numpy as np
 
 import relaxfinger.formulation.polish as polish_module
+from relaxfinger.formulation.polish import PostureBlock, polish
+from relaxfinger.formulation.relaxation import relax
+from relaxfinger.methods import lifted
+from relaxfinger.methods.base import SolverOptions
 from relaxfinger.model.extensor import lifted_matrices
 from relaxfinger.model.geometry import fingertip_moments, moment_arms
 from relaxfinger.model.muscle import invert_force
 from relaxfinger.model.params import DEFAULT
-from relaxfinger.formulation.polish import polish
-from relaxfinger.formulation.relaxation import relax
-from relaxfinger.methods import lifted
-from relaxfinger.methods.base import SolverOptions
 
 FIELDS = ("x", "beta", "lam", "eps", "kkt", "violation", "balance", "phi", "activation")
 
@@ -27,19 +27,20 @@ def test_polish_in_blocks_is_the_polish_of_each_posture(monkeypatch):
     AF, Aw = lifted_matrices(moment_arms(theta, DEFAULT), DEFAULT)
     rl = relax(AF, Aw, mext, DEFAULT, K=9)  # a coarse start: the polish has work to do
     start = (rl.x, rl.beta, np.zeros_like(rl.x))
-    whole = polish(AF, Aw, mext, DEFAULT, *start)
+    whole = polish(PostureBlock(AF, Aw, mext), DEFAULT, *start)
     assert whole.kkt.all() and whole.newton_iterations > 3
     monkeypatch.setattr(polish_module, "POLISH_BLOCK", 37)
-    blocked = polish(AF, Aw, mext, DEFAULT, *start)
+    blocked = polish(PostureBlock(AF, Aw, mext), DEFAULT, *start)
     for f in FIELDS:
         assert np.array_equal(getattr(whole, f), getattr(blocked, f), equal_nan=True), f
     # The activations are the exact inversion's at the polished forces.
     exact = invert_force(whole.x, DEFAULT)
+    assert whole.activation is not None
     assert np.array_equal(whole.activation, exact.activation)
     assert np.array_equal(whole.eps, exact.strain)
     # A posture polished alone: the same bits.
     k = 123
-    one = polish(AF[k:k + 1], Aw[k:k + 1], mext[k:k + 1], DEFAULT, *(v[k:k + 1] for v in start))
+    one = polish(PostureBlock(AF, Aw, mext).rows(slice(k, k + 1)), DEFAULT, *(v[k:k + 1] for v in start))
     for f in FIELDS:
         assert np.array_equal(getattr(one, f)[0], getattr(whole, f)[k], equal_nan=True), f
 

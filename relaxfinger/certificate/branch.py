@@ -27,6 +27,7 @@ import numpy as np
 from .bounds import exact_dual_bound
 from ..model.muscle import _peaks, _peaks_and_troughs, invert_force, max_force_ratio
 from ..model.params import Parameters
+from ..formulation.polish import PostureBlock
 from ..formulation.relaxation import polish_from_relaxation
 
 
@@ -121,7 +122,7 @@ def branch_and_bound(AF, Aw, mext, params: Parameters, x, beta, eps, lam, *, rto
         nodes += m
         AFm, Awm, mm = (np.broadcast_to(v, (m,) + v.shape) for v in (AF, Aw, mext))
         # The LP and, for a better incumbent, the polish from each node's relaxed point.
-        rl, pol = polish_from_relaxation(AFm, Awm, mm, params, lo, hi, K=K, max_iterations=40,
+        rl, pol = polish_from_relaxation(PostureBlock(AFm, Awm, mm), params, lo, hi, K=K, max_iterations=40,
                                          lp_options=lp_options)
         # A child's bound is at least its parent's (its box is smaller).
         lb = parent_lb.copy()

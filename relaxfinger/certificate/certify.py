@@ -33,7 +33,7 @@ from .branch import branch_and_bound, root_boxes
 from .check import paper_cost, residuals
 from ..model.muscle import hill_force, invert_force
 from ..model.params import BETA_INDEX
-from ..formulation.polish import polish
+from ..formulation.polish import PostureBlock, polish
 from ..formulation.relaxation import relax
 
 _SEL = list(BETA_INDEX)
@@ -119,8 +119,8 @@ def certify(theta, mext, AF, Aw, params, force, activation, strain, beta, ok, *,
     lam_kkt = np.full((idx.size, 3), np.nan) if lam is None else np.array(lam, dtype=float)[idx]
     need = ~np.all(np.isfinite(lam_kkt), axis=1)
     if need.any():
-        lam_kkt[need] = polish(AF[idx[need]], Aw[idx[need]], mext[idx[need]], params, x[need], b[need], e[need],
-                               max_iterations=25).lam
+        lam_kkt[need] = polish(PostureBlock(AF[idx[need]], Aw[idx[need]], mext[idx[need]]), params, x[need], b[need],
+                               e[need], max_iterations=25).lam
     lb = exact_dual_bound(AF[idx], Aw[idx], mext[idx], params, lam_kkt, eps_hint=e)[0]
     cost = paper_cost(F, activation[idx], strain[idx], params)
     # Where that leaves a gap: the quadratic floor bound at the answer's least-squares
@@ -171,7 +171,7 @@ def certify(theta, mext, AF, Aw, params, force, activation, strain, beta, ok, *,
             other = np.flatnonzero(np.any(b_zero != beta_p, axis=1))   # where the variant differs
             rows = np.r_[np.arange(p.size), other]
             q = p[rows]
-            pr = polish(AF[q], Aw[q], mext[q], params, x_p[rows], np.concatenate([beta_p, b_zero[other]]),
+            pr = polish(PostureBlock(AF[q], Aw[q], mext[q]), params, x_p[rows], np.concatenate([beta_p, b_zero[other]]),
                         eps_p[rows], max_iterations=25)
             v = exact_dual_bound(AF[q], Aw[q], mext[q], params, pr.lam, eps_hint=pr.eps)[0]
             best, lam_b = v[:p.size].copy(), pr.lam[:p.size].copy()

@@ -10,6 +10,8 @@ is out of reach and the range the muscles can make there. :func:`feasibility_gap
 
 from __future__ import annotations
 
+from typing import Any
+
 import numpy as np
 from scipy import sparse
 from scipy.optimize import linprog
@@ -17,7 +19,7 @@ from scipy.optimize import linprog
 from ..model.extensor import lifted_matrices
 from ..model.geometry import moment_arms
 from ..model.muscle import max_force_ratio
-from ..model.params import BETA_INDEX, JOINTS, Parameters
+from ..model.params import BETA_COLUMNS, BETA_INDEX, JOINTS, Parameters
 
 
 def _lp_data(theta, params: Parameters):
@@ -73,8 +75,8 @@ def joint_ranges_all(theta, params: Parameters) -> np.ndarray:
     AF, Aw = lifted_matrices(moment_arms(np.atleast_2d(theta), params), params)
     cap = params.fmax * max_force_ratio(params)
     up, down = AF.copy(), AF.copy()  # (n, 3, 6): the best moment per newton of each muscle
-    up[..., list(BETA_INDEX)] += params.beta_max * np.maximum(Aw, 0.0)
-    down[..., list(BETA_INDEX)] += params.beta_max * np.minimum(Aw, 0.0)
+    up[..., BETA_COLUMNS] += params.beta_max * np.maximum(Aw, 0.0)
+    down[..., BETA_COLUMNS] += params.beta_max * np.minimum(Aw, 0.0)
     lo = np.einsum("pjm,m->pj", np.minimum(down, 0.0), cap)
     hi = np.einsum("pjm,m->pj", np.maximum(up, 0.0), cap)
     return np.stack([lo, hi], axis=-1)
@@ -99,7 +101,7 @@ def _stacked_gap_lp(theta, mext, params: Parameters):
     A_ub = sparse.csr_matrix(
         (np.r_[np.ones(4 * n), np.tile(-params.beta_max, n)],
          (np.r_[ub_rows.ravel(), ub_rows.ravel()],
-          np.r_[(base + 6 + np.arange(4)).ravel(), (base + np.array(BETA_INDEX)).ravel()])), shape=(4 * n, nv * n))
+          np.r_[(base + 6 + np.arange(4)).ravel(), (base + BETA_COLUMNS).ravel()])), shape=(4 * n, nv * n))
     cap = params.fmax * max_force_ratio(params)
     upper = np.tile(np.r_[cap, np.full(10, np.inf)], n)
     c = np.tile(np.r_[np.zeros(10), np.ones(6)], n)
@@ -124,7 +126,8 @@ def feasibility_gaps(theta, mext, params: Parameters, chunk: int = LP_CHUNK):
         out = _stacked_gap_lp(theta[part], mext[part], params)
         if out is None:
             out = tuple(np.array(v) for v in zip(*(feasibility_gap(t, m, params)
-                                                    for t, m in zip(theta[part], mext[part]))))
+                                                    for t, m in zip(theta[part], mext[part], strict=True)),
+                                                 strict=True))
         gap[part], slack[part] = out
     return gap, slack
 
@@ -155,7 +158,9 @@ def diagnose_all(theta, mext, params: Parameters) -> list[dict | None]:
         return out
     gap, slack = feasibility_gaps(theta, mext, params)
     bad = np.flatnonzero(~balanced(gap, mext))
-    ranges = joint_ranges_all(theta[bad], params) if bad.size else None
+    if bad.size == 0:
+        return out
+    ranges = joint_ranges_all(theta[bad], params)
     for k, p in enumerate(bad):
         out[p] = _diagnosis(mext[p], float(gap[p]), slack[p], ranges[k])
     return out
@@ -164,7 +169,7 @@ def diagnose_all(theta, mext, params: Parameters) -> list[dict | None]:
 def _diagnosis(mext, gap, slack, ranges) -> dict:
     """The JSON-ready diagnosis of a load the muscles cannot balance."""
     need = -np.asarray(mext, dtype=float)
-    joints = []
+    joints: list[dict[str, Any]] = []
     for j, name in enumerate(JOINTS):
         lo, hi = ranges[j]
         joints.append({"joint": name, "required_Nm": float(need[j]), "range_Nm": [float(lo), float(hi)],
@@ -172,7 +177,8 @@ def _diagnosis(mext, gap, slack, ranges) -> dict:
                        "shortfall_Nm": float(abs(slack[j])) if np.isfinite(slack[j]) else None})
     out_of_range = [d["joint"] for d in joints if not d["within_range"]]
     if out_of_range:
-        parts = [f"{d['joint']} needs {d['required_Nm']:.4g} N·m, the muscles make {d['range_Nm'][0]:.4g} to {d['range_Nm'][1]:.4g} N·m"
+        parts = [f"{d['joint']} needs {d['required_Nm']:.4g} N·m, "
+                 f"the muscles make {d['range_Nm'][0]:.4g} to {d['range_Nm'][1]:.4g} N·m"
                  for d in joints if not d["within_range"]]
         message = "the muscles cannot balance the load: " + "; ".join(parts)
     else:

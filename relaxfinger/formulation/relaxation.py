@@ -27,10 +27,9 @@ from scipy import sparse
 from scipy.optimize import linprog
 
 from ..model.muscle import invert_force, max_force_ratio
-from ..model.params import BETA_INDEX, Parameters
-from .polish import PolishResult, polish
+from ..model.params import BETA_COLUMNS, Parameters
+from .polish import PolishResult, PostureBlock, polish
 
-_SEL = list(BETA_INDEX)
 _GRIDS: dict = {}
 
 
@@ -53,8 +52,8 @@ class Relaxation:
     value: np.ndarray
     envelope_error: np.ndarray
     feasible: np.ndarray
-    status: np.ndarray | None = None
-    message: list | None = None
+    status: np.ndarray
+    message: list
 
     @property
     def empty(self) -> np.ndarray:
@@ -65,7 +64,7 @@ class Relaxation:
     @property
     def beta(self) -> np.ndarray:
         """β = ω / x of the LP's point (n, 4); 0 for a muscle without force (its β is free)."""
-        xs = self.x[:, _SEL]
+        xs = self.x[:, BETA_COLUMNS]
         with np.errstate(divide="ignore", invalid="ignore"):
             return np.nan_to_num(np.where(xs > 0, self.omega / xs, 0.0))
 
@@ -111,7 +110,7 @@ def relax(AF, Aw, mext, params: Parameters, lo=None, hi=None, K: int = 33,
         r, phi = _samples(params, lo, hi, K)
     nv = 6 * K + 4                                   # μ (6K) then ω (4) per posture
     AFd = AF * fmax                                  # (n, 3, 6) per unit force ratio
-    Awd = Aw * fmax[_SEL]
+    Awd = Aw * fmax[BETA_COLUMNS]
     # Equilibrium rows: Σ_ik AFd[:, i] r_ik μ_ik + Awd ω = −M_ext.
     eq_mu = (AFd[:, :, :, None] * r[:, None, :, :]).reshape(n, 3, 6 * K)
     eq_block = np.concatenate([eq_mu, Awd], axis=2)  # (n, 3, nv)
@@ -128,10 +127,10 @@ def relax(AF, Aw, mext, params: Parameters, lo=None, hi=None, K: int = 33,
     # ω_j − β_max,j Σ_k r_jk μ_jk ≤ 0.
     bmax = params.beta_max
     u_rows = np.arange(n)[:, None] * 4 + np.arange(4)[None, :]
-    mu_cols = np.arange(n)[:, None, None] * nv + (np.array(_SEL)[:, None] * K + np.arange(K)[None, :])[None]
+    mu_cols = np.arange(n)[:, None, None] * nv + (BETA_COLUMNS[:, None] * K + np.arange(K)[None, :])[None]
     w_cols = np.arange(n)[:, None] * nv + 6 * K + np.arange(4)[None, :]
     A_ub = sparse.csr_matrix(
-        (np.r_[np.ones(n * 4), (-bmax[None, :, None] * r[:, _SEL, :]).ravel()],
+        (np.r_[np.ones(n * 4), (-bmax[None, :, None] * r[:, BETA_COLUMNS, :]).ravel()],
          (np.r_[u_rows.ravel(), np.broadcast_to(u_rows[:, :, None], (n, 4, K)).ravel()],
           np.r_[w_cols.ravel(), np.broadcast_to(mu_cols, (n, 4, K)).ravel()])),
         shape=(4 * n, n * nv))
@@ -169,20 +168,21 @@ def relax(AF, Aw, mext, params: Parameters, lo=None, hi=None, K: int = 33,
                       status=status, message=message)
 
 
-def polish_from_relaxation(AF, Aw, mext, params: Parameters, lo=None, hi=None, K: int = 33,
+def polish_from_relaxation(block: PostureBlock, params: Parameters, lo=None, hi=None, *, K: int = 33,
                            max_iterations: int = 100, timings: dict | None = None, lp_options: dict | None = None):
-    """The LP of :func:`relax`, then the active-set polish of the exact problem from its
-    point at the postures where the LP is feasible (the LP lands in the global optimum's
-    basin; the polish makes the point a KKT point). Returns (Relaxation, PolishResult of
-    the feasible postures in order, or None if there are none); adds the times of the two
-    to ``timings["lp"]`` and ``timings["polish"]`` when given."""
+    """The LP of :func:`relax` for the postures of ``block``, then the active-set polish
+    of the exact problem from its point at the postures where the LP is feasible (the
+    LP lands in the global optimum's basin; the polish makes the point a KKT point).
+    Returns (Relaxation, PolishResult of the feasible postures in order, or None if
+    there are none); adds the times of the two to ``timings["lp"]`` and
+    ``timings["polish"]`` when given."""
     t0 = time.perf_counter()
-    rl = relax(AF, Aw, mext, params, lo, hi, K=K, lp_options=lp_options)
+    rl = relax(block.AF, block.Aw, block.mext, params, lo, hi, K=K, lp_options=lp_options)
     t1 = time.perf_counter()
     ok = rl.feasible
     pol: PolishResult | None = None
     if ok.any():
-        pol = polish(AF[ok], Aw[ok], mext[ok], params, rl.x[ok], rl.beta[ok], np.zeros_like(rl.x[ok]),
+        pol = polish(block.rows(ok), params, rl.x[ok], rl.beta[ok], np.zeros_like(rl.x[ok]),
                      max_iterations=max_iterations)
     if timings is not None:
         timings["lp"] = timings.get("lp", 0.0) + t1 - t0

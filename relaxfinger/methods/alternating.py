@@ -45,7 +45,7 @@ from ..model.geometry import moment_arms
 from ..model.muscle import invert_force, local_inversion, max_force_ratio
 from ..formulation.relaxation import polish_from_relaxation
 from ..model.params import BETA_INDEX
-from ..formulation.polish import polish
+from ..formulation.polish import PostureBlock, polish
 from .base import RawSolution, SolverOptions, progress
 
 _SEL = list(BETA_INDEX)
@@ -426,7 +426,7 @@ def solve_alternating(theta, mext, params, options: SolverOptions) -> RawSolutio
                 if try_now.size:
                     tp = time.perf_counter()
                     g = idx[try_now]
-                    pr = polish(AF[g], Aw[g], mext[g], params, x[try_now], beta[try_now], eps[try_now],
+                    pr = polish(PostureBlock(AF[g], Aw[g], mext[g]), params, x[try_now], beta[try_now], eps[try_now],
                                 max_iterations=polish_budget(sweep))
                     timings["polish"] += time.perf_counter() - tp
                     keep(g[pr.kkt], pr, np.flatnonzero(pr.kkt))
@@ -466,7 +466,7 @@ def solve_alternating(theta, mext, params, options: SolverOptions) -> RawSolutio
         badly). The certified ones are done."""
         tp = time.perf_counter()
         for part in chunks(rows):
-            rl, pr = polish_from_relaxation(AF[part], Aw[part], mext[part], params)
+            rl, pr = polish_from_relaxation(PostureBlock(AF[part], Aw[part], mext[part]), params)
             if pr is not None:
                 ks = np.flatnonzero(pr.kkt)
                 rows = part[rl.feasible][ks]
@@ -482,7 +482,7 @@ def solve_alternating(theta, mext, params, options: SolverOptions) -> RawSolutio
         tp = time.perf_counter()
         # The neighbour's multipliers start the Newton iteration (closer than least squares).
         lam0 = PL[sources] if np.isfinite(PL[sources]).all() else None
-        pr = polish(AF[rows], Aw[rows], mext[rows], params, PX[sources], PB[sources], eps0, max_iterations=budget,
+        pr = polish(PostureBlock(AF[rows], Aw[rows], mext[rows]), params, PX[sources], PB[sources], eps0, max_iterations=budget,
                     lam=lam0)
         timings["polish"] += time.perf_counter() - tp
         # Each posture's first polish that certifies.
@@ -550,7 +550,7 @@ def solve_alternating(theta, mext, params, options: SolverOptions) -> RawSolutio
     rest = np.flatnonzero(~done)
     if rest.size:
         tp = time.perf_counter()
-        pr = polish(AF[rest], Aw[rest], mext[rest], params, X[rest], BETA[rest], EPS[rest])
+        pr = polish(PostureBlock(AF[rest], Aw[rest], mext[rest]), params, X[rest], BETA[rest], EPS[rest])
         timings["polish"] += time.perf_counter() - tp
         bal = np.isfinite(pr.balance) & (pr.balance <= 1e-10 * np.maximum(np.abs(mext[rest]).max(axis=1), 1e-300))
         # Balanced but not a KKT point: its multipliers are not the certificate's.

@@ -27,6 +27,7 @@ import numpy as np
 from ..model.extensor import lifted_matrices
 from ..model.geometry import moment_arms
 from ..model.muscle import invert_force
+from ..formulation.polish import PostureBlock
 from ..formulation.relaxation import polish_from_relaxation
 from .base import RawSolution, SolverOptions
 
@@ -68,8 +69,8 @@ def solve_lifted(theta, mext, params, options: SolverOptions, lp_options: dict |
     # One LP per chunk: its size, and HiGHS's memory, stay bounded for any number of
     # postures (the chunks follow from the postures alone).
     for part in np.array_split(todo, -(-todo.size // LP_CHUNK)) if todo.size else []:
-        rl, pr = polish_from_relaxation(AF[part], Aw[part], mext[part], params, K=LP_SAMPLES, timings=timings,
-                                        lp_options=lp_options)
+        rl, pr = polish_from_relaxation(PostureBlock(AF[part], Aw[part], mext[part]), params, K=LP_SAMPLES,
+                                        timings=timings, lp_options=lp_options)
         for k in np.flatnonzero(~rl.feasible):
             messages[part[k]] = _lp_failure(bool(rl.empty[k]), str(rl.message[k]))
         rows = part[rl.feasible]

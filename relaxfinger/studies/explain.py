@@ -15,7 +15,7 @@ import numpy as np
 
 from ..model.extensor import lifted_matrices
 from ..model.params import BETA_MUSCLES, JOINTS, MUSCLES
-from ..formulation.polish import polish
+from ..formulation.polish import PostureBlock, polish
 from ..io.problem import problem_from_arrays
 from ..pipeline import solve
 from ..methods import alternating
@@ -199,8 +199,8 @@ def explain(problem, k: int = 0, qp_solver: str = "CLARABEL"):
       f" ({'certified' if p.certified else 'not certified'}).\n\n")
 
     x = np.nan_to_num(p.force_N / params.fmax)
-    pol = polish(AF, Aw, one.mext, params, x[None], np.nan_to_num(p.beta)[None], np.nan_to_num(p.strain)[None],
-                 max_iterations=25)
+    pol = polish(PostureBlock(AF, Aw, one.mext), params, x[None], np.nan_to_num(p.beta)[None],
+                 np.nan_to_num(p.strain)[None], max_iterations=25)
     lam = pol.lam[0]
     facts["lambda"] = lam
     w("6. Duals as joint-moment prices\n")
