@@ -47,6 +47,7 @@ from relaxfinger.io.problem import load_problem  # noqa: E402
 from relaxfinger.pipeline import solve  # noqa: E402
 from relaxfinger.methods import alternating  # noqa: E402
 from relaxfinger.methods.base import SolverOptions  # noqa: E402
+from relaxfinger.methods.workspace import Workspace  # noqa: E402
 
 
 def run(problem, method, certified=False, **kw):
@@ -84,8 +85,10 @@ def per_posture(problem, **kw):
     """Alternating, one posture at a time (one-posture stacks)."""
     t = 0.0
     costs = []
+    workspace = Workspace()  # the one-posture stacks built once, as in a process that keeps them
     for k in range(problem.n):
-        raw = alternating.solve_alternating(problem.theta[k:k + 1], problem.mext[k:k + 1], problem.params, SolverOptions(**kw))
+        raw = alternating.solve_alternating(problem.theta[k:k + 1], problem.mext[k:k + 1], problem.params, SolverOptions(**kw),
+                                            workspace)
         t += raw.time_s
         from relaxfinger.certificate.check import paper_cost
         costs.append(paper_cost(raw.force, raw.activation, raw.strain, problem.params)[0])

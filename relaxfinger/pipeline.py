@@ -35,7 +35,8 @@ from .methods.base import RawSolution, SolverOptions, progress
 
 def _alternating(*args):
     from .methods.alternating import solve_alternating
-    return solve_alternating(*args)
+    from .methods.workspace import Workspace
+    return solve_alternating(*args, *(() if len(args) > 4 else (Workspace(),)))
 
 
 def _slsqp(*args):
@@ -326,7 +327,7 @@ def assemble_chunk(problem, method: str, options: SolverOptions, raw: RawSolutio
     found = diagnose_all(problem.theta[failed_rows], problem.mext[failed_rows], params)
     for k, diagnosis in zip(failed_rows.tolist(), found):
         status[k], diagnoses[k], messages[k] = _no_answer(k, diagnosis, res, messages[k])
-    certified = raw.certified if raw.certified is not None else np.zeros(n, dtype=bool)
+    certified = raw.kkt_point if raw.kkt_point is not None else np.zeros(n, dtype=bool)
     columns = PostureColumns(
         start=start, angles_rad=problem.theta, mext_Nm=problem.mext, moment_arms_m=arms, force_N=F, activation=a,
         strain=e, length_change_m=length_change_m(e, params), neural_activation=u, beta=beta_rep, cost=cost,

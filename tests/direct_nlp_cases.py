@@ -47,7 +47,7 @@ def check_raw_fields(s, n: int) -> None:
     assert s.force.shape == s.activation.shape == s.strain.shape == (n, 6)
     assert s.beta.shape == (n, 4) and s.iterations.shape == (n,)
     np.testing.assert_array_equal(s.force, hill_force(s.activation, s.strain, DEFAULT))
-    assert not s.certified.any() and s.certified.shape == (n,)
+    assert not s.kkt_point.any() and s.kkt_point.shape == (n,)
     assert s.trace is None
     assert s.posture_time_s.shape == (n,) and np.all(s.posture_time_s > 0)
     assert s.time_s >= s.posture_time_s.sum()

@@ -11,14 +11,14 @@ import pytest
 
 from relaxfinger.certificate.check import paper_cost
 from relaxfinger.io.problem import load_problem
-from relaxfinger.methods import alternating
 from relaxfinger.methods.alternating import MAX_STACK, STACK_SIZES, chunks, solve_alternating, stack_size
 from relaxfinger.methods.base import SolverOptions
 from relaxfinger.methods.lifted import solve_lifted
+from relaxfinger.methods.workspace import Workspace
 
 
 def random_problem(tmp_path, n, seed, force="[0.0, 5.0]"):
-    """n unrelated postures (explicit angles) under a fingertip load, as a user writes them."""
+    """N unrelated postures (explicit angles) under a fingertip load, as a user writes them."""
     rng = np.random.default_rng(seed)
     theta = rng.uniform([0, 0, 0], np.radians([90, 110, 90]), (n, 3))
     rows = ",\n".join("[" + ", ".join(repr(float(v)) for v in t) + "]" for t in theta)
@@ -49,21 +49,22 @@ import json, sys, numpy as np
 from relaxfinger.io.problem import load_problem
 from relaxfinger.methods.alternating import solve_alternating
 from relaxfinger.methods.base import SolverOptions
+from relaxfinger.methods.workspace import Workspace
 p = load_problem(sys.argv[1])
-raw = solve_alternating(p.theta, p.mext, p.params, SolverOptions())
+raw = solve_alternating(p.theta, p.mext, p.params, SolverOptions(), Workspace())
 np.savez(sys.argv[2], **{k: getattr(raw, k) for k in ("force", "activation", "strain", "beta")})
 """
 
 
 def test_an_answer_does_not_depend_on_earlier_solves(tmp_path):
-    """B solved after A (whose stacks are then built and used) gives the same bits as B
-    after the stacks are dropped, and as B in a new process."""
+    """B solved after A in the same workspace (whose stacks A built and used) gives the
+    same bits as B in a new workspace, and as B in a new process."""
     a = random_problem(tmp_path, 70, seed=1)
     b = random_problem(tmp_path, 37, seed=2)
-    solve_alternating(a.theta, a.mext, a.params, SolverOptions())
-    after_a = answer(solve_alternating(b.theta, b.mext, b.params, SolverOptions()))
-    alternating.forget_stacks()
-    alone = answer(solve_alternating(b.theta, b.mext, b.params, SolverOptions()))
+    workspace = Workspace()
+    solve_alternating(a.theta, a.mext, a.params, SolverOptions(), workspace)
+    after_a = answer(solve_alternating(b.theta, b.mext, b.params, SolverOptions(), workspace))
+    alone = answer(solve_alternating(b.theta, b.mext, b.params, SolverOptions(), Workspace()))
     out = tmp_path / "fresh.npz"
     subprocess.run([sys.executable, "-c", _FRESH, str(tmp_path / "rand37_2.toml"), str(out)], check=True,
                    env={**os.environ, "PYTHONHASHSEED": "0"})
@@ -79,18 +80,19 @@ def test_five_thousand_unrelated_postures_in_bounded_stacks(tmp_path):
     relaxation and polish, which shares no code with the alternation but the polish)
     and, for a sample, that of the posture solved on its own."""
     problem = random_problem(tmp_path, 5000, seed=3)
-    alternating.forget_stacks()
-    raw = solve_alternating(problem.theta, problem.mext, problem.params, SolverOptions())
-    assert set(alternating._CACHE) <= set(STACK_SIZES) and max(alternating._CACHE) == MAX_STACK
-    assert raw.certified.all()
+    workspace = Workspace()
+    raw = solve_alternating(problem.theta, problem.mext, problem.params, SolverOptions(), workspace)
+    sizes = {stack.n for stack in workspace.items("alternating")}
+    assert sizes <= set(STACK_SIZES) and max(sizes) == MAX_STACK
+    assert raw.kkt_point is not None and raw.kkt_point.all()
     params = problem.params
     cost = paper_cost(raw.force, raw.activation, raw.strain, params)
     second = solve_lifted(problem.theta, problem.mext, params, SolverOptions())
-    assert second.certified.all()
+    assert second.kkt_point is not None and second.kkt_point.all()
     other = paper_cost(second.force, second.activation, second.strain, params)
     np.testing.assert_allclose(cost, other, rtol=1e-9)
     for p in np.random.default_rng(0).choice(5000, 12, replace=False):
-        one = solve_alternating(problem.theta[p:p + 1], problem.mext[p:p + 1], params, SolverOptions())
+        one = solve_alternating(problem.theta[p:p + 1], problem.mext[p:p + 1], params, SolverOptions(), workspace)
         alone = paper_cost(one.force, one.activation, one.strain, params)[0]
         assert cost[p] == pytest.approx(alone, rel=1e-12)
 
@@ -99,16 +101,16 @@ def test_five_thousand_unrelated_postures_in_bounded_stacks(tmp_path):
 def test_a_trajectory_chunk_does_not_depend_on_the_chunk_before(tmp_path, qp_solver):
     """Frames 24–47 of a closing–opening under a fingertip force, solved right after
     frames 0–23 (the same stacks, their solvers' state from the last solve of the chunk
-    before), give the same bits as with the stacks dropped first: each call starts its
-    QP solvers afresh."""
+    before), give the same bits as in a new workspace: each call starts its QP solvers
+    afresh."""
     path = tmp_path / "traj.toml"
     path.write_text('name = "traj"\n[postures]\ntrajectory = { kind = "closing_opening", n = 96, '
                     'max_flexion_deg = [70, 100, 80] }\n[load]\nkind = "fingertip"\nforce = [0.0, 5.0]\n')
     p = load_problem(path)
     options = SolverOptions(qp_solver=qp_solver)
-    solve_alternating(p.theta[:24], p.mext[:24], p.params, options)
-    after = answer(solve_alternating(p.theta[24:48], p.mext[24:48], p.params, options))
-    alternating.forget_stacks()
-    alone = answer(solve_alternating(p.theta[24:48], p.mext[24:48], p.params, options))
+    workspace = Workspace()
+    solve_alternating(p.theta[:24], p.mext[:24], p.params, options, workspace)
+    after = answer(solve_alternating(p.theta[24:48], p.mext[24:48], p.params, options, workspace))
+    alone = answer(solve_alternating(p.theta[24:48], p.mext[24:48], p.params, options, Workspace()))
     for key in after:
         assert np.array_equal(after[key], alone[key]), key

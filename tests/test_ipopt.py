@@ -17,6 +17,7 @@ from relaxfinger.model.params import DEFAULT  # noqa: E402
 from relaxfinger.methods.alternating import solve_alternating  # noqa: E402
 from relaxfinger.methods.base import RawSolution, SolverOptions  # noqa: E402
 from relaxfinger.methods.ipopt import solve_ipopt  # noqa: E402
+from relaxfinger.methods.workspace import Workspace  # noqa: E402
 from direct_nlp_cases import balance, check_raw_fields, closing_opening, cost_of, random_loads  # noqa: E402
 
 
@@ -28,7 +29,7 @@ def case(request):
     else:
         theta, mext = random_loads(4, 13)
     return (theta, mext, solve_ipopt(theta, mext, DEFAULT, SolverOptions()),
-            solve_alternating(theta, mext, DEFAULT, SolverOptions()))
+            solve_alternating(theta, mext, DEFAULT, SolverOptions(), Workspace()))
 
 
 def test_balance_and_agreement_with_alternating(case):

@@ -50,7 +50,8 @@ def test_lifted_method_in_chunks_gives_the_same_costs(monkeypatch):
     one = lifted.solve_lifted(theta, mext, DEFAULT, SolverOptions())
     monkeypatch.setattr(lifted, "LP_CHUNK", 64)
     chunked = lifted.solve_lifted(theta, mext, DEFAULT, SolverOptions())
-    assert one.certified.all() and chunked.certified.all()
+    assert one.kkt_point is not None and chunked.kkt_point is not None
+    assert one.kkt_point.all() and chunked.kkt_point.all()
     cost = [invert_force(r.force / DEFAULT.fmax, DEFAULT).phi.sum(axis=1) for r in (one, chunked)]
     np.testing.assert_allclose(cost[0], cost[1], rtol=1e-12)
     # The method's activations are the exact inversion's at its forces (F/Fmax to rounding).

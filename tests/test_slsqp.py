@@ -11,6 +11,7 @@ from relaxfinger.model.params import DEFAULT
 from relaxfinger.methods.alternating import solve_alternating
 from relaxfinger.methods.base import RawSolution, SolverOptions
 from relaxfinger.methods.slsqp import MIN_ITERATIONS, posture_nlp, solve_slsqp
+from relaxfinger.methods.workspace import Workspace
 from direct_nlp_cases import balance, check_raw_fields, closing_opening, cost_of, random_loads
 
 
@@ -24,7 +25,7 @@ def central_jacobian(fun, z, h=1e-7):
 def gravity_case():
     theta = closing_opening(13)[:7]  # extension to full flexion
     mext = gravity_moments(theta)
-    return theta, mext, solve_slsqp(theta, mext, DEFAULT, SolverOptions()), solve_alternating(theta, mext, DEFAULT, SolverOptions())
+    return theta, mext, solve_slsqp(theta, mext, DEFAULT, SolverOptions()), solve_alternating(theta, mext, DEFAULT, SolverOptions(), Workspace())
 
 
 # ---------------------------------------------------------------------- derivatives

@@ -1,11 +1,12 @@
 """The alternating convex pipeline (the default method).
 
 For all open postures at once (their QPs stacked in chunks of at most 256 postures, each
-on a stack of a power-of-two size built once per process in CVXPY with Parameters, so
-that CVXPY canonicalises it once and every later solve only maps new parameter values;
-the size and padding of a chunk's stack follow from the chunk alone, so an answer does
-not depend on what the process solved before), block coordinate descent on the
-augmented-Lagrangian merit
+on a stack of a power-of-two size built in CVXPY with Parameters once per
+:class:`~relaxfinger.methods.workspace.Workspace` its caller keeps, so that CVXPY
+canonicalises it once and every later solve only maps new parameter values; the size and
+padding of a chunk's stack follow from the chunk alone, so an answer does not depend on
+what the workspace solved before), block coordinate descent on the augmented-Lagrangian
+merit
 
     L(x, β; λ, ρ) = Σ_i φ_i(x_i) + λᵀ c + (ρ/2) ‖c‖²,   c = M(θ, β) diag(Fmax) x + M_ext
 
@@ -39,16 +40,15 @@ import cvxpy as cp
 import numpy as np
 import osqp  # noqa: F401
 
-from ..model.extensor import lifted_matrices
 from ..formulation.feasibility import balanced, feasibility_gaps
+from ..formulation.polish import PostureBlock, equilibrium_matrix, polish
+from ..formulation.relaxation import polish_from_relaxation
+from ..model.extensor import lifted_matrices
 from ..model.geometry import moment_arms
 from ..model.muscle import invert_force, local_inversion, max_force_ratio
-from ..formulation.relaxation import polish_from_relaxation
-from ..model.params import BETA_INDEX
-from ..formulation.polish import PostureBlock, polish
+from ..model.params import BETA_COLUMNS
 from .base import RawSolution, SolverOptions, progress
-
-_SEL = list(BETA_INDEX)
+from .workspace import Workspace
 
 
 class StackedSubproblems:
@@ -79,7 +79,8 @@ class StackedSubproblems:
         self.jac = [[cp.Parameter(n, name=f"J{j}{i}") for i in range(6)] for j in range(3)]
         self.c0 = cp.Parameter((n, 3), name="c0")
         cons = [z == cp.multiply(self.sqrt_h, d), d >= self.lower, d <= self.upper]
-        cons += [res[:, j] == sum(cp.multiply(self.jac[j][i], d[:, i]) for i in range(6)) + self.c0[:, j] for j in range(3)]
+        cons += [res[:, j] == sum(cp.multiply(self.jac[j][i], d[:, i]) for i in range(6)) + self.c0[:, j]
+                 for j in range(3)]
         obj = 0.5 * cp.sum_squares(z) + cp.sum(cp.multiply(self.grad, d)) + 0.5 * cp.sum_squares(res)
         self.forces = cp.Problem(cp.Minimize(obj), cons)
         self.d = d
@@ -88,7 +89,8 @@ class StackedSubproblems:
         self.bjac = [[cp.Parameter(n, name=f"B{j}{i}") for i in range(4)] for j in range(3)]
         self.b0 = cp.Parameter((n, 3), name="b0")
         self.bmax = cp.Parameter((n, 4), nonneg=True, name="beta_max")
-        consb = [rb[:, j] == sum(cp.multiply(self.bjac[j][i], b[:, i]) for i in range(4)) + self.b0[:, j] for j in range(3)]
+        consb = [rb[:, j] == sum(cp.multiply(self.bjac[j][i], b[:, i]) for i in range(4)) + self.b0[:, j]
+                 for j in range(3)]
         consb += [b >= 0, b <= self.bmax]
         self.betas = cp.Problem(cp.Minimize(0.5 * cp.sum_squares(rb)), consb)
         self.b = b
@@ -153,7 +155,8 @@ class SmallStackedSubproblems(StackedSubproblems):
         self.B = cp.Parameter((3 * n, 4 * n), name="B")
         self.b0 = cp.Parameter(3 * n, name="b0")
         self.bmax = cp.Parameter(4 * n, nonneg=True, name="beta_max")
-        self.betas = cp.Problem(cp.Minimize(0.5 * cp.sum_squares(rb)), [rb == self.B @ b + self.b0, b >= 0, b <= self.bmax])
+        self.betas = cp.Problem(cp.Minimize(0.5 * cp.sum_squares(rb)),
+                                [rb == self.B @ b + self.b0, b >= 0, b <= self.bmax])
         self.b = b
         self._rows = np.arange(n)
         assert self.forces.is_dpp() and self.betas.is_dpp()
@@ -166,6 +169,7 @@ class SmallStackedSubproblems(StackedSubproblems):
         return out.reshape(n * r, n * c)
 
     def solve_forces(self, J, c0, sqrt_h, grad, lower, upper, options):
+        """As :meth:`StackedSubproblems.solve_forces`, the data in one block-diagonal matrix."""
         self.J.value = self._block_diagonal(J)
         self.c0.value = c0.ravel()
         self.sqrt_h.value, self.grad.value = sqrt_h.ravel(), grad.ravel()
@@ -174,6 +178,7 @@ class SmallStackedSubproblems(StackedSubproblems):
         return (None if self.d.value is None else self.d.value.reshape(self.n, 6)), status
 
     def solve_betas(self, B, b0, bmax, options):
+        """As :meth:`StackedSubproblems.solve_betas`, the data in one block-diagonal matrix."""
         self.B.value = self._block_diagonal(B)
         self.b0.value, self.bmax.value = b0.ravel(), np.array(bmax).ravel()
         self._solve("betas", options)
@@ -203,8 +208,6 @@ STACK_SIZES: tuple[int, ...] = tuple(2**k for k in range(9))
 #: The largest stack: more postures are split into chunks of at most this many.
 MAX_STACK = STACK_SIZES[-1]
 
-_CACHE: dict[int, StackedSubproblems] = {}
-
 
 def stack_size(real: int) -> int:
     """The stack that solves ``real`` open postures (1 ≤ real ≤ MAX_STACK)."""
@@ -216,25 +219,19 @@ def chunks(rows: np.ndarray) -> list[np.ndarray]:
     return np.array_split(rows, -(-rows.size // MAX_STACK)) if rows.size else []
 
 
-def stacked_subproblems(n: int) -> StackedSubproblems:
-    """The stacked QPs for n postures, built once per size and process (CVXPY then
-    reuses its canonicalisation: later solves only map new parameter values). The solves
-    use sizes of :data:`STACK_SIZES` only, so at most that many are built."""
-    if n not in _CACHE:
-        _CACHE[n] = SmallStackedSubproblems(n) if n <= SMALL_STACK else StackedSubproblems(n)
-    return _CACHE[n]
+def built_stack(workspace: Workspace, n: int) -> StackedSubproblems:
+    """The stacked QPs for n postures kept in ``workspace`` under ``("alternating", n)``,
+    built there on first use (CVXPY then reuses its canonicalisation: later solves only
+    map new parameter values). The solves use sizes of :data:`STACK_SIZES` only, so at
+    most that many are built."""
+    return workspace.get(("alternating", n), lambda: SmallStackedSubproblems(n) if n <= SMALL_STACK
+                         else StackedSubproblems(n))
 
 
-def forget_stacks() -> None:
-    """Drop the built stacks (their memory; the next solve builds and canonicalises them
-    again, and times that). Answers do not depend on it: a chunk's stack size and padding
-    follow from the chunk alone, and each solve starts the QP solvers afresh."""
-    _CACHE.clear()
-
-
-def solve_alternating(theta, mext, params, options: SolverOptions) -> RawSolution:
+def solve_alternating(theta, mext, params, options: SolverOptions, workspace: Workspace) -> RawSolution:
     """Solve every posture with the alternating pipeline. ``theta`` (n, 3) rad, ``mext``
-    (n, 3) N·m. Returns a :class:`RawSolution` (forces N, activations, strains, β).
+    (n, 3) N·m; the stacked QPs are those of ``workspace`` (:func:`built_stack`).
+    Returns a :class:`RawSolution` (forces N, activations, strains, β).
 
     Every sweep works on the postures still open, its QPs in chunks (:func:`chunks`,
     :func:`stack_size`). On a trajectory (``SolverOptions.warm_start``) the sweeps first
@@ -244,261 +241,319 @@ def solve_alternating(theta, mext, params, options: SolverOptions) -> RawSolutio
     their load; those still open after ``feasibility_check_after`` sweeps are polished
     from the LP relaxation's point."""
     t0 = time.perf_counter()
-    timings = {"build": 0.0, "qp": 0.0, "polish": 0.0}
-    for sub in _CACHE.values():
+    for sub in workspace.items("alternating"):
         sub.cold()  # this call's answer must not depend on the ones before it
-    theta = np.atleast_2d(theta)
-    mext = np.atleast_2d(mext)
-    n = theta.shape[0]
-    AF, Aw = lifted_matrices(moment_arms(theta, params), params)  # N·m per N
-    fmax = params.fmax
-    bmax_all = np.broadcast_to(params.beta_max, (n, 4))
-    cap = max_force_ratio(params) * (1 - 1e-9)
-    AFd_all = AF * fmax  # per unit force ratio
-    Awd_all = Aw * fmax[_SEL]
+    run = _Alternation(np.atleast_2d(theta), np.atleast_2d(mext), params, options, workspace)
+    if options.warm_start and run.smooth():
+        run.seed_trajectory()
+    run.run_sweeps(np.flatnonzero(~run.done))
+    run.rescue_from_relaxation(np.flatnonzero(~run.done & ~run.infeasible))
+    run.bar.update(run.sweep, int(run.done.sum()), run.n, final=True)
+    run.bar.close()
+    return run.finish(t0)
 
-    # Per-posture scales: force ratios of the least-norm balance at mid-box β, and the
-    # moment those ratios make, so that scaled forces, cost and residual are all O(1).
-    beta0 = np.broadcast_to(0.5 * params.beta_max, (n, 4)).copy()
-    M0 = AFd_all.copy()
-    M0[:, :, _SEL] += Awd_all * beta0[:, None, :]
-    xln = np.einsum("pij,pj->pi", np.linalg.pinv(M0), -mext)
-    s_all = np.maximum(np.max(np.abs(xln), axis=1), 1e-12)
-    ms_all = np.maximum(np.sqrt(np.einsum("pij,pij->p", M0, M0)) * s_all, 1e-300)  # Frobenius norm
-    zero_load = np.max(np.abs(mext), axis=1) == 0.0
 
-    # The state of every posture.
-    X = np.zeros((n, 6))
-    BETA = beta0.copy()
-    EPS = np.zeros((n, 6))
-    LAM = np.zeros((n, 3))
-    RHO = np.full(n, float(options.rho0))
-    done = zero_load.copy()
-    infeasible = np.zeros(n, dtype=bool)
-    # The kept answers (x, β, λ, and the exact inversion's activation and strain at x).
-    has_answer = np.zeros(n, dtype=bool)
-    PX, PB, PL = np.zeros((n, 6)), np.zeros((n, 4)), np.full((n, 3), np.nan)
-    PA, PE = np.full((n, 6), np.nan), np.full((n, 6), np.nan)
-    iterations = np.zeros(n, dtype=int)
-    messages = [""] * n
-    per_posture_trace = [[] for _ in range(n)] if options.trace else None
+def polish_budget(sweep: int, options: SolverOptions) -> int:
+    """The polish's Newton steps in sweep ``sweep``: most postures certify within a few
+    steps; the few whose working set needs many changes get more in later sweeps."""
+    return options.polish_iterations if sweep <= 3 else 4 * options.polish_iterations if sweep <= 6 else 100
 
-    bar = progress(options.max_iterations, "alternating", options.progress and n > 1)
-    sweep = 0
 
-    def keep(rows, pr, ks, certify=True):
+class _Open:
+    """The postures ``idx`` open in one sweep: their data per unit force ratio (``AFd``,
+    ``Awd``, the load ``mx``, the scales ``s`` and ``ms``, ``bmax``), their iterate
+    (``x``, ``beta``, ``eps``, ``lam``, ``rho``) and which are still ``active``."""
+
+    def __init__(self, run: _Alternation, idx: np.ndarray):
+        self.idx = idx
+        self.params = run.params
+        self.AFd, self.Awd, self.mx = run.AFd_all[idx], run.Awd_all[idx], run.mext[idx]
+        self.s, self.ms, self.bmax = run.s_all[idx], run.ms_all[idx], run.bmax_all[idx]
+        self.x, self.beta, self.eps = run.X[idx], run.BETA[idx], run.EPS[idx]
+        self.lam, self.rho = run.LAM[idx], run.RHO[idx]
+        self.active = np.ones(idx.size, dtype=bool)
+
+    def matrix(self, beta):
+        """M(β) diag(Fmax) of the open postures."""
+        return equilibrium_matrix(self.AFd, self.Awd, beta)
+
+    def residual(self, x, beta):
+        """The scaled equilibrium residual c."""
+        return (np.einsum("pjm,pm->pj", self.matrix(beta), x) + self.mx) / self.ms[:, None]
+
+    def merit(self, x, beta, eps, lam, rho):
+        """The scaled augmented-Lagrangian merit L, the strains and the cost at (x, β)."""
+        e, a, phi, dphi, d2phi = local_inversion(x, eps, self.params)
+        c = self.residual(x, beta)
+        r = np.sqrt(rho)[:, None]
+        return phi.sum(1) / self.s**2 + 0.5 * np.sum((r * c + lam / r) ** 2, axis=1), e, phi.sum(1)
+
+
+class _Alternation:
+    """One call of :func:`solve_alternating`: the postures' data and scales, the state of
+    every posture (the iterate ``X``, ``BETA``, ``EPS``, ``LAM``, ``RHO``; ``done``,
+    ``infeasible``), the answers kept from the polish (``has_answer``, ``PX``, ``PB``,
+    ``PL``, ``PA``, ``PE``), and the messages, traces and timings."""
+
+    def __init__(self, theta, mext, params, options: SolverOptions, workspace: Workspace):
+        self.theta, self.mext, self.params, self.options, self.workspace = theta, mext, params, options, workspace
+        self.timings = {"build": 0.0, "qp": 0.0, "polish": 0.0}
+        n = self.n = theta.shape[0]
+        self.AF, self.Aw = lifted_matrices(moment_arms(theta, params), params)  # N·m per N
+        self.block = PostureBlock(self.AF, self.Aw, mext)
+        self.bmax_all = np.broadcast_to(params.beta_max, (n, 4))
+        self.cap = max_force_ratio(params) * (1 - 1e-9)
+        self.AFd_all = self.AF * params.fmax  # per unit force ratio
+        self.Awd_all = self.Aw * params.fmax[BETA_COLUMNS]
+        # Per-posture scales: force ratios of the least-norm balance at mid-box β, and the
+        # moment those ratios make, so that scaled forces, cost and residual are all O(1).
+        beta0 = np.broadcast_to(0.5 * params.beta_max, (n, 4)).copy()
+        M0 = equilibrium_matrix(self.AFd_all, self.Awd_all, beta0)
+        xln = np.einsum("pij,pj->pi", np.linalg.pinv(M0), -mext)
+        self.s_all = np.maximum(np.max(np.abs(xln), axis=1), 1e-12)
+        self.ms_all = np.maximum(np.sqrt(np.einsum("pij,pij->p", M0, M0)) * self.s_all, 1e-300)  # Frobenius norm
+        self.zero_load = np.max(np.abs(mext), axis=1) == 0.0
+        # The state of every posture.
+        self.X = np.zeros((n, 6))
+        self.BETA = beta0.copy()
+        self.EPS = np.zeros((n, 6))
+        self.LAM = np.zeros((n, 3))
+        self.RHO = np.full(n, float(options.rho0))
+        self.done = self.zero_load.copy()
+        self.infeasible = np.zeros(n, dtype=bool)
+        # The kept answers (x, β, λ, and the exact inversion's activation and strain at x).
+        self.has_answer = np.zeros(n, dtype=bool)
+        self.PX, self.PB, self.PL = np.zeros((n, 6)), np.zeros((n, 4)), np.full((n, 3), np.nan)
+        self.PA, self.PE = np.full((n, 6), np.nan), np.full((n, 6), np.nan)
+        self.iterations = np.zeros(n, dtype=int)
+        self.messages = [""] * n
+        self.trace: list[list[dict]] | None = [[] for _ in range(n)] if options.trace else None
+        self.bar = progress(options.max_iterations, "alternating", options.progress and n > 1)
+        self.sweep = 0
+
+    def smooth(self) -> bool:
+        """Whether the postures are a trajectory (consecutive postures close together)."""
+        return bool(self.n >= 16 and np.max(np.abs(np.diff(self.theta, axis=0))) <= self.options.trajectory_step)
+
+    def keep(self, rows, pr, ks, certify=True):
         """Keep rows ``ks`` of a polish as the answers of postures ``rows`` (distinct);
         ``certify``: they are KKT points (done, with their multipliers)."""
-        has_answer[rows] = True
-        PX[rows], PB[rows], PA[rows] = pr.x[ks], pr.beta[ks], pr.activation[ks]
-        PE[rows] = np.where(np.isfinite(pr.activation[ks]), pr.eps[ks], np.nan)
-        PL[rows] = pr.lam[ks] if certify else np.nan
+        self.has_answer[rows] = True
+        self.PX[rows], self.PB[rows], self.PA[rows] = pr.x[ks], pr.beta[ks], pr.activation[ks]
+        self.PE[rows] = np.where(np.isfinite(pr.activation[ks]), pr.eps[ks], np.nan)
+        self.PL[rows] = pr.lam[ks] if certify else np.nan
         if certify:
-            done[rows] = True
+            self.done[rows] = True
 
-    def polish_budget(sweep):
-        # Most postures certify within a few Newton steps of the polish; the few whose
-        # working set needs many changes get more steps in later sweeps.
-        return options.polish_iterations if sweep <= 3 else 4 * options.polish_iterations if sweep <= 6 else 100
+    def polish_rows(self, rows, x, beta, eps, max_iterations: int = 100, lam=None):
+        """The polish of postures ``rows`` from (x, β, ε), its time counted."""
+        tp = time.perf_counter()
+        pr = polish(self.block.rows(rows), self.params, x, beta, eps, max_iterations=max_iterations, lam=lam)
+        self.timings["polish"] += time.perf_counter() - tp
+        return pr
 
-    def screen(rows):
+    def screen(self, rows):
         """Drop the postures ``rows`` whose load the muscles cannot balance (one stacked
         feasibility LP per chunk): they never certify, and sweeping them costs the most."""
         if rows.size == 0:
             return rows
-        gap, _ = feasibility_gaps(theta[rows], mext[rows], params)
-        bad = rows[~balanced(gap, mext[rows])]
-        done[bad] = infeasible[bad] = True
+        gap, _ = feasibility_gaps(self.theta[rows], self.mext[rows], self.params)
+        bad = rows[~balanced(gap, self.mext[rows])]
+        self.done[bad] = self.infeasible[bad] = True
         for p in bad:
-            messages[p] = "the muscles cannot balance the load (feasibility LP)"
-        return rows[~done[rows]]
+            self.messages[p] = "the muscles cannot balance the load (feasibility LP)"
+        return rows[~self.done[rows]]
 
-    def stacked(solve, data, width):
-        """Solve one step's QP for every open posture, chunk by chunk, each chunk on the
-        smallest stack that holds it, padded with copies of its first posture. ``data``
-        holds the step's arrays (one row per posture); returns the solutions (one row of
-        ``width`` per posture, NaN where the QP failed) and each failed posture's status."""
-        out, failed = np.full((data[0].shape[0], width), np.nan), {}
+    def stacked(self, step: str, data, width: int):
+        """Solve one step's QP (``step`` "forces" or "betas") for every open posture, chunk
+        by chunk, each chunk on the smallest stack that holds it, padded with copies of
+        its first posture. ``data`` holds the step's arrays (one row per posture); returns
+        the solutions (one row of ``width`` per posture, NaN where the QP failed) and each
+        failed posture's status."""
+        out = np.full((data[0].shape[0], width), np.nan)
+        failed: dict[int, str] = {}
         for part in chunks(np.arange(data[0].shape[0])):
             size = stack_size(part.size)
             rows = np.r_[part, np.full(size - part.size, part[0])]
             tb = time.perf_counter()
-            sub = stacked_subproblems(size)
+            sub = built_stack(self.workspace, size)
             tq = time.perf_counter()
-            timings["build"] += tq - tb
-            sol, status = solve(sub, *(v[rows] for v in data))
-            timings["qp"] += time.perf_counter() - tq
+            self.timings["build"] += tq - tb
+            parts = [v[rows] for v in data]
+            if step == "forces":
+                J, c0, sqrt_h, grad, lower, upper = parts
+                sol, status = sub.solve_forces(J, c0, sqrt_h, grad, lower, upper, self.options)
+            else:
+                B, b0, bmax = parts
+                sol = sub.solve_betas(B, b0, bmax, self.options)
+                status = sub.betas.status
+            self.timings["qp"] += time.perf_counter() - tq
             if sol is None:
                 failed.update((int(k), status) for k in part)
             else:
                 out[part] = sol[:part.size]
         return out, failed
 
-    def solve_forces(sub, *data):
-        return sub.solve_forces(*data, options)
-
-    def solve_betas(sub, *data):
-        b = sub.solve_betas(*data, options)
-        return b, sub.betas.status
-
-    def run_sweeps(open_idx):
+    def run_sweeps(self, open_idx):
         """Alternate on the postures ``open_idx`` until each is certified or the sweeps
         run out; the state arrays are updated in place. Every sweep works on the
         postures still open, its QPs in bounded chunks."""
-        nonlocal sweep
-        sweep = 0
+        self.sweep = 0
         idx = open_idx
-        while idx.size and sweep < options.max_iterations:
-            m = idx.size
-            AFd, Awd, mx = AFd_all[idx], Awd_all[idx], mext[idx]
-            s, ms, bmax = s_all[idx], ms_all[idx], bmax_all[idx]
-            x, beta, eps, lam, rho = X[idx], BETA[idx], EPS[idx], LAM[idx], RHO[idx]
-            active = np.ones(m, dtype=bool)
+        while idx.size and self.sweep < self.options.max_iterations:
+            idx = self.one_sweep(idx)
 
-            def matrix(beta):
-                M = AFd.copy()
-                M[:, :, _SEL] += Awd * beta[:, None, :]
-                return M
+    def one_sweep(self, idx):
+        """One sweep on the open postures ``idx``; returns those still open after it."""
+        options = self.options
+        o = _Open(self, idx)
+        self.sweep += 1
+        self.iterations[idx] += 1
+        m0, m_mid = self.forces_step(o)
+        c = self.beta_step(o, m0, m_mid)
+        # 3. Multipliers and penalty.
+        o.lam = np.where(o.active[:, None], o.lam + o.rho[:, None] * c, o.lam)
+        o.rho = np.where(o.active, np.minimum(o.rho * options.rho_growth, options.rho_max), o.rho)
+        self.X[idx], self.BETA[idx], self.EPS[idx], self.LAM[idx], self.RHO[idx] = o.x, o.beta, o.eps, o.lam, o.rho
+        # The polish, where the coupling residual is small enough to trust the
+        # active set; it certifies or the sweeps go on.
+        if self.sweep >= options.min_iterations:
+            self.polish_open(o, c)
+        # The postures still open by now stall in the alternation (the loads
+        # the muscles cannot balance were screened out): try the relaxation's start.
+        if self.sweep == options.feasibility_check_after:
+            self.rescue_from_relaxation(idx[o.active])
+            o.active &= ~self.done[idx]
+        self.bar.update(self.sweep, int(self.done.sum()), self.n)
+        idx = idx[o.active]
+        if self.sweep == 1:
+            # Most feasible postures certify in the first sweep; of the others,
+            # those the muscles cannot balance never will.
+            idx = self.screen(idx)
+        return idx
 
-            def residual(x, beta):
-                return (np.einsum("pjm,pm->pj", matrix(beta), x) + mx) / ms[:, None]
+    def forces_step(self, o: _Open):
+        """1. β fixed: the forces (and through the Hill inversion, activations, strains)
+        of the open postures, by the forces QP and a backtracking line search on the
+        merit. Returns the merit before and after."""
+        options, s = self.options, o.s
+        e, a, phi, dphi, d2phi = local_inversion(o.x, o.eps, self.params)
+        o.eps = e
+        sr = np.sqrt(o.rho)
+        J = o.matrix(o.beta) * (s[:, None, None] / o.ms[:, None, None]) * sr[:, None, None]
+        c = o.residual(o.x, o.beta)
+        y = o.x / s[:, None]
+        d_step, failed = self.stacked("forces", (
+            J, sr[:, None] * c + o.lam / sr[:, None], np.sqrt(np.clip(d2phi, options.min_curvature, None)),
+            dphi / s[:, None], -y, np.maximum(self.cap / s[:, None] - y, 0.0)), 6)
+        for k, status in failed.items():
+            self.messages[o.idx[k]] = f"QP solver {options.qp_solver} failed on the forces step: {status}"
+            o.active[k] = False
+        step = np.where(o.active[:, None], np.nan_to_num(d_step), 0.0) * s[:, None]
+        x, beta, eps, lam, rho = o.x, o.beta, o.eps, o.lam, o.rho
+        m0, _, _ = o.merit(x, beta, eps, lam, rho)
+        t = np.ones(x.shape[0])
+        for _ in range(40):
+            xt = np.clip(x + t[:, None] * step, 0.0, self.cap)
+            m1, _, _ = o.merit(xt, beta, eps, lam, rho)
+            worse = m1 > m0 + 1e-13 * np.abs(m0)
+            if not worse.any():
+                break
+            t[worse] *= 0.5
+        t[worse] = 0.0
+        o.x = np.where(o.active[:, None], np.clip(x + t[:, None] * step, 0.0, self.cap), x)
+        m_mid, o.eps, _ = o.merit(o.x, beta, eps, lam, rho)
+        return m0, m_mid
 
-            def merit(x, beta, eps, lam, rho):
-                e, a, phi, dphi, d2phi = local_inversion(x, eps, params)
-                c = residual(x, beta)
-                r = np.sqrt(rho)[:, None]
-                return phi.sum(1) / s**2 + 0.5 * np.sum((r * c + lam / r) ** 2, axis=1), e, phi.sum(1)
+    def beta_step(self, o: _Open, m0, m_mid):
+        """2. Forces fixed: β of the open postures by the β QP, kept where it does not
+        raise the merit. Returns the scaled equilibrium residual after it."""
+        x, eps, lam, rho, ms = o.x, o.eps, o.lam, o.rho, o.ms
+        sr = np.sqrt(rho)
+        B = o.Awd * x[:, None, BETA_COLUMNS] / ms[:, None, None] * sr[:, None, None]
+        base = (np.einsum("pjm,pm->pj", o.AFd, x) + o.mx) / ms[:, None]
+        b_new, _ = self.stacked("betas", (B, sr[:, None] * base + lam / sr[:, None], o.bmax), 4)
+        solved = np.all(np.isfinite(b_new), axis=1)
+        cand = np.clip(np.where(solved[:, None], b_new, o.beta), 0.0, o.bmax)
+        m_new, _, _ = o.merit(x, cand, eps, lam, rho)
+        # Keep the new β only where it does not raise the merit (solver tolerance).
+        better = (m_new <= m_mid) & o.active & solved
+        o.beta = np.where(better[:, None], cand, o.beta)
+        m_end, _, cost = o.merit(x, o.beta, eps, lam, rho)
+        c = o.residual(x, o.beta)
+        if self.trace is not None:
+            for k in np.flatnonzero(o.active):
+                self.trace[o.idx[k]].append({
+                    "merit": float(m_end[k]), "cost": float(cost[k]), "residual": float(np.abs(c[k]).max() * ms[k]),
+                    "beta": [float(v) for v in o.beta[k]], "merit_before": float(m0[k]),
+                    "merit_after_forces": float(m_mid[k]), "rho": float(rho[k])})
+        return c
 
-            sweep += 1
-            iterations[idx] += 1
-            # 1. β fixed: forces (and through the Hill inversion, activations, strains).
-            e, a, phi, dphi, d2phi = local_inversion(x, eps, params)
-            eps = e
-            sr = np.sqrt(rho)
-            J = matrix(beta) * (s[:, None, None] / ms[:, None, None]) * sr[:, None, None]
-            c = residual(x, beta)
-            y = x / s[:, None]
-            d_step, failed = stacked(solve_forces, (
-                J, sr[:, None] * c + lam / sr[:, None], np.sqrt(np.clip(d2phi, options.min_curvature, None)),
-                dphi / s[:, None], -y, np.maximum(cap / s[:, None] - y, 0.0)), 6)
-            for k, status in failed.items():
-                messages[idx[k]] = f"QP solver {options.qp_solver} failed on the forces step: {status}"
-                active[k] = False
-            step = np.where(active[:, None], np.nan_to_num(d_step), 0.0) * s[:, None]
-            m0, _, _ = merit(x, beta, eps, lam, rho)
-            t = np.ones(m)
-            for _ in range(40):
-                xt = np.clip(x + t[:, None] * step, 0.0, cap)
-                m1, _, _ = merit(xt, beta, eps, lam, rho)
-                worse = m1 > m0 + 1e-13 * np.abs(m0)
-                if not worse.any():
-                    break
-                t[worse] *= 0.5
-            t[worse] = 0.0
-            x = np.where(active[:, None], np.clip(x + t[:, None] * step, 0.0, cap), x)
-            m_mid, eps, _ = merit(x, beta, eps, lam, rho)
-            # 2. Forces fixed: β.
-            B = Awd * x[:, None, _SEL] / ms[:, None, None] * sr[:, None, None]
-            base = (np.einsum("pjm,pm->pj", AFd, x) + mx) / ms[:, None]
-            b_new, _ = stacked(solve_betas, (B, sr[:, None] * base + lam / sr[:, None], bmax), 4)
-            solved = np.all(np.isfinite(b_new), axis=1)
-            cand = np.clip(np.where(solved[:, None], b_new, beta), 0.0, bmax)
-            m_new, _, _ = merit(x, cand, eps, lam, rho)
-            # Keep the new β only where it does not raise the merit (solver tolerance).
-            better = (m_new <= m_mid) & active & solved
-            beta = np.where(better[:, None], cand, beta)
-            m_end, _, cost = merit(x, beta, eps, lam, rho)
-            c = residual(x, beta)
-            if options.trace:
-                for k in np.flatnonzero(active):
-                    per_posture_trace[idx[k]].append({
-                        "merit": float(m_end[k]), "cost": float(cost[k]), "residual": float(np.abs(c[k]).max() * ms[k]),
-                        "beta": [float(v) for v in beta[k]], "merit_before": float(m0[k]),
-                        "merit_after_forces": float(m_mid[k]), "rho": float(rho[k])})
-            # 3. Multipliers and penalty.
-            lam = np.where(active[:, None], lam + rho[:, None] * c, lam)
-            rho = np.where(active, np.minimum(rho * options.rho_growth, options.rho_max), rho)
-            X[idx], BETA[idx], EPS[idx], LAM[idx], RHO[idx] = x, beta, eps, lam, rho
-            # The polish, where the coupling residual is small enough to trust the
-            # active set; it certifies or the sweeps go on.
-            if sweep >= options.min_iterations:
-                try_now = np.flatnonzero(active & (np.abs(c).max(1) <= options.polish_threshold))
-                if try_now.size:
-                    tp = time.perf_counter()
-                    g = idx[try_now]
-                    pr = polish(PostureBlock(AF[g], Aw[g], mext[g]), params, x[try_now], beta[try_now], eps[try_now],
-                                max_iterations=polish_budget(sweep))
-                    timings["polish"] += time.perf_counter() - tp
-                    keep(g[pr.kkt], pr, np.flatnonzero(pr.kkt))
-                    active &= ~done[idx]
-                # Warm start from a neighbour: on a trajectory the posture next to a
-                # certified one usually shares its active set, so polish from there too.
-                open_rows = np.flatnonzero(active)
-                ks, qs = [], []
-                for side in (-1, 1):
-                    q = idx[open_rows] + side
-                    ok = (q >= 0) & (q < n)
-                    ok[ok] = has_answer[q[ok]]
-                    ks.append(open_rows[ok])
-                    qs.append(q[ok])
-                # (each posture's left neighbour first)
-                order = np.argsort(np.concatenate(ks), kind="stable")
-                ks, qs = np.concatenate(ks)[order], np.concatenate(qs)[order]
-                if ks.size:
-                    polish_from_certified(idx[ks], qs, eps[ks], polish_budget(sweep))
-                    active &= ~done[idx]
-            # The postures still open by now stall in the alternation (the loads
-            # the muscles cannot balance were screened out): try the relaxation's start.
-            if sweep == options.feasibility_check_after:
-                rescue_from_relaxation(idx[active])
-                active &= ~done[idx]
-            bar.update(sweep, int(done.sum()), n)
-            idx = idx[active]
-            if sweep == 1:
-                # Most feasible postures certify in the first sweep; of the others,
-                # those the muscles cannot balance never will.
-                idx = screen(idx)
+    def polish_open(self, o: _Open, c):
+        """Polish the open postures whose residual ``c`` is small, then those next to a
+        certified posture from its answer; the certified ones are done."""
+        idx, budget = o.idx, polish_budget(self.sweep, self.options)
+        try_now = np.flatnonzero(o.active & (np.abs(c).max(1) <= self.options.polish_threshold))
+        if try_now.size:
+            g = idx[try_now]
+            pr = self.polish_rows(g, o.x[try_now], o.beta[try_now], o.eps[try_now], max_iterations=budget)
+            self.keep(g[pr.kkt], pr, np.flatnonzero(pr.kkt))
+            o.active &= ~self.done[idx]
+        # Warm start from a neighbour: on a trajectory the posture next to a
+        # certified one usually shares its active set, so polish from there too.
+        open_rows = np.flatnonzero(o.active)
+        ks, qs = [], []
+        for side in (-1, 1):
+            q = idx[open_rows] + side
+            ok = (q >= 0) & (q < self.n)
+            ok[ok] = self.has_answer[q[ok]]
+            ks.append(open_rows[ok])
+            qs.append(q[ok])
+        # (each posture's left neighbour first)
+        order = np.argsort(np.concatenate(ks), kind="stable")
+        k_all, q_all = np.concatenate(ks)[order], np.concatenate(qs)[order]
+        if k_all.size:
+            self.polish_from_certified(idx[k_all], q_all, o.eps[k_all], budget)
+            o.active &= ~self.done[idx]
 
-    def rescue_from_relaxation(rows):
+    def rescue_from_relaxation(self, rows):
         """Polish postures ``rows`` from the lifted problem's LP relaxation, a start in
         the global optimum's basin: for the few postures that stall in the alternation
         (near the muscles' capacity the penalty schedule shared by a stack suits them
         badly). The certified ones are done."""
         tp = time.perf_counter()
         for part in chunks(rows):
-            rl, pr = polish_from_relaxation(PostureBlock(AF[part], Aw[part], mext[part]), params)
+            rl, pr = polish_from_relaxation(self.block.rows(part), self.params)
             if pr is not None:
                 ks = np.flatnonzero(pr.kkt)
-                rows = part[rl.feasible][ks]
-                X[rows], BETA[rows], EPS[rows], LAM[rows] = pr.x[ks], pr.beta[ks], pr.eps[ks], pr.lam[ks]
-                keep(rows, pr, ks)
-                for p in rows:
-                    messages[p] = ""
-        timings["polish"] += time.perf_counter() - tp
+                got = part[rl.feasible][ks]
+                self.X[got], self.BETA[got] = pr.x[ks], pr.beta[ks]
+                self.EPS[got], self.LAM[got] = pr.eps[ks], pr.lam[ks]
+                self.keep(got, pr, ks)
+                for p in got:
+                    self.messages[p] = ""
+        self.timings["polish"] += time.perf_counter() - tp
 
-    def polish_from_certified(rows, sources, eps0, budget):
+    def polish_from_certified(self, rows, sources, eps0, budget):
         """Polish postures ``rows`` starting from the certified answers of ``sources``
         (one each; a posture may appear more than once) and keep those that certify."""
-        tp = time.perf_counter()
         # The neighbour's multipliers start the Newton iteration (closer than least squares).
-        lam0 = PL[sources] if np.isfinite(PL[sources]).all() else None
-        pr = polish(PostureBlock(AF[rows], Aw[rows], mext[rows]), params, PX[sources], PB[sources], eps0, max_iterations=budget,
-                    lam=lam0)
-        timings["polish"] += time.perf_counter() - tp
+        lam0 = self.PL[sources] if np.isfinite(self.PL[sources]).all() else None
+        pr = self.polish_rows(rows, self.PX[sources], self.PB[sources], eps0, max_iterations=budget, lam=lam0)
         # Each posture's first polish that certifies.
-        ks = np.flatnonzero(pr.kkt & ~done[rows])
+        ks = np.flatnonzero(pr.kkt & ~self.done[rows])
         firsts, at = np.unique(rows[ks], return_index=True)
-        keep(firsts, pr, ks[at])
+        self.keep(firsts, pr, ks[at])
         return pr
 
-    def seed_from_neighbours(targets, both_sides=False):
+    def seed_from_neighbours(self, targets, both_sides=False):
         """Polish each posture of ``targets`` from the certified posture nearest to it
         in the sequence (a warm start along a trajectory), or from the nearest on
         either side (at a change of active set one side shares the posture's); keep
         what certifies."""
         # The postures with a polished answer (not those done for want of a load, nor
         # those the feasibility LP ruled out).
-        certified_idx = np.flatnonzero(has_answer)
+        certified_idx = np.flatnonzero(self.has_answer)
         if certified_idx.size == 0 or targets.size == 0:
             return
         # The certified neighbours on either side (targets are not certified).
@@ -513,67 +568,73 @@ def solve_alternating(theta, mext, params, options: SolverOptions) -> RawSolutio
             rows = targets
             # The nearer one; the left one at equal distance.
             near = np.where(has_l & (~has_r | (targets - left <= right - targets)), left, right)
-        pr = polish_from_certified(rows, near, EPS[near], options.polish_iterations)
+        pr = self.polish_from_certified(rows, near, self.EPS[near], self.options.polish_iterations)
         # The neighbour's point still starts the sweeps better than zero (for a posture
         # polished twice, its last polish).
         last = rows.size - 1 - np.unique(rows[::-1], return_index=True)[1]
-        last = last[~done[rows[last]]]
-        X[rows[last]], BETA[rows[last]], EPS[rows[last]] = pr.x[last], pr.beta[last], pr.eps[last]
+        last = last[~self.done[rows[last]]]
+        self.X[rows[last]], self.BETA[rows[last]], self.EPS[rows[last]] = pr.x[last], pr.beta[last], pr.eps[last]
 
-    # A trajectory (consecutive postures close together): alternate on every
-    # ``stride``-th posture, warm-start the others from those, then alternate on what
-    # is left. Otherwise every posture is alternated on at once.
-    smooth = n >= 16 and np.max(np.abs(np.diff(theta, axis=0))) <= options.trajectory_step
-    if options.warm_start and smooth:
-        coarse = np.unique(np.round(np.linspace(0, n - 1, max(2, n // options.trajectory_stride))).astype(int))
+    def seed_trajectory(self):
+        """On a trajectory: alternate on every ``trajectory_stride``-th posture, then
+        warm-start the others from those (the sweeps then alternate on what is left)."""
+        options, done = self.options, self.done
+        stride = max(2, self.n // options.trajectory_stride)
+        coarse = np.unique(np.round(np.linspace(0, self.n - 1, stride)).astype(int))
         coarse = coarse[~done[coarse]]
-        run_sweeps(coarse)
+        self.run_sweeps(coarse)
         # Seed from the nearest certified posture; what certifies seeds its neighbours
         # in the next round.
         for round_ in range(options.seed_rounds):
             before = int(done.sum())
-            seed_from_neighbours(np.flatnonzero(~done), both_sides=round_ > 0)
+            self.seed_from_neighbours(np.flatnonzero(~done), both_sides=round_ > 0)
             if round_ == 0:
                 # Most postures certify from their neighbour; of the others, those the
                 # muscles cannot balance never will.
-                screen(np.flatnonzero(~done))
+                self.screen(np.flatnonzero(~done))
             if done.sum() == before or done.all():
                 break
-    run_sweeps(np.flatnonzero(~done))
-    rescue_from_relaxation(np.flatnonzero(~done & ~infeasible))
-    bar.update(sweep, int(done.sum()), n, final=True)
-    bar.close()
-    certified = done & ~infeasible
-    # Postures that never certified: polish what there is, keep it if it balances (not
-    # those the feasibility LP ruled out: no point balances their load, and the polish
-    # would spend all its steps finding that out).
-    rest = np.flatnonzero(~done)
-    if rest.size:
-        tp = time.perf_counter()
-        pr = polish(PostureBlock(AF[rest], Aw[rest], mext[rest]), params, X[rest], BETA[rest], EPS[rest])
-        timings["polish"] += time.perf_counter() - tp
-        bal = np.isfinite(pr.balance) & (pr.balance <= 1e-10 * np.maximum(np.abs(mext[rest]).max(axis=1), 1e-300))
+
+    def finish(self, t0: float) -> RawSolution:
+        """The answer of every posture: the kept polished ones, and for those that never
+        certified the polish of their last point where it balances the load."""
+        certified = self.done & ~self.infeasible
+        # Postures that never certified: polish what there is, keep it if it balances (not
+        # those the feasibility LP ruled out: no point balances their load, and the polish
+        # would spend all its steps finding that out).
+        rest = np.flatnonzero(~self.done)
+        if rest.size:
+            self.polish_uncertified(rest)
+        has = self.has_answer
+        x = np.where(has[:, None], self.PX, self.X)
+        beta = np.where(has[:, None], self.PB, self.BETA)
+        lam, activation, strain = self.PL.copy(), self.PA.copy(), self.PE.copy()
+        x[self.zero_load] = 0.0
+        # The polished points carry their exact inversion already.
+        uninverted = ~has
+        if uninverted.any():
+            inv = invert_force(x[uninverted], self.params)
+            activation[uninverted], strain[uninverted] = inv.activation, inv.strain
+        raw = RawSolution(
+            force=x * self.params.fmax, activation=activation, strain=strain, beta=beta,
+            iterations=self.iterations, messages=self.messages, time_s=time.perf_counter() - t0,
+            kkt_point=certified | self.zero_load, trace=self.trace, lam=np.where(certified[:, None], lam, np.nan),
+            timings=self.timings,
+        )
+        self.timings["total"] = raw.time_s
+        return raw
+
+    def polish_uncertified(self, rest):
+        """Polish the postures ``rest`` that never certified from their last point; keep
+        the answer where it balances the load (not as a KKT point)."""
+        options, messages = self.options, self.messages
+        pr = self.polish_rows(rest, self.X[rest], self.BETA[rest], self.EPS[rest])
+        bal = np.isfinite(pr.balance) & (pr.balance <= 1e-10 * np.maximum(np.abs(self.mext[rest]).max(axis=1), 1e-300))
         # Balanced but not a KKT point: its multipliers are not the certificate's.
-        keep(rest[bal], pr, np.flatnonzero(bal), certify=False)
+        self.keep(rest[bal], pr, np.flatnonzero(bal), certify=False)
         for k, p in enumerate(rest):
             if bal[k]:
-                messages[p] = messages[p] or f"balanced, but without a KKT certificate (violation {pr.violation[k]:.2e})"
+                messages[p] = messages[p] or (f"balanced, but without a KKT certificate "
+                                              f"(violation {pr.violation[k]:.2e})")
             else:
                 messages[p] = messages[p] or f"did not converge in {options.max_iterations} sweeps"
-    x = np.where(has_answer[:, None], PX, X)
-    beta = np.where(has_answer[:, None], PB, BETA)
-    lam, activation, strain = PL.copy(), PA.copy(), PE.copy()
-    x[zero_load] = 0.0
-    # The polished points carry their exact inversion already.
-    uninverted = ~has_answer
-    if uninverted.any():
-        inv = invert_force(x[uninverted], params)
-        activation[uninverted], strain[uninverted] = inv.activation, inv.strain
-    raw = RawSolution(
-        force=x * fmax, activation=activation, strain=strain, beta=beta,
-        iterations=iterations, messages=messages, time_s=time.perf_counter() - t0,
-        certified=certified | zero_load, trace=per_posture_trace, lam=np.where(certified[:, None], lam, np.nan),
-    )
-    timings["total"] = raw.time_s
-    raw.timings = timings
-    return raw

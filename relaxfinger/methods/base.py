@@ -76,10 +76,11 @@ class RawSolution:
     iterations: np.ndarray
     messages: list[str]
     time_s: float
-    certified: np.ndarray | None = None
+    kkt_point: np.ndarray | None = None
     trace: list | None = None
     posture_time_s: np.ndarray | None = None
     lam: np.ndarray | None = None
+    timings: dict[str, float] = field(default_factory=dict)
 
 
 class progress:

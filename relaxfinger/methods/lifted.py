@@ -90,7 +90,7 @@ def solve_lifted(theta, mext, params, options: SolverOptions, lp_options: dict |
         activation[~inverted], strain[~inverted] = inv.activation, inv.strain
     raw = RawSolution(force=x * params.fmax, activation=activation, strain=strain, beta=beta,
                       iterations=iterations, messages=messages, time_s=time.perf_counter() - t0,
-                      certified=certified, lam=lam)
+                      kkt_point=certified, lam=lam)
     timings["total"] = raw.time_s
     raw.timings = timings
     return raw

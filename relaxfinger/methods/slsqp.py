@@ -373,6 +373,6 @@ def solve_direct(theta, mext, params, options: SolverOptions, label: str, solve_
     return solution_type(
         force=hill_force(act, eps, params), activation=act, strain=eps, beta=beta,
         iterations=iterations, messages=messages, time_s=time.perf_counter() - t0,
-        certified=np.zeros(n, dtype=bool), trace=None, posture_time_s=posture_time,
+        kkt_point=np.zeros(n, dtype=bool), trace=None, posture_time_s=posture_time,
         multistart=record,
     )
