@@ -36,7 +36,8 @@ from .methods.workspace import Workspace
 
 def _alternating(*args):
     from .methods.alternating import solve_alternating
-    return solve_alternating(*args)
+    from .methods.workspace import Workspace
+    return solve_alternating(*args, *(() if len(args) > 4 else (Workspace(),)))
 
 
 def _slsqp(*args):

@@ -30,7 +30,7 @@ def case(request):
     else:
         theta, mext = random_loads(4, 13)
     return (theta, mext, solve_ipopt(theta, mext, DEFAULT, SolverOptions(), Workspace()),
-            solve_alternating(theta, mext, DEFAULT, SolverOptions()))
+            solve_alternating(theta, mext, DEFAULT, SolverOptions(), Workspace()))
 
 
 def test_balance_and_agreement_with_alternating(case):

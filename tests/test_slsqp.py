@@ -26,7 +26,7 @@ def gravity_case():
     theta = closing_opening(13)[:7]  # extension to full flexion
     mext = gravity_moments(theta)
     return (theta, mext, solve_slsqp(theta, mext, DEFAULT, SolverOptions(), Workspace()),
-            solve_alternating(theta, mext, DEFAULT, SolverOptions()))
+            solve_alternating(theta, mext, DEFAULT, SolverOptions(), Workspace()))
 
 
 # ---------------------------------------------------------------------- derivatives
