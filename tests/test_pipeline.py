@@ -338,6 +338,7 @@ def slsqp_runs(random_alt):
     return single, multi
 
 
+@pytest.mark.slow
 def test_alternating_dominates_slsqp(random_alt, slsqp_runs, record_property):
     problem, alt = random_alt
     single, multi = slsqp_runs
@@ -364,7 +365,16 @@ def test_alternating_dominates_slsqp(random_alt, slsqp_runs, record_property):
     below = run_ok & (run_cost < c_alt[:, None] * (1 - 1e-9))
     assert not below.any(), f"a successful SLSQP run beat alternating at postures {np.flatnonzero(below.any(axis=1))}"
 
-    # Counted, not asserted (beyond ≥ 0): where single starts fail or land higher.
+    # The best of 20 is the best of its own runs: where it is validated optimal, some run
+    # succeeded, and the cost of the reported answer (written out above from its F, a, ε)
+    # is the least cost among that posture's successful runs in SLSQP's record.
+    assert run_ok[ok_multi].any(axis=1).all(), (
+        f"best of 20 validated optimal without a successful run at postures "
+        f"{np.flatnonzero(ok_multi & ~run_ok.any(axis=1))}")
+    best_run = np.where(run_ok, run_cost, np.inf).min(axis=1)
+    np.testing.assert_allclose(c_multi[ok_multi], best_run[ok_multi], rtol=1e-9, atol=0)
+
+    # Counted, not asserted: where single starts fail or land higher.
     single_fail = int((~ok_single).sum())
     single_high = int((ok_single & (rel(c_single) > 1e-9)).sum())
     run_fail = int((~run_ok).sum())
@@ -394,7 +404,6 @@ def test_alternating_dominates_slsqp(random_alt, slsqp_runs, record_property):
     print("\nSLSQP vs alternating on", problem.n, "random postures:")
     for k, v in summary.items():
         print(f"  {k}: {v:.3e}" if isinstance(v, float) else f"  {k}: {v}")
-    assert single_fail >= 0 and single_high >= 0 and run_fail >= 0 and run_high >= 0
 
 
 def test_near_capacity_feasible_loads_are_solved_within_capacity():
