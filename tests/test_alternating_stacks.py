@@ -73,6 +73,7 @@ def test_an_answer_does_not_depend_on_earlier_solves(tmp_path):
         assert np.array_equal(after_a[key], fresh[key]), key
 
 
+@pytest.mark.slow
 def test_five_thousand_unrelated_postures_in_bounded_stacks(tmp_path):
     """5000 unrelated postures: every QP stack built has at most MAX_STACK postures, every
     posture is certified, and each cost equals that of a second method (the lifted LP

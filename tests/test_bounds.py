@@ -65,6 +65,7 @@ def test_quadratic_floor_below_every_point_of_the_hill_curve():
     assert np.all(cost >= kappa * r**2 * (1 - 1e-12))
 
 
+@pytest.mark.slow
 def test_lower_bound_is_below_every_feasible_point_slsqp_and_ipopt_find():
     problem = random_problem(7, 25)
     alt = solve(problem)

@@ -18,7 +18,8 @@ ROOT = Path(__file__).resolve().parents[1]
 ARTEFACTS = ROOT / "test-artifacts"
 BROWSER = shutil.which("chromium") or shutil.which("chromium-browser") or shutil.which("google-chrome")
 
-pytestmark = pytest.mark.skipif(BROWSER is None, reason="no Chromium installed (Debian package 'chromium')")
+pytestmark = [pytest.mark.skipif(BROWSER is None, reason="no Chromium installed (Debian package 'chromium')"),
+              pytest.mark.slow]
 
 
 def chromium(*args, timeout=120):

@@ -64,7 +64,8 @@ def _G(a, e, c, ia):
     return X, X * X + c * X + a * a + (e / 0.5) ** 2
 
 
-@pytest.mark.parametrize("c", [-4.0, -2.0, -0.7, -0.05, 0.0, 0.3, 5.0])
+@pytest.mark.parametrize("c", [*(pytest.param(c, marks=pytest.mark.slow) for c in (-4.0, -2.0, -0.7, 0.0, 0.3)),
+                               -0.05, 5.0])
 def test_inner_minimum_brackets_a_brute_force_minimum(c):
     """lower ≤ the least G on a dense (a, ε) grid (a feasible value) ≤ ... and the grid's
     least value is within its resolution of upper; also restricted to a force window."""
@@ -139,6 +140,7 @@ def test_near_capacity_loads_are_certified_or_reported(near_capacity):
     assert closed >= 0.95 * len(doc["postures"])
 
 
+@pytest.mark.slow
 def test_certificates_are_valid_against_slsqp_and_ipopt_multistart(near_capacity):
     """No feasible point that 8-start SLSQP or IPOPT finds on 40 random and 60
     near-capacity postures lies below the reported lower bound."""
@@ -164,6 +166,7 @@ def test_certificates_are_valid_against_slsqp_and_ipopt_multistart(near_capacity
     assert checked >= 400
 
 
+@pytest.mark.slow
 def test_near_capacity_postures_close_at_the_dual_stage():
     """Five postures at 99–99.9 % of capacity where a muscle sits a hair below its
     capacity (φ' grows without bound there). With φ' of the model (a ≤ 1) the polish
@@ -199,6 +202,7 @@ def test_branch_and_bound_finds_the_global_optimum_from_a_poor_local_one():
     assert bb.lower <= optimum and (bb.cost - bb.lower) / bb.cost <= GAP
 
 
+@pytest.mark.slow
 def test_lifted_method_agrees_with_alternating_and_certifies():
     for problem in (load_problem(ROOT / "problems" / "closing_opening.toml"), random_problem(2, 60)):
         alt = solve(problem)
@@ -210,6 +214,7 @@ def test_lifted_method_agrees_with_alternating_and_certifies():
         assert max(p.to_json()["gap"] for p in lif.postures) <= GAP
 
 
+@pytest.mark.slow
 def test_root_nodes_close_a_gap_the_answer_left():
     """A posture at 90–99 % of capacity (seed 6, posture 152 of 300) where the
     alternating answer is a local optimum 0.24 % above the global one (the lumbrical on
@@ -259,6 +264,7 @@ def _multistart_points(problem, k, starts: int, seed: int):
     return costs
 
 
+@pytest.mark.slow
 def test_certified_kkt_only_where_no_cheaper_feasible_point_exists():
     """problems/bench/near_capacity.toml: where a muscle is a hair below its capacity the
     KKT certificate must use the model's φ' (a ≤ 1; 10–89 there, not the interior
@@ -309,6 +315,7 @@ def _table2_poor_local_optimum():
     return problem, AF, Aw, ref.cost, F, act, eps, beta, lam
 
 
+@pytest.mark.slow
 def test_branch_and_bound_keeps_nodes_open_when_highs_stops_early():
     """An LP that HiGHS stops at its iteration limit (scipy's ``maxiter``: a real run
     stopped after one simplex iteration) proves nothing about its node. From Table 2's
@@ -420,6 +427,7 @@ def test_strain_range_restricts_the_inner_minimum():
     assert free[0] < low[0] - 1e-5
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("seed, k, lo, hi", [(7, 78, 0.99, 0.999), (6, 152, 0.90, 0.99)])
 def test_near_capacity_postures_left_open_before_are_certified(seed, k, lo, hi):
     """Two near-capacity postures where the certificate stopped with a gap (seed 7 posture

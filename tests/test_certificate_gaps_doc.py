@@ -16,6 +16,9 @@ from relaxfinger.pipeline import solve
 from test_certificate import near_capacity_problem
 from test_doc_numbers import _NUMBER, assert_printed, find, table_rows
 
+# 500 near-capacity postures solved and certified once for the whole file (seconds).
+pytestmark = pytest.mark.slow
+
 B = "benchmarks/README.md"
 M = "docs/method.md"
 SETS = {"near capacity 90–99 % (seed 6)": (6, 300, 0.90, 0.99),

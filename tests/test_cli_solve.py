@@ -293,6 +293,7 @@ def test_help_mentions_both_methods(capsys):
 # --------------------------------------------------------------------------- a real process
 
 
+@pytest.mark.slow
 def test_subprocess_json_to_stdout(table2_doc):
     proc = subprocess.run([sys.executable, "-m", "relaxfinger", "solve", "problems/table2.toml", "--json", "-"],
                           cwd=ROOT, capture_output=True, text=True, timeout=120)
@@ -309,6 +310,7 @@ def test_subprocess_json_to_stdout(table2_doc):
     assert theirs["cost"] == pytest.approx(mine["cost"], rel=1e-12)
 
 
+@pytest.mark.slow
 def test_solver_banners_stay_off_stdout():
     """HiGHS prints a banner from C to standard output whenever it starts; with
     ``--json -`` standard output must still hold the JSON document and nothing else."""

@@ -102,6 +102,7 @@ def test_non_numeric_samples_is_a_usage_error(capsys, tmp_path):
     assert code == 2 and "invalid int value: 'many'" in err
 
 
+@pytest.mark.slow
 def test_unreachable_scheduler_exits_1_after_the_bounded_wait(tmp_path):
     """A port nobody listens on: status 1 after about --connect-timeout, one message,
     no traceback (a real process, so that anything printed at exit is seen too)."""
@@ -122,6 +123,7 @@ def test_unreachable_scheduler_exits_1_after_the_bounded_wait(tmp_path):
     assert not (tmp_path / "s").exists()
 
 
+@pytest.mark.slow
 def test_a_scheduler_without_workers_exits_1_after_the_bounded_wait(capsys, tmp_path):
     distributed = pytest.importorskip("distributed")
     with distributed.LocalCluster(n_workers=0, dashboard_address=None, silence_logs=50) as cluster:
@@ -134,6 +136,7 @@ def test_a_scheduler_without_workers_exits_1_after_the_bounded_wait(capsys, tmp_
     assert 1.5 <= elapsed < 20 and not (tmp_path / "s").exists()
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("preload, words", [
     ("import relaxfinger\nrelaxfinger.__version__ = '0.0.0-other'\n",
      "2 of its 2 workers run another relaxfinger version"),
@@ -154,6 +157,7 @@ def test_workers_with_another_or_no_relaxfinger_are_refused(capsys, tmp_path, pr
     assert len(err.strip().splitlines()) == 1 and not (tmp_path / "s").exists()
 
 
+@pytest.mark.slow
 def test_same_numbers_in_this_process_on_a_local_cluster_and_on_a_scheduler(capsys, tmp_path, three):
     """samples.csv byte for byte the same: --workers 0 (no Dask), the default local
     cluster with 2 worker processes, and a running cluster reached by its address."""
@@ -178,6 +182,7 @@ def test_same_numbers_in_this_process_on_a_local_cluster_and_on_a_scheduler(caps
     assert (tmp_path / "local" / "report.md").read_text(encoding="utf-8").startswith("# relaxfinger sweep\n")
 
 
+@pytest.mark.slow
 def test_bands_of_a_vanishing_spread_are_the_nominal_answer(capsys, tmp_path, three):
     """With a spread of 1e-9 every percentile is the nominal solution's value."""
     assert run(capsys, "sweep", three, "--samples", "5", "--vary", "fmax=1e-9", "--workers", "0", "--quiet",
@@ -205,6 +210,7 @@ def near_capacity_problem(tmp_path):
     return path
 
 
+@pytest.mark.slow
 def test_statistics_from_samples_csv_and_infeasible_samples(capsys, tmp_path):
     """Near capacity some samples are infeasible: exit 1, their rows have no forces, and the
     bands and rank correlations are those recomputed from samples.csv over the optimal
@@ -295,6 +301,7 @@ def test_committed_sweeps_reproduce():
                         assert float(row[f"{q}.{m}"]) == pytest.approx(mine[q][k][i], rel=1e-8, abs=1e-12), (name, k, q, m)
 
 
+@pytest.mark.slow
 def test_the_report_counts_the_samples_without_an_answer_per_posture(capsys, tmp_path):
     """Posture 0 holds a light load, posture 1 the near-capacity one: only posture 1 loses
     samples. summary.json, report.md and the one quiet line count them as samples.csv

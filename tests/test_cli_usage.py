@@ -88,6 +88,7 @@ def test_explain_of_an_infeasible_posture_shows_the_diagnosis_and_exits_1(tmp_pa
     assert "8. The certificate" not in out and "proven lower bound" not in out
 
 
+@pytest.mark.slow
 def test_explain_page_of_an_infeasible_posture_is_written_and_exits_1(tmp_path, capsys):
     page = tmp_path / "page.html"
     code, _, _ = run(capsys, "explain", infeasible_table2(tmp_path), "--html", page)

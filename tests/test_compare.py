@@ -44,6 +44,7 @@ def test_rows_judged_by_validation_against_the_certified_optimum():
     assert len(rows) == len(configs) * 13
 
 
+@pytest.mark.slow
 def test_two_runs_give_the_same_csv_apart_from_timing():
     configs, _ = configurations(["alternating", "lifted", "slsqp"], ["CLARABEL", "OSQP"], [1e-10], ["warm", "cold"])
     a = rows_csv(run_comparison(SMALL, configs)[0])

@@ -73,6 +73,7 @@ def test_sinusoid_amplitudes_come_back_as_the_normalised_curve(tmp_path, closing
     assert not cmp_.synthetic
 
 
+@pytest.mark.slow
 def test_report_with_emg_writes_the_comparison(tmp_path, closing):
     rec, mvc = sinusoid_recording(tmp_path, [2e-4, 1e-3, 5e-4], [0, 150, 299])
     out = tmp_path / "out"
@@ -82,6 +83,7 @@ def test_report_with_emg_writes_the_comparison(tmp_path, closing):
     assert "sEMG comparison" in text and "Pearson r" in text and "SYNTHETIC" not in text
 
 
+@pytest.mark.slow
 def test_synthetic_recordings_are_labelled(tmp_path, closing):
     from relaxfinger.studies.emg import synthetic_recording
 
@@ -193,7 +195,7 @@ def back_to_back_recording(tmp_path, amplitudes, fs=1000.0, hold=0.25):
     return rec, mvc, sig, mark
 
 
-@pytest.mark.parametrize("twitch, delay", [(0.005, 0.0), (0.15, 0.06)])
+@pytest.mark.parametrize("twitch, delay", [pytest.param(0.005, 0.0, marks=pytest.mark.slow), (0.15, 0.06)])
 def test_report_emg_uses_the_problems_twitch_time_and_delay(tmp_path, capsys, twitch, delay):
     import json
 

@@ -66,6 +66,7 @@ def test_trace_json_has_beta_by_name(tmp_path, capsys):
         assert {"merit", "cost", "residual"} <= set(it)
 
 
+@pytest.mark.slow
 def test_explain_command_and_html(tmp_path, capsys):
     page = tmp_path / "explain.html"
     assert main(["explain", CLOSING, "--posture", "150", "--html", str(page)]) == 0

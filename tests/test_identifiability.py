@@ -260,6 +260,7 @@ def test_small_pseudo_inverses_match_numpy():
     np.testing.assert_allclose(_pinv_small(cols), np.linalg.pinv(cols, rcond=1e-12), atol=1e-14)
 
 
+@pytest.mark.slow
 def test_chunked_enumeration_matches_linprog_and_is_chunk_free():
     """β intervals of 300 random postures (a third of the β muscles silent, so B is often
     rank one or has a unique solution) are the same whatever the chunk of postures, and

@@ -60,7 +60,8 @@ def test_report_folder_has_every_file(table2_report):
     assert not [p for p in table2_report.parent.iterdir() if p.name.startswith(".relaxfinger-report-")]
 
 
-@pytest.mark.parametrize("which, n", [("table2_report", 1), ("closing_report", 300)])
+@pytest.mark.parametrize("which, n", [("table2_report", 1),
+                                      pytest.param("closing_report", 300, marks=pytest.mark.slow)])
 def test_sto_files_follow_the_storage_format(which, n, request):
     folder = request.getfixturevalue(which)
     doc = json.loads((folder / "results.json").read_text())
@@ -79,6 +80,7 @@ def test_sto_files_follow_the_storage_format(which, n, request):
                                        [doc["postures"][k][key][m] for m in MUSCLES], rtol=1e-15)
 
 
+@pytest.mark.slow
 def test_csv_exports_match_the_json(closing_report):
     doc = json.loads((closing_report / "results.json").read_text())
     with open(closing_report / "forces_N.csv", newline="") as fh:
@@ -147,6 +149,7 @@ def test_bad_input_exits_2_and_writes_nothing(tmp_path, capsys):
     assert sorted(p.name for p in tmp_path.iterdir()) == ["a_file", "bad.toml"]
 
 
+@pytest.mark.slow
 def test_committed_reports_regenerate_to_the_same_numbers(tmp_path):
     """reports/regenerate.py into a temporary folder: every number of each results.json
     (forces, activations, strains, β, cost, lower bound) matches the committed one."""
@@ -175,6 +178,7 @@ def test_committed_reports_regenerate_to_the_same_numbers(tmp_path):
             p.name for p in (ROOT / "reports" / name).iterdir())
 
 
+@pytest.mark.slow
 def test_report_of_an_infeasible_problem_is_written_with_exit_1(tmp_path, capsys):
     """Table 2 read in N·m cannot be balanced: the report is still written, says so,
     and the exit status is 1."""

@@ -73,7 +73,8 @@ def test_chunk_bounds_are_balanced_and_cover_every_posture():
     assert {e - s for s, e in b} == {9, 10}
 
 
-@pytest.mark.parametrize("chunk_size, background", [(10_000, False), (70, False), (70, True), (25, True)])
+@pytest.mark.parametrize("chunk_size, background", [(10_000, False), pytest.param(70, False, marks=pytest.mark.slow),
+                                                     (70, True), pytest.param(25, True, marks=pytest.mark.slow)])
 def test_streamed_json_and_csv_are_the_documents_bytes(tmp_path, chunk_size, background):
     """Infeasible postures too (10 N at the fingertip: diagnosis records); several
     chunks or one; written here or by the writer process."""
@@ -220,6 +221,7 @@ def _writer_of(proc, timeout_s=60.0) -> int:
     raise AssertionError("no writer process")
 
 
+@pytest.mark.slow
 @pytest.mark.skipif(not Path("/proc/self/stat").exists(), reason="finds processes in /proc")
 @pytest.mark.parametrize("victim", ["writer", "run"])
 def test_cli_run_or_writer_killed_mid_run_leaves_no_file(tmp_path, victim):
@@ -247,6 +249,7 @@ def test_cli_run_or_writer_killed_mid_run_leaves_no_file(tmp_path, victim):
     assert list(out.iterdir()) == []
 
 
+@pytest.mark.slow
 def test_cli_json_to_stdout_from_the_writer_process(tmp_path):
     """--json - in a real process (its standard output a pipe): the document of the
     chunks, from the writer process."""
@@ -334,6 +337,7 @@ def _same_chunks(a, b):
             np.testing.assert_array_equal(getattr(x.columns, name), getattr(y.columns, name))
 
 
+@pytest.mark.slow
 def test_chunks_on_dask_equal_chunks_in_process_bit_for_bit(trajectory_96, in_process, cluster):
     client, _ = cluster
     on_dask = list(iter_chunks(trajectory_96, "alternating", SolverOptions(), True, chunk_size=24, client=client))
@@ -342,6 +346,7 @@ def test_chunks_on_dask_equal_chunks_in_process_bit_for_bit(trajectory_96, in_pr
     assert all(c.columns.counts()["optimal"] == 24 for c in on_dask)
 
 
+@pytest.mark.slow
 def test_a_worker_killed_mid_run_loses_no_posture(trajectory_96, in_process, cluster):
     client, marker = cluster
     got = list(iter_chunks(trajectory_96, "alternating", SolverOptions(), True, chunk_size=24, client=client,
@@ -353,6 +358,7 @@ def test_a_worker_killed_mid_run_loses_no_posture(trajectory_96, in_process, clu
     assert [p.index for p in result_postures] == list(range(96))
 
 
+@pytest.mark.slow
 def test_cli_solve_on_a_local_cluster_writes_the_in_process_document(tmp_path):
     """--workers 2 and --chunk-size: the document equals the in-process one but for times
     and environment."""
@@ -381,6 +387,7 @@ def _progress_states(stderr: str):
     return [tuple(int(v) if v else -1 for v in m.groups()) for m in _COUNTS.finditer(stderr)]
 
 
+@pytest.mark.slow
 def test_progress_counts_every_stage_and_never_goes_back(tmp_path):
     path = _trajectory(tmp_path, 90)
     env = {**os.environ, "RELAXFINGER_PROGRESS": "1"}

@@ -48,6 +48,7 @@ def test_sampled_parameters_scale_what_they_should_and_solve():
     assert res.all_optimal and res.to_json()["postures"][0]["gap"] <= 1e-6
 
 
+@pytest.mark.slow
 def test_serial_and_distributed_sweeps_agree_and_a_killed_worker_loses_nothing():
     """A real LocalCluster with two worker processes: the same seed gives bit-identical
     results to the serial sweep; a worker killed while it runs samples of the sweep

@@ -6,9 +6,12 @@ import os
 import re
 from pathlib import Path
 
+import pytest
+
 ROOT = Path(__file__).resolve().parents[1]
 
 
+@pytest.mark.slow
 def test_tutorial_code_blocks_run(capsys):
     text = (ROOT / "docs" / "tutorial.md").read_text(encoding="utf-8")
     blocks = re.findall(r"```python\n(.*?)```", text, flags=re.S)
@@ -25,6 +28,7 @@ def test_tutorial_code_blocks_run(capsys):
     assert "True" in out and "gap" in out and "success" in out
 
 
+@pytest.mark.slow
 def test_sweep_guide_code_runs(capsys):
     """The Python example of docs/sweep.md."""
     text = (ROOT / "docs" / "sweep.md").read_text(encoding="utf-8")
