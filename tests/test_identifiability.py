@@ -53,6 +53,7 @@ def _random_case(rng, n):
     return theta, F, beta, mext
 
 
+@pytest.mark.slow
 def test_matches_linprog_on_random_balanced_postures():
     rng = np.random.default_rng(20140101)
     theta, F, beta, mext = _random_case(rng, 60)

@@ -119,30 +119,31 @@ def _own_nodes(func: ast.AST):
             stack.extend(ast.iter_child_nodes(node))
 
 
-def _locals(func: ast.FunctionDef | ast.AsyncFunctionDef | ast.Lambda) -> set[str]:
+def _locals(func: ast.FunctionDef | ast.AsyncFunctionDef | ast.Lambda, own: list[ast.AST]) -> set[str]:
+    """The names local to ``func`` (``own``: the nodes of its own scope)."""
     a = func.args
     names = {p.arg for p in a.posonlyargs + a.args + a.kwonlyargs + [a.vararg, a.kwarg] if p is not None}
-    for node in _own_nodes(func):
+    for node in own:
         if isinstance(node, ast.Name) and isinstance(node.ctx, (ast.Store, ast.Del)):
             names.add(node.id)
         elif isinstance(node, (ast.FunctionDef, ast.AsyncFunctionDef, ast.ClassDef)):
             names.add(node.name)
         elif isinstance(node, (ast.Import, ast.ImportFrom)):
             names |= {(x.asname or x.name).split(".")[0] for x in node.names}
-    declared_global = {n for node in _own_nodes(func) if isinstance(node, ast.Global) for n in node.names}
+    declared_global = {n for node in own if isinstance(node, ast.Global) for n in node.names}
     return names - declared_global
 
 
-def _mutations(func, module_names: set[str], shadowed: set[str]) -> list[tuple[str, int, str]]:
-    """(name, line, how) for each change ``func`` (its own scope) makes to a module-level name
-    (``shadowed``: the names that are local there)."""
+def _mutations(own: list[ast.AST], module_names: set[str], shadowed: set[str]) -> list[tuple[str, int, str]]:
+    """(name, line, how) for each change a function's own scope (its nodes ``own``) makes to
+    a module-level name (``shadowed``: the names that are local there)."""
     visible = module_names - shadowed
 
     def target(node: ast.expr) -> str | None:
         return node.id if isinstance(node, ast.Name) and node.id in visible else None
 
     out = []
-    for node in _own_nodes(func):
+    for node in own:
         if isinstance(node, ast.Global):
             out += [(n, node.lineno, "global") for n in node.names]
         elif (isinstance(node, ast.Subscript) and isinstance(node.ctx, (ast.Store, ast.Del))
@@ -177,8 +178,9 @@ def module_state(source: str) -> list[str]:
             for d in getattr(child, "decorator_list", []):
                 if _decorator_name(d) in CACHING_DECORATORS:
                     found.setdefault(where, []).append(f"@{_decorator_name(d)} (line {d.lineno})")
-            inside = shadowed | _locals(child)
-            for name, line, how in _mutations(child, names, inside):
+            own = list(_own_nodes(child))
+            inside = shadowed | _locals(child, own)
+            for name, line, how in _mutations(own, names, inside):
                 found.setdefault(name, []).append(f"{how} in {where} (line {line})")
             visit(child, inside)
 
