@@ -204,6 +204,7 @@ A_STRATEGY = st.floats(min_value=0.0, max_value=0.12, exclude_min=True, allow_na
 UNIT = st.floats(min_value=0.0, max_value=1.0, allow_nan=False)
 
 
+@pytest.mark.slow
 @settings(max_examples=300, deadline=None)
 @given(A=A_STRATEGY, u=UNIT)
 def test_property_round_trip(A, u):

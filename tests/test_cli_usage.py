@@ -57,6 +57,7 @@ def test_quiet_solve_that_exits_1_says_why_in_one_line(tmp_path, capsys, method)
     assert len(err.splitlines()) == 1
 
 
+@pytest.mark.slow
 def test_quiet_report_that_exits_1_says_why_in_one_line(tmp_path, capsys):
     code, out, err = run(capsys, "report", infeasible_table2(tmp_path), "--out", tmp_path / "r", "--quiet")
     assert code == 1 and out == "" and len(err.splitlines()) == 1
