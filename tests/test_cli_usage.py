@@ -57,6 +57,7 @@ def test_quiet_solve_that_exits_1_says_why_in_one_line(tmp_path, capsys, method)
     assert len(err.splitlines()) == 1
 
 
+@pytest.mark.slow
 def test_quiet_report_that_exits_1_says_why_in_one_line(tmp_path, capsys):
     code, out, err = run(capsys, "report", infeasible_table2(tmp_path), "--out", tmp_path / "r", "--quiet")
     assert code == 1 and out == "" and len(err.splitlines()) == 1
@@ -88,6 +89,7 @@ def test_explain_of_an_infeasible_posture_shows_the_diagnosis_and_exits_1(tmp_pa
     assert "8. The certificate" not in out and "proven lower bound" not in out
 
 
+@pytest.mark.slow
 def test_explain_page_of_an_infeasible_posture_is_written_and_exits_1(tmp_path, capsys):
     page = tmp_path / "page.html"
     code, _, _ = run(capsys, "explain", infeasible_table2(tmp_path), "--html", page)
