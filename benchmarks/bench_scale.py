@@ -144,7 +144,7 @@ def ipopt_ratio(n: int) -> dict | None:
         return None
     from relaxfinger.io.problem import load_problem
     from relaxfinger.pipeline import solve
-    from relaxfinger.methods.base import SolverOptions
+    from relaxfinger.methods.base import Options
 
     with tempfile.TemporaryDirectory() as tmp:
         problem = load_problem(trajectory_file(Path(tmp), n))
@@ -152,8 +152,8 @@ def ipopt_ratio(n: int) -> dict | None:
     t0 = time.perf_counter()
     ours = solve(problem)
     ours_wall = time.perf_counter() - t0
-    ours_t = ours.time_s + ours.extra["certificate_time_s"]
-    ip = solve(problem, "ipopt", SolverOptions(), certify=False)
+    ours_t = ours.time_s + ours.certificate_time_s
+    ip = solve(problem, "ipopt", Options(), certify=False)
     diff = max(abs(a.cost - b.cost) / b.cost for a, b in zip(ours.postures, ip.postures) if b.cost > 0)
     return {"frames": n, "alternating_certified_s": ours_t, "alternating_wall_s": ours_wall, "ipopt_s": ip.time_s,
             "ratio": ip.time_s / ours_t, "largest_cost_difference": diff}

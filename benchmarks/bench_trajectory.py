@@ -46,16 +46,16 @@ sys.path.insert(0, str(ROOT))
 from relaxfinger.io.problem import load_problem  # noqa: E402
 from relaxfinger.pipeline import solve  # noqa: E402
 from relaxfinger.methods import alternating  # noqa: E402
-from relaxfinger.methods.base import SolverOptions  # noqa: E402
+from relaxfinger.methods.base import AlternatingOptions, Options  # noqa: E402
 
 
 def run(problem, method, certified=False, **kw):
     """In-process solve time (and, with ``certified``, plus the time of the proven lower
     bounds) and the costs."""
-    res = solve(problem, method, SolverOptions(**kw), certify=certified)
+    res = solve(problem, method, Options(alternating=AlternatingOptions(**kw)), certify=certified)
     costs = np.array([p.cost for p in res.postures])
     assert res.all_optimal, f"{method} {kw}: not every posture optimal"
-    extra = res.extra.get("certificate_time_s", 0.0) if certified else 0.0
+    extra = res.certificate_time_s or 0.0 if certified else 0.0
     if certified:
         gaps = [p.to_json()["gap"] for p in res.postures]
         assert max(gaps) <= 1e-6, f"{method}: largest gap {max(gaps):.1e}"
@@ -85,7 +85,7 @@ def per_posture(problem, **kw):
     t = 0.0
     costs = []
     for k in range(problem.n):
-        raw = alternating.solve_alternating(problem.theta[k:k + 1], problem.mext[k:k + 1], problem.params, SolverOptions(**kw))
+        raw = alternating.solve_alternating(problem.theta[k:k + 1], problem.mext[k:k + 1], problem.params, AlternatingOptions(**kw))
         t += raw.time_s
         from relaxfinger.certificate.check import paper_cost
         costs.append(paper_cost(raw.force, raw.activation, raw.strain, problem.params)[0])

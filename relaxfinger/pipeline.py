@@ -3,11 +3,12 @@
     >>> from relaxfinger.io.problem import load_problem
     >>> from relaxfinger.pipeline import solve
     >>> result = solve(load_problem("problems/table2.toml"))      # doctest: +SKIP
-    >>> result.postures[0].status                                 # doctest: +SKIP
-    'optimal'
+    >>> result.postures[0].status == "optimal"                    # doctest: +SKIP
+    True
 
-Every method has the signature ``method(theta, mext, params, options) -> RawSolution``;
-:func:`solve` then checks each returned point independently (:mod:`relaxfinger.certificate.check`),
+Every method (:data:`relaxfinger.methods.METHODS`) has the signature
+``method(theta, mext, params, options, workspace) -> RawSolution``; :func:`solve` then
+checks each returned point independently (:mod:`relaxfinger.certificate.check`),
 computes the neural activations, and for a point that fails the checks asks the
 feasibility LPs whether the load can be balanced at all.
 """
@@ -17,72 +18,54 @@ from __future__ import annotations
 import contextlib
 import dataclasses
 import time
-from typing import Any, Callable, Iterator
+from collections.abc import Iterator
+from typing import Any
 
-import cvxpy as cp
 import numpy as np
 
-from .model.activation import neural_from_activation
-from .certificate.certify import GAP_TOLERANCE, Certificate, certify as certify_answer
+from .certificate.certify import GAP_TOLERANCE
+from .certificate.certify import Certificate as LowerBounds
+from .certificate.certify import certify as certify_answer
 from .certificate.check import BOUNDS_TOL, HILL_TOL_N, paper_cost, residuals
-from .model.extensor import lifted_matrices
-from .formulation.feasibility import diagnose_all
 from .certificate.identifiability import beta_intervals
+from .formulation.feasibility import diagnose_all
+from .methods import METHODS, PLANNED_METHODS, installed_qp_solvers
+from .methods.base import AlternatingOptions, NlpOptions, Options, RawSolution, progress
+from .methods.workspace import Workspace
+from .model.activation import neural_from_activation
+from .model.extensor import lifted_matrices
 from .model.params import BETA_INDEX
-from .results import STATUSES, PostureColumns, Postures, SolveResult, length_change_m
-from .methods.base import RawSolution, SolverOptions, progress
-
-
-def _alternating(*args):
-    from .methods.alternating import solve_alternating
-    return solve_alternating(*args)
-
-
-def _slsqp(*args):
-    from .methods.slsqp import solve_slsqp
-    return solve_slsqp(*args)
-
-
-def _lifted(*args):
-    from .methods.lifted import solve_lifted
-    return solve_lifted(*args)
-
-
-def _ipopt(*args):
-    try:
-        from .methods.ipopt import solve_ipopt
-    except ImportError as exc:
-        raise UsageError(str(exc)) from None
-    return solve_ipopt(*args)
-
-
-#: The methods of this version, by name.
-METHODS: dict[str, Callable[..., RawSolution]] = {"alternating": _alternating, "lifted": _lifted, "slsqp": _slsqp,
-                                                  "ipopt": _ipopt}
-#: Methods of the contract that this version does not provide yet.
-PLANNED_METHODS: tuple[str, ...] = ()
-
-
-#: Methods whose answer is replaced by a cheaper point the certificate finds.
-ADOPT_BETTER = ("alternating", "lifted")
+from .model.problem import Problem
+from .results import STATUSES, Diagnosis, PostureColumns, Postures, SolveResult, Status, length_change_m
 
 
 class UsageError(ValueError):
     """An unknown method or QP solver: the message lists the valid names."""
 
 
-def qp_solvers() -> list[str]:
-    """CVXPY QP solvers installed here (the alternating method accepts any of them)."""
-    qp = {"CLARABEL", "OSQP", "SCS", "ECOS", "PIQP", "PROXQP", "HIGHS", "CVXOPT", "GUROBI", "MOSEK", "CPLEX", "DAQP", "QOCO"}
-    return sorted(s for s in cp.installed_solvers() if s in qp)
-
-
 def check_names(method: str, qp_solver: str | None) -> None:
+    """Raise :class:`UsageError` unless ``method`` is a method of this version and
+    ``qp_solver`` (for a method that takes one) is installed here."""
     if method not in METHODS:
         extra = f" ('{method}' is planned, not in this version)" if method in PLANNED_METHODS else ""
         raise UsageError(f"unknown method '{method}'{extra}; valid methods: {', '.join(METHODS)}")
-    if qp_solver is not None and method == "alternating" and qp_solver.upper() not in qp_solvers():
-        raise UsageError(f"QP solver '{qp_solver}' is not installed; installed QP solvers: {', '.join(qp_solvers())}")
+    if qp_solver is not None and METHODS[method].qp_solver and qp_solver.upper() not in installed_qp_solvers():
+        raise UsageError(f"QP solver '{qp_solver}' is not installed; installed QP solvers: "
+                         f"{', '.join(installed_qp_solvers())}")
+
+
+def run_method(method: str, problem: Problem, options: Options, workspace: Workspace) -> RawSolution:
+    """The raw answer of ``method`` for the postures of ``problem``, the method given its
+    own options (:meth:`Options.for_method`). A method whose packages are missing is a
+    :class:`UsageError` saying how to install them."""
+    spec = METHODS[method]
+    try:
+        spec.solve_function()
+    except ImportError as exc:
+        if not spec.requires:
+            raise
+        raise UsageError(str(exc)) from None
+    return spec.solve(problem.theta, problem.mext, problem.params, options.for_method(spec.options_group), workspace)
 
 
 #: Postures per chunk of a long trial: each chunk is solved, checked, certified and
@@ -98,7 +81,7 @@ def chunk_bounds(n: int, size: int = CHUNK_SIZE) -> list[tuple[int, int]]:
         raise UsageError(f"the chunk size must be at least 1, got {size}")
     k = max(1, -(-n // size))
     edges = [n * i // k for i in range(k + 1)]
-    return list(zip(edges[:-1], edges[1:]))
+    return list(zip(edges[:-1], edges[1:], strict=True))
 
 
 def sub_problem(problem, start: int, stop: int):
@@ -126,44 +109,47 @@ class ChunkResult:
     multistart_summary: list | None = None
 
 
-def solve_chunk(problem, start: int, method: str, options: SolverOptions, certify: bool = True) -> ChunkResult:
+def solve_chunk(problem: Problem, start: int, method: str, options: Options, certify: bool = True,
+                workspace: Workspace | None = None) -> ChunkResult:
     """Solve, check and certify every posture of ``problem`` (a chunk whose first
-    posture is posture ``start`` of the run). The answer depends on the chunk only, not
-    on what ran before it in the process (the alternation's stacks are chosen from the
+    posture is posture ``start`` of the run), in ``workspace`` (a new one when None, as
+    on a Dask worker). The answer depends on the chunk only, not on what ran before it
+    in the process or the workspace (the alternation's stacks are chosen from the
     chunk's postures alone), so a Dask worker gives the same bits as this process."""
     t0 = time.perf_counter()
-    raw = METHODS[method](problem.theta, problem.mext, problem.params, options)
+    raw = run_method(method, problem, options, Workspace() if workspace is None else workspace)
     out = assemble_chunk(problem, method, options, raw, certify, start)
     out.validation_time_s = time.perf_counter() - t0 - raw.time_s
     return out
 
 
-def iter_chunks(problem, method: str, options: SolverOptions, certify: bool = True, chunk_size: int = CHUNK_SIZE,
-                client=None, bar=None, task=None) -> Iterator[ChunkResult]:
+def iter_chunks(problem: Problem, method: str, options: Options, certify: bool = True, chunk_size: int = CHUNK_SIZE,
+                client=None, bar=None, workspace: Workspace | None = None) -> Iterator[ChunkResult]:
     """The chunks of ``problem``'s answer (:func:`chunk_bounds`) in order, each as soon
-    as it and those before it are done. With a ``dask.distributed`` client the chunks
-    run as tasks on its workers (a task whose worker dies runs again elsewhere, so no
-    posture is lost), else here one after the other; both give the same numbers.
-    ``task`` replaces :func:`solve_chunk` (same signature)."""
-    task = task or solve_chunk
+    as it and those before it are done (:func:`solve_chunk` each). With a
+    ``dask.distributed`` client the chunks run as tasks on its workers (a task whose
+    worker dies runs again elsewhere, so no posture is lost; each task has a workspace
+    of its own), else here one after the other in ``workspace``; both give the same
+    numbers."""
     bounds = chunk_bounds(problem.n, chunk_size)
-    if client is None:
-        for start, stop in bounds:
-            with bar.solving(start) if bar else contextlib.nullcontext():
-                chunk = task(sub_problem(problem, start, stop), start, method, options, certify)
-            if bar:
-                bar.advance(solved=len(chunk.columns), certified=len(chunk.columns))
-            yield chunk
+    if client is not None:
+        yield from _chunks_on_dask(client, problem, method, options, certify, bounds, bar)
         return
-    yield from _chunks_on_dask(client, problem, method, options, certify, bounds, bar, task)
+    workspace = Workspace() if workspace is None else workspace
+    for start, stop in bounds:
+        with bar.solving(start) if bar else contextlib.nullcontext():
+            chunk = solve_chunk(sub_problem(problem, start, stop), start, method, options, certify, workspace)
+        if bar:
+            bar.advance(solved=len(chunk.columns), certified=len(chunk.columns))
+        yield chunk
 
 
-def _chunks_on_dask(client, problem, method, options, certify, bounds, bar, task) -> Iterator[ChunkResult]:
+def _chunks_on_dask(client, problem, method, options, certify, bounds, bar) -> Iterator[ChunkResult]:
     from distributed import as_completed
 
     quiet = dataclasses.replace(options, progress=False)  # a worker's stderr is nobody's terminal
     # Each task carries its postures: a task's arguments survive the death of a worker.
-    futures = [client.submit(task, sub_problem(problem, a, b), a, method, quiet, certify,
+    futures = [client.submit(solve_chunk, sub_problem(problem, a, b), a, method, quiet, certify, None,
                              pure=False, retries=3) for a, b in bounds]
     order = {f.key: i for i, f in enumerate(futures)}
     if bar:
@@ -183,24 +169,28 @@ def _chunks_on_dask(client, problem, method, options, certify, bounds, bar, task
             following += 1
 
 
-def solve(problem, method: str = "alternating", options: SolverOptions | None = None,
-          certify: bool = True, *, chunk_size: int = CHUNK_SIZE, client=None, on_chunk=None) -> SolveResult:
-    """Solve every posture of ``problem`` (a :class:`~relaxfinger.io.problem.Problem`) with
-    ``method`` and validate the answers; with ``certify`` (the default) every optimal
-    posture also gets a proven lower bound on its global optimum. Raises
+def solve(problem: Problem, method: str = "alternating", options: Options | None = None, certify: bool = True, *,
+          workspace: Workspace | None = None, chunk_size: int = CHUNK_SIZE, client=None, on_chunk=None) -> SolveResult:
+    """Solve every posture of ``problem`` (a :class:`~relaxfinger.model.problem.Problem`)
+    with ``method`` and validate the answers; with ``certify`` (the default) every
+    optimal posture also gets a proven lower bound on its global optimum. Raises
     :class:`UsageError` for unknown names.
 
     The postures are solved in chunks of at most ``chunk_size`` (:func:`iter_chunks`;
     on the Dask ``client``'s workers if given); ``on_chunk(columns)`` receives each
-    chunk's :class:`~relaxfinger.results.PostureColumns` in order, e.g. to write it."""
-    options = options or SolverOptions()
+    chunk's :class:`~relaxfinger.results.PostureColumns` in order, e.g. to write it.
+    What the methods build (QP stacks, NLPs) is kept in ``workspace`` (a new one when
+    None): a caller that solves again passes the same one to skip the building."""
+    options = options or Options()
     check_names(method, options.qp_solver)
-    options = dataclasses.replace(options, qp_solver=options.qp_solver.upper())
+    options = dataclasses.replace(
+        options, alternating=dataclasses.replace(options.alternating, qp_solver=options.qp_solver.upper()))
     chunk_bounds(problem.n, chunk_size)  # a bad size before any work
+    workspace = Workspace() if workspace is None else workspace
     stages = ("solved",) + (("certified",) if certify else ()) + (("written",) if on_chunk else ())
     chunks = []
     with progress.pipeline(problem.n, problem.name, options.progress and problem.n > 1, stages) as bar:
-        for chunk in iter_chunks(problem, method, options, certify, chunk_size, client, bar):
+        for chunk in iter_chunks(problem, method, options, certify, chunk_size, client, bar, workspace):
             chunks.append(chunk)
             if on_chunk:
                 bar.doing("writing")
@@ -210,26 +200,23 @@ def solve(problem, method: str = "alternating", options: SolverOptions | None = 
     return _result(problem, method, options, chunks)
 
 
-def _result(problem, method: str, options: SolverOptions, chunks: list[ChunkResult]) -> SolveResult:
+def _result(problem: Problem, method: str, options: Options, chunks: list[ChunkResult]) -> SolveResult:
     """The run's result from its chunks: answers by column, times summed."""
-    opts = {k: v for k, v in dataclasses.asdict(options).items() if k not in ("progress",)}
     traces = [c.trace for c in chunks]
-    result = SolveResult(problem=problem.name, method=method,
-                         qp_solver=options.qp_solver if method == "alternating" else None,
-                         postures=Postures([c.columns for c in chunks]),
-                         time_s=sum(c.solve_time_s for c in chunks), options=opts,
-                         warnings=list(problem.warnings),
-                         trace=None if any(t is None for t in traces) else [r for t in traces for r in t])
-    result.extra["certificate_time_s"] = sum(c.certificate_time_s for c in chunks)
-    if all(c.multistart is not None for c in chunks):
-        result.extra["multistart"] = [r for c in chunks for r in c.multistart]
-        result.extra["multistart_summary"] = [r for c in chunks for r in c.multistart_summary]
-    if all(c.validation_time_s is not None for c in chunks):  # the document's last key, as before
-        result.extra["validation_time_s"] = sum(c.validation_time_s for c in chunks)
-    return result
+    multistart = all(c.multistart is not None for c in chunks)
+    validation = [c.validation_time_s for c in chunks]
+    return SolveResult(
+        problem=problem.name, method=method, qp_solver=options.qp_solver if METHODS[method].qp_solver else None,
+        postures=Postures([c.columns for c in chunks]), time_s=sum(c.solve_time_s for c in chunks),
+        options=options.to_json(METHODS[method].options_group), warnings=list(problem.warnings),
+        trace=None if any(t is None for t in traces) else [r for t in traces for r in t or ()],
+        certificate_time_s=sum(c.certificate_time_s for c in chunks),
+        multistart=[r for c in chunks for r in c.multistart or ()] if multistart else None,
+        multistart_summary=[r for c in chunks for r in c.multistart_summary or ()] if multistart else None,
+        validation_time_s=sum(t for t in validation if t is not None) if None not in validation else None)
 
 
-def assemble(problem, method: str, options: SolverOptions, raw: RawSolution, certify: bool = True) -> SolveResult:
+def assemble(problem: Problem, method: str, options: Options, raw: RawSolution, certify: bool = True) -> SolveResult:
     """Validate a method's raw answer for every posture of ``problem`` and build the
     result (one chunk)."""
     chunk = assemble_chunk(problem, method, options, raw, certify, 0)
@@ -241,10 +228,11 @@ def assemble(problem, method: str, options: SolverOptions, raw: RawSolution, cer
 CERTIFY_BLOCK = 1_000
 
 
-def _certificate(problem, arms, F, a, e, beta, ok, raw):
-    """The certificate of the answers ``ok`` (relaxfinger.certificate.certify), ``CERTIFY_BLOCK``
-    postures at a time."""
+def _lower_bounds(problem: Problem, arms, point, ok, raw: RawSolution) -> LowerBounds:
+    """The certificate of the answers ``ok`` (relaxfinger.certificate.certify),
+    ``CERTIFY_BLOCK`` postures at a time; ``point`` is (F, a, ε, β)."""
     n = problem.n
+    F, a, e, beta = point
     lam = raw.lam if raw.lam is not None else np.full((n, 3), np.nan)
     parts = []
     for b0 in range(0, n, CERTIFY_BLOCK):
@@ -255,112 +243,148 @@ def _certificate(problem, arms, F, a, e, beta, ok, raw):
         progress.passed("certified", b.stop - b.start)
     if len(parts) == 1:
         return parts[0]
-    return Certificate(
+    return LowerBounds(
         lower=np.concatenate([c.lower for c in parts]),
-        better={b0 + p: v for b0, c in zip(range(0, n, CERTIFY_BLOCK), parts) for p, v in c.better.items()},
+        better={b0 + p: v for b0, c in zip(range(0, n, CERTIFY_BLOCK), parts, strict=True)
+                for p, v in c.better.items()},
         stage=[s for c in parts for s in c.stage], nodes=np.concatenate([c.nodes for c in parts]),
         reason=[r for c in parts for r in c.reason])
 
 
-def _no_answer(k: int, diagnosis: dict | None, res, message: str) -> tuple[int, dict, str]:
-    """Status (index into STATUSES), diagnosis and message of posture ``k``, whose
-    answer failed the checks: infeasible where the feasibility LPs (``diagnosis``, from
-    :func:`~relaxfinger.formulation.feasibility.diagnose_all`) say the load cannot be balanced, else
-    failed, naming the checks."""
+def _no_answer(k: int, diagnosis: dict | None, res, message: str) -> tuple[int, Diagnosis]:
+    """Status (index into STATUSES) and diagnosis of posture ``k``, whose answer failed
+    the checks: infeasible where the feasibility LPs (``diagnosis``, from
+    :func:`~relaxfinger.formulation.feasibility.diagnose_all`) say the load cannot be
+    balanced, else failed, naming the checks (and the method's ``message``)."""
     if diagnosis is not None:
-        return STATUSES.index("infeasible"), diagnosis, diagnosis["message"]
+        return STATUSES.index(Status.INFEASIBLE), Diagnosis.from_json(diagnosis)
     failed = [name for name, v, tol in (("equilibrium", res.equilibrium_Nm[k], res.equilibrium_tol_Nm[k]),
                                         ("Hill relation", res.hill_N[k], HILL_TOL_N),
                                         ("bounds", res.bounds[k], BOUNDS_TOL)) if not (v <= tol)]
-    diagnosis = {"kind": "failed", "message": f"the returned point fails relaxfinger's checks: {', '.join(failed)}"
-                 + (f" ({message})" if message else ""), "checks_failed": failed}
-    return STATUSES.index("failed"), diagnosis, diagnosis["message"]
+    text = f"the returned point fails relaxfinger's checks: {', '.join(failed)}" + (f" ({message})" if message else "")
+    return STATUSES.index(Status.FAILED), Diagnosis(kind=Status.FAILED.value, message=text, checks_failed=failed)
 
 
-def assemble_chunk(problem, method: str, options: SolverOptions, raw: RawSolution, certify: bool = True,
+@dataclasses.dataclass
+class _Checked:
+    """A chunk's answers after the checks and the certificate: the point (force N,
+    activation, strain, β), the checks' residuals and verdict, the lower bounds (NaN
+    where none), the certificate's record (None where it did not run) and the method's
+    own cost of the postures whose answer the certificate's cheaper point replaced."""
+
+    F: np.ndarray
+    a: np.ndarray
+    e: np.ndarray
+    beta: np.ndarray
+    res: Any
+    ok: np.ndarray
+    lower: np.ndarray
+    bounds: LowerBounds | None = None
+    method_cost: dict[int, float] = dataclasses.field(default_factory=dict)
+
+
+def _check_and_certify(problem: Problem, arms: np.ndarray, method: str, raw: RawSolution, certify: bool) -> _Checked:
+    """The checks of a method's raw answer and, where it passes them, its certificate.
+    A cheaper point the certificate finds replaces the answer of a method that adopts
+    it (:attr:`~relaxfinger.methods.Method.adopts_better`); a baseline keeps its own
+    answer and its own gap."""
+    F, a, e, beta = (np.asarray(v, dtype=float) for v in (raw.force, raw.activation, raw.strain, raw.beta))
+    res = residuals(problem.theta, problem.mext, F, a, e, beta, problem.params)
+    out = _Checked(F, a, e, beta, res, res.passed(), np.full(problem.n, np.nan))
+    if not (out.ok.any() and certify):
+        return out
+    out.bounds = _lower_bounds(problem, arms, (F, a, e, beta), out.ok, raw)
+    out.lower = out.bounds.lower
+    if METHODS[method].adopts_better and out.bounds.better:
+        F, a, e, beta = F.copy(), a.copy(), e.copy(), beta.copy()
+        old_cost = paper_cost(F, a, e, problem.params)
+        for p, (Fp, ap, ep, bp) in out.bounds.better.items():
+            out.method_cost[p] = float(old_cost[p])
+            F[p], a[p], e[p], beta[p] = Fp, ap, ep, bp
+        out.F, out.a, out.e, out.beta = F, a, e, beta
+        out.res = residuals(problem.theta, problem.mext, F, a, e, beta, problem.params)
+        out.ok = out.res.passed()
+    return out
+
+
+def _kkt_point(raw: RawSolution, n: int) -> np.ndarray:
+    """(n,) where the method proved its point a KKT point of the lifted problem."""
+    flags = getattr(raw, "kkt_point", None)  # RawSolution.certified until its rename reaches every method
+    if flags is None:
+        flags = raw.certified
+    return np.asarray(flags if flags is not None else np.zeros(n, dtype=bool), dtype=bool)
+
+
+def assemble_chunk(problem: Problem, method: str, options: Options, raw: RawSolution, certify: bool = True,
                    start: int = 0) -> ChunkResult:
     """Validate a method's raw answer for the postures of ``problem`` (posture ``start``
     of the run onwards) and keep them by column."""
-    params = problem.params
-    n = problem.n
-    F = np.asarray(raw.force, dtype=float)
-    a = np.asarray(raw.activation, dtype=float)
-    e = np.asarray(raw.strain, dtype=float)
-    beta = np.asarray(raw.beta, dtype=float)
-    res = residuals(problem.theta, problem.mext, F, a, e, beta, params)
-    ok = res.passed()
+    params, n = problem.params, problem.n
     arms = problem.moment_arms_m
-    # Where the answer is optimal: a proven lower bound on the posture's global optimum
-    # (relaxfinger.certificate.certify). A cheaper point found on the way replaces the answer of the
-    # convex pipeline; a baseline keeps its own answer and its own gap.
-    lower = np.full(n, np.nan)
     t_cert = time.perf_counter()
-    cert = None
-    method_cost = {}
-    if ok.any() and certify:
-        cert = _certificate(problem, arms, F, a, e, beta, ok, raw)
-        lower = cert.lower
-        if method in ADOPT_BETTER and cert.better:
-            F, a, e, beta = F.copy(), a.copy(), e.copy(), beta.copy()
-            old_cost = paper_cost(F, a, e, params)
-            for p, (Fp, ap, ep, bp) in cert.better.items():
-                method_cost[p] = float(old_cost[p])
-                F[p], a[p], e[p], beta[p] = Fp, ap, ep, bp
-            res = residuals(problem.theta, problem.mext, F, a, e, beta, params)
-            ok = res.passed()
-    cost = paper_cost(F, a, e, params)
+    c = _check_and_certify(problem, arms, method, raw, certify)
+    ok, res = c.ok, c.res
+    cost = paper_cost(c.F, c.a, c.e, params)
     with np.errstate(invalid="ignore"):
-        u = neural_from_activation(np.clip(np.nan_to_num(a), 0.0, 1.0), params.shape_A)
+        u = neural_from_activation(np.clip(np.nan_to_num(c.a), 0.0, 1.0), params.shape_A)
     # β of a muscle without force is not identified by the answer.
-    identified = F[:, list(BETA_INDEX)] > 1e-9 * params.fmax[list(BETA_INDEX)]
-    beta_rep = np.where(identified, beta, np.nan)
+    identified = c.F[:, list(BETA_INDEX)] > 1e-9 * params.fmax[list(BETA_INDEX)]
     # Where the answer is optimal, how far each β can move without changing it.
     intervals = np.full((n, 4, 2), np.nan)
     if ok.any():
-        intervals[ok] = beta_intervals(problem.theta[ok], F[ok], problem.mext[ok], params, unbalanced="nan")
+        intervals[ok] = beta_intervals(problem.theta[ok], c.F[ok], problem.mext[ok], params, unbalanced="nan")
     certificate_time = time.perf_counter() - t_cert
     status = np.zeros(n, dtype=np.int8)
     messages = list(raw.messages) if raw.messages else [""] * n
     diagnoses = {}
     failed_rows = np.flatnonzero(~ok)
     found = diagnose_all(problem.theta[failed_rows], problem.mext[failed_rows], params)
-    for k, diagnosis in zip(failed_rows.tolist(), found):
-        status[k], diagnoses[k], messages[k] = _no_answer(k, diagnosis, res, messages[k])
-    certified = raw.certified if raw.certified is not None else np.zeros(n, dtype=bool)
+    for k, diagnosis in zip(failed_rows.tolist(), found, strict=True):
+        status[k], diagnoses[k] = _no_answer(k, diagnosis, res, messages[k])
+        messages[k] = diagnoses[k].message
     columns = PostureColumns(
-        start=start, angles_rad=problem.theta, mext_Nm=problem.mext, moment_arms_m=arms, force_N=F, activation=a,
-        strain=e, length_change_m=length_change_m(e, params), neural_activation=u, beta=beta_rep, cost=cost,
+        start=start, angles_rad=problem.theta, mext_Nm=problem.mext, moment_arms_m=arms,
+        force_N=c.F, activation=c.a, strain=c.e, length_change_m=length_change_m(c.e, params), neural_activation=u,
+        beta=np.where(identified, c.beta, np.nan), cost=cost,
         residuals={"equilibrium_Nm": np.asarray(res.equilibrium_Nm, dtype=float),
                    "hill_N": np.asarray(res.hill_N, dtype=float), "bounds": np.asarray(res.bounds, dtype=float)},
         iterations=np.asarray(raw.iterations, dtype=np.int64),
         time_s=None if raw.posture_time_s is None else np.asarray(raw.posture_time_s, dtype=float),
-        status=status, certified=np.asarray(certified, dtype=bool) & ok,
-        lower_bound=np.where(ok & np.isfinite(lower), lower, np.nan), beta_interval=intervals, message=messages,
-        diagnosis=diagnoses)
-    if cert is not None:
-        columns.tolerance, columns.closed_by, columns.reason = GAP_TOLERANCE, list(cert.stage), list(cert.reason)
-        columns.nodes, columns.method_cost = np.asarray(cert.nodes, dtype=np.int64), method_cost
+        status=status, kkt_point=_kkt_point(raw, n) & ok,
+        lower_bound=np.where(ok & np.isfinite(c.lower), c.lower, np.nan), beta_interval=intervals,
+        message=messages, diagnosis=diagnoses)
+    if c.bounds is not None:
+        columns.tolerance, columns.closed_by = GAP_TOLERANCE, list(c.bounds.stage)
+        columns.reason = list(c.bounds.reason)
+        columns.nodes, columns.method_cost = np.asarray(c.bounds.nodes, dtype=np.int64), c.method_cost
     chunk = ChunkResult(columns, raw.time_s, certificate_time, trace=raw.trace)
-    multistart = getattr(raw, "multistart", None)
-    if multistart is not None and options.starts > 1:
+    multistart = getattr(raw, "multistart", None)  # the direct NLP's record of every run
+    if multistart is not None and options.nlp.starts > 1:
         chunk.multistart = multistart
         chunk.multistart_summary = [
             multistart_summary(runs, float(lb) if np.isfinite(lb) else None)
-            for runs, lb in zip(multistart, columns.lower_bound)]
+            for runs, lb in zip(multistart, columns.lower_bound, strict=True)]
     return chunk
 
 
-def solver_options_from(problem, overrides: dict[str, Any]) -> SolverOptions:
-    """SolverOptions from a problem's ``[solver]`` table, then the given overrides
-    (None values are ignored): what the CLI uses."""
+def solver_options_from(problem: Problem, overrides: dict[str, Any]) -> Options:
+    """The options of a problem's ``[solver]`` table, then the given overrides (None
+    values are ignored): what the CLI uses. ``qp_solver`` is the alternation's;
+    ``tolerance``, ``starts`` and ``seed`` the direct NLP's; ``max_iterations`` both the
+    alternation's sweeps and the direct NLP's iterations."""
     table = dict(problem.solver)
     table.pop("method", None)
-    kw: dict[str, Any] = {}
-    for key in ("qp_solver", "tolerance", "max_iterations", "starts", "seed"):
-        if key in table:
-            kw[key] = table[key]
+    kw: dict[str, Any] = {key: table[key] for key in ("qp_solver", "tolerance", "max_iterations", "starts", "seed")
+                          if key in table}
     kw.update({k: v for k, v in overrides.items() if v is not None})
-    return SolverOptions(**kw)
+    unknown = set(kw) - {"qp_solver", "tolerance", "max_iterations", "starts", "seed", "trace", "progress",
+                         "warm_start"}
+    if unknown:
+        raise TypeError(f"unknown solver options: {', '.join(sorted(unknown))}")
+    alternating = {k: kw[k] for k in ("qp_solver", "max_iterations") if k in kw}
+    nlp = {k: kw[k] for k in ("tolerance", "max_iterations", "starts", "seed") if k in kw}
+    common = {k: kw[k] for k in ("trace", "progress", "warm_start") if k in kw}
+    return Options(alternating=AlternatingOptions(**alternating), nlp=NlpOptions(**nlp), **common)
 
 
 def multistart_summary(runs: list[dict], lower_bound: float | None, rtol: float = 1e-7) -> dict:

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import bisect
 import csv
+import enum
 import io
 import json
 from collections.abc import Sequence
@@ -21,7 +22,79 @@ import numpy as np
 from . import __version__
 from .model.params import BETA_MUSCLES, JOINTS, MOMENT_ARMS, MUSCLES
 
-STATUSES = ("optimal", "infeasible", "failed")
+
+class Status(enum.StrEnum):
+    """A posture's status, from relaxfinger's own checks (docs/contract.md): ``optimal``
+    (the answer passes the checks), ``infeasible`` (the feasibility LPs prove that the
+    muscles cannot balance the load), ``failed`` (the answer fails the checks, and the
+    load may be balanced). The value is the word the result JSON writes."""
+
+    OPTIMAL = "optimal"
+    INFEASIBLE = "infeasible"
+    FAILED = "failed"
+
+
+#: The statuses in the order of :attr:`PostureColumns.status`'s indices.
+STATUSES: tuple[Status, ...] = tuple(Status)
+
+
+@dataclass(frozen=True)
+class Diagnosis:
+    """Why a posture has no answer. ``kind`` is ``infeasible`` (the muscles cannot balance
+    the load: ``joints`` the per-joint required moment and range, ``shortfall_Nm`` the
+    feasibility LP's gap; formulation.feasibility) or ``failed`` (``checks_failed`` the
+    checks the returned point fails)."""
+
+    kind: str
+    message: str
+    joints: list[dict[str, Any]] | None = None
+    shortfall_Nm: float | None = None
+    checks_failed: list[str] | None = None
+
+    @classmethod
+    def from_json(cls, record: dict[str, Any]) -> Diagnosis:
+        """The diagnosis of a JSON record (:meth:`to_json`, or the feasibility LPs' record)."""
+        return cls(kind=record["kind"], message=record["message"], joints=record.get("joints"),
+                   shortfall_Nm=record.get("shortfall_Nm"), checks_failed=record.get("checks_failed"))
+
+    def to_json(self) -> dict[str, Any]:
+        """The posture's ``diagnosis`` record of the result JSON (docs/contract.md)."""
+        out: dict[str, Any] = {"kind": self.kind, "message": self.message}
+        if self.kind == Status.INFEASIBLE:
+            out.update(joints=self.joints, shortfall_Nm=self.shortfall_Nm)
+        else:
+            out["checks_failed"] = self.checks_failed
+        return out
+
+
+@dataclass(frozen=True)
+class Certificate:
+    """How a posture's lower bound was reached (relaxfinger.certificate.certify): the gap
+    ``tolerance``, the stage that closed the gap (``closed_by``), the branch-and-bound
+    ``nodes``, the ``reason`` a larger gap remains ("" when none), and ``method_cost``,
+    the method's own cost where the certificate found a cheaper point that replaced its
+    answer (None where the answer is the method's)."""
+
+    tolerance: float | None
+    closed_by: str | None
+    nodes: int
+    reason: str = ""
+    method_cost: float | None = None
+
+    @property
+    def improved(self) -> bool:
+        """Whether the answer is the certificate's cheaper point, not the method's."""
+        return self.method_cost is not None
+
+    def to_json(self) -> dict[str, Any]:
+        """The posture's ``certificate`` record of the result JSON (docs/contract.md)."""
+        out: dict[str, Any] = {"tolerance": self.tolerance, "closed_by": self.closed_by, "nodes": self.nodes}
+        if self.reason:
+            out["reason"] = self.reason
+        if self.method_cost is not None:
+            out["method_cost"] = self.method_cost
+            out["improved"] = True
+        return out
 
 
 def length_change_m(strain, params) -> np.ndarray:
@@ -31,29 +104,42 @@ def length_change_m(strain, params) -> np.ndarray:
     return np.asarray(strain, dtype=float) * params.muscle_length
 
 
-def environment() -> dict[str, str]:
-    """Versions of Python and of the numerical packages the answer depends on."""
-    import platform
+#: The numerical packages an answer depends on, whose versions a result records.
+PACKAGES = ("numpy", "scipy", "cvxpy", "clarabel", "osqp", "casadi")
+
+
+def package_versions() -> dict[str, str]:
+    """The installed version of each of :data:`PACKAGES` (those not installed left out):
+    the one list a result's ``environment`` and a report's manifest record."""
     from importlib import metadata  # 60 ms to import: not at start-up
 
-    env = {"python": platform.python_version()}
-    for pkg in ("numpy", "scipy", "cvxpy", "clarabel", "osqp", "casadi"):
+    versions = {}
+    for pkg in PACKAGES:
         try:
-            env[pkg] = metadata.version(pkg)
+            versions[pkg] = metadata.version(pkg)
         except metadata.PackageNotFoundError:
             pass
-    env["machine"] = platform.machine()
-    return env
+    return versions
+
+
+def environment() -> dict[str, str]:
+    """Versions of Python and of the numerical packages the answer depends on, and the
+    machine: a result's ``environment``."""
+    import platform
+
+    return {"python": platform.python_version(), **package_versions(), "machine": platform.machine()}
 
 
 @dataclass
 class PostureResult:
     """The answer at one posture. Arrays in MUSCLES order (β in BETA_MUSCLES order, NaN
     where unidentified: the muscle has no force). ``cost`` is the paper's cost;
-    ``lower_bound`` a proven lower bound on the posture's optimum, or None."""
+    ``lower_bound`` a proven lower bound on the posture's optimum, or None (the
+    certificate's, relaxfinger.certificate.certify); ``kkt_point`` whether the method
+    proved the answer a KKT point of the lifted problem (the JSON's ``certified_kkt``)."""
 
     index: int
-    status: str
+    status: Status
     angles_rad: np.ndarray
     mext_Nm: np.ndarray
     moment_arms_m: np.ndarray
@@ -68,16 +154,14 @@ class PostureResult:
     iterations: int
     time_s: float | None
     lower_bound: float | None = None
-    certified: bool = False
-    diagnosis: dict | None = None
+    kkt_point: bool = False
+    diagnosis: Diagnosis | None = None
     message: str = ""
     #: (4, 2): [min, max] of each β over all optimal solutions (the β that balance the
     #: load at the optimal forces), or None where the posture is not optimal.
     beta_interval: np.ndarray | None = None
-    #: How the lower bound was reached (relaxfinger.certificate.certify): the gap tolerance, the
-    #: stage that closed it, branch-and-bound nodes, the reason a larger gap remains, and
-    #: the method's own cost where the certificate found a cheaper point that replaced it.
-    certificate: dict | None = None
+    #: How the lower bound was reached, or None where the certificate did not run.
+    certificate: Certificate | None = None
 
     @property
     def gap(self) -> float | None:
@@ -88,8 +172,10 @@ class PostureResult:
         return float((self.cost - self.lower_bound) / self.cost)
 
     def to_json(self) -> dict[str, Any]:
+        """The posture's record of the result JSON (docs/contract.md)."""
+
         def by(names, values):
-            return {n: (None if not np.isfinite(v) else float(v)) for n, v in zip(names, values)}
+            return {n: (None if not np.isfinite(v) else float(v)) for n, v in zip(names, values, strict=True)}
 
         return {
             "index": self.index,
@@ -99,7 +185,7 @@ class PostureResult:
             "moment_arms_m": by(MOMENT_ARMS, self.moment_arms_m),
             "beta": by(BETA_MUSCLES, self.beta),
             "beta_interval": None if self.beta_interval is None else
-            {m: [float(lo), float(hi)] for m, (lo, hi) in zip(BETA_MUSCLES, self.beta_interval)},
+            {m: [float(lo), float(hi)] for m, (lo, hi) in zip(BETA_MUSCLES, self.beta_interval, strict=True)},
             "force_N": by(MUSCLES, self.force_N),
             "activation": by(MUSCLES, self.activation),
             "strain": by(MUSCLES, self.strain),
@@ -108,12 +194,12 @@ class PostureResult:
             "cost": None if not np.isfinite(self.cost) else float(self.cost),
             "lower_bound": self.lower_bound,
             "gap": self.gap,
-            "certified_kkt": bool(self.certified),
-            "certificate": self.certificate,
+            "certified_kkt": bool(self.kkt_point),
+            "certificate": None if self.certificate is None else self.certificate.to_json(),
             "residuals": {k: (None if not np.isfinite(v) else float(v)) for k, v in self.residuals.items()},
             "iterations": int(self.iterations),
             "time_s": self.time_s,
-            "diagnosis": self.diagnosis,
+            "diagnosis": None if self.diagnosis is None else self.diagnosis.to_json(),
             "message": self.message,
         }
 
@@ -132,7 +218,7 @@ CSV_QUANTITIES = ("force_N", "activation", "strain", "length_change_m", "neural_
 class PostureColumns:
     """The answers at postures ``start`` … ``start + n − 1`` by column: one row per
     posture of each array (the fields of :class:`PostureResult`). ``status`` holds
-    indices into STATUSES; ``lower_bound`` and ``beta_interval`` are NaN where the
+    indices into STATUSES, ``kkt_point`` the method's KKT flags; ``lower_bound`` and ``beta_interval`` are NaN where the
     posture has none; ``diagnosis`` and ``method_cost`` only hold the postures that have
     one (by row); ``closed_by``, ``nodes``, ``reason`` the certificate's record, None when
     the certificate did not run."""
@@ -152,11 +238,11 @@ class PostureColumns:
     iterations: np.ndarray
     time_s: np.ndarray | None
     status: np.ndarray
-    certified: np.ndarray
+    kkt_point: np.ndarray
     lower_bound: np.ndarray
     beta_interval: np.ndarray
     message: list[str]
-    diagnosis: dict[int, dict] = field(default_factory=dict)
+    diagnosis: dict[int, Diagnosis] = field(default_factory=dict)
     tolerance: float | None = None
     closed_by: list | None = None
     nodes: np.ndarray | None = None
@@ -169,22 +255,19 @@ class PostureColumns:
 
     @property
     def optimal(self) -> np.ndarray:
+        """(n,) whether each posture is optimal."""
         return self.status == 0
 
     def counts(self) -> dict[str, int]:
-        return {s: int(np.sum(self.status == i)) for i, s in enumerate(STATUSES)}
+        """The number of postures of each status."""
+        return {s.value: int(np.sum(self.status == i)) for i, s in enumerate(STATUSES)}
 
-    def certificate(self, k: int) -> dict | None:
-        """Row ``k``'s certificate record (docs/contract.md), or None."""
-        if self.closed_by is None or self.status[k] != 0:
+    def certificate(self, k: int) -> Certificate | None:
+        """Row ``k``'s certificate record, or None."""
+        if self.closed_by is None or self.reason is None or self.nodes is None or self.status[k] != 0:
             return None
-        out = {"tolerance": self.tolerance, "closed_by": self.closed_by[k], "nodes": int(self.nodes[k])}
-        if self.reason[k]:
-            out["reason"] = self.reason[k]
-        if k in self.method_cost:
-            out["method_cost"] = self.method_cost[k]
-            out["improved"] = True
-        return out
+        return Certificate(tolerance=self.tolerance, closed_by=self.closed_by[k], nodes=int(self.nodes[k]),
+                           reason=self.reason[k] or "", method_cost=self.method_cost.get(k))
 
     def posture(self, k: int) -> PostureResult:
         """Row ``k`` as a :class:`PostureResult`."""
@@ -198,7 +281,7 @@ class PostureColumns:
             neural_activation=self.neural_activation[k], beta=self.beta[k], cost=float(self.cost[k]),
             residuals={name: float(self.residuals[name][k]) for name in RESIDUALS},
             iterations=int(self.iterations[k]), time_s=None if self.time_s is None else float(self.time_s[k]),
-            certified=bool(self.certified[k]), diagnosis=self.diagnosis.get(k), message=self.message[k],
+            kkt_point=bool(self.kkt_point[k]), diagnosis=self.diagnosis.get(k), message=self.message[k],
             beta_interval=interval if ok and np.all(np.isfinite(interval)) else None,
             lower_bound=float(lower) if np.isfinite(lower) else None, certificate=self.certificate(k))
 
@@ -236,12 +319,12 @@ class PostureColumns:
         table += [tok[name] for name, _ in VECTORS[:4]] + [column(_interval_blocks(self))]
         table += [tok[name] for name, _ in VECTORS[4:]]
         table += [tok["cost"], tok["lower_bound"], tok["gap"],
-                  np.where(self.certified, "true", "false").astype(object)[:, None],
-                  _nested_column(self.certificate(k) for k in range(n))]
+                  np.where(self.kkt_point, "true", "false").astype(object)[:, None],
+                  _nested_column(_record(self.certificate(k)) for k in range(n))]
         table += [tok[name] for name in RESIDUALS]
         table += [column(str(int(i)) for i in self.iterations.tolist()),
                   column(["null"] * n) if self.time_s is None else _float_tokens(self.time_s),
-                  _nested_column(map(self.diagnosis.get, range(n))), column(map(enc, self.message))]
+                  _nested_column(_record(self.diagnosis.get(k)) for k in range(n)), column(map(enc, self.message))]
         rows = np.concatenate([t.reshape(n, -1) for t in table], axis=1).tolist()
         return [_POSTURE_TEMPLATE % tuple(row) for row in rows]
 
@@ -257,6 +340,10 @@ class PostureColumns:
         rows = np.empty((n, 2 * (values.shape[1] - 1)), dtype=object)  # each value after its posture's index
         rows[:, 0::2], rows[:, 1::2] = values[:, :1], values[:, 1:]
         return "".join(_CSV_TEMPLATE % tuple(row) for row in rows.tolist())
+
+
+def _record(value: Certificate | Diagnosis | None) -> dict[str, Any] | None:
+    return None if value is None else value.to_json()
 
 
 def _object_column(values) -> np.ndarray:
@@ -313,7 +400,7 @@ def _interval_blocks(cols: PostureColumns) -> list[str]:
     has = (cols.status == 0) & np.all(np.isfinite(iv.reshape(len(cols), -1)), axis=1)
     tokens = _float_tokens(iv[has]).reshape(-1, 8).tolist()
     out = ["null"] * len(cols)
-    for k, row in zip(np.flatnonzero(has).tolist(), tokens):
+    for k, row in zip(np.flatnonzero(has).tolist(), tokens, strict=True):
         out[k] = _INTERVAL_TEMPLATE % tuple(row)
     return out
 
@@ -343,9 +430,9 @@ def _templates() -> tuple[str, str, str]:
 
     posture = " " * 4 + template(record, 4)
     interval = template({m: [slot, slot] for m in BETA_MUSCLES}, 6)
-    names = [(m, q) for q in CSV_QUANTITIES for m in MUSCLES] + [(m, "beta") for m in BETA_MUSCLES]
-    names += [("", "cost")] + [("", f"residual_{r}") for r in RESIDUALS] + [("", "status")]
-    rows = "".join(f"%s,{m},{q},%s\n" for m, q in names)  # the names hold no '%'
+    columns = [(m, q) for q in CSV_QUANTITIES for m in MUSCLES] + [(m, "beta") for m in BETA_MUSCLES]
+    columns += [("", "cost")] + [("", f"residual_{r}") for r in RESIDUALS] + [("", "status")]
+    rows = "".join(f"%s,{m},{q},%s\n" for m, q in columns)  # the names hold no '%'
     return posture, interval, rows
 
 
@@ -363,17 +450,18 @@ def concat_columns(chunks: list[PostureColumns]) -> PostureColumns:
         return np.concatenate([getattr(c, name) for c in chunks])
 
     def by_row(name):
-        return {int(off) + k: v for off, c in zip(offsets, chunks) for k, v in getattr(c, name).items()}
+        return {int(off) + k: v for off, c in zip(offsets, chunks, strict=False) for k, v in getattr(c, name).items()}
 
     ran = all(c.closed_by is not None for c in chunks)
+    closed_by = [s for c in chunks for s in c.closed_by or ()] if ran else None
+    reason = [s for c in chunks for s in c.reason or ()] if ran else None
     return PostureColumns(
         start=first.start, **{name: cat(name) for name, _ in VECTORS}, cost=cat("cost"),
         residuals={r: np.concatenate([c.residuals[r] for c in chunks]) for r in RESIDUALS},
         iterations=cat("iterations"), time_s=None if first.time_s is None else cat("time_s"), status=cat("status"),
-        certified=cat("certified"), lower_bound=cat("lower_bound"), beta_interval=cat("beta_interval"),
+        kkt_point=cat("kkt_point"), lower_bound=cat("lower_bound"), beta_interval=cat("beta_interval"),
         message=[m for c in chunks for m in c.message], diagnosis=by_row("diagnosis"), tolerance=first.tolerance,
-        closed_by=[s for c in chunks for s in c.closed_by] if ran else None, nodes=cat("nodes") if ran else None,
-        reason=[s for c in chunks for s in c.reason] if ran else None, method_cost=by_row("method_cost"))
+        closed_by=closed_by, nodes=cat("nodes") if ran else None, reason=reason, method_cost=by_row("method_cost"))
 
 
 class Postures(Sequence):
@@ -414,7 +502,13 @@ class SolveResult:
     """A method's validated answers for every posture of a problem, like
     ``scipy.optimize.OptimizeResult`` but per posture: ``status`` and ``message`` come
     from relaxfinger's own checks, not from the solver. ``postures`` is a sequence of
-    :class:`PostureResult` (built on access from the columns, :class:`Postures`)."""
+    :class:`PostureResult` (built on access from the columns, :class:`Postures`).
+
+    ``certificate_time_s`` the time of the checks and the certificate,
+    ``validation_time_s`` of everything after the method (both None where not timed);
+    ``multistart`` every run of a multistart direct NLP, per posture, and
+    ``multistart_summary`` their spread (:func:`relaxfinger.pipeline.multistart_summary`),
+    None without multistart. Each is a top-level key of the JSON where it is not None."""
 
     problem: str
     method: str
@@ -424,7 +518,10 @@ class SolveResult:
     options: dict[str, Any] = field(default_factory=dict)
     warnings: list[str] = field(default_factory=list)
     trace: list | None = None
-    extra: dict[str, Any] = field(default_factory=dict)
+    certificate_time_s: float | None = None
+    multistart: list[list[dict[str, Any]]] | None = None
+    multistart_summary: list[dict[str, Any]] | None = None
+    validation_time_s: float | None = None
 
     @property
     def chunks(self) -> list[PostureColumns] | None:
@@ -433,16 +530,18 @@ class SolveResult:
 
     @property
     def counts(self) -> dict[str, int]:
+        """The number of postures of each status (by its JSON word)."""
         if self.chunks is not None:
-            total = dict.fromkeys(STATUSES, 0)
+            total = {s.value: 0 for s in STATUSES}
             for c in self.chunks:
                 for s, v in c.counts().items():
                     total[s] += v
             return total
-        return {s: sum(p.status == s for p in self.postures) for s in STATUSES}
+        return {s.value: sum(p.status == s for p in self.postures) for s in STATUSES}
 
     @property
     def all_optimal(self) -> bool:
+        """Whether every posture is optimal."""
         c = self.counts
         return c["optimal"] == len(self.postures)
 
@@ -465,6 +564,7 @@ class SolveResult:
         return np.array([getattr(p, name) for p in self.postures])
 
     def to_json(self) -> dict[str, Any]:
+        """The result document (docs/contract.md), as a dict."""
         doc = self.json_head()
         doc["postures"] = [p.to_json() for p in self.postures]
         doc.update(self.json_tail())
@@ -482,7 +582,9 @@ class SolveResult:
             "options": {k: _json_value(v) for k, v in self.options.items()},
             "warnings": list(self.warnings),
         }
-        doc.update(self.extra)
+        for key in ("certificate_time_s", "multistart", "multistart_summary", "validation_time_s"):
+            if getattr(self, key) is not None:
+                doc[key] = getattr(self, key)
         return doc
 
     def to_csv(self) -> str:
@@ -495,9 +597,9 @@ class SolveResult:
         w.writerow(["posture", "muscle", "quantity", "value"])
         for p in self.postures:
             for q in CSV_QUANTITIES:
-                for m, v in zip(MUSCLES, getattr(p, q)):
+                for m, v in zip(MUSCLES, getattr(p, q), strict=True):
                     w.writerow([p.index, m, q, _fmt(v)])
-            for m, v in zip(BETA_MUSCLES, p.beta):
+            for m, v in zip(BETA_MUSCLES, p.beta, strict=True):
                 w.writerow([p.index, m, "beta", _fmt(v)])
             w.writerow([p.index, "", "cost", _fmt(p.cost)])
             for k, v in p.residuals.items():

@@ -13,7 +13,7 @@ from relaxfinger.certificate.check import paper_cost
 from relaxfinger.io.problem import load_problem
 from relaxfinger.methods import alternating
 from relaxfinger.methods.alternating import MAX_STACK, STACK_SIZES, chunks, solve_alternating, stack_size
-from relaxfinger.methods.base import SolverOptions
+from relaxfinger.methods.base import AlternatingOptions, Options
 from relaxfinger.methods.lifted import solve_lifted
 
 
@@ -48,9 +48,9 @@ _FRESH = """
 import json, sys, numpy as np
 from relaxfinger.io.problem import load_problem
 from relaxfinger.methods.alternating import solve_alternating
-from relaxfinger.methods.base import SolverOptions
+from relaxfinger.methods.base import AlternatingOptions
 p = load_problem(sys.argv[1])
-raw = solve_alternating(p.theta, p.mext, p.params, SolverOptions())
+raw = solve_alternating(p.theta, p.mext, p.params, AlternatingOptions())
 np.savez(sys.argv[2], **{k: getattr(raw, k) for k in ("force", "activation", "strain", "beta")})
 """
 
@@ -60,10 +60,10 @@ def test_an_answer_does_not_depend_on_earlier_solves(tmp_path):
     after the stacks are dropped, and as B in a new process."""
     a = random_problem(tmp_path, 70, seed=1)
     b = random_problem(tmp_path, 37, seed=2)
-    solve_alternating(a.theta, a.mext, a.params, SolverOptions())
-    after_a = answer(solve_alternating(b.theta, b.mext, b.params, SolverOptions()))
+    solve_alternating(a.theta, a.mext, a.params, AlternatingOptions())
+    after_a = answer(solve_alternating(b.theta, b.mext, b.params, AlternatingOptions()))
     alternating.forget_stacks()
-    alone = answer(solve_alternating(b.theta, b.mext, b.params, SolverOptions()))
+    alone = answer(solve_alternating(b.theta, b.mext, b.params, AlternatingOptions()))
     out = tmp_path / "fresh.npz"
     subprocess.run([sys.executable, "-c", _FRESH, str(tmp_path / "rand37_2.toml"), str(out)], check=True,
                    env={**os.environ, "PYTHONHASHSEED": "0"})
@@ -80,17 +80,17 @@ def test_five_thousand_unrelated_postures_in_bounded_stacks(tmp_path):
     and, for a sample, that of the posture solved on its own."""
     problem = random_problem(tmp_path, 5000, seed=3)
     alternating.forget_stacks()
-    raw = solve_alternating(problem.theta, problem.mext, problem.params, SolverOptions())
+    raw = solve_alternating(problem.theta, problem.mext, problem.params, AlternatingOptions())
     assert set(alternating._CACHE) <= set(STACK_SIZES) and max(alternating._CACHE) == MAX_STACK
     assert raw.certified.all()
     params = problem.params
     cost = paper_cost(raw.force, raw.activation, raw.strain, params)
-    second = solve_lifted(problem.theta, problem.mext, params, SolverOptions())
+    second = solve_lifted(problem.theta, problem.mext, params, Options())
     assert second.certified.all()
     other = paper_cost(second.force, second.activation, second.strain, params)
     np.testing.assert_allclose(cost, other, rtol=1e-9)
     for p in np.random.default_rng(0).choice(5000, 12, replace=False):
-        one = solve_alternating(problem.theta[p:p + 1], problem.mext[p:p + 1], params, SolverOptions())
+        one = solve_alternating(problem.theta[p:p + 1], problem.mext[p:p + 1], params, AlternatingOptions())
         alone = paper_cost(one.force, one.activation, one.strain, params)[0]
         assert cost[p] == pytest.approx(alone, rel=1e-12)
 
@@ -105,7 +105,7 @@ def test_a_trajectory_chunk_does_not_depend_on_the_chunk_before(tmp_path, qp_sol
     path.write_text('name = "traj"\n[postures]\ntrajectory = { kind = "closing_opening", n = 96, '
                     'max_flexion_deg = [70, 100, 80] }\n[load]\nkind = "fingertip"\nforce = [0.0, 5.0]\n')
     p = load_problem(path)
-    options = SolverOptions(qp_solver=qp_solver)
+    options = AlternatingOptions(qp_solver=qp_solver)
     solve_alternating(p.theta[:24], p.mext[:24], p.params, options)
     after = answer(solve_alternating(p.theta[24:48], p.mext[24:48], p.params, options))
     alternating.forget_stacks()

@@ -17,7 +17,7 @@ from relaxfinger.model.muscle import active_force_length, invert_force, passive_
 from relaxfinger.model.params import DEFAULT, MUSCLES
 from relaxfinger.io.problem import load_problem, problem_from_arrays
 from relaxfinger.pipeline import solve
-from relaxfinger.methods.base import SolverOptions
+from relaxfinger.methods.base import NlpOptions, Options
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -78,8 +78,8 @@ def test_lower_bound_is_below_every_feasible_point_slsqp_and_ipopt_find():
     except ImportError:
         pass
     for method in methods:
-        res = solve(problem, method, SolverOptions(starts=8, seed=2))
-        runs = res.extra["multistart"]
+        res = solve(problem, method, Options(nlp=NlpOptions(starts=8, seed=2)))
+        runs = res.multistart
         found = 0
         for k, posture_runs in enumerate(runs):
             for run in posture_runs:
@@ -121,7 +121,7 @@ def test_every_method_gets_a_tight_bound(method):
 
 def test_multistart_summary_against_the_bound():
     problem = load_problem(ROOT / "problems" / "table2.toml")
-    doc = solve(problem, "slsqp", SolverOptions(starts=20, seed=0)).to_json()
+    doc = solve(problem, "slsqp", Options(nlp=NlpOptions(starts=20, seed=0))).to_json()
     s = doc["multistart_summary"][0]
     runs = doc["multistart"][0]
     ok_costs = sorted(r["cost"] for r in runs if r["success"])

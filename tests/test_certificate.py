@@ -20,7 +20,7 @@ from relaxfinger.model.params import DEFAULT
 from relaxfinger.io.problem import load_problem, problem_from_arrays
 from relaxfinger.formulation.relaxation import relax
 from relaxfinger.pipeline import solve
-from relaxfinger.methods.base import SolverOptions
+from relaxfinger.methods.base import NlpOptions, Options
 from test_bounds import random_problem
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -155,7 +155,7 @@ def test_certificates_are_valid_against_slsqp_and_ipopt_multistart(near_capacity
         lbs = np.array([p.lower_bound for p in result.postures])
         assert np.all(np.isfinite(lbs))
         for method in methods:
-            runs = solve(problem, method, SolverOptions(starts=8, seed=3), certify=False).extra["multistart"]
+            runs = solve(problem, method, Options(nlp=NlpOptions(starts=8, seed=3)), certify=False).multistart
             for k, posture_runs in enumerate(runs):
                 for run in posture_runs:
                     if run["feasible"] and np.isfinite(run["cost"]):
@@ -180,7 +180,7 @@ def test_near_capacity_postures_close_at_the_dual_stage():
         assert p["status"] == "optimal"
         assert p["certificate"]["closed_by"] == "dual" and p["certified_kkt"]
         assert p["gap"] <= 1e-9
-    multistart = solve(problem, "slsqp", SolverOptions(starts=8, seed=0), certify=False).extra["multistart"]
+    multistart = solve(problem, "slsqp", Options(nlp=NlpOptions(starts=8, seed=0)), certify=False).multistart
     for p, runs in zip(doc["postures"], multistart):
         for run in runs:
             if run["feasible"]:
@@ -203,7 +203,7 @@ def test_lifted_method_agrees_with_alternating_and_certifies():
     for problem in (load_problem(ROOT / "problems" / "closing_opening.toml"), random_problem(2, 60)):
         alt = solve(problem)
         lif = solve(problem, "lifted")
-        assert all(p.status == "optimal" and p.certified for p in lif.postures)
+        assert all(p.status == "optimal" and p.kkt_point for p in lif.postures)
         ca = np.array([p.cost for p in alt.postures])
         cl = np.array([p.cost for p in lif.postures])
         assert np.max(np.abs(cl - ca) / ca) <= 1e-9
@@ -431,6 +431,6 @@ def test_near_capacity_postures_left_open_before_are_certified(seed, k, lo, hi):
     p = solve(problem).to_json()["postures"][0]
     assert p["status"] == "optimal" and p["gap"] <= GAP
     assert p["certificate"]["nodes"] <= 8
-    for run in solve(problem, "slsqp", SolverOptions(starts=6, seed=1), certify=False).extra["multistart"][0]:
+    for run in solve(problem, "slsqp", Options(nlp=NlpOptions(starts=6, seed=1)), certify=False).multistart[0]:
         if run["feasible"]:
             assert run["cost"] >= p["lower_bound"] * (1 - 1e-12)

@@ -100,8 +100,8 @@ def test_explain_page_of_an_infeasible_posture_is_written_and_exits_1(tmp_path, 
 def test_explain_with_every_installed_qp_solver(capsys, qp_solver):
     """OSQP and HiGHS take CVXPY's QP form (A x = b, F x ≤ g), CLARABEL and SCS the conic
     form (A x + s = b): explain prints the one its solver gets."""
-    from relaxfinger.pipeline import qp_solvers
-    if qp_solver not in qp_solvers():
+    from relaxfinger.methods import installed_qp_solvers
+    if qp_solver not in installed_qp_solvers():
         pytest.skip(f"{qp_solver} not installed")
     code, out, _ = run(capsys, "explain", TABLE2, "--qp-solver", qp_solver)
     assert code == 0 and f"canonical QP for {qp_solver}" in out

@@ -27,7 +27,7 @@ from relaxfinger.model.params import BETA_MUSCLES, DEFAULT, MOMENT_ARMS, MUSCLES
 from relaxfinger.io.problem import load_problem, problem_from_arrays
 from relaxfinger.render.report import PAPER_TABLE2
 from relaxfinger.pipeline import solve
-from relaxfinger.methods.base import SolverOptions
+from relaxfinger.methods.base import NlpOptions, Options
 from relaxfinger.methods.slsqp import posture_nlp
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -120,7 +120,7 @@ def t2(table2):
 @pytest.fixture(scope="module")
 def t2_slsqp(table2):
     """relaxfinger solve problems/table2.toml --method slsqp --starts 20 --json -"""
-    return solve(table2, "slsqp", SolverOptions(starts=20, seed=0)).to_json()
+    return solve(table2, "slsqp", Options(nlp=NlpOptions(starts=20, seed=0))).to_json()
 
 
 @pytest.fixture(scope="module")

@@ -15,7 +15,7 @@ pytest.importorskip("casadi")
 from relaxfinger.model.geometry import gravity_moments  # noqa: E402
 from relaxfinger.model.params import DEFAULT  # noqa: E402
 from relaxfinger.methods.alternating import solve_alternating  # noqa: E402
-from relaxfinger.methods.base import RawSolution, SolverOptions  # noqa: E402
+from relaxfinger.methods.base import AlternatingOptions, NlpOptions, Options, RawSolution  # noqa: E402
 from relaxfinger.methods.ipopt import solve_ipopt  # noqa: E402
 from direct_nlp_cases import balance, check_raw_fields, closing_opening, cost_of, random_loads  # noqa: E402
 
@@ -27,8 +27,8 @@ def case(request):
         mext = gravity_moments(theta)
     else:
         theta, mext = random_loads(4, 13)
-    return (theta, mext, solve_ipopt(theta, mext, DEFAULT, SolverOptions()),
-            solve_alternating(theta, mext, DEFAULT, SolverOptions()))
+    return (theta, mext, solve_ipopt(theta, mext, DEFAULT, NlpOptions()),
+            solve_alternating(theta, mext, DEFAULT, AlternatingOptions()))
 
 
 def test_balance_and_agreement_with_alternating(case):
@@ -51,8 +51,8 @@ def test_raw_solution_fields(case):
 
 def test_multistart_is_reproducible_and_keeps_the_best_success():
     theta, mext = random_loads(2, 11)
-    r1 = solve_ipopt(theta, mext, DEFAULT, SolverOptions(starts=3, seed=5))
-    r2 = solve_ipopt(theta, mext, DEFAULT, SolverOptions(starts=3, seed=5))
+    r1 = solve_ipopt(theta, mext, DEFAULT, NlpOptions(starts=3, seed=5))
+    r2 = solve_ipopt(theta, mext, DEFAULT, NlpOptions(starts=3, seed=5))
     for name in ("force", "activation", "strain", "beta", "iterations"):
         np.testing.assert_array_equal(getattr(r1, name), getattr(r2, name))
     assert r1.messages == r2.messages == ["", ""]
@@ -66,10 +66,10 @@ def test_multistart_is_reproducible_and_keeps_the_best_success():
         assert all(run["message"] == "" for run in runs if run["success"])
     assert np.all(balance(r1, theta, mext) <= 1e-9)
     # Posture p uses default_rng(seed + p), independently of the batch.
-    alone = solve_ipopt(theta[1:], mext[1:], DEFAULT, SolverOptions(starts=3, seed=6))
+    alone = solve_ipopt(theta[1:], mext[1:], DEFAULT, NlpOptions(starts=3, seed=6))
     assert alone.multistart[0] == r1.multistart[1]
     # Another seed draws other starts.
-    r3 = solve_ipopt(theta, mext, DEFAULT, SolverOptions(starts=3, seed=7))
+    r3 = solve_ipopt(theta, mext, DEFAULT, NlpOptions(starts=3, seed=7))
     assert r3.multistart != r1.multistart
 
 
@@ -78,7 +78,7 @@ def test_nothing_on_stdout_even_on_failure(capfd):
     # An impossible load, a zero load, a feasible one.
     mext = np.array([[50.0, 50.0, 50.0], [0.0, 0.0, 0.0], [0.01, 0.02, 0.03]])
     capfd.readouterr()
-    s = solve_ipopt(theta, mext, DEFAULT, SolverOptions(progress=True))
+    s = solve_ipopt(theta, mext, DEFAULT, Options(progress=True).for_method("nlp"))
     out, _ = capfd.readouterr()
     assert out == ""
     assert s.messages[0].startswith("IPOPT:") and s.messages[1:] == ["", ""]
@@ -90,7 +90,7 @@ def test_nothing_on_stdout_even_on_failure(capfd):
 def test_max_iterations_is_raised_to_200():
     theta = closing_opening(9)[2:4]
     mext = gravity_moments(theta)
-    few = solve_ipopt(theta, mext, DEFAULT, SolverOptions(max_iterations=2))
+    few = solve_ipopt(theta, mext, DEFAULT, NlpOptions(max_iterations=2))
     assert few.messages == ["", ""]
     assert np.all(balance(few, theta, mext) <= 1e-9)
 

@@ -10,15 +10,15 @@ import numpy as np
 from relaxfinger.formulation.feasibility import diagnose
 from relaxfinger.io.problem import load_problem, problem_from_arrays
 from relaxfinger.pipeline import assemble, solve
-from relaxfinger.methods.base import SolverOptions
+from relaxfinger.methods.base import Options
 from relaxfinger.methods.lifted import solve_lifted
 
 ROOT = Path(__file__).resolve().parents[1]
 
 
 def _lifted(problem, lp_options=None):
-    raw = solve_lifted(problem.theta, problem.mext, problem.params, SolverOptions(), lp_options=lp_options)
-    return assemble(problem, "lifted", SolverOptions(), raw, certify=False)
+    raw = solve_lifted(problem.theta, problem.mext, problem.params, Options(), lp_options=lp_options)
+    return assemble(problem, "lifted", Options(), raw, certify=False)
 
 
 def test_lp_stopped_early_is_a_failure_with_highs_message_not_infeasibility():
@@ -48,9 +48,9 @@ def test_lp_proven_infeasible_still_says_the_load_cannot_be_balanced():
     table2 = load_problem(ROOT / "problems" / "table2.toml")
     theta = np.repeat(table2.theta, 2, axis=0)
     mext = np.stack([table2.mext[0] * 1000.0, table2.mext[0]])
-    raw = solve_lifted(theta, mext, table2.params, SolverOptions())
+    raw = solve_lifted(theta, mext, table2.params, Options())
     assert raw.messages[0] == "the lifted relaxation is infeasible: the muscles cannot balance the load"
     assert "stopped" not in raw.messages[1] and "infeasible" not in raw.messages[1]
-    result = assemble(problem_from_arrays("table2_in_nm", theta, mext), "lifted", SolverOptions(), raw,
+    result = assemble(problem_from_arrays("table2_in_nm", theta, mext), "lifted", Options(), raw,
                       certify=False)
     assert [p.status for p in result.postures] == ["infeasible", "optimal"]

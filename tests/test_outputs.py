@@ -308,3 +308,47 @@ def test_writing_the_folder_names_it_not_the_hidden_one_beside_it():
         with staged_folder(out):
             pass
     assert info.value.filename == str(out) and ".relaxfinger-" not in str(info.value)
+
+
+def test_typed_records_write_the_documents_records(tmp_path):
+    """A posture's status, diagnosis and certificate are typed (relaxfinger.results);
+    their JSON is the document's, and the infeasible posture's diagnosis is what the
+    feasibility LP of that posture alone says."""
+    from relaxfinger.formulation.feasibility import diagnose
+    from relaxfinger.results import Certificate, Diagnosis, Status
+
+    path = tmp_path / "middle.toml"
+    path.write_text(MIDDLE_INFEASIBLE, encoding="utf-8")
+    problem = load_problem(path)
+    result = solve(problem)
+    doc = json.loads(json.dumps(result.to_json()))
+    statuses = [p.status for p in result.postures]
+    assert statuses == [Status.OPTIMAL, Status.INFEASIBLE, Status.OPTIMAL]
+    assert [p["status"] for p in doc["postures"]] == ["optimal", "infeasible", "optimal"]
+    assert doc["summary"]["optimal"] == 2 and doc["summary"]["infeasible"] == 1
+    middle = result.postures[1]
+    assert isinstance(middle.diagnosis, Diagnosis) and middle.diagnosis.kind == "infeasible"
+    alone = diagnose(problem.theta[1], problem.mext[1], problem.params)
+    assert middle.diagnosis.to_json() == doc["postures"][1]["diagnosis"]
+    assert middle.diagnosis.joints == alone["joints"] and middle.diagnosis.message == alone["message"]
+    assert middle.diagnosis.shortfall_Nm == pytest.approx(alone["shortfall_Nm"], rel=1e-9)
+    assert Diagnosis.from_json(doc["postures"][1]["diagnosis"]) == middle.diagnosis
+    first = result.postures[0]
+    assert isinstance(first.certificate, Certificate) and middle.certificate is None
+    assert first.certificate.to_json() == doc["postures"][0]["certificate"]
+    assert first.certificate.tolerance == 1e-6 and not first.certificate.improved
+    assert first.kkt_point is doc["postures"][0]["certified_kkt"] is True
+    assert first.gap is not None and 0 <= first.gap <= 1e-6  # the lower bound, not the KKT flag
+    assert result.certificate_time_s is not None and doc["certificate_time_s"] == result.certificate_time_s
+    assert result.multistart is None and "multistart" not in doc
+
+
+def test_package_versions_are_the_environments():
+    from importlib import metadata
+
+    from relaxfinger.results import environment, package_versions
+
+    versions = package_versions()
+    assert versions["numpy"] == np.__version__ and versions["cvxpy"] == metadata.version("cvxpy")
+    env = environment()
+    assert {k: env[k] for k in versions} == versions and set(env) == {"python", "machine", *versions}

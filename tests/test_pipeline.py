@@ -26,7 +26,7 @@ from relaxfinger.model.geometry import moment_arms
 from relaxfinger.model.params import BETA_MUSCLES, DEFAULT, JOINTS, MOMENT_ARMS, MUSCLES
 from relaxfinger.io.problem import load_problem, problem_from_arrays
 from relaxfinger.pipeline import solve
-from relaxfinger.methods.base import SolverOptions
+from relaxfinger.methods.base import AlternatingOptions, NlpOptions, Options
 
 ROOT = Path(__file__).resolve().parents[1]
 TABLE2 = ROOT / "problems" / "table2.toml"
@@ -261,13 +261,13 @@ def assert_validated(problem, result, label):
 def closing():
     problem = load_problem(CLOSING)
     assert problem.n == 300
-    return problem, solve(problem, "alternating", SolverOptions(trace=True))
+    return problem, solve(problem, "alternating", Options(trace=True))
 
 
 @pytest.fixture(scope="module")
 def table2():
     problem = load_problem(TABLE2)
-    return problem, solve(problem, "alternating", SolverOptions(trace=True))
+    return problem, solve(problem, "alternating", Options(trace=True))
 
 
 N_RANDOM = 200
@@ -296,7 +296,7 @@ def random_problem(n=N_RANDOM, seed=RANDOM_SEED):
 @pytest.fixture(scope="module")
 def random_alt():
     problem = random_problem()
-    return problem, solve(problem, "alternating", SolverOptions(trace=True))
+    return problem, solve(problem, "alternating", Options(trace=True))
 
 
 # --------------------------------------------------------------------------- 1. trajectory
@@ -333,8 +333,8 @@ def slsqp_runs(random_alt):
     per posture. All 200 postures are used (about 25 s on this 2-core machine), not a
     40-posture subset."""
     problem, _ = random_alt
-    single = solve(problem, "slsqp", SolverOptions(starts=1))
-    multi = solve(problem, "slsqp", SolverOptions(starts=20, seed=SLSQP_SEED))
+    single = solve(problem, "slsqp", Options(nlp=NlpOptions(starts=1)))
+    multi = solve(problem, "slsqp", Options(nlp=NlpOptions(starts=20, seed=SLSQP_SEED)))
     return single, multi
 
 
@@ -357,7 +357,7 @@ def test_alternating_dominates_slsqp(random_alt, slsqp_runs, record_property):
     assert not worse.any(), f"alternating above single-start SLSQP at postures {np.flatnonzero(worse)}"
     # Every individual random-start run that SLSQP itself calls a success (converged
     # and feasible to 1e-9 relative).
-    runs = multi.extra["multistart"]
+    runs = multi.multistart
     assert len(runs) == problem.n and all(len(r) == 20 for r in runs)
     run_cost = np.array([[rec["cost"] for rec in r] for r in runs])
     run_ok = np.array([[rec["success"] for rec in r] for r in runs])
@@ -520,7 +520,7 @@ def test_table2_structure_against_the_paper(table2):
 
 def test_table2_same_answer_from_slsqp_with_20_starts(table2):
     problem, alt = table2
-    sl = solve(problem, "slsqp", SolverOptions(starts=20, seed=7))
+    sl = solve(problem, "slsqp", Options(nlp=NlpOptions(starts=20, seed=7)))
     assert sl.postures[0].status == "optimal"
     c_alt = cost_of(*[v[0] for v in arrays(alt)[:3]])
     c_sl = cost_of(*[v[0] for v in arrays(sl)[:3]])
@@ -619,13 +619,13 @@ def test_infeasible_load_diagnosed_with_the_right_ranges():
 
     for k, out_expected in ((1, {"DIP", "PIP", "MCP"}), (2, {"MCP"})):
         d = result.postures[k].diagnosis
-        assert d is not None and d["kind"] == "infeasible"
-        joints = {j["joint"]: j for j in d["joints"]}
+        assert d is not None and d.kind == "infeasible"
+        joints = {j["joint"]: j for j in d.joints}
         assert set(joints) == set(JOINTS)
         out = {name for name, j in joints.items() if not j["within_range"]}
         assert out == out_expected
         for name in out_expected:
-            assert name in d["message"]
+            assert name in d.message
         for j, name in enumerate(JOINTS):
             lo, hi = joints[name]["range_Nm"]
             # The package's capacities come from a 4001-point grid, about 3e-7 below the
@@ -637,10 +637,10 @@ def test_infeasible_load_diagnosed_with_the_right_ranges():
             assert joints[name]["within_range"] == inside
         # Each joint out of range needs at least its distance to the range.
         dist = sum(max(ranges[j, 0] + mext[k, j], -mext[k, j] - ranges[j, 1], 0.0) for j in range(3))
-        assert d["shortfall_Nm"] >= dist * (1 - 1e-6)
-        assert d["shortfall_Nm"] == pytest.approx(gap(mext[k]), rel=1e-6)
+        assert d.shortfall_Nm >= dist * (1 - 1e-6)
+        assert d.shortfall_Nm == pytest.approx(gap(mext[k]), rel=1e-6)
     # (5, 5, 5) N·m is out of reach by far: the numbers of the diagnosis.
-    d = {j["joint"]: j for j in result.postures[1].diagnosis["joints"]}
+    d = {j["joint"]: j for j in result.postures[1].diagnosis.joints}
     assert d["DIP"]["range_Nm"][0] > -2.0 and d["MCP"]["range_Nm"][0] > -1.0
 
 
@@ -783,7 +783,72 @@ def test_neural_activation_is_the_exact_inverse(closing, table2, muscle):
 
 def test_osqp_gives_the_same_costs_as_clarabel(closing):
     problem, clarabel = closing
-    osqp = solve(problem, "alternating", SolverOptions(qp_solver="OSQP"))
+    osqp = solve(problem, "alternating", Options(alternating=AlternatingOptions(qp_solver="OSQP")))
     assert osqp.qp_solver == "OSQP"
     assert_validated(problem, osqp, "closing_opening with OSQP")
     np.testing.assert_allclose(osqp.array("cost"), clarabel.array("cost"), rtol=1e-9, atol=0)
+
+
+# --------------------------------------------------------------------------- options, methods, the public API
+
+
+def test_solver_settings_reach_each_method_under_the_names_it_reads(tmp_path):
+    """The problem file's [solver] keys and the command line's flags map onto the option
+    groups as before the split: ``max_iterations`` is the alternation's sweeps and the
+    direct NLP's iterations alike; ``qp_solver`` the alternation's; the rest the NLP's."""
+    from relaxfinger.pipeline import solver_options_from
+
+    path = tmp_path / "p.toml"
+    path.write_text('name = "p"\n[postures]\nangles = [[0.1, 0.2, 0.3]]\n[solver]\nmethod = "slsqp"\n'
+                    'qp_solver = "osqp"\nmax_iterations = 7\ntolerance = 1e-9\nstarts = 3\nseed = 4\n')
+    options = solver_options_from(load_problem(path), {"seed": 11, "starts": None})
+    assert (options.alternating.qp_solver, options.alternating.max_iterations) == ("osqp", 7)
+    assert (options.nlp.max_iterations, options.nlp.tolerance, options.nlp.starts, options.nlp.seed) == (7, 1e-9, 3, 11)
+    nlp = options.for_method("nlp")
+    assert isinstance(nlp, NlpOptions) and (nlp.max_iterations, nlp.seed, nlp.warm_start) == (7, 11, True)
+    options.trace = options.progress = True
+    alt = options.for_method("alternating")
+    assert isinstance(alt, AlternatingOptions) and (alt.trace, alt.progress, alt.max_iterations) == (True, True, 7)
+    assert options.for_method(None) is options
+    assert options.alternating.trace is False  # the group itself is left as it was
+    # The result's "options": the 20 names of one flat table, progress left out.
+    flat = options.to_json("nlp")
+    assert list(flat) == ["qp_solver", "qp_solver_options", "canon_backend", "max_iterations", "min_iterations",
+                          "tolerance", "starts", "seed", "rho0", "rho_growth", "rho_max", "min_curvature",
+                          "polish_threshold", "polish_iterations", "trace", "warm_start", "trajectory_stride",
+                          "feasibility_check_after", "seed_rounds", "trajectory_step"]
+    assert flat["max_iterations"] == 7 and flat["tolerance"] == 1e-9 and flat["qp_solver"] == "osqp"
+    with pytest.raises(TypeError, match="unknown solver options: rho"):
+        solver_options_from(load_problem(path), {"rho": 1.0})
+
+
+def test_every_method_is_registered_once():
+    """The problem file's methods are the registry's; only the convex pipeline adopts
+    the certificate's cheaper point; only the alternation takes a QP solver."""
+    from relaxfinger.io.problem import METHODS as FILE_METHODS
+    from relaxfinger.methods import METHODS, QP_SOLVERS, installed_qp_solvers
+
+    assert FILE_METHODS == tuple(METHODS) == ("alternating", "lifted", "slsqp", "ipopt")
+    assert [m for m, spec in METHODS.items() if spec.adopts_better] == ["alternating", "lifted"]
+    assert [m for m, spec in METHODS.items() if spec.qp_solver] == ["alternating"]
+    assert {"CLARABEL", "OSQP"} <= set(installed_qp_solvers()) <= set(QP_SOLVERS)
+    assert METHODS["slsqp"].solve_function().__name__ == "solve_slsqp"
+
+
+def test_the_public_api_imports_the_numerical_libraries_only_when_used():
+    import subprocess
+    import sys
+
+    code = ("import sys, relaxfinger\n"
+            "assert 'cvxpy' not in sys.modules and 'relaxfinger.pipeline' not in sys.modules\n"
+            "assert relaxfinger.Status.OPTIMAL == 'optimal' and 'cvxpy' not in sys.modules\n"
+            "relaxfinger.solve\n"
+            "assert 'relaxfinger.pipeline' in sys.modules\n"
+            "print(sorted(set(relaxfinger.__all__) - set(dir(relaxfinger))))\n")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout
+    assert out.strip() == "[]"
+    import relaxfinger
+
+    assert relaxfinger.Problem is relaxfinger.model.problem.Problem
+    with pytest.raises(AttributeError, match="no attribute 'solver'"):
+        relaxfinger.solver  # noqa: B018

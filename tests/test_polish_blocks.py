@@ -12,7 +12,7 @@ from relaxfinger.model.params import DEFAULT
 from relaxfinger.formulation.polish import polish
 from relaxfinger.formulation.relaxation import relax
 from relaxfinger.methods import lifted
-from relaxfinger.methods.base import SolverOptions
+from relaxfinger.methods.base import Options
 
 FIELDS = ("x", "beta", "lam", "eps", "kkt", "violation", "balance", "phi", "activation")
 
@@ -46,9 +46,9 @@ def test_polish_in_blocks_is_the_polish_of_each_posture(monkeypatch):
 
 def test_lifted_method_in_chunks_gives_the_same_costs(monkeypatch):
     theta, mext = unrelated(300, seed=12)
-    one = lifted.solve_lifted(theta, mext, DEFAULT, SolverOptions())
+    one = lifted.solve_lifted(theta, mext, DEFAULT, Options())
     monkeypatch.setattr(lifted, "LP_CHUNK", 64)
-    chunked = lifted.solve_lifted(theta, mext, DEFAULT, SolverOptions())
+    chunked = lifted.solve_lifted(theta, mext, DEFAULT, Options())
     assert one.certified.all() and chunked.certified.all()
     cost = [invert_force(r.force / DEFAULT.fmax, DEFAULT).phi.sum(axis=1) for r in (one, chunked)]
     np.testing.assert_allclose(cost[0], cost[1], rtol=1e-12)

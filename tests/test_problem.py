@@ -430,3 +430,33 @@ def test_bowstring_warning_follows_overridden_geometry(tmp_path):
     p = load_text(tmp_path, 'name = "w"\n[postures]\nunits = "deg"\nangles = [[0, 0, 85]]\n'
                   '[model.moment_arms]\n"FDS/MCP" = { h = 0.012, d = 0.012 }\n"FDP/MCP" = { h = 0.01, d = 0.01 }\n')
     assert _bowstring(p) == []
+
+
+def test_new_parameters_recompute_the_load_and_warnings_as_a_problem_built_with_them():
+    """``with_params`` gives the problem ``problem_from_arrays`` builds with the new
+    parameters (the same numbers, bit for bit), keeping the input's identity."""
+    theta = np.radians([[10.0, 20.0, 30.0], [85.0, 105.0, 85.0]])
+    heavier = DEFAULT.with_overrides({"segment_mass": {"P3": 0.01}, "segment_length": {"P1": 0.05}})
+    for kwargs in ({}, {"fingertip_force": [0.5, -1.0]}, {"mext": [0.01, 0.02, 0.03]}):
+        before = problem_from_arrays("p", theta, **kwargs)
+        after = before.with_params(heavier)
+        built = problem_from_arrays("p", theta, params=heavier, **kwargs)
+        assert after.params is heavier and after.load_kind == built.load_kind
+        assert np.array_equal(after.mext, built.mext) and not after.mext.flags.writeable
+        assert after.warnings == built.warnings
+        assert (after.path, after.sha256) == (before.path, before.sha256)
+    # A given load stays; gravity changes with the distal segment's mass.
+    assert np.array_equal(problem_from_arrays("m", theta, [0.01, 0.02, 0.03]).with_params(heavier).mext,
+                          np.tile([0.01, 0.02, 0.03], (2, 1)))
+    g = problem_from_arrays("g", theta).with_params(heavier)
+    np.testing.assert_array_equal(g.mext, gravity_moments(theta, heavier))
+
+
+def test_the_problem_data_lives_below_the_file_reader():
+    """The pipeline reads the problem's data from relaxfinger.model.problem; the file
+    reader's ``Problem`` is that class."""
+    from relaxfinger.model import problem as model_problem
+
+    assert Problem is model_problem.Problem
+    p = problem_from_arrays("x", [0.1, 0.2, 0.3])
+    assert isinstance(p, model_problem.Problem)

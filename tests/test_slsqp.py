@@ -9,7 +9,7 @@ import pytest
 from relaxfinger.model.geometry import gravity_moments
 from relaxfinger.model.params import DEFAULT
 from relaxfinger.methods.alternating import solve_alternating
-from relaxfinger.methods.base import RawSolution, SolverOptions
+from relaxfinger.methods.base import AlternatingOptions, NlpOptions, RawSolution
 from relaxfinger.methods.slsqp import MIN_ITERATIONS, posture_nlp, solve_slsqp
 from direct_nlp_cases import balance, check_raw_fields, closing_opening, cost_of, random_loads
 
@@ -24,7 +24,7 @@ def central_jacobian(fun, z, h=1e-7):
 def gravity_case():
     theta = closing_opening(13)[:7]  # extension to full flexion
     mext = gravity_moments(theta)
-    return theta, mext, solve_slsqp(theta, mext, DEFAULT, SolverOptions()), solve_alternating(theta, mext, DEFAULT, SolverOptions())
+    return theta, mext, solve_slsqp(theta, mext, DEFAULT, NlpOptions()), solve_alternating(theta, mext, DEFAULT, AlternatingOptions())
 
 
 # ---------------------------------------------------------------------- derivatives
@@ -86,7 +86,7 @@ def test_warm_trajectory_matches_cold_starts(gravity_case):
     theta, mext, warm, _ = gravity_case
     cold_cost = []
     for p in range(len(theta)):
-        cold = solve_slsqp(theta[p:p + 1], mext[p:p + 1], DEFAULT, SolverOptions())
+        cold = solve_slsqp(theta[p:p + 1], mext[p:p + 1], DEFAULT, NlpOptions())
         assert cold.messages == [""]
         assert cold.multistart[0][0]["start"] == "neutral"
         cold_cost.append(cost_of(cold)[0])
@@ -95,7 +95,7 @@ def test_warm_trajectory_matches_cold_starts(gravity_case):
 
 def test_max_iterations_is_raised_to_the_slsqp_minimum(gravity_case):
     theta, mext, s, _ = gravity_case
-    few = solve_slsqp(theta[:2], mext[:2], DEFAULT, SolverOptions(max_iterations=2))
+    few = solve_slsqp(theta[:2], mext[:2], DEFAULT, NlpOptions(max_iterations=2))
     assert few.messages == ["", ""]
     assert MIN_ITERATIONS >= 200
     np.testing.assert_allclose(cost_of(few), cost_of(s)[:2], rtol=1e-9)
@@ -106,9 +106,9 @@ def test_max_iterations_is_raised_to_the_slsqp_minimum(gravity_case):
 
 def test_multistart_is_reproducible_and_keeps_the_best_success():
     theta, mext = random_loads(2, 11)
-    opts = SolverOptions(starts=4, seed=5)
+    opts = NlpOptions(starts=4, seed=5)
     r1 = solve_slsqp(theta, mext, DEFAULT, opts)
-    r2 = solve_slsqp(theta, mext, DEFAULT, SolverOptions(starts=4, seed=5))
+    r2 = solve_slsqp(theta, mext, DEFAULT, NlpOptions(starts=4, seed=5))
     for name in ("force", "activation", "strain", "beta", "iterations"):
         np.testing.assert_array_equal(getattr(r1, name), getattr(r2, name))
     assert r1.messages == r2.messages
@@ -122,7 +122,7 @@ def test_multistart_is_reproducible_and_keeps_the_best_success():
         assert all(run["message"] == "" for run in runs if run["success"])
     assert np.all(balance(r1, theta, mext) <= 1e-9 * np.abs(mext).max(axis=1))
     # Another seed draws other starts.
-    r3 = solve_slsqp(theta, mext, DEFAULT, SolverOptions(starts=4, seed=6))
+    r3 = solve_slsqp(theta, mext, DEFAULT, NlpOptions(starts=4, seed=6))
     assert r3.multistart != r1.multistart
 
 
@@ -130,8 +130,8 @@ def test_multistart_per_posture_seeding_is_independent_of_the_batch():
     """Posture p uses default_rng(seed + p): solving posture 1 alone with seed + 1 gives
     the same runs as solving it second in a batch with seed."""
     theta, mext = random_loads(2, 12)
-    batch = solve_slsqp(theta, mext, DEFAULT, SolverOptions(starts=3, seed=20))
-    alone = solve_slsqp(theta[1:], mext[1:], DEFAULT, SolverOptions(starts=3, seed=21))
+    batch = solve_slsqp(theta, mext, DEFAULT, NlpOptions(starts=3, seed=20))
+    alone = solve_slsqp(theta[1:], mext[1:], DEFAULT, NlpOptions(starts=3, seed=21))
     assert alone.multistart[0] == batch.multistart[1]
     np.testing.assert_array_equal(alone.force[0], batch.force[1])
 
@@ -141,7 +141,7 @@ def test_multistart_per_posture_seeding_is_independent_of_the_batch():
 
 def test_random_submaximal_loads_balance():
     theta, mext = random_loads(4, 13)
-    s = solve_slsqp(theta, mext, DEFAULT, SolverOptions())
+    s = solve_slsqp(theta, mext, DEFAULT, NlpOptions())
     assert s.messages == [""] * 4
     assert np.all(balance(s, theta, mext) <= 1e-9 * np.abs(mext).max(axis=1))
 
@@ -151,8 +151,8 @@ def test_small_loads_are_solved_to_relative_accuracy():
     gravity load is solved with the same relative accuracy."""
     theta = closing_opening(13)[2:3]
     mext = gravity_moments(theta)
-    big = solve_slsqp(theta, mext, DEFAULT, SolverOptions())
-    small = solve_slsqp(theta, 1e-4 * mext, DEFAULT, SolverOptions())
+    big = solve_slsqp(theta, mext, DEFAULT, NlpOptions())
+    small = solve_slsqp(theta, 1e-4 * mext, DEFAULT, NlpOptions())
     assert small.messages == [""]
     assert balance(small, theta, 1e-4 * mext)[0] <= 1e-9 * 1e-4 * np.abs(mext).max()
     # φ is ≈ quadratic for small forces: cost(1e-4 M) ≈ 1e-8 cost(M).
@@ -161,7 +161,7 @@ def test_small_loads_are_solved_to_relative_accuracy():
 
 def test_zero_load_is_the_zero_solution():
     theta = np.array([[0.3, 0.4, 0.5]])
-    s = solve_slsqp(theta, np.zeros((1, 3)), DEFAULT, SolverOptions())
+    s = solve_slsqp(theta, np.zeros((1, 3)), DEFAULT, NlpOptions())
     assert s.messages == [""]
     np.testing.assert_array_equal(s.force, 0.0)
     np.testing.assert_array_equal(s.activation, 0.0)

@@ -21,9 +21,9 @@ import pytest
 
 from cli_cases import run
 from relaxfinger.io.problem import load_problem
-from relaxfinger.results import PostureColumns, Postures, SolveResult, document_head
+from relaxfinger.results import Diagnosis, PostureColumns, Postures, SolveResult, document_head
 from relaxfinger.pipeline import chunk_bounds, iter_chunks, solve, solve_chunk
-from relaxfinger.methods.base import SolverOptions, progress
+from relaxfinger.methods.base import NlpOptions, Options, progress
 from relaxfinger.io.stream import CsvWriter, JsonWriter, WriterError, WriterProcess
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -102,10 +102,10 @@ def test_posture_records_with_every_optional_key_are_jsons_bytes():
         strain=f(n, 6), length_change_m=f(n, 6), neural_activation=f(n, 6), beta=beta, cost=np.array([1.5, 2.5, np.inf]),
         residuals={"equilibrium_Nm": f(n), "hill_N": np.array([0.0, 1e-300, np.nan]), "bounds": f(n)},
         iterations=np.array([3, 0, 7]), time_s=np.array([0.25, 1e-5, 3.0]), status=np.array([0, 0, 2], np.int8),
-        certified=np.array([True, False, False]), lower_bound=np.array([1.25, np.nan, np.nan]),
+        kkt_point=np.array([True, False, False]), lower_bound=np.array([1.25, np.nan, np.nan]),
         beta_interval=np.stack([f(4, 2), np.full((4, 2), np.nan), f(4, 2)]),
         message=["", 'said "no" \\ twice\u00b5', "failed"],
-        diagnosis={2: {"kind": "failed", "message": "the returned point fails", "checks_failed": ["bounds"]}},
+        diagnosis={2: Diagnosis("failed", "the returned point fails", checks_failed=["bounds"])},
         tolerance=1e-6, closed_by=[None, "dual", None], nodes=np.array([400, 0, 0]),
         reason=["node limit (400 nodes)", None, None], method_cost={0: 1.75})
     records = cols.json_records()
@@ -291,14 +291,14 @@ def test_committed_problem_is_one_chunk_and_its_answer_unchanged_by_the_columns(
 _MARKER = "RELAXFINGER_TEST_KILL_MARKER"
 
 
-def chunk_that_kills_its_worker_once(problem, start, method, options, certify):
+def chunk_that_kills_its_worker_once(problem, start, method, options, certify, workspace=None):
     """The chunk from posture 24: the first time, its worker process dies (no goodbye,
     as a killed machine) before it answers; afterwards the plain chunk task."""
     marker = Path(os.environ[_MARKER])
     if start == 24 and not marker.exists():
         marker.write_text(str(os.getpid()))
         os._exit(1)
-    return solve_chunk(problem, start, method, options, certify)
+    return solve_chunk(problem, start, method, options, certify, workspace)
 
 
 @pytest.fixture(scope="module")
@@ -308,7 +308,7 @@ def trajectory_96(tmp_path_factory):
 
 @pytest.fixture(scope="module")
 def in_process(trajectory_96):
-    return list(iter_chunks(trajectory_96, "alternating", SolverOptions(), True, chunk_size=24))
+    return list(iter_chunks(trajectory_96, "alternating", Options(), True, chunk_size=24))
 
 
 @pytest.fixture(scope="module")
@@ -336,16 +336,18 @@ def _same_chunks(a, b):
 
 def test_chunks_on_dask_equal_chunks_in_process_bit_for_bit(trajectory_96, in_process, cluster):
     client, _ = cluster
-    on_dask = list(iter_chunks(trajectory_96, "alternating", SolverOptions(), True, chunk_size=24, client=client))
+    on_dask = list(iter_chunks(trajectory_96, "alternating", Options(), True, chunk_size=24, client=client))
     assert len(on_dask) == 4 and sum(len(c.columns) for c in on_dask) == 96
     _same_chunks(in_process, on_dask)
     assert all(c.columns.counts()["optimal"] == 24 for c in on_dask)
 
 
-def test_a_worker_killed_mid_run_loses_no_posture(trajectory_96, in_process, cluster):
+def test_a_worker_killed_mid_run_loses_no_posture(trajectory_96, in_process, cluster, monkeypatch):
+    import relaxfinger.pipeline as pipeline
+
     client, marker = cluster
-    got = list(iter_chunks(trajectory_96, "alternating", SolverOptions(), True, chunk_size=24, client=client,
-                           task=chunk_that_kills_its_worker_once))
+    monkeypatch.setattr(pipeline, "solve_chunk", chunk_that_kills_its_worker_once)
+    got = list(iter_chunks(trajectory_96, "alternating", Options(), True, chunk_size=24, client=client))
     assert marker.exists()  # a worker did die with the chunk from posture 24
     assert int(marker.read_text()) not in client.run(os.getpid).values()
     _same_chunks(in_process, got)
@@ -404,10 +406,10 @@ def test_plain_lines_where_stderr_is_no_terminal(monkeypatch, capsys, tmp_path):
     back; a run shorter than that prints nothing (the default: a test's runs)."""
     problem = load_problem(_trajectory(tmp_path, 40))
     monkeypatch.delenv("RELAXFINGER_PROGRESS", raising=False)
-    solve(problem, options=SolverOptions(progress=True), chunk_size=20)
+    solve(problem, options=Options(progress=True), chunk_size=20)
     assert capsys.readouterr().err == ""
     monkeypatch.setattr(progress, "LINE_EVERY_S", 0.0)
-    solve(problem, options=SolverOptions(progress=True), chunk_size=20)
+    solve(problem, options=Options(progress=True), chunk_size=20)
     err = capsys.readouterr().err
     assert "\r" not in err and err.endswith("\n")
     states = _progress_states(err)
@@ -465,7 +467,7 @@ def test_multistart_document_keeps_its_key_order_and_streams_the_same(tmp_path):
     certificate's time, with the validation time last."""
     problem = load_problem(ROOT / "problems" / "table2.toml")
     writer = JsonWriter(str(tmp_path / "ms.json"), document_head(problem.name, "slsqp", None))
-    result = solve(problem, "slsqp", SolverOptions(starts=2), on_chunk=writer.write)
+    result = solve(problem, "slsqp", Options(nlp=NlpOptions(starts=2)), on_chunk=writer.write)
     writer.finish(result)
     text = (tmp_path / "ms.json").read_text()
     doc = json.loads(text)

@@ -1,0 +1,1 @@
+"""Reading problem files, and writing results as they come (JSON, CSV, exports)."""

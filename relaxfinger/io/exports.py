@@ -73,7 +73,7 @@ def wide_csv(result, field: str, names) -> str:
     buf = io.StringIO()
     w = csv.writer(buf, lineterminator="\n")
     w.writerow(["posture", "status", *names])
-    for p, row in zip(result.postures, answers(result, field)):
+    for p, row in zip(result.postures, answers(result, field), strict=True):
         w.writerow([p.index, p.status, *("" if not np.isfinite(v) else repr(float(v)) for v in row)])
     return buf.getvalue()
 

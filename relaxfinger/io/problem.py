@@ -17,21 +17,19 @@ docs/model.md §10), and a refused value names the likely unit slip::
 
 from __future__ import annotations
 
-import dataclasses
 import hashlib
 import math
 import re
 import tomllib
-from dataclasses import dataclass, field
+from collections.abc import Mapping, Sequence
 from pathlib import Path
-from typing import Any, Mapping, Sequence
+from typing import Any
 
 import numpy as np
 
-from .. import __version__
-from ..model.geometry import bowstring_peak, fingertip_moments, gravity_moments, moment_arms, past_bowstring_peak
-from ..model.params import (DEFAULT, JOINTS, MOMENT_ARM_JOINT, MOMENT_ARMS, MUSCLES, PER_MUSCLE, PER_SEGMENT,
-                     PHYSICAL_RANGES, SCALARS, SEGMENTS, Parameters)
+from ..methods import METHODS as _METHODS
+from ..model.params import DEFAULT, JOINTS, MUSCLES, PER_MUSCLE, PHYSICAL_RANGES, SCALARS, SEGMENTS, Parameters
+from ..model.problem import USUAL_RANGE_DEG, Problem, external_moments, index_runs, posture_warnings
 
 __all__ = [
     "ProblemError",
@@ -44,16 +42,15 @@ __all__ = [
     "USUAL_RANGE_DEG",
     "CLOSING_OPENING_DEFAULT_MAX_DEG",
     "CLOSING_OPENING_DEFAULT_N",
+    "index_runs",
 ]
 
-#: Solution methods of the contract (``[solver] method``).
-METHODS: tuple[str, ...] = ("alternating", "lifted", "slsqp", "ipopt")
+#: Solution methods of the contract (``[solver] method``): those of relaxfinger.methods.
+METHODS: tuple[str, ...] = tuple(_METHODS)
 #: Load kinds (``[load] kind``); ``gravity`` is the default.
 LOAD_KINDS: tuple[str, ...] = ("moments", "gravity", "fingertip")
 #: Angles outside this closed interval (rad) are errors (docs/model.md §1).
 ANGLE_LIMITS_RAD: tuple[float, float] = (-math.pi / 2, math.pi)
-#: Usual range of motion per joint in degrees, for warnings only (docs/model.md §1).
-USUAL_RANGE_DEG: Mapping[str, tuple[float, float]] = {"DIP": (-20.0, 90.0), "PIP": (-10.0, 110.0), "MCP": (-30.0, 90.0)}
 #: Default peak flexion (deg) of the ``closing_opening`` trajectory, [DIP, PIP, MCP] (docs/model.md §9).
 CLOSING_OPENING_DEFAULT_MAX_DEG: tuple[float, float, float] = (70.0, 100.0, 80.0)
 #: Default number of positions of the ``closing_opening`` trajectory (docs/model.md §9).
@@ -86,85 +83,6 @@ class ProblemError(Exception):
 
     def __reduce__(self):  # keep picklable (multiprocessing, dask)
         return (type(self), (self.file, self.key, self.detail))
-
-
-@dataclass(frozen=True, eq=False)
-class Problem:
-    """A validated problem, SI units throughout. Arrays are read-only.
-
-    ``theta`` (n, 3) rad and ``mext`` (n, 3) N·m are in [DIP, PIP, MCP] order; ``mext``
-    is the total external moment (for ``fingertip`` loads: gravity + fingertip force).
-    ``fingertip_force`` is (n, 2) N in the distal-phalanx frame, or None. ``solver``
-    holds only the keys the file gave (the CLI's options override them). ``warnings``
-    are human-readable strings (angles outside the usual range of motion; bowstring
-    moment arms past their peak, docs/model.md §4).
-    """
-
-    name: str
-    description: str
-    path: str
-    sha256: str
-    theta: np.ndarray
-    mext: np.ndarray
-    load_kind: str
-    fingertip_force: np.ndarray | None
-    params: Parameters
-    solver: dict[str, Any] = field(default_factory=dict)
-    warnings: tuple[str, ...] = ()
-    #: (n,) s: the ``time`` column of a ``.mot`` input, or None (postures are then
-    #: numbered 0 … n−1).
-    times: np.ndarray | None = None
-
-    @property
-    def n(self) -> int:
-        """Number of postures."""
-        return int(self.theta.shape[0])
-
-    @property
-    def moment_arms_m(self) -> np.ndarray:
-        """The 13 moment arms (m) at each posture, shape (n, 13), MOMENT_ARMS order."""
-        return moment_arms(self.theta, self.params)
-
-    def with_params(self, params: Parameters) -> "Problem":
-        """The same postures and load with the parameters ``params``: a ``moments`` load
-        stays as given; ``gravity`` and ``fingertip`` loads are recomputed with the new
-        segment lengths and masses."""
-        return dataclasses.replace(problem_from_arrays(
-            self.name, self.theta, self.mext if self.load_kind == "moments" else None, params,
-            description=self.description, fingertip_force=self.fingertip_force if self.load_kind == "fingertip" else None,
-            solver=self.solver, source=self.path), times=self.times)
-
-    def posture_json(self, k: int) -> dict[str, Any]:
-        """The ``index``, ``angles_rad``, ``mext_Nm`` and ``moment_arms_m`` of posture k
-        (the keys a result posture shares with ``validate``)."""
-        arms = moment_arms(self.theta[k], self.params)
-        return {
-            "index": int(k),
-            "angles_rad": {j: float(v) for j, v in zip(JOINTS, self.theta[k])},
-            "mext_Nm": {j: float(v) for j, v in zip(JOINTS, self.mext[k])},
-            "moment_arms_m": {a: float(v) for a, v in zip(MOMENT_ARMS, arms)},
-        }
-
-    def to_validate_json(self) -> dict[str, Any]:
-        """The document ``relaxfinger validate --json`` writes (docs/contract.md)."""
-        postures = []
-        for k in range(self.n):
-            p = self.posture_json(k)
-            if self.fingertip_force is not None:
-                p["fingertip_force_N"] = {"fx": float(self.fingertip_force[k, 0]), "fy": float(self.fingertip_force[k, 1])}
-            postures.append(p)
-        return {
-            "problem": self.name,
-            "description": self.description,
-            "relaxfinger_version": __version__,
-            "path": self.path,
-            "sha256": self.sha256,
-            "n": self.n,
-            "load_kind": self.load_kind,
-            "solver": dict(self.solver),
-            "postures": postures,
-            "warnings": list(self.warnings),
-        }
 
 
 # --------------------------------------------------------------------------- public API
@@ -213,7 +131,8 @@ def problem_from_arrays(
     ``source`` names the input in error messages and in ``Problem.path``.
     """
     if not isinstance(params, Parameters):
-        raise ProblemError(source, "params", f"expected a relaxfinger.model.params.Parameters, got {type(params).__name__}")
+        raise ProblemError(source, "params",
+                           f"expected a relaxfinger.model.params.Parameters, got {type(params).__name__}")
     t = _array_to_list(source, "postures.angles", theta)
     if t and not isinstance(t[0], list):
         t = [t]
@@ -221,7 +140,8 @@ def problem_from_arrays(
     if description:
         data["description"] = description
     if mext is not None and fingertip_force is not None:
-        raise ProblemError(source, "load", "give either mext (kind moments) or fingertip_force (kind fingertip), not both")
+        raise ProblemError(source, "load",
+                           "give either mext (kind moments) or fingertip_force (kind fingertip), not both")
     if mext is not None:
         data["load"] = {"kind": "moments", "units": "N*m", "moments": _array_to_list(source, "load.moments", mext)}
     elif fingertip_force is not None:
@@ -313,7 +233,8 @@ def _per_posture(src: str, key: str, value: Any, length: int, what: str, n: int)
             )
         return np.array([_vector(src, f"{key}[{i}]", v, length, what) for i, v in enumerate(value)])
     if isinstance(value, list) and any(isinstance(v, list) for v in value):
-        raise ProblemError(src, key, f"expected one {what} for all postures or a list of them, got a mixture of numbers and lists")
+        raise ProblemError(src, key, f"expected one {what} for all postures or a list of them, "
+                           "got a mixture of numbers and lists")
     return np.tile(_vector(src, key, value, length, what), (n, 1))
 
 
@@ -355,7 +276,7 @@ def _from_dict(data: Mapping[str, Any], src: str, digest: str, base: Parameters)
         fingertip_force=force,
         params=params,
         solver=solver,
-        warnings=tuple(_range_warnings(theta) + _bowstring_warnings(theta, params)),
+        warnings=posture_warnings(theta, params),
     )
 
 
@@ -420,7 +341,8 @@ def _solver(src: str, solver: Any) -> dict[str, Any]:
     if "qp_solver" in solver:
         s = _string(src, "solver.qp_solver", solver["qp_solver"])
         if not re.fullmatch(r"[A-Za-z][A-Za-z0-9_]*", s):
-            raise ProblemError(src, "solver.qp_solver", f"expected a solver name such as \"CLARABEL\" or \"OSQP\", got {s!r}")
+            raise ProblemError(src, "solver.qp_solver",
+                               f"expected a solver name such as \"CLARABEL\" or \"OSQP\", got {s!r}")
         out["qp_solver"] = s
     if "tolerance" in solver:
         t = _number(src, "solver.tolerance", solver["tolerance"])
@@ -533,9 +455,11 @@ def _postures(src: str, postures: dict[str, Any]) -> np.ndarray:
     _check_keys(src, "postures", postures, _POSTURE_KEYS)
     given = [k for k in ("angles", "trajectory", "mot") if k in postures]
     if len(given) > 1:
-        raise ProblemError(src, "postures", f"give only one of angles, trajectory or mot, not both {' and '.join(given)}")
+        raise ProblemError(src, "postures",
+                           f"give only one of angles, trajectory or mot, not both {' and '.join(given)}")
     if not given:
-        raise ProblemError(src, "postures", "expected angles = [[DIP, PIP, MCP], ...], trajectory = { kind = \"closing_opening\" } "
+        raise ProblemError(src, "postures",
+                           "expected angles = [[DIP, PIP, MCP], ...], trajectory = { kind = \"closing_opening\" } "
                            "or mot = { file = \"motion.mot\", columns = [...] }")
     if "mot" in postures:
         if "units" in postures:
@@ -547,20 +471,24 @@ def _postures(src: str, postures: dict[str, Any]) -> np.ndarray:
         if units not in _ANGLE_UNITS:
             raise ProblemError(src, "postures.units", f"expected \"rad\" or \"deg\", got {units!r}")
         if has_traj:
-            raise ProblemError(src, "postures.units", "applies to angles only; a trajectory's peak angles are given by max_flexion_deg")
+            raise ProblemError(src, "postures.units",
+                               "applies to angles only; a trajectory's peak angles are given by max_flexion_deg")
     else:
         units = "rad"
 
     if has_angles:
         angles = postures["angles"]
         if not isinstance(angles, list):
-            raise ProblemError(src, "postures.angles", f"expected a list of [DIP, PIP, MCP] triples, got {_type_name(angles)}")
+            raise ProblemError(src, "postures.angles",
+                               f"expected a list of [DIP, PIP, MCP] triples, got {_type_name(angles)}")
         if not angles:
             raise ProblemError(src, "postures.angles", "expected at least one posture, got an empty list")
         if not isinstance(angles[0], list):
-            raise ProblemError(src, "postures.angles", "expected a list of [DIP, PIP, MCP] triples, e.g. [[0.1, 0.2, 0.3]], got a flat list")
+            raise ProblemError(src, "postures.angles",
+                               "expected a list of [DIP, PIP, MCP] triples, e.g. [[0.1, 0.2, 0.3]], got a flat list")
         scale = _ANGLE_UNITS[units]
-        theta = np.array([_vector(src, f"postures.angles[{i}]", t, 3, "[DIP, PIP, MCP]") for i, t in enumerate(angles)]) * scale
+        theta = np.array([_vector(src, f"postures.angles[{i}]", t, 3, "[DIP, PIP, MCP]")
+                          for i, t in enumerate(angles)]) * scale
         _check_limits(src, "postures.angles", theta, units, deg_hint='set units = "deg" in [postures]')
         return theta
 
@@ -570,10 +498,12 @@ def _postures(src: str, postures: dict[str, Any]) -> np.ndarray:
         raise ProblemError(src, "postures.trajectory.kind", f"missing; expected one of {', '.join(_TRAJECTORY_KINDS)}")
     kind = _string(src, "postures.trajectory.kind", traj["kind"])
     if kind not in _TRAJECTORY_KINDS:
-        raise ProblemError(src, "postures.trajectory.kind", f"expected one of {', '.join(_TRAJECTORY_KINDS)}, got {kind!r}")
+        raise ProblemError(src, "postures.trajectory.kind",
+                           f"expected one of {', '.join(_TRAJECTORY_KINDS)}, got {kind!r}")
     n = _integer(src, "postures.trajectory.n", traj.get("n", CLOSING_OPENING_DEFAULT_N), 2, "an integer >= 2")
     peak_deg = np.array(_vector(src, "postures.trajectory.max_flexion_deg",
-                                traj.get("max_flexion_deg", list(CLOSING_OPENING_DEFAULT_MAX_DEG)), 3, "[DIP, PIP, MCP] in deg"))
+                                traj.get("max_flexion_deg", list(CLOSING_OPENING_DEFAULT_MAX_DEG)), 3,
+                                "[DIP, PIP, MCP] in deg"))
     peak = np.deg2rad(peak_deg)
     _check_limits(src, "postures.trajectory.max_flexion_deg", peak[None, :], "deg", indexed=False)
     if np.all(np.abs(peak_deg) <= math.pi) and np.any(peak_deg != 0):
@@ -617,98 +547,25 @@ def _load(src: str, load: Any, theta: np.ndarray, params: Parameters):
         if "force" in load:
             raise ProblemError(src, "load.force", "only for kind = \"fingertip\"; kind \"moments\" takes moments")
         if "moments" not in load:
-            raise ProblemError(src, "load.moments", "missing; kind \"moments\" needs moments = [DIP, PIP, MCP] (or one triple per posture)")
+            raise ProblemError(src, "load.moments",
+                               "missing; kind \"moments\" needs moments = [DIP, PIP, MCP] (or one triple per posture)")
         units = _string(src, "load.units", load.get("units", "N*m"))
         if units not in _MOMENT_UNITS:
-            raise ProblemError(src, "load.units", f"expected one of {', '.join(repr(u) for u in _MOMENT_UNITS)}, got {units!r}")
+            raise ProblemError(src, "load.units",
+                               f"expected one of {', '.join(repr(u) for u in _MOMENT_UNITS)}, got {units!r}")
         mext = _per_posture(src, "load.moments", load["moments"], 3, "[DIP, PIP, MCP]", n) * _MOMENT_UNITS[units]
         return kind, mext, None
 
     for key in ("moments", "units"):
         if key in load:
             raise ProblemError(src, f"load.{key}", f"only for kind = \"moments\", not {kind!r}")
-    mext = np.array(gravity_moments(theta, params), dtype=float)
     if kind == "gravity":
         if "force" in load:
             raise ProblemError(src, "load.force", "only for kind = \"fingertip\", not 'gravity'")
-        return kind, mext, None
+        return kind, external_moments(theta, params), None
 
     if "force" not in load:
-        raise ProblemError(src, "load.force", "missing; kind \"fingertip\" needs force = [fx, fy] in N (or one pair per posture)")
+        raise ProblemError(src, "load.force",
+                           "missing; kind \"fingertip\" needs force = [fx, fy] in N (or one pair per posture)")
     force = _per_posture(src, "load.force", load["force"], 2, "[fx, fy] in N", n)
-    mext = mext + fingertip_moments(theta, force, params)
-    return kind, mext, force
-
-
-def index_runs(indices: Sequence[int], most: int | None = None) -> str:
-    """'0–3, 7, 9–12' for [0, 1, 2, 3, 7, 9, 10, 11, 12]; with ``most``, the first
-    ``most`` runs and how many more."""
-    parts = []
-    start = prev = indices[0]
-    for i in list(indices[1:]) + [None]:
-        if i is not None and i == prev + 1:
-            prev = i
-            continue
-        parts.append(f"{start}" if start == prev else f"{start}\u2013{prev}")
-        if i is not None:
-            start = prev = i
-    if most is not None and len(parts) > most:
-        return ", ".join(parts[:most]) + f", … ({len(parts) - most} more runs)"
-    return ", ".join(parts)
-
-
-def _fmt_deg(v: float) -> str:
-    return f"{v:g}".replace("-", "\u2212") + "\u00b0"
-
-
-def _deg1(v: float) -> str:
-    return f"{v:.1f}".replace("-", "\u2212") + "\u00b0"
-
-
-def _range_warnings(theta: np.ndarray) -> list[str]:
-    out = []
-    deg = np.degrees(theta)
-    for j, joint in enumerate(JOINTS):
-        lo, hi = USUAL_RANGE_DEG[joint]
-        col = deg[:, j]
-        idx = [int(i) for i in np.flatnonzero((col < lo - 1e-9) | (col > hi + 1e-9))]
-        if not idx:
-            continue
-        rng = f"outside the usual range {_fmt_deg(lo)}\u2026{_fmt_deg(hi)}"
-        if len(idx) == 1:
-            out.append(f"posture {idx[0]}: {joint} {_deg1(col[idx[0]])} {rng}")
-        elif len(idx) <= 4:
-            vals = ", ".join(_deg1(col[i]) for i in idx)
-            out.append(f"postures {', '.join(map(str, idx))}: {joint} {vals} {rng}")
-        else:
-            vals = col[idx]
-            span = (f"at {_deg1(vals.min())}" if _deg1(vals.min()) == _deg1(vals.max())
-                    else f"from {_deg1(vals.min())} to {_deg1(vals.max())}")
-            out.append(f"{len(idx)} of {len(col)} postures ({index_runs(idx)}): {joint} {span} {rng}")
-    return out
-
-
-def _bowstring_warnings(theta: np.ndarray, params: Parameters) -> list[str]:
-    """One warning per posture whose bowstring moment arms are past their peak
-    θ* = 2 atan(d/h), naming them (geometry.bowstring_peak); postures with the same
-    arms past the peak share a line, summarised as the range warnings are when many."""
-    past = past_bowstring_peak(theta, params)
-    rows = np.flatnonzero(past.any(axis=1))
-    patterns, first, inverse = np.unique(past[rows], axis=0, return_index=True, return_inverse=True)
-    groups: dict[tuple[int, ...], list[int]] = {}
-    for g in np.argsort(first):  # in the order the postures first show them
-        groups[tuple(np.flatnonzero(patterns[g]).tolist())] = rows[inverse.ravel() == g].tolist()
-    out = []
-    for arms, idx in groups.items():
-        names = ", ".join(
-            f"{MOMENT_ARMS[a]} ({JOINTS[MOMENT_ARM_JOINT[a]]} > "
-            f"{_deg1(math.degrees(bowstring_peak(params.moment_arms[MOMENT_ARMS[a]])))})" for a in arms)
-        what = (f"{names}: past the peak \u03b8 = 2 atan(d/h) of the bowstring law "
-                "r = h cos(\u03b8/2) + d sin(\u03b8/2), where the law is an extrapolation")
-        if len(idx) == 1:
-            out.append(f"posture {idx[0]}: {what}")
-        elif len(idx) <= 4:
-            out.append(f"postures {', '.join(map(str, idx))}: {what}")
-        else:
-            out.append(f"{len(idx)} of {theta.shape[0]} postures ({index_runs(idx)}): {what}")
-    return out
+    return kind, external_moments(theta, params, force), force

@@ -40,6 +40,7 @@ class _Output:
             self.fh = open(self.tmp, "w", encoding="utf-8")
 
     def write(self, text: str) -> None:
+        """Write one chunk's answers (a :class:`~relaxfinger.results.PostureColumns`)."""
         self.fh.write(text)
 
     def commit(self) -> None:
@@ -52,6 +53,7 @@ class _Output:
         os.replace(self.tmp, self.dest)
 
     def discard(self) -> None:
+        """Drop what was written (the destination is left as it was)."""
         if self.tmp is not None:
             self.fh.close()
             self.tmp.unlink(missing_ok=True)
@@ -88,12 +90,14 @@ class JsonWriter:
         self.pending = text[:text.index(json.dumps(_SLOT))] + "[\n"
 
     def write(self, columns) -> None:
+        """Write one chunk's answers (a :class:`~relaxfinger.results.PostureColumns`)."""
         records = columns.json_records()
         if records:
             self.out.write(self.pending + ",\n".join(records))
             self.pending = ",\n"
 
     def finish(self, result) -> None:
+        """Write the end of the output and put the file in place."""
         self.end(result)
         self.out.commit()
 
@@ -103,6 +107,7 @@ class JsonWriter:
         self.out.write("\n  ]" + text[text.index(json.dumps(_SLOT)) + len(json.dumps(_SLOT)):] + "\n")
 
     def discard(self) -> None:
+        """Drop what was written (the destination is left as it was)."""
         self.out.discard()
 
 
@@ -114,16 +119,20 @@ class CsvWriter:
         self.pending = CSV_HEADER
 
     def write(self, columns) -> None:
+        """Write one chunk's answers (a :class:`~relaxfinger.results.PostureColumns`)."""
         self.out.write(self.pending + columns.csv_text())
         self.pending = ""
 
     def finish(self, result=None) -> None:
+        """Write the end of the output and put the file in place."""
         self.out.commit()
 
     def end(self, result=None) -> None:
+        """Write the rest of the output (nothing for the CSV)."""
         pass
 
     def discard(self) -> None:
+        """Drop what was written (the destination is left as it was)."""
         self.out.discard()
 
 
@@ -179,11 +188,13 @@ class WriterProcess:
         self._open = True
 
     def write(self, columns) -> None:
+        """Write one chunk's answers (a :class:`~relaxfinger.results.PostureColumns`)."""
         if self._replies.poll():  # the writer process stopped with a message
             raise self._failure()
         self._send(columns)
 
     def finish(self, result) -> None:
+        """Write the end of the output and put the file in place."""
         self._send(_Finish(result))
         while not self._replies.poll(1.0):
             if not self.process.is_alive():

@@ -1,0 +1,80 @@
+"""The methods of this version, one :class:`Method` each, and the QP solvers the
+alternating method takes.
+
+A method's module is imported only when the method runs (:meth:`Method.solve_function`),
+so that the command line starts without CVXPY or CasADi. Every method's solve function
+has the signature ``solve_<name>(theta, mext, params, options, workspace) -> RawSolution``.
+"""
+
+from __future__ import annotations
+
+import importlib
+import importlib.util
+import inspect
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import Any
+
+__all__ = ["Method", "METHODS", "PLANNED_METHODS", "QP_SOLVERS", "installed_qp_solvers"]
+
+
+@dataclass(frozen=True)
+class Method:
+    """One method: its ``name`` (``--method``, ``[solver] method``), the module and
+    function that solve with it, the group of :class:`~relaxfinger.methods.base.Options`
+    it reads (``options_group``: "alternating", "nlp", or None for none of its own),
+    whether the certificate's cheaper point replaces its answer (``adopts_better``: the
+    convex pipeline's answers are relaxfinger's; a baseline keeps its own answer and its
+    own gap), whether it takes a QP solver (``qp_solver``), and the packages beyond
+    relaxfinger's own dependencies that it needs (``requires``, with ``extra`` the
+    optional dependency that installs them)."""
+
+    name: str
+    module: str
+    function: str
+    options_group: str | None
+    adopts_better: bool
+    qp_solver: bool = False
+    requires: tuple[str, ...] = ()
+    extra: str = ""
+
+    def solve_function(self) -> Callable[..., Any]:
+        """The method's solve function, its module imported now (raises ImportError
+        where a package it requires is missing)."""
+        return getattr(importlib.import_module(f"{__name__}.{self.module}"), self.function)
+
+    def missing(self) -> list[str]:
+        """The packages of ``requires`` that are not installed here."""
+        return [pkg for pkg in self.requires if importlib.util.find_spec(pkg) is None]
+
+    def solve(self, theta, mext, params, options, workspace) -> Any:
+        """Solve the postures ``theta`` (n, 3) rad under ``mext`` (n, 3) N·m with this
+        method; ``options`` are the method's own (Options.for_method)."""
+        function = self.solve_function()
+        # A solve function that keeps nothing between solves takes no workspace.
+        if "workspace" in inspect.signature(function).parameters:
+            return function(theta, mext, params, options, workspace)
+        return function(theta, mext, params, options)
+
+
+#: The methods of this version, by name (the first is the default).
+METHODS: dict[str, Method] = {m.name: m for m in (
+    Method("alternating", "alternating", "solve_alternating", "alternating", adopts_better=True, qp_solver=True),
+    Method("lifted", "lifted", "solve_lifted", None, adopts_better=True),
+    Method("slsqp", "slsqp", "solve_slsqp", "nlp", adopts_better=False),
+    Method("ipopt", "ipopt", "solve_ipopt", "nlp", adopts_better=False, requires=("casadi",), extra="ipopt"),
+)}
+
+#: Methods of the contract that this version does not provide yet.
+PLANNED_METHODS: tuple[str, ...] = ()
+
+#: The QP solver names CVXPY knows; the alternating method takes any installed one.
+QP_SOLVERS: tuple[str, ...] = ("CLARABEL", "OSQP", "SCS", "ECOS", "PIQP", "PROXQP", "HIGHS", "CVXOPT", "GUROBI",
+                               "MOSEK", "CPLEX", "DAQP", "QOCO")
+
+
+def installed_qp_solvers() -> list[str]:
+    """The QP solvers of :data:`QP_SOLVERS` installed here, sorted (CVXPY imported now)."""
+    import cvxpy as cp
+
+    return sorted(s for s in cp.installed_solvers() if s in QP_SOLVERS)

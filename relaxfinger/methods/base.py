@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import contextlib
 import contextvars
+import dataclasses
 import os
 import sys
 import threading
@@ -15,45 +16,126 @@ import numpy as np
 
 
 @dataclass
-class SolverOptions:
-    """Options of the methods; each method reads the ones that concern it.
+class AlternatingOptions:
+    """The alternating method's options (its QPs, sweeps, penalty and polish).
 
     ``qp_solver``: a CVXPY solver name (CLARABEL, OSQP, …) for the alternating QPs;
-    ``canon_backend`` the CVXPY canonicalisation backend they are built with.
-    ``max_iterations``: alternation sweeps (alternating) or SLSQP iterations.
-    ``tolerance``: SLSQP's ``ftol``. ``starts``/``seed``: seeded multistart of the
-    direct NLP. ``rho0``, ``rho_growth``, ``rho_max``: the penalty continuation of the
-    alternation (scaled units). ``polish_threshold``: the scaled coupling residual below
-    which the alternation tries its active-set polish, for at most ``polish_iterations``
-    Newton steps (the last polish after the sweeps takes up to 100). ``trace``: keep the per-sweep
-    merit, cost, residual and β.
-    ``warm_start``: the direct NLP methods start each posture from the previous one's
-    solution (off: from the neutral start); on a trajectory (at least 16 postures whose consecutive angles
-    differ by at most ``trajectory_step`` rad) the alternation first runs on one posture
-    in ``trajectory_stride`` (evenly spaced, the first and last included) and the others
-    start from the nearest certified one, in up to ``seed_rounds`` rounds."""
+    ``qp_solver_options`` go to it; ``canon_backend`` the CVXPY canonicalisation backend
+    they are built with. ``max_iterations``: the most alternation sweeps;
+    ``min_iterations`` the fewest. ``rho0``, ``rho_growth``, ``rho_max``: the penalty
+    continuation (scaled units); ``min_curvature`` the least curvature of the β step.
+    ``polish_threshold``: the scaled coupling residual below which the alternation tries
+    its active-set polish, for at most ``polish_iterations`` Newton steps (the last
+    polish after the sweeps takes up to 100). On a trajectory (at least 16 postures whose
+    consecutive angles differ by at most ``trajectory_step`` rad) the alternation first
+    runs on one posture in ``trajectory_stride`` (evenly spaced, the first and last
+    included) and the others start from the nearest certified one, in up to
+    ``seed_rounds`` rounds; postures still open after ``feasibility_check_after`` sweeps
+    are polished from the LP relaxation's point.
+
+    The common options (:class:`Options`: ``trace``, ``progress``, ``warm_start``) are
+    read here under the same names; :meth:`Options.for_method` sets them."""
 
     qp_solver: str = "CLARABEL"
     qp_solver_options: dict[str, Any] = field(default_factory=dict)
     canon_backend: str | None = "COO"
     max_iterations: int = 200
     min_iterations: int = 1
-    tolerance: float = 1e-12
-    starts: int = 1
-    seed: int = 0
     rho0: float = 2000.0
     rho_growth: float = 5.0
     rho_max: float = 1e6
     min_curvature: float = 1e-2
     polish_threshold: float = float("inf")
     polish_iterations: int = 8
-    trace: bool = False
-    progress: bool = False
-    warm_start: bool = True
     trajectory_stride: int = 40
     feasibility_check_after: int = 8
     seed_rounds: int = 6
     trajectory_step: float = 0.1
+    trace: bool = field(default=False, init=False)
+    progress: bool = field(default=False, init=False)
+    warm_start: bool = field(default=True, init=False)
+
+
+@dataclass
+class NlpOptions:
+    """The direct NLP's options (the slsqp and ipopt methods).
+
+    ``max_iterations``: the most SLSQP or IPOPT iterations of one local solve (each
+    method raises it to its own floor, 200 iterations); ``tolerance`` SLSQP's ``ftol``
+    and IPOPT's ``tol`` (raised to their floors). ``starts``/``seed``: seeded multistart
+    (one start: each posture starts from the previous one's solution).
+
+    The common options (:class:`Options`) are read here under the same names;
+    :meth:`Options.for_method` sets them."""
+
+    max_iterations: int = 200
+    tolerance: float = 1e-12
+    starts: int = 1
+    seed: int = 0
+    trace: bool = field(default=False, init=False)
+    progress: bool = field(default=False, init=False)
+    warm_start: bool = field(default=True, init=False)
+
+
+#: The options of the common group, copied into a method's own (:meth:`Options.for_method`).
+COMMON_OPTIONS = ("trace", "progress", "warm_start")
+
+
+@dataclass
+class Options:
+    """Options of a solve: the common ones, and each method family's own.
+
+    ``trace``: keep the alternation's per-sweep merit, cost, residual and β.
+    ``progress``: draw progress on stderr. ``warm_start``: the direct NLP methods start
+    each posture from the previous one's solution (off: from the neutral start), and on
+    a trajectory the alternation seeds postures from their certified neighbours.
+    ``alternating``: the alternating method's options; ``nlp``: the direct NLP's
+    (slsqp, ipopt). A method receives its own group with the common options set
+    (:meth:`for_method`)."""
+
+    trace: bool = False
+    progress: bool = False
+    warm_start: bool = True
+    alternating: AlternatingOptions = field(default_factory=AlternatingOptions)
+    nlp: NlpOptions = field(default_factory=NlpOptions)
+
+    @property
+    def qp_solver(self) -> str:
+        """The alternation's QP solver (the result's ``qp_solver``)."""
+        return self.alternating.qp_solver
+
+    def for_method(self, group: str | None) -> AlternatingOptions | NlpOptions | Options:
+        """The options a method whose own group is ``group`` ("alternating", "nlp", or
+        None for a method with no options of its own) reads, under the names it reads
+        them: a copy of its group with the common options set (None: these options)."""
+        if group is None:
+            return self
+        own = dataclasses.replace(self.alternating if group == "alternating" else self.nlp)
+        for name in COMMON_OPTIONS:
+            setattr(own, name, getattr(self, name))
+        return own
+
+    def to_json(self, group: str | None = "alternating") -> dict[str, Any]:
+        """The options as one flat table, by their names in the result JSON's
+        ``options``; ``max_iterations`` is that of the method's ``group`` (the problem
+        file and the command line set the alternation's sweeps and the direct NLP's
+        iterations alike)."""
+        a, nlp = self.alternating, self.nlp
+        most = nlp.max_iterations if group == "nlp" else a.max_iterations
+        return {"qp_solver": a.qp_solver, "qp_solver_options": dict(a.qp_solver_options),
+                "canon_backend": a.canon_backend, "max_iterations": most, "min_iterations": a.min_iterations,
+                "tolerance": nlp.tolerance, "starts": nlp.starts, "seed": nlp.seed, "rho0": a.rho0,
+                "rho_growth": a.rho_growth, "rho_max": a.rho_max, "min_curvature": a.min_curvature,
+                "polish_threshold": a.polish_threshold, "polish_iterations": a.polish_iterations,
+                "trace": self.trace, "warm_start": self.warm_start, "trajectory_stride": a.trajectory_stride,
+                "feasibility_check_after": a.feasibility_check_after, "seed_rounds": a.seed_rounds,
+                "trajectory_step": a.trajectory_step}
+
+
+#: The ``options`` a method's solve function receives: its own group with the common
+#: options (:meth:`Options.for_method`): AlternatingOptions for the alternating method,
+#: NlpOptions for slsqp and ipopt, Options for lifted (none of its own).
+SolverOptions = AlternatingOptions | NlpOptions | Options
 
 
 @dataclass

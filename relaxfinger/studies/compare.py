@@ -27,13 +27,11 @@ from pathlib import Path
 import numpy as np
 
 from ..io.problem import load_problem
-from ..pipeline import METHODS, UsageError, qp_solvers, solve
+from ..methods import METHODS, QP_SOLVERS, installed_qp_solvers
+from ..pipeline import UsageError, solve
 from ..methods import alternating
-from ..methods.base import SolverOptions
+from ..methods.base import AlternatingOptions, NlpOptions, Options
 
-#: QP solver names CVXPY knows (the alternating method takes any installed one).
-KNOWN_QP_SOLVERS = ("CLARABEL", "OSQP", "SCS", "ECOS", "PIQP", "PROXQP", "HIGHS", "CVXOPT", "GUROBI", "MOSEK",
-                    "CPLEX", "DAQP", "QOCO")
 STARTS = ("warm", "cold")
 #: Relative gap to the certified optimum within which a run counts as at the optimum.
 AT_OPTIMUM = 1e-6
@@ -69,13 +67,13 @@ def configurations(methods, qp_names, tolerances, starts):
     if unknown:
         raise UsageError(f"unknown method {', '.join(repr(m) for m in unknown)}; valid methods: {', '.join(METHODS)}")
     qp_names = [q.upper() for q in qp_names]
-    bad = [q for q in qp_names if q not in KNOWN_QP_SOLVERS]
+    bad = [q for q in qp_names if q not in QP_SOLVERS]
     if bad:
-        raise UsageError(f"unknown QP solver {', '.join(repr(q) for q in bad)}; known: {', '.join(KNOWN_QP_SOLVERS)}")
+        raise UsageError(f"unknown QP solver {', '.join(repr(q) for q in bad)}; known: {', '.join(QP_SOLVERS)}")
     bad = [s for s in starts if s not in STARTS]
     if bad:
         raise UsageError(f"unknown start {', '.join(repr(s) for s in bad)}; valid: {', '.join(STARTS)}")
-    installed = qp_solvers()
+    installed = installed_qp_solvers()
     skipped = [(f"alternating {q}", "not installed") for q in qp_names if q not in installed and "alternating" in methods]
     out = []
     for m in methods:
@@ -115,9 +113,10 @@ def run_comparison(problem_paths, configs, time_limit: float = 10.0, progress=No
         for cfg in configs:
             if progress:
                 progress(f"{problem.name}: {cfg.label}")
-            opts = SolverOptions(qp_solver=cfg.qp_solver or "CLARABEL", warm_start=cfg.start != "cold")
+            opts = Options(warm_start=cfg.start != "cold",
+                           alternating=AlternatingOptions(qp_solver=cfg.qp_solver or "CLARABEL"))
             if cfg.tolerance is not None:
-                opts.tolerance = cfg.tolerance
+                opts.nlp = NlpOptions(tolerance=cfg.tolerance)
             alternating.forget_stacks()
             with warnings.catch_warnings():
                 warnings.simplefilter("ignore")

@@ -19,7 +19,7 @@ from ..formulation.polish import polish
 from ..io.problem import problem_from_arrays
 from ..pipeline import solve
 from ..methods import alternating
-from ..methods.base import SolverOptions
+from ..methods.base import AlternatingOptions, NlpOptions, Options
 
 
 def trace_record(it: dict) -> dict:
@@ -130,7 +130,8 @@ def explain(problem, k: int = 0, qp_solver: str = "CLARABEL"):
         raise IndexError(f"posture {k} is not in the problem (0 … {problem.n - 1})")
     one = problem_from_arrays(f"{problem.name}_posture{k}", problem.theta[k], problem.mext[k], problem.params)
     alternating.forget_stacks()
-    result = solve(one, "alternating", SolverOptions(trace=True, warm_start=False, qp_solver=qp_solver))
+    result = solve(one, "alternating", Options(trace=True, warm_start=False,
+                                                        alternating=AlternatingOptions(qp_solver=qp_solver)))
     p = result.postures[0]
     stack = alternating.stacked_subproblems(1)  # the one-posture stack the solve used
     params = one.params
@@ -196,7 +197,7 @@ def explain(problem, k: int = 0, qp_solver: str = "CLARABEL"):
         _no_answer(w, p, params)
         return out.getvalue(), facts
     w("   then the active-set polish: exact equilibrium and a KKT certificate"
-      f" ({'certified' if p.certified else 'not certified'}).\n\n")
+      f" ({'certified' if p.kkt_point else 'not certified'}).\n\n")
 
     x = np.nan_to_num(p.force_N / params.fmax)
     pol = polish(AF, Aw, one.mext, params, x[None], np.nan_to_num(p.beta)[None], np.nan_to_num(p.strain)[None],
@@ -217,7 +218,7 @@ def explain(problem, k: int = 0, qp_solver: str = "CLARABEL"):
     w("   forces (N): " + ", ".join(f"{m} {f:.4g}" for m, f in zip(MUSCLES, p.force_N)) + "\n\n")
     w("8. The certificate\n")
     if p.lower_bound is None:
-        w(f"   cost {p.cost:.10g}; no proven lower bound" + (f": {p.certificate['reason']}" if (p.certificate or {}).get("reason") else "") + "\n")
+        w(f"   cost {p.cost:.10g}; no proven lower bound" + (f": {p.certificate.reason}" if p.certificate and p.certificate.reason else "") + "\n")
     else:
         w(f"   cost {p.cost:.10g}, proven lower bound {p.lower_bound:.10g}, relative gap "
           f"{(p.cost - p.lower_bound) / p.cost if p.cost > 0 else 0.0:.2e}\n")
@@ -232,7 +233,7 @@ def _no_answer(w, p, params) -> None:
     w(f"   then no answer: the posture is {p.status}.\n\n")
     w(f"6. Why there is no answer ({p.status})\n")
     w(f"   {p.message}\n")
-    joints = (p.diagnosis or {}).get("joints") or []
+    joints = (p.diagnosis.joints if p.diagnosis else None) or []
     if joints:
         w("   moment each joint needs from the muscles, and the range they can make there alone (N·mm):\n")
         for j in joints:
@@ -288,7 +289,7 @@ def explain_html(problem, k: int, text: str, facts: dict, path) -> None:
         fig.savefig(Path(tmp) / "merit.png", dpi=100)
         plt.close(fig)
         one = problem_from_arrays("one", problem.theta[k], problem.mext[k], params)
-        ms = solve(one, "slsqp", SolverOptions(starts=20, seed=0), certify=False).extra["multistart"][0]
+        ms = solve(one, "slsqp", Options(nlp=NlpOptions(starts=20, seed=0)), certify=False).multistart[0]
         costs = np.array(sorted(r["cost"] for r in ms if r["success"]))
         answer = facts["result"].postures[0]
         fig, ax = plt.subplots(figsize=(6, 3.5), constrained_layout=True)
