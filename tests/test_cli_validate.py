@@ -9,9 +9,9 @@ import sys
 from pathlib import Path
 
 import pytest
+from cli_cases import run
 
 from relaxfinger import __version__
-from cli_cases import run
 from relaxfinger.cli import COMMANDS, _build_parser, main
 from relaxfinger.model.params import JOINTS, MOMENT_ARMS
 
@@ -20,7 +20,8 @@ def _load_bad_catalogue():
     """BAD from test_problem.py (loaded by path: works whatever pytest's import mode)."""
     import importlib.util
 
-    spec = importlib.util.spec_from_file_location("_rf_test_problem_catalogue", Path(__file__).with_name("test_problem.py"))
+    spec = importlib.util.spec_from_file_location("_rf_test_problem_catalogue",
+                                                  Path(__file__).with_name("test_problem.py"))
     module = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(module)
     return module.BAD
@@ -185,7 +186,8 @@ def test_bowstring_warning_in_validate_and_the_result_json(capsys, tmp_path):
     path = tmp_path / "w.toml"
     path.write_text('name = "w"\n[postures]\nunits = "deg"\nangles = [[10, 20, 76], [10, 20, 75]]\n', encoding="utf-8")
     code, out, err = run(capsys, "validate", path)
-    assert code == 0 and "posture 0: FDS/MCP (MCP > 75.6°): past the peak" in out and "posture 1" not in out.split("warnings")[-1]
+    assert code == 0 and "posture 0: FDS/MCP (MCP > 75.6°): past the peak" in out
+    assert "posture 1" not in out.split("warnings")[-1]
     code, out, err = run(capsys, "validate", path, "--json", "-")
     assert [w for w in json.loads(out)["warnings"] if "bowstring" in w] == [
         "posture 0: FDS/MCP (MCP > 75.6°): past the peak θ = 2 atan(d/h) of the bowstring law "

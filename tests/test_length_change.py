@@ -8,8 +8,8 @@ import json
 
 import numpy as np
 import pytest
-
 from cli_cases import run
+
 from relaxfinger.model.params import DEFAULT, MUSCLES
 from relaxfinger.results import length_change_m
 
@@ -34,8 +34,8 @@ def test_belly_lengths_by_hand():
                                rtol=1e-15)
 
 
-@pytest.mark.parametrize("model, belly", [("", BELLY_M),
-                                          ("[model]\nl0 = { FDP = 0.06 }\nia = { FDP = 0.5 }\n", {**BELLY_M, "FDP": 0.12})])
+@pytest.mark.parametrize("model, belly", [
+    ("", BELLY_M), ("[model]\nl0 = { FDP = 0.06 }\nia = { FDP = 0.5 }\n", {**BELLY_M, "FDP": 0.12})])
 def test_result_length_change_is_strain_times_belly_length(tmp_path, capsys, model, belly):
     prob = tmp_path / "press.toml"
     prob.write_text(PRESS + model, encoding="utf-8")

@@ -8,8 +8,10 @@ import pytest
 from relaxfinger.cli import main
 from relaxfinger.io.problem import ProblemError, load_problem
 
+MOT_COLUMNS = ("time", "dip_flexion", "pip_flexion", "mcp_flexion", "wrist_flexion")
 
-def write_mot(path, n=12, in_degrees=True, names=("time", "dip_flexion", "pip_flexion", "mcp_flexion", "wrist_flexion")):
+
+def write_mot(path, n=12, in_degrees=True, names=MOT_COLUMNS):
     k = np.arange(n)
     s = np.sin(np.pi * k / (n - 1)) ** 2
     peak = np.array([70.0, 100.0, 80.0]) if in_degrees else np.radians([70.0, 100.0, 80.0])

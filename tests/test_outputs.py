@@ -12,12 +12,12 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-
 from cli_cases import run
-from relaxfinger.model.params import BETA_MUSCLES, MUSCLES
+
 from relaxfinger.io.problem import load_problem
-from relaxfinger.render.report import figures
+from relaxfinger.model.params import BETA_MUSCLES, MUSCLES
 from relaxfinger.pipeline import solve
+from relaxfinger.render.report import figures
 
 ROOT = Path(__file__).resolve().parents[1]
 TABLE2 = ROOT / "problems" / "table2.toml"
@@ -143,7 +143,7 @@ def test_one_infeasible_posture_says_no_answer_on_its_figures(tmp_path):
 def write_motion(folder: Path, times) -> Path:
     n = len(times)
     s = np.sin(np.pi * np.arange(n) / (n - 1)) ** 2
-    rows = "".join(f"{t!r}\t{70 * v:.6f}\t{100 * v:.6f}\t{80 * v:.6f}\n" for t, v in zip(times, s))
+    rows = "".join(f"{t!r}\t{70 * v:.6f}\t{100 * v:.6f}\t{80 * v:.6f}\n" for t, v in zip(times, s, strict=True))
     (folder / "motion.mot").write_text(
         f"finger\nversion=1\nnRows={n}\nnColumns=4\ninDegrees=yes\nendheader\n"
         "time\tdip\tpip\tmcp\n" + rows, encoding="utf-8")

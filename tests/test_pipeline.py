@@ -22,11 +22,11 @@ import pytest
 from scipy.optimize import brentq, linprog, minimize_scalar
 
 import relaxfinger
+from relaxfinger.io.problem import load_problem, problem_from_arrays
+from relaxfinger.methods.base import AlternatingOptions, NlpOptions, Options
 from relaxfinger.model.geometry import moment_arms
 from relaxfinger.model.params import BETA_MUSCLES, DEFAULT, JOINTS, MOMENT_ARMS, MUSCLES
-from relaxfinger.io.problem import load_problem, problem_from_arrays
 from relaxfinger.pipeline import solve
-from relaxfinger.methods.base import AlternatingOptions, NlpOptions, Options
 
 ROOT = Path(__file__).resolve().parents[1]
 TABLE2 = ROOT / "problems" / "table2.toml"
@@ -145,16 +145,18 @@ def bounds_ok(F, a, eps, beta, tol=1e-12):
 
 
 def capacity_ratio():
-    """max over |ε| ≤ ε_max, 0 ≤ a ≤ 1 of a f(ε) + fp(ε) (a = 1 since f > 0): a fine grid,
+    """Max over |ε| ≤ ε_max, 0 ≤ a ≤ 1 of a f(ε) + fp(ε) (a = 1 since f > 0): a fine grid,
     then a bounded scalar refinement around the best grid point."""
     g = np.linspace(-EPS_MAX, EPS_MAX, 200001)
     out = np.empty(6)
     for i, ia in enumerate(IA):
-        val = lambda e: float(maurel_f(np.array([e]), np.array([ia]))[0] + passive_fp(e))  # noqa: E731
+        def minus_total(e, ia=ia):
+            return -float(maurel_f(np.array([e]), np.array([ia]))[0] + passive_fp(e))
+
         v = maurel_f(g, np.full(g.shape, ia)) + passive_fp(g)
         k = int(np.argmax(v))
         lo, hi = g[max(k - 1, 0)], g[min(k + 1, g.size - 1)]
-        res = minimize_scalar(lambda e: -val(e), bounds=(lo, hi), method="bounded", options={"xatol": 1e-14})
+        res = minimize_scalar(minus_total, bounds=(lo, hi), method="bounded", options={"xatol": 1e-14})
         out[i] = max(v[k], -res.fun)
     return out
 
@@ -306,7 +308,7 @@ def test_closing_opening_all_optimal_with_residuals_from_first_principles(closin
     problem, result = closing
     eq, hl = assert_validated(problem, result, "closing_opening")
     # The package's own residuals agree in size with ours (both tiny).
-    for p, e_ours, h_ours in zip(result.postures, eq, hl):
+    for p, _e_ours, _h_ours in zip(result.postures, eq, hl, strict=True):
         assert p.residuals["equilibrium_Nm"] <= EQ_BOUND_NM and p.residuals["hill_N"] <= HILL_BOUND_N
         assert p.residuals["bounds"] == 0.0 or p.residuals["bounds"] <= 1e-12
     # Not a trivial answer: the load is gravity, something must pull at every posture,
@@ -684,7 +686,8 @@ def test_json_document_has_every_contract_key(closing):
     assert doc["relaxfinger_version"] == relaxfinger.__version__
     assert isinstance(doc["environment"], dict) and "python" in doc["environment"]
     s = doc["summary"]
-    assert {k: s[k] for k in ("n", "optimal", "infeasible", "failed")} == {"n": 300, "optimal": 300, "infeasible": 0, "failed": 0}
+    counts = {k: s[k] for k in ("n", "optimal", "infeasible", "failed")}
+    assert counts == {"n": 300, "optimal": 300, "infeasible": 0, "failed": 0}
     assert isinstance(s["time_s"], float) and s["time_s"] > 0
     assert len(doc["postures"]) == 300
 
@@ -760,7 +763,7 @@ def test_json_document_is_strict_json(table2, method):
 
 @pytest.mark.parametrize("muscle", ["FDP", "EDC"])
 def test_neural_activation_is_the_exact_inverse(closing, table2, muscle):
-    """u reported → a by the Manal–Buchanan forward map written out here (docs/model.md §6)
+    """U reported → a by the Manal–Buchanan forward map written out here (docs/model.md §6)
     gives back the reported activation, at every posture of the trajectory and Table 2."""
     i = MUSCLES.index(muscle)
     for _, result in (closing, table2):

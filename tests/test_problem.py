@@ -9,9 +9,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from relaxfinger.io.problem import Problem, ProblemError, load_problem, problem_from_arrays
 from relaxfinger.model.geometry import fingertip_moments, gravity_moments
 from relaxfinger.model.params import DEFAULT, JOINTS, MOMENT_ARMS
-from relaxfinger.io.problem import Problem, ProblemError, load_problem, problem_from_arrays
 
 ROOT = Path(__file__).resolve().parents[1]
 PROBLEMS = ROOT / "problems"
@@ -75,7 +75,8 @@ def test_closing_opening_trajectory():
     mcp = 80.0 * np.sin(np.pi * k / 299) ** 2
     past = np.flatnonzero(mcp > math.degrees(2 * math.atan(9.3 / 12.0)))
     (w,) = p.warnings
-    assert w.startswith(f"{past.size} of 300 postures ({past[0]}\u2013{past[-1]}): FDS/MCP (MCP > 75.6°): past the peak")
+    assert w.startswith(f"{past.size} of 300 postures ({past[0]}\u2013{past[-1]}): "
+                        "FDS/MCP (MCP > 75.6°): past the peak")
 
 
 def test_closing_opening_gravity_by_hand():
@@ -109,7 +110,8 @@ def test_trajectory_defaults(tmp_path):
     p = load_text(tmp_path, 'name = "t"\n[postures]\ntrajectory = { kind = "closing_opening" }\n')
     assert p.n == 300
     np.testing.assert_allclose(p.theta.max(axis=0), np.deg2rad([70, 100, 80]), rtol=1e-4)
-    p = load_text(tmp_path, 'name = "t"\n[postures]\ntrajectory = { kind = "closing_opening", n = 3, max_flexion_deg = [10, 20, 30] }\n')
+    p = load_text(tmp_path, 'name = "t"\n[postures]\n'
+                            'trajectory = { kind = "closing_opening", n = 3, max_flexion_deg = [10, 20, 30] }\n')
     np.testing.assert_allclose(p.theta, [[0, 0, 0], np.deg2rad([10, 20, 30]), [0, 0, 0]], atol=1e-15)
 
 
@@ -298,9 +300,11 @@ BAD = {
                            "postures.trajectory.n", "integer"),
     "trajectory_n_string": ('name = "x"\n[postures]\ntrajectory = { kind = "closing_opening", n = "300" }\n',
                             "postures.trajectory.n", "integer"),
-    "trajectory_max_short": ('name = "x"\n[postures]\ntrajectory = { kind = "closing_opening", max_flexion_deg = [70, 100] }\n',
+    "trajectory_max_short": ('name = "x"\n[postures]\n'
+                             'trajectory = { kind = "closing_opening", max_flexion_deg = [70, 100] }\n',
                              "postures.trajectory.max_flexion_deg", "3 numbers"),
-    "trajectory_max_big": ('name = "x"\n[postures]\ntrajectory = { kind = "closing_opening", max_flexion_deg = [70, 200, 80] }\n',
+    "trajectory_max_big": ('name = "x"\n[postures]\n'
+                           'trajectory = { kind = "closing_opening", max_flexion_deg = [70, 200, 80] }\n',
                            "postures.trajectory.max_flexion_deg[1]", "[-pi/2, pi]"),
     "load_kind": (BASE + '[load]\nkind = "wind"\n', "load.kind", "moments, gravity, fingertip"),
     "load_not_table": ('load = "gravity"\n' + BASE, "load", "table"),
@@ -313,16 +317,19 @@ BAD = {
     "moments_per_posture_shape": (TWO + '[load]\nkind = "moments"\nmoments = [[1, 2, 3], [1, 2]]\n',
                                   "load.moments[1]", "3 numbers"),
     "moments_mixed": (TWO + '[load]\nkind = "moments"\nmoments = [[1, 2, 3], 1, 2]\n', "load.moments", "mixture"),
-    "moments_with_gravity": (BASE + '[load]\nkind = "gravity"\nmoments = [1, 2, 3]\n', "load.moments", "kind = \"moments\""),
+    "moments_with_gravity": (BASE + '[load]\nkind = "gravity"\nmoments = [1, 2, 3]\n', "load.moments",
+                             "kind = \"moments\""),
     "moments_default_kind": (BASE + '[load]\nmoments = [1, 2, 3]\n', "load.moments", "kind = \"moments\""),
     "units_with_gravity": (BASE + '[load]\nunits = "N*mm"\n', "load.units", "kind = \"moments\""),
-    "force_with_moments": (BASE + '[load]\nkind = "moments"\nmoments = [1, 2, 3]\nforce = [0, 1]\n', "load.force", "fingertip"),
+    "force_with_moments": (BASE + '[load]\nkind = "moments"\nmoments = [1, 2, 3]\nforce = [0, 1]\n', "load.force",
+                           "fingertip"),
     "force_with_gravity": (BASE + '[load]\nforce = [0, 1]\n', "load.force", "fingertip"),
     "fingertip_no_force": (BASE + '[load]\nkind = "fingertip"\n', "load.force", "missing"),
     "fingertip_force_short": (BASE + '[load]\nkind = "fingertip"\nforce = [1]\n', "load.force", "[fx, fy]"),
     "fingertip_force_count": (TWO + '[load]\nkind = "fingertip"\nforce = [[0, 1], [0, 1], [0, 1]]\n',
                               "load.force", "one per posture (2)"),
-    "fingertip_force_pair": (TWO + '[load]\nkind = "fingertip"\nforce = [[0, 1], [0, 1, 2]]\n', "load.force[1]", "[fx, fy]"),
+    "fingertip_force_pair": (TWO + '[load]\nkind = "fingertip"\nforce = [[0, 1], [0, 1, 2]]\n', "load.force[1]",
+                             "[fx, fy]"),
     "fingertip_force_inf": (BASE + '[load]\nkind = "fingertip"\nforce = [0, -inf]\n', "load.force[1]", "finite"),
     "fmax_negative": (BASE + "[model]\nfmax = { LU = -1.0 }\n", "model.fmax.LU", "positive"),
     "fmax_zero": (BASE + "[model]\nfmax = { FDP = 0 }\n", "model.fmax.FDP", "positive"),
@@ -392,7 +399,8 @@ def test_out_of_usual_range_warnings(tmp_path):
 
 
 def test_many_warnings_are_summarised(tmp_path):
-    p = load_text(tmp_path, 'name = "w"\n[postures]\ntrajectory = { kind = "closing_opening", n = 100, max_flexion_deg = [120, 100, 80] }\n')
+    p = load_text(tmp_path, 'name = "w"\n[postures]\n'
+                            'trajectory = { kind = "closing_opening", n = 100, max_flexion_deg = [120, 100, 80] }\n')
     (w,) = [w for w in p.warnings if "usual range" in w]
     assert w.startswith("DIP") is False and "DIP" in w
     assert "of 100 postures" in w and "–" in w and "120.0°" in w

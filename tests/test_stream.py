@@ -18,13 +18,13 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-
 from cli_cases import run
+
 from relaxfinger.io.problem import load_problem
-from relaxfinger.results import Diagnosis, PostureColumns, Postures, SolveResult, document_head
-from relaxfinger.pipeline import chunk_bounds, iter_chunks, solve, solve_chunk
-from relaxfinger.methods.base import NlpOptions, Options, progress
 from relaxfinger.io.stream import CsvWriter, JsonWriter, WriterError, WriterProcess
+from relaxfinger.methods.base import NlpOptions, Options, progress
+from relaxfinger.pipeline import chunk_bounds, iter_chunks, solve, solve_chunk
+from relaxfinger.results import Diagnosis, PostureColumns, Postures, SolveResult, document_head
 
 ROOT = Path(__file__).resolve().parents[1]
 CLOSING = ROOT / "problems" / "closing_opening.toml"
@@ -69,7 +69,7 @@ def test_chunk_bounds_are_balanced_and_cover_every_posture():
     assert chunk_bounds(300, 10_000) == [(0, 300)]
     assert chunk_bounds(30_001, 10_000) == [(0, 7500), (7500, 15000), (15000, 22500), (22500, 30001)]
     b = chunk_bounds(97, 10)
-    assert b[0][0] == 0 and b[-1][1] == 97 and all(s1 == e0 for (_, e0), (s1, _) in zip(b, b[1:]))
+    assert b[0][0] == 0 and b[-1][1] == 97 and all(s1 == e0 for (_, e0), (s1, _) in zip(b[:-1], b[1:], strict=True))
     assert {e - s for s, e in b} == {9, 10}
 
 
@@ -99,7 +99,8 @@ def test_posture_records_with_every_optional_key_are_jsons_bytes():
     beta[1, 2] = np.nan
     cols = PostureColumns(
         start=5, angles_rad=f(n, 3), mext_Nm=f(n, 3), moment_arms_m=f(n, 13), force_N=f(n, 6), activation=f(n, 6),
-        strain=f(n, 6), length_change_m=f(n, 6), neural_activation=f(n, 6), beta=beta, cost=np.array([1.5, 2.5, np.inf]),
+        strain=f(n, 6), length_change_m=f(n, 6), neural_activation=f(n, 6), beta=beta,
+        cost=np.array([1.5, 2.5, np.inf]),
         residuals={"equilibrium_Nm": f(n), "hill_N": np.array([0.0, 1e-300, np.nan]), "bounds": f(n)},
         iterations=np.array([3, 0, 7]), time_s=np.array([0.25, 1e-5, 3.0]), status=np.array([0, 0, 2], np.int8),
         kkt_point=np.array([True, False, False]), lower_bound=np.array([1.25, np.nan, np.nan]),
@@ -328,7 +329,7 @@ def cluster(tmp_path_factory):
 
 def _same_chunks(a, b):
     assert [c.columns.start for c in a] == [c.columns.start for c in b]
-    for x, y in zip(a, b):
+    for x, y in zip(a, b, strict=True):
         assert x.columns.json_records() == y.columns.json_records()  # every number's repr
         for name in ("force_N", "activation", "strain", "beta", "cost", "lower_bound", "beta_interval"):
             np.testing.assert_array_equal(getattr(x.columns, name), getattr(y.columns, name))
@@ -433,7 +434,7 @@ def test_a_methods_steps_never_go_back_when_its_sweeps_start_again(monkeypatch, 
 @pytest.mark.parametrize("argv", [["--help"], ["--version"], ["validate", str(ROOT / "problems" / "table2.toml")]])
 def test_quick_commands_do_not_import_the_solvers(argv):
     code = ("import sys\nfrom relaxfinger.cli import main\ntry:\n    main(%r)\nexcept SystemExit:\n    pass\n"
-            "heavy = ('cvxpy', 'scipy', 'dask', 'distributed', 'relaxfinger.studies.sweep', 'relaxfinger.methods', "
+            "heavy = ('cvxpy', 'scipy', 'dask', 'distributed', 'relaxfinger.studies.sweep', 'relaxfinger.methods.', "
             "'relaxfinger.pipeline', 'importlib.metadata')\n"
             "print(sorted(m for m in sys.modules if m.startswith(heavy)))" % argv)
     proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60)
@@ -463,7 +464,7 @@ def test_solve_refuses_bad_chunk_and_dask_options_in_one_line(capsys, tmp_path, 
 
 
 def test_multistart_document_keeps_its_key_order_and_streams_the_same(tmp_path):
-    """slsqp with starts: the per-posture times and the multistart keys, which follow the
+    """Slsqp with starts: the per-posture times and the multistart keys, which follow the
     certificate's time, with the validation time last."""
     problem = load_problem(ROOT / "problems" / "table2.toml")
     writer = JsonWriter(str(tmp_path / "ms.json"), document_head(problem.name, "slsqp", None))

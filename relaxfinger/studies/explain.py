@@ -130,8 +130,8 @@ def explain(problem, k: int = 0, qp_solver: str = "CLARABEL"):
         raise IndexError(f"posture {k} is not in the problem (0 … {problem.n - 1})")
     one = problem_from_arrays(f"{problem.name}_posture{k}", problem.theta[k], problem.mext[k], problem.params)
     alternating.forget_stacks()
-    result = solve(one, "alternating", Options(trace=True, warm_start=False,
-                                                        alternating=AlternatingOptions(qp_solver=qp_solver)))
+    result = solve(one, "alternating",
+                   Options(trace=True, warm_start=False, alternating=AlternatingOptions(qp_solver=qp_solver)))
     p = result.postures[0]
     stack = alternating.stacked_subproblems(1)  # the one-posture stack the solve used
     params = one.params
