@@ -20,15 +20,15 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from relaxfinger.model.activation import neural_from_activation
 from relaxfinger.certificate.bounds import quadratic_floor
-from relaxfinger.model.muscle import hill_force, max_force_ratio
-from relaxfinger.model.params import BETA_MUSCLES, DEFAULT, MOMENT_ARMS, MUSCLES
-from relaxfinger.io.problem import load_problem, problem_from_arrays
-from relaxfinger.render.report import PAPER_TABLE2
-from relaxfinger.pipeline import solve
-from relaxfinger.methods.base import SolverOptions
 from relaxfinger.formulation.direct_nlp import posture_nlp
+from relaxfinger.io.problem import load_problem, problem_from_arrays
+from relaxfinger.methods.base import NlpOptions, Options
+from relaxfinger.model.activation import neural_from_activation
+from relaxfinger.model.muscle import hill_force, max_force_ratio
+from relaxfinger.model.params import BETA_MUSCLES, DEFAULT, MUSCLES
+from relaxfinger.pipeline import solve
+from relaxfinger.render.report import PAPER_TABLE2
 
 ROOT = Path(__file__).resolve().parents[1]
 PROBLEMS = ROOT / "problems"
@@ -120,7 +120,7 @@ def t2(table2):
 @pytest.fixture(scope="module")
 def t2_slsqp(table2):
     """relaxfinger solve problems/table2.toml --method slsqp --starts 20 --json -"""
-    return solve(table2, "slsqp", SolverOptions(starts=20, seed=0)).to_json()
+    return solve(table2, "slsqp", Options(nlp=NlpOptions(starts=20, seed=0))).to_json()
 
 
 @pytest.fixture(scope="module")
@@ -593,7 +593,7 @@ def test_compare_table(compare_data):
 def test_compare_slsqp_and_ipopt_findings(compare_data):
     _, runs = compare_data
     lo, hi, warm_n, total, warm_gap, cold_n, cold_gap = find(
-        "docs/compare.md", rf"lands in a worse local optimum\s+on (\d+)–(\d+) % of the postures at `ftol` 1e-12: warm-started on (\d+) of (\d+) \(up to (\d+) % above\s+the optimum\), from cold starts on (\d+) \(up to (\d+) %\)")
+        "docs/compare.md", r"lands in a worse local optimum\s+on (\d+)–(\d+) % of the postures at `ftol` 1e-12: warm-started on (\d+) of (\d+) \(up to (\d+) % above\s+the optimum\), from cold starts on (\d+) \(up to (\d+) %\)")
 
     def local(rs):
         worse = [r for r in rs if r["success"] == "1" and r["at_optimum"] == "0"]

@@ -8,7 +8,7 @@ import relaxfinger.formulation.polish as polish_module
 from relaxfinger.formulation.polish import PostureBlock, polish
 from relaxfinger.formulation.relaxation import relax
 from relaxfinger.methods import lifted
-from relaxfinger.methods.base import SolverOptions
+from relaxfinger.methods.base import Options
 from relaxfinger.methods.workspace import Workspace
 from relaxfinger.model.extensor import lifted_matrices
 from relaxfinger.model.geometry import fingertip_moments, moment_arms
@@ -48,9 +48,9 @@ def test_polish_in_blocks_is_the_polish_of_each_posture(monkeypatch):
 
 def test_lifted_method_in_chunks_gives_the_same_costs(monkeypatch):
     theta, mext = unrelated(300, seed=12)
-    one = lifted.solve_lifted(theta, mext, DEFAULT, SolverOptions(), Workspace())
+    one = lifted.solve_lifted(theta, mext, DEFAULT, Options(), Workspace())
     monkeypatch.setattr(lifted, "LP_CHUNK", 64)
-    chunked = lifted.solve_lifted(theta, mext, DEFAULT, SolverOptions(), Workspace())
+    chunked = lifted.solve_lifted(theta, mext, DEFAULT, Options(), Workspace())
     assert one.kkt_point is not None and chunked.kkt_point is not None
     assert one.kkt_point.all() and chunked.kkt_point.all()
     cost = [invert_force(r.force / DEFAULT.fmax, DEFAULT).phi.sum(axis=1) for r in (one, chunked)]

@@ -18,13 +18,13 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-
 from cli_cases import run
+
 from relaxfinger.io.problem import load_problem
-from relaxfinger.results import PostureColumns, Postures, SolveResult, document_head
-from relaxfinger.pipeline import chunk_bounds, iter_chunks, solve, solve_chunk
-from relaxfinger.methods.base import SolverOptions, progress
 from relaxfinger.io.stream import CsvWriter, JsonWriter, WriterError, WriterProcess
+from relaxfinger.methods.base import NlpOptions, Options, progress
+from relaxfinger.pipeline import chunk_bounds, iter_chunks, solve, solve_chunk
+from relaxfinger.results import Diagnosis, PostureColumns, Postures, SolveResult, document_head
 
 ROOT = Path(__file__).resolve().parents[1]
 CLOSING = ROOT / "problems" / "closing_opening.toml"
@@ -69,7 +69,7 @@ def test_chunk_bounds_are_balanced_and_cover_every_posture():
     assert chunk_bounds(300, 10_000) == [(0, 300)]
     assert chunk_bounds(30_001, 10_000) == [(0, 7500), (7500, 15000), (15000, 22500), (22500, 30001)]
     b = chunk_bounds(97, 10)
-    assert b[0][0] == 0 and b[-1][1] == 97 and all(s1 == e0 for (_, e0), (s1, _) in zip(b, b[1:]))
+    assert b[0][0] == 0 and b[-1][1] == 97 and all(s1 == e0 for (_, e0), (s1, _) in zip(b[:-1], b[1:], strict=True))
     assert {e - s for s, e in b} == {9, 10}
 
 
@@ -100,13 +100,14 @@ def test_posture_records_with_every_optional_key_are_jsons_bytes():
     beta[1, 2] = np.nan
     cols = PostureColumns(
         start=5, angles_rad=f(n, 3), mext_Nm=f(n, 3), moment_arms_m=f(n, 13), force_N=f(n, 6), activation=f(n, 6),
-        strain=f(n, 6), length_change_m=f(n, 6), neural_activation=f(n, 6), beta=beta, cost=np.array([1.5, 2.5, np.inf]),
+        strain=f(n, 6), length_change_m=f(n, 6), neural_activation=f(n, 6), beta=beta,
+        cost=np.array([1.5, 2.5, np.inf]),
         residuals={"equilibrium_Nm": f(n), "hill_N": np.array([0.0, 1e-300, np.nan]), "bounds": f(n)},
         iterations=np.array([3, 0, 7]), time_s=np.array([0.25, 1e-5, 3.0]), status=np.array([0, 0, 2], np.int8),
-        certified=np.array([True, False, False]), lower_bound=np.array([1.25, np.nan, np.nan]),
+        kkt_point=np.array([True, False, False]), lower_bound=np.array([1.25, np.nan, np.nan]),
         beta_interval=np.stack([f(4, 2), np.full((4, 2), np.nan), f(4, 2)]),
         message=["", 'said "no" \\ twice\u00b5', "failed"],
-        diagnosis={2: {"kind": "failed", "message": "the returned point fails", "checks_failed": ["bounds"]}},
+        diagnosis={2: Diagnosis("failed", "the returned point fails", checks_failed=["bounds"])},
         tolerance=1e-6, closed_by=[None, "dual", None], nodes=np.array([400, 0, 0]),
         reason=["node limit (400 nodes)", None, None], method_cost={0: 1.75})
     records = cols.json_records()
@@ -294,14 +295,14 @@ def test_committed_problem_is_one_chunk_and_its_answer_unchanged_by_the_columns(
 _MARKER = "RELAXFINGER_TEST_KILL_MARKER"
 
 
-def chunk_that_kills_its_worker_once(problem, start, method, options, certify):
+def chunk_that_kills_its_worker_once(problem, start, method, options, certify, workspace=None):
     """The chunk from posture 24: the first time, its worker process dies (no goodbye,
     as a killed machine) before it answers; afterwards the plain chunk task."""
     marker = Path(os.environ[_MARKER])
     if start == 24 and not marker.exists():
         marker.write_text(str(os.getpid()))
         os._exit(1)
-    return solve_chunk(problem, start, method, options, certify)
+    return solve_chunk(problem, start, method, options, certify, workspace)
 
 
 @pytest.fixture(scope="module")
@@ -311,7 +312,7 @@ def trajectory_96(tmp_path_factory):
 
 @pytest.fixture(scope="module")
 def in_process(trajectory_96):
-    return list(iter_chunks(trajectory_96, "alternating", SolverOptions(), True, chunk_size=24))
+    return list(iter_chunks(trajectory_96, "alternating", Options(), True, chunk_size=24))
 
 
 @pytest.fixture(scope="module")
@@ -331,7 +332,7 @@ def cluster(tmp_path_factory):
 
 def _same_chunks(a, b):
     assert [c.columns.start for c in a] == [c.columns.start for c in b]
-    for x, y in zip(a, b):
+    for x, y in zip(a, b, strict=True):
         assert x.columns.json_records() == y.columns.json_records()  # every number's repr
         for name in ("force_N", "activation", "strain", "beta", "cost", "lower_bound", "beta_interval"):
             np.testing.assert_array_equal(getattr(x.columns, name), getattr(y.columns, name))
@@ -340,17 +341,19 @@ def _same_chunks(a, b):
 @pytest.mark.slow
 def test_chunks_on_dask_equal_chunks_in_process_bit_for_bit(trajectory_96, in_process, cluster):
     client, _ = cluster
-    on_dask = list(iter_chunks(trajectory_96, "alternating", SolverOptions(), True, chunk_size=24, client=client))
+    on_dask = list(iter_chunks(trajectory_96, "alternating", Options(), True, chunk_size=24, client=client))
     assert len(on_dask) == 4 and sum(len(c.columns) for c in on_dask) == 96
     _same_chunks(in_process, on_dask)
     assert all(c.columns.counts()["optimal"] == 24 for c in on_dask)
 
 
 @pytest.mark.slow
-def test_a_worker_killed_mid_run_loses_no_posture(trajectory_96, in_process, cluster):
+def test_a_worker_killed_mid_run_loses_no_posture(trajectory_96, in_process, cluster, monkeypatch):
+    import relaxfinger.pipeline as pipeline
+
     client, marker = cluster
-    got = list(iter_chunks(trajectory_96, "alternating", SolverOptions(), True, chunk_size=24, client=client,
-                           task=chunk_that_kills_its_worker_once))
+    monkeypatch.setattr(pipeline, "solve_chunk", chunk_that_kills_its_worker_once)
+    got = list(iter_chunks(trajectory_96, "alternating", Options(), True, chunk_size=24, client=client))
     assert marker.exists()  # a worker did die with the chunk from posture 24
     assert int(marker.read_text()) not in client.run(os.getpid).values()
     _same_chunks(in_process, got)
@@ -411,10 +414,10 @@ def test_plain_lines_where_stderr_is_no_terminal(monkeypatch, capsys, tmp_path):
     back; a run shorter than that prints nothing (the default: a test's runs)."""
     problem = load_problem(_trajectory(tmp_path, 40))
     monkeypatch.delenv("RELAXFINGER_PROGRESS", raising=False)
-    solve(problem, options=SolverOptions(progress=True), chunk_size=20)
+    solve(problem, options=Options(progress=True), chunk_size=20)
     assert capsys.readouterr().err == ""
     monkeypatch.setattr(progress, "LINE_EVERY_S", 0.0)
-    solve(problem, options=SolverOptions(progress=True), chunk_size=20)
+    solve(problem, options=Options(progress=True), chunk_size=20)
     err = capsys.readouterr().err
     assert "\r" not in err and err.endswith("\n")
     states = _progress_states(err)
@@ -438,7 +441,7 @@ def test_a_methods_steps_never_go_back_when_its_sweeps_start_again(monkeypatch, 
 @pytest.mark.parametrize("argv", [["--help"], ["--version"], ["validate", str(ROOT / "problems" / "table2.toml")]])
 def test_quick_commands_do_not_import_the_solvers(argv):
     code = ("import sys\nfrom relaxfinger.cli import main\ntry:\n    main(%r)\nexcept SystemExit:\n    pass\n"
-            "heavy = ('cvxpy', 'scipy', 'dask', 'distributed', 'relaxfinger.studies.sweep', 'relaxfinger.methods', "
+            "heavy = ('cvxpy', 'scipy', 'dask', 'distributed', 'relaxfinger.studies.sweep', 'relaxfinger.methods.', "
             "'relaxfinger.pipeline', 'importlib.metadata')\n"
             "print(sorted(m for m in sys.modules if m.startswith(heavy)))" % argv)
     proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60)
@@ -468,11 +471,11 @@ def test_solve_refuses_bad_chunk_and_dask_options_in_one_line(capsys, tmp_path, 
 
 
 def test_multistart_document_keeps_its_key_order_and_streams_the_same(tmp_path):
-    """slsqp with starts: the per-posture times and the multistart keys, which follow the
+    """Slsqp with starts: the per-posture times and the multistart keys, which follow the
     certificate's time, with the validation time last."""
     problem = load_problem(ROOT / "problems" / "table2.toml")
     writer = JsonWriter(str(tmp_path / "ms.json"), document_head(problem.name, "slsqp", None))
-    result = solve(problem, "slsqp", SolverOptions(starts=2), on_chunk=writer.write)
+    result = solve(problem, "slsqp", Options(nlp=NlpOptions(starts=2)), on_chunk=writer.write)
     writer.finish(result)
     text = (tmp_path / "ms.json").read_text()
     doc = json.loads(text)

@@ -47,7 +47,7 @@ from ..model.extensor import lifted_matrices
 from ..model.geometry import moment_arms
 from ..model.muscle import invert_force, local_inversion, max_force_ratio
 from ..model.params import BETA_COLUMNS
-from .base import RawSolution, SolverOptions, progress
+from .base import RawSolution, AlternatingOptions, progress
 from .workspace import Workspace
 
 
@@ -189,7 +189,7 @@ class SmallStackedSubproblems(StackedSubproblems):
 SMALL_STACK = 16
 
 
-def _solve(problem: cp.Problem, options: SolverOptions, warm: bool):
+def _solve(problem: cp.Problem, options: AlternatingOptions, warm: bool):
     kwargs = dict(options.qp_solver_options)
     if options.canon_backend:
         # CVXPY's COO backend canonicalises these parameter-heavy problems several
@@ -228,13 +228,13 @@ def built_stack(workspace: Workspace, n: int) -> StackedSubproblems:
                          else StackedSubproblems(n))
 
 
-def solve_alternating(theta, mext, params, options: SolverOptions, workspace: Workspace) -> RawSolution:
+def solve_alternating(theta, mext, params, options: AlternatingOptions, workspace: Workspace) -> RawSolution:
     """Solve every posture with the alternating pipeline. ``theta`` (n, 3) rad, ``mext``
     (n, 3) N·m; the stacked QPs are those of ``workspace`` (:func:`built_stack`).
     Returns a :class:`RawSolution` (forces N, activations, strains, β).
 
     Every sweep works on the postures still open, its QPs in chunks (:func:`chunks`,
-    :func:`stack_size`). On a trajectory (``SolverOptions.warm_start``) the sweeps first
+    :func:`stack_size`). On a trajectory (``AlternatingOptions.warm_start``) the sweeps first
     run on a few evenly spaced postures and the others start from the nearest certified
     one. The postures still open after the first sweep (or the first round of seeds) are
     screened by the stacked feasibility LP, and dropped if the muscles cannot balance
@@ -253,7 +253,7 @@ def solve_alternating(theta, mext, params, options: SolverOptions, workspace: Wo
     return run.finish(t0)
 
 
-def polish_budget(sweep: int, options: SolverOptions) -> int:
+def polish_budget(sweep: int, options: AlternatingOptions) -> int:
     """The polish's Newton steps in sweep ``sweep``: most postures certify within a few
     steps; the few whose working set needs many changes get more in later sweeps."""
     return options.polish_iterations if sweep <= 3 else 4 * options.polish_iterations if sweep <= 6 else 100
@@ -295,7 +295,7 @@ class _Alternation:
     ``infeasible``), the answers kept from the polish (``has_answer``, ``PX``, ``PB``,
     ``PL``, ``PA``, ``PE``), and the messages, traces and timings."""
 
-    def __init__(self, theta, mext, params, options: SolverOptions, workspace: Workspace):
+    def __init__(self, theta, mext, params, options: AlternatingOptions, workspace: Workspace):
         self.theta, self.mext, self.params, self.options, self.workspace = theta, mext, params, options, workspace
         self.timings = {"build": 0.0, "qp": 0.0, "polish": 0.0}
         n = self.n = theta.shape[0]

@@ -59,7 +59,7 @@ except ImportError as exc:  # pragma: no cover - depends on the environment
 from ..formulation.direct_nlp import MIN_ITERATIONS, PostureNLP, solve_postures
 from ..model.muscle import MAUREL_K, MAUREL_P, MAUREL_W
 from ..model.params import BETA_COLUMNS, Parameters
-from .base import RawSolution, SolverOptions, progress
+from .base import RawSolution, NlpOptions, progress
 from .workspace import Workspace
 
 __all__ = ["solve_ipopt", "IpoptNLP", "IpoptSolution", "ipopt_nlp", "TOL_FLOOR"]
@@ -172,7 +172,7 @@ def ipopt_nlp(workspace: Workspace, params: Parameters, tol: float, max_iter: in
     return workspace.get(key, lambda: IpoptNLP(params, tol, max_iter))
 
 
-def solve_ipopt(theta, mext, params: Parameters, options: SolverOptions, workspace: Workspace) -> IpoptSolution:
+def solve_ipopt(theta, mext, params: Parameters, options: NlpOptions, workspace: Workspace) -> IpoptSolution:
     """Solve every posture's direct NLP with IPOPT (exact Hessian via CasADi); see the
     module doc. ``theta`` (n, 3) rad, ``mext`` (n, 3) N·m; the built solver is kept in
     ``workspace`` for later solves.

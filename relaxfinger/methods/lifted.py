@@ -30,7 +30,7 @@ from ..model.extensor import lifted_matrices
 from ..model.geometry import moment_arms
 from ..model.muscle import invert_force
 from ..model.params import Parameters
-from .base import RawSolution, SolverOptions
+from .base import RawSolution, Options
 from .workspace import Workspace
 
 #: Force ratios per muscle at which φ is sampled for the LP (the polish does the rest).
@@ -47,7 +47,7 @@ def _lp_failure(empty: bool, highs_message: str) -> str:
     return f"the LP relaxation stopped: {highs_message}"
 
 
-def solve_lifted(theta, mext, params: Parameters, options: SolverOptions, workspace: Workspace,
+def solve_lifted(theta, mext, params: Parameters, options: Options, workspace: Workspace,
                  lp_options: dict | None = None) -> RawSolution:
     """Solve every posture by relaxation and polish. ``theta`` (n, 3) rad, ``mext`` (n, 3)
     N·m; ``workspace`` is not used (the LP is built afresh per solve); ``lp_options`` go

@@ -26,7 +26,7 @@ import numpy as np
 
 from ..formulation.direct_nlp import MIN_ITERATIONS, solve_postures
 from ..model.params import Parameters
-from .base import RawSolution, SolverOptions, progress
+from .base import RawSolution, NlpOptions, progress
 from .workspace import Workspace
 
 __all__ = ["solve_slsqp", "SlsqpSolution", "FTOL_FLOOR"]
@@ -45,7 +45,7 @@ class SlsqpSolution(RawSolution):
     multistart: list = field(default_factory=list)
 
 
-def solve_slsqp(theta, mext, params: Parameters, options: SolverOptions, workspace: Workspace) -> SlsqpSolution:
+def solve_slsqp(theta, mext, params: Parameters, options: NlpOptions, workspace: Workspace) -> SlsqpSolution:
     """Solve every posture's direct NLP with SLSQP (see the module doc for the options).
     ``theta`` (n, 3) rad, ``mext`` (n, 3) N·m; ``workspace`` is not used (SLSQP builds
     nothing worth keeping).
