@@ -292,6 +292,18 @@ def test_max_force_ratio_unit_ia():
     np.testing.assert_allclose(rmax, math.exp(-(2.727277 * math.log(1.5)) ** 2) + 0.03 * math.expm1(3.5), rtol=1e-13)
 
 
+def test_max_force_ratio_kept_with_its_parameter_set():
+    """Computed once per parameter set and read-only; a changed set gets its own value
+    (here the passive stretch at ε_max for ia = 1: e^{-(k ln 1.6)^2} + b1 (e^{0.6 b2} − 1))."""
+    p = UNIT.with_overrides({"strain_max": 0.6})
+    first = max_force_ratio(p)
+    assert max_force_ratio(p) is first and not first.flags.writeable
+    np.testing.assert_allclose(first, math.exp(-(2.727277 * math.log(1.6)) ** 2) + 0.03 * math.expm1(4.2),
+                               rtol=1e-13)
+    np.testing.assert_allclose(max_force_ratio(UNIT), math.exp(-(2.727277 * math.log(1.5)) ** 2)
+                               + 0.03 * math.expm1(3.5), rtol=1e-13)
+
+
 def test_max_force_ratio_is_an_upper_bound_and_attained():
     rng = np.random.default_rng(5)
     rmax = max_force_ratio(DEFAULT)

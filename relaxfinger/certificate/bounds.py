@@ -33,7 +33,6 @@ from ..model.muscle import _z_derivatives, active_force_length, max_force_ratio,
 from ..model.params import BETA_INDEX, Parameters
 
 _SEL = list(BETA_INDEX)
-_FLOOR: dict = {}
 
 
 def quadratic_floor(params: Parameters, ratio: float = 1.0 + 3e-4, smallest: float = 1e-10) -> np.ndarray:
@@ -45,10 +44,12 @@ def quadratic_floor(params: Parameters, ratio: float = 1.0 + 3e-4, smallest: flo
     cell [ε1, ε2] of a grid these are bounded below using that f falls away from ε = 0
     and fp(ε)/ε rises (fp is convex with fp(0) = 0) — so every cell gives a valid bound
     and the minimum over cells is one. The grid is geometric in |ε| (``ratio``), so the
-    bound is within about 2(ratio − 1) of the true infimum. Cached per parameter set."""
-    key = (tuple(params.ia), params.passive_b1, params.passive_b2, params.strain_max, ratio, smallest)
-    if key in _FLOOR:
-        return _FLOOR[key]
+    bound is within about 2(ratio − 1) of the true infimum. Computed once per parameter
+    set (:meth:`~relaxfinger.model.params.Parameters.derived`; read-only)."""
+    return params.derived(_quadratic_floor, ratio, smallest)
+
+
+def _quadratic_floor(params: Parameters, ratio: float, smallest: float) -> np.ndarray:
     em, b1, b2 = params.strain_max, params.passive_b1, params.passive_b2
     n = int(np.ceil(np.log(em / smallest) / np.log(ratio)))
     pos = em * ratio ** -np.arange(n + 1)[::-1]          # smallest … ε_max
@@ -66,12 +67,7 @@ def quadratic_floor(params: Parameters, ratio: float = 1.0 + 3e-4, smallest: flo
     # Negative strains (fp < 0): only a = 1 is relevant, (1 + e²)/(f + fp)² ≥ 1/(max f)² ≥ 1.
     kappa = np.minimum(kappa, 1.0)
     # Rounding of the few operations above: keep a relative margin.
-    kappa = kappa * (1.0 - 1e-12)
-    kappa.setflags(write=False)
-    if len(_FLOOR) > 64:
-        _FLOOR.clear()
-    _FLOOR[key] = kappa
-    return kappa
+    return kappa * (1.0 - 1e-12)
 
 
 def dual_lower_bound(AF, Aw, mext, params: Parameters, lam, kappa=None) -> np.ndarray:

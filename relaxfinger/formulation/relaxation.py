@@ -31,7 +31,6 @@ from ..model.params import BETA_INDEX, Parameters
 from .polish import PolishResult, polish
 
 _SEL = list(BETA_INDEX)
-_GRIDS: dict = {}
 
 
 @dataclass
@@ -81,15 +80,13 @@ def _samples(params: Parameters, lo, hi, K: int):
 
 
 def default_samples(params: Parameters, K: int):
-    """The samples over each muscle's whole range [0, cap] (cached per parameter set)."""
-    key = (tuple(params.ia), params.passive_b1, params.passive_b2, params.strain_max, K)
-    if key not in _GRIDS:
-        cap = max_force_ratio(params)
-        r, phi = _samples(params, np.zeros(6), cap, K)
-        if len(_GRIDS) > 16:
-            _GRIDS.clear()
-        _GRIDS[key] = (r, phi)
-    return _GRIDS[key]
+    """The samples over each muscle's whole range [0, cap], computed once per parameter
+    set (:meth:`~relaxfinger.model.params.Parameters.derived`; read-only)."""
+    return params.derived(_whole_range_samples, K)
+
+
+def _whole_range_samples(params: Parameters, K: int):
+    return _samples(params, np.zeros(6), max_force_ratio(params), K)
 
 
 def relax(AF, Aw, mext, params: Parameters, lo=None, hi=None, K: int = 33,

@@ -269,28 +269,22 @@ class HillInversion:
     feasible: np.ndarray
 
 
-_CAPACITY: dict = {}
-
-
 def max_force_ratio(params: Parameters = DEFAULT, grid: int = 4001) -> np.ndarray:
     """Largest force ratio each muscle can make, max over |ε| ≤ ε_max of f(ε) + fp(ε)
     (about 1.25 for ia = 1, reached by passive stretch at ε = ε_max). Shape (6,).
 
     The maximum lies at an end of the strain range or at a peak of f + fp; the peaks
-    are located on a ``grid``-point grid and refined to the last bit. Cached per
-    parameter set (the result is read-only)."""
-    key = (tuple(params.ia), params.passive_b1, params.passive_b2, params.strain_max, grid)
-    if key not in _CAPACITY:
-        em = params.strain_max
-        pts = np.concatenate([np.broadcast_to([-em, em], (6, 2)), _peaks_and_troughs(params, grid)], axis=1)
-        pts = np.where(np.isfinite(pts), pts, em)
-        vals = active_force_length(pts, params.ia[:, None]) + passive_force_length(pts, params.passive_b1, params.passive_b2)
-        out = vals.max(axis=1)
-        out.setflags(write=False)
-        if len(_CAPACITY) > 64:
-            _CAPACITY.clear()
-        _CAPACITY[key] = out
-    return _CAPACITY[key]
+    are located on a ``grid``-point grid and refined to the last bit. Computed once per
+    parameter set (:meth:`~relaxfinger.model.params.Parameters.derived`; read-only)."""
+    return params.derived(_capacity, grid)
+
+
+def _capacity(params: Parameters, grid: int) -> np.ndarray:
+    em = params.strain_max
+    pts = np.concatenate([np.broadcast_to([-em, em], (6, 2)), _peaks_and_troughs(params, grid)], axis=1)
+    pts = np.where(np.isfinite(pts), pts, em)
+    vals = active_force_length(pts, params.ia[:, None]) + passive_force_length(pts, params.passive_b1, params.passive_b2)
+    return vals.max(axis=1)
 
 
 def _h_parts(eps, r, ia, b1, b2, em):
@@ -310,28 +304,24 @@ def _h_parts(eps, r, ia, b1, b2, em):
     return a, f, f1, fp, fp1, h_e, h_ee, h_er, h_rr
 
 
-_PEAKS: dict = {}
-
-
 def _peaks_and_troughs(params: Parameters, grid: int) -> np.ndarray:
     """Up to three zeros of d(f + fp)/dε per muscle, shape (6, 3) (NaN where fewer):
     the peaks and troughs of the full-activation force, which do not depend on r.
-    Cached per parameter set."""
-    key = (tuple(params.ia), params.passive_b1, params.passive_b2, params.strain_max, grid)
-    if key not in _PEAKS:
-        b1, b2, em = params.passive_b1, params.passive_b2, params.strain_max
-        ia = params.ia[:, None]
+    Computed once per parameter set (read-only)."""
+    return params.derived(_full_activation_critical_points, grid)
 
-        def slope(e):
-            return active_force_length(e, ia, derivatives=1)[1] + passive_force_length(e, b1, b2, derivatives=1)[1]
 
-        def curvature(e):
-            return active_force_length(e, ia, derivatives=2)[2] + passive_force_length(e, b1, b2, derivatives=2)[2]
+def _full_activation_critical_points(params: Parameters, grid: int) -> np.ndarray:
+    b1, b2, em = params.passive_b1, params.passive_b2, params.strain_max
+    ia = params.ia[:, None]
 
-        if len(_PEAKS) > 64:
-            _PEAKS.clear()
-        _PEAKS[key] = _critical_points(slope, np.linspace(-em, em, grid), d2fun=curvature)
-    return _PEAKS[key]
+    def slope(e):
+        return active_force_length(e, ia, derivatives=1)[1] + passive_force_length(e, b1, b2, derivatives=1)[1]
+
+    def curvature(e):
+        return active_force_length(e, ia, derivatives=2)[2] + passive_force_length(e, b1, b2, derivatives=2)[2]
+
+    return _critical_points(slope, np.linspace(-em, em, grid), d2fun=curvature)
 
 
 def invert_force(r, params: Parameters = DEFAULT, grid: int = 101) -> HillInversion:

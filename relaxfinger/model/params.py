@@ -10,8 +10,9 @@ from __future__ import annotations
 
 import dataclasses
 from dataclasses import dataclass, field
+from functools import cached_property
 from types import MappingProxyType
-from typing import Any, Mapping
+from typing import Any, Callable, Hashable, Mapping, TypeVar
 
 import numpy as np
 
@@ -190,6 +191,9 @@ PHYSICAL_RANGES: Mapping[str, PhysicalRange] = MappingProxyType({
 MOMENT_ARM_LIMIT_M = 0.05
 
 
+_T = TypeVar("_T")
+
+
 def _frozen(values) -> np.ndarray:
     a = np.array(values, dtype=float)
     a.setflags(write=False)
@@ -259,6 +263,28 @@ class Parameters:
         if not (self.passive_b1 > 0 and self.passive_b2 > 0):
             bad = "passive_b1" if not self.passive_b1 > 0 else "passive_b2"
             raise ValueError(f"{bad} must be positive: {CERTIFICATE_PASSIVE}")
+
+    @cached_property
+    def _derived_values(self) -> dict[Hashable, Any]:
+        # Not a field: it holds what the fields determine, and a changed parameter set
+        # (with_overrides, dataclasses.replace) is a new instance that starts empty.
+        return {}
+
+    def derived(self, compute: Callable[..., _T], *args: Hashable) -> _T:
+        """``compute(self, *args)``, computed on first use and kept, read-only, as long as
+        this parameter set: the values its muscle constants fix once (capacities, the
+        critical points of f + fp, the LP's samples of φ, the quadratic floor), which
+        every solve with these parameters asks for again. The callers fix ``compute``
+        and ``args`` (a handful of keys), so what is kept does not grow with the solves."""
+        store = self._derived_values
+        key = (compute, args)
+        if key not in store:
+            value = compute(self, *args)
+            for a in value if isinstance(value, tuple) else (value,):
+                if isinstance(a, np.ndarray):
+                    a.setflags(write=False)
+            store[key] = value
+        return store[key]
 
     @property
     def muscle_length(self) -> np.ndarray:
