@@ -23,7 +23,7 @@ import cvxpy as cp
 import numpy as np
 
 from .model.activation import neural_from_activation
-from .certificate.certify import GAP_TOLERANCE, Certificate, certify as certify_answer
+from .certificate.certify import GAP_TOLERANCE, LowerBounds, certify as certify_answer
 from .certificate.check import BOUNDS_TOL, HILL_TOL_N, paper_cost, residuals
 from .model.extensor import lifted_matrices
 from .formulation.feasibility import diagnose_all
@@ -255,7 +255,7 @@ def _certificate(problem, arms, F, a, e, beta, ok, raw):
         progress.passed("certified", b.stop - b.start)
     if len(parts) == 1:
         return parts[0]
-    return Certificate(
+    return LowerBounds(
         lower=np.concatenate([c.lower for c in parts]),
         better={b0 + p: v for b0, c in zip(range(0, n, CERTIFY_BLOCK), parts) for p, v in c.better.items()},
         stage=[s for c in parts for s in c.stage], nodes=np.concatenate([c.nodes for c in parts]),

@@ -30,9 +30,8 @@ from __future__ import annotations
 import numpy as np
 
 from ..model.muscle import _z_derivatives, active_force_length, max_force_ratio, passive_force_length
-from ..model.params import BETA_INDEX, Parameters
-
-_SEL = list(BETA_INDEX)
+from ..model.extensor import equilibrium_matrix
+from ..model.params import BETA_COLUMNS, Parameters
 
 
 def quadratic_floor(params: Parameters, ratio: float = 1.0 + 3e-4, smallest: float = 1e-10) -> np.ndarray:
@@ -93,9 +92,7 @@ def stationarity_multipliers(AF, Aw, params: Parameters, force, beta, dphi) -> n
     :func:`~relaxfinger.model.muscle.invert_force`); ``force`` (n, 6) N, ``beta`` (n, 4)."""
     x = np.asarray(force, dtype=float) / params.fmax
     b = np.nan_to_num(np.asarray(beta, dtype=float), nan=0.0)
-    M = AF.copy()
-    M[..., _SEL] += Aw * b[..., None, :]
-    G = M * params.fmax  # (n, 3, 6)
+    G = equilibrium_matrix(AF, Aw, b) * params.fmax  # (n, 3, 6)
     # Forces and β within a hair of their bounds count as at them: a local NLP solver
     # leaves silent muscles at 1e-12 rather than 0.
     on = x > 1e-7 * np.maximum(x.max(axis=-1, keepdims=True), 1e-300)
@@ -103,7 +100,7 @@ def stationarity_multipliers(AF, Aw, params: Parameters, force, beta, dphi) -> n
     rhs_x = np.where(on, -np.nan_to_num(dphi), 0.0)
     # A β strictly inside its box with its muscle pulling: (A_wᵀλ)_j = 0.
     bmax = params.beta_max
-    inside = on[:, _SEL] & (b > 1e-6 * bmax) & (b < bmax * (1 - 1e-6))
+    inside = on[:, BETA_COLUMNS] & (b > 1e-6 * bmax) & (b < bmax * (1 - 1e-6))
     scale = np.abs(rows_x).max(axis=(1, 2), keepdims=True) / np.maximum(np.abs(Aw).max(axis=(1, 2), keepdims=True), 1e-300)
     rows_b = np.where(inside[:, :, None], np.swapaxes(Aw, 1, 2) * scale, 0.0)  # (n, 4, 3)
     rows = np.concatenate([rows_x, rows_b], axis=1)
@@ -535,7 +532,7 @@ def _costs(AF, Aw, params: Parameters, lam):
     fmax = params.fmax
     c = fmax * np.einsum("pjm,pj->pm", AF, lam)
     awl = np.einsum("pjb,pj->pb", Aw, lam)
-    c[:, _SEL] += fmax[_SEL] * params.beta_max * np.minimum(0.0, awl)
+    c[:, BETA_COLUMNS] += fmax[BETA_COLUMNS] * params.beta_max * np.minimum(0.0, awl)
     return c
 
 

@@ -32,11 +32,9 @@ from .bounds import dual_lower_bound, exact_dual_bound, stationarity_multipliers
 from .branch import branch_and_bound, root_boxes
 from .check import paper_cost, residuals
 from ..model.muscle import hill_force, invert_force
-from ..model.params import BETA_INDEX
+from ..model.params import BETA_COLUMNS
 from ..formulation.polish import polish
 from ..formulation.relaxation import relax
-
-_SEL = list(BETA_INDEX)
 
 #: The default relative gap the certificate aims for (issue: 1e-6 relative).
 GAP_TOLERANCE = 1e-6
@@ -45,7 +43,7 @@ MAX_NODES = 200
 
 
 @dataclass
-class Certificate:
+class LowerBounds:
     """Per posture (n,): ``lower`` the proven lower bound (NaN where not computed);
     ``better`` a dict posture → (force N, activation, strain, β) of a point cheaper than
     the answer that passed the checks; ``stage`` what closed the gap ("dual",
@@ -62,7 +60,7 @@ class Certificate:
 def _silent_beta_at_zero(x, beta):
     """β with the coefficients of silent muscles (force ratio ≤ 1e-9) at 0, and whether
     there are any: at such a degenerate point a free β steers where a local method goes."""
-    silent = np.asarray(x)[_SEL] <= 1e-9
+    silent = np.asarray(x)[BETA_COLUMNS] <= 1e-9
     return np.where(silent, 0.0, beta), bool(silent.any())
 
 
@@ -96,7 +94,7 @@ def _gap(cost, lower):
 
 
 def certify(theta, mext, AF, Aw, params, force, activation, strain, beta, ok, *, tol: float = GAP_TOLERANCE,
-            max_nodes: int = MAX_NODES, lp_options: dict | None = None, lam=None) -> Certificate:
+            max_nodes: int = MAX_NODES, lp_options: dict | None = None, lam=None) -> LowerBounds:
     """Lower bounds for the postures ``ok`` (n,) of an answer (``force`` (n, 6) N,
     ``activation``, ``strain`` (n, 6), ``beta`` (n, 4)); ``AF``, ``Aw`` the lifted
     matrices (n, 3, 6), (n, 3, 4), ``mext`` (n, 3) N·m; ``lp_options`` go to HiGHS in
@@ -111,7 +109,7 @@ def certify(theta, mext, AF, Aw, params, force, activation, strain, beta, ok, *,
     better: dict = {}
     idx = np.flatnonzero(ok)
     if idx.size == 0:
-        return Certificate(lower, better, stage, nodes, reason)
+        return LowerBounds(lower, better, stage, nodes, reason)
     F = force[idx]
     x = F / params.fmax
     b = np.nan_to_num(beta[idx], nan=0.0)
@@ -167,7 +165,7 @@ def certify(theta, mext, AF, Aw, params, force, activation, strain, beta, ok, *,
             All in one polish and one bound."""
             p = np.atleast_1d(p)
             x_p, beta_p, eps_p = (np.atleast_2d(np.nan_to_num(v)) for v in (x_p, beta_p, eps_p))
-            b_zero = np.where(x_p[:, _SEL] <= 1e-9, 0.0, beta_p)
+            b_zero = np.where(x_p[:, BETA_COLUMNS] <= 1e-9, 0.0, beta_p)
             other = np.flatnonzero(np.any(b_zero != beta_p, axis=1))   # where the variant differs
             rows = np.r_[np.arange(p.size), other]
             q = p[rows]
@@ -240,4 +238,4 @@ def certify(theta, mext, AF, Aw, params, force, activation, strain, beta, ok, *,
                 reason[p] = _reason(bb, float(_gap(best_cost[k], lower[p])))
     # A bound never exceeds a feasible point's cost (rounding aside).
     lower[idx] = np.minimum(lower[idx], best_cost)
-    return Certificate(lower, better, stage, nodes, reason)
+    return LowerBounds(lower, better, stage, nodes, reason)

@@ -15,7 +15,7 @@ import numpy as np
 from ..model.extensor import band_tensions
 from ..model.geometry import moment_arms
 from ..model.muscle import active_force_length, passive_force_length
-from ..model.params import BETA_INDEX, MOMENT_ARMS, Parameters
+from ..model.params import BETA_COLUMNS, MOMENT_ARMS, Parameters
 
 _I = {name: k for k, name in enumerate(MOMENT_ARMS)}
 
@@ -86,7 +86,7 @@ def residuals(theta, mext, force, activation, strain, beta, params: Parameters) 
     viol = np.zeros(F.shape[:-1])
     for v in (-a, a - 1, np.abs(e) - params.strain_max, -F / params.fmax):
         viol = np.maximum(viol, np.max(np.where(np.isnan(v), np.inf, v), axis=-1))
-    with_force = F[..., list(BETA_INDEX)] > 0
+    with_force = F[..., BETA_COLUMNS] > 0
     bv = np.maximum(-b, b - params.beta_max)
     viol = np.maximum(viol, np.max(np.where(with_force, bv, 0.0), axis=-1))
     return Residuals(equilibrium_Nm=eq, hill_N=hill, bounds=np.maximum(viol, 0.0),

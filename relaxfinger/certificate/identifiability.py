@@ -48,7 +48,7 @@ import numpy as np
 
 from ..model.extensor import lifted_matrices
 from ..model.geometry import moment_arms
-from ..model.params import BETA_INDEX, DEFAULT, Parameters
+from ..model.params import BETA_COLUMNS, BETA_INDEX, DEFAULT, Parameters
 
 __all__ = ["BalanceInfo", "beta_intervals", "beta_identified"]
 
@@ -237,7 +237,7 @@ def beta_intervals(theta, force, mext, params: Parameters = DEFAULT, tol: float 
     u = np.asarray(params.beta_max, dtype=float)
 
     AF, Aw = lifted_matrices(moment_arms(theta, params), params)
-    Fsel = F[:, list(BETA_INDEX)]
+    Fsel = F[:, BETA_COLUMNS]
     B = Aw[:, :2, :] * Fsel[:, None, :]  # (n, 2, 4), N·m per unit β
     known = np.einsum("nij,nj->ni", AF, F) + mext  # (n, 3), N·m
     b = -known[:, :2]

@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .params import BETA_INDEX, DEFAULT, MOMENT_ARMS, Parameters
+from .params import BETA_COLUMNS, DEFAULT, MOMENT_ARMS, Parameters
 
 _I = {name: k for k, name in enumerate(MOMENT_ARMS)}
 FDP, FDS, LU, RI, UI, EDC = range(6)
@@ -72,9 +72,16 @@ def extensor_matrix(arms, beta, params: Parameters = DEFAULT) -> np.ndarray:
     """The equilibrium matrix M(θ, β) of paper Table 1, shape (..., 3, 6) (rows DIP, PIP,
     MCP; columns FDP … EDC; entries in m)."""
     AF, Aw = lifted_matrices(arms, params)
+    return equilibrium_matrix(AF, Aw, beta)
+
+
+def equilibrium_matrix(AF, Aw, beta) -> np.ndarray:
+    """M(β) = A_F + A_w β (each β_j scaling its own muscle's column) from the lifted
+    matrices of :func:`lifted_matrices`, shape (..., 3, 6): :func:`extensor_matrix` for
+    callers that hold (A_F, A_w) already."""
     b = np.asarray(beta, dtype=float)
-    M = AF.copy()
-    M[..., BETA_INDEX] += Aw * b[..., None, :]
+    M = np.array(AF, dtype=float)
+    M[..., BETA_COLUMNS] += Aw * b[..., None, :]
     return M
 
 
