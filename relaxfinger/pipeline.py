@@ -23,7 +23,7 @@ import cvxpy as cp
 import numpy as np
 
 from .model.activation import neural_from_activation
-from .certificate.certify import GAP_TOLERANCE, LowerBounds, certify as certify_answer
+from .certificate.certify import GAP_TOLERANCE, CheckedAnswer, LowerBounds, certify as certify_answer
 from .certificate.check import BOUNDS_TOL, HILL_TOL_N, paper_cost, residuals
 from .model.extensor import lifted_matrices
 from .formulation.feasibility import diagnose_all
@@ -250,8 +250,8 @@ def _certificate(problem, arms, F, a, e, beta, ok, raw):
     for b0 in range(0, n, CERTIFY_BLOCK):
         b = slice(b0, min(n, b0 + CERTIFY_BLOCK))
         AF, Aw = lifted_matrices(arms[b], problem.params)
-        parts.append(certify_answer(problem.theta[b], problem.mext[b], AF, Aw, problem.params, F[b], a[b], e[b],
-                                    beta[b], ok[b], lam=lam[b]))
+        parts.append(certify_answer(problem.theta[b], problem.mext[b], AF, Aw, problem.params,
+                                    CheckedAnswer(F[b], a[b], e[b], beta[b], ok[b], lam=lam[b])))
         progress.passed("certified", b.stop - b.start)
     if len(parts) == 1:
         return parts[0]

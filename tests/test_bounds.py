@@ -155,7 +155,7 @@ def test_valley_curvature_bounds_and_tangent_bound_against_samples():
     or ends at h's minimiser (found by scipy's bounded Brent search) the bound is within
     1e-9 of the minimum — the tangent bound from that end, which lets one round of wide
     cells settle a minimum (the secant bound alone is μ w²/8 ≈ 5e-4 below there)."""
-    from relaxfinger.certificate.bounds import _cell_enclosures, _end_values, _reduced_bound, _reduced_curvature
+    from relaxfinger.certificate.bounds import _Cells, _cell_enclosures, _end_values, _reduced_bound, _reduced_curvature
     from relaxfinger.model.muscle import max_force_ratio
 
     rng = np.random.default_rng(11)
@@ -168,9 +168,9 @@ def test_valley_curvature_bounds_and_tangent_bound_against_samples():
     V0 = _end_values(e0, ia, DEFAULT.passive_b1, DEFAULT.passive_b2)
     V1 = _end_values(e1, ia, DEFAULT.passive_b1, DEFAULT.passive_b2)
     enc = _cell_enclosures(V0, V1)
-    mu_h, mu_l = _reduced_curvature(c, *enc, DEFAULT.strain_max, lower=True)
+    mu_h, mu_l = _reduced_curvature(c, enc, DEFAULT.strain_max, lower=True)
     cap = max_force_ratio(DEFAULT)[muscle]
-    raw, proven, _, _ = _reduced_bound(e0, e1, V0, V1, enc, c, np.zeros(n), cap, DEFAULT.strain_max)
+    raw, proven, _, _ = _reduced_bound(_Cells(e0, e1, V0, V1, enc, c, np.zeros(n), cap), DEFAULT.strain_max)
     assert np.all(proven <= raw)
     a = np.linspace(0.0, 1.0, 201)[None, :]
     for k in range(n):
@@ -203,7 +203,7 @@ def test_valley_curvature_bounds_and_tangent_bound_against_samples():
         ia2 = np.full(2, DEFAULT.ia[i])
         W0, W1 = (_end_values(x, ia2, DEFAULT.passive_b1, DEFAULT.passive_b2) for x in ends)
         enc2 = _cell_enclosures(W0, W1)
-        _, pr, _, _ = _reduced_bound(*ends, W0, W1, enc2, np.full(2, ck), np.zeros(2), np.full(2, 10.0),
+        _, pr, _, _ = _reduced_bound(_Cells(*ends, W0, W1, enc2, np.full(2, ck), np.zeros(2), np.full(2, 10.0)),
                                      DEFAULT.strain_max)
         assert np.all(pr <= r.fun + 1e-15)
         assert np.all(r.fun - pr <= 1e-9 * (1 + abs(r.fun))), (i, ck, r.fun - pr)

@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 from scipy.optimize import linprog
 
-from relaxfinger.certificate.bounds import exact_dual_bound, inner_minimum
+from relaxfinger.certificate.bounds import Box, exact_dual_bound, inner_minimum
 from relaxfinger.model.extensor import lifted_matrices
 from relaxfinger.model.geometry import moment_arms
 from relaxfinger.model.muscle import max_force_ratio
@@ -76,8 +76,8 @@ def test_inner_minimum_brackets_a_brute_force_minimum(c):
             top = max_force_ratio(DEFAULT)[i] if hi is None else hi
             feas = (X >= lo) & (X <= top)
             brute = G[feas].min()
-            low, up, x = inner_minimum(np.array([c]), np.array([i]), DEFAULT, lo=np.array([lo]),
-                                       hi=np.array([top]), tol=1e-13)
+            low, up, x = inner_minimum(np.array([c]), np.array([i]), DEFAULT, Box(lo=np.array([lo]), hi=np.array([top])),
+                                       tol=1e-13)
             assert low[0] <= brute + 1e-15, (i, lo, hi)
             assert low[0] <= up[0] <= brute + 1e-15
             assert up[0] - low[0] <= 1e-11
@@ -190,10 +190,10 @@ def test_near_capacity_postures_close_at_the_dual_stage():
 def test_branch_and_bound_finds_the_global_optimum_from_a_poor_local_one():
     """Table 2 from SLSQP's worst local optimum of 20 random starts: the search over
     force ratios finds the certified optimum and closes the gap."""
-    from relaxfinger.certificate.branch import branch_and_bound
+    from relaxfinger.certificate.branch import KKTPoint, branch_and_bound
 
     problem, AF, Aw, optimum, F, _, eps, beta, lam = _table2_poor_local_optimum()
-    bb = branch_and_bound(AF[0], Aw[0], problem.mext[0], DEFAULT, F / DEFAULT.fmax, beta, eps, lam)
+    bb = branch_and_bound(AF[0], Aw[0], problem.mext[0], DEFAULT, KKTPoint(F / DEFAULT.fmax, beta, eps, lam))
     assert bb.improved and bb.closed
     assert bb.cost == pytest.approx(optimum, rel=1e-9)
     assert bb.lower <= optimum and (bb.cost - bb.lower) / bb.cost <= GAP
@@ -315,28 +315,30 @@ def test_branch_and_bound_keeps_nodes_open_when_highs_stops_early():
     poor local optimum the search must then neither drop the nodes as empty (which
     made the poor point's cost its 'bound', above the optimum, and the gap 'closed')
     nor claim a bound above the optimum; the nodes stay open and are counted."""
-    from relaxfinger.certificate.branch import branch_and_bound
+    from relaxfinger.certificate.branch import KKTPoint, SearchLimits, branch_and_bound
 
     problem, AF, Aw, optimum, F, act, eps, beta, lam = _table2_poor_local_optimum()
-    bb = branch_and_bound(AF[0], Aw[0], problem.mext[0], DEFAULT, F / DEFAULT.fmax, beta, eps, lam,
-                          max_nodes=20, lp_options={"maxiter": 1})
+    start = KKTPoint(F / DEFAULT.fmax, beta, eps, lam)
+    bb = branch_and_bound(AF[0], Aw[0], problem.mext[0], DEFAULT, start,
+                          SearchLimits(max_nodes=20, lp_options={"maxiter": 1}))
     assert bb.unresolved == bb.nodes > 0
     assert "iteration limit" in bb.lp_message.lower()
     assert not bb.closed
     assert bb.lower <= optimum * (1 + 1e-12)
     # With HiGHS unhindered the same search closes the gap (the LPs are solvable).
-    full = branch_and_bound(AF[0], Aw[0], problem.mext[0], DEFAULT, F / DEFAULT.fmax, beta, eps, lam)
+    full = branch_and_bound(AF[0], Aw[0], problem.mext[0], DEFAULT, start)
     assert full.closed and full.unresolved == 0
 
 
 def test_certificate_reports_the_lp_failure_as_the_reason_for_its_gap():
     """The same through the certificate: the gap is reported with HiGHS's reason, and the
     bound stays a bound (at most the optimum)."""
-    from relaxfinger.certificate.certify import certify
+    from relaxfinger.certificate.certify import CheckedAnswer, SearchLimits, certify
 
     problem, AF, Aw, optimum, F, act, eps, beta, lam = _table2_poor_local_optimum()
-    cert = certify(problem.theta, problem.mext, AF, Aw, DEFAULT, F[None], act[None], eps[None], beta[None],
-                   np.array([True]), max_nodes=8, lp_options={"maxiter": 1})
+    cert = certify(problem.theta, problem.mext, AF, Aw, DEFAULT,
+                   CheckedAnswer(F[None], act[None], eps[None], beta[None], np.array([True])),
+                   SearchLimits(max_nodes=8, lp_options={"maxiter": 1}))
     assert cert.lower[0] <= optimum * (1 + 1e-12)
     if cert.stage[0] is None:
         assert "HiGHS" in cert.reason[0] and "iteration limit" in cert.reason[0].lower()
@@ -360,7 +362,7 @@ def test_branch_and_bound_root_box_covers_the_capacity():
     at_cap = invert_force(cap)
     assert np.all(at_cap.feasible) and np.all((at_cap.activation == 1.0) | (at_cap.branch == 3))
     c = np.full(6, -1000.0)
-    lower, _, _ = inner_minimum(c, np.arange(6), DEFAULT, lo=lo, hi=hi, tol=1e-12 * 1000.0)
+    lower, _, _ = inner_minimum(c, np.arange(6), DEFAULT, Box(lo=lo, hi=hi), tol=1e-12 * 1000.0)
     value = at_cap.phi + c * cap
     assert np.all(lower <= value + 1e-12 * np.abs(value)), (lower - value) / np.abs(value)
 
@@ -413,7 +415,7 @@ def test_strain_range_restricts_the_inner_minimum():
     a = np.linspace(0.0, 1.0, 2001)[None, :]
     X, G = _G(a, e, c[0], DEFAULT.ia[2])
     brute = G[(X >= 0) & (X <= hi[1, 2])].min()
-    low, up, _ = inner_minimum(c, np.array([2]), DEFAULT, tol=1e-13, eps_range=(np.array([et]), np.array([0.5])))
+    low, up, _ = inner_minimum(c, np.array([2]), DEFAULT, Box(eps_lo=np.array([et]), eps_hi=np.array([0.5])), tol=1e-13)
     assert low[0] <= brute + 1e-15 and brute - low[0] <= 1e-4
     assert up[0] - low[0] <= 1e-11
     free, _, _ = inner_minimum(c, np.array([2]), DEFAULT, tol=1e-13)

@@ -1,0 +1,1 @@
+"""The certificate of every answer: independent checks, proven lower bounds, β intervals."""

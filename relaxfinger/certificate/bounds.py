@@ -27,10 +27,12 @@ agree with their convex envelopes at the optimal forces.
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import numpy as np
 
-from ..model.muscle import _z_derivatives, active_force_length, max_force_ratio, passive_force_length
 from ..model.extensor import equilibrium_matrix
+from ..model.muscle import _z_derivatives, active_force_length, max_force_ratio, passive_force_length
 from ..model.params import BETA_COLUMNS, Parameters
 
 
@@ -101,7 +103,8 @@ def stationarity_multipliers(AF, Aw, params: Parameters, force, beta, dphi) -> n
     # A β strictly inside its box with its muscle pulling: (A_wᵀλ)_j = 0.
     bmax = params.beta_max
     inside = on[:, BETA_COLUMNS] & (b > 1e-6 * bmax) & (b < bmax * (1 - 1e-6))
-    scale = np.abs(rows_x).max(axis=(1, 2), keepdims=True) / np.maximum(np.abs(Aw).max(axis=(1, 2), keepdims=True), 1e-300)
+    scale = (np.abs(rows_x).max(axis=(1, 2), keepdims=True)
+             / np.maximum(np.abs(Aw).max(axis=(1, 2), keepdims=True), 1e-300))
     rows_b = np.where(inside[:, :, None], np.swapaxes(Aw, 1, 2) * scale, 0.0)  # (n, 4, 3)
     rows = np.concatenate([rows_x, rows_b], axis=1)
     rhs = np.concatenate([rhs_x, np.zeros(inside.shape)], axis=1)
@@ -197,7 +200,7 @@ def _valley_slope(e, V, c, em):
 
 
 def _tangent_bound(h0, s0, d, d_size, m, w):
-    """min over t ∈ [0, w] of h0 + d t + m t²/2: a lower bound of h on a cell of width w
+    """The minimum over t ∈ [0, w] of h0 + d t + m t²/2: a lower bound of h on a cell of width w
     from one end (value h0, slope d into the cell) when m ≤ h'' on the cell; as computed,
     and less the rounding margin of the candidate it comes from (relative to the sizes
     of its terms: ``s0`` those of h0, ``d_size`` those of d). The minimum is at an end,
@@ -242,7 +245,28 @@ def _with_end_data(e, V, c, lo, hi, em):
     return np.concatenate([V, _end_data(e, V, c, lo, hi, em)])
 
 
-def _reduced_bound(e0, e1, V0, V1, enc, c, lo, hi, em):
+@dataclass(frozen=True)
+class _Cells:
+    """Cells [e0, e1] of the strain, one per element: their ends' :func:`_end_values`
+    ``V0``, ``V1`` (rows × cells; with their :func:`_end_data` rows where computed), the
+    :func:`_cell_enclosures` ``enc``, and the price ``c`` and force window [lo, hi] of
+    the minimum each cell belongs to."""
+
+    e0: np.ndarray
+    e1: np.ndarray
+    V0: np.ndarray
+    V1: np.ndarray
+    enc: tuple
+    c: np.ndarray
+    lo: np.ndarray
+    hi: np.ndarray
+
+    def __getitem__(self, k) -> "_Cells":
+        return _Cells(self.e0[k], self.e1[k], self.V0[:, k], self.V1[:, k], tuple((u[k], v[k]) for u, v in self.enc),
+                      self.c[k], self.lo[k], self.hi[k])
+
+
+def _reduced_bound(cells: _Cells, em):
     """The cheap first bound of a cell, along the valley of G in a (every real a, so it
     needs no enclosure of the feasible a; :func:`_reduced_curvature`): (as computed, less
     its rounding margin); and the least G found at a feasible point of the cell's ends
@@ -251,11 +275,12 @@ def _reduced_bound(e0, e1, V0, V1, enc, c, lo, hi, em):
     h'' (:func:`_tangent_bound`), which is tight on a wide cell where h is convex and
     its minimiser lies at an end or inside (a hair from the hint). Tight where a is free
     at the minimiser, which is where most cells are dropped; :func:`_cell_bound` adds the
-    bounds that see a's and the force's limits. ``V0``, ``V1`` may carry the ends'
-    :func:`_end_data` (13 rows; else it is computed here)."""
+    bounds that see a's and the force's limits. The cells' ``V0``, ``V1`` may carry the
+    ends' :func:`_end_data` (13 rows; else it is computed here)."""
+    e0, e1, V0, V1, enc, c, lo, hi = (cells.e0, cells.e1, cells.V0, cells.V1, cells.enc, cells.c, cells.lo, cells.hi)
     D0 = V0[7:] if V0.shape[0] > 7 else _end_data(e0, V0, c, lo, hi, em)
     D1 = V1[7:] if V1.shape[0] > 7 else _end_data(e1, V1, c, lo, hi, em)
-    mu_h, mu_l = _reduced_curvature(c, *enc, em, lower=True)
+    mu_h, mu_l = _reduced_curvature(c, enc, em, lower=True)
     w = e1 - e0
     t0 = _tangent_bound(D0[0], D0[1], D0[2], D0[3], mu_l, w)
     t1 = _tangent_bound(D1[0], D1[1], -D1[2], D1[3], mu_l, w)
@@ -268,12 +293,11 @@ def _reduced_bound(e0, e1, V0, V1, enc, c, lo, hi, em):
             best_ub, best_x)
 
 
-def _cell_bound(e0, e1, V0, V1, enc, c, lo, hi, em):
+def _cell_bound(cells: _Cells, em):
     """Lower bounds of G = X² + cX + a² + (ε/ε_max)², X = a f(ε) + fp(ε), over the cell
     ε ∈ [e0, e1] and the a ∈ [0, 1] with lo ≤ X ≤ hi, as computed and less their
-    rounding margin (the proven one), +inf where the cell holds no feasible point.
-    ``V0``, ``V1`` are the ends' :func:`_end_values`, ``enc`` the cell's
-    :func:`_cell_enclosures`.
+    rounding margin (the proven one), +inf where the cell holds no feasible point
+    (``cells`` a :class:`_Cells`).
 
     Two bounds, the larger kept. In (a, ε): the a of the cell's feasible points lie in
     an enclosure [a_min, a_max]; for each such a, ∂²G/∂ε² ≤ μ on the cell, so G(a, ε) ≥
@@ -281,7 +305,8 @@ def _cell_bound(e0, e1, V0, V1, enc, c, lo, hi, em):
     of a convex quadratic. In (X, ε), with a = (X − fp)/f: the same argument at fixed X
     over an enclosure of the cell's X — tight where the force bounds lo, hi are the
     active constraints (a silent muscle), as the first is where a's bounds are."""
-    (fl, fh), (f1l, f1h), (f2l, f2h), (pl, ph), (dl, dh), (ql, qh) = enc
+    e0, e1, V0, V1, c, lo, hi = cells.e0, cells.e1, cells.V0, cells.V1, cells.c, cells.lo, cells.hi
+    (fl, fh), (f1l, f1h), (f2l, f2h), (pl, ph), (dl, dh), (ql, qh) = cells.enc
     w2 = (e1 - e0) ** 2 / 8.0
     with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
         nlo = lo - ph
@@ -337,15 +362,16 @@ def _cell_bound(e0, e1, V0, V1, enc, c, lo, hi, em):
     return np.where(empty, np.inf, raw), np.where(empty, np.inf, proven)
 
 
-def _reduced_curvature(c, f, f1, f2, p, p1, p2, em, lower: bool = False):
+def _reduced_curvature(c, enc, em, lower: bool = False):
     """An upper bound μ_h on h''(ε) over a cell, h(ε) = min over every real a of G(a, ε)
     = (ε/ε_max)² − c²/4 + u²/(4v) with u = 2fp + c, v = 1 + f² (G is a convex quadratic
     in a). So G(a, ε) ≥ h(ε) ≥ min(h(e0), h(e1)) − μ_h w²/8 on the cell for every a: the
     curvature along the valley of G, not across it, which is what makes a cell near the
-    minimiser drop at once where a is free there. Arguments are (lo, hi) enclosures of
-    f, f', f'', fp, fp', fp''; by interval arithmetic on
+    minimiser drop at once where a is free there. ``enc`` holds (lo, hi) enclosures of
+    f, f', f'', fp, fp', fp'' (:func:`_cell_enclosures`); by interval arithmetic on
     h'' = 2/ε_max² + (u'² + u u'')/(2v) − u u' v'/v² − u² v''/(4v²) + u² v'²/(2v³).
     With ``lower`` also a lower bound on h'' over the cell (for :func:`_tangent_bound`)."""
+    f, f1, f2, p, p1, p2 = enc
     u = (2.0 * p[0] + c, 2.0 * p[1] + c)
     u1 = (2.0 * p1[0], 2.0 * p1[1])
     u2 = (2.0 * p2[0], 2.0 * p2[1])
@@ -357,10 +383,11 @@ def _reduced_curvature(c, f, f1, f2, p, p1, p2, em, lower: bool = False):
     su, su1 = _sq(*u), _sq(*u1)
     uu2 = _mul(*u, *u2)
     t1 = _div(su1[0] + uu2[0], su1[1] + uu2[1], 2.0 * v[0], 2.0 * v[1])
-    w = _mul(*_mul(*u, *u1), *v1)
+    uu1 = _mul(*u, *u1)
+    w = _mul(uu1[0], uu1[1], v1[0], v1[1])
     vv = (v[0] * v[0], v[1] * v[1])
     t2 = _div(-w[1], -w[0], *vv)
-    q = _mul_pos(*su, *v2)
+    q = _mul_pos(su[0], su[1], v2[0], v2[1])
     t3 = _div(-q[1], -q[0], 4.0 * vv[0], 4.0 * vv[1])
     sv1 = _sq(*v1)
     t4 = _div(su[0] * sv1[0], su[1] * sv1[1], 2.0 * vv[0] * v[0], 2.0 * vv[1] * v[1])
@@ -408,40 +435,88 @@ def _segments(owner):
     return np.flatnonzero(np.r_[True, owner[1:] != owner[:-1]])
 
 
-def inner_minimum(c, muscle, params: Parameters, lo=None, hi=None, tol=1e-12,
-                  max_rounds: int = 48, cells: int = 64, max_cells: int = 48, eps_hint=None,
-                  eps_range=None, chunk: int = 1024):
+@dataclass(frozen=True)
+class Box:
+    """Where a bound looks: force ratios lo ≤ x ≤ hi and strains eps_lo ≤ ε ≤ eps_hi,
+    each broadcasting against the prices (None: the whole range, 0 ≤ x ≤ cap and
+    |ε| ≤ ε_max). A node of the branch and bound over forces is one; a node that
+    separates a muscle's active branch from its passive one also restricts the strain."""
+
+    lo: np.ndarray | None = None
+    hi: np.ndarray | None = None
+    eps_lo: np.ndarray | None = None
+    eps_hi: np.ndarray | None = None
+
+
+@dataclass(frozen=True)
+class StrainSearch:
+    """How :func:`inner_minimum` searches over ε: at most ``max_rounds`` rounds of
+    halving and ``max_cells`` live cells per minimum; a first partition of ``cells``
+    uniform cells, or where a hint is given one graded around it (``graded``, ``coarse``,
+    ``ratio`` of :func:`_initial_edges`); ``chunk`` minima at a time."""
+
+    max_rounds: int = 48
+    cells: int = 64
+    max_cells: int = 48
+    chunk: int = 1024
+    graded: int = 3
+    coarse: int = 1
+    ratio: float = 1.7
+
+
+@dataclass(frozen=True)
+class _Minima:
+    """m minima of :func:`inner_minimum` as flat arrays: prices, muscles, force windows,
+    tolerances, strain hints (or None) and strain ranges."""
+
+    c: np.ndarray
+    muscle: np.ndarray
+    lo: np.ndarray
+    hi: np.ndarray
+    tol: np.ndarray
+    hint: np.ndarray | None
+    e_lo: np.ndarray
+    e_hi: np.ndarray
+
+    def take(self, k) -> "_Minima":
+        return _Minima(self.c[k], self.muscle[k], self.lo[k], self.hi[k], self.tol[k],
+                       None if self.hint is None else self.hint[k], self.e_lo[k], self.e_hi[k])
+
+
+def inner_minimum(c, muscle, params: Parameters, box: Box | None = None, tol=1e-12, eps_hint=None,
+                  search: StrainSearch = StrainSearch()):
     """Proven bounds on q(c) = min over the Hill curve of r² + cr + a² + (ε/ε_max)² with
-    lo ≤ r ≤ hi (r = a f + fp the force ratio; default the whole range [0, cap]), for
-    arrays ``c`` and ``muscle`` (muscle indices) of one shape.
+    lo ≤ r ≤ hi (r = a f + fp the force ratio; the ``box``'s, default the whole range
+    [0, cap]), for arrays ``c`` and ``muscle`` (muscle indices) of one shape.
 
     Where c ≥ 0 and lo = 0 the minimum is 0 exactly (r ≥ 0 makes every term ≥ 0, and
     a = ε = 0 attains it). Elsewhere, branch and bound over ε: cells are bounded by
     :func:`_cell_bound`, those that cannot hold a value below the best found minus
-    ``tol`` are dropped, the others halved, for at most ``max_rounds`` rounds (and at
-    most ``max_cells`` live cells per minimum; a bound within its rounding margin of the
-    best value is not refined). The first partition is uniform (``cells`` cells), or
-    graded around ``eps_hint`` (same shape as ``c``, NaN for none) where it is given: the
-    strain of the answer, where the minimiser lies at the answer's multipliers; a wrong
-    hint costs rounds, never validity. ``eps_range`` (e_lo, e_hi), each of c's shape,
-    restricts the strain (default |ε| ≤ ε_max): a node of the branch and bound that
-    separates a muscle's active branch from its passive one. Minima are processed
-    ``chunk`` at a time.
+    ``tol`` are dropped, the others halved, for at most ``search.max_rounds`` rounds (and
+    at most ``search.max_cells`` live cells per minimum; a bound within its rounding
+    margin of the best value is not refined). The first partition is uniform
+    (``search.cells`` cells), or graded around ``eps_hint`` (same shape as ``c``, NaN for
+    none) where it is given: the strain of the answer, where the minimiser lies at the
+    answer's multipliers; a wrong hint costs rounds, never validity. The box's
+    ``eps_lo``, ``eps_hi``, each of c's shape, restrict the strain (default
+    |ε| ≤ ε_max): a node of the branch and bound that separates a muscle's active branch
+    from its passive one. Minima are processed ``search.chunk`` at a time.
     Returns (lower, upper, r_at_upper): lower ≤ q(c) ≤ upper, and upper − lower ≤ tol
     unless the rounds ran out."""
+    box = Box() if box is None else box
     c = np.asarray(c, dtype=float)
     shape = c.shape
     c = c.ravel()
     muscle = np.broadcast_to(np.asarray(muscle), shape).ravel()
     m = c.size
     cap = max_force_ratio(params)
-    lo = np.zeros(m) if lo is None else np.broadcast_to(np.asarray(lo, dtype=float), shape).ravel()
-    hi = cap[muscle] if hi is None else np.broadcast_to(np.asarray(hi, dtype=float), shape).ravel()
+    lo = np.zeros(m) if box.lo is None else np.broadcast_to(np.asarray(box.lo, dtype=float), shape).ravel()
+    hi = cap[muscle] if box.hi is None else np.broadcast_to(np.asarray(box.hi, dtype=float), shape).ravel()
     tol = np.broadcast_to(np.asarray(tol, dtype=float), shape).ravel()
     hint = None if eps_hint is None else np.broadcast_to(np.asarray(eps_hint, dtype=float), shape).ravel()
     em = params.strain_max
-    e_lo, e_hi = (np.full(m, v) for v in (-em, em)) if eps_range is None else (
-        np.clip(np.broadcast_to(np.asarray(v, dtype=float), shape).ravel(), -em, em) for v in eps_range)
+    e_lo, e_hi = (np.full(m, v) for v in (-em, em)) if box.eps_lo is None else (
+        np.clip(np.broadcast_to(np.asarray(v, dtype=float), shape).ravel(), -em, em) for v in (box.eps_lo, box.eps_hi))
     lower = np.zeros(m)
     upper = np.zeros(m)
     x_up = np.zeros(m)
@@ -455,21 +530,21 @@ def inner_minimum(c, muscle, params: Parameters, lo=None, hi=None, tol=1e-12,
     if hint is not None:
         # Hinted minima first, so that a chunk's partitions have one width.
         rest = rest[np.argsort(~np.isfinite(hint[rest]), kind="stable")]
-    for s in range(0, rest.size, chunk):
-        k = rest[s:s + chunk]
-        lower[k], upper[k], x_up[k] = _branch_in_strain(
-            c[k], muscle[k], params, lo[k], hi[k], tol[k], max_rounds, cells, max_cells,
-            None if hint is None else hint[k], e_lo[k], e_hi[k])
+    minima = _Minima(c, muscle, lo, hi, tol, hint, e_lo, e_hi)
+    for s in range(0, rest.size, search.chunk):
+        k = rest[s:s + search.chunk]
+        lower[k], upper[k], x_up[k] = _branch_in_strain(minima.take(k), params, search)
     return lower.reshape(shape), upper.reshape(shape), x_up.reshape(shape)
 
 
-def _branch_in_strain(c, muscle, params: Parameters, lo, hi, tol, max_rounds, cells, max_cells, hint, e_lo, e_hi,
-                      graded: int = 3, coarse: int = 1, ratio: float = 1.7):
+def _branch_in_strain(minima: _Minima, params: Parameters, search: StrainSearch):
     """The branch and bound over ε of :func:`inner_minimum` for m minima (flat arrays)."""
+    c, muscle, lo, hi, tol = minima.c, minima.muscle, minima.lo, minima.hi, minima.tol
     m = c.size
     em, b1, b2 = params.strain_max, params.passive_b1, params.passive_b2
     ia = params.ia[muscle]
-    edges = _initial_edges(e_lo, e_hi, em, cells, hint, graded, coarse, ratio)
+    edges = _initial_edges(minima.e_lo, minima.e_hi, em, search.cells, minima.hint, search.graded, search.coarse,
+                           search.ratio)
     V = _with_end_data(edges, _end_values(edges, ia[:, None], b1, b2), c[:, None], lo[:, None], hi[:, None], em)
     rows = V.shape[0]
     real = edges[:, 1:] > edges[:, :-1]
@@ -480,10 +555,10 @@ def _branch_in_strain(c, muscle, params: Parameters, lo, hi, tol, max_rounds, ce
     x_up = np.full(m, np.nan)
     settled = np.full(m, np.inf)   # least bound of the cells dropped so far
     lower = np.full(m, -np.inf)
-    for rnd in range(max_rounds + 1):
+    for rnd in range(search.max_rounds + 1):
         co, lo_o, hi_o = c[owner], lo[owner], hi[owner]
-        enc = _cell_enclosures(V0, V1)
-        lb_raw, lb, ub, xb = _reduced_bound(e0, e1, V0, V1, enc, co, lo_o, hi_o, em)
+        cells = _Cells(e0, e1, V0, V1, _cell_enclosures(V0, V1), co, lo_o, hi_o)
+        lb_raw, lb, ub, xb = _reduced_bound(cells, em)
         starts = _segments(owner)
         seg = np.cumsum(np.r_[True, owner[1:] != owner[:-1]]) - 1
         so = owner[starts]
@@ -495,8 +570,7 @@ def _branch_in_strain(c, muscle, params: Parameters, lo, hi, tol, max_rounds, ce
         # The cells the first bound leaves get the other two.
         more = np.flatnonzero(lb_raw < upper[owner] - tol[owner])
         if more.size:
-            raw2, proven2 = _cell_bound(e0[more], e1[more], V0[:, more], V1[:, more],
-                                        tuple((u[more], v[more]) for u, v in enc), co[more], lo_o[more], hi_o[more], em)
+            raw2, proven2 = _cell_bound(cells[more], em)
             lb_raw[more] = np.maximum(lb_raw[more], raw2)
             lb[more] = np.maximum(lb[more], proven2)
         drop = lb_raw >= upper[owner] - tol[owner]
@@ -504,11 +578,11 @@ def _branch_in_strain(c, muscle, params: Parameters, lo, hi, tol, max_rounds, ce
         live = ~drop
         lower = settled.copy()
         lower[so] = np.minimum(lower[so], np.minimum.reduceat(np.where(live, lb, np.inf), starts))
-        if not live.any() or rnd == max_rounds:
+        if not live.any() or rnd == search.max_rounds:
             break
         # Owners with too many live cells stop refining (their bound stands as is).
         count = np.add.reduceat(live.astype(np.int64), starts)
-        crowded = (count > max_cells)[seg]
+        crowded = (count > search.max_cells)[seg]
         if np.any(live & crowded):
             settled[so] = np.minimum(settled[so], np.minimum.reduceat(np.where(live & crowded, lb, np.inf), starts))
             live &= ~crowded
@@ -536,18 +610,22 @@ def _costs(AF, Aw, params: Parameters, lam):
     return c
 
 
-def exact_dual_bound(AF, Aw, mext, params: Parameters, lam, lo=None, hi=None, rtol: float = 1e-10,
-                     max_rounds: int = 40, eps_hint=None, eps_lo=None, eps_hi=None):
+#: The strain search of :func:`exact_dual_bound`'s inner minima.
+DUAL_SEARCH = StrainSearch(max_rounds=40)
+
+
+def exact_dual_bound(AF, Aw, mext, params: Parameters, lam, box: Box | None = None, eps_hint=None,
+                     rtol: float = 1e-10):
     """The dual function LB(λ) of the module doc with φ itself (not an under-estimator):
-    each muscle's minimum bounded from below by :func:`inner_minimum`. Optional ``lo``,
-    ``hi`` (n, 6) restrict the force ratios (a node of the branch and bound over forces).
+    each muscle's minimum bounded from below by :func:`inner_minimum`. An optional
+    ``box`` (:class:`Box`, arrays (n, 6)) restricts the force ratios (a node of the
+    branch and bound over forces) and the strains (a node that separates the branches).
     Returns (lower bound (n,), the dual value's upper end (n,), the inner minimisers (n, 6));
     the lower bound is at most the global optimum of the posture (restricted to the
     node) for any finite λ, and at the optimum's multipliers equals it to ``rtol``
     wherever the muscles' costs are convex near their forces. ``eps_hint`` (n, 6),
     optional: the strains of the point whose multipliers λ are, where the inner minima
-    lie (it only speeds the search; any hint gives a valid bound). Optional ``eps_lo``,
-    ``eps_hi`` (n, 6) restrict the strains (a node that separates the branches)."""
+    lie (it only speeds the search; any hint gives a valid bound)."""
     lam = np.asarray(lam, dtype=float)
     good = np.all(np.isfinite(lam), axis=1)
     lam = np.where(good[:, None], lam, 0.0)
@@ -558,9 +636,8 @@ def exact_dual_bound(AF, Aw, mext, params: Parameters, lam, lo=None, hi=None, rt
     # bound, cheap and close) so that the whole bound is tight to rtol.
     rough = np.abs(dual_lower_bound(AF, Aw, mext, params, lam))
     tol = np.maximum(rtol * rough / 6.0, 1e-300)[:, None] * np.ones((1, 6))
-    q_lo, q_hi, x = inner_minimum(c, np.arange(6)[None, :] * np.ones((n, 1), dtype=int), params, lo, hi,
-                                  tol=tol, max_rounds=max_rounds, eps_hint=eps_hint,
-                                  eps_range=None if eps_lo is None else (eps_lo, eps_hi))
+    q_lo, q_hi, x = inner_minimum(c, np.arange(6)[None, :] * np.ones((n, 1), dtype=int), params, box,
+                                  tol=tol, eps_hint=eps_hint, search=DUAL_SEARCH)
     lower = base + q_lo.sum(axis=1)
     upper = base + q_hi.sum(axis=1)
     return np.where(good, lower, -np.inf), np.where(good, upper, np.inf), x

@@ -21,13 +21,14 @@ node is left (the gap is within tolerance) or at the node limit, and says which.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
-from .bounds import exact_dual_bound
+from ..formulation.relaxation import polish_from_relaxation
 from ..model.muscle import _peaks, _peaks_and_troughs, invert_force, max_force_ratio
 from ..model.params import Parameters
-from ..formulation.relaxation import polish_from_relaxation
+from .bounds import Box, exact_dual_bound
 
 
 @dataclass
@@ -96,17 +97,84 @@ def root_boxes(params: Parameters):
     return tuple(np.array([n[k] for n in nodes]) for k in range(4))
 
 
-def branch_and_bound(AF, Aw, mext, params: Parameters, x, beta, eps, lam, *, rtol: float = 1e-6,
-                     max_nodes: int = 200, K: int = 17, lp_options: dict | None = None) -> BranchResult:
+#: The default relative gap the certificate aims for (1e-6 relative).
+GAP_TOLERANCE = 1e-6
+#: Nodes the branch and bound may bound per posture before it reports the gap it has.
+MAX_NODES = 200
+
+
+@dataclass(frozen=True)
+class SearchLimits:
+    """When the search stops: at a relative gap of ``rtol`` or once ``max_nodes`` nodes
+    have been bounded; ``K`` samples of φ per muscle in each node's LP; ``lp_options`` go
+    to HiGHS (scipy's linprog ``options``, e.g. ``maxiter``)."""
+
+    rtol: float = GAP_TOLERANCE
+    max_nodes: int = MAX_NODES
+    K: int = 17
+    lp_options: dict | None = None
+
+
+@dataclass(frozen=True)
+class KKTPoint:
+    """A point of the lifted problem at one posture with its multipliers: force ratios
+    ``x`` (6,), ``beta`` (4,), strains ``eps`` (6,), ``lam`` (3,)."""
+
+    x: np.ndarray
+    beta: np.ndarray
+    eps: np.ndarray
+    lam: np.ndarray
+
+
+def _bound_nodes(posture, params: Parameters, box: Box, parent_lb, lam_best, limits: SearchLimits):
+    """The nodes' LPs (and the polish from their relaxed points) and their bounds: the
+    exact dual bound at the LP's multipliers and at the incumbent's ``lam_best``, never
+    below the parents' ``parent_lb`` (a child's box is smaller); +inf where the LP proved
+    the node empty. ``posture`` is (A_F, A_w, M_ext) of one posture. Returns (Relaxation,
+    PolishResult or None, bounds)."""
+    m = parent_lb.shape[0]
+    AFm, Awm, mm = (np.broadcast_to(v, (m,) + v.shape) for v in posture)
+    rl, pol = polish_from_relaxation(AFm, Awm, mm, params, box.lo, box.hi, K=limits.K, max_iterations=40,
+                                     lp_options=limits.lp_options)
+    lb = parent_lb.copy()
+    for lam_try in (rl.lam, np.broadcast_to(lam_best, (m, 3))):
+        if np.all(np.isnan(lam_try)):
+            continue
+        lb = np.fmax(lb, exact_dual_bound(AFm, Awm, mm, params, np.nan_to_num(lam_try, nan=np.inf), box=box)[0])
+    # Only an LP proven infeasible shows a node empty; one HiGHS stopped early (an
+    # iteration limit, numerical trouble) stays open with the bounds it has.
+    lb[rl.empty] = np.inf
+    return rl, pol, lb
+
+
+def _split(lo, hi, err, xr, cap):
+    """Each open node split in the muscle whose cost the LP underestimates most (``err``
+    (m, 6)), at the LP's force ``xr`` (or the middle of the interval when that is near an
+    end): the children's (lo, hi), first halves then second halves."""
+    width = hi - lo
+    err = np.where(width > 1e-12 * cap, err, -np.inf)
+    i = np.argmax(err + 1e-12 * width / cap, axis=1)
+    rows = np.arange(lo.shape[0])
+    s = np.nan_to_num(xr[rows, i], nan=0.0)
+    a, b = lo[rows, i], hi[rows, i]
+    s = np.where((s - a > 0.05 * (b - a)) & (b - s > 0.05 * (b - a)), s, 0.5 * (a + b))
+    lo1, hi1, lo2, hi2 = lo.copy(), hi.copy(), lo.copy(), hi.copy()
+    hi1[rows, i] = s
+    lo2[rows, i] = s
+    return np.concatenate([lo1, lo2]), np.concatenate([hi1, hi2])
+
+
+def branch_and_bound(AF, Aw, mext, params: Parameters, start: KKTPoint,
+                     limits: SearchLimits = SearchLimits()) -> BranchResult:
     """Search one posture (``AF`` (3, 6), ``Aw`` (3, 4), ``mext`` (3,)) from the
-    incumbent KKT point (``x`` (6,) force ratios, ``beta`` (4,), ``eps`` (6,), ``lam``
-    (3,) its multipliers) until the relative gap is at most ``rtol`` or ``max_nodes``
-    nodes have been bounded. The root box is the whole domain, 0 ≤ x_i ≤ cap_i (the
-    capacity itself included); ``lp_options`` go to HiGHS."""
+    incumbent KKT point ``start`` until the relative gap is at most ``limits.rtol`` or
+    ``limits.max_nodes`` nodes have been bounded. The root box is the whole domain,
+    0 ≤ x_i ≤ cap_i (the capacity itself included)."""
     lo, hi, elo, ehi = root_boxes(params)
     cap = root_box(params)[1]
-    best = dict(x=np.array(x, float), beta=np.array(beta, float), eps=np.array(eps, float),
-                lam=np.array(lam, float))
+    rtol, max_nodes = limits.rtol, limits.max_nodes
+    best: dict[str, Any] = dict(x=np.array(start.x, float), beta=np.array(start.beta, float), eps=np.array(start.eps, float),
+                lam=np.array(start.lam, float))
     best["cost"] = float(invert_force(best["x"][None], params).phi.sum())
     improved = False
     settled = np.inf          # least bound of the nodes dropped
@@ -117,22 +185,9 @@ def branch_and_bound(AF, Aw, mext, params: Parameters, x, beta, eps, lam, *, rto
     unresolved = 0
     lp_message = None
     while lo.shape[0] and nodes < max_nodes:
-        m = lo.shape[0]
-        nodes += m
-        AFm, Awm, mm = (np.broadcast_to(v, (m,) + v.shape) for v in (AF, Aw, mext))
+        nodes += lo.shape[0]
         # The LP and, for a better incumbent, the polish from each node's relaxed point.
-        rl, pol = polish_from_relaxation(AFm, Awm, mm, params, lo, hi, K=K, max_iterations=40,
-                                         lp_options=lp_options)
-        # A child's bound is at least its parent's (its box is smaller).
-        lb = parent_lb.copy()
-        for lam_try in (rl.lam, np.broadcast_to(best["lam"], (m, 3))):
-            if np.all(np.isnan(lam_try)):
-                continue
-            lb = np.fmax(lb, exact_dual_bound(AFm, Awm, mm, params, np.nan_to_num(lam_try, nan=np.inf),
-                                              lo=lo, hi=hi, eps_lo=elo, eps_hi=ehi)[0])
-        # Only an LP proven infeasible shows a node empty; one HiGHS stopped early (an
-        # iteration limit, numerical trouble) stays open with the bounds it has.
-        lb[rl.empty] = np.inf
+        rl, pol, lb = _bound_nodes((AF, Aw, mext), params, Box(lo, hi, elo, ehi), parent_lb, best["lam"], limits)
         failed = ~rl.feasible & ~rl.empty
         if failed.any():
             unresolved += int(failed.sum())
@@ -155,25 +210,13 @@ def branch_and_bound(AF, Aw, mext, params: Parameters, x, beta, eps, lam, *, rto
             starts = [(xk[j], bk[j]) for j in range(len(order)) if np.all(np.isfinite(xk[j]))]
             lo, hi, elo, ehi = lo[keep], hi[keep], elo[keep], ehi[keep]
             break
-        # Split each open node in the muscle whose cost the LP underestimates most, at
-        # the LP's force (or the middle of the interval when that is at an end).
-        lo, hi, err, xr = lo[keep], hi[keep], np.nan_to_num(rl.envelope_error[keep], nan=0.0), rl.x[keep]
-        elo, ehi = np.concatenate([elo[keep], elo[keep]]), np.concatenate([ehi[keep], ehi[keep]])
-        width = hi - lo
+        err = np.nan_to_num(rl.envelope_error[keep], nan=0.0)
         # A node without an LP answer is split in its widest interval, at the middle.
         err = np.where(failed[keep][:, None], 0.0, err)
-        err = np.where(width > 1e-12 * cap, err, -np.inf)
-        i = np.argmax(err + 1e-12 * width / cap, axis=1)
-        rows = np.arange(lo.shape[0])
-        s = np.nan_to_num(xr[rows, i], nan=0.0)
-        a, b = lo[rows, i], hi[rows, i]
-        s = np.where((s - a > 0.05 * (b - a)) & (b - s > 0.05 * (b - a)), s, 0.5 * (a + b))
-        lo1, hi1, lo2, hi2 = lo.copy(), hi.copy(), lo.copy(), hi.copy()
-        hi1[rows, i] = s
-        lo2[rows, i] = s
-        lo, hi = np.concatenate([lo1, lo2]), np.concatenate([hi1, hi2])
+        lo, hi = _split(lo[keep], hi[keep], err, rl.x[keep], cap)
+        elo, ehi = np.concatenate([elo[keep], elo[keep]]), np.concatenate([ehi[keep], ehi[keep]])
         parent_lb = np.concatenate([open_lb, open_lb])
-    lower = min(settled, float(open_lb.min()) if open_lb.size else np.inf, best["cost"])
+    lower = float(min(settled, float(open_lb.min()) if open_lb.size else np.inf, best["cost"]))
     closed = not open_lb.size or bool(np.all(open_lb >= best["cost"] - 0.5 * rtol * abs(best["cost"])))
     return BranchResult(lower=lower, cost=best["cost"], x=best["x"], beta=best["beta"], eps=best["eps"],
                         lam=best["lam"], improved=improved, nodes=nodes, closed=closed, starts=starts,

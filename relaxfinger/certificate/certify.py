@@ -28,18 +28,15 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .bounds import dual_lower_bound, exact_dual_bound, stationarity_multipliers
-from .branch import branch_and_bound, root_boxes
-from .check import paper_cost, residuals
-from ..model.muscle import hill_force, invert_force
-from ..model.params import BETA_COLUMNS
 from ..formulation.polish import polish
 from ..formulation.relaxation import relax
+from ..model.muscle import hill_force, invert_force
+from ..model.params import BETA_COLUMNS
+from .bounds import dual_lower_bound, exact_dual_bound, stationarity_multipliers
+from .branch import GAP_TOLERANCE, MAX_NODES, KKTPoint, SearchLimits, branch_and_bound, root_boxes
+from .check import paper_cost, residuals
 
-#: The default relative gap the certificate aims for (issue: 1e-6 relative).
-GAP_TOLERANCE = 1e-6
-#: Nodes the branch and bound may bound per posture before it reports the gap it has.
-MAX_NODES = 200
+__all__ = ["GAP_TOLERANCE", "MAX_NODES", "CheckedAnswer", "LowerBounds", "SearchLimits", "certify"]
 
 
 @dataclass
@@ -55,6 +52,21 @@ class LowerBounds:
     stage: list = field(default_factory=list)
     nodes: np.ndarray | None = None
     reason: list = field(default_factory=list)
+
+
+@dataclass(frozen=True)
+class CheckedAnswer:
+    """A method's answer for n postures: ``force`` (n, 6) N, ``activation``, ``strain``
+    (n, 6), ``beta`` (n, 4); ``ok`` (n,) the postures whose answer passed the checks
+    (only those are certified); ``lam`` (n, 3), optional, the method's equilibrium
+    multipliers at its KKT points (NaN rows where it has none)."""
+
+    force: np.ndarray
+    activation: np.ndarray
+    strain: np.ndarray
+    beta: np.ndarray
+    ok: np.ndarray
+    lam: np.ndarray | None = None
 
 
 def _silent_beta_at_zero(x, beta):
@@ -93,149 +105,191 @@ def _gap(cost, lower):
         return np.where(cost > 0, (cost - lower) / cost, np.where(lower >= cost, 0.0, np.inf))
 
 
-def certify(theta, mext, AF, Aw, params, force, activation, strain, beta, ok, *, tol: float = GAP_TOLERANCE,
-            max_nodes: int = MAX_NODES, lp_options: dict | None = None, lam=None) -> LowerBounds:
-    """Lower bounds for the postures ``ok`` (n,) of an answer (``force`` (n, 6) N,
-    ``activation``, ``strain`` (n, 6), ``beta`` (n, 4)); ``AF``, ``Aw`` the lifted
-    matrices (n, 3, 6), (n, 3, 4), ``mext`` (n, 3) N·m; ``lp_options`` go to HiGHS in
-    the branch and bound; ``lam`` (n, 3), optional, the method's equilibrium multipliers
-    at its KKT points (NaN rows where it has none): the dual bound starts from them, and
-    only the other postures are polished for theirs."""
-    n = force.shape[0]
-    lower = np.full(n, np.nan)
-    stage: list = [None] * n
-    reason: list = [None] * n
-    nodes = np.zeros(n, dtype=int)
-    better: dict = {}
-    idx = np.flatnonzero(ok)
+def certify(theta, mext, AF, Aw, params, answer: CheckedAnswer, limits: SearchLimits | None = None) -> LowerBounds:
+    """Lower bounds for the postures ``answer.ok`` of an answer (:class:`CheckedAnswer`);
+    ``AF``, ``Aw`` the lifted matrices (n, 3, 6), (n, 3, 4), ``mext`` (n, 3) N·m;
+    ``limits`` the gap aimed for and the branch and bound's limits (default
+    :class:`~relaxfinger.certificate.branch.SearchLimits`; its ``lp_options`` go to
+    HiGHS). The dual bound starts from the method's multipliers ``answer.lam``, and only
+    the other postures are polished for theirs."""
+    limits = SearchLimits() if limits is None else limits
+    run = _Certification(theta, mext, AF, Aw, params, answer, limits)
+    idx = np.flatnonzero(answer.ok)
     if idx.size == 0:
-        return LowerBounds(lower, better, stage, nodes, reason)
-    F = force[idx]
-    x = F / params.fmax
-    b = np.nan_to_num(beta[idx], nan=0.0)
-    e = np.nan_to_num(strain[idx])
-    lam_kkt = np.full((idx.size, 3), np.nan) if lam is None else np.array(lam, dtype=float)[idx]
-    need = ~np.all(np.isfinite(lam_kkt), axis=1)
-    if need.any():
-        lam_kkt[need] = polish(AF[idx[need]], Aw[idx[need]], mext[idx[need]], params, x[need], b[need], e[need],
-                               max_iterations=25).lam
-    lb = exact_dual_bound(AF[idx], Aw[idx], mext[idx], params, lam_kkt, eps_hint=e)[0]
-    cost = paper_cost(F, activation[idx], strain[idx], params)
-    # Where that leaves a gap: the quadratic floor bound at the answer's least-squares
-    # multipliers too.
-    rest = np.flatnonzero(_gap(cost, lb) > tol)
-    if rest.size:
-        sub = idx[rest]
-        lam_ls = stationarity_multipliers(AF[sub], Aw[sub], params, F[rest], beta[sub],
-                                          invert_force(x[rest], params).dphi)
-        lb[rest] = np.fmax(lb[rest], dual_lower_bound(AF[sub], Aw[sub], mext[sub], params, lam_ls))
-    best_cost = cost.copy()
-    lower[idx] = lb
-    stage = ["dual" if k else None for k in np.isin(np.arange(n), idx)]
-    lam_best = lam_kkt.copy()
-    hard = np.flatnonzero(_gap(best_cost, lb) > tol)
+        return run.result()
+    hard = run.dual_bounds(idx)
     if hard.size:
-        from ..methods.slsqp import PostureNLP  # the direct NLP, for the refinement only
-
-        def refine(p, act, eps, bet):
-            """SLSQP from (a, ε, β) at posture p: (F, a, ε, β, cost, bound, λ) of the point
-            it reaches if that passes the checks, else None."""
-            nlp = PostureNLP(AF[p], Aw[p], mext[p], params)
-            z, _ = nlp.solve(np.r_[np.nan_to_num(eps), np.nan_to_num(act), np.nan_to_num(bet)], 1e-14, 500)
-            eps_r, act_r, beta_r = z[:6], z[6:12], z[12:]
-            F_r = hill_force(act_r, eps_r, params)
-            res = residuals(theta[p:p + 1], mext[p:p + 1], F_r[None], act_r[None], eps_r[None], beta_r[None], params)
-            if not res.passed()[0]:
-                return None
-            c_r = float(paper_cost(F_r[None], act_r[None], eps_r[None], params)[0])
-            inv_r = invert_force(F_r[None] / params.fmax, params)
-            lam_r = stationarity_multipliers(AF[p:p + 1], Aw[p:p + 1], params, F_r[None], beta_r[None], inv_r.dphi)
-            lb_r = float(exact_dual_bound(AF[p:p + 1], Aw[p:p + 1], mext[p:p + 1], params, lam_r,
-                                          eps_hint=eps_r[None])[0][0])
-            lb_p, lam_p = bound_from_polish(p, F_r / params.fmax, beta_r, eps_r)
-            if lb_p[0] > lb_r:
-                lb_r, lam_r = float(lb_p[0]), lam_p
-            return F_r, act_r, eps_r, beta_r, c_r, lb_r, lam_r[0]
-
-        def bound_from_polish(p, x_p, beta_p, eps_p):
-            """The best exact dual bound at the multipliers of the KKT points the polish
-            reaches from (x, β): as given, and with the β of silent muscles at 0 (where
-            the point is degenerate its multipliers are not unique, and the start picks
-            them). ``p`` (m,) postures, the others (m, ·); returns (bound (m,), λ (m, 3)).
-            All in one polish and one bound."""
-            p = np.atleast_1d(p)
-            x_p, beta_p, eps_p = (np.atleast_2d(np.nan_to_num(v)) for v in (x_p, beta_p, eps_p))
-            b_zero = np.where(x_p[:, BETA_COLUMNS] <= 1e-9, 0.0, beta_p)
-            other = np.flatnonzero(np.any(b_zero != beta_p, axis=1))   # where the variant differs
-            rows = np.r_[np.arange(p.size), other]
-            q = p[rows]
-            pr = polish(AF[q], Aw[q], mext[q], params, x_p[rows], np.concatenate([beta_p, b_zero[other]]),
-                        eps_p[rows], max_iterations=25)
-            v = exact_dual_bound(AF[q], Aw[q], mext[q], params, pr.lam, eps_hint=pr.eps)[0]
-            best, lam_b = v[:p.size].copy(), pr.lam[:p.size].copy()
-            second = v[p.size:] > best[other]
-            best[other[second]] = v[p.size:][second]
-            lam_b[other[second]] = pr.lam[p.size:][second]
-            return best, lam_b
-
-        def take(k, p, found, label):
-            """Keep a refined point and its bound where they improve on what is known."""
-            if found is None:
-                return
-            F_r, act_r, eps_r, beta_r, c_r, lb_r, lam_r = found
-            if lb_r > lower[p]:
-                lower[p] = lb_r
-                lam_best[k] = lam_r
-            if c_r < best_cost[k]:
-                best_cost[k] = c_r
-                better[p] = (F_r, act_r, eps_r, beta_r)
-            if _gap(best_cost[k], lower[p]) <= tol:
-                stage[p] = label
-
         # The polish from the answer, for all of them at once.
-        v, lam_v = bound_from_polish(idx[hard], x[hard], b[hard], e[hard])
-        up = v > lower[idx[hard]]
-        lower[idx[hard[up]]], lam_best[hard[up]] = v[up], lam_v[up]
+        v, lam_v = run.bound_from_polish(idx[hard], run.x[hard], run.b[hard], run.e[hard])
+        up = v > run.lower[idx[hard]]
+        run.lower[idx[hard[up]]], run.lam_best[hard[up]] = v[up], lam_v[up]
         for k in hard:
-            p = idx[k]
-            if _gap(best_cost[k], lower[p]) <= tol:
+            if run.closed(k):
                 continue
-            # From the answer, and with the β of its silent muscles at 0 (a free β
-            # steers where SLSQP goes from there).
-            take(k, p, refine(p, activation[p], strain[p], b[k]), "refinement")
-            b_zero, any_silent = _silent_beta_at_zero(x[k], b[k])
-            if any_silent and _gap(best_cost[k], lower[p]) > tol:
-                take(k, p, refine(p, activation[p], strain[p], b_zero), "refinement")
-            if _gap(best_cost[k], lower[p]) > tol:
-                # From the relaxed points of the root nodes that separate a muscle's
-                # active branch from its passive one: the direct NLP stays on a branch.
-                for xs, bs in _root_starts(AF[p], Aw[p], mext[p], params, best_cost[k], lp_options):
-                    inv_s = invert_force(xs[None], params)
-                    take(k, p, refine(p, inv_s.activation[0], inv_s.strain[0], bs), "refinement")
-                    if _gap(best_cost[k], lower[p]) <= tol:
-                        break
-            if _gap(best_cost[k], lower[p]) <= tol:
-                continue
-            F_s, a_s, e_s, b_s = better[p] if p in better else (F[k], activation[p], e[k], b[k])
-            bb = branch_and_bound(AF[p], Aw[p], mext[p], params, F_s / params.fmax, b_s, e_s, lam_best[k],
-                                  rtol=tol, max_nodes=max_nodes, lp_options=lp_options)
-            nodes[p] = bb.nodes
-            lower[p] = max(lower[p], bb.lower)
-            if bb.improved:
-                # The branch and bound's point, refined in the paper's variables too.
-                inv_b = invert_force(bb.x[None], params)
-                take(k, p, refine(p, inv_b.activation[0], inv_b.strain[0], bb.beta), "branch and bound")
-            if _gap(best_cost[k], lower[p]) > tol:
-                # Stopped early: the direct NLP from the open nodes' relaxed points may
-                # still find a cheaper point (the bound stands as it is).
-                for xs, bs in bb.starts:
-                    inv_s = invert_force(xs[None], params)
-                    take(k, p, refine(p, inv_s.activation[0], inv_s.strain[0], bs), "branch and bound")
-            if _gap(best_cost[k], lower[p]) <= tol:
-                stage[p] = "branch and bound"
-            else:
-                stage[p] = None
-                reason[p] = _reason(bb, float(_gap(best_cost[k], lower[p])))
+            run.refine_locally(k)
+            if not run.closed(k):
+                run.branch(k)
     # A bound never exceeds a feasible point's cost (rounding aside).
-    lower[idx] = np.minimum(lower[idx], best_cost)
-    return LowerBounds(lower, better, stage, nodes, reason)
+    run.lower[idx] = np.minimum(run.lower[idx], run.best_cost)
+    return run.result()
+
+
+class _Certification:
+    """One batch's certificate in the making: the postures, and per posture the best
+    bound, multipliers and point found so far (``k`` indexes the certified postures
+    ``idx``, ``p = idx[k]`` the batch)."""
+
+    def __init__(self, theta, mext, AF, Aw, params, answer: CheckedAnswer, limits: SearchLimits):
+        self.theta, self.mext, self.AF, self.Aw, self.params = theta, mext, AF, Aw, params
+        self.answer, self.limits, self.tol = answer, limits, limits.rtol
+        n = answer.force.shape[0]
+        self.lower = np.full(n, np.nan)
+        self.stage: list = [None] * n
+        self.reason: list = [None] * n
+        self.nodes = np.zeros(n, dtype=int)
+        self.better: dict = {}
+
+    def result(self) -> LowerBounds:
+        return LowerBounds(self.lower, self.better, self.stage, self.nodes, self.reason)
+
+    def closed(self, k) -> bool:
+        return bool(_gap(self.best_cost[k], self.lower[self.idx[k]]) <= self.tol)
+
+    def open(self, k) -> bool:
+        # Not `not closed`: an undefined (NaN) gap is neither.
+        return bool(_gap(self.best_cost[k], self.lower[self.idx[k]]) > self.tol)
+
+    def dual_bounds(self, idx):
+        """The exact dual bound at the KKT multipliers of the postures ``idx`` and, where
+        it leaves a gap, the quadratic floor bound at the answer's least-squares
+        multipliers; returns the k whose gap is still above the tolerance."""
+        AF, Aw, mext, params, answer = self.AF, self.Aw, self.mext, self.params, self.answer
+        self.idx = idx
+        self.F = F = answer.force[idx]
+        self.x = x = F / params.fmax
+        self.b = b = np.nan_to_num(answer.beta[idx], nan=0.0)
+        self.e = e = np.nan_to_num(answer.strain[idx])
+        lam_kkt = np.full((idx.size, 3), np.nan) if answer.lam is None else np.array(answer.lam, dtype=float)[idx]
+        need = ~np.all(np.isfinite(lam_kkt), axis=1)
+        if need.any():
+            lam_kkt[need] = polish(AF[idx[need]], Aw[idx[need]], mext[idx[need]], params, x[need], b[need], e[need],
+                                   max_iterations=25).lam
+        lb = exact_dual_bound(AF[idx], Aw[idx], mext[idx], params, lam_kkt, eps_hint=e)[0]
+        cost = paper_cost(F, answer.activation[idx], answer.strain[idx], params)
+        # Where that leaves a gap: the quadratic floor bound at the answer's least-squares
+        # multipliers too.
+        rest = np.flatnonzero(_gap(cost, lb) > self.tol)
+        if rest.size:
+            sub = idx[rest]
+            lam_ls = stationarity_multipliers(AF[sub], Aw[sub], params, F[rest], answer.beta[sub],
+                                              invert_force(x[rest], params).dphi)
+            lb[rest] = np.fmax(lb[rest], dual_lower_bound(AF[sub], Aw[sub], mext[sub], params, lam_ls))
+        self.best_cost = cost.copy()
+        self.lower[idx] = lb
+        self.stage = ["dual" if k else None for k in np.isin(np.arange(self.lower.size), idx)]
+        self.lam_best = lam_kkt.copy()
+        return np.flatnonzero(_gap(self.best_cost, lb) > self.tol)
+
+    def refine(self, p, act, eps, bet):
+        """SLSQP from (a, ε, β) at posture p: (F, a, ε, β, cost, bound, λ) of the point
+        it reaches if that passes the checks, else None."""
+        from ..methods.slsqp import PostureNLP  # the direct NLP, for the refinement only
+        AF, Aw, mext, params, theta = self.AF, self.Aw, self.mext, self.params, self.theta
+        nlp = PostureNLP(AF[p], Aw[p], mext[p], params)
+        z, _ = nlp.solve(np.r_[np.nan_to_num(eps), np.nan_to_num(act), np.nan_to_num(bet)], 1e-14, 500)
+        eps_r, act_r, beta_r = z[:6], z[6:12], z[12:]
+        F_r = hill_force(act_r, eps_r, params)
+        res = residuals(theta[p:p + 1], mext[p:p + 1], F_r[None], act_r[None], eps_r[None], beta_r[None], params)
+        if not res.passed()[0]:
+            return None
+        c_r = float(paper_cost(F_r[None], act_r[None], eps_r[None], params)[0])
+        inv_r = invert_force(F_r[None] / params.fmax, params)
+        lam_r = stationarity_multipliers(AF[p:p + 1], Aw[p:p + 1], params, F_r[None], beta_r[None], inv_r.dphi)
+        lb_r = float(exact_dual_bound(AF[p:p + 1], Aw[p:p + 1], mext[p:p + 1], params, lam_r,
+                                      eps_hint=eps_r[None])[0][0])
+        lb_p, lam_p = self.bound_from_polish(p, F_r / params.fmax, beta_r, eps_r)
+        if lb_p[0] > lb_r:
+            lb_r, lam_r = float(lb_p[0]), lam_p
+        return F_r, act_r, eps_r, beta_r, c_r, lb_r, lam_r[0]
+
+    def bound_from_polish(self, p, x_p, beta_p, eps_p):
+        """The best exact dual bound at the multipliers of the KKT points the polish
+        reaches from (x, β): as given, and with the β of silent muscles at 0 (where
+        the point is degenerate its multipliers are not unique, and the start picks
+        them). ``p`` (m,) postures, the others (m, ·); returns (bound (m,), λ (m, 3)).
+        All in one polish and one bound."""
+        AF, Aw, mext, params = self.AF, self.Aw, self.mext, self.params
+        p = np.atleast_1d(p)
+        x_p, beta_p, eps_p = (np.atleast_2d(np.nan_to_num(v)) for v in (x_p, beta_p, eps_p))
+        b_zero = np.where(x_p[:, BETA_COLUMNS] <= 1e-9, 0.0, beta_p)
+        other = np.flatnonzero(np.any(b_zero != beta_p, axis=1))   # where the variant differs
+        rows = np.r_[np.arange(p.size), other]
+        q = p[rows]
+        pr = polish(AF[q], Aw[q], mext[q], params, x_p[rows], np.concatenate([beta_p, b_zero[other]]),
+                    eps_p[rows], max_iterations=25)
+        v = exact_dual_bound(AF[q], Aw[q], mext[q], params, pr.lam, eps_hint=pr.eps)[0]
+        best, lam_b = v[:p.size].copy(), pr.lam[:p.size].copy()
+        second = v[p.size:] > best[other]
+        best[other[second]] = v[p.size:][second]
+        lam_b[other[second]] = pr.lam[p.size:][second]
+        return best, lam_b
+
+    def take(self, k, found, label):
+        """Keep a refined point and its bound where they improve on what is known."""
+        if found is None:
+            return
+        p = self.idx[k]
+        F_r, act_r, eps_r, beta_r, c_r, lb_r, lam_r = found
+        if lb_r > self.lower[p]:
+            self.lower[p] = lb_r
+            self.lam_best[k] = lam_r
+        if c_r < self.best_cost[k]:
+            self.best_cost[k] = c_r
+            self.better[p] = (F_r, act_r, eps_r, beta_r)
+        if self.closed(k):
+            self.stage[p] = label
+
+    def refine_from(self, k, x_s, beta_s, label):
+        """The refinement from the force ratios ``x_s`` (6,) and β ``beta_s``."""
+        inv_s = invert_force(x_s[None], self.params)
+        self.take(k, self.refine(self.idx[k], inv_s.activation[0], inv_s.strain[0], beta_s), label)
+
+    def refine_locally(self, k):
+        """The refinement in the paper's variables for posture k: from the answer, with
+        the β of its silent muscles at 0 (a free β steers where SLSQP goes from there),
+        and from the relaxed points of the root nodes that separate a muscle's active
+        branch from its passive one (the direct NLP stays on a branch)."""
+        p, activation, strain = self.idx[k], self.answer.activation, self.answer.strain
+        self.take(k, self.refine(p, activation[p], strain[p], self.b[k]), "refinement")
+        b_zero, any_silent = _silent_beta_at_zero(self.x[k], self.b[k])
+        if any_silent and self.open(k):
+            self.take(k, self.refine(p, activation[p], strain[p], b_zero), "refinement")
+        if self.open(k):
+            for xs, bs in _root_starts(self.AF[p], self.Aw[p], self.mext[p], self.params, self.best_cost[k],
+                                       self.limits.lp_options):
+                self.refine_from(k, xs, bs, "refinement")
+                if self.closed(k):
+                    break
+
+    def branch(self, k):
+        """The branch and bound for posture k from the best point known, then the
+        refinement from its point and, where it stopped early, from its open nodes'
+        relaxed points (which may still find a cheaper point; the bound stands)."""
+        p, params = self.idx[k], self.params
+        F_s, a_s, e_s, b_s = self.better[p] if p in self.better else (self.F[k], self.answer.activation[p],
+                                                                       self.e[k], self.b[k])
+        bb = branch_and_bound(self.AF[p], self.Aw[p], self.mext[p], params,
+                              KKTPoint(F_s / params.fmax, b_s, e_s, self.lam_best[k]), self.limits)
+        self.nodes[p] = bb.nodes
+        self.lower[p] = max(self.lower[p], bb.lower)
+        if bb.improved:
+            # The branch and bound's point, refined in the paper's variables too.
+            self.refine_from(k, bb.x, bb.beta, "branch and bound")
+        if self.open(k):
+            for xs, bs in bb.starts:
+                self.refine_from(k, xs, bs, "branch and bound")
+        if self.closed(k):
+            self.stage[p] = "branch and bound"
+        else:
+            self.stage[p] = None
+            self.reason[p] = _reason(bb, float(_gap(self.best_cost[k], self.lower[p])))

@@ -52,13 +52,14 @@ class Residuals:
     equilibrium_tol_Nm: np.ndarray | float = EQUILIBRIUM_TOL_NM
 
     def passed(self) -> np.ndarray:
+        """Where every check holds, per posture (n,)."""
         ok = ((self.equilibrium_Nm <= self.equilibrium_tol_Nm) & (self.hill_N <= HILL_TOL_N)
               & (self.bounds <= BOUNDS_TOL))
         return ok & np.isfinite(self.equilibrium_Nm) & np.isfinite(self.hill_N) & np.isfinite(self.bounds)
 
 
 def joint_moments(theta, force, beta, params: Parameters) -> np.ndarray:
-    """Joint moments (N·m) the muscles make, from the band tensions and the moment arms:
+    """Joint moments (N·m) the muscles make, from the band tensions and the moment arms.
 
     DIP = FDP r − TE r_TE;  PIP = FDP r + FDS r − RB r_RB − UB r_UB − ES r_ES;
     MCP = FDP r + FDS r + LU r + RI r + UI r − EDC r_EDC."""
@@ -81,7 +82,8 @@ def residuals(theta, mext, force, activation, strain, beta, params: Parameters) 
     e = np.asarray(strain, dtype=float)
     b = np.nan_to_num(np.asarray(beta, dtype=float), nan=0.0)
     eq = np.max(np.abs(joint_moments(theta, F, b, params) + mext), axis=-1)
-    hill_F = params.fmax * (a * active_force_length(e, params.ia) + passive_force_length(e, params.passive_b1, params.passive_b2))
+    hill_F = params.fmax * (a * active_force_length(e, params.ia)
+                            + passive_force_length(e, params.passive_b1, params.passive_b2))
     hill = np.max(np.abs(F - hill_F), axis=-1)
     viol = np.zeros(F.shape[:-1])
     for v in (-a, a - 1, np.abs(e) - params.strain_max, -F / params.fmax):

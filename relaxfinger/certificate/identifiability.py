@@ -40,9 +40,9 @@ candidate is kept when its scaled residual is ≤ ``tol`` and it lies within
 
 from __future__ import annotations
 
+import warnings
 from itertools import combinations, product
 from typing import NamedTuple
-import warnings
 
 import numpy as np
 
@@ -136,7 +136,7 @@ def _extremes(B, b, u, tol, chunk: int = 2048):
     parts = [_extremes_chunk(B[s:s + chunk], b[s:s + chunk], u, tol) for s in range(0, B.shape[0], chunk)]
     if not parts:
         return np.full((0, _NB), np.inf), np.full((0, _NB), -np.inf), np.zeros(0, dtype=bool)
-    return tuple(np.concatenate(v) for v in zip(*parts))
+    return tuple(np.concatenate(v) for v in zip(*parts, strict=True))
 
 
 def _extremes_chunk(B, b, u, tol):

@@ -1,0 +1,1 @@
+"""The physics of the middle finger: parameters, geometry, muscles, extensor mechanism, activation."""

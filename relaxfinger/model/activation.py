@@ -317,7 +317,8 @@ def synthetic_semg(activation_profile, fs: float, seed: int, amplitude: float = 
     Gaussian noise band-limited to ``band`` Hz (where surface EMG power mostly lies; high
     cut capped at 0.45 fs), scaled to RMS ``amplitude`` V at excitation 1, multiplied sample
     by sample by ``activation_profile`` (shape (n,) or (n, k), in [0, 1], at ``fs`` Hz),
-    plus white noise of RMS ``noise_rms`` V (the amplifier floor). Deterministic for a given ``seed``. Returns the profile's shape.
+    plus white noise of RMS ``noise_rms`` V (the amplifier floor). Deterministic for a given ``seed``.
+    Returns the profile's shape.
     """
     prof = _as_signal(activation_profile, "activation profile")
     fs = float(fs)

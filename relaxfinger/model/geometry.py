@@ -63,7 +63,8 @@ def segment_angles(theta) -> np.ndarray:
 
     P1 turns by the MCP angle, P2 by MCP + PIP, P3 by MCP + PIP + DIP."""
     theta = np.asarray(theta, dtype=float)
-    return np.stack([theta[..., 2], theta[..., 2] + theta[..., 1], theta[..., 2] + theta[..., 1] + theta[..., 0]], axis=-1)
+    return np.stack([theta[..., 2], theta[..., 2] + theta[..., 1], theta[..., 2] + theta[..., 1] + theta[..., 0]],
+                    axis=-1)
 
 
 def joint_positions(theta, params: Parameters = DEFAULT) -> np.ndarray:

@@ -56,11 +56,12 @@ def _z_derivatives(eps, ia, order: int = 2):
             if order >= 2:
                 out_gen.append(q * (p - 1.0) / (1.0 + eps))
     if out_gen is None:
+        assert out_unit is not None  # all_unit implies any_unit
         shape = np.broadcast_shapes(eps.shape, ia.shape)
         return tuple(np.broadcast_to(v, shape) for v in out_unit)
     if out_unit is None:
         return tuple(out_gen)
-    return tuple(np.where(unit, u, g) for u, g in zip(out_unit, out_gen))
+    return tuple(np.where(unit, u, g) for u, g in zip(out_unit, out_gen, strict=True))
 
 
 def active_force_length(eps, ia, derivatives: int = 0):
@@ -99,8 +100,9 @@ def passive_force_length(eps, b1: float = DEFAULT.passive_b1, b2: float = DEFAUL
 
 
 def force_ratio(a, eps, params: Parameters = DEFAULT):
-    """r = a f(ε) + fp(ε) = F / Fmax (dimensionless), per muscle along the last axis."""
-    return np.asarray(a) * active_force_length(eps, params.ia) + passive_force_length(eps, params.passive_b1, params.passive_b2)
+    """The force ratio r = a f(ε) + fp(ε) = F / Fmax (dimensionless), per muscle along the last axis."""
+    return (np.asarray(a) * active_force_length(eps, params.ia)
+            + passive_force_length(eps, params.passive_b1, params.passive_b2))
 
 
 def hill_force(a, eps, params: Parameters = DEFAULT):
@@ -283,7 +285,8 @@ def _capacity(params: Parameters, grid: int) -> np.ndarray:
     em = params.strain_max
     pts = np.concatenate([np.broadcast_to([-em, em], (6, 2)), _peaks_and_troughs(params, grid)], axis=1)
     pts = np.where(np.isfinite(pts), pts, em)
-    vals = active_force_length(pts, params.ia[:, None]) + passive_force_length(pts, params.passive_b1, params.passive_b2)
+    vals = (active_force_length(pts, params.ia[:, None])
+            + passive_force_length(pts, params.passive_b1, params.passive_b2))
     return vals.max(axis=1)
 
 
@@ -352,7 +355,8 @@ def invert_force(r, params: Parameters = DEFAULT, grid: int = 101) -> HillInvers
         empty = np.full(r.shape, np.nan)
         return HillInversion(r=r, activation=empty, strain=empty, phi=empty, dphi=empty, d2phi=empty,
                              branch=np.full(r.shape, -1), feasible=np.zeros(r.shape, dtype=bool))
-    act, eps, phi, dphi, d2phi, branch, feasible = (np.concatenate(v)[where].reshape(r.shape) for v in zip(*parts))
+    act, eps, phi, dphi, d2phi, branch, feasible = (np.concatenate(v)[where].reshape(r.shape)
+                                                    for v in zip(*parts, strict=True))
     return HillInversion(r=r, activation=act, strain=eps, phi=phi, dphi=dphi, d2phi=d2phi, branch=branch,
                          feasible=feasible)
 
@@ -361,71 +365,97 @@ def invert_force(r, params: Parameters = DEFAULT, grid: int = 101) -> HillInvers
 INVERT_BLOCK = 16384
 
 
+class _StrainGrid:
+    """The grid over ε on which :func:`_invert_distinct` locates every branch for force
+    ratios ``r`` of muscles ``muscle`` (1-D arrays): the fixed grid with, per element,
+    the peaks and troughs of f + fp and the purely passive point added (``g``), f and fp
+    there, and h = a² + (ε/ε_max)² at its feasible points (+inf elsewhere)."""
+
+    def __init__(self, r, muscle, params: Parameters, grid: int):
+        self.r = r
+        self.ia = ia = params.ia[muscle]
+        self.b1, self.b2, self.em = b1, b2, em = params.passive_b1, params.passive_b2, params.strain_max
+        rr, ii = r[..., None], ia[..., None]
+        # The grid, with the peaks and troughs of f + fp added: near a muscle's capacity
+        # the feasible set is a narrow interval around a peak, narrower than any grid cell.
+        # The purely passive point a = 0 joins the grid too: beside it a steep passive
+        # curve can leave a feasible strip narrower than a cell.
+        with np.errstate(invalid="ignore", divide="ignore"):
+            e0 = np.log1p(r / b1) / b2
+        self.e0 = e0 = np.where(np.abs(e0) <= em, e0, np.nan)
+        # (a hair below ε0, so that rounding cannot make the point itself infeasible)
+        self.e0_in = e0_in = e0 - 1e-12 * np.abs(e0)
+        crit = _peaks_and_troughs(params, grid)[muscle]
+        # f and fp on the fixed grid are the same for every r of a muscle: evaluated once per
+        # muscle, only the added points per element, merged into the grid's order.
+        lin = np.linspace(-em, em, grid)
+        extra = np.concatenate([crit, e0_in[..., None]], axis=-1)
+        extra = np.sort(np.where(np.isfinite(extra), extra, lin[0]), axis=-1)
+        at_x = np.zeros(r.shape + (grid + extra.shape[-1],), dtype=bool)
+        pos = np.searchsorted(lin, extra, side="right") + np.arange(extra.shape[-1])
+        np.put_along_axis(at_x, pos, True, axis=-1)
+
+        def merged(on_lin, on_extra):
+            out = np.empty(at_x.shape)
+            out[at_x] = on_extra.ravel()
+            out[~at_x] = np.broadcast_to(on_lin, r.shape + lin.shape).ravel()
+            return out
+
+        self.g = g = merged(lin, extra)
+        self.f_g = f_g = merged(active_force_length(lin, params.ia[:, None])[muscle], active_force_length(extra, ii))
+        self.fp_g = fp_g = merged(passive_force_length(lin, b1, b2), passive_force_length(extra, b1, b2))
+        with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
+            a_g = (rr - fp_g) / f_g
+            feas_g = (a_g >= 0.0) & (a_g <= 1.0)
+            self.h_g = np.where(feas_g, a_g**2 + (g / em) ** 2, np.inf)
+        self.last = g.shape[-1] - 1
+
+    def full(self, e, ia=None, r=None):
+        """g(ε) = f(ε) + fp(ε) − r and its slope (the a = 1 relation)."""
+        ia = self.ia if ia is None else ia
+        r = self.r if r is None else r
+        f, f1 = active_force_length(e, ia, derivatives=1)
+        fp, fp1 = passive_force_length(e, self.b1, self.b2, derivatives=1)
+        return f + fp - r, f1 + fp1
+
+    def at(self, k):
+        return np.take_along_axis(self.g, np.clip(k, 0, self.last)[..., None], -1)[..., 0]
+
+    def h_e(self, e):
+        parts = _h_parts(e, self.r, self.ia, self.b1, self.b2, self.em)
+        return parts[5], parts[6]
+
+    def slack(self, e):
+        # ≥ 0 exactly where 0 ≤ a(ε) ≤ 1.
+        with np.errstate(divide="ignore", invalid="ignore"):
+            a = (self.r - passive_force_length(e, self.b1, self.b2)) / active_force_length(e, self.ia)
+        return np.where(np.isfinite(a), np.minimum(a, 1.0 - a), -1.0)
+
+
 def _invert_distinct(r, muscle, params: Parameters, grid: int):
     """:func:`invert_force` of the force ratios ``r`` of muscles ``muscle`` (1-D arrays):
     the fields of :class:`HillInversion` after r, in its order."""
-    r = np.array(r, dtype=float)
-    ia = params.ia[muscle]
-    b1, b2, em = params.passive_b1, params.passive_b2, params.strain_max
-    rr, ii = r[..., None], ia[..., None]
+    G = _StrainGrid(np.array(r, dtype=float), muscle, params, grid)
+    cands_e, cands_a, cands_b = _interior_candidates(G)
+    # (ii) a = 0: fp(ε) = r, ε = ln(1 + r/b1)/b2 (fp is increasing).
+    ok0 = np.isfinite(G.e0)
+    cands_e.append(np.where(ok0, G.e0, np.nan))
+    cands_a.append(np.where(ok0, 0.0, np.nan))
+    cands_b.append(np.full(G.r.shape, 1))
+    _full_activation_candidates(G, cands_e, cands_a, cands_b)
+    return _least_cost_candidate(G, np.stack(cands_e, axis=-1), np.stack(cands_a, axis=-1),
+                                 np.stack(cands_b, axis=-1))
 
-    def full(e, ia=ia, r=r):
-        f, f1 = active_force_length(e, ia, derivatives=1)
-        fp, fp1 = passive_force_length(e, b1, b2, derivatives=1)
-        return f + fp - r, f1 + fp1
 
-    # The grid, with the peaks and troughs of f + fp added: near a muscle's capacity
-    # the feasible set is a narrow interval around a peak, narrower than any grid cell.
-    # The purely passive point a = 0 joins the grid too: beside it a steep passive
-    # curve can leave a feasible strip narrower than a cell.
-    with np.errstate(invalid="ignore", divide="ignore"):
-        e0 = np.log1p(r / b1) / b2
-    e0 = np.where(np.abs(e0) <= em, e0, np.nan)
-    # (a hair below ε0, so that rounding cannot make the point itself infeasible)
-    e0_in = e0 - 1e-12 * np.abs(e0)
-    crit = _peaks_and_troughs(params, grid)[muscle]
-    # f and fp on the fixed grid are the same for every r of a muscle: evaluated once per
-    # muscle, only the added points per element, merged into the grid's order.
-    lin = np.linspace(-em, em, grid)
-    extra = np.concatenate([crit, e0_in[..., None]], axis=-1)
-    extra = np.sort(np.where(np.isfinite(extra), extra, lin[0]), axis=-1)
-    at_x = np.zeros(r.shape + (grid + extra.shape[-1],), dtype=bool)
-    pos = np.searchsorted(lin, extra, side="right") + np.arange(extra.shape[-1])
-    np.put_along_axis(at_x, pos, True, axis=-1)
-
-    def merged(on_lin, on_extra):
-        out = np.empty(at_x.shape)
-        out[at_x] = on_extra.ravel()
-        out[~at_x] = np.broadcast_to(on_lin, r.shape + lin.shape).ravel()
-        return out
-
-    g = merged(lin, extra)
-    f_g = merged(active_force_length(lin, params.ia[:, None])[muscle], active_force_length(extra, ii))
-    fp_g = merged(passive_force_length(lin, b1, b2), passive_force_length(extra, b1, b2))
-    with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
-        a_g = (rr - fp_g) / f_g
-        feas_g = (a_g >= 0.0) & (a_g <= 1.0)
-        h_g = np.where(feas_g, a_g**2 + (g / em) ** 2, np.inf)
-    last = g.shape[-1] - 1
-
-    def at(k):
-        return np.take_along_axis(g, np.clip(k, 0, last)[..., None], -1)[..., 0]
-
-    def h_e(e):
-        parts = _h_parts(e, r, ia, b1, b2, em)
-        return parts[5], parts[6]
-
-    def slack(e):
-        # ≥ 0 exactly where 0 ≤ a(ε) ≤ 1.
-        with np.errstate(divide="ignore", invalid="ignore"):
-            a = (r - passive_force_length(e, b1, b2)) / active_force_length(e, ia)
-        return np.where(np.isfinite(a), np.minimum(a, 1.0 - a), -1.0)
-
+def _interior_candidates(G: _StrainGrid):
+    """(i) The interior minimum next to the best feasible grid point: h is least there on
+    the grid, so the local minimum lies between it and a neighbour, where h_ε changes
+    sign; a neighbour that is infeasible is replaced by the feasibility boundary
+    (bisection on 0 ≤ a ≤ 1), and those ends are candidates too. Returns lists of the
+    candidates' ε, a and branch."""
+    r, ia, b1, b2, em = G.r, G.ia, G.b1, G.b2, G.em
+    h_g, last, at, slack, h_e, full, e0_in = G.h_g, G.last, G.at, G.slack, G.h_e, G.full, G.e0_in
     cands_e, cands_a, cands_b = [], [], []
-    # (i) interior minimum next to the best feasible grid point: h is least there on
-    # the grid, so the local minimum lies between it and a neighbour, where h_ε
-    # changes sign; a neighbour that is infeasible is replaced by the feasibility
-    # boundary (bisection on 0 ≤ a ≤ 1), and those ends are candidates too.
     k = np.argmin(h_g, axis=-1)
     any_feasible = np.isfinite(np.take_along_axis(h_g, k[..., None], -1)[..., 0])
     mid = at(k)
@@ -462,16 +492,16 @@ def _invert_distinct(r, muscle, params: Parameters, grid: int):
         cands_a.append(np.where(ok, np.clip(a_c, 0.0, 1.0), np.nan))
         # An end on the feasibility boundary lies on the a = 0 or the a = 1 branch.
         cands_b.append(np.select([np.abs(e_c) >= em, a_c >= 1 - 1e-9, a_c <= 1e-9 * r], [3, 2, 1], 0))
+    return cands_e, cands_a, cands_b
 
-    # (ii) a = 0: fp(ε) = r, ε = ln(1 + r/b1)/b2 (fp is increasing).
-    ok0 = np.isfinite(e0)
-    cands_e.append(np.where(ok0, e0, np.nan))
-    cands_a.append(np.where(ok0, 0.0, np.nan))
-    cands_b.append(np.full(r.shape, 1))
 
+def _full_activation_candidates(G: _StrainGrid, cands_e, cands_a, cands_b):
+    """(iii) Appends the a = 1 candidates to the lists: the roots of f + fp = r of least
+    |ε| on either side of 0, where nothing cheaper than 1 has been found."""
+    r, ia, em, g, f_g, fp_g, full = G.r, G.ia, G.em, G.g, G.f_g, G.fp_g, G.full
     # (iii) a = 1: f(ε) + fp(ε) = r; the roots of least |ε| on either side of 0. An
     # a = 1 point costs at least 1, so only where nothing cheaper has been found.
-    best_so_far = np.fmin.reduce([a_ * a_ + (e_ / em) ** 2 for a_, e_ in zip(cands_a, cands_e)])
+    best_so_far = np.fmin.reduce([a_ * a_ + (e_ / em) ** 2 for a_, e_ in zip(cands_a, cands_e, strict=True)])
     need = np.nonzero(~(best_so_far < 1.0))
     for side in (0, 1):
         e1 = np.full(r.shape, np.nan)
@@ -487,14 +517,17 @@ def _invert_distinct(r, muscle, params: Parameters, grid: int):
             lo = np.where(have, np.take_along_axis(gs, j, -1)[..., 0], np.nan)
             hi = np.where(have, np.take_along_axis(gs, j + 1, -1)[..., 0], np.nan)
             ia_n, r_n = ia[need], r[need]
-            e1[need] = _newton_bracketed(lambda e: full(e, ia_n, r_n), lo, hi)
+            e1[need] = _newton_bracketed(lambda e, ia_n=ia_n, r_n=r_n: full(e, ia_n, r_n), lo, hi)
         cands_e.append(e1)
         cands_a.append(np.where(np.isfinite(e1), 1.0, np.nan))
         cands_b.append(np.full(r.shape, 2))
 
-    E = np.stack(cands_e, axis=-1)
-    Aa = np.stack(cands_a, axis=-1)
-    B = np.stack(cands_b, axis=-1)
+
+def _least_cost_candidate(G: _StrainGrid, E, Aa, B):
+    """The candidate (ε ``E``, a ``Aa``, branch ``B``, each (m, k)) of least cost per
+    element, with φ and its derivatives on that branch: the fields of
+    :class:`HillInversion` after r."""
+    r, ia, b1, b2, em = G.r, G.ia, G.b1, G.b2, G.em
     H = np.where(np.isfinite(E), Aa**2 + (E / em) ** 2, np.inf)
     best = np.argmin(H, axis=-1)[..., None]
     eps = np.take_along_axis(E, best, -1)[..., 0]
@@ -518,7 +551,8 @@ def _invert_distinct(r, muscle, params: Parameters, grid: int):
         dpsi = np.select([(branch == 0) | (branch == 3), branch == 1, branch == 2],
                          [2.0 * act / f, 2 * eps / em**2 * de1, 2 * eps / em**2 * de2], np.nan)
         d2psi = np.select([branch == 0, branch == 3, branch == 1, branch == 2],
-                          [hrr - her**2 / hee, hrr, 2 / em**2 * (de1**2 + eps * e_rr1), 2 / em**2 * (de2**2 + eps * e_rr2)], np.nan)
+                          [hrr - her**2 / hee, hrr, 2 / em**2 * (de1**2 + eps * e_rr1),
+                           2 / em**2 * (de2**2 + eps * e_rr2)], np.nan)
     return (np.where(feasible, act, np.nan), np.where(feasible, eps, np.nan), phi,
             np.where(feasible, 2 * r + dpsi, np.nan), np.where(feasible, 2 + d2psi, np.nan),
             np.where(feasible, branch, -1), feasible)
@@ -657,7 +691,7 @@ def local_inversion(r, eps0, params: Parameters = DEFAULT, iterations: int = 30)
         exact = invert_force(r.reshape(-1, 6)[rows], params)
         out = []
         for mine, theirs in zip((e, a, phi, dphi, d2phi),
-                                (exact.strain, exact.activation, exact.phi, exact.dphi, exact.d2phi)):
+                                (exact.strain, exact.activation, exact.phi, exact.dphi, exact.d2phi), strict=True):
             view = mine.reshape(-1, 6)
             view[rows] = np.where(flat_off[rows], theirs, view[rows])
             out.append(view.reshape(r.shape))

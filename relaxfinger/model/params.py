@@ -127,11 +127,13 @@ class PhysicalRange:
     why: str = ""
 
     def contains(self, v: float) -> bool:
+        """Whether the value ``v`` (SI units) lies in the range."""
         above = v > self.lo if self.lo_open else v >= self.lo
         below = v < self.hi if self.hi_open else v <= self.hi
         return above and below
 
     def interval(self) -> str:
+        """The range as text, e.g. ``1…500 N`` or ``(0, ∞)``."""
         unit = f" {self.unit}" if self.unit else ""
         if not (self.lo_open or self.hi_open):
             return f"{self.lo:g}\u2026{self.hi:g}{unit}"
@@ -323,7 +325,8 @@ class Parameters:
                 arms = dict(self.moment_arms)
                 for name, spec in value.items():
                     if name not in MOMENT_ARMS:
-                        raise KeyError(f"model.moment_arms.{name}: unknown moment arm; expected one of {', '.join(MOMENT_ARMS)}")
+                        raise KeyError(f"model.moment_arms.{name}: unknown moment arm; "
+                                       f"expected one of {', '.join(MOMENT_ARMS)}")
                     arms[name] = _moment_arm(f"model.moment_arms.{name}", spec, arms[name])
                 changes[key] = MappingProxyType(arms)
             else:
@@ -338,13 +341,13 @@ class Parameters:
         """A JSON-ready view, SI units, with moment arms as {law, h, d}."""
         out: dict[str, Any] = {}
         for name in PER_MUSCLE:
-            out[name] = dict(zip(MUSCLES, map(float, getattr(self, name))))
+            out[name] = dict(zip(MUSCLES, map(float, getattr(self, name)), strict=True))
         for name in PER_SEGMENT:
-            out[name] = dict(zip(SEGMENTS, map(float, getattr(self, name))))
+            out[name] = dict(zip(SEGMENTS, map(float, getattr(self, name)), strict=True))
         for name in SCALARS:
             out[name] = float(getattr(self, name))
         out["band_fractions"] = list(self.band_fractions)
-        out["beta_max"] = dict(zip(BETA_MUSCLES, map(float, self.beta_max)))
+        out["beta_max"] = dict(zip(BETA_MUSCLES, map(float, self.beta_max), strict=True))
         out["moment_arms"] = {n: {"law": a.law, "h": a.h, "d": a.d} for n, a in self.moment_arms.items()}
         return out
 
