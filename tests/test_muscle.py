@@ -13,6 +13,7 @@ from hypothesis import example, given, settings
 from hypothesis import strategies as st
 from scipy.optimize import brentq, minimize_scalar
 
+import relaxfinger.model.muscle as muscle_module
 from relaxfinger.model.muscle import (
     active_force_length,
     force_ratio,
@@ -26,7 +27,6 @@ from relaxfinger.model.muscle import (
     reduced_cost,
     strain_for_activation,
 )
-import relaxfinger.model.muscle as muscle_module
 from relaxfinger.model.params import DEFAULT, MUSCLES
 
 EPS_MAX = 0.5
@@ -35,7 +35,7 @@ EPS_MAX = 0.5
 def params_with_ia(ia, **scalars):
     """DEFAULT with the same (or per-muscle) ia for all six muscles, plus scalar overrides."""
     ia = np.broadcast_to(np.asarray(ia, dtype=float), (6,))
-    return DEFAULT.with_overrides({"ia": dict(zip(MUSCLES, map(float, ia))), **scalars})
+    return DEFAULT.with_overrides({"ia": dict(zip(MUSCLES, map(float, ia), strict=True)), **scalars})
 
 
 UNIT = params_with_ia(1.0)
@@ -83,15 +83,15 @@ def brute_phi(r, ia, b1=0.03, b2=7.0, em=EPS_MAX, n=20001):
         k = int(np.argmin(H))
         best, best_e = H[k], g[k]
     idx = np.nonzero(feas[1:-1] & (H[1:-1] <= H[:-2]) & (H[1:-1] <= H[2:]))[0] + 1
-    for k in idx:
-        res = minimize_scalar(h, bounds=(g[k - 1], g[k + 1]), method="bounded", options={"xatol": 1e-13})
+    for j in idx:
+        res = minimize_scalar(h, bounds=(g[j - 1], g[j + 1]), method="bounded", options={"xatol": 1e-13})
         if 0.0 <= a_of(res.x) <= 1.0 and res.fun < best:
             best, best_e = float(res.fun), float(res.x)
     for target, a_val in ((lambda e: _fp(e, b1, b2) - r, 0.0), (lambda e: _f(e, ia) + _fp(e, b1, b2) - r, 1.0)):
         v = target(g)
         roots = list(g[v == 0])
-        for k in np.nonzero((v[:-1] * v[1:]) < 0)[0]:
-            roots.append(brentq(target, g[k], g[k + 1], xtol=1e-16, rtol=1e-15))
+        for j in np.nonzero((v[:-1] * v[1:]) < 0)[0]:
+            roots.append(brentq(target, g[j], g[j + 1], xtol=1e-16, rtol=1e-15))
         for e in roots:
             if a_val**2 + (e / em) ** 2 < best:
                 best, best_e = a_val**2 + (e / em) ** 2, e
@@ -302,6 +302,12 @@ def test_max_force_ratio_kept_with_its_parameter_set():
                                rtol=1e-13)
     np.testing.assert_allclose(max_force_ratio(UNIT), math.exp(-(2.727277 * math.log(1.5)) ** 2)
                                + 0.03 * math.expm1(3.5), rtol=1e-13)
+    # A copy that leaves the Hill constants as they are (a sweep's sample) keeps the value;
+    # one that changes them computes its own.
+    assert max_force_ratio(p.replace(fmax=p.fmax * 1.2)) is first
+    other = max_force_ratio(p.replace(strain_max=0.5))
+    assert other is not first
+    np.testing.assert_allclose(other, math.exp(-(2.727277 * math.log(1.5)) ** 2) + 0.03 * math.expm1(3.5), rtol=1e-13)
 
 
 def test_max_force_ratio_is_an_upper_bound_and_attained():
@@ -312,7 +318,7 @@ def test_max_force_ratio_is_an_upper_bound_and_attained():
     # Grid maximum: within the grid's resolution (4001 points) of the true maximum.
     assert np.all(vals <= rmax + 1e-6)
     for j, ia in enumerate(DEFAULT.ia):
-        res = minimize_scalar(lambda x: -(_f(x, ia) + _fp(x)), bounds=(0.0, 0.1), method="bounded",
+        res = minimize_scalar(lambda x, ia=ia: -(_f(x, ia) + _fp(x)), bounds=(0.0, 0.1), method="bounded",
                               options={"xatol": 1e-12})
         true_max = max(-res.fun, _f(0.5, ia) + _fp(0.5))
         assert true_max - 1e-6 <= rmax[j] <= true_max + 1e-14
@@ -340,7 +346,7 @@ def _check_round_trip(inv, p):
 
 
 def _f_vec(e, ia):
-    return np.array([_f(ei, float(ii)) for ei, ii in zip(np.ravel(e), np.ravel(ia))]).reshape(np.shape(e))
+    return np.array([_f(ei, float(ii)) for ei, ii in zip(np.ravel(e), np.ravel(ia), strict=True)]).reshape(np.shape(e))
 
 
 @pytest.mark.parametrize("ia", [1.0, 0.9, 0.5, 0.33])
@@ -398,7 +404,7 @@ def test_invert_force_feasible_up_to_max_force_ratio():
 
 
 def test_invert_force_global_near_the_active_peak_unit_ia():
-    """ia = 1: f + fp has a local maximum r* ≈ 1.0016834 at ε* ≈ 0.01623. Just below r*,
+    """Ia = 1: f + fp has a local maximum r* ≈ 1.0016834 at ε* ≈ 0.01623. Just below r*,
     the cheapest point is a = 1 at ε ≈ ε* (φ ≈ r² + 1 + (ε*/0.5)² ≈ 2.0044), but the
     feasible interval around ε* is narrower than the inversion grid, and the passive point
     at ε = 0.5 (φ ≈ 2.0202) is returned instead."""
@@ -526,7 +532,7 @@ def test_strain_for_activation_nan_without_root():
 
 
 def test_strain_for_activation_close_roots_unit_ia():
-    """ia = 1, a = 1, r just below the local peak r* of f + fp: the two roots ε* ± 1e-5
+    """Ia = 1, a = 1, r just below the local peak r* of f + fp: the two roots ε* ± 1e-5
     (ε* ≈ 0.01623) are the least |ε| ones; a third root lies near ε ≈ 0.44."""
     res = minimize_scalar(lambda x: -(_f(x, 1.0) + _fp(x)), bounds=(0.0, 0.1), method="bounded",
                           options={"xatol": 1e-13})
@@ -538,7 +544,7 @@ def test_strain_for_activation_close_roots_unit_ia():
 
 
 def test_strain_for_activation_recovers_inversion_strain():
-    """ia = 0.25, r = 0.999 × max: invert_force gives (a, ε) = (0.998998…, 0.000878…) with
+    """Ia = 0.25, r = 0.999 × max: invert_force gives (a, ε) = (0.998998…, 0.000878…) with
     a f(ε) + fp(ε) = r to rounding, so a root with |ε| ≤ 0.000879 exists; at this a the
     curve a f + fp peaks right there and its two roots about the peak are closer than the
     801-point grid spacing (0.00125)."""

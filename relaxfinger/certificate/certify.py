@@ -29,14 +29,14 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ..formulation.polish import polish
-from ..formulation.relaxation import relax
+from ..formulation.relaxation import default_samples, relax
 from ..model.muscle import hill_force, invert_force
 from ..model.params import BETA_COLUMNS
-from .bounds import dual_lower_bound, exact_dual_bound, stationarity_multipliers
+from .bounds import dual_lower_bound, exact_dual_bound, quadratic_floor, stationarity_multipliers
 from .branch import GAP_TOLERANCE, MAX_NODES, KKTPoint, SearchLimits, branch_and_bound, root_boxes
 from .check import paper_cost, residuals
 
-__all__ = ["GAP_TOLERANCE", "MAX_NODES", "CheckedAnswer", "LowerBounds", "SearchLimits", "certify"]
+__all__ = ["GAP_TOLERANCE", "MAX_NODES", "CheckedAnswer", "LowerBounds", "SearchLimits", "certify", "derive_once"]
 
 
 @dataclass
@@ -67,6 +67,16 @@ class CheckedAnswer:
     beta: np.ndarray
     ok: np.ndarray
     lam: np.ndarray | None = None
+
+
+def derive_once(params) -> None:
+    """Compute what a solve and its certificate derive from the Hill constants
+    (:meth:`~relaxfinger.model.params.Parameters.derived`: the capacities, the critical
+    points of f + fp, the LP's samples of φ, the quadratic floor), so that the copies of
+    ``params`` made after it carry them: a sweep's tasks, each of which unpickles its own
+    copy, and its samples (:meth:`~relaxfinger.model.params.Parameters.replace`)."""
+    default_samples(params, 33)  # at the LP's default number of samples (formulation.relaxation.relax)
+    quadratic_floor(params)
 
 
 def _silent_beta_at_zero(x, beta):

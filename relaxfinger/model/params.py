@@ -97,6 +97,9 @@ SOURCES: Mapping[str, str] = MappingProxyType({
     "emg_delay": "estimate (electromechanical delay)",
 })
 
+#: The constants of the muscles' Hill curves (force-length laws and strain bound): all
+#: that :meth:`Parameters.derived` values may depend on.
+HILL_CONSTANTS = ("ia", "passive_b1", "passive_b2", "strain_max")
 #: Per-muscle quantities that the ``[model]`` table may override by muscle name.
 PER_MUSCLE = ("fmax", "l0", "ia", "shape_A")
 #: Per-segment quantities that the ``[model]`` table may override by segment name.
@@ -268,16 +271,20 @@ class Parameters:
 
     @cached_property
     def _derived_values(self) -> dict[Hashable, Any]:
-        # Not a field: it holds what the fields determine, and a changed parameter set
-        # (with_overrides, dataclasses.replace) is a new instance that starts empty.
+        # Not a field: it holds what the Hill constants determine. A copy made by
+        # replace (or with_overrides) that leaves them as they are shares it; any other
+        # new instance starts empty.
         return {}
 
     def derived(self, compute: Callable[..., _T], *args: Hashable) -> _T:
-        """``compute(self, *args)``, computed on first use and kept, read-only, as long as
-        this parameter set: the values its muscle constants fix once (capacities, the
-        critical points of f + fp, the LP's samples of φ, the quadratic floor), which
-        every solve with these parameters asks for again. The callers fix ``compute``
-        and ``args`` (a handful of keys), so what is kept does not grow with the solves."""
+        """``compute(self, *args)``, computed on first use and kept, read-only, with this
+        parameter set: the values the muscles' Hill constants (:data:`HILL_CONSTANTS`)
+        fix once (capacities, the critical points of f + fp, the LP's samples of φ, the
+        quadratic floor), which every solve with these parameters asks for again.
+        ``compute`` must depend on those constants only: :meth:`replace` hands the values
+        on to a copy with the same constants (a sweep's samples that vary Fmax or the
+        moment arms). The callers fix ``compute`` and ``args`` (a handful of keys), so
+        what is kept does not grow with the solves."""
         store = self._derived_values
         key = (compute, args)
         if key not in store:
@@ -287,6 +294,14 @@ class Parameters:
                     a.setflags(write=False)
             store[key] = value
         return store[key]
+
+    def replace(self, **changes: Any) -> "Parameters":
+        """:func:`dataclasses.replace` that keeps the values :meth:`derived` has computed
+        where ``changes`` leave the Hill constants (:data:`HILL_CONSTANTS`) as they are."""
+        new = dataclasses.replace(self, **changes)
+        if all(np.array_equal(getattr(new, name), getattr(self, name)) for name in HILL_CONSTANTS):
+            new.__dict__["_derived_values"] = self._derived_values
+        return new
 
     @property
     def muscle_length(self) -> np.ndarray:
@@ -333,7 +348,7 @@ class Parameters:
                 known = ", ".join(PER_MUSCLE + PER_SEGMENT + SCALARS + ("moment_arms",))
                 raise KeyError(f"model.{key}: unknown parameter; expected one of {known}")
         try:
-            return dataclasses.replace(self, **changes)
+            return self.replace(**changes)
         except ValueError as exc:
             raise ValueError(f"model: {exc}") from None
 

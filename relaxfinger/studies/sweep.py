@@ -109,7 +109,7 @@ def sample_parameters(base: Parameters, factors: dict[str, np.ndarray]) -> Param
             arr = np.array(getattr(base, name), dtype=float) * f
             arr.setflags(write=False)
             changes[name] = arr
-    return dataclasses.replace(base, **changes)
+    return base.replace(**changes)
 
 
 def solve_sample(problem, vary: dict[str, float], seed: int, index: int) -> dict:
@@ -146,6 +146,11 @@ def iter_sweep(problem, vary: dict[str, float], samples: int, seed: int, client=
         return
     from distributed import as_completed
 
+    from ..certificate.certify import derive_once
+
+    # Each task unpickles its own copy of the problem: what its parameters derive from
+    # the Hill constants is computed here once and travels with every copy.
+    derive_once(problem.params)
     # The problem (tens of kB) travels inside each task rather than scattered once:
     # scattered data dies with the last worker holding it, a task's arguments do not.
     futures = client.map(solve_sample, [problem] * samples, [vary] * samples, [seed] * samples, range(samples),
