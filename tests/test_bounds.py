@@ -11,13 +11,13 @@ import pytest
 from scipy.optimize import minimize_scalar
 
 from relaxfinger.certificate.bounds import dual_lower_bound, quadratic_floor, stationarity_multipliers
+from relaxfinger.io.problem import load_problem, problem_from_arrays
+from relaxfinger.methods.base import SolverOptions
 from relaxfinger.model.extensor import lifted_matrices, muscle_moments
 from relaxfinger.model.geometry import moment_arms
 from relaxfinger.model.muscle import active_force_length, invert_force, passive_force_length
 from relaxfinger.model.params import DEFAULT, MUSCLES
-from relaxfinger.io.problem import load_problem, problem_from_arrays
 from relaxfinger.pipeline import solve
-from relaxfinger.methods.base import SolverOptions
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -41,15 +41,15 @@ def test_quadratic_floor_against_the_small_force_limit_and_a_brute_force():
     for i, m in enumerate(MUSCLES):
         ia = DEFAULT.ia[i]
         for r in (1e-4, 1e-2, 0.1, 0.3):
-            def h(e):
+            def h(e, r=r, ia=ia):
                 a = (r - 0.03 * np.expm1(7.0 * e)) / active_force_length(e, ia)
                 return a * a + (e / 0.5) ** 2 if 0.0 <= a <= 1.0 else np.inf
             res = minimize_scalar(h, bounds=(-0.05, 0.2), method="bounded", options={"xatol": 1e-12})
             assert kappa[i] <= res.fun / r**2 + 1e-12, (m, r)
     # And tight: within 1e-5 of the least ψ(r)/r² on a fine grid of r.
-    r = np.linspace(1e-6, 0.9, 3000)[:, None] * np.ones(6)
-    inv = invert_force(r)
-    ratio = (inv.phi - r**2) / r**2
+    rs = np.linspace(1e-6, 0.9, 3000)[:, None] * np.ones(6)
+    inv = invert_force(rs)
+    ratio = (inv.phi - rs**2) / rs**2
     assert np.all(kappa <= ratio.min(axis=0) + 1e-12)
     assert np.all(kappa >= ratio.min(axis=0) - 1e-5)
 
@@ -115,6 +115,7 @@ def test_every_method_gets_a_tight_bound(method):
     problem = load_problem(ROOT / "problems" / "table2.toml")
     mine = solve(problem, method).postures[0]
     ref = solve(problem).postures[0]
+    assert mine.lower_bound is not None
     assert mine.lower_bound <= ref.cost and mine.lower_bound <= mine.cost
     assert mine.lower_bound == pytest.approx(ref.lower_bound, rel=1e-6)
 
@@ -155,7 +156,7 @@ def test_valley_curvature_bounds_and_tangent_bound_against_samples():
     or ends at h's minimiser (found by scipy's bounded Brent search) the bound is within
     1e-9 of the minimum — the tangent bound from that end, which lets one round of wide
     cells settle a minimum (the secant bound alone is μ w²/8 ≈ 5e-4 below there)."""
-    from relaxfinger.certificate.bounds import _Cells, _cell_enclosures, _end_values, _reduced_bound, _reduced_curvature
+    from relaxfinger.certificate.bounds import _cell_enclosures, _Cells, _end_values, _reduced_bound, _reduced_curvature
     from relaxfinger.model.muscle import max_force_ratio
 
     rng = np.random.default_rng(11)
@@ -197,7 +198,7 @@ def test_valley_curvature_bounds_and_tangent_bound_against_samples():
     # Cells that start or end at the minimiser of h (the hint is a cell edge).
     for k in range(60):
         i, ck = k % 6, -0.5 - 4.0 * (k / 60)
-        r = minimize_scalar(lambda x: _valley(x, ck, DEFAULT.ia[i]), bounds=(-0.45, 0.45), method="bounded",
+        r = minimize_scalar(lambda x, ck=ck, i=i: _valley(x, ck, DEFAULT.ia[i]), bounds=(-0.45, 0.45), method="bounded",
                             options={"xatol": 1e-10})
         ends = (np.array([r.x, r.x - 0.02]), np.array([r.x + 0.02, r.x]))
         ia2 = np.full(2, DEFAULT.ia[i])

@@ -11,17 +11,17 @@ from pathlib import Path
 import numpy as np
 import pytest
 from scipy.optimize import linprog
+from test_bounds import random_problem
 
 from relaxfinger.certificate.bounds import Box, exact_dual_bound, inner_minimum
+from relaxfinger.formulation.relaxation import relax
+from relaxfinger.io.problem import load_problem, problem_from_arrays
+from relaxfinger.methods.base import SolverOptions
 from relaxfinger.model.extensor import lifted_matrices
 from relaxfinger.model.geometry import moment_arms
 from relaxfinger.model.muscle import max_force_ratio
 from relaxfinger.model.params import DEFAULT
-from relaxfinger.io.problem import load_problem, problem_from_arrays
-from relaxfinger.formulation.relaxation import relax
 from relaxfinger.pipeline import solve
-from relaxfinger.methods.base import SolverOptions
-from test_bounds import random_problem
 
 ROOT = Path(__file__).resolve().parents[1]
 GAP = 1e-6
@@ -66,7 +66,7 @@ def _G(a, e, c, ia):
 
 @pytest.mark.parametrize("c", [-4.0, -2.0, -0.7, -0.05, 0.0, 0.3, 5.0])
 def test_inner_minimum_brackets_a_brute_force_minimum(c):
-    """lower ≤ the least G on a dense (a, ε) grid (a feasible value) ≤ ... and the grid's
+    """Lower ≤ the least G on a dense (a, ε) grid (a feasible value) ≤ ... and the grid's
     least value is within its resolution of upper; also restricted to a force window."""
     e = np.linspace(-0.5, 0.5, 4001)[:, None]
     a = np.linspace(0.0, 1.0, 1001)[None, :]
@@ -76,8 +76,8 @@ def test_inner_minimum_brackets_a_brute_force_minimum(c):
             top = max_force_ratio(DEFAULT)[i] if hi is None else hi
             feas = (X >= lo) & (X <= top)
             brute = G[feas].min()
-            low, up, x = inner_minimum(np.array([c]), np.array([i]), DEFAULT, Box(lo=np.array([lo]), hi=np.array([top])),
-                                       tol=1e-13)
+            box = Box(lo=np.array([lo]), hi=np.array([top]))
+            low, up, x = inner_minimum(np.array([c]), np.array([i]), DEFAULT, box, tol=1e-13)
             assert low[0] <= brute + 1e-15, (i, lo, hi)
             assert low[0] <= up[0] <= brute + 1e-15
             assert up[0] - low[0] <= 1e-11
@@ -165,8 +165,9 @@ def test_certificates_are_valid_against_slsqp_and_ipopt_multistart(near_capacity
 
 
 def test_near_capacity_postures_close_at_the_dual_stage():
-    """Five postures at 99–99.9 % of capacity where a muscle sits a hair below its
-    capacity (φ' grows without bound there). With φ' of the model (a ≤ 1) the polish
+    """Five postures at 99–99.9 % of capacity, a muscle a hair below its capacity.
+
+    There φ' grows without bound. With φ' of the model (a ≤ 1) the polish
     reaches the optimum itself — within 1e-9 of the capacity for some muscles — so the
     dual bound at its multipliers closes the gap: every posture is certified at the
     dual stage, and no bound lies above a feasible point of 8-start SLSQP. (With the
@@ -181,7 +182,7 @@ def test_near_capacity_postures_close_at_the_dual_stage():
         assert p["certificate"]["closed_by"] == "dual" and p["certified_kkt"]
         assert p["gap"] <= 1e-9
     multistart = solve(problem, "slsqp", SolverOptions(starts=8, seed=0), certify=False).extra["multistart"]
-    for p, runs in zip(doc["postures"], multistart):
+    for p, runs in zip(doc["postures"], multistart, strict=True):
         for run in runs:
             if run["feasible"]:
                 assert run["cost"] >= p["lower_bound"] * (1 - 1e-12)
@@ -232,8 +233,8 @@ def _multistart_points(problem, k, starts: int, seed: int):
     installed) reaches at posture k from the neutral start and ``starts`` random ones,
     kept where relaxfinger's independent checks (relaxfinger.certificate.check) pass them."""
     from relaxfinger.certificate.check import paper_cost, residuals
-    from relaxfinger.model.muscle import hill_force
     from relaxfinger.methods.slsqp import PostureNLP
+    from relaxfinger.model.muscle import hill_force
 
     AF, Aw = lifted_matrices(problem.moment_arms_m[k:k + 1], DEFAULT)
     nlp = PostureNLP(AF[0], Aw[0], problem.mext[k], DEFAULT)
@@ -292,8 +293,8 @@ def _table2_poor_local_optimum():
     """Table 2 and SLSQP's worst local optimum of 20 random starts (more than 1 % above
     the certified optimum): (problem, AF, Aw, optimum cost, F, a, ε, β, λ at the point)."""
     from relaxfinger.certificate.bounds import stationarity_multipliers
-    from relaxfinger.model.muscle import hill_force, invert_force
     from relaxfinger.methods.slsqp import PostureNLP
+    from relaxfinger.model.muscle import hill_force, invert_force
 
     problem = load_problem(ROOT / "problems" / "table2.toml")
     ref = solve(problem).postures[0]
@@ -322,7 +323,7 @@ def test_branch_and_bound_keeps_nodes_open_when_highs_stops_early():
     bb = branch_and_bound(AF[0], Aw[0], problem.mext[0], DEFAULT, start,
                           SearchLimits(max_nodes=20, lp_options={"maxiter": 1}))
     assert bb.unresolved == bb.nodes > 0
-    assert "iteration limit" in bb.lp_message.lower()
+    assert bb.lp_message is not None and "iteration limit" in bb.lp_message.lower()
     assert not bb.closed
     assert bb.lower <= optimum * (1 + 1e-12)
     # With HiGHS unhindered the same search closes the gap (the LPs are solvable).
@@ -344,7 +345,7 @@ def test_certificate_reports_the_lp_failure_as_the_reason_for_its_gap():
         assert "HiGHS" in cert.reason[0] and "iteration limit" in cert.reason[0].lower()
     else:
         # The refinement alone found the optimum and closed the gap, before any LP.
-        assert cert.stage[0] == "refinement" and cert.nodes[0] == 0
+        assert cert.stage[0] == "refinement" and cert.nodes is not None and cert.nodes[0] == 0
 
 
 def test_branch_and_bound_root_box_covers_the_capacity():

@@ -9,12 +9,12 @@ from collections import Counter
 
 import numpy as np
 import pytest
+from test_certificate import near_capacity_problem
+from test_doc_numbers import _NUMBER, assert_printed, find, table_rows
 
 from relaxfinger.model.muscle import max_force_ratio
 from relaxfinger.model.params import DEFAULT, MUSCLES
 from relaxfinger.pipeline import solve
-from test_certificate import near_capacity_problem
-from test_doc_numbers import _NUMBER, assert_printed, find, table_rows
 
 B = "benchmarks/README.md"
 M = "docs/method.md"
@@ -59,7 +59,8 @@ def test_no_posture_left_with_a_gap(near_capacity_docs):
     p6 = doc6["postures"][int(k6)]
     assert p6["certificate"]["closed_by"] == "refinement" and p6["certificate"]["improved"]
     assert p6["activation"]["LU"] == pytest.approx(1.0, abs=1e-6)
-    k, lu, nodes = find(M, r"posture (\d+) of seed 7 \(UI and\s+EDC within 10⁻⁸ of their capacity, LU at (\d\.\d+) Fmax on "
+    k, lu, nodes = find(M, r"posture (\d+) of seed 7 \(UI and\s+EDC within 10⁻⁸ of their capacity, "
+                           r"LU at (\d\.\d+) Fmax on "
                            r"its passive branch\) closes after\s+(\d+) nodes")
     p = doc7["postures"][int(k)]
     assert p["certificate"]["closed_by"] == "branch and bound" and p["certificate"]["nodes"] == int(nodes)
@@ -72,8 +73,10 @@ def test_no_posture_left_with_a_gap(near_capacity_docs):
 
 
 def test_method_md_near_capacity_counts(near_capacity_docs):
-    d6, n6, g6, d7, n7 = find(M, rf"most postures still close by the dual bound: (\d+) of\s+(\d+) \(seed 6; the other by "
-                                 rf"the refinement, largest gap ({_NUMBER})\) and (\d+) of (\d+)\s+\(seed 7; the other by "
+    d6, n6, g6, d7, n7 = find(M, rf"most postures still close by the dual bound: (\d+) of\s+(\d+) "
+                                 rf"\(seed 6; the other by "
+                                 rf"the refinement, largest gap ({_NUMBER})\) and (\d+) of (\d+)\s+"
+                                 rf"\(seed 7; the other by "
                                  rf"the branch and bound\)")
     doc6, doc7 = near_capacity_docs.values()
     assert (int(d6), int(n6)) == (_closed_by(doc6)["dual"], len(doc6["postures"]))

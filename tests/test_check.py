@@ -10,9 +10,9 @@ import numpy as np
 import pytest
 
 from relaxfinger.certificate.check import residuals
+from relaxfinger.io.problem import load_problem, problem_from_arrays
 from relaxfinger.model.muscle import active_force_length, passive_force_length
 from relaxfinger.model.params import DEFAULT
-from relaxfinger.io.problem import load_problem, problem_from_arrays
 from relaxfinger.pipeline import solve
 
 ROOT = Path(__file__).resolve().parents[1]

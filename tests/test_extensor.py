@@ -58,7 +58,8 @@ def _table1(beta, r):
          -rb * b_ri,
          -ub * b_ui - es * (1 - b_ui),
          -(ub + rb) * b_edc - es * (1 - 2 * b_edc)],
-        [r[IDX["FDP/MCP"]], r[IDX["FDS/MCP"]], r[IDX["LU/MCP"]], r[IDX["RI/MCP"]], r[IDX["UI/MCP"]], -r[IDX["EDC/MCP"]]],
+        [r[IDX["FDP/MCP"]], r[IDX["FDS/MCP"]], r[IDX["LU/MCP"]], r[IDX["RI/MCP"]], r[IDX["UI/MCP"]],
+         -r[IDX["EDC/MCP"]]],
     ])
 
 
@@ -124,7 +125,8 @@ def test_1987_is_0992_plus_0995(b_edc):
     M = extensor_matrix(r, np.array([b_edc, 0.2, 0.4, 0.7]))
     te = r[IDX["TE/DIP"]]
     assert M[0, COL["EDC"]] == pytest.approx(-1.987 * te * b_edc, rel=1e-14, abs=1e-18)
-    assert M[0, COL["EDC"]] == pytest.approx(M[0, COL["LU"]] / 0.2 * b_edc + M[0, COL["UI"]] / 0.7 * b_edc, rel=1e-13, abs=1e-18)
+    assert M[0, COL["EDC"]] == pytest.approx(M[0, COL["LU"]] / 0.2 * b_edc + M[0, COL["UI"]] / 0.7 * b_edc,
+                                             rel=1e-13, abs=1e-18)
 
 
 @pytest.mark.parametrize("b_ri", [0.0, 0.3, 1.0])

@@ -196,7 +196,8 @@ def _gravity_by_hand(dip_deg, pip_deg, mcp_deg):
     m_mcp = M1 * G * com1[0] + M2 * G * com2[0] + M3 * G * com3[0]
     # Same numbers from the explicit cosines:
     assert math.isclose(m_dip, M3 * G * C * L3 * math.cos(a3), abs_tol=1e-15)
-    assert math.isclose(m_pip, G * (M2 * C * L2 * math.cos(a2) + M3 * (L2 * math.cos(a2) + C * L3 * math.cos(a3))), abs_tol=1e-15)
+    assert math.isclose(m_pip, G * (M2 * C * L2 * math.cos(a2) + M3 * (L2 * math.cos(a2) + C * L3 * math.cos(a3))),
+                        abs_tol=1e-15)
     return np.array([m_dip, m_pip, m_mcp])
 
 
@@ -400,9 +401,9 @@ def test_gravity_by_virtual_work_random(theta, masses, lengths, com):
     """Gravity moment = −∂V/∂θ with V = Σ m g y_com (a second method, by finite
     differences of the potential energy), for random postures and parameters."""
     p = DEFAULT.with_overrides({
-        "segment_mass": dict(zip(SEGMENTS, masses)),
-        "segment_length": dict(zip(SEGMENTS, lengths)),
-        "com_fraction": dict(zip(SEGMENTS, [com] * 3)),
+        "segment_mass": dict(zip(SEGMENTS, masses, strict=True)),
+        "segment_length": dict(zip(SEGMENTS, lengths, strict=True)),
+        "com_fraction": dict(zip(SEGMENTS, [com] * 3, strict=True)),
     })
     th = np.array(theta)
 
@@ -438,6 +439,7 @@ def test_bowstring_peaks_are_two_atan_d_over_h():
 
     for name, (h, d, deg) in PEAKS_DEG.items():
         peak = bowstring_peak(DEFAULT.moment_arms[name])
+        assert peak is not None
         assert math.degrees(peak) == pytest.approx(deg, abs=0.05), name
         assert peak == pytest.approx(2 * math.atan(d / h), rel=1e-12), name
         # a second method: the largest r on a fine grid of the law, r* = √(h² + d²)

@@ -11,9 +11,9 @@ import numpy as np
 import pytest
 from scipy.optimize import linprog, lsq_linear
 
+from relaxfinger.certificate.identifiability import beta_identified, beta_intervals
 from relaxfinger.model.extensor import extensor_matrix, muscle_moments
 from relaxfinger.model.geometry import moment_arms
-from relaxfinger.certificate.identifiability import beta_identified, beta_intervals
 from relaxfinger.model.params import BETA_INDEX, BETA_MUSCLES, DEFAULT, MUSCLES
 
 COL = {name: k for k, name in enumerate(MUSCLES)}
@@ -38,7 +38,7 @@ def _lp_intervals(B, b, u=UMAX):
         for k, sign in enumerate((1.0, -1.0)):
             c = np.zeros(4)
             c[j] = sign
-            r = linprog(c, A_eq=B, b_eq=b, bounds=list(zip(np.zeros(4), u)), method="highs")
+            r = linprog(c, A_eq=B, b_eq=b, bounds=list(zip(np.zeros(4), u, strict=True)), method="highs")
             assert r.status == 0, r.message
             out[j, k] = r.x[j]
     return out
@@ -62,13 +62,13 @@ def test_matches_linprog_on_random_balanced_postures():
     np.testing.assert_allclose(info.residual, 0.0)
     # β_true lies in every interval
     assert np.all(iv[..., 0] <= beta + 1e-9) and np.all(beta <= iv[..., 1] + 1e-9)
-    widths = []
+    width_list = []
     for i in range(60):
         B, b = _beta_system(theta[i], F[i], mext[i])
         ref = _lp_intervals(B, b)
         np.testing.assert_allclose(iv[i], ref, atol=1e-6, err_msg=f"posture {i}")
-        widths.append(ref[:, 1] - ref[:, 0])
-    widths = np.array(widths)
+        width_list.append(ref[:, 1] - ref[:, 0])
+    widths = np.array(width_list)
     # the sample exercises both pinned and wide β
     assert np.any(widths < 1e-6) and np.any(widths > 0.3)
 
@@ -226,7 +226,7 @@ def test_solve_reports_intervals_that_contain_the_answer():
         problem = load_problem(root / "problems" / f"{name}.toml")
         result = solve(problem)
         doc = result.to_json()
-        for p, pj in zip(result.postures, doc["postures"]):
+        for p, pj in zip(result.postures, doc["postures"], strict=True):
             assert p.status == "optimal"
             assert set(pj["beta_interval"]) == {"EDC", "LU", "RI", "UI"}
             for j, m in enumerate(BETA_MUSCLES):
@@ -274,7 +274,7 @@ def test_chunked_enumeration_matches_linprog_and_is_chunk_free():
     b = np.stack([_beta_system(theta[i], F[i], mext[i])[1] for i in range(300)])
     whole = _extremes(B, b, UMAX, 1e-9, chunk=1000)
     for chunk in (1, 7, 128):
-        for x, y in zip(_extremes(B, b, UMAX, 1e-9, chunk=chunk), whole):
+        for x, y in zip(_extremes(B, b, UMAX, 1e-9, chunk=chunk), whole, strict=True):
             np.testing.assert_array_equal(x, y)
     assert whole[2].all()
     widths = whole[1] - whole[0]

@@ -10,17 +10,18 @@ import math
 
 import numpy as np
 import pytest
-
 from cli_cases import run
-from relaxfinger.model.params import DEFAULT
+
 from relaxfinger.io.problem import ProblemError, load_problem
+from relaxfinger.model.params import DEFAULT
 
 BASE = 'name = "slip"\n[postures]\nangles = [[0.1, 0.2, 0.3]]\n'
 
 # name: (accepted [model] text, the SI value it must give, refused text, key, words of the message)
 CASES = {
     "fmax": ("fmax = { FDP = 184.5 }", lambda p: p.fmax[0], 184.5,
-             "fmax = { FDP = 0.1845 }", "model.fmax.FDP", "0.1845 N is outside 1…500 N (given in kN? 0.1845 kN = 184.5 N)"),
+             "fmax = { FDP = 0.1845 }", "model.fmax.FDP",
+             "0.1845 N is outside 1…500 N (given in kN? 0.1845 kN = 184.5 N)"),
     "l0": ("l0 = { FDP = 0.066 }", lambda p: p.l0[0], 0.066,
            "l0 = { FDP = 66 }", "model.l0.FDP", "66 m is outside 0.005…0.2 m (given in mm? 66 mm = 0.066 m)"),
     "l0_cm": ("l0 = { FDS = 0.07 }", lambda p: p.l0[1], 0.07,
@@ -33,7 +34,8 @@ CASES = {
                        "segment_length = { P3 = 22 }", "model.segment_length.P3",
                        "22 m is outside 0.005…0.08 m (given in mm? 22 mm = 0.022 m)"),
     "segment_length_cm": ("segment_length = { P2 = 0.029 }", lambda p: p.segment_length[1], 0.029,
-                          "segment_length = { P2 = 2.9 }", "model.segment_length.P2", "(given in cm? 2.9 cm = 0.029 m)"),
+                          "segment_length = { P2 = 2.9 }", "model.segment_length.P2",
+                          "(given in cm? 2.9 cm = 0.029 m)"),
     "segment_mass": ("segment_mass = { P1 = 0.013 }", lambda p: p.segment_mass[0], 0.013,
                      "segment_mass = { P1 = 13 }", "model.segment_mass.P1",
                      "13 kg is outside 0…0.05 kg (given in g? 13 g = 0.013 kg)"),
@@ -44,10 +46,12 @@ CASES = {
     "gravity": ("gravity = 9.81", lambda p: p.gravity, 9.81,
                 "gravity = 32.174", "model.gravity", "(given in ft/s^2? 32.174 ft/s^2 = 9.80664 m/s^2)"),
     "twitch_time": ("twitch_time = 0.05", lambda p: p.twitch_time, 0.05,
-                    "twitch_time = 40", "model.twitch_time", "40 s is outside 0.005…0.2 s (given in ms? 40 ms = 0.04 s)"),
+                    "twitch_time = 40", "model.twitch_time",
+                    "40 s is outside 0.005…0.2 s (given in ms? 40 ms = 0.04 s)"),
     "emg_delay": ("emg_delay = 0.02", lambda p: p.emg_delay, 0.02,
                   "emg_delay = 40", "model.emg_delay", "40 s is outside 0…0.2 s (given in ms? 40 ms = 0.04 s)"),
-    "moment_arm": ('[model.moment_arms]\n"FDP/DIP" = { h = 0.0046, d = 0.0043 }', lambda p: p.moment_arms["FDP/DIP"].h, 0.0046,
+    "moment_arm": ('[model.moment_arms]\n"FDP/DIP" = { h = 0.0046, d = 0.0043 }',
+                   lambda p: p.moment_arms["FDP/DIP"].h, 0.0046,
                    '[model.moment_arms]\n"FDP/DIP" = { h = 4.6, d = 4.3 }', "model.moment_arms.FDP/DIP",
                    "(given in mm? 4.6 mm = 0.0046 m)"),
     "passive_b1": ("passive_b1 = 0.05", lambda p: p.passive_b1, 0.05,
@@ -91,7 +95,7 @@ def test_unit_slip_is_refused_with_the_hint(tmp_path, capsys, case):
 def test_certificate_assumptions_hold_for_parameters_built_in_code():
     for key, value in (("passive_b1", -0.03), ("passive_b2", -7.0), ("passive_b2", 0.0)):
         with pytest.raises(ValueError, match=f"{key} must be positive.*increasing and convex"):
-            dataclasses.replace(DEFAULT, **{key: value})
+            dataclasses.replace(DEFAULT, **{key: value})  # type: ignore[arg-type]
         with pytest.raises(ValueError, match=key):
             DEFAULT.with_overrides({key: value})
 
@@ -102,7 +106,8 @@ ANGLES = {
                           'DIP angle 30 rad (1718.9 deg) outside the allowed range [-pi/2, pi] rad (-90 to 180 deg) '
                           '(given in degrees? set units = "deg" in [postures])'),
     # radians as max_flexion_deg: peaks of at most π degrees are not a motion
-    "rad_as_max_flexion_deg": ('[postures]\ntrajectory = { kind = "closing_opening", max_flexion_deg = [1.2, 1.7, 1.4] }\n',
+    "rad_as_max_flexion_deg": ('[postures]\n'
+                               'trajectory = { kind = "closing_opening", max_flexion_deg = [1.2, 1.7, 1.4] }\n',
                                "postures.trajectory.max_flexion_deg",
                                "(given in rad? that is [68.8, 97.4, 80.2] deg)"),
 }
@@ -124,7 +129,8 @@ def test_angles_in_degrees_with_units_and_real_radians_are_accepted(tmp_path):
     path = tmp_path / "ok.toml"
     path.write_text('name = "ok"\n[postures]\nunits = "deg"\nangles = [[30, 45, 20]]\n', encoding="utf-8")
     np.testing.assert_allclose(load_problem(path).theta[0], np.radians([30, 45, 20]), rtol=1e-15)
-    path.write_text('name = "ok"\n[postures]\ntrajectory = { kind = "closing_opening", n = 3, max_flexion_deg = [5, 0, 0] }\n',
+    path.write_text('name = "ok"\n[postures]\n'
+                    'trajectory = { kind = "closing_opening", n = 3, max_flexion_deg = [5, 0, 0] }\n',
                     encoding="utf-8")
     assert load_problem(path).theta[1, 0] == pytest.approx(math.radians(5.0), rel=1e-12)
 

@@ -173,8 +173,8 @@ def branch_and_bound(AF, Aw, mext, params: Parameters, start: KKTPoint,
     lo, hi, elo, ehi = root_boxes(params)
     cap = root_box(params)[1]
     rtol, max_nodes = limits.rtol, limits.max_nodes
-    best: dict[str, Any] = dict(x=np.array(start.x, float), beta=np.array(start.beta, float), eps=np.array(start.eps, float),
-                lam=np.array(start.lam, float))
+    best: dict[str, Any] = dict(x=np.array(start.x, float), beta=np.array(start.beta, float),
+                                eps=np.array(start.eps, float), lam=np.array(start.lam, float))
     best["cost"] = float(invert_force(best["x"][None], params).phi.sum())
     improved = False
     settled = np.inf          # least bound of the nodes dropped

@@ -310,7 +310,7 @@ def normalised_excitation(raw, fs: float, mvc_raw, **kw):
 # ----------------------------------------------------------------- synthetic sEMG (demo)
 
 
-def synthetic_semg(activation_profile, fs: float, seed: int, amplitude: float = 1e-3,
+def synthetic_semg(activation_profile, fs: float, seed: int, amplitude: float | np.ndarray = 1e-3,
                    band=(20.0, 250.0), noise_rms: float = 5e-6):
     """SYNTHETIC raw sEMG (V) for demos and tests; not a physiological model.
 
@@ -338,7 +338,7 @@ def synthetic_semg(activation_profile, fs: float, seed: int, amplitude: float = 
 
 
 def synthetic_mvc(duration: float, fs: float, seed: int, n_channels: int | None = None,
-                  amplitude: float = 1e-3, **kw):
+                  amplitude: float | np.ndarray = 1e-3, **kw):
     """SYNTHETIC raw MVC recording (V): :func:`synthetic_semg` at excitation 1 for
     ``duration`` s. Shape (n,) if ``n_channels`` is None, else (n, n_channels)."""
     n = int(round(float(duration) * float(fs)))
