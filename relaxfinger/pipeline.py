@@ -23,8 +23,7 @@ from typing import Any
 
 import numpy as np
 
-from .certificate.certify import GAP_TOLERANCE
-from .certificate.certify import Certificate as LowerBounds
+from .certificate.certify import GAP_TOLERANCE, CheckedAnswer, LowerBounds
 from .certificate.certify import certify as certify_answer
 from .certificate.check import BOUNDS_TOL, HILL_TOL_N, paper_cost, residuals
 from .certificate.identifiability import beta_intervals
@@ -238,8 +237,8 @@ def _lower_bounds(problem: Problem, arms, point, ok, raw: RawSolution) -> LowerB
     for b0 in range(0, n, CERTIFY_BLOCK):
         b = slice(b0, min(n, b0 + CERTIFY_BLOCK))
         AF, Aw = lifted_matrices(arms[b], problem.params)
-        parts.append(certify_answer(problem.theta[b], problem.mext[b], AF, Aw, problem.params, F[b], a[b], e[b],
-                                    beta[b], ok[b], lam=lam[b]))
+        parts.append(certify_answer(problem.theta[b], problem.mext[b], AF, Aw, problem.params,
+                                    CheckedAnswer(F[b], a[b], e[b], beta[b], ok[b], lam=lam[b])))
         progress.passed("certified", b.stop - b.start)
     if len(parts) == 1:
         return parts[0]

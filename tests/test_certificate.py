@@ -11,17 +11,17 @@ from pathlib import Path
 import numpy as np
 import pytest
 from scipy.optimize import linprog
+from test_bounds import random_problem
 
-from relaxfinger.certificate.bounds import exact_dual_bound, inner_minimum
+from relaxfinger.certificate.bounds import Box, exact_dual_bound, inner_minimum
+from relaxfinger.formulation.relaxation import relax
+from relaxfinger.io.problem import load_problem, problem_from_arrays
+from relaxfinger.methods.base import NlpOptions, Options
 from relaxfinger.model.extensor import lifted_matrices
 from relaxfinger.model.geometry import moment_arms
 from relaxfinger.model.muscle import max_force_ratio
 from relaxfinger.model.params import DEFAULT
-from relaxfinger.io.problem import load_problem, problem_from_arrays
-from relaxfinger.formulation.relaxation import relax
 from relaxfinger.pipeline import solve
-from relaxfinger.methods.base import NlpOptions, Options
-from test_bounds import random_problem
 
 ROOT = Path(__file__).resolve().parents[1]
 GAP = 1e-6
@@ -67,7 +67,7 @@ def _G(a, e, c, ia):
 @pytest.mark.parametrize("c", [*(pytest.param(c, marks=pytest.mark.slow) for c in (-4.0, -2.0, -0.7, 0.0, 0.3)),
                                -0.05, 5.0])
 def test_inner_minimum_brackets_a_brute_force_minimum(c):
-    """lower ≤ the least G on a dense (a, ε) grid (a feasible value) ≤ ... and the grid's
+    """Lower ≤ the least G on a dense (a, ε) grid (a feasible value) ≤ ... and the grid's
     least value is within its resolution of upper; also restricted to a force window."""
     e = np.linspace(-0.5, 0.5, 4001)[:, None]
     a = np.linspace(0.0, 1.0, 1001)[None, :]
@@ -77,8 +77,8 @@ def test_inner_minimum_brackets_a_brute_force_minimum(c):
             top = max_force_ratio(DEFAULT)[i] if hi is None else hi
             feas = (X >= lo) & (X <= top)
             brute = G[feas].min()
-            low, up, x = inner_minimum(np.array([c]), np.array([i]), DEFAULT, lo=np.array([lo]),
-                                       hi=np.array([top]), tol=1e-13)
+            box = Box(lo=np.array([lo]), hi=np.array([top]))
+            low, up, x = inner_minimum(np.array([c]), np.array([i]), DEFAULT, box, tol=1e-13)
             assert low[0] <= brute + 1e-15, (i, lo, hi)
             assert low[0] <= up[0] <= brute + 1e-15
             assert up[0] - low[0] <= 1e-11
@@ -168,8 +168,9 @@ def test_certificates_are_valid_against_slsqp_and_ipopt_multistart(near_capacity
 
 @pytest.mark.slow
 def test_near_capacity_postures_close_at_the_dual_stage():
-    """Five postures at 99–99.9 % of capacity where a muscle sits a hair below its
-    capacity (φ' grows without bound there). With φ' of the model (a ≤ 1) the polish
+    """Five postures at 99–99.9 % of capacity, a muscle a hair below its capacity.
+
+    There φ' grows without bound. With φ' of the model (a ≤ 1) the polish
     reaches the optimum itself — within 1e-9 of the capacity for some muscles — so the
     dual bound at its multipliers closes the gap: every posture is certified at the
     dual stage, and no bound lies above a feasible point of 8-start SLSQP. (With the
@@ -184,7 +185,7 @@ def test_near_capacity_postures_close_at_the_dual_stage():
         assert p["certificate"]["closed_by"] == "dual" and p["certified_kkt"]
         assert p["gap"] <= 1e-9
     multistart = solve(problem, "slsqp", Options(nlp=NlpOptions(starts=8, seed=0)), certify=False).multistart
-    for p, runs in zip(doc["postures"], multistart):
+    for p, runs in zip(doc["postures"], multistart, strict=True):
         for run in runs:
             if run["feasible"]:
                 assert run["cost"] >= p["lower_bound"] * (1 - 1e-12)
@@ -193,10 +194,10 @@ def test_near_capacity_postures_close_at_the_dual_stage():
 def test_branch_and_bound_finds_the_global_optimum_from_a_poor_local_one():
     """Table 2 from SLSQP's worst local optimum of 20 random starts: the search over
     force ratios finds the certified optimum and closes the gap."""
-    from relaxfinger.certificate.branch import branch_and_bound
+    from relaxfinger.certificate.branch import KKTPoint, branch_and_bound
 
     problem, AF, Aw, optimum, F, _, eps, beta, lam = _table2_poor_local_optimum()
-    bb = branch_and_bound(AF[0], Aw[0], problem.mext[0], DEFAULT, F / DEFAULT.fmax, beta, eps, lam)
+    bb = branch_and_bound(AF[0], Aw[0], problem.mext[0], DEFAULT, KKTPoint(F / DEFAULT.fmax, beta, eps, lam))
     assert bb.improved and bb.closed
     assert bb.cost == pytest.approx(optimum, rel=1e-9)
     assert bb.lower <= optimum and (bb.cost - bb.lower) / bb.cost <= GAP
@@ -237,8 +238,8 @@ def _multistart_points(problem, k, starts: int, seed: int):
     installed) reaches at posture k from the neutral start and ``starts`` random ones,
     kept where relaxfinger's independent checks (relaxfinger.certificate.check) pass them."""
     from relaxfinger.certificate.check import paper_cost, residuals
-    from relaxfinger.model.muscle import hill_force
     from relaxfinger.formulation.direct_nlp import PostureNLP
+    from relaxfinger.model.muscle import hill_force
 
     AF, Aw = lifted_matrices(problem.moment_arms_m[k:k + 1], DEFAULT)
     nlp = PostureNLP(AF[0], Aw[0], problem.mext[k], DEFAULT)
@@ -299,8 +300,8 @@ def _table2_poor_local_optimum():
     """Table 2 and SLSQP's worst local optimum of 20 random starts (more than 1 % above
     the certified optimum): (problem, AF, Aw, optimum cost, F, a, ε, β, λ at the point)."""
     from relaxfinger.certificate.bounds import stationarity_multipliers
-    from relaxfinger.model.muscle import hill_force, invert_force
     from relaxfinger.formulation.direct_nlp import PostureNLP
+    from relaxfinger.model.muscle import hill_force, invert_force
 
     problem = load_problem(ROOT / "problems" / "table2.toml")
     ref = solve(problem).postures[0]
@@ -323,34 +324,36 @@ def test_branch_and_bound_keeps_nodes_open_when_highs_stops_early():
     poor local optimum the search must then neither drop the nodes as empty (which
     made the poor point's cost its 'bound', above the optimum, and the gap 'closed')
     nor claim a bound above the optimum; the nodes stay open and are counted."""
-    from relaxfinger.certificate.branch import branch_and_bound
+    from relaxfinger.certificate.branch import KKTPoint, SearchLimits, branch_and_bound
 
     problem, AF, Aw, optimum, F, act, eps, beta, lam = _table2_poor_local_optimum()
-    bb = branch_and_bound(AF[0], Aw[0], problem.mext[0], DEFAULT, F / DEFAULT.fmax, beta, eps, lam,
-                          max_nodes=20, lp_options={"maxiter": 1})
+    start = KKTPoint(F / DEFAULT.fmax, beta, eps, lam)
+    bb = branch_and_bound(AF[0], Aw[0], problem.mext[0], DEFAULT, start,
+                          SearchLimits(max_nodes=20, lp_options={"maxiter": 1}))
     assert bb.unresolved == bb.nodes > 0
-    assert "iteration limit" in bb.lp_message.lower()
+    assert bb.lp_message is not None and "iteration limit" in bb.lp_message.lower()
     assert not bb.closed
     assert bb.lower <= optimum * (1 + 1e-12)
     # With HiGHS unhindered the same search closes the gap (the LPs are solvable).
-    full = branch_and_bound(AF[0], Aw[0], problem.mext[0], DEFAULT, F / DEFAULT.fmax, beta, eps, lam)
+    full = branch_and_bound(AF[0], Aw[0], problem.mext[0], DEFAULT, start)
     assert full.closed and full.unresolved == 0
 
 
 def test_certificate_reports_the_lp_failure_as_the_reason_for_its_gap():
     """The same through the certificate: the gap is reported with HiGHS's reason, and the
     bound stays a bound (at most the optimum)."""
-    from relaxfinger.certificate.certify import certify
+    from relaxfinger.certificate.certify import CheckedAnswer, SearchLimits, certify
 
     problem, AF, Aw, optimum, F, act, eps, beta, lam = _table2_poor_local_optimum()
-    cert = certify(problem.theta, problem.mext, AF, Aw, DEFAULT, F[None], act[None], eps[None], beta[None],
-                   np.array([True]), max_nodes=8, lp_options={"maxiter": 1})
+    cert = certify(problem.theta, problem.mext, AF, Aw, DEFAULT,
+                   CheckedAnswer(F[None], act[None], eps[None], beta[None], np.array([True])),
+                   SearchLimits(max_nodes=8, lp_options={"maxiter": 1}))
     assert cert.lower[0] <= optimum * (1 + 1e-12)
     if cert.stage[0] is None:
         assert "HiGHS" in cert.reason[0] and "iteration limit" in cert.reason[0].lower()
     else:
         # The refinement alone found the optimum and closed the gap, before any LP.
-        assert cert.stage[0] == "refinement" and cert.nodes[0] == 0
+        assert cert.stage[0] == "refinement" and cert.nodes is not None and cert.nodes[0] == 0
 
 
 def test_branch_and_bound_root_box_covers_the_capacity():
@@ -368,7 +371,7 @@ def test_branch_and_bound_root_box_covers_the_capacity():
     at_cap = invert_force(cap)
     assert np.all(at_cap.feasible) and np.all((at_cap.activation == 1.0) | (at_cap.branch == 3))
     c = np.full(6, -1000.0)
-    lower, _, _ = inner_minimum(c, np.arange(6), DEFAULT, lo=lo, hi=hi, tol=1e-12 * 1000.0)
+    lower, _, _ = inner_minimum(c, np.arange(6), DEFAULT, Box(lo=lo, hi=hi), tol=1e-12 * 1000.0)
     value = at_cap.phi + c * cap
     assert np.all(lower <= value + 1e-12 * np.abs(value)), (lower - value) / np.abs(value)
 
@@ -421,7 +424,7 @@ def test_strain_range_restricts_the_inner_minimum():
     a = np.linspace(0.0, 1.0, 2001)[None, :]
     X, G = _G(a, e, c[0], DEFAULT.ia[2])
     brute = G[(X >= 0) & (X <= hi[1, 2])].min()
-    low, up, _ = inner_minimum(c, np.array([2]), DEFAULT, tol=1e-13, eps_range=(np.array([et]), np.array([0.5])))
+    low, up, _ = inner_minimum(c, np.array([2]), DEFAULT, Box(eps_lo=np.array([et]), eps_hi=np.array([0.5])), tol=1e-13)
     assert low[0] <= brute + 1e-15 and brute - low[0] <= 1e-4
     assert up[0] - low[0] <= 1e-11
     free, _, _ = inner_minimum(c, np.array([2]), DEFAULT, tol=1e-13)

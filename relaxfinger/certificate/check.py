@@ -15,7 +15,7 @@ import numpy as np
 from ..model.extensor import band_tensions
 from ..model.geometry import moment_arms
 from ..model.muscle import active_force_length, passive_force_length
-from ..model.params import BETA_INDEX, MOMENT_ARMS, Parameters
+from ..model.params import BETA_COLUMNS, MOMENT_ARMS, Parameters
 
 _I = {name: k for k, name in enumerate(MOMENT_ARMS)}
 
@@ -52,13 +52,14 @@ class Residuals:
     equilibrium_tol_Nm: np.ndarray | float = EQUILIBRIUM_TOL_NM
 
     def passed(self) -> np.ndarray:
+        """Where every check holds, per posture (n,)."""
         ok = ((self.equilibrium_Nm <= self.equilibrium_tol_Nm) & (self.hill_N <= HILL_TOL_N)
               & (self.bounds <= BOUNDS_TOL))
         return ok & np.isfinite(self.equilibrium_Nm) & np.isfinite(self.hill_N) & np.isfinite(self.bounds)
 
 
 def joint_moments(theta, force, beta, params: Parameters) -> np.ndarray:
-    """Joint moments (N·m) the muscles make, from the band tensions and the moment arms:
+    """Joint moments (N·m) the muscles make, from the band tensions and the moment arms.
 
     DIP = FDP r − TE r_TE;  PIP = FDP r + FDS r − RB r_RB − UB r_UB − ES r_ES;
     MCP = FDP r + FDS r + LU r + RI r + UI r − EDC r_EDC."""
@@ -81,12 +82,13 @@ def residuals(theta, mext, force, activation, strain, beta, params: Parameters) 
     e = np.asarray(strain, dtype=float)
     b = np.nan_to_num(np.asarray(beta, dtype=float), nan=0.0)
     eq = np.max(np.abs(joint_moments(theta, F, b, params) + mext), axis=-1)
-    hill_F = params.fmax * (a * active_force_length(e, params.ia) + passive_force_length(e, params.passive_b1, params.passive_b2))
+    hill_F = params.fmax * (a * active_force_length(e, params.ia)
+                            + passive_force_length(e, params.passive_b1, params.passive_b2))
     hill = np.max(np.abs(F - hill_F), axis=-1)
     viol = np.zeros(F.shape[:-1])
     for v in (-a, a - 1, np.abs(e) - params.strain_max, -F / params.fmax):
         viol = np.maximum(viol, np.max(np.where(np.isnan(v), np.inf, v), axis=-1))
-    with_force = F[..., list(BETA_INDEX)] > 0
+    with_force = F[..., BETA_COLUMNS] > 0
     bv = np.maximum(-b, b - params.beta_max)
     viol = np.maximum(viol, np.max(np.where(with_force, bv, 0.0), axis=-1))
     return Residuals(equilibrium_Nm=eq, hill_N=hill, bounds=np.maximum(viol, 0.0),

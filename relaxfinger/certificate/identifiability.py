@@ -40,15 +40,15 @@ candidate is kept when its scaled residual is ≤ ``tol`` and it lies within
 
 from __future__ import annotations
 
+import warnings
 from itertools import combinations, product
 from typing import NamedTuple
-import warnings
 
 import numpy as np
 
 from ..model.extensor import lifted_matrices
 from ..model.geometry import moment_arms
-from ..model.params import BETA_INDEX, DEFAULT, Parameters
+from ..model.params import BETA_COLUMNS, BETA_INDEX, DEFAULT, Parameters
 
 __all__ = ["BalanceInfo", "beta_intervals", "beta_identified"]
 
@@ -136,7 +136,7 @@ def _extremes(B, b, u, tol, chunk: int = 2048):
     parts = [_extremes_chunk(B[s:s + chunk], b[s:s + chunk], u, tol) for s in range(0, B.shape[0], chunk)]
     if not parts:
         return np.full((0, _NB), np.inf), np.full((0, _NB), -np.inf), np.zeros(0, dtype=bool)
-    return tuple(np.concatenate(v) for v in zip(*parts))
+    return tuple(np.concatenate(v) for v in zip(*parts, strict=True))
 
 
 def _extremes_chunk(B, b, u, tol):
@@ -237,7 +237,7 @@ def beta_intervals(theta, force, mext, params: Parameters = DEFAULT, tol: float 
     u = np.asarray(params.beta_max, dtype=float)
 
     AF, Aw = lifted_matrices(moment_arms(theta, params), params)
-    Fsel = F[:, list(BETA_INDEX)]
+    Fsel = F[:, BETA_COLUMNS]
     B = Aw[:, :2, :] * Fsel[:, None, :]  # (n, 2, 4), N·m per unit β
     known = np.einsum("nij,nj->ni", AF, F) + mext  # (n, 3), N·m
     b = -known[:, :2]

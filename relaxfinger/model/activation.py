@@ -310,14 +310,15 @@ def normalised_excitation(raw, fs: float, mvc_raw, **kw):
 # ----------------------------------------------------------------- synthetic sEMG (demo)
 
 
-def synthetic_semg(activation_profile, fs: float, seed: int, amplitude: float = 1e-3,
+def synthetic_semg(activation_profile, fs: float, seed: int, amplitude: float | np.ndarray = 1e-3,
                    band=(20.0, 250.0), noise_rms: float = 5e-6):
     """SYNTHETIC raw sEMG (V) for demos and tests; not a physiological model.
 
     Gaussian noise band-limited to ``band`` Hz (where surface EMG power mostly lies; high
     cut capped at 0.45 fs), scaled to RMS ``amplitude`` V at excitation 1, multiplied sample
     by sample by ``activation_profile`` (shape (n,) or (n, k), in [0, 1], at ``fs`` Hz),
-    plus white noise of RMS ``noise_rms`` V (the amplifier floor). Deterministic for a given ``seed``. Returns the profile's shape.
+    plus white noise of RMS ``noise_rms`` V (the amplifier floor). Deterministic for a given ``seed``.
+    Returns the profile's shape.
     """
     prof = _as_signal(activation_profile, "activation profile")
     fs = float(fs)
@@ -337,7 +338,7 @@ def synthetic_semg(activation_profile, fs: float, seed: int, amplitude: float = 
 
 
 def synthetic_mvc(duration: float, fs: float, seed: int, n_channels: int | None = None,
-                  amplitude: float = 1e-3, **kw):
+                  amplitude: float | np.ndarray = 1e-3, **kw):
     """SYNTHETIC raw MVC recording (V): :func:`synthetic_semg` at excitation 1 for
     ``duration`` s. Shape (n,) if ``n_channels`` is None, else (n, n_channels)."""
     n = int(round(float(duration) * float(fs)))

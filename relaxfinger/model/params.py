@@ -10,8 +10,9 @@ from __future__ import annotations
 
 import dataclasses
 from dataclasses import dataclass, field
+from functools import cached_property
 from types import MappingProxyType
-from typing import Any, Mapping
+from typing import Any, Callable, Hashable, Mapping, TypeVar
 
 import numpy as np
 
@@ -96,6 +97,9 @@ SOURCES: Mapping[str, str] = MappingProxyType({
     "emg_delay": "estimate (electromechanical delay)",
 })
 
+#: The constants of the muscles' Hill curves (force-length laws and strain bound): all
+#: that :meth:`Parameters.derived` values may depend on.
+HILL_CONSTANTS = ("ia", "passive_b1", "passive_b2", "strain_max")
 #: Per-muscle quantities that the ``[model]`` table may override by muscle name.
 PER_MUSCLE = ("fmax", "l0", "ia", "shape_A")
 #: Per-segment quantities that the ``[model]`` table may override by segment name.
@@ -126,11 +130,13 @@ class PhysicalRange:
     why: str = ""
 
     def contains(self, v: float) -> bool:
+        """Whether the value ``v`` (SI units) lies in the range."""
         above = v > self.lo if self.lo_open else v >= self.lo
         below = v < self.hi if self.hi_open else v <= self.hi
         return above and below
 
     def interval(self) -> str:
+        """The range as text, e.g. ``1…500 N`` or ``(0, ∞)``."""
         unit = f" {self.unit}" if self.unit else ""
         if not (self.lo_open or self.hi_open):
             return f"{self.lo:g}\u2026{self.hi:g}{unit}"
@@ -188,6 +194,9 @@ PHYSICAL_RANGES: Mapping[str, PhysicalRange] = MappingProxyType({
 })
 #: Largest moment-arm geometry h, |d| a problem file may give, m (An et al. 1979: 2-17 mm).
 MOMENT_ARM_LIMIT_M = 0.05
+
+
+_T = TypeVar("_T")
 
 
 def _frozen(values) -> np.ndarray:
@@ -260,6 +269,40 @@ class Parameters:
             bad = "passive_b1" if not self.passive_b1 > 0 else "passive_b2"
             raise ValueError(f"{bad} must be positive: {CERTIFICATE_PASSIVE}")
 
+    @cached_property
+    def _derived_values(self) -> dict[Hashable, Any]:
+        # Not a field: it holds what the Hill constants determine. A copy made by
+        # replace (or with_overrides) that leaves them as they are shares it; any other
+        # new instance starts empty.
+        return {}
+
+    def derived(self, compute: Callable[..., _T], *args: Hashable) -> _T:
+        """``compute(self, *args)``, computed on first use and kept, read-only, with this
+        parameter set: the values the muscles' Hill constants (:data:`HILL_CONSTANTS`)
+        fix once (capacities, the critical points of f + fp, the LP's samples of φ, the
+        quadratic floor), which every solve with these parameters asks for again.
+        ``compute`` must depend on those constants only: :meth:`replace` hands the values
+        on to a copy with the same constants (a sweep's samples that vary Fmax or the
+        moment arms). The callers fix ``compute`` and ``args`` (a handful of keys), so
+        what is kept does not grow with the solves."""
+        store = self._derived_values
+        key = (compute, args)
+        if key not in store:
+            value = compute(self, *args)
+            for a in value if isinstance(value, tuple) else (value,):
+                if isinstance(a, np.ndarray):
+                    a.setflags(write=False)
+            store[key] = value
+        return store[key]
+
+    def replace(self, **changes: Any) -> "Parameters":
+        """:func:`dataclasses.replace` that keeps the values :meth:`derived` has computed
+        where ``changes`` leave the Hill constants (:data:`HILL_CONSTANTS`) as they are."""
+        new = dataclasses.replace(self, **changes)
+        if all(np.array_equal(getattr(new, name), getattr(self, name)) for name in HILL_CONSTANTS):
+            new.__dict__["_derived_values"] = self._derived_values
+        return new
+
     @property
     def muscle_length(self) -> np.ndarray:
         """Optimal muscle-belly length l0 / ia per muscle, m: the length the strain ε is a
@@ -297,14 +340,15 @@ class Parameters:
                 arms = dict(self.moment_arms)
                 for name, spec in value.items():
                     if name not in MOMENT_ARMS:
-                        raise KeyError(f"model.moment_arms.{name}: unknown moment arm; expected one of {', '.join(MOMENT_ARMS)}")
+                        raise KeyError(f"model.moment_arms.{name}: unknown moment arm; "
+                                       f"expected one of {', '.join(MOMENT_ARMS)}")
                     arms[name] = _moment_arm(f"model.moment_arms.{name}", spec, arms[name])
                 changes[key] = MappingProxyType(arms)
             else:
                 known = ", ".join(PER_MUSCLE + PER_SEGMENT + SCALARS + ("moment_arms",))
                 raise KeyError(f"model.{key}: unknown parameter; expected one of {known}")
         try:
-            return dataclasses.replace(self, **changes)
+            return self.replace(**changes)
         except ValueError as exc:
             raise ValueError(f"model: {exc}") from None
 
@@ -312,13 +356,13 @@ class Parameters:
         """A JSON-ready view, SI units, with moment arms as {law, h, d}."""
         out: dict[str, Any] = {}
         for name in PER_MUSCLE:
-            out[name] = dict(zip(MUSCLES, map(float, getattr(self, name))))
+            out[name] = dict(zip(MUSCLES, map(float, getattr(self, name)), strict=True))
         for name in PER_SEGMENT:
-            out[name] = dict(zip(SEGMENTS, map(float, getattr(self, name))))
+            out[name] = dict(zip(SEGMENTS, map(float, getattr(self, name)), strict=True))
         for name in SCALARS:
             out[name] = float(getattr(self, name))
         out["band_fractions"] = list(self.band_fractions)
-        out["beta_max"] = dict(zip(BETA_MUSCLES, map(float, self.beta_max)))
+        out["beta_max"] = dict(zip(BETA_MUSCLES, map(float, self.beta_max), strict=True))
         out["moment_arms"] = {n: {"law": a.law, "h": a.h, "d": a.d} for n, a in self.moment_arms.items()}
         return out
 
