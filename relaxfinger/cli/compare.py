@@ -1,0 +1,101 @@
+"""``relaxfinger compare``: methods, QP solvers, tolerances and starts against the
+certified optimum."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+from ..io.problem import load_problem
+from .common import (
+    EXIT_OK,
+    OUT_FOLDER,
+    CLIError,
+    Command,
+    out_folder_argument,
+    quiet_argument,
+    solver_output_to_stderr,
+)
+
+_COMPARE_DESCRIPTION = """\
+Run every method x QP solver x tolerance x start on every posture of the problems and
+compare them against the certified optimum (the default pipeline with its certificate,
+run once per problem). Success is judged by relaxfinger's own checks, not by a solver's
+status. DIR gets report.md and report.html (a table per configuration: success rate,
+share at the certified optimum, gaps, largest residuals, shifted geometric mean time with
+a 10 ms shift and failures at the time limit, iterations; a Dolan-More performance
+profile; gap histograms), runs.csv (every run and posture), summary.json and
+manifest.json. Two runs give the same runs.csv apart from the time_s column.
+
+QP solvers apply to the alternating method, tolerances to slsqp and ipopt (ftol / tol);
+starts: warm (each posture from the previous one) and cold. A known QP solver that is not
+installed, or ipopt without CasADi, is listed as skipped.
+
+examples:
+  relaxfinger compare problems/bench/*.toml --out reports/compare
+  relaxfinger compare problems/table2.toml --methods alternating,slsqp --qp-solvers CLARABEL,OSQP --out cmp
+"""
+
+
+def _csv_list(text: str) -> list[str]:
+    return [t.strip() for t in text.split(",") if t.strip()]
+
+
+def _compare_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument("problems", nargs="+", metavar="PROBLEM", help="problem files (TOML)")
+    p.add_argument("--methods", default="alternating,lifted,slsqp,ipopt", metavar="M,...",
+                   help="methods to compare (default: alternating,lifted,slsqp,ipopt)")
+    p.add_argument("--qp-solvers", default="CLARABEL,OSQP,SCS", metavar="S,...",
+                   help="QP solvers of the alternating method (default: CLARABEL,OSQP,SCS)")
+    p.add_argument("--tolerances", default="1e-8,1e-12", metavar="T,...",
+                   help="tolerances of slsqp and ipopt (default: 1e-8,1e-12)")
+    p.add_argument("--starts", default="warm,cold", metavar="S,...", help="warm, cold (default: both)")
+    p.add_argument("--time-limit", type=float, default=10.0, metavar="SECONDS",
+                   help="time a failure counts for, per posture (default 10)")
+    out_folder_argument(p, "the comparison")
+    quiet_argument(p, "no progress lines")
+
+
+def _run_compare(args: argparse.Namespace) -> int:
+    from ..pipeline import UsageError
+    from ..studies.compare import configurations, write_comparison
+
+    for path in args.problems:
+        load_problem(path)  # bad input is reported before anything runs
+    try:
+        tolerances = [float(t) for t in _csv_list(args.tolerances)]
+    except ValueError:
+        raise CLIError(f"--tolerances must be numbers, got {args.tolerances!r}") from None
+    if not all(t > 0 for t in tolerances):
+        raise CLIError("--tolerances must be positive")
+    if not args.time_limit > 0:
+        raise CLIError(f"--time-limit must be positive, got {args.time_limit}")
+    out = Path(args.out)
+    try:
+        configs, skipped = configurations(_csv_list(args.methods), _csv_list(args.qp_solvers), tolerances,
+                                          _csv_list(args.starts))
+    except UsageError as exc:
+        raise CLIError(str(exc)) from None
+    if not configs:
+        raise CLIError("nothing to compare: --methods, --qp-solvers, --tolerances and --starts leave no "
+                       "configuration to run" + (f" (skipped: {'; '.join(f'{n}: {w}' for n, w in skipped)})"
+                                                 if skipped else ""))
+    progress = None if args.quiet else (lambda msg: (sys.stderr.write(f"compare: {msg}\n"), sys.stderr.flush()))
+    with solver_output_to_stderr():
+        summary = write_comparison(args.problems, configs, skipped, out, args.time_limit,
+                                   command_line=args.command_line, progress=progress)
+    if not args.quiet:
+        for name, why in skipped:
+            sys.stderr.write(f"skipped: {name}: {why}\n")
+        sys.stderr.write(f"comparison of {len(summary)} configurations in {out}\n")
+    return EXIT_OK
+
+
+COMMAND = Command(
+    help="compare methods, QP solvers, tolerances and starts against the certified optimum",
+    description=_COMPARE_DESCRIPTION,
+    add_arguments=_compare_arguments,
+    run=_run_compare,
+    outputs=(OUT_FOLDER,),
+)

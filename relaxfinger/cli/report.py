@@ -1,0 +1,103 @@
+"""``relaxfinger report``: solve a problem and write its report folder."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+from ..io.problem import load_problem
+from .common import (
+    EXIT_INCOMPLETE,
+    EXIT_OK,
+    OUT_FOLDER,
+    CLIError,
+    Command,
+    method_and_options,
+    method_argument,
+    out_folder_argument,
+    problem_argument,
+    quiet_argument,
+    say,
+    solver_output_to_stderr,
+    why_incomplete,
+)
+
+_REPORT_DESCRIPTION = """\
+Solve a problem and write a self-contained report into a folder: index.html (figures
+embedded; opens offline), report.md with the figures beside it as PNG, results.json (the
+result document of 'solve --json'), results.csv (tidy) and one wide CSV per quantity,
+the OpenSim Storage files <name>_StaticOptimization_force.sto and
+<name>_StaticOptimization_activation.sto (time: the motion's time for a .mot input, else
+the posture index), and manifest.json (package and solver versions, options, seeds, CPU,
+SHA-256 of the input, the command line). The report has the inputs and parameters with
+their sources, forces, activations, strains, length changes and neural activations
+against the posture index (0-based) or the motion's time (the paper's Fig. 9), beta
+with the bands of beta over all optimal solutions, cost, proven lower bound and gap,
+residuals and solver statistics, the paper's Table 2 beside ours for a one-posture
+problem, and the warnings. A posture without an answer (infeasible or failed) is a gap
+marked by a red cross in every figure and NaN (CSV: empty) in the wide exports. With --emg and --mvc, also the sEMG
+comparison of the paper's Fig. 11: the recording's neural activations (processing chain
+and Eq. 10 filter, averaged per posture) beside the model's, each normalised to its
+maximum, with Pearson r and RMSE per muscle (input format: docs/emg.md). Files are
+written to a temporary folder and moved into DIR at the end: a failed run leaves DIR as
+it was.
+
+exit status: 0 every posture optimal; 1 report written but some posture infeasible or
+failed; 2 bad input.
+
+examples:
+  relaxfinger report problems/closing_opening.toml --out reports/closing_opening
+  relaxfinger report problems/table2.toml --out reports/table2 --method lifted
+"""
+
+
+def _report_arguments(p: argparse.ArgumentParser) -> None:
+    problem_argument(p)
+    out_folder_argument(p, "the report")
+    method_argument(p)
+    p.add_argument("--qp-solver", default=None, metavar="S", help="QP solver of the alternating method")
+    p.add_argument("--emg", default=None, metavar="CSV",
+                   help="raw sEMG recording to compare with (columns time, posture, and muscles such as FDP, FDS, EDC)")
+    p.add_argument("--mvc", default=None, metavar="CSV",
+                   help="MVC recording for --emg (columns time and the same muscles)")
+    quiet_argument(p)
+
+
+def _run_report(args: argparse.Namespace) -> int:
+    from ..pipeline import solve
+    from ..render.report import write_report
+
+    problem = load_problem(args.problem)
+    out = Path(args.out)
+    method, options = method_and_options(problem, args, {"qp_solver": args.qp_solver})
+    if (args.emg is None) != (args.mvc is None):
+        raise CLIError("--emg and --mvc go together: the recording and its MVC recording")
+    with solver_output_to_stderr():
+        result = solve(problem, method, options)
+        emg = None
+        if args.emg:
+            from ..studies.emg import EmgError, compare
+            try:
+                emg = compare(result, args.emg, args.mvc, problem.params)
+            except EmgError as exc:
+                raise CLIError(str(exc)) from None
+        names = write_report(problem, result, out, input_path=args.problem,
+                             command_line=args.command_line, emg=emg,
+                             emg_files=(args.emg, args.mvc) if args.emg else ())
+    if not args.quiet:
+        c = result.counts
+        sys.stderr.write(f"{problem.name}: report in {out} ({len(names)} files); {c['optimal']} optimal, "
+                         f"{c['infeasible']} infeasible, {c['failed']} failed\n")
+    elif not result.all_optimal:
+        say(why_incomplete(result))
+    return EXIT_OK if result.all_optimal else EXIT_INCOMPLETE
+
+
+COMMAND = Command(
+    help="solve and write a report folder: HTML, Markdown, figures, CSV, OpenSim .sto, manifest",
+    description=_REPORT_DESCRIPTION,
+    add_arguments=_report_arguments,
+    run=_run_report,
+    outputs=(OUT_FOLDER,),
+)
