@@ -184,7 +184,8 @@ def _chunks_on_dask(client, problem, method, options, certify, bounds, bar, task
 
 
 def solve(problem, method: str = "alternating", options: SolverOptions | None = None,
-          certify: bool = True, *, chunk_size: int = CHUNK_SIZE, client=None, on_chunk=None) -> SolveResult:
+          certify: bool = True, *, workspace=None, chunk_size: int = CHUNK_SIZE, client=None,
+          on_chunk=None) -> SolveResult:
     """Solve every posture of ``problem`` (a :class:`~relaxfinger.io.problem.Problem`) with
     ``method`` and validate the answers; with ``certify`` (the default) every optimal
     posture also gets a proven lower bound on its global optimum. Raises

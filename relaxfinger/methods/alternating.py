@@ -225,6 +225,11 @@ def stacked_subproblems(n: int) -> StackedSubproblems:
     return _CACHE[n]
 
 
+def built_stack(workspace, n: int) -> StackedSubproblems:
+    """The stacked QPs for n postures kept in ``workspace`` (built if absent)."""
+    return workspace.get(("alternating", n), lambda: stacked_subproblems(n))
+
+
 def forget_stacks() -> None:
     """Drop the built stacks (their memory; the next solve builds and canonicalises them
     again, and times that). Answers do not depend on it: a chunk's stack size and padding
