@@ -12,7 +12,8 @@ from pathlib import Path
 import pytest
 
 from relaxfinger.cli import main
-from relaxfinger.studies.compare import COLUMNS, configurations, rows_csv, run_comparison, shifted_geometric_mean
+from relaxfinger.render.compare_report import rows_csv
+from relaxfinger.studies.compare import COLUMNS, configurations, run_comparison, shifted_geometric_mean
 from relaxfinger.io.problem import load_problem
 from relaxfinger.pipeline import solve
 

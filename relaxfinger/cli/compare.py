@@ -59,7 +59,8 @@ def _compare_arguments(p: argparse.ArgumentParser) -> None:
 
 def _run_compare(args: argparse.Namespace) -> int:
     from ..pipeline import UsageError
-    from ..studies.compare import configurations, write_comparison
+    from ..render.compare_report import write_comparison
+    from ..studies.compare import compare, configurations
 
     for path in args.problems:
         load_problem(path)  # bad input is reported before anything runs
@@ -83,12 +84,12 @@ def _run_compare(args: argparse.Namespace) -> int:
                                                  if skipped else ""))
     progress = None if args.quiet else (lambda msg: (sys.stderr.write(f"compare: {msg}\n"), sys.stderr.flush()))
     with solver_output_to_stderr():
-        summary = write_comparison(args.problems, configs, skipped, out, args.time_limit,
-                                   command_line=args.command_line, progress=progress)
+        comparison = compare(args.problems, configs, skipped, args.time_limit, progress)
+        write_comparison(comparison, out, command_line=args.command_line)
     if not args.quiet:
         for name, why in skipped:
             sys.stderr.write(f"skipped: {name}: {why}\n")
-        sys.stderr.write(f"comparison of {len(summary)} configurations in {out}\n")
+        sys.stderr.write(f"comparison of {len(comparison.summary)} configurations in {out}\n")
     return EXIT_OK
 
 

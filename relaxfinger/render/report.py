@@ -13,45 +13,26 @@ first and moved into place at the end, so a failed run leaves nothing half-writt
 
 from __future__ import annotations
 
-import base64
-import contextlib
 import hashlib
-import html
 import json
 import os
 import platform
-import re
-import shutil
-import tempfile
 import warnings
-from importlib import metadata
 from pathlib import Path
 
 import numpy as np
 
 from ..io.exports import no_answer, write_exports
-from ..model.params import BETA_MUSCLES, JOINTS, MUSCLES, SOURCES
 from ..io.problem import index_runs
+from ..model.params import BETA_MUSCLES, JOINTS, MUSCLES, SOURCES
+from .common import COLORS, fmt, html_page, manifest_versions, markdown, markdown_table, staged_folder
 
 #: Allouch et al. 2014, Table 2 as printed (docs/model.md §9): forces N, β, neural activations.
 PAPER_TABLE2 = {
-    "force_N": dict(zip(MUSCLES, (0.1113, 0.5098, 0.0061, 0.0105, 0.6557, 0.2094))),
+    "force_N": dict(zip(MUSCLES, (0.1113, 0.5098, 0.0061, 0.0105, 0.6557, 0.2094), strict=True)),
     "beta": {"EDC": 0.5, "LU": 1.0, "RI": 0.0001, "UI": 1.0},
-    "neural_activation": dict(zip(MUSCLES, (0.0, 0.0028, 0.0007, 0.0, 0.0070, 0.0030))),
+    "neural_activation": dict(zip(MUSCLES, (0.0, 0.0028, 0.0007, 0.0, 0.0070, 0.0030), strict=True)),
 }
-
-_COLORS = dict(zip(MUSCLES, ("#1f77b4", "#ff7f0e", "#2ca02c", "#d62728", "#9467bd", "#8c564b")))
-
-
-def _versions() -> dict[str, str]:
-    out = {"python": platform.python_version()}
-    for pkg in ("relaxfinger", "numpy", "scipy", "cvxpy", "clarabel", "osqp", "highspy", "matplotlib", "casadi"):
-        try:
-            out[pkg] = metadata.version(pkg)
-        except metadata.PackageNotFoundError:
-            pass
-    return out
-
 
 def manifest(problem, result, input_path: Path | None, command_line: list[str] | None) -> dict:
     """What reproduces the run: versions, options (tolerances, seeds), machine, input hash."""
@@ -64,11 +45,13 @@ def manifest(problem, result, input_path: Path | None, command_line: list[str] |
         "method": result.method,
         "qp_solver": result.qp_solver,
         "options": result.to_json()["options"],
-        "versions": _versions(),
+        "versions": manifest_versions(),
         "machine": {"platform": platform.platform(), "processor": platform.processor() or platform.machine(),
                     "cpu_count": os.cpu_count()},
     }
 
+
+_TITLE = "relaxfinger report"
 
 # ----------------------------------------------------------------------------- figures
 
@@ -142,26 +125,37 @@ def figures(problem, result, emg=None) -> dict:
     marked by a cross at the foot of each panel."""
     import matplotlib
     matplotlib.use("Agg")
+
+    pos, xlabel = posture_axis(problem)
+    bad = no_answer(result)
+    figs = {"muscles": _muscles_figure(problem, result, pos, xlabel, bad),
+            "beta": _beta_figure(problem, result, pos, xlabel, bad),
+            "certificate": _certificate_figure(problem, result, pos, xlabel, bad)}
+    if emg is not None:
+        figs["emg"] = _emg_figure(emg, pos, xlabel)
+    return figs
+
+
+def _muscles_figure(problem, result, pos, xlabel: str, bad):
+    """Forces, activations, strains, length changes, neural activations and the joint
+    angles against the postures (the paper's Fig. 9)."""
     import matplotlib.pyplot as plt
 
     from ..io.exports import answers
 
     n = problem.n
-    pos, xlabel = posture_axis(problem)
-    bad = no_answer(result)
-    figs = {}
     quantities = [("force_N", "force (N)", 1.0), ("activation", "activation a", 1.0),
                   ("strain", "strain ε", 1.0), ("length_change_m", "length change Δl (mm)", 1e3),
                   ("neural_activation", "neural activation u", 1.0)]
     fig, axes = plt.subplots(3, 2, figsize=(11, 10), constrained_layout=True)
-    for ax, (field, label, scale) in zip(axes.flat, quantities):
+    for ax, (field, label, scale) in zip(axes.flat, quantities, strict=False):
         values = answers(result, field) * scale
         if n == 1:
-            ax.bar(MUSCLES, np.nan_to_num(values[0]), color=[_COLORS[m] for m in MUSCLES])
+            ax.bar(MUSCLES, np.nan_to_num(values[0]), color=[COLORS[m] for m in MUSCLES])
             _no_answer_text(ax, result)
         else:
             for i, m in enumerate(MUSCLES):
-                _line(ax, pos, values[:, i], label=m, color=_COLORS[m], lw=1.6)
+                _line(ax, pos, values[:, i], label=m, color=COLORS[m], lw=1.6)
             _mark_no_answer(ax, pos, bad)
             _x_axis(ax, xlabel)
         ax.set_ylabel(label)
@@ -182,13 +176,20 @@ def figures(problem, result, emg=None) -> dict:
     ax.grid(alpha=0.3)
     fig.suptitle(f"{problem.name}: muscles against {xlabel.split(' ')[0]} (the paper's Fig. 9)"
                  + (f"; {int(bad.sum())} posture(s) without an answer: gaps, red crosses" if bad.any() else ""))
-    figs["muscles"] = fig
+    return fig
+
+
+def _beta_figure(problem, result, pos, xlabel: str, bad):
+    """β of the answer with the band of β over all optimal solutions."""
+    import matplotlib.pyplot as plt
+
+    from ..io.exports import answers
 
     beta = answers(result, "beta")
     bands = np.array([p.beta_interval if p.beta_interval is not None else np.full((4, 2), np.nan)
                       for p in result.postures])
-    colors = [_COLORS[m] for m in BETA_MUSCLES]
-    if n == 1:
+    colors = [COLORS[m] for m in BETA_MUSCLES]
+    if problem.n == 1:
         fig, ax = plt.subplots(figsize=(8, 4), constrained_layout=True)
         x = np.arange(4)
         ax.bar(x, np.nan_to_num(beta[0]), color=colors, alpha=0.8, label="β of the answer")
@@ -203,22 +204,28 @@ def figures(problem, result, emg=None) -> dict:
         ax.set_ylabel("β")
         ax.set_ylim(-0.05, 1.05)
         ax.grid(alpha=0.3)
-    else:
-        # One panel per coefficient: the band of a silent muscle spans its whole box.
-        fig, axes = plt.subplots(1, 4, figsize=(12, 3.6), constrained_layout=True, sharey=True)
-        for j, (ax, m) in enumerate(zip(axes, BETA_MUSCLES)):
-            ax.fill_between(pos, bands[:, j, 0], bands[:, j, 1], color=colors[j], alpha=0.2, lw=0,
-                            label="all optimal β")
-            _line(ax, pos, beta[:, j], color=colors[j], lw=1.8, label="answer")
-            _mark_no_answer(ax, pos, bad)
-            ax.set_title(f"β {m}")
-            _x_axis(ax, xlabel)
-            ax.set_ylim(-0.05, 1.05)
-            ax.grid(alpha=0.3)
-        axes[0].set_ylabel("β")
-        axes[0].legend(fontsize=8)
-    figs["beta"] = fig
+        return fig
+    # One panel per coefficient: the band of a silent muscle spans its whole box.
+    fig, axes = plt.subplots(1, 4, figsize=(12, 3.6), constrained_layout=True, sharey=True)
+    for j, (ax, m) in enumerate(zip(axes, BETA_MUSCLES, strict=True)):
+        ax.fill_between(pos, bands[:, j, 0], bands[:, j, 1], color=colors[j], alpha=0.2, lw=0,
+                        label="all optimal β")
+        _line(ax, pos, beta[:, j], color=colors[j], lw=1.8, label="answer")
+        _mark_no_answer(ax, pos, bad)
+        ax.set_title(f"β {m}")
+        _x_axis(ax, xlabel)
+        ax.set_ylim(-0.05, 1.05)
+        ax.grid(alpha=0.3)
+    axes[0].set_ylabel("β")
+    axes[0].legend(fontsize=8)
+    return fig
 
+
+def _certificate_figure(problem, result, pos, xlabel: str, bad):
+    """Cost and proven lower bound, the relative gap and the equilibrium residual."""
+    import matplotlib.pyplot as plt
+
+    n = problem.n
     cost = np.where(bad, np.nan, [p.cost for p in result.postures])
     lower = np.array([np.nan if p.lower_bound is None else p.lower_bound for p in result.postures])
     with np.errstate(divide="ignore", invalid="ignore"):
@@ -247,39 +254,31 @@ def figures(problem, result, emg=None) -> dict:
     if np.isfinite(eq).any():
         axes[2].set_yscale("log")
     axes[0].legend(fontsize=9)
-    figs["certificate"] = fig
-    if emg is not None:
-        k = len(emg.muscles)
-        fig, axes = plt.subplots(1, k, figsize=(4 * k, 3.6), constrained_layout=True, squeeze=False)
-        for j, (ax, m) in enumerate(zip(axes[0], emg.muscles)):
-            x = pos[emg.postures]
-            ax.plot(x, emg.model[:, j], "o-", color=_COLORS[m], label="model")
-            ax.plot(x, emg.experiment[:, j], "s--", color="k", label="sEMG" + (" (SYNTHETIC)" if emg.synthetic else ""))
-            ax.set_title(f"{m}: r = {emg.pearson_r[m]:.2f}, RMSE = {emg.rmse[m]:.2f}")
-            _x_axis(ax, xlabel)
-            ax.set_ylim(-0.05, 1.1)
-            ax.grid(alpha=0.3)
-        axes[0][0].set_ylabel("neural activation / its maximum")
-        axes[0][0].legend(fontsize=8)
-        if emg.synthetic:
-            fig.suptitle("SYNTHETIC recording (generated, not measured): the comparison shows the method only")
-        figs["emg"] = fig
-    return figs
+    return fig
+
+
+def _emg_figure(emg, pos, xlabel: str):
+    """The model's neural activations beside the recording's (the paper's Fig. 11)."""
+    import matplotlib.pyplot as plt
+
+    k = len(emg.muscles)
+    fig, axes = plt.subplots(1, k, figsize=(4 * k, 3.6), constrained_layout=True, squeeze=False)
+    for j, (ax, m) in enumerate(zip(axes[0], emg.muscles, strict=True)):
+        x = pos[emg.postures]
+        ax.plot(x, emg.model[:, j], "o-", color=COLORS[m], label="model")
+        ax.plot(x, emg.experiment[:, j], "s--", color="k", label="sEMG" + (" (SYNTHETIC)" if emg.synthetic else ""))
+        ax.set_title(f"{m}: r = {emg.pearson_r[m]:.2f}, RMSE = {emg.rmse[m]:.2f}")
+        _x_axis(ax, xlabel)
+        ax.set_ylim(-0.05, 1.1)
+        ax.grid(alpha=0.3)
+    axes[0][0].set_ylabel("neural activation / its maximum")
+    axes[0][0].legend(fontsize=8)
+    if emg.synthetic:
+        fig.suptitle("SYNTHETIC recording (generated, not measured): the comparison shows the method only")
+    return fig
 
 
 # ----------------------------------------------------------------------------- text
-
-def _table(header, rows) -> list[str]:
-    out = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
-    out += ["| " + " | ".join(str(c) for c in r) + " |" for r in rows]
-    return out
-
-
-def _fmt(v, digits=4) -> str:
-    if v is None or (isinstance(v, float) and not np.isfinite(v)):
-        return "–"
-    return f"{v:.{digits}g}"
-
 
 def _indices(ks: list[int]) -> str:
     """'postures 3, 7–9' (runs joined); the first 20 runs at most."""
@@ -289,73 +288,96 @@ def _indices(ks: list[int]) -> str:
 def _sections(problem, result, files, emg=None) -> list[tuple[str, list[str]]]:
     """(title, Markdown lines) of each section; the HTML is rendered from the same."""
     doc = result.to_json()
-    n = problem.n
-    s = []
-    counts = doc["summary"]
-    gaps = [p["gap"] for p in doc["postures"] if p["gap"] is not None]
-    s.append(("Summary", [
-        f"Problem **{problem.name}**: {problem.description or ''}".strip(),
-        "",
-        f"{n} posture(s); method `{result.method}`" + (f" ({result.qp_solver})" if result.qp_solver else "")
-        + f"; {counts['optimal']} optimal, {counts['infeasible']} infeasible, {counts['failed']} failed; "
-        f"solve time {result.time_s:.3f} s, certificate {doc.get('certificate_time_s', 0.0):.3f} s.",
-        "",
-        f"Largest proven relative gap to the global optimum: {max(gaps):.1e}." if gaps else "No lower bound.",
-    ]))
-    # Inputs and parameters.
-    p = problem.params
-    rows = [(m, _fmt(p.fmax[i]), _fmt(p.l0[i] * 1e3), _fmt(p.ia[i]), _fmt(p.shape_A[i])) for i, m in enumerate(MUSCLES)]
-    lines = _table(["muscle", "Fmax (N)", "l0 (mm)", "ia", "A"], rows)
-    lines += ["", "Sources:", ""] + [f"- `{k}`: {v}" for k, v in SOURCES.items()]
-    theta = np.degrees(problem.theta)
-    lines += ["", f"Joint angles (°): DIP {theta[:, 0].min():.1f}–{theta[:, 0].max():.1f}, "
-              f"PIP {theta[:, 1].min():.1f}–{theta[:, 1].max():.1f}, MCP {theta[:, 2].min():.1f}–{theta[:, 2].max():.1f}; "
-              f"largest external moment {np.abs(problem.mext).max() * 1e3:.3g} N·mm."]
-    s.append(("Inputs and parameters", lines))
-    axis = "the motion's time (s, from the .mot file)" if problem.times is not None else "the posture index (0-based, as in the JSON and CSVs)"
+    s = [("Summary", _summary_lines(problem, result, doc)),
+         ("Inputs and parameters", _input_lines(problem))]
+    axis = ("the motion's time (s, from the .mot file)" if problem.times is not None
+            else "the posture index (0-based, as in the JSON and CSVs)")
     bad = [q["index"] for q in doc["postures"] if q["status"] != "optimal"]
     gaps_note = ([f"Postures without an answer (infeasible or failed: {_indices(bad)}) are gaps in every line and "
                   "a red cross at the foot of each panel; their rows in the wide CSVs and the .sto files are "
                   "empty / NaN."] if bad else [])
-    s.append((f"Muscles against {'time' if problem.times is not None else 'posture'}", [f"Against {axis}."] + ([""] + gaps_note if gaps_note else [])
-              + ["", f"![muscles]({files['muscles']})"]))
+    s.append((f"Muscles against {'time' if problem.times is not None else 'posture'}",
+              [f"Against {axis}."] + ([""] + gaps_note if gaps_note else []) + ["", f"![muscles]({files['muscles']})"]))
     s.append(("Extensor mechanism: β", [
         "β of the answer, and shaded the interval of each β over all optimal solutions (β of a "
         "silent muscle is free).", "", f"![beta]({files['beta']})"]))
     s.append(("Cost, proven lower bound and residuals", [f"![certificate]({files['certificate']})"]))
+    s.append(("Solver statistics", _statistics_lines(doc)))
+    if problem.n == 1:
+        q = doc["postures"][0]
+        rows = [(f"F {m} (N)", fmt(q["force_N"][m]), fmt(PAPER_TABLE2["force_N"][m])) for m in MUSCLES]
+        rows += [(f"β {m}", fmt(q["beta"][m]), fmt(PAPER_TABLE2["beta"][m])) for m in BETA_MUSCLES]
+        rows += [(f"u {m}", fmt(q["neural_activation"][m]), fmt(PAPER_TABLE2["neural_activation"][m]))
+                 for m in MUSCLES]
+        s.append(("Beside the paper's Table 2", [
+            "The paper's printed values (Allouch et al. 2014, Table 2; docs/model.md §9). Its moment "
+            "arms and Fmax are not published, so compare which muscles are silent and which β "
+            "sit at bounds, not the digits.", ""] + markdown_table(["quantity", "relaxfinger", "paper"], rows)))
+    if emg is not None:
+        label = "a SYNTHETIC recording (generated by relaxfinger, not measured)" if emg.synthetic else "the recording"
+        rows = [(m, fmt(emg.pearson_r[m], 3), fmt(emg.rmse[m], 3)) for m in emg.muscles]
+        s.append(("sEMG comparison (the paper's Fig. 11)", [
+            f"Neural activations of the model and of {label}, each normalised to its maximum over the "
+            f"{len(emg.postures)} recorded postures; the sEMG went through the processing chain and "
+            "the Eq. 10 filter (docs/model.md §7) and was averaged over each posture's samples.", "",
+            f"![emg]({files['emg']})", ""] + markdown_table(["muscle", "Pearson r", "RMSE"], rows)))
+    s.append(("Warnings", [f"- {w}" for w in _warnings(problem, result, doc, emg)] or ["None."]))
+    return s
+
+
+def _summary_lines(problem, result, doc: dict) -> list[str]:
+    """The report's first section: the problem, the method, the counts and the largest gap."""
+    counts = doc["summary"]
+    gaps = [p["gap"] for p in doc["postures"] if p["gap"] is not None]
+    return [
+        f"Problem **{problem.name}**: {problem.description or ''}".strip(),
+        "",
+        f"{problem.n} posture(s); method `{result.method}`" + (f" ({result.qp_solver})" if result.qp_solver else "")
+        + f"; {counts['optimal']} optimal, {counts['infeasible']} infeasible, {counts['failed']} failed; "
+        f"solve time {result.time_s:.3f} s, certificate {doc.get('certificate_time_s', 0.0):.3f} s.",
+        "",
+        f"Largest proven relative gap to the global optimum: {max(gaps):.1e}." if gaps else "No lower bound.",
+    ]
+
+
+def _input_lines(problem) -> list[str]:
+    """The muscles' parameters with their sources, the range of the angles and the largest load."""
+    p = problem.params
+    rows = [(m, fmt(p.fmax[i]), fmt(p.l0[i] * 1e3), fmt(p.ia[i]), fmt(p.shape_A[i])) for i, m in enumerate(MUSCLES)]
+    lines = markdown_table(["muscle", "Fmax (N)", "l0 (mm)", "ia", "A"], rows)
+    lines += ["", "Sources:", ""] + [f"- `{k}`: {v}" for k, v in SOURCES.items()]
+    theta = np.degrees(problem.theta)
+    lines += ["", f"Joint angles (°): DIP {theta[:, 0].min():.1f}–{theta[:, 0].max():.1f}, "
+              f"PIP {theta[:, 1].min():.1f}–{theta[:, 1].max():.1f}, "
+              f"MCP {theta[:, 2].min():.1f}–{theta[:, 2].max():.1f}; "
+              f"largest external moment {np.abs(problem.mext).max() * 1e3:.3g} N·mm."]
+    return lines
+
+
+def _statistics_lines(doc: dict) -> list[str]:
+    """The largest residuals of the answers, the iterations and what closed each gap."""
     stages: dict = {}
     for q in doc["postures"]:
         c = q.get("certificate") or {}
         stages[c.get("closed_by")] = stages.get(c.get("closed_by"), 0) + 1
     iters = [q["iterations"] for q in doc["postures"]]
     answers = [q for q in doc["postures"] if q["status"] == "optimal"]  # a non-answer's residual is no accuracy
-    s.append(("Solver statistics", _table(["quantity", "value"], [
+    return markdown_table(["quantity", "value"], [
         ("largest equilibrium residual of an answer (N·m)",
-         _fmt(max((q["residuals"]["equilibrium_Nm"] or 0.0 for q in answers), default=None), 3)),
-        ("largest Hill residual of an answer (N)", _fmt(max((q["residuals"]["hill_N"] or 0.0 for q in answers), default=None), 3)),
+         fmt(max((q["residuals"]["equilibrium_Nm"] or 0.0 for q in answers), default=None), 3)),
+        ("largest Hill residual of an answer (N)",
+         fmt(max((q["residuals"]["hill_N"] or 0.0 for q in answers), default=None), 3)),
         ("iterations (min / max)", f"{min(iters)} / {max(iters)}"),
         ("gap closed by", ", ".join(f"{k}: {v}" for k, v in stages.items())),
-    ])))
-    if n == 1:
-        q = doc["postures"][0]
-        rows = [(f"F {m} (N)", _fmt(q["force_N"][m]), _fmt(PAPER_TABLE2["force_N"][m])) for m in MUSCLES]
-        rows += [(f"β {m}", _fmt(q["beta"][m]), _fmt(PAPER_TABLE2["beta"][m])) for m in BETA_MUSCLES]
-        rows += [(f"u {m}", _fmt(q["neural_activation"][m]), _fmt(PAPER_TABLE2["neural_activation"][m])) for m in MUSCLES]
-        s.append(("Beside the paper's Table 2", [
-            "The paper's printed values (Allouch et al. 2014, Table 2; docs/model.md §9). Its moment "
-            "arms and Fmax are not published, so compare which muscles are silent and which β "
-            "sit at bounds, not the digits.", ""] + _table(["quantity", "relaxfinger", "paper"], rows)))
-    if emg is not None:
-        label = "a SYNTHETIC recording (generated by relaxfinger, not measured)" if emg.synthetic else "the recording"
-        rows = [(m, _fmt(emg.pearson_r[m], 3), _fmt(emg.rmse[m], 3)) for m in emg.muscles]
-        s.append(("sEMG comparison (the paper's Fig. 11)", [
-            f"Neural activations of the model and of {label}, each normalised to its maximum over the "
-            f"{len(emg.postures)} recorded postures; the sEMG went through the processing chain and "
-            "the Eq. 10 filter (docs/model.md §7) and was averaged over each posture's samples.", "",
-            f"![emg]({files['emg']})", ""] + _table(["muscle", "Pearson r", "RMSE"], rows)))
+    ])
+
+
+def _warnings(problem, result, doc: dict, emg) -> list[str]:
+    """The problem's warnings, a synthetic recording, unidentified β, open gaps and postures without an answer."""
     warnings = list(problem.warnings)
     if emg is not None and emg.synthetic:
-        warnings.append("the sEMG comparison uses a SYNTHETIC recording: it shows the method, not agreement with a subject")
+        warnings.append("the sEMG comparison uses a SYNTHETIC recording: it shows the method, "
+                        "not agreement with a subject")
     unidentified = sum(int(np.sum(~np.isfinite(q.beta))) for q in result.postures)
     if unidentified:
         warnings.append(f"{unidentified} β value(s) unidentified (their muscle carries no force): reported as null")
@@ -365,95 +387,7 @@ def _sections(problem, result, files, emg=None) -> list[tuple[str, list[str]]]:
             warnings.append(f"posture {q['index']}: {c['reason']}")
         if q["status"] != "optimal":
             warnings.append(f"posture {q['index']}: {q['status']}: {q['message']}")
-    s.append(("Warnings", [f"- {w}" for w in warnings] or ["None."]))
-    return s
-
-
-def _markdown(sections, manifest_doc: dict, title: str = "relaxfinger report") -> str:
-    """The Markdown of ``sections`` ((title, lines) pairs), the manifest last."""
-    out = [f"# {title}", ""]
-    for heading, lines in sections:
-        out += [f"## {heading}", "", *lines, ""]
-    out += ["## Reproducibility manifest", "", "```json", json.dumps(manifest_doc, indent=2), "```", ""]
-    return "\n".join(out)
-
-
-def _inline(text: str) -> str:
-    """Markdown emphasis and code of one line, as HTML (the text is escaped first)."""
-    t = html.escape(text)
-    t = re.sub(r"\*\*(.+?)\*\*", r"<strong>\1</strong>", t)
-    return re.sub(r"`(.+?)`", r"<code>\1</code>", t)
-
-
-def _html(sections, folder: Path, manifest_doc: dict, title: str = "relaxfinger report") -> str:
-    body = []
-    for heading, lines in sections:
-        body.append(f"<h2>{html.escape(heading)}</h2>")
-        i = 0
-        while i < len(lines):
-            line = lines[i]
-            m = re.fullmatch(r"!\[(.*?)\]\((.*?)\)", line)
-            if m:
-                data = base64.b64encode((folder / m.group(2)).read_bytes()).decode("ascii")
-                body.append(f'<img alt="{html.escape(m.group(1))}" src="data:image/png;base64,{data}">')
-            elif line.startswith("| "):
-                rows = []
-                while i < len(lines) and lines[i].startswith("|"):
-                    if not lines[i].startswith("|---"):
-                        rows.append([c.strip() for c in lines[i].strip("|").split("|")])
-                    i += 1
-                head = "".join(f"<th>{_inline(c)}</th>" for c in rows[0])
-                cells = "".join("<tr>" + "".join(f"<td>{_inline(c)}</td>" for c in r) + "</tr>" for r in rows[1:])
-                body.append(f"<table><thead><tr>{head}</tr></thead><tbody>{cells}</tbody></table>")
-                continue
-            elif line.startswith("- "):
-                items = []
-                while i < len(lines) and lines[i].startswith("- "):
-                    items.append(f"<li>{_inline(lines[i][2:])}</li>")
-                    i += 1
-                body.append("<ul>" + "".join(items) + "</ul>")
-                continue
-            elif line:
-                body.append(f"<p>{_inline(line)}</p>")
-            i += 1
-    body.append("<h2>Reproducibility manifest</h2>")
-    body.append(f"<pre>{html.escape(json.dumps(manifest_doc, indent=2))}</pre>")
-    style = ("body{font-family:sans-serif;max-width:1150px;margin:2em auto;padding:0 1em;color:#222}"
-             "img{max-width:100%}table{border-collapse:collapse;margin:0.5em 0}"
-             "td,th{border:1px solid #ccc;padding:3px 8px;text-align:left}pre{background:#f6f6f6;padding:1em;overflow:auto}")
-    # After loading, the page marks on <body> how many images it has and how many failed
-    # to load, and how many script errors occurred (a browser test reads them; a reader
-    # sees a note if a figure is missing).
-    check = ("<script>(function(){var errors=0;window.addEventListener('error',function(){errors++;},true);"
-             "window.addEventListener('load',function(){var im=[].slice.call(document.images);"
-             "var bad=im.filter(function(i){return !(i.complete&&i.naturalWidth>0);});"
-             "document.body.dataset.images=im.length;document.body.dataset.broken=bad.length;"
-             "document.body.dataset.errors=errors;bad.forEach(function(i){var p=document.createElement('p');"
-             "p.textContent='(figure '+i.alt+' did not load)';i.after(p);});});})();</script>")
-    title = html.escape(title)
-    return (f"<!DOCTYPE html>\n<html lang=\"en\"><head><meta charset=\"utf-8\"><title>{title}</title>"
-            f"<style>{style}</style>{check}</head><body><h1>{title}</h1>\n" + "\n".join(body) + "\n</body></html>\n")
-
-
-@contextlib.contextmanager
-def staged_folder(out_dir, prefix: str = ".relaxfinger-report-"):
-    """A temporary folder beside ``out_dir`` whose files are moved into ``out_dir``
-    (created; files of the same names replaced) when the block ends without an error,
-    so that a failed run leaves nothing half-written."""
-    out_dir = Path(out_dir)
-    try:
-        out_dir.parent.mkdir(parents=True, exist_ok=True)
-        with tempfile.TemporaryDirectory(dir=out_dir.parent, prefix=prefix) as tmp:
-            folder = Path(tmp)
-            yield folder
-            out_dir.mkdir(exist_ok=True)
-            for f in sorted(folder.iterdir()):
-                shutil.move(str(f), str(out_dir / f.name))
-    except OSError as exc:
-        if prefix not in str(exc.filename or "") and exc.filename not in (str(out_dir), str(out_dir.parent)):
-            raise
-        # Name the user's folder, not the hidden one beside it.
-        raise OSError(exc.errno, f"cannot write the folder ({exc.strerror or exc})", str(out_dir)) from None
+    return warnings
 
 
 def write_report(problem, result, out_dir, input_path=None, command_line=None, emg=None,
@@ -473,8 +407,8 @@ def write_report(problem, result, out_dir, input_path=None, command_line=None, e
                 "synthetic": emg.synthetic, "muscles": emg.muscles, "postures": emg.postures.tolist(),
                 "model_normalised": emg.model.tolist(), "experiment_normalised": emg.experiment.tolist(),
                 "pearson_r": emg.pearson_r, "rmse": emg.rmse}, indent=1) + "\n", encoding="utf-8")
-        (folder / "report.md").write_text(_markdown(sections, man), encoding="utf-8")
-        (folder / "index.html").write_text(_html(sections, folder, man), encoding="utf-8")
+        (folder / "report.md").write_text(markdown(sections, man, _TITLE), encoding="utf-8")
+        (folder / "index.html").write_text(html_page(sections, folder, man, _TITLE), encoding="utf-8")
         (folder / "manifest.json").write_text(json.dumps(man, indent=2) + "\n", encoding="utf-8")
         (folder / "results.json").write_text(json.dumps(result.to_json(), indent=1) + "\n", encoding="utf-8")
         write_exports(result, folder, problem.name, times=problem.times)

@@ -23,15 +23,16 @@ from pathlib import Path
 import numpy as np
 
 from ..model.params import MUSCLES
-from .report import _COLORS, _fmt, _html, _markdown, _table, manifest, staged_folder
 from ..studies.sweep import PERCENTILES, QUANTITIES, SweepTable, output_names, percentile_bands
+from .common import COLORS, fmt, html_page, markdown, markdown_table, staged_folder
+from .report import manifest
 
 _LABELS = {"force_N": "force (N)", "activation": "activation a", "neural_activation": "neural activation u"}
 
 
 def _num(v) -> str:
     """A number as Python writes it back exactly (repr); empty for NaN or None."""
-    return "" if v is None or not math.isfinite(v) else repr(float(v))
+    return fmt(v, None, missing="")
 
 
 def samples_csv(table: SweepTable) -> str:
@@ -115,6 +116,7 @@ def _float(v) -> float | None:
 
 
 def sensitivity_csv(rows) -> str:
+    """One row per (parameter, output): ρ of the posture-mean output, the largest |ρ| at a posture, where."""
     buf = io.StringIO()
     w = csv.writer(buf, lineterminator="\n")
     w.writerow(["parameter", "output", "rho_mean_over_postures", "rho_largest_at_a_posture", "posture"])
@@ -146,7 +148,7 @@ def _figures(table: SweepTable, bands: dict, sens: dict, nominal, folder: Path) 
         for c, m in enumerate(MUSCLES):
             ax = axes[r, c]
             b = bands[q][:, :, c]
-            color = _COLORS[m]
+            color = COLORS[m]
             if n == 1:
                 ax.errorbar([0], b[2], yerr=[[b[2, 0] - b[0, 0]], [b[4, 0] - b[2, 0]]], fmt="o", color=color,
                             capsize=6, label="median, 5–95 %")
@@ -230,10 +232,10 @@ def _sections(problem, table, bands, count, rows, sens, files, run) -> list:
              + (" (red ticks mark those postures)." if (~ok).any() else " (every sample had an answer here)."),
              "", f"![bands]({files['bands']})", ""]
     header = ["posture", "samples"] + [f"F {m} (N)" for m in MUSCLES]
-    body = [(k, int(count[k]), *(f"{_fmt(bands['force_N'][2, k, i], 3)} [{_fmt(bands['force_N'][0, k, i], 3)}, "
-                                 f"{_fmt(bands['force_N'][4, k, i], 3)}]" for i in range(len(MUSCLES))))
+    body = [(k, int(count[k]), *(f"{fmt(bands['force_N'][2, k, i], 3)} [{fmt(bands['force_N'][0, k, i], 3)}, "
+                                 f"{fmt(bands['force_N'][4, k, i], 3)}]" for i in range(len(MUSCLES))))
             for k in _shown_postures(n)]
-    lines += ["Forces: median [5 %, 95 %]" + (" at six postures." if n > 8 else "."), ""] + _table(header, body)
+    lines += ["Forces: median [5 %, 95 %]" + (" at six postures." if n > 8 else "."), ""] + markdown_table(header, body)
     s.append(("Percentile bands", lines))
     threshold = significance(sens["count"])
     strongest = []
@@ -245,7 +247,8 @@ def _sections(problem, table, bands, count, rows, sens, files, run) -> list:
         f"(cost: the mean cost), over the {sens['count']} samples optimal at every posture; |ρ| above "
         f"{threshold:.2f} differs from 0 at the 5 % level. `sensitivity.csv` has every pair, also the largest "
         "|ρ| at a single posture and where.", "", f"![sensitivity]({files['sensitivity']})", "",
-        "The three strongest parameters of each output:", ""] + _table(["output", "parameters (ρ)"], strongest)))
+        "The three strongest parameters of each output:", ""]
+        + markdown_table(["output", "parameters (ρ)"], strongest)))
     warnings = []
     if (~ok).any():
         warnings.append(infeasible_summary(table) + "; the bands are conditional on feasibility")
@@ -311,7 +314,7 @@ def write_sweep(problem, table: SweepTable, sens: dict, out_dir, run: dict, nomi
         (folder / "sensitivity.csv").write_text(sensitivity_csv(rows), encoding="utf-8")
         (folder / "summary.json").write_text(json.dumps(summary, indent=1, allow_nan=False) + "\n", encoding="utf-8")
         (folder / "manifest.json").write_text(json.dumps(man, indent=2) + "\n", encoding="utf-8")
-        (folder / "report.md").write_text(_markdown(sections, man, "relaxfinger sweep"), encoding="utf-8")
-        (folder / "index.html").write_text(_html(sections, folder, man, "relaxfinger sweep"), encoding="utf-8")
+        (folder / "report.md").write_text(markdown(sections, man, "relaxfinger sweep"), encoding="utf-8")
+        (folder / "index.html").write_text(html_page(sections, folder, man, "relaxfinger sweep"), encoding="utf-8")
         names = sorted(f.name for f in folder.iterdir())
     return names

@@ -134,26 +134,37 @@ def compare(result, recording, mvc, params: Parameters = DEFAULT) -> EmgComparis
     return EmgComparison(muscles, held, mod_n, exp_n, r, rmse, synthetic)
 
 
-def synthetic_recording(result, postures, path, mvc_path, fs: float = 1000.0, hold: float = 2.0,
-                        gap: float = 0.5, seed: int = 0, muscles=("FDP", "FDS", "EDC")) -> None:
+@dataclass(frozen=True)
+class HoldProtocol:
+    """How a synthetic recording is taken: sampled at ``fs`` Hz, each posture held
+    ``hold`` s with ``gap`` s of rest between."""
+
+    fs: float = 1000.0
+    hold: float = 2.0
+    gap: float = 0.5
+
+
+def synthetic_recording(result, postures, path, mvc_path, protocol: HoldProtocol = HoldProtocol(), seed: int = 0,
+                        muscles=("FDP", "FDS", "EDC")) -> None:
     """Write a SYNTHETIC recording and MVC file in the format above: the model's own
     excitations at ``postures`` (its neural activations u — a held excitation e gives
     u = e through the unit-gain Eq. 10 filter, so e = u is what the comparison inverts —
     each muscle scaled to 30 % of MVC at its largest, with a seeded ±20 % per-posture
-    perturbation so the comparison is not perfect), held ``hold`` s each with ``gap`` s
-    of rest between, turned into raw sEMG by :func:`~relaxfinger.model.activation.synthetic_semg`.
+    perturbation so the comparison is not perfect), held as ``protocol`` says, turned
+    into raw sEMG by :func:`~relaxfinger.model.activation.synthetic_semg`.
     The first line says the data are synthetic."""
     rng = np.random.default_rng(seed)
     idx = [MUSCLES.index(m) for m in muscles]
     u = result.array("neural_activation")[list(postures)][:, idx]
     # Scale to a visible share of MVC; only the shape across postures matters.
     level = 0.3 * u / np.maximum(u.max(axis=0), 1e-300) * rng.uniform(0.8, 1.2, u.shape)
-    nh, ng = int(round(hold * fs)), int(round(gap * fs))
-    prof, mark = [np.zeros((ng, len(idx)))], [np.full(ng, -1)]
+    fs = protocol.fs
+    nh, ng = int(round(protocol.hold * fs)), int(round(protocol.gap * fs))
+    pieces, marks = [np.zeros((ng, len(idx)))], [np.full(ng, -1)]
     for k, p in enumerate(postures):
-        prof += [np.repeat(level[k:k + 1], nh, axis=0), np.zeros((ng, len(idx)))]
-        mark += [np.full(nh, p), np.full(ng, -1)]
-    prof, mark = np.concatenate(prof), np.concatenate(mark)
+        pieces += [np.repeat(level[k:k + 1], nh, axis=0), np.zeros((ng, len(idx)))]
+        marks += [np.full(nh, p), np.full(ng, -1)]
+    prof, mark = np.concatenate(pieces), np.concatenate(marks)
     raw = synthetic_semg(prof, fs, seed)
     mvc = synthetic_mvc(3.0, fs, seed + 1, n_channels=len(idx))
     t = np.arange(raw.shape[0]) / fs

@@ -13,19 +13,20 @@ import io
 
 import numpy as np
 
-from ..model.extensor import lifted_matrices
-from ..model.params import BETA_MUSCLES, JOINTS, MUSCLES
 from ..formulation.polish import polish
 from ..io.problem import problem_from_arrays
-from ..pipeline import solve
 from ..methods import alternating
 from ..methods.base import SolverOptions
+from ..methods.workspace import Workspace
+from ..model.extensor import lifted_matrices
+from ..model.params import BETA_MUSCLES, JOINTS, MUSCLES
+from ..pipeline import solve
 
 
 def trace_record(it: dict) -> dict:
     """One sweep of the trace with β by muscle name (the ``--trace`` JSON format)."""
     out = dict(it)
-    out["beta"] = dict(zip(BETA_MUSCLES, it.get("beta", [])))
+    out["beta"] = dict(zip(BETA_MUSCLES, it.get("beta", []), strict=False))  # no β in a sweep without one
     return out
 
 
@@ -82,7 +83,9 @@ def math_form(e) -> str:
     if isinstance(e, (cp.Variable, cp.Parameter)):
         return symbol(e.name())
     if isinstance(e, cp.Constant):
-        return _number(e.value) if np.size(e.value) == 1 else "[" + " ".join(_number(v) for v in np.ravel(e.value)) + "]"
+        if np.size(e.value) == 1:
+            return _number(e.value)
+        return "[" + " ".join(_number(v) for v in np.ravel(e.value)) + "]"
     if isinstance(e, AddExpression):
         return " + ".join(math_form(a) for a in e.args).replace("+ −", "− ")
     if isinstance(e, NegExpression):
@@ -103,7 +106,7 @@ def math_form(e) -> str:
 
 
 def _subproblem_text(prob) -> list[str]:
-    """minimise … subject to …, one constraint a line, in the subproblem's symbols."""
+    """The subproblem as "minimise … subject to …", one constraint a line, in the subproblem's symbols."""
     lines = [f"minimise   {math_form(prob.objective.expr)}"]
     for i, c in enumerate(prob.constraints):
         lines.append(("subject to " if i == 0 else " " * 11) + math_form(c))
@@ -129,27 +132,22 @@ def explain(problem, k: int = 0, qp_solver: str = "CLARABEL"):
     if not 0 <= k < problem.n:
         raise IndexError(f"posture {k} is not in the problem (0 … {problem.n - 1})")
     one = problem_from_arrays(f"{problem.name}_posture{k}", problem.theta[k], problem.mext[k], problem.params)
-    alternating.forget_stacks()
-    result = solve(one, "alternating", SolverOptions(trace=True, warm_start=False, qp_solver=qp_solver))
+    workspace = Workspace()  # its own: the one-posture stack read below is the one this solve used
+    result = solve(one, "alternating", SolverOptions(trace=True, warm_start=False, qp_solver=qp_solver),
+                   workspace=workspace)
     p = result.postures[0]
-    stack = alternating.stacked_subproblems(1)  # the one-posture stack the solve used
+    stack = alternating.built_stack(workspace, 1)
     params = one.params
     AF, Aw = lifted_matrices(one.moment_arms_m, params)
     out = io.StringIO()
     w = out.write
     w(f"relaxfinger explain: {problem.name}, posture {k}\n\n")
     w("1. The posture and its load\n")
-    w("   angles (deg): " + ", ".join(f"{j} {v:.2f}" for j, v in zip(JOINTS, np.degrees(one.theta[0]))) + "\n")
-    w("   external moments (N·mm): " + ", ".join(f"{j} {v * 1e3:.4g}" for j, v in zip(JOINTS, one.mext[0])) + "\n\n")
-
-    w("2. Why the lifted formulation is exact\n")
-    w("   The moments the muscles make are M(β) F = A_F F + A_w w with w_j = β_j F_j (docs/model.md §3):\n")
-    w("   bilinear in (β, F), linear in (F, w). The box 0 ≤ β_j ≤ β_max,j becomes 0 ≤ w_j ≤ β_max,j F_j,\n")
-    w("   also linear, and β_j = w_j / F_j maps any (F, w) back when F_j > 0 (a silent muscle leaves β_j\n")
-    w("   free). So min Σ φ_i(F_i/Fmax_i) over (F, w) is the same problem with linear constraints.\n")
-    w("   A_F (N·m per N, rows DIP PIP MCP; columns " + " ".join(MUSCLES) + "):\n" + _mat(AF[0]) + "\n")
-    w("   A_w (columns " + " ".join(BETA_MUSCLES) + "):\n" + _mat(Aw[0]) + "\n\n")
-
+    w("   angles (deg): " + ", ".join(f"{j} {v:.2f}" for j, v in zip(JOINTS, np.degrees(one.theta[0]), strict=True))
+      + "\n")
+    w("   external moments (N·mm): " + ", ".join(f"{j} {v * 1e3:.4g}" for j, v in zip(JOINTS, one.mext[0], strict=True))
+      + "\n\n")
+    _lifted_text(w, AF[0], Aw[0])
     facts: dict = {"result": result, "AF": AF[0], "Aw": Aw[0]}
     if stack.c0.value is not None:  # a zero load is answered without any QP
         for key, title, prob, names in (
@@ -157,34 +155,7 @@ def explain(problem, k: int = 0, qp_solver: str = "CLARABEL"):
                  stack.forces, ("sqrt_hessian", "gradient", "lower", "upper", "J", "c0")),
                 ("beta_qp", "4. Step 2, forces fixed: the β QP", stack.betas, ("B", "b0", "beta_max"))):
             w(title + "\n")
-            w("".join(f"   {line}\n" for line in _subproblem_text(prob)))
-            w("   (‖v‖² = Σ v_i², the sum of squares; ∘ the elementwise product)\n")
-            w("   variables:\n" + "".join(f"     {symbol(v.name())} ({v.size}): {MEANINGS.get(symbol(v.name()), '')}\n"
-                                          for v in prob.variables()))
-            w(f"   {sum(v.size for v in prob.variables())} unknowns, {len(prob.constraints)} constraints; "
-              f"parameters enter affinely (DPP): {prob.is_dpp()}, convex (DCP): {prob.is_dcp()}\n")
-            w("   parameter values (the last sweep):\n")
-            for par in prob.parameters():
-                if par.name() in names and par.value is not None:
-                    sym = symbol(par.name())
-                    w(f"   {sym} ({MEANINGS.get(sym, par.name())}) =\n" + _mat(par.value) + "\n")
-            data = _qp_data(prob, qp_solver)
-            P, A, b = data.get("P"), data["A"], data["b"]
-            if "c" in data:  # a conic solver (CLARABEL, SCS): A x + s = b, s in cones
-                q = data["c"]
-                w(f"   canonical QP for {qp_solver}: minimise ½ xᵀPx + qᵀx subject to A x + s = b, s in the "
-                  f"cones: {_cones(data['dims'])}\n")
-            else:  # a QP solver (OSQP, HiGHS): A x = b and F x ≤ g
-                q = data["q"]
-                w(f"   canonical QP for {qp_solver}: minimise ½ xᵀPx + qᵀx subject to A x = b "
-                  f"({data['n_eq']} equalities) and F x ≤ g ({data['n_ineq']} inequalities)\n")
-            w(f"   P: {P.shape[0]}×{P.shape[1]}, {P.nnz} nonzeros; A: {A.shape[0]}×{A.shape[1]}, {A.nnz} nonzeros\n")
-            w("   P (dense) =\n" + _mat(P.toarray()) + "\n   q =\n" + _mat(q) + "\n")
-            w("   A (dense) =\n" + _mat(A.toarray()) + "\n   b =\n" + _mat(b) + "\n")
-            if "F" in data:
-                w("   F (dense) =\n" + _mat(data["F"].toarray()) + "\n   g =\n" + _mat(data["G"]) + "\n")
-            w("\n")
-            facts[key] = {"P": P, "q": q, "A": A, "b": b, "dims": data["dims"], "dpp": prob.is_dpp()}
+            facts[key] = _subproblem_section(w, prob, names, qp_solver)
     trace = (result.trace or [[]])[0]
     facts["trace"] = [trace_record(it) for it in trace]
     w("5. The alternation (merit L = Σφ + λᵀc + ρ/2‖c‖², c the equilibrium residual)\n")
@@ -197,33 +168,85 @@ def explain(problem, k: int = 0, qp_solver: str = "CLARABEL"):
         return out.getvalue(), facts
     w("   then the active-set polish: exact equilibrium and a KKT certificate"
       f" ({'certified' if p.certified else 'not certified'}).\n\n")
+    facts["lambda"] = _answer_sections(w, one, p, AF, Aw)
+    return out.getvalue(), facts
 
+
+def _lifted_text(w, AF, Aw) -> None:
+    """Section 2: why the lifted formulation is exact, with the posture's A_F and A_w."""
+    w("2. Why the lifted formulation is exact\n")
+    w("   The moments the muscles make are M(β) F = A_F F + A_w w with w_j = β_j F_j (docs/model.md §3):\n")
+    w("   bilinear in (β, F), linear in (F, w). The box 0 ≤ β_j ≤ β_max,j becomes 0 ≤ w_j ≤ β_max,j F_j,\n")
+    w("   also linear, and β_j = w_j / F_j maps any (F, w) back when F_j > 0 (a silent muscle leaves β_j\n")
+    w("   free). So min Σ φ_i(F_i/Fmax_i) over (F, w) is the same problem with linear constraints.\n")
+    w("   A_F (N·m per N, rows DIP PIP MCP; columns " + " ".join(MUSCLES) + "):\n" + _mat(AF) + "\n")
+    w("   A_w (columns " + " ".join(BETA_MUSCLES) + "):\n" + _mat(Aw) + "\n\n")
+
+
+def _subproblem_section(w, prob, names, qp_solver: str) -> dict:
+    """One convex subproblem as last solved: its mathematics, variables, sizes, parameter
+    values (those in ``names``) and CVXPY's canonical QP data for ``qp_solver``; returns
+    the canonical data for the facts."""
+    w("".join(f"   {line}\n" for line in _subproblem_text(prob)))
+    w("   (‖v‖² = Σ v_i², the sum of squares; ∘ the elementwise product)\n")
+    w("   variables:\n" + "".join(f"     {symbol(v.name())} ({v.size}): {MEANINGS.get(symbol(v.name()), '')}\n"
+                                  for v in prob.variables()))
+    w(f"   {sum(v.size for v in prob.variables())} unknowns, {len(prob.constraints)} constraints; "
+      f"parameters enter affinely (DPP): {prob.is_dpp()}, convex (DCP): {prob.is_dcp()}\n")
+    w("   parameter values (the last sweep):\n")
+    for par in prob.parameters():
+        if par.name() in names and par.value is not None:
+            sym = symbol(par.name())
+            w(f"   {sym} ({MEANINGS.get(sym, par.name())}) =\n" + _mat(par.value) + "\n")
+    data = _qp_data(prob, qp_solver)
+    P, A, b = data.get("P"), data["A"], data["b"]
+    if "c" in data:  # a conic solver (CLARABEL, SCS): A x + s = b, s in cones
+        q = data["c"]
+        w(f"   canonical QP for {qp_solver}: minimise ½ xᵀPx + qᵀx subject to A x + s = b, s in the "
+          f"cones: {_cones(data['dims'])}\n")
+    else:  # a QP solver (OSQP, HiGHS): A x = b and F x ≤ g
+        q = data["q"]
+        w(f"   canonical QP for {qp_solver}: minimise ½ xᵀPx + qᵀx subject to A x = b "
+          f"({data['n_eq']} equalities) and F x ≤ g ({data['n_ineq']} inequalities)\n")
+    w(f"   P: {P.shape[0]}×{P.shape[1]}, {P.nnz} nonzeros; A: {A.shape[0]}×{A.shape[1]}, {A.nnz} nonzeros\n")
+    w("   P (dense) =\n" + _mat(P.toarray()) + "\n   q =\n" + _mat(q) + "\n")
+    w("   A (dense) =\n" + _mat(A.toarray()) + "\n   b =\n" + _mat(b) + "\n")
+    if "F" in data:
+        w("   F (dense) =\n" + _mat(data["F"].toarray()) + "\n   g =\n" + _mat(data["G"]) + "\n")
+    w("\n")
+    return {"P": P, "q": q, "A": A, "b": b, "dims": data["dims"], "dpp": prob.is_dpp()}
+
+
+def _answer_sections(w, one, p, AF, Aw) -> np.ndarray:
+    """Sections 6 to 8 of a posture with an answer: the equilibrium's multipliers as
+    joint-moment prices, the active constraints and the certificate; returns λ."""
+    params = one.params
     x = np.nan_to_num(p.force_N / params.fmax)
     pol = polish(AF, Aw, one.mext, params, x[None], np.nan_to_num(p.beta)[None], np.nan_to_num(p.strain)[None],
                  max_iterations=25)
     lam = pol.lam[0]
-    facts["lambda"] = lam
     w("6. Duals as joint-moment prices\n")
     w("   λ, the multipliers of M(β)F + M_ext = 0 (cost per N·m): raising the external moment at a joint by\n")
     w("   1 N·mm changes the optimal cost by about λ_j × 1e-3.\n")
     for j, name in enumerate(JOINTS):
         w(f"   {name}: λ = {lam[j]: .6g} per N·m\n")
     w("\n7. Active constraints at the answer\n")
-    silent = [m for m, f in zip(MUSCLES, p.force_N) if f <= 1e-9 * params.fmax.max()]
+    silent = [m for m, f in zip(MUSCLES, p.force_N, strict=True) if f <= 1e-9 * params.fmax.max()]
     w(f"   silent muscles (F = 0): {', '.join(silent) or 'none'}\n")
-    for m, b, bmax in zip(BETA_MUSCLES, p.beta, params.beta_max):
+    for m, b, bmax in zip(BETA_MUSCLES, p.beta, params.beta_max, strict=True):
         if np.isfinite(b) and (b <= 1e-9 or b >= bmax * (1 - 1e-9)):
             w(f"   β_{m} at its bound {b:g}\n")
-    w("   forces (N): " + ", ".join(f"{m} {f:.4g}" for m, f in zip(MUSCLES, p.force_N)) + "\n\n")
+    w("   forces (N): " + ", ".join(f"{m} {f:.4g}" for m, f in zip(MUSCLES, p.force_N, strict=True)) + "\n\n")
     w("8. The certificate\n")
     if p.lower_bound is None:
-        w(f"   cost {p.cost:.10g}; no proven lower bound" + (f": {p.certificate['reason']}" if (p.certificate or {}).get("reason") else "") + "\n")
+        reason = (p.certificate or {}).get("reason")
+        w(f"   cost {p.cost:.10g}; no proven lower bound" + (f": {reason}" if reason else "") + "\n")
     else:
         w(f"   cost {p.cost:.10g}, proven lower bound {p.lower_bound:.10g}, relative gap "
           f"{(p.cost - p.lower_bound) / p.cost if p.cost > 0 else 0.0:.2e}\n")
     w("   (weak duality on the lifted problem with each muscle's exact cost φ_i bounded by branch and bound\n")
     w("   over its strain: docs/method.md §6.4)\n")
-    return out.getvalue(), facts
+    return lam
 
 
 def _no_answer(w, p, params) -> None:
@@ -242,7 +265,7 @@ def _no_answer(w, p, params) -> None:
               + (f"; short by {j['shortfall_Nm'] * 1e3:.4g} at the closest point" if j.get("shortfall_Nm") else "")
               + "\n")
     w("   forces of the closest point found (N; not an answer): "
-      + ", ".join(f"{m} {f:.4g}" for m, f in zip(MUSCLES, p.force_N)) + "\n")
+      + ", ".join(f"{m} {f:.4g}" for m, f in zip(MUSCLES, p.force_N, strict=True)) + "\n")
     w("   No prices, active constraints or certificate: there is no optimum at this posture.\n")
 
 
@@ -281,7 +304,8 @@ def explain_html(problem, k: int, text: str, facts: dict, path) -> None:
         trace = facts["trace"]
         fig, ax = plt.subplots(figsize=(6, 3.5), constrained_layout=True)
         ax.semilogy(range(1, len(trace) + 1), [max(abs(t["merit"]), 1e-300) for t in trace], "o-", label="merit")
-        ax.semilogy(range(1, len(trace) + 1), [max(t["residual"], 1e-300) for t in trace], "s--", label="residual (N·m)")
+        ax.semilogy(range(1, len(trace) + 1), [max(t["residual"], 1e-300) for t in trace], "s--",
+                    label="residual (N·m)")
         ax.set_xlabel("sweep")
         ax.legend()
         ax.grid(alpha=0.3)

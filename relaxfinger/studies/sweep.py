@@ -15,7 +15,7 @@ import math
 import warnings
 from dataclasses import dataclass
 from types import MappingProxyType
-from typing import Iterator
+from typing import Any, Iterator
 
 import numpy as np
 
@@ -86,7 +86,8 @@ def check_vary(vary: dict[str, float], problem) -> None:
     idle = [name for name in LOAD_ONLY if name in vary and problem.load_kind == "moments"]
     if idle:
         raise ValueError(f"--vary {', '.join(idle)}: the load of {problem.name} is given as joint moments, which "
-                         "the segments' lengths and masses do not change (they act through gravity and fingertip loads)")
+                         "the segments' lengths and masses do not change "
+                         "(they act through gravity and fingertip loads)")
 
 
 def parameter_names(vary: dict[str, float]) -> list[str]:
@@ -97,7 +98,7 @@ def parameter_names(vary: dict[str, float]) -> list[str]:
 
 def sample_parameters(base: Parameters, factors: dict[str, np.ndarray]) -> Parameters:
     """``base`` with every varied quantity multiplied by its factors."""
-    changes = {}
+    changes: dict[str, Any] = {}
     for name, f in factors.items():
         if name == "moment_arms":
             arms = dict(base.moment_arms)
@@ -112,19 +113,21 @@ def sample_parameters(base: Parameters, factors: dict[str, np.ndarray]) -> Param
     return dataclasses.replace(base, **changes)
 
 
-def solve_sample(problem, vary: dict[str, float], seed: int, index: int) -> dict:
+def solve_sample(problem, vary: dict[str, float], seed: int, index: int, workspace=None) -> dict:
     """Solve every posture of ``problem`` with sample ``index``'s parameters (the
     alternating method and its certificate, with the options of the problem's ``[solver]``
-    table but its method). Returns the sample's index, its factors (in
-    :func:`parameter_names` order), forces (N), activations, neural activations (n × 6),
-    costs, proven gaps (NaN without a bound) and statuses (n)."""
+    table but its method), in ``workspace`` (a
+    :class:`~relaxfinger.methods.workspace.Workspace`; a new one if None). Returns the
+    sample's index, its factors (in :func:`parameter_names` order), forces (N),
+    activations, neural activations (n × 6), costs, proven gaps (NaN without a bound) and
+    statuses (n)."""
     from ..pipeline import solve, solver_options_from
 
-    # (A sample's result does not depend on which worker ran what before it: the
-    # alternation's stacks follow from the postures and its QP solvers start afresh.)
+    # (A sample's result does not depend on the workspace, nor on what was solved in it
+    # before: the alternation's stacks follow from the postures and its QP solvers start afresh.)
     factors = sample_factors(vary, seed, index)
     res = solve(problem.with_params(sample_parameters(problem.params, factors)), "alternating",
-                solver_options_from(problem, {}))
+                solver_options_from(problem, {}), workspace=workspace)
     # float64 arrays: 8 bytes a number on the wire and in the client's memory.
     out = {"index": int(index), "factors": np.concatenate([factors[k] for k in sorted(factors)])}
     out.update({q: res.array(q) for q in QUANTITIES})
@@ -137,19 +140,27 @@ def solve_sample(problem, vary: dict[str, float], seed: int, index: int) -> dict
 def iter_sweep(problem, vary: dict[str, float], samples: int, seed: int, client=None) -> Iterator[dict]:
     """The samples of the sweep as they finish. With a ``dask.distributed`` client they
     run as tasks on its workers (a task whose worker dies is run again elsewhere, so no
-    sample is lost); without one, here, one after the other."""
+    sample is lost); without one, here, one after the other. Every worker (and this
+    process) solves its samples in one workspace: the stacks are built once, not per
+    sample."""
     if samples < 1:
         raise ValueError(f"--samples must be at least 1, got {samples}")
     if client is None:
+        from ..methods.workspace import Workspace
+
+        workspace = Workspace()
         for i in range(samples):
-            yield solve_sample(problem, vary, seed, i)
+            yield solve_sample(problem, vary, seed, i, workspace)
         return
     from distributed import as_completed
 
+    from .sweep_worker import register, solve_sample_on_worker
+
+    register(client)
     # The problem (tens of kB) travels inside each task rather than scattered once:
     # scattered data dies with the last worker holding it, a task's arguments do not.
-    futures = client.map(solve_sample, [problem] * samples, [vary] * samples, [seed] * samples, range(samples),
-                         pure=False, retries=3)
+    futures = client.map(solve_sample_on_worker, [problem] * samples, [vary] * samples, [seed] * samples,
+                         range(samples), pure=False, retries=3)
     as_completed_futures = as_completed(futures)
     del futures  # as_completed holds them until they finish
     for future in as_completed_futures:
@@ -159,7 +170,7 @@ def iter_sweep(problem, vary: dict[str, float], samples: int, seed: int, client=
 
 
 def worker_version() -> str:
-    """relaxfinger's version where this runs (on a Dask worker: the worker's)."""
+    """The relaxfinger version where this runs (on a Dask worker: the worker's)."""
     from .. import __version__
 
     return __version__
@@ -228,6 +239,7 @@ class SweepTable:
 
     @property
     def optimal(self) -> np.ndarray:
+        """(S, n): whether each sample's answer at each posture is optimal."""
         return self.status == "optimal"
 
     @property
@@ -283,7 +295,7 @@ def _outputs(table: SweepTable) -> np.ndarray:
     return np.concatenate([table.values[q] for q in QUANTITIES] + [table.cost[:, :, None]], axis=2)
 
 
-def sensitivity(table: SweepTable) -> dict[str, np.ndarray]:
+def sensitivity(table: SweepTable) -> dict[str, Any]:
     """Rank correlations of each parameter with each output (:func:`output_names`).
 
     ``mean``: (P, K), with the output averaged over the postures, over the samples optimal
