@@ -16,8 +16,8 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-
 from cli_cases import run
+
 from relaxfinger.cli import main
 from relaxfinger.model.params import BETA_MUSCLES, JOINTS, MUSCLES
 
@@ -265,7 +265,7 @@ def test_trace_file(capsys, tmp_path):
             assert isinstance(rec[key], float) and math.isfinite(rec[key]), key
         assert rec["cost"] >= 0 and rec["residual"] >= 0
         assert list(rec["beta"]) == ["EDC", "LU", "RI", "UI"]  # by muscle name
-        assert all(-1e-12 <= b <= bm + 1e-12 for b, bm in zip(rec["beta"].values(), bmax))
+        assert all(-1e-12 <= b <= bm + 1e-12 for b, bm in zip(rec["beta"].values(), bmax, strict=False))
     # the coupling residual (N·m) ends below where it starts
     assert its[-1]["residual"] <= its[0]["residual"]
 

@@ -15,12 +15,12 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from cli_cases import run
 from scipy.stats import spearmanr
 
-from cli_cases import run
 from relaxfinger.formulation.feasibility import largest_load
-from relaxfinger.model.params import DEFAULT, MUSCLES
 from relaxfinger.io.problem import load_problem
+from relaxfinger.model.params import DEFAULT, MUSCLES
 from relaxfinger.pipeline import solve
 from relaxfinger.studies.sweep import rank_correlation
 
@@ -130,7 +130,8 @@ def test_a_scheduler_without_workers_exits_1_after_the_bounded_wait(capsys, tmp_
                            "--connect-timeout", "1.5", "--out", tmp_path / "s")
         elapsed = time.perf_counter() - t0
     assert code == 1
-    assert err.strip() == f"relaxfinger: error: the Dask scheduler at {cluster.scheduler_address} has no workers (waited 1.5 s)"
+    assert err.strip() == (f"relaxfinger: error: the Dask scheduler at {cluster.scheduler_address} "
+                           "has no workers (waited 1.5 s)")
     assert 1.5 <= elapsed < 20 and not (tmp_path / "s").exists()
 
 
@@ -271,10 +272,11 @@ def test_committed_sweeps_reproduce():
     from relaxfinger.studies.sweep import DEFAULT_VARY, QUANTITIES, parse_vary, solve_sample
 
     spec = importlib.util.spec_from_file_location("regenerate", ROOT / "reports" / "regenerate.py")
+    assert spec is not None and spec.loader is not None
     module = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(module)
     for problem_file, name, options in module.SWEEPS:
-        opts = dict(zip(options[::2], options[1::2]))
+        opts = dict(zip(options[::2], options[1::2], strict=False))
         vary = parse_vary(opts.get("--vary", DEFAULT_VARY))
         summary = json.loads((ROOT / "reports" / name / "summary.json").read_text())
         assert summary["samples"] == int(opts["--samples"]) and summary["seed"] == int(opts["--seed"])
@@ -292,7 +294,8 @@ def test_committed_sweeps_reproduce():
                 assert float(row["cost"]) == pytest.approx(mine["cost"][k], rel=1e-9)
                 for q in QUANTITIES:
                     for i, m in enumerate(MUSCLES):
-                        assert float(row[f"{q}.{m}"]) == pytest.approx(mine[q][k][i], rel=1e-8, abs=1e-12), (name, k, q, m)
+                        assert float(row[f"{q}.{m}"]) == pytest.approx(mine[q][k][i], rel=1e-8, abs=1e-12), \
+                            (name, k, q, m)
 
 
 def test_the_report_counts_the_samples_without_an_answer_per_posture(capsys, tmp_path):
@@ -316,7 +319,8 @@ def test_the_report_counts_the_samples_without_an_answer_per_posture(capsys, tmp
     none = summary["without_optimal_answer"]
     assert none["per_posture"] == lost and none["samples"] == lost[1] == none["posture_solves"]
     assert "conditional on feasibility" in none["bands"]
-    bands = {(r["posture"], r["quantity"], r["muscle"]): int(r["samples"]) for r in read_csv(tmp_path / "s" / "bands.csv")}
+    bands = {(r["posture"], r["quantity"], r["muscle"]): int(r["samples"])
+             for r in read_csv(tmp_path / "s" / "bands.csv")}
     assert bands[("0", "force_N", "FDP")] == 40 and bands[("1", "force_N", "FDP")] == 40 - lost[1]
     sentence = (f"{lost[1]} of 40 samples have no optimal answer at some posture ({lost[1]} of 80 posture solves: "
                 f"{lost[1]} infeasible); samples without one, by posture: 1 ({lost[1]})")
@@ -329,5 +333,6 @@ def test_the_report_counts_the_samples_without_an_answer_per_posture(capsys, tmp
 def test_posture_counts_are_listed_compactly():
     from relaxfinger.render.sweep_report import _posture_counts
 
-    assert _posture_counts(np.array([3, 3, 2, 2, 0, 0, 1, 0, 2, 3, 3])) == "0–1 (3 each), 2–3 (2 each), 6 (1), 8 (2), 9–10 (3 each)"
+    assert (_posture_counts(np.array([3, 3, 2, 2, 0, 0, 1, 0, 2, 3, 3]))
+            == "0–1 (3 each), 2–3 (2 each), 6 (1), 8 (2), 9–10 (3 each)")
     assert _posture_counts(np.array([0, 0])) == ""

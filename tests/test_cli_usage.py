@@ -6,7 +6,6 @@ from __future__ import annotations
 from pathlib import Path
 
 import pytest
-
 from cli_cases import run
 
 ROOT = Path(__file__).resolve().parents[1]

@@ -12,10 +12,10 @@ from pathlib import Path
 import pytest
 
 from relaxfinger.cli import main
-from relaxfinger.render.compare_report import rows_csv
-from relaxfinger.studies.compare import COLUMNS, configurations, run_comparison, shifted_geometric_mean
 from relaxfinger.io.problem import load_problem
 from relaxfinger.pipeline import solve
+from relaxfinger.render.compare_report import rows_csv
+from relaxfinger.studies.compare import COLUMNS, configurations, run_comparison, shifted_geometric_mean
 
 ROOT = Path(__file__).resolve().parents[1]
 BENCH = ROOT / "problems" / "bench"

@@ -9,9 +9,9 @@ import numpy as np
 import pytest
 
 from relaxfinger.cli import main
-from relaxfinger.studies.emg import EmgError, compare
 from relaxfinger.io.problem import load_problem
 from relaxfinger.pipeline import solve
+from relaxfinger.studies.emg import EmgError, compare
 
 ROOT = Path(__file__).resolve().parents[1]
 CLOSING = str(ROOT / "problems" / "closing_opening.toml")
@@ -35,22 +35,22 @@ def sinusoid_recording(tmp_path, amplitudes, postures, fs=2000.0, hold=4.0, mvc_
     proportional to its amplitude and Eq. 10 has unit gain, so in steady state the
     neural activation is A_k / mvc_amp."""
     n_hold, n_gap = int(hold * fs), int(0.5 * fs)
-    t_all, mark, sig = [], [], []
+    t_all, marks, sigs = [], [], []
     k0 = 0
-    for amp, p in zip(amplitudes, postures):
+    for amp, p in zip(amplitudes, postures, strict=False):
         for n, a, m in ((n_gap, 0.0, -1), (n_hold, amp, p)):
             t = (k0 + np.arange(n)) / fs
             t_all.append(t)
-            sig.append(a * np.sin(2 * np.pi * 100.0 * t))
-            mark.append(np.full(n, m))
+            sigs.append(a * np.sin(2 * np.pi * 100.0 * t))
+            marks.append(np.full(n, m))
             k0 += n
-    t, mark, sig = np.concatenate(t_all), np.concatenate(mark), np.concatenate(sig)
+    t, mark, sig = np.concatenate(t_all), np.concatenate(marks), np.concatenate(sigs)
     rec = tmp_path / "rec.csv"
-    write_csv(rec, ["time", "posture", "FDP", "EDC"], zip(t, mark, sig, 0.5 * sig))
+    write_csv(rec, ["time", "posture", "FDP", "EDC"], zip(t, mark, sig, 0.5 * sig, strict=False))
     tm = np.arange(int(3 * fs)) / fs
     mvc = tmp_path / "mvc.csv"
     s = mvc_amp * np.sin(2 * np.pi * 100.0 * tm)
-    write_csv(mvc, ["time", "FDP", "EDC"], zip(tm, s, s))
+    write_csv(mvc, ["time", "FDP", "EDC"], zip(tm, s, s, strict=False))
     return rec, mvc
 
 
@@ -105,19 +105,21 @@ def _bad_cases(tmp_path):
         p.write_text(text, encoding="utf-8")
         cases[name] = (p, mvc) if which == "rec" else (rec, p)
 
-    variant("no_posture_column", "\n".join(",".join(c for i, c in enumerate(l.split(",")) if i != 1) for l in lines))
+    variant("no_posture_column",
+            "\n".join(",".join(c for i, c in enumerate(line.split(",")) if i != 1) for line in lines))
     variant("non_monotone_time", "\n".join(lines[:100] + [lines[50]] + lines[100:]))
     variant("nan", "\n".join(lines[:200] + ["0.1000,-1,nan,0.0"] + lines[201:]))
     variant("unknown_column", lines[0].replace("EDC", "XYZ") + "\n" + "\n".join(lines[1:]))
-    variant("posture_beyond", "\n".join([lines[0]] + [l.replace(",150,", ",999,") for l in lines[1:]]))
+    variant("posture_beyond", "\n".join([lines[0]] + [line.replace(",150,", ",999,") for line in lines[1:]]))
     mvc_lines = mvc.read_text().splitlines()
-    variant("mvc_missing_muscle", "\n".join(",".join(l.split(",")[:2]) for l in mvc_lines), which="mvc")
+    variant("mvc_missing_muscle", "\n".join(",".join(line.split(",")[:2]) for line in mvc_lines), which="mvc")
     # 500 Hz: too low for the 10–450 Hz band-pass.
     t = np.arange(1000) / 500.0
     slow = tmp_path / "slow.csv"
-    write_csv(slow, ["time", "posture", "FDP"], zip(t, np.where(t > 0.5, 0, -1), 1e-3 * np.sin(2 * np.pi * 50 * t)))
+    write_csv(slow, ["time", "posture", "FDP"],
+              zip(t, np.where(t > 0.5, 0, -1), 1e-3 * np.sin(2 * np.pi * 50 * t), strict=False))
     slow_mvc = tmp_path / "slow_mvc.csv"
-    write_csv(slow_mvc, ["time", "FDP"], zip(t, 1e-3 * np.sin(2 * np.pi * 50 * t)))
+    write_csv(slow_mvc, ["time", "FDP"], zip(t, 1e-3 * np.sin(2 * np.pi * 50 * t), strict=False))
     cases["rate_too_low"] = (slow, slow_mvc)
     return cases
 
@@ -186,10 +188,10 @@ def back_to_back_recording(tmp_path, amplitudes, fs=1000.0, hold=0.25):
     mark = np.concatenate([np.full(lead, -1), np.repeat(np.arange(len(amplitudes)), n), np.full(lead, -1)])
     t = np.arange(sig.size) / fs
     rec = tmp_path / "rec.csv"
-    write_csv(rec, ["time", "posture", "FDP"], zip(t, mark, sig))
+    write_csv(rec, ["time", "posture", "FDP"], zip(t, mark, sig, strict=False))
     tm = np.arange(int(2 * fs)) / fs
     mvc = tmp_path / "mvc.csv"
-    write_csv(mvc, ["time", "FDP"], zip(tm, 2e-3 * np.sin(2 * np.pi * 100.0 * tm)))
+    write_csv(mvc, ["time", "FDP"], zip(tm, 2e-3 * np.sin(2 * np.pi * 100.0 * tm), strict=False))
     return rec, mvc, sig, mark
 
 
@@ -197,8 +199,9 @@ def back_to_back_recording(tmp_path, amplitudes, fs=1000.0, hold=0.25):
 def test_report_emg_uses_the_problems_twitch_time_and_delay(tmp_path, capsys, twitch, delay):
     import json
 
-    from relaxfinger.model.activation import normalised_excitation
     from cli_cases import run
+
+    from relaxfinger.model.activation import normalised_excitation
 
     fs = 1000.0
     rec, mvc, sig, mark = back_to_back_recording(tmp_path, [1e-3, 2e-4, 8e-4, 3e-4], fs)

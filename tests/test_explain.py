@@ -10,10 +10,10 @@ import numpy as np
 import pytest
 
 from relaxfinger.cli import main
-from relaxfinger.studies.explain import explain
-from relaxfinger.model.params import BETA_MUSCLES
 from relaxfinger.io.problem import load_problem, problem_from_arrays
+from relaxfinger.model.params import BETA_MUSCLES
 from relaxfinger.pipeline import solve
+from relaxfinger.studies.explain import explain
 
 ROOT = Path(__file__).resolve().parents[1]
 TABLE2 = str(ROOT / "problems" / "table2.toml")
@@ -29,7 +29,8 @@ def table2():
 def test_explain_has_every_part(table2):
     _, (text, facts) = table2
     for head in ("1. The posture", "2. Why the lifted formulation is exact", "3. Step 1", "4. Step 2",
-                 "5. The alternation", "6. Duals as joint-moment prices", "7. Active constraints", "8. The certificate"):
+                 "5. The alternation", "6. Duals as joint-moment prices", "7. Active constraints",
+                 "8. The certificate"):
         assert head in text, head
     qp = facts["forces_qp"]
     assert qp["dpp"] and facts["beta_qp"]["dpp"]
@@ -98,6 +99,7 @@ def test_explain_prints_the_subproblems_as_mathematics(table2):
 
 def test_math_form_of_hand_written_expressions():
     import cvxpy as cp
+
     from relaxfinger.studies.explain import math_form
 
     x = cp.Variable(3, name="x")

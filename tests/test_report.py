@@ -84,13 +84,13 @@ def test_csv_exports_match_the_json(closing_report):
     with open(closing_report / "forces_N.csv", newline="") as fh:
         rows = list(csv.DictReader(fh))
     assert len(rows) == 300
-    for p, row in zip(doc["postures"], rows):
+    for p, row in zip(doc["postures"], rows, strict=False):
         assert int(row["posture"]) == p["index"] and row["status"] == p["status"]
         for m in MUSCLES:
             assert float(row[m]) == p["force_N"][m]
     with open(closing_report / "beta.csv", newline="") as fh:
         rows = list(csv.DictReader(fh))
-    for p, row in zip(doc["postures"], rows):
+    for p, row in zip(doc["postures"], rows, strict=False):
         for m in BETA_MUSCLES:
             assert (row[m] == "") == (p["beta"][m] is None)
     tidy = (closing_report / "results.csv").read_text().splitlines()
@@ -124,7 +124,7 @@ def test_report_numbers_are_the_solve_numbers(table2_report, capsys):
     assert main(["solve", TABLE2, "--json", "-", "--quiet"]) == 0
     solved = json.loads(capsys.readouterr().out)
     reported = json.loads((table2_report / "results.json").read_text())
-    for a, b in zip(solved["postures"], reported["postures"]):
+    for a, b in zip(solved["postures"], reported["postures"], strict=True):
         for m in MUSCLES:
             assert a["force_N"][m] == pytest.approx(b["force_N"][m], rel=1e-12, abs=1e-15)
         assert a["cost"] == pytest.approx(b["cost"], rel=1e-12)
@@ -153,6 +153,7 @@ def test_committed_reports_regenerate_to_the_same_numbers(tmp_path):
     import importlib.util
 
     spec = importlib.util.spec_from_file_location("regenerate", ROOT / "reports" / "regenerate.py")
+    assert spec is not None and spec.loader is not None
     module = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(module)
     assert module.regenerate(tmp_path, sweeps=False) == 0
@@ -160,7 +161,7 @@ def test_committed_reports_regenerate_to_the_same_numbers(tmp_path):
         new = json.loads((tmp_path / name / "results.json").read_text())
         old = json.loads((ROOT / "reports" / name / "results.json").read_text())
         assert len(new["postures"]) == len(old["postures"])
-        for a, b in zip(new["postures"], old["postures"]):
+        for a, b in zip(new["postures"], old["postures"], strict=True):
             assert a["status"] == b["status"]
             for key in ("force_N", "activation", "strain", "beta"):
                 for m, v in b[key].items():
@@ -186,3 +187,15 @@ def test_report_of_an_infeasible_problem_is_written_with_exit_1(tmp_path, capsys
     md = (out / "report.md").read_text(encoding="utf-8")
     assert "infeasible" in md and "1 infeasible" in md
     assert "RuntimeWarning" not in capsys.readouterr().err
+
+
+def test_numbers_are_written_as_each_output_needs():
+    """A report's tables: 4 significant digits, a dash where there is no number; the
+    comparison's CSV: 10 digits, empty; the sweep's CSVs: every digit, empty."""
+    from relaxfinger.render.common import fmt
+
+    assert fmt(2 / 3) == "0.6667" and fmt(2 / 3, 3) == "0.667"
+    assert fmt(float("nan")) == fmt(None) == fmt(float("inf")) == "\u2013"
+    assert fmt(2 / 3, 10, missing="") == "0.6666666667" and fmt(float("nan"), 10, missing="") == ""
+    assert fmt(2 / 3, None, missing="") == "0.6666666666666666" and float(fmt(0.1 + 0.2, None)) == 0.1 + 0.2
+    assert fmt(np.float64("nan"), None, missing="") == "" and fmt(7, 4) == "7"

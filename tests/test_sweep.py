@@ -8,8 +8,8 @@ import math
 import numpy as np
 import pytest
 
-from relaxfinger.model.params import DEFAULT, MOMENT_ARMS
 from relaxfinger.io.problem import problem_from_arrays
+from relaxfinger.model.params import DEFAULT, MOMENT_ARMS
 from relaxfinger.pipeline import solve
 from relaxfinger.studies.sweep import parse_vary, sample_factors, sample_parameters
 
@@ -75,14 +75,18 @@ def test_serial_and_distributed_sweeps_agree_and_a_killed_worker_loses_nothing()
                 os.kill(pid, signal.SIGKILL)  # as the out-of-memory killer would
         # The worker was killed (its nanny started a new one at another address).
         assert victim is not None and victim not in client.scheduler_info()["workers"]
+        # Every worker, the new one too, keeps its samples' workspace in the sweep's plugin.
+        from relaxfinger.studies.sweep_worker import PLUGIN_NAME
+        kept = client.run(lambda dask_worker: PLUGIN_NAME in dask_worker.plugins)
+        assert len(kept) == 2 and all(kept.values())
     assert [r["index"] for r in same] == list(range(8))
-    for a, b in zip(serial, same):
+    for a, b in zip(serial, same, strict=False):
         assert np.array_equal(a["factors"], b["factors"])
         assert np.array_equal(np.array(a["force_N"]), np.array(b["force_N"]))
         assert a["status"] == b["status"] == ["optimal"] * 3
     survived.sort(key=lambda r: r["index"])
     assert [r["index"] for r in survived] == list(range(24))
-    for a, b in zip(serial, survived):
+    for a, b in zip(serial, survived, strict=True):
         assert np.array_equal(a["factors"], b["factors"])
         assert np.array_equal(np.array(a["force_N"]), np.array(b["force_N"]))
 
@@ -101,7 +105,8 @@ def test_a_sample_recomputes_gravity_and_fingertip_loads_but_keeps_given_moments
     only_mass = gravity.with_params(sample_parameters(DEFAULT, {"segment_mass": f["segment_mass"]}))
     np.testing.assert_allclose(only_mass.mext[:, 0], gravity.mext[:, 0] * f["segment_mass"][2], rtol=1e-13)
     tip = problem_from_arrays("t", theta, fingertip_force=[0.5, -1.0]).with_params(p)
-    np.testing.assert_allclose(tip.mext, gravity_moments(theta, p) + fingertip_moments(theta, [0.5, -1.0], p), rtol=1e-14)
+    np.testing.assert_allclose(tip.mext, gravity_moments(theta, p) + fingertip_moments(theta, [0.5, -1.0], p),
+                               rtol=1e-14)
     given = problem_from_arrays("m", theta, [0.01, 0.02, 0.03]).with_params(p)
     assert np.array_equal(given.mext, np.tile([0.01, 0.02, 0.03], (2, 1))) and given.params is p
 

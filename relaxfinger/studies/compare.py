@@ -10,7 +10,8 @@ optimum (gap ≤ 1e-6), the shifted geometric mean of the time per posture (shif
 failures counted at the time limit), and a Dolan–Moré performance profile over all
 postures. Times per posture are the method's own where it solves posture by posture
 (SLSQP, IPOPT) and the run's time shared equally where it solves all postures at once
-(alternating, lifted).
+(alternating, lifted). :func:`compare` returns a :class:`Comparison`, whose folder
+:mod:`relaxfinger.render.compare_report` writes.
 """
 
 from __future__ import annotations
