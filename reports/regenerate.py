@@ -43,9 +43,9 @@ def regenerate(out_root: Path, sweeps: bool = True) -> int:
     the worst exit status."""
     import numpy as np
 
-    from relaxfinger.studies.emg import synthetic_recording
     from relaxfinger.io.problem import load_problem
     from relaxfinger.pipeline import solve
+    from relaxfinger.studies.emg import synthetic_recording
 
     os.chdir(ROOT)  # the manifests record the problem files relative to the repository
     status = 0
