@@ -104,8 +104,9 @@ def length_change_m(strain, params) -> np.ndarray:
     return np.asarray(strain, dtype=float) * params.muscle_length
 
 
-#: The numerical packages an answer depends on, whose versions a result records.
-PACKAGES = ("numpy", "scipy", "cvxpy", "clarabel", "osqp", "casadi")
+#: The packages an answer and its report depend on, whose versions a result's
+#: ``environment`` and a report's manifest record (the same list in both).
+PACKAGES = ("relaxfinger", "numpy", "scipy", "cvxpy", "clarabel", "osqp", "highspy", "matplotlib", "casadi")
 
 
 def package_versions() -> dict[str, str]:
