@@ -118,7 +118,8 @@ def solve_row(label: str, problem: Path, folder: Path, certify: bool = True) -> 
     n = int(summary["n"])
     row = {"work": label, "postures": n, "wall_s": wall, "peak_mb": mb, "ms_per_posture": 1e3 * wall / max(n, 1),
            "solve_s": float(summary["time_s"]), "certificate_s": float(cert), "optimal": int(summary["optimal"]),
-           "max_gap": largest_gap(out_json) if certify else None, "exit": rc, "json_mb": out_json.stat().st_size / 2**20}
+           "max_gap": largest_gap(out_json) if certify else None, "exit": rc,
+           "json_mb": out_json.stat().st_size / 2**20}
     row["rest_s"] = wall - row["solve_s"] - row["certificate_s"]
     row["certificate_share"] = row["certificate_s"] / wall if wall > 0 else float("nan")
     if certify and row["max_gap"] is not None:
@@ -143,8 +144,8 @@ def ipopt_ratio(n: int) -> dict | None:
     except ImportError:
         return None
     from relaxfinger.io.problem import load_problem
-    from relaxfinger.pipeline import solve
     from relaxfinger.methods.base import Options
+    from relaxfinger.pipeline import solve
 
     with tempfile.TemporaryDirectory() as tmp:
         problem = load_problem(trajectory_file(Path(tmp), n))
@@ -154,7 +155,7 @@ def ipopt_ratio(n: int) -> dict | None:
     ours_wall = time.perf_counter() - t0
     ours_t = ours.time_s + ours.certificate_time_s
     ip = solve(problem, "ipopt", Options(), certify=False)
-    diff = max(abs(a.cost - b.cost) / b.cost for a, b in zip(ours.postures, ip.postures) if b.cost > 0)
+    diff = max(abs(a.cost - b.cost) / b.cost for a, b in zip(ours.postures, ip.postures, strict=True) if b.cost > 0)
     return {"frames": n, "alternating_certified_s": ours_t, "alternating_wall_s": ours_wall, "ipopt_s": ip.time_s,
             "ratio": ip.time_s / ours_t, "largest_cost_difference": diff}
 
@@ -187,7 +188,8 @@ def main(argv=None) -> int:
             print(f"# {rows[-1]}", file=sys.stderr)
     starts = startup_rows()
     ipopt = [r for r in (ipopt_ratio(int(v)) for v in args.ipopt_frames.split(",") if v) if r]
-    machine = (f"{os.cpu_count()} cores ({platform.processor() or platform.machine()}), Python {platform.python_version()}, "
+    machine = (f"{os.cpu_count()} cores ({platform.processor() or platform.machine()}), "
+               f"Python {platform.python_version()}, "
                f"{time.strftime('%Y-%m-%d')}")
     if args.markdown:
         print(machine + "\n")
@@ -196,7 +198,8 @@ def main(argv=None) -> int:
         print("|---|---|---|---|---|---|---|---|---|---|---|")
         for r in rows:
             gap = "–" if r["max_gap"] is None else f"{r['max_gap']:.1e}"
-            print(f"| {r['work']} | {r['postures']:,} | {r['wall_s']:.2f} | {r['peak_mb']:.0f} | {r['ms_per_posture']:.3f} "
+            print(f"| {r['work']} | {r['postures']:,} | {r['wall_s']:.2f} | {r['peak_mb']:.0f} "
+                  f"| {r['ms_per_posture']:.3f} "
                   f"| {r['solve_s']:.2f} | {r['certificate_s']:.2f} | {r['rest_s']:.2f} | {r['certificate_share']:.0%} "
                   f"| {r['optimal']:,} | {gap} |")
         print("\n| start-up | wall time (s), best of 5 | peak memory (MB) |\n|---|---|---|")

@@ -74,7 +74,7 @@ def main() -> int:
             client.run(solve_sample, problem, vary, seed, 0)
             start = time.perf_counter() - t0
             t, results = timed(problem, vary, args.samples, seed, args.repeats, client)
-        same = all(np.array_equal(a["force_N"], b["force_N"]) for a, b in zip(reference, results))
+        same = all(np.array_equal(a["force_N"], b["force_N"]) for a, b in zip(reference, results, strict=True))
         assert same, f"{workers} worker(s): results differ from the in-process sweep"
         rows.append((f"local Dask cluster, {workers} worker process{'es' if workers > 1 else ''}{note}", start, t))
     one = rows[1][2]

@@ -108,8 +108,10 @@ def main(argv=None) -> int:
         "alternating CLARABEL, stacked (already built)": lambda: run(problem, "alternating", qp_solver="CLARABEL"),
         "alternating OSQP, stacked, fresh process": lambda: fresh_process(args.problem, qp_solver="OSQP"),
         "alternating OSQP, stacked (already built)": lambda: run(problem, "alternating", qp_solver="OSQP"),
-        "alternating CLARABEL + lower bounds, fresh process": lambda: fresh_process(args.problem, certified=True, qp_solver="CLARABEL"),
-        "alternating CLARABEL + lower bounds (already built)": lambda: run(problem, "alternating", certified=True, qp_solver="CLARABEL"),
+        "alternating CLARABEL + lower bounds, fresh process":
+            lambda: fresh_process(args.problem, certified=True, qp_solver="CLARABEL"),
+        "alternating CLARABEL + lower bounds (already built)":
+            lambda: run(problem, "alternating", certified=True, qp_solver="CLARABEL"),
         "lifted, fresh process": lambda: fresh_process(args.problem, "lifted"),
         "lifted (already built)": lambda: run(problem, "lifted"),
         "lifted + lower bounds (already built)": lambda: run(problem, "lifted", certified=True),
@@ -143,10 +145,12 @@ def main(argv=None) -> int:
         gap = float(np.max((costs[name] - ref) / np.maximum(np.abs(ref), 1e-300)))
         rows.append((name, t, t_ref / t, gap))
     cpu = platform.processor() or platform.machine()
-    header = f"{problem.name}: {problem.n} postures; median of {args.repeats} runs; {os.cpu_count()} cores ({cpu}); Python {platform.python_version()}"
+    header = (f"{problem.name}: {problem.n} postures; median of {args.repeats} runs; {os.cpu_count()} cores ({cpu}); "
+              f"Python {platform.python_version()}")
     if args.markdown:
         print(header + "\n")
-        print("| method | in-process solve time (s) | SLSQP time / this time | largest (cost − SLSQP cost)/SLSQP cost |")
+        print("| method | in-process solve time (s) | SLSQP time / this time "
+              "| largest (cost − SLSQP cost)/SLSQP cost |")
         print("|---|---|---|---|")
         for name, t, ratio, gap in rows:
             print(f"| {name} | {t:.3f} | {ratio:.2f} | {gap:.1e} |")

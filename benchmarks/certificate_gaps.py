@@ -24,10 +24,11 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 sys.path.insert(0, str(ROOT / "tests"))
 
-from relaxfinger.io.problem import load_problem  # noqa: E402
-from relaxfinger.pipeline import solve  # noqa: E402
 from test_bounds import random_problem  # noqa: E402
 from test_certificate import near_capacity_problem  # noqa: E402
+
+from relaxfinger.io.problem import load_problem  # noqa: E402
+from relaxfinger.pipeline import solve  # noqa: E402
 
 
 def main() -> int:
@@ -38,7 +39,8 @@ def main() -> int:
         ("near capacity 90–99 % (seed 6)", lambda: near_capacity_problem(6, 300)),
         ("near capacity 99–99.9 % (seed 7)", lambda: near_capacity_problem(7, 200, 0.99, 0.999)),
     ]
-    print("| set | postures | optimal | largest gap | gap > 1e-6 | closed by | improved | solve (s) | certificate (s) |")
+    print("| set | postures | optimal | largest gap | gap > 1e-6 | closed by | improved | solve (s) "
+          "| certificate (s) |")
     print("|---|---|---|---|---|---|---|---|---|")
     left = []
     for name, make in sets:
@@ -46,7 +48,8 @@ def main() -> int:
         result = solve(problem)
         doc = result.to_json()
         gaps = np.array([p["gap"] if p["gap"] is not None else np.nan for p in doc["postures"]])
-        stages = collections.Counter(p["certificate"]["closed_by"] if p["certificate"] else None for p in doc["postures"])
+        stages = collections.Counter(p["certificate"]["closed_by"] if p["certificate"] else None
+                                     for p in doc["postures"])
         improved = sum(1 for p in doc["postures"] if p["certificate"] and p["certificate"].get("improved"))
         optimal = sum(p["status"] == "optimal" for p in doc["postures"])
         closed = ", ".join(f"{k}: {v}" for k, v in stages.items())

@@ -113,19 +113,19 @@ def table2():
 
 @pytest.fixture(scope="module")
 def t2(table2):
-    """relaxfinger solve problems/table2.toml --json -"""
+    """The result document of ``relaxfinger solve problems/table2.toml --json -``."""
     return solve(table2).to_json()
 
 
 @pytest.fixture(scope="module")
 def t2_slsqp(table2):
-    """relaxfinger solve problems/table2.toml --method slsqp --starts 20 --json -"""
+    """The result document of ``relaxfinger solve problems/table2.toml --method slsqp --starts 20 --json -``."""
     return solve(table2, "slsqp", Options(nlp=NlpOptions(starts=20, seed=0))).to_json()
 
 
 @pytest.fixture(scope="module")
 def closing():
-    """relaxfinger solve problems/closing_opening.toml --json -"""
+    """The result document of ``relaxfinger solve problems/closing_opening.toml --json -``."""
     return solve(load_problem(PROBLEMS / "closing_opening.toml")).to_json()
 
 
@@ -152,7 +152,7 @@ def test_table2_moment_arms(t2):
     values = numbers(sentence)
     assert len(values) == 13
     arms = _posture(t2)["moment_arms_m"]
-    for name, s in zip(order, values):
+    for name, s in zip(order, values, strict=True):
         assert_printed(s, arms[name] * 1e3, name)
 
 
@@ -160,7 +160,7 @@ def test_table2_answer_beside_the_papers(t2):
     p = _posture(t2)
     rows = table_rows(T2, "### Forces, activations, strains, neural activations")
     assert [r[0] for r in rows] == list(MUSCLES)
-    paper_u = dict(zip(MUSCLES, (0.0, 0.0028, 0.0007, 0.0, 0.0070, 0.0030)))
+    paper_u = dict(zip(MUSCLES, (0.0, 0.0028, 0.0007, 0.0, 0.0070, 0.0030), strict=True))
     for r in rows:
         m = r[0]
         assert_printed(r[2], p["force_N"][m], f"F {m}")
@@ -178,7 +178,7 @@ def test_table2_answer_beside_the_papers(t2):
 def test_table2_beta(t2):
     p = _posture(t2)
     ours = next(r for r in table_rows(T2, "### Coefficients of the extensor mechanism") if r[0] == "ours")
-    for m, cell in zip(BETA_MUSCLES, ours[1:]):
+    for m, cell in zip(BETA_MUSCLES, ours[1:], strict=True):
         value, label = re.fullmatch(r"(\S+) \((.*)\)", cell).groups()
         assert_printed(value, p["beta"][m], f"β {m}")
         lo, hi = p["beta_interval"][m]
@@ -189,7 +189,7 @@ def test_table2_beta(t2):
         else:
             assert label == "inside" and 0 < p["beta"][m] < DEFAULT.beta_max[BETA_MUSCLES.index(m)]
     paper = next(r for r in table_rows(T2, "### Coefficients of the extensor mechanism") if r[0] == "paper")
-    for m, cell in zip(BETA_MUSCLES, paper[1:]):
+    for m, cell in zip(BETA_MUSCLES, paper[1:], strict=True):
         assert printed(cell.split()[0])[0] == PAPER_TABLE2["beta"][m]
 
 
@@ -255,7 +255,7 @@ def test_table2_sign_convention_paragraph(t2):
     # The paper's forces and β with our moment arms.
     (triple,) = find(T2, r"make the muscle moments \((.*?)\) N·mm")
     paper = _moments(PAPER_TABLE2["force_N"], PAPER_TABLE2["beta"], r) * 1e3
-    for s, v in zip(numbers(triple), paper):
+    for s, v in zip(numbers(triple), paper, strict=True):
         assert_printed(s, v)
 
 
@@ -280,7 +280,7 @@ def test_table2_read_in_newton_metres(table2, t2):
     assert " ".join(block.split()) == d["message"]
     total, dip, pip, mcp = find(T2, rf"\(total shortfall ({_NUMBER}) N·m; the extending moment ranges the muscles can make are down to ({_NUMBER}), ({_NUMBER}) and ({_NUMBER}) N·m")
     assert_printed(total, d["shortfall_Nm"])
-    for s, j in zip((dip, pip, mcp), d["joints"]):
+    for s, j in zip((dip, pip, mcp), d["joints"], strict=True):
         assert_printed(s, j["range_Nm"][0], j["joint"])
     need, fmax, cap = find(T2, rf"would need ({_NUMBER}) N of EDC, more than its capacity \(({_NUMBER}) N × ({_NUMBER})\)")
     k = MUSCLES.index("EDC")
@@ -290,7 +290,7 @@ def test_table2_read_in_newton_metres(table2, t2):
 
 
 def test_table2_fmax_level(table2, t2):
-    scaled = table2.params.with_overrides({"fmax": {m: float(v) * 35 / 45 for m, v in zip(MUSCLES, DEFAULT.fmax)}})
+    scaled = table2.params.with_overrides({"fmax": {m: float(v) * 35 / 45 for m, v in zip(MUSCLES, DEFAULT.fmax, strict=True)}})
     p = _posture(solve(table2.with_params(scaled)).to_json())
     new, old = find(T2, rf"the forces are unchanged to six digits and the cost becomes ({_NUMBER}) = ({_NUMBER}) × \(45/35\)²")
     assert_printed(new, p["cost"]), assert_printed(old, _posture(t2)["cost"])
@@ -300,7 +300,7 @@ def test_table2_fmax_level(table2, t2):
     a_paper = {r[0]: printed(r[3])[0] for r in table_rows(T2, "### Forces, activations, strains, neural activations")}
     pairs = find(T2, rf"FDS ({_NUMBER}) N, UI ({_NUMBER}) N, EDC ({_NUMBER}) N, LU ({_NUMBER}) N, which approximate")
     ratios = []
-    for s, m in zip(pairs, ("FDS", "UI", "EDC", "LU")):
+    for s, m in zip(pairs, ("FDS", "UI", "EDC", "LU"), strict=True):
         fa = PAPER_TABLE2["force_N"][m] / a_paper[m]
         assert abs(fa - printed(s)[0]) <= max(printed(s)[1], 0.5)  # F/a from 2-3 digit inputs
         ratios.append(fa / DEFAULT.fmax[MUSCLES.index(m)])
@@ -308,7 +308,7 @@ def test_table2_fmax_level(table2, t2):
     assert_printed(lo, min(ratios)), assert_printed(hi, max(ratios))
     (u,) = find(T2, r"map the paper's printed activations a to u = \((.*?)\)")
     got = neural_from_activation(np.array([a_paper[m] for m in MUSCLES]), DEFAULT.shape_A)
-    for s, v in zip(numbers(u), got):
+    for s, v in zip(numbers(u), got, strict=True):
         assert_printed(s, v)
 
 
@@ -383,9 +383,9 @@ def _check_rows(block, doc):
         p = doc["postures"][k]
         assert p["status"] == status
         assert_printed(cost, p["cost"], f"cost {k}")
-        for m, s in zip(MUSCLES, forces):
+        for m, s in zip(MUSCLES, forces, strict=True):
             assert_printed(s, p["force_N"][m], f"{m} {k}")
-        for m, s in zip(BETA_MUSCLES, betas):
+        for m, s in zip(BETA_MUSCLES, betas, strict=True):
             assert (p["beta"][m] is None) if s == "-" else (abs(p["beta"][m] - float(s)) <= 5e-4 + 1e-12)
 
 
@@ -484,7 +484,7 @@ def test_method_capacities():
     others = np.delete(cap, MUSCLES.index("LU"))
     assert_printed(lo, others.min()), assert_printed(hi, others.max()), assert_printed(lu, cap[MUSCLES.index("LU")])
     row = next(r for r in table_rows("docs/model.md", "Defaults per muscle:") if r[0].startswith("capacity"))
-    for m, s in zip(MUSCLES, row[1:7]):
+    for m, s in zip(MUSCLES, row[1:7], strict=True):
         assert_printed(s, cap[MUSCLES.index(m)], m)
 
 

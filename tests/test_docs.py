@@ -232,15 +232,16 @@ def test_contract_names_every_option_of_every_command():
 
 def test_contract_names_every_key_of_the_result_json(tmp_path):
     from relaxfinger.io.problem import load_problem
-    from relaxfinger.pipeline import solve
     from relaxfinger.methods.base import NlpOptions, Options
+    from relaxfinger.pipeline import solve
 
     contract = _contract()
     problem = load_problem(ROOT / "problems" / "table2.toml")
     doc = solve(problem, "slsqp", Options(nlp=NlpOptions(starts=2))).to_json()
     keys = set(doc) | set(doc["postures"][0]) | set(doc["postures"][0]["certificate"] or {})
     keys |= set(doc["multistart_summary"][0]) | set(doc["multistart"][0][0]) | set(doc["summary"])
-    missing = sorted(k for k in keys if f"`{k}`" not in contract and f"{k}," not in contract and f"{k}}}" not in contract)
+    missing = sorted(k for k in keys
+                     if f"`{k}`" not in contract and f"{k}," not in contract and f"{k}}}" not in contract)
     assert not missing, f"docs/contract.md does not name {missing}"
     validate = problem.to_validate_json()
     assert all(f"`{k}`" in contract for k in validate), sorted(k for k in validate if f"`{k}`" not in contract)

@@ -24,8 +24,8 @@ HERE = Path(__file__).resolve().parent
 ROOT = HERE.parents[1]
 sys.path.insert(0, str(ROOT))
 
-from relaxfinger.model.extensor import muscle_moments  # noqa: E402
 from relaxfinger.formulation.feasibility import largest_load  # noqa: E402
+from relaxfinger.model.extensor import muscle_moments  # noqa: E402
 from relaxfinger.model.geometry import moment_arms  # noqa: E402
 from relaxfinger.model.params import DEFAULT  # noqa: E402
 
@@ -52,7 +52,8 @@ def write(name, description, theta, mext):
 def main() -> int:
     rng = np.random.default_rng(2026)
     theta = rng.uniform([0, 0, 0], np.radians([90, 110, 90]), (40, 3))
-    write("random_submaximal", "40 seeded random postures, submaximal loads (2-40 % Fmax)", theta, submaximal(rng, theta))
+    write("random_submaximal", "40 seeded random postures, submaximal loads (2-40 % Fmax)", theta,
+          submaximal(rng, theta))
 
     theta = rng.uniform([0, 0, 0], np.radians([90, 110, 90]), (20, 3))
     mext = np.zeros((20, 3))
@@ -60,7 +61,8 @@ def main() -> int:
         d = rng.normal(size=3)
         d /= np.linalg.norm(d)
         mext[k] = -rng.uniform(0.90, 0.99) * largest_load(theta[k], d, DEFAULT) * d
-    write("near_capacity", "20 seeded random postures at 90-99 % of the largest load in a random direction", theta, mext)
+    write("near_capacity", "20 seeded random postures at 90-99 % of the largest load in a random direction",
+          theta, mext)
 
     zero = np.zeros((6, 3))
     some = np.array([[0, 0, 0.6], [0, 0.8, 0], [0.7, 0, 0], [0, 0.8, 0.6], [0.7, 0.8, 0], [0.7, 0, 0.6]])

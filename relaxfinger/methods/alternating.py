@@ -47,7 +47,7 @@ from ..model.extensor import lifted_matrices
 from ..model.geometry import moment_arms
 from ..model.muscle import invert_force, local_inversion, max_force_ratio
 from ..model.params import BETA_COLUMNS
-from .base import RawSolution, AlternatingOptions, progress
+from .base import AlternatingOptions, RawSolution, progress
 from .workspace import Workspace
 
 

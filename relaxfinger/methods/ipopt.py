@@ -59,7 +59,7 @@ except ImportError as exc:  # pragma: no cover - depends on the environment
 from ..formulation.direct_nlp import MIN_ITERATIONS, PostureNLP, solve_postures
 from ..model.muscle import MAUREL_K, MAUREL_P, MAUREL_W
 from ..model.params import BETA_COLUMNS, Parameters
-from .base import RawSolution, NlpOptions, progress
+from .base import NlpOptions, RawSolution, progress
 from .workspace import Workspace
 
 __all__ = ["solve_ipopt", "IpoptNLP", "IpoptSolution", "ipopt_nlp", "TOL_FLOOR"]

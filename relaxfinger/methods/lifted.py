@@ -30,7 +30,7 @@ from ..model.extensor import lifted_matrices
 from ..model.geometry import moment_arms
 from ..model.muscle import invert_force
 from ..model.params import Parameters
-from .base import RawSolution, Options
+from .base import Options, RawSolution
 from .workspace import Workspace
 
 #: Force ratios per muscle at which φ is sampled for the LP (the polish does the rest).

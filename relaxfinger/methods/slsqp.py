@@ -26,7 +26,7 @@ import numpy as np
 
 from ..formulation.direct_nlp import MIN_ITERATIONS, solve_postures
 from ..model.params import Parameters
-from .base import RawSolution, NlpOptions, progress
+from .base import NlpOptions, RawSolution, progress
 from .workspace import Workspace
 
 __all__ = ["solve_slsqp", "SlsqpSolution", "FTOL_FLOOR"]

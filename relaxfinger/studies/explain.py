@@ -313,7 +313,9 @@ def explain_html(problem, k: int, text: str, facts: dict, path) -> None:
         fig.savefig(Path(tmp) / "merit.png", dpi=100)
         plt.close(fig)
         one = problem_from_arrays("one", problem.theta[k], problem.mext[k], params)
-        ms = solve(one, "slsqp", Options(nlp=NlpOptions(starts=20, seed=0)), certify=False).multistart[0]
+        multistart = solve(one, "slsqp", Options(nlp=NlpOptions(starts=20, seed=0)), certify=False).multistart
+        assert multistart is not None  # a multistart solve records every start
+        ms = multistart[0]
         costs = np.array(sorted(r["cost"] for r in ms if r["success"]))
         answer = facts["result"].postures[0]
         fig, ax = plt.subplots(figsize=(6, 3.5), constrained_layout=True)
