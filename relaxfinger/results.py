@@ -13,6 +13,7 @@ import csv
 import enum
 import io
 import json
+import math
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from typing import Any
@@ -599,12 +600,12 @@ class SolveResult:
         for p in self.postures:
             for q in CSV_QUANTITIES:
                 for m, v in zip(MUSCLES, getattr(p, q), strict=True):
-                    w.writerow([p.index, m, q, _fmt(v)])
+                    w.writerow([p.index, m, q, format_number(v)])
             for m, v in zip(BETA_MUSCLES, p.beta, strict=True):
-                w.writerow([p.index, m, "beta", _fmt(v)])
-            w.writerow([p.index, "", "cost", _fmt(p.cost)])
+                w.writerow([p.index, m, "beta", format_number(v)])
+            w.writerow([p.index, "", "cost", format_number(p.cost)])
             for k, v in p.residuals.items():
-                w.writerow([p.index, "", f"residual_{k}", _fmt(v)])
+                w.writerow([p.index, "", f"residual_{k}", format_number(v)])
             w.writerow([p.index, "", "status", p.status])
         return buf.getvalue()
 
@@ -626,6 +627,10 @@ def _json_value(v):
     return v
 
 
-def _fmt(v) -> str:
-    v = float(v)
-    return "" if not np.isfinite(v) else repr(v)
+def format_number(v, digits: int | None = None, missing: str = "") -> str:
+    """``v`` to ``digits`` significant digits (``None``: every digit, as Python writes it
+    back exactly), or ``missing`` when it is None or not finite: empty in a CSV (the
+    tidy CSV here, the sweep's tables), a dash in a report's tables."""
+    if v is None or not math.isfinite(float(v)):
+        return missing
+    return repr(float(v)) if digits is None else f"{v:.{digits}g}"

@@ -214,6 +214,7 @@ def test_property_round_trip(A, u):
     assert abs(activation_from_neural(neural_from_activation(u, A), A) - u) <= 2e-15
 
 
+@pytest.mark.slow
 @settings(max_examples=300, deadline=None)
 @given(A=A_STRATEGY, u1=UNIT, u2=UNIT)
 def test_property_monotone_and_concave(A, u1, u2):

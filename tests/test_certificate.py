@@ -65,7 +65,7 @@ def _G(a, e, c, ia):
 
 
 @pytest.mark.parametrize("c", [*(pytest.param(c, marks=pytest.mark.slow) for c in (-4.0, -2.0, -0.7, 0.0, 0.3)),
-                               -0.05, 5.0])
+                               -0.05, pytest.param(5.0, marks=pytest.mark.slow)])
 def test_inner_minimum_brackets_a_brute_force_minimum(c):
     """Lower ≤ the least G on a dense (a, ε) grid (a feasible value) ≤ ... and the grid's
     least value is within its resolution of upper; also restricted to a force window."""

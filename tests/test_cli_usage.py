@@ -63,6 +63,7 @@ def test_quiet_report_that_exits_1_says_why_in_one_line(tmp_path, capsys):
     assert err.startswith("relaxfinger: 1 of 1 posture infeasible (first: posture 0: ")
 
 
+@pytest.mark.slow
 def test_quiet_sweep_that_exits_1_says_why_in_one_line(tmp_path, capsys):
     code, out, err = run(capsys, "sweep", infeasible_table2(tmp_path), "--samples", "2", "--vary", "fmax=1%",
                          "--workers", "0", "--out", tmp_path / "s", "--quiet")

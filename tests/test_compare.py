@@ -60,6 +60,7 @@ def test_two_runs_give_the_same_csv_apart_from_timing():
     assert a != "" and len(untimed(a)) == 1 + len(configs) * 13
 
 
+@pytest.mark.slow
 def test_compare_writes_the_report_and_lists_skipped_solvers(tmp_path, capsys):
     out = tmp_path / "cmp"
     code = main(["compare", *SMALL, "--methods", "alternating,lifted", "--qp-solvers", "CLARABEL,GUROBI",

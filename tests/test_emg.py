@@ -197,7 +197,8 @@ def back_to_back_recording(tmp_path, amplitudes, fs=1000.0, hold=0.25):
     return rec, mvc, sig, mark
 
 
-@pytest.mark.parametrize("twitch, delay", [pytest.param(0.005, 0.0, marks=pytest.mark.slow), (0.15, 0.06)])
+@pytest.mark.parametrize("twitch, delay", [pytest.param(0.005, 0.0, marks=pytest.mark.slow),
+                                          pytest.param(0.15, 0.06, marks=pytest.mark.slow)])
 def test_report_emg_uses_the_problems_twitch_time_and_delay(tmp_path, capsys, twitch, delay):
     import json
 

@@ -153,6 +153,7 @@ def write_motion(folder: Path, times) -> Path:
     return path
 
 
+@pytest.mark.slow
 def test_a_motions_time_is_the_sto_time_and_the_figures_axis(tmp_path, capsys):
     times = [0.0, 0.05, 0.2, 0.45, 1.0, 1.01]  # not evenly spaced
     path = write_motion(tmp_path, times)

@@ -408,6 +408,7 @@ def test_alternating_dominates_slsqp(random_alt, slsqp_runs, record_property):
         print(f"  {k}: {v:.3e}" if isinstance(v, float) else f"  {k}: {v}")
 
 
+@pytest.mark.slow
 def test_near_capacity_feasible_loads_are_solved_within_capacity():
     """Loads built to be feasible as in criterion 2 but with F_rand at 70–98 % of each
     muscle's capacity (40 seeded postures; SLSQP with one start solves every one of
@@ -847,6 +848,7 @@ def test_every_method_is_registered_once():
     assert METHODS["slsqp"].solve_function().__name__ == "solve_slsqp"
 
 
+@pytest.mark.slow
 def test_the_public_api_imports_the_numerical_libraries_only_when_used():
     import subprocess
     import sys

@@ -66,7 +66,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.optimize import minimize, nnls
 
-from ..model.extensor import lifted_matrices
+from ..model.extensor import equilibrium_matrix, lifted_matrices
 from ..model.geometry import moment_arms
 from ..model.muscle import active_force_length, hill_force, passive_force_length
 from ..model.params import BETA_COLUMNS, Parameters
@@ -99,9 +99,7 @@ def scales(AF, Aw, mext, params: Parameters) -> tuple[float, float]:
     fmax = np.asarray(params.fmax, dtype=float)
     capacity = float(np.abs(AF * fmax).max())
     ms = max(float(np.abs(mext).max()), _MOMENT_FLOOR * capacity, 1e-300)
-    M0 = AF.copy()
-    M0[:, BETA_COLUMNS] += Aw * (0.5 * np.asarray(params.beta_max))[None, :]
-    M0 = M0 * fmax
+    M0 = equilibrium_matrix(AF, Aw, 0.5 * np.asarray(params.beta_max)) * fmax
     # Non-negative least-norm balance by a penalised NNLS in y = x capacity / m_s (O(1)):
     # min ‖1e3 (M0 y / capacity + M_ext / m_s)‖² + ‖y‖², y ≥ 0.
     A = np.vstack([1e3 * M0 / capacity, np.eye(6)])
@@ -150,9 +148,7 @@ class PostureNLP:
     # ---------------------------------------------------------------- pieces
     def matrix(self, beta) -> np.ndarray:
         """M(θ, β), (3, 6) in m."""
-        M = self.AF.copy()
-        M[:, BETA_COLUMNS] += self.Aw * np.asarray(beta)[None, :]
-        return M
+        return equilibrium_matrix(self.AF, self.Aw, beta)
 
     def _parts(self, z) -> tuple:
         z = np.asarray(z, dtype=float)

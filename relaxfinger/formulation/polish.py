@@ -21,6 +21,7 @@ from dataclasses import dataclass, fields
 
 import numpy as np
 
+from ..model.extensor import equilibrium_matrix
 from ..model.muscle import invert_force, local_inversion, max_force_ratio
 from ..model.params import BETA_COLUMNS, BETA_INDEX, Parameters
 
@@ -59,14 +60,6 @@ class PostureBlock:
     def rows(self, index) -> PostureBlock:
         """The postures ``index`` (an index array, a mask or a slice) of the block."""
         return PostureBlock(self.AF[index], self.Aw[index], self.mext[index])
-
-
-def equilibrium_matrix(AF, Aw, beta) -> np.ndarray:
-    """M(β) = A_F + A_w β (β_j scaling its column of A_w into its muscle's column),
-    shape (..., 3, 6), from the lifted matrices (in any units, e.g. scaled by Fmax)."""
-    M = AF.copy()
-    M[..., BETA_COLUMNS] += Aw * beta[..., None, :]
-    return M
 
 
 def kkt_violation(block: PostureBlock, params: Parameters, x, beta, lam, dphi, *, cap=None, d2phi=None):

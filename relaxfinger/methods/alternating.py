@@ -41,9 +41,9 @@ import numpy as np
 import osqp  # noqa: F401
 
 from ..formulation.feasibility import balanced, feasibility_gaps
-from ..formulation.polish import PostureBlock, equilibrium_matrix, polish
+from ..formulation.polish import PostureBlock, polish
 from ..formulation.relaxation import polish_from_relaxation
-from ..model.extensor import lifted_matrices
+from ..model.extensor import equilibrium_matrix, lifted_matrices
 from ..model.geometry import moment_arms
 from ..model.muscle import invert_force, local_inversion, max_force_ratio
 from ..model.params import BETA_COLUMNS

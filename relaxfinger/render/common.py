@@ -13,7 +13,6 @@ import base64
 import contextlib
 import html
 import json
-import math
 import re
 import shutil
 import tempfile
@@ -21,6 +20,7 @@ from collections.abc import Iterable, Iterator, Sequence
 from pathlib import Path
 
 from ..model.params import MUSCLES
+from ..results import format_number
 
 #: One colour per muscle, the same in every figure.
 COLORS = dict(zip(MUSCLES, ("#1f77b4", "#ff7f0e", "#2ca02c", "#d62728", "#9467bd", "#8c564b"), strict=True))
@@ -28,18 +28,13 @@ COLORS = dict(zip(MUSCLES, ("#1f77b4", "#ff7f0e", "#2ca02c", "#d62728", "#9467bd
 #: How a report's tables show a number that is missing (no answer, not finite).
 DASH = "\u2013"
 
-Section = tuple[str, list[str]]
-
 
 def fmt(v, digits: int | None = 4, missing: str = DASH) -> str:
-    """``v`` to ``digits`` significant digits (``None``: every digit, as Python writes it
-    back exactly), or ``missing`` when it is None or not finite: a dash in a report's
-    tables, empty in a CSV."""
-    if digits is None:
-        return missing if v is None or not math.isfinite(v) else repr(float(v))
-    if v is None or (isinstance(v, float) and not math.isfinite(v)):
-        return missing
-    return f"{v:.{digits}g}"
+    """A number as a report's tables write it: :func:`relaxfinger.results.format_number`
+    with a dash for a missing value."""
+    return format_number(v, digits, missing)
+
+Section = tuple[str, list[str]]
 
 
 def markdown_table(header: Sequence[str], rows: Iterable[Sequence]) -> list[str]:
