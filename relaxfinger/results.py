@@ -132,6 +132,26 @@ def environment() -> dict[str, str]:
     return {"python": platform.python_version(), **package_versions(), "machine": platform.machine()}
 
 
+@dataclass(frozen=True)
+class PostureResiduals:
+    """What relaxfinger's own checks measured at one posture's answer: ``equilibrium_Nm``
+    the largest |joint moment of the muscles + M_ext| (N·m), ``hill_N`` the largest
+    |F − Fmax (a f(ε) + fp(ε))| (N), ``bounds`` the largest violation of the bounds
+    (dimensionless); NaN where there is no answer."""
+
+    equilibrium_Nm: float
+    hill_N: float
+    bounds: float
+
+    def items(self) -> list[tuple[str, float]]:
+        """(name, value) in the order of :data:`RESIDUALS` (the JSON's and the CSV's)."""
+        return [(name, getattr(self, name)) for name in RESIDUALS]
+
+    def to_json(self) -> dict[str, float | None]:
+        """The JSON's ``residuals`` (null where not finite)."""
+        return {k: (None if not np.isfinite(v) else float(v)) for k, v in self.items()}
+
+
 @dataclass
 class PostureResult:
     """The answer at one posture. Arrays in MUSCLES order (β in BETA_MUSCLES order, NaN
@@ -152,7 +172,7 @@ class PostureResult:
     neural_activation: np.ndarray
     beta: np.ndarray
     cost: float
-    residuals: dict[str, float]
+    residuals: PostureResiduals
     iterations: int
     time_s: float | None
     lower_bound: float | None = None
@@ -198,7 +218,7 @@ class PostureResult:
             "gap": self.gap,
             "certified_kkt": bool(self.kkt_point),
             "certificate": None if self.certificate is None else self.certificate.to_json(),
-            "residuals": {k: (None if not np.isfinite(v) else float(v)) for k, v in self.residuals.items()},
+            "residuals": self.residuals.to_json(),
             "iterations": int(self.iterations),
             "time_s": self.time_s,
             "diagnosis": None if self.diagnosis is None else self.diagnosis.to_json(),
@@ -281,7 +301,7 @@ class PostureColumns:
             mext_Nm=self.mext_Nm[k], moment_arms_m=self.moment_arms_m[k], force_N=self.force_N[k],
             activation=self.activation[k], strain=self.strain[k], length_change_m=self.length_change_m[k],
             neural_activation=self.neural_activation[k], beta=self.beta[k], cost=float(self.cost[k]),
-            residuals={name: float(self.residuals[name][k]) for name in RESIDUALS},
+            residuals=PostureResiduals(**{name: float(self.residuals[name][k]) for name in RESIDUALS}),
             iterations=int(self.iterations[k]), time_s=None if self.time_s is None else float(self.time_s[k]),
             kkt_point=bool(self.kkt_point[k]), diagnosis=self.diagnosis.get(k), message=self.message[k],
             beta_interval=interval if ok and np.all(np.isfinite(interval)) else None,
@@ -557,7 +577,7 @@ class SolveResult:
         """(n,) one residual of relaxfinger's checks (``equilibrium_Nm``, ``hill_N``, ``bounds``)."""
         if self.chunks is not None:
             return np.concatenate([c.residuals[name] for c in self.chunks])
-        return np.array([p.residuals[name] for p in self.postures], dtype=float)
+        return np.array([getattr(p.residuals, name) for p in self.postures], dtype=float)
 
     def array(self, name: str) -> np.ndarray:
         """Stack a per-posture quantity, e.g. ``array("force_N")`` → (n, 6)."""

@@ -309,8 +309,8 @@ def test_closing_opening_all_optimal_with_residuals_from_first_principles(closin
     eq, hl = assert_validated(problem, result, "closing_opening")
     # The package's own residuals agree in size with ours (both tiny).
     for p, _e_ours, _h_ours in zip(result.postures, eq, hl, strict=True):
-        assert p.residuals["equilibrium_Nm"] <= EQ_BOUND_NM and p.residuals["hill_N"] <= HILL_BOUND_N
-        assert p.residuals["bounds"] == 0.0 or p.residuals["bounds"] <= 1e-12
+        assert p.residuals.equilibrium_Nm <= EQ_BOUND_NM and p.residuals.hill_N <= HILL_BOUND_N
+        assert p.residuals.bounds == 0.0 or p.residuals.bounds <= 1e-12
     # Not a trivial answer: the load is gravity, something must pull at every posture,
     # and the rest postures at both ends of the motion are the same posture.
     F = result.array("force_N")

@@ -230,7 +230,7 @@ def _certificate_figure(problem, result, pos, xlabel: str, bad):
     lower = np.array([np.nan if p.lower_bound is None else p.lower_bound for p in result.postures])
     with np.errstate(divide="ignore", invalid="ignore"):
         gap = (cost - lower) / cost
-    eq = np.where(bad, np.nan, [p.residuals["equilibrium_Nm"] for p in result.postures])
+    eq = np.where(bad, np.nan, [p.residuals.equilibrium_Nm for p in result.postures])
     fig, axes = plt.subplots(1, 3, figsize=(12, 3.8), constrained_layout=True)
     kind = dict(marker="o") if n == 1 else dict(lw=1.6)
     _line(axes[0], pos, cost, label="cost", color="C0", **kind)

@@ -126,7 +126,7 @@ def run_comparison(problem_paths, configs, time_limit: float = 10.0, progress=No
                     "status": p.status, "success": ok,
                     "at_optimum": bool(ok and np.isfinite(gap) and gap <= AT_OPTIMUM),
                     "cost": p.cost if ok else float("nan"), "reference_cost": float(ref_cost[k]), "gap": float(gap),
-                    "equilibrium_Nm": p.residuals["equilibrium_Nm"], "hill_N": p.residuals["hill_N"],
+                    "equilibrium_Nm": p.residuals.equilibrium_Nm, "hill_N": p.residuals.hill_N,
                     "iterations": p.iterations, "time_s": min(float(t), time_limit) if ok else time_limit,
                     "label": cfg.label})
     return rows, refs
