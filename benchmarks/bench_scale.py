@@ -145,16 +145,18 @@ def ipopt_ratio(n: int) -> dict | None:
         return None
     from relaxfinger.io.problem import load_problem
     from relaxfinger.methods.base import Options
+    from relaxfinger.methods.workspace import Workspace
     from relaxfinger.pipeline import solve
 
     with tempfile.TemporaryDirectory() as tmp:
         problem = load_problem(trajectory_file(Path(tmp), n))
-    solve(problem)  # everything imported and built once, as in a second solve
+    workspace = Workspace()
+    solve(problem, workspace=workspace)  # everything imported and built once, as in a second solve
     t0 = time.perf_counter()
-    ours = solve(problem)
+    ours = solve(problem, workspace=workspace)
     ours_wall = time.perf_counter() - t0
     ours_t = ours.time_s + ours.certificate_time_s
-    ip = solve(problem, "ipopt", Options(), certify=False)
+    ip = solve(problem, "ipopt", Options(), certify=False, workspace=workspace)
     diff = max(abs(a.cost - b.cost) / b.cost for a, b in zip(ours.postures, ip.postures, strict=True) if b.cost > 0)
     return {"frames": n, "alternating_certified_s": ours_t, "alternating_wall_s": ours_wall, "ipopt_s": ip.time_s,
             "ratio": ip.time_s / ours_t, "largest_cost_difference": diff}

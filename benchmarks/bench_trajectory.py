@@ -50,10 +50,12 @@ from relaxfinger.methods.workspace import Workspace  # noqa: E402
 from relaxfinger.pipeline import solve  # noqa: E402
 
 
-def run(problem, method, certified=False, **kw):
+def run(problem, method, workspace, certified=False, **kw):
     """In-process solve time (and, with ``certified``, plus the time of the proven lower
-    bounds) and the costs."""
-    res = solve(problem, method, Options(alternating=AlternatingOptions(**kw)), certify=certified)
+    bounds) and the costs, in ``workspace``: what the first repeat builds (the stacked
+    QPs, IPOPT's NLP), the others reuse, as a program that solves again does."""
+    res = solve(problem, method, Options(alternating=AlternatingOptions(**kw)), certify=certified,
+                workspace=workspace)
     costs = np.array([p.cost for p in res.postures])
     assert res.all_optimal, f"{method} {kw}: not every posture optimal"
     extra = res.certificate_time_s or 0.0 if certified else 0.0
@@ -102,26 +104,27 @@ def main(argv=None) -> int:
     ap.add_argument("--markdown", action="store_true", help="print a Markdown table")
     args = ap.parse_args(argv)
     problem = load_problem(args.problem)
+    ws = Workspace()
 
     cases = {
         "alternating CLARABEL, stacked, fresh process": lambda: fresh_process(args.problem, qp_solver="CLARABEL"),
-        "alternating CLARABEL, stacked (already built)": lambda: run(problem, "alternating", qp_solver="CLARABEL"),
+        "alternating CLARABEL, stacked (already built)": lambda: run(problem, "alternating", ws, qp_solver="CLARABEL"),
         "alternating OSQP, stacked, fresh process": lambda: fresh_process(args.problem, qp_solver="OSQP"),
-        "alternating OSQP, stacked (already built)": lambda: run(problem, "alternating", qp_solver="OSQP"),
+        "alternating OSQP, stacked (already built)": lambda: run(problem, "alternating", ws, qp_solver="OSQP"),
         "alternating CLARABEL + lower bounds, fresh process":
             lambda: fresh_process(args.problem, certified=True, qp_solver="CLARABEL"),
         "alternating CLARABEL + lower bounds (already built)":
-            lambda: run(problem, "alternating", certified=True, qp_solver="CLARABEL"),
+            lambda: run(problem, "alternating", ws, certified=True, qp_solver="CLARABEL"),
         "lifted, fresh process": lambda: fresh_process(args.problem, "lifted"),
-        "lifted (already built)": lambda: run(problem, "lifted"),
-        "lifted + lower bounds (already built)": lambda: run(problem, "lifted", certified=True),
+        "lifted (already built)": lambda: run(problem, "lifted", ws),
+        "lifted + lower bounds (already built)": lambda: run(problem, "lifted", ws, certified=True),
         "alternating CLARABEL, posture by posture": lambda: per_posture(problem, qp_solver="CLARABEL"),
         "slsqp, single start, warm-started, fresh process": lambda: fresh_process(args.problem, "slsqp"),
-        "slsqp, single start, warm-started": lambda: run(problem, "slsqp"),
+        "slsqp, single start, warm-started": lambda: run(problem, "slsqp", ws),
     }
     try:
         import casadi  # noqa: F401  (the ipopt method's extra)
-        cases["ipopt, single start, warm-started"] = lambda: run(problem, "ipopt")
+        cases["ipopt, single start, warm-started"] = lambda: run(problem, "ipopt", ws)
     except ImportError:
         print("ipopt: CasADi is not installed (pip install '.[ipopt]'); skipped", file=sys.stderr)
     # Ratios compare like with like: a fresh process against SLSQP in a fresh process,
