@@ -59,12 +59,12 @@ def run_method(method: str, problem: Problem, options: Options, workspace: Works
     :class:`UsageError` saying how to install them."""
     spec = METHODS[method]
     try:
-        spec.solve_function()
+        solve_with = spec.solve_function()
     except ImportError as exc:
         if not spec.requires:
             raise
         raise UsageError(str(exc)) from None
-    return spec.solve(problem.theta, problem.mext, problem.params, options.for_method(spec.options_group), workspace)
+    return solve_with(problem.theta, problem.mext, problem.params, options.for_method(spec.options_group), workspace)
 
 
 #: Postures per chunk of a long trial: each chunk is solved, checked, certified and

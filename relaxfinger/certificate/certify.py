@@ -29,7 +29,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ..formulation.polish import PostureBlock, polish
-from ..formulation.relaxation import default_samples, relax
+from ..formulation.relaxation import SAMPLES, default_samples, relax
 from ..model.muscle import hill_force, invert_force
 from ..model.params import BETA_COLUMNS
 from .bounds import dual_lower_bound, exact_dual_bound, quadratic_floor, stationarity_multipliers
@@ -75,7 +75,7 @@ def derive_once(params) -> None:
     points of f + fp, the LP's samples of φ, the quadratic floor), so that the copies of
     ``params`` made after it carry them: a sweep's tasks, each of which unpickles its own
     copy, and its samples (:meth:`~relaxfinger.model.params.Parameters.replace`)."""
-    default_samples(params, 33)  # at the LP's default number of samples (formulation.relaxation.relax)
+    default_samples(params, SAMPLES)  # at the LP's default number of samples
     quadratic_floor(params)
 
 

@@ -231,7 +231,7 @@ def quiet_argument(p: argparse.ArgumentParser, what: str = "no progress bar and 
 
 def method_and_options(problem, args: argparse.Namespace, overrides: dict[str, Any]):
     """The method (``--method``, else the file's ``[solver] method``, else alternating) and
-    its SolverOptions (the file's ``[solver]`` table, then ``overrides``), names checked."""
+    its Options (the file's ``[solver]`` table, then ``overrides``), names checked."""
     from ..pipeline import UsageError, check_names, solver_options_from
 
     method = args.method or problem.solver.get("method") or "alternating"

@@ -48,6 +48,11 @@ class PolishResult:
     activation: np.ndarray | None = None
 
 
+def _rows(record, index):
+    """The postures ``index`` of a dataclass of per-posture arrays, as one of its kind."""
+    return type(record)(*(getattr(record, f.name)[index] for f in fields(record)))
+
+
 @dataclass(frozen=True)
 class PostureBlock:
     """n postures of the lifted problem: ``AF`` (n, 3, 6) and ``Aw`` (n, 3, 4) the lifted
@@ -59,7 +64,7 @@ class PostureBlock:
 
     def rows(self, index) -> PostureBlock:
         """The postures ``index`` (an index array, a mask or a slice) of the block."""
-        return PostureBlock(self.AF[index], self.Aw[index], self.mext[index])
+        return _rows(self, index)
 
 
 def kkt_violation(block: PostureBlock, params: Parameters, x, beta, lam, dphi, *, cap=None, d2phi=None):
@@ -118,7 +123,7 @@ class _Scaled:
     balance_tol: np.ndarray
 
     def rows(self, index) -> _Scaled:
-        return _Scaled(*(getattr(self, f.name)[index] for f in fields(self)))
+        return _rows(self, index)
 
 
 @dataclass
@@ -138,7 +143,7 @@ class _WorkingSet:
     w_hi: np.ndarray
 
     def rows(self, index) -> _WorkingSet:
-        return _WorkingSet(*(getattr(self, f.name)[index] for f in fields(self)))
+        return _rows(self, index)
 
     def put(self, index, part: _WorkingSet) -> None:
         """Write ``part`` into the postures ``index``."""

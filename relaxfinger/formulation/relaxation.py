@@ -30,6 +30,9 @@ from ..model.muscle import invert_force, max_force_ratio
 from ..model.params import BETA_COLUMNS, Parameters
 from .polish import PolishResult, PostureBlock, polish
 
+#: Samples of φ per muscle over its range, unless a caller asks for others.
+SAMPLES = 33
+
 
 @dataclass
 class Relaxation:
@@ -87,7 +90,7 @@ def _whole_range_samples(params: Parameters, K: int):
     return _samples(params, np.zeros(6), max_force_ratio(params), K)
 
 
-def relax(AF, Aw, mext, params: Parameters, lo=None, hi=None, K: int = 33,
+def relax(AF, Aw, mext, params: Parameters, lo=None, hi=None, K: int = SAMPLES,
           lp_options: dict | None = None) -> Relaxation:
     """Solve the LP of the module doc for n postures at once. ``AF`` (n, 3, 6), ``Aw``
     (n, 3, 4) N·m per N, ``mext`` (n, 3) N·m; ``lo``, ``hi`` (n, 6) force-ratio bounds
@@ -164,7 +167,7 @@ def relax(AF, Aw, mext, params: Parameters, lo=None, hi=None, K: int = 33,
                       status=status, message=message)
 
 
-def polish_from_relaxation(block: PostureBlock, params: Parameters, lo=None, hi=None, *, K: int = 33,
+def polish_from_relaxation(block: PostureBlock, params: Parameters, lo=None, hi=None, *, K: int = SAMPLES,
                            max_iterations: int = 100, timings: dict | None = None, lp_options: dict | None = None):
     """The LP of :func:`relax` for the postures of ``block``, then the active-set polish
     of the exact problem from its point at the postures where the LP is feasible (the

@@ -9,7 +9,6 @@ has the signature ``solve_<name>(theta, mext, params, options, workspace) -> Raw
 from __future__ import annotations
 
 import importlib
-import importlib.util
 from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
@@ -41,15 +40,6 @@ class Method:
         """The method's solve function, its module imported now (raises ImportError
         where a package it requires is missing)."""
         return getattr(importlib.import_module(f"{__name__}.{self.module}"), self.function)
-
-    def missing(self) -> list[str]:
-        """The packages of ``requires`` that are not installed here."""
-        return [pkg for pkg in self.requires if importlib.util.find_spec(pkg) is None]
-
-    def solve(self, theta, mext, params, options, workspace) -> Any:
-        """Solve the postures ``theta`` (n, 3) rad under ``mext`` (n, 3) N·m with this
-        method; ``options`` are the method's own (Options.for_method)."""
-        return self.solve_function()(theta, mext, params, options, workspace)
 
 
 #: The methods of this version, by name (the first is the default).
