@@ -64,7 +64,8 @@ def run_method(method: str, problem: Problem, options: Options, workspace: Works
         if not spec.requires:
             raise
         raise UsageError(str(exc)) from None
-    return solve_with(problem.theta, problem.mext, problem.params, options.for_method(spec.options_group), workspace)
+    return solve_with(problem.theta, problem.mext, problem.params, options.for_method(spec.options_group), workspace,
+                      arms=problem.arms)
 
 
 #: Postures per chunk of a long trial: each chunk is solved, checked, certified and
@@ -87,11 +88,7 @@ def sub_problem(problem, start: int, stop: int):
     """The postures ``start`` … ``stop − 1`` of ``problem`` as a problem of their own."""
     if start == 0 and stop == problem.n:
         return problem
-    sl = slice(start, stop)
-    return dataclasses.replace(
-        problem, theta=problem.theta[sl], mext=problem.mext[sl],
-        fingertip_force=None if problem.fingertip_force is None else problem.fingertip_force[sl],
-        times=None if problem.times is None else problem.times[sl])
+    return problem.rows(start, stop)
 
 
 @dataclasses.dataclass
@@ -212,7 +209,8 @@ def _result(problem: Problem, method: str, options: Options, chunks: list[ChunkR
         certificate_time_s=sum(c.certificate_time_s for c in chunks),
         multistart=[r for c in chunks for r in c.multistart or ()] if multistart else None,
         multistart_summary=[r for c in chunks for r in c.multistart_summary or ()] if multistart else None,
-        validation_time_s=sum(t for t in validation if t is not None) if None not in validation else None)
+        validation_time_s=sum(t for t in validation if t is not None) if None not in validation else None,
+        geometry=problem.geometry.to_json())
 
 
 def assemble(problem: Problem, method: str, options: Options, raw: RawSolution, certify: bool = True) -> SolveResult:
@@ -238,7 +236,7 @@ def _lower_bounds(problem: Problem, arms, point, ok, raw: RawSolution) -> LowerB
         b = slice(b0, min(n, b0 + CERTIFY_BLOCK))
         AF, Aw = lifted_matrices(arms[b], problem.params)
         parts.append(certify_answer(problem.theta[b], problem.mext[b], AF, Aw, problem.params,
-                                    CheckedAnswer(F[b], a[b], e[b], beta[b], ok[b], lam=lam[b])))
+                                    CheckedAnswer(F[b], a[b], e[b], beta[b], ok[b], lam=lam[b]), arms=arms[b]))
         progress.passed("certified", b.stop - b.start)
     if len(parts) == 1:
         return parts[0]
@@ -288,7 +286,7 @@ def _check_and_certify(problem: Problem, arms: np.ndarray, method: str, raw: Raw
     it (:attr:`~relaxfinger.methods.Method.adopts_better`); a baseline keeps its own
     answer and its own gap."""
     F, a, e, beta = (np.asarray(v, dtype=float) for v in (raw.force, raw.activation, raw.strain, raw.beta))
-    res = residuals(problem.theta, problem.mext, F, a, e, beta, problem.params)
+    res = residuals(problem.theta, problem.mext, F, a, e, beta, problem.params, arms)
     out = _Checked(F, a, e, beta, res, res.passed(), np.full(problem.n, np.nan))
     if not (out.ok.any() and certify):
         return out
@@ -301,7 +299,7 @@ def _check_and_certify(problem: Problem, arms: np.ndarray, method: str, raw: Raw
             out.method_cost[p] = float(old_cost[p])
             F[p], a[p], e[p], beta[p] = Fp, ap, ep, bp
         out.F, out.a, out.e, out.beta = F, a, e, beta
-        out.res = residuals(problem.theta, problem.mext, F, a, e, beta, problem.params)
+        out.res = residuals(problem.theta, problem.mext, F, a, e, beta, problem.params, arms)
         out.ok = out.res.passed()
     return out
 
@@ -329,13 +327,14 @@ def assemble_chunk(problem: Problem, method: str, options: Options, raw: RawSolu
     # Where the answer is optimal, how far each β can move without changing it.
     intervals = np.full((n, 4, 2), np.nan)
     if ok.any():
-        intervals[ok] = beta_intervals(problem.theta[ok], c.F[ok], problem.mext[ok], params, unbalanced="nan")
+        intervals[ok] = beta_intervals(problem.theta[ok], c.F[ok], problem.mext[ok], params, unbalanced="nan",
+                                       arms=arms[ok])
     certificate_time = time.perf_counter() - t_cert
     status = np.zeros(n, dtype=np.int8)
     messages = list(raw.messages) if raw.messages else [""] * n
     diagnoses = {}
     failed_rows = np.flatnonzero(~ok)
-    found = diagnose_all(problem.theta[failed_rows], problem.mext[failed_rows], params)
+    found = diagnose_all(problem.theta[failed_rows], problem.mext[failed_rows], params, arms[failed_rows])
     for k, diagnosis in zip(failed_rows.tolist(), found, strict=True):
         status[k], diagnoses[k] = _no_answer(k, diagnosis, res, messages[k])
         messages[k] = diagnoses[k].message

@@ -544,6 +544,8 @@ class SolveResult:
     multistart: list[list[dict[str, Any]]] | None = None
     multistart_summary: list[dict[str, Any]] | None = None
     validation_time_s: float | None = None
+    #: Where the moment arms came from: ``{"kind", "source", "fmax_from"}`` (docs/models.md).
+    geometry: dict[str, str] | None = None
 
     @property
     def chunks(self) -> list[PostureColumns] | None:
@@ -594,7 +596,7 @@ class SolveResult:
 
     def json_head(self) -> dict[str, Any]:
         """The keys of the document before ``postures``."""
-        return document_head(self.problem, self.method, self.qp_solver)
+        return document_head(self.problem, self.method, self.qp_solver, self.geometry)
 
     def json_tail(self) -> dict[str, Any]:
         """The keys of the document after ``postures``."""
@@ -633,9 +635,14 @@ class SolveResult:
 CSV_HEADER = "posture,muscle,quantity,value\n"
 
 
-def document_head(problem: str, method: str, qp_solver: str | None) -> dict[str, Any]:
+def document_head(problem: str, method: str, qp_solver: str | None,
+                  geometry: dict[str, str] | None = None) -> dict[str, Any]:
     """The keys of the result document before ``postures``, known before the solve."""
-    return {"problem": problem, "method": method, "qp_solver": qp_solver, "relaxfinger_version": __version__}
+    head: dict[str, Any] = {"problem": problem, "method": method, "qp_solver": qp_solver,
+                            "relaxfinger_version": __version__}
+    if geometry is not None:
+        head["geometry"] = dict(geometry)
+    return head
 
 
 def _json_value(v):

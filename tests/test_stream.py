@@ -38,7 +38,8 @@ def _trajectory(tmp_path, n, force="[0.0, 5.0]", name="traj"):
 
 
 def _writers(problem, where: Path):
-    return [JsonWriter(str(where / "out.json"), document_head(problem.name, "alternating", "CLARABEL")),
+    return [JsonWriter(str(where / "out.json"), document_head(problem.name, "alternating", "CLARABEL",
+                                                                   problem.geometry.to_json())),
             CsvWriter(str(where / "out.csv"))]
 
 
@@ -474,7 +475,8 @@ def test_multistart_document_keeps_its_key_order_and_streams_the_same(tmp_path):
     """Slsqp with starts: the per-posture times and the multistart keys, which follow the
     certificate's time, with the validation time last."""
     problem = load_problem(ROOT / "problems" / "table2.toml")
-    writer = JsonWriter(str(tmp_path / "ms.json"), document_head(problem.name, "slsqp", None))
+    head = document_head(problem.name, "slsqp", None, problem.geometry.to_json())
+    writer = JsonWriter(str(tmp_path / "ms.json"), head)
     result = solve(problem, "slsqp", Options(nlp=NlpOptions(starts=2)), on_chunk=writer.write)
     writer.finish(result)
     text = (tmp_path / "ms.json").read_text()

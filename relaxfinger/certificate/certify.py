@@ -115,15 +115,19 @@ def _gap(cost, lower):
         return np.where(cost > 0, (cost - lower) / cost, np.where(lower >= cost, 0.0, np.inf))
 
 
-def certify(theta, mext, AF, Aw, params, answer: CheckedAnswer, limits: SearchLimits | None = None) -> LowerBounds:
+def certify(theta, mext, AF, Aw, params, answer: CheckedAnswer, limits: SearchLimits | None = None,
+            arms=None) -> LowerBounds:
     """Lower bounds for the postures ``answer.ok`` of an answer (:class:`CheckedAnswer`);
     ``AF``, ``Aw`` the lifted matrices (n, 3, 6), (n, 3, 4), ``mext`` (n, 3) N·m;
     ``limits`` the gap aimed for and the branch and bound's limits (default
     :class:`~relaxfinger.certificate.branch.SearchLimits`; its ``lp_options`` go to
     HiGHS). The dual bound starts from the method's multipliers ``answer.lam``, and only
-    the other postures are polished for theirs."""
+    the other postures are polished for theirs. ``arms`` (n, 13) m are the moment arms
+    ``AF``, ``Aw`` were built from where the geometry is tabulated (None: the law), for
+    the checks of the points the refinement finds."""
     limits = SearchLimits() if limits is None else limits
     run = _Certification(theta, mext, AF, Aw, params, answer, limits)
+    run.arms = arms
     idx = np.flatnonzero(answer.ok)
     if idx.size == 0:
         return run.result()
@@ -158,6 +162,7 @@ class _Certification:
         self.reason: list = [None] * n
         self.nodes = np.zeros(n, dtype=int)
         self.better: dict = {}
+        self.arms = None
 
     def result(self) -> LowerBounds:
         return LowerBounds(self.lower, self.better, self.stage, self.nodes, self.reason)
@@ -209,7 +214,9 @@ class _Certification:
         z, _ = nlp.solve(np.r_[np.nan_to_num(eps), np.nan_to_num(act), np.nan_to_num(bet)], 1e-14, 500)
         eps_r, act_r, beta_r = z[:6], z[6:12], z[12:]
         F_r = hill_force(act_r, eps_r, params)
-        res = residuals(theta[p:p + 1], mext[p:p + 1], F_r[None], act_r[None], eps_r[None], beta_r[None], params)
+        arms = None if self.arms is None else self.arms[p:p + 1]
+        res = residuals(theta[p:p + 1], mext[p:p + 1], F_r[None], act_r[None], eps_r[None], beta_r[None], params,
+                        arms)
         if not res.passed()[0]:
             return None
         c_r = float(paper_cost(F_r[None], act_r[None], eps_r[None], params)[0])

@@ -13,7 +13,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..model.extensor import band_tensions
-from ..model.geometry import moment_arms
+from ..model.geometry import posture_arms
 from ..model.muscle import active_force_length, passive_force_length
 from ..model.params import BETA_COLUMNS, MOMENT_ARMS, Parameters
 
@@ -58,12 +58,13 @@ class Residuals:
         return ok & np.isfinite(self.equilibrium_Nm) & np.isfinite(self.hill_N) & np.isfinite(self.bounds)
 
 
-def joint_moments(theta, force, beta, params: Parameters) -> np.ndarray:
-    """Joint moments (N·m) the muscles make, from the band tensions and the moment arms.
+def joint_moments(theta, force, beta, params: Parameters, arms=None) -> np.ndarray:
+    """Joint moments (N·m) the muscles make, from the band tensions and the moment arms
+    (the tabulated ``arms`` (..., 13) m where given, else the law).
 
     DIP = FDP r − TE r_TE;  PIP = FDP r + FDS r − RB r_RB − UB r_UB − ES r_ES;
     MCP = FDP r + FDS r + LU r + RI r + UI r − EDC r_EDC."""
-    r = moment_arms(theta, params)
+    r = posture_arms(theta, params, arms)
     F = np.asarray(force, dtype=float)
     rb, ub, te, es = band_tensions(F, beta, params)
     dip = F[..., 0] * r[..., _I["FDP/DIP"]] - te * r[..., _I["TE/DIP"]]
@@ -74,14 +75,15 @@ def joint_moments(theta, force, beta, params: Parameters) -> np.ndarray:
     return np.stack([dip, pip, mcp], axis=-1)
 
 
-def residuals(theta, mext, force, activation, strain, beta, params: Parameters) -> Residuals:
-    """Residuals of n answers (arrays with a leading posture axis). β of a muscle without
-    force does not matter; NaN there is allowed."""
+def residuals(theta, mext, force, activation, strain, beta, params: Parameters, arms=None) -> Residuals:
+    """Residuals of n answers (arrays with a leading posture axis), with the moment arms
+    ``arms`` (n, 13) m where the geometry is tabulated. β of a muscle without force does
+    not matter; NaN there is allowed."""
     F = np.asarray(force, dtype=float)
     a = np.asarray(activation, dtype=float)
     e = np.asarray(strain, dtype=float)
     b = np.nan_to_num(np.asarray(beta, dtype=float), nan=0.0)
-    eq = np.max(np.abs(joint_moments(theta, F, b, params) + mext), axis=-1)
+    eq = np.max(np.abs(joint_moments(theta, F, b, params, arms) + mext), axis=-1)
     hill_F = params.fmax * (a * active_force_length(e, params.ia)
                             + passive_force_length(e, params.passive_b1, params.passive_b2))
     hill = np.max(np.abs(F - hill_F), axis=-1)

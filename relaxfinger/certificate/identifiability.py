@@ -47,7 +47,7 @@ from typing import NamedTuple
 import numpy as np
 
 from ..model.extensor import lifted_matrices
-from ..model.geometry import moment_arms
+from ..model.geometry import posture_arms
 from ..model.params import BETA_COLUMNS, BETA_INDEX, DEFAULT, Parameters
 
 __all__ = ["BalanceInfo", "beta_intervals", "beta_identified"]
@@ -192,7 +192,7 @@ def _project(B, b, u):
 
 
 def beta_intervals(theta, force, mext, params: Parameters = DEFAULT, tol: float = 1e-9,
-                   *, unbalanced: str = "project", return_info: bool = False):
+                   *, unbalanced: str = "project", return_info: bool = False, arms=None):
     """Range of each β over the optimal set at fixed forces, per posture.
 
     Parameters
@@ -214,6 +214,7 @@ def beta_intervals(theta, force, mext, params: Parameters = DEFAULT, tol: float 
     return_info : bool
         Also return a :class:`BalanceInfo`; otherwise projected postures raise a
         :class:`RuntimeWarning`.
+    arms : array (..., 13), optional: the postures' tabulated moment arms, m (None: the law).
 
     Returns
     -------
@@ -235,8 +236,8 @@ def beta_intervals(theta, force, mext, params: Parameters = DEFAULT, tol: float 
     F = np.broadcast_to(F, lead + (6,)).reshape(-1, 6)
     mext = np.broadcast_to(mext, lead + (3,)).reshape(-1, 3)
     u = np.asarray(params.beta_max, dtype=float)
-
-    AF, Aw = lifted_matrices(moment_arms(theta, params), params)
+    arms = None if arms is None else np.broadcast_to(np.asarray(arms, dtype=float), lead + (13,)).reshape(-1, 13)
+    AF, Aw = lifted_matrices(posture_arms(theta, params, arms), params)
     Fsel = F[:, BETA_COLUMNS]
     B = Aw[:, :2, :] * Fsel[:, None, :]  # (n, 2, 4), N·m per unit β
     known = np.einsum("nij,nj->ni", AF, F) + mext  # (n, 3), N·m

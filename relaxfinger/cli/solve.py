@@ -131,7 +131,7 @@ def _run_solve(args: argparse.Namespace) -> int:
     chunk_size = args.chunk_size or CHUNK_SIZE
     writers: list[Any] = []
     if args.json:
-        writers.append(JsonWriter(args.json, document_head(problem.name, method, qp)))
+        writers.append(JsonWriter(args.json, document_head(problem.name, method, qp, problem.geometry.to_json())))
     if args.csv:
         writers.append(CsvWriter(args.csv))
     writers = in_background(writers, len(chunk_bounds(problem.n, chunk_size)))

@@ -58,6 +58,7 @@ def format_problem(problem: Problem) -> str:
             "gravity": "segment weights (palm down, metacarpal horizontal)",
             "fingertip": "segment weights + fingertip force"}[problem.load_kind]
     lines.append(f"  postures: {problem.n}   load: {problem.load_kind} ({load})")
+    lines.append(f"  geometry: {problem.geometry.describe()}")
     if problem.solver:
         lines.append("  solver: " + ", ".join(f"{k} = {v}" for k, v in problem.solver.items()))
     lines.append("")

@@ -67,7 +67,7 @@ import numpy as np
 from scipy.optimize import minimize, nnls
 
 from ..model.extensor import equilibrium_matrix, lifted_matrices
-from ..model.geometry import moment_arms
+from ..model.geometry import posture_arms
 from ..model.muscle import active_force_length, hill_force, passive_force_length
 from ..model.params import BETA_COLUMNS, Parameters
 
@@ -283,9 +283,10 @@ class PostureNLP:
                    "message": "", "start": "zero load"}
 
 
-def posture_nlp(theta, mext, params: Parameters) -> PostureNLP:
-    """The NLP of one posture: ``theta`` (3,) rad, ``mext`` (3,) N·m."""
-    AF, Aw = lifted_matrices(moment_arms(np.asarray(theta, dtype=float), params), params)
+def posture_nlp(theta, mext, params: Parameters, arms=None) -> PostureNLP:
+    """The NLP of one posture: ``theta`` (3,) rad, ``mext`` (3,) N·m; ``arms`` (13,) m
+    its tabulated moment arms, None for the law."""
+    AF, Aw = lifted_matrices(posture_arms(np.asarray(theta, dtype=float), params, arms), params)
     return PostureNLP(AF, Aw, mext, params)
 
 
@@ -347,21 +348,22 @@ def _runs(nlp: PostureNLP, solve_one: LocalSolve, starts: int, rng_seed: int, pr
     return runs
 
 
-def solve_postures(theta, mext, params: Parameters, solve_one: LocalSolve, starts: int = 1, seed: int = 0,
+def solve_postures(arms, mext, params: Parameters, solve_one: LocalSolve, starts: int = 1, seed: int = 0,
                    warm_start: bool = True, on_posture: Callable[[int, int], None] | None = None) -> DirectSolution:
     """Solve the direct NLP of every posture with ``solve_one(nlp, z0)``, one local solve
-    of a :class:`PostureNLP` from ``z0`` returning ``(z, record)``. ``theta`` (n, 3) rad,
-    ``mext`` (n, 3) N·m.
+    of a :class:`PostureNLP` from ``z0`` returning ``(z, record)``. ``arms`` (n, 13) m the
+    postures' moment arms (:func:`~relaxfinger.model.geometry.posture_arms`), ``mext``
+    (n, 3) N·m.
 
     A posture with no external moment has the exact answer a = ε = 0. With one start,
     each posture starts from the previous posture's solution when that succeeded (and
     ``warm_start``), and from the neutral start otherwise (or when the warm run fails);
     with N starts, from N seeded random points (``default_rng(seed + posture)``), keeping
     the best successful run. ``on_posture(done, n)`` is called after each posture."""
-    theta = np.atleast_2d(np.asarray(theta, dtype=float))
+    arms = np.atleast_2d(np.asarray(arms, dtype=float))
     mext = np.atleast_2d(np.asarray(mext, dtype=float))
-    n = theta.shape[0]
-    AF, Aw = lifted_matrices(moment_arms(theta, params), params)
+    n = arms.shape[0]
+    AF, Aw = lifted_matrices(arms, params)
     starts = max(int(starts), 1)
     Z = np.full((n, 16), np.nan)
     iterations = np.zeros(n, dtype=int)

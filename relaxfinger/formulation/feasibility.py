@@ -17,13 +17,13 @@ from scipy import sparse
 from scipy.optimize import linprog
 
 from ..model.extensor import lifted_matrices
-from ..model.geometry import moment_arms
+from ..model.geometry import posture_arms
 from ..model.muscle import max_force_ratio
 from ..model.params import BETA_COLUMNS, BETA_INDEX, JOINTS, Parameters
 
 
-def _lp_data(theta, params: Parameters):
-    AF, Aw = lifted_matrices(moment_arms(theta, params), params)
+def _lp_data(theta, params: Parameters, arms=None):
+    AF, Aw = lifted_matrices(posture_arms(theta, params, arms), params)
     A = np.hstack([AF, Aw])  # (3, 10)
     cap = params.fmax * max_force_ratio(params)
     # w_j − β_max_j F_j ≤ 0
@@ -35,10 +35,11 @@ def _lp_data(theta, params: Parameters):
     return A, G, bounds
 
 
-def joint_ranges(theta, params: Parameters) -> np.ndarray:
+def joint_ranges(theta, params: Parameters, arms=None) -> np.ndarray:
     """The least and largest moment (N·m) the muscles can make at each joint of one
-    posture, each joint on its own: shape (3, 2)."""
-    A, G, bounds = _lp_data(theta, params)
+    posture, each joint on its own: shape (3, 2). ``arms`` (13,) m: the posture's
+    tabulated moment arms, None for the law (so for every function here)."""
+    A, G, bounds = _lp_data(theta, params, arms)
     out = np.zeros((3, 2))
     for j in range(3):
         for k, sign in enumerate((1.0, -1.0)):
@@ -47,10 +48,10 @@ def joint_ranges(theta, params: Parameters) -> np.ndarray:
     return out
 
 
-def feasibility_gap(theta, mext, params: Parameters):
+def feasibility_gap(theta, mext, params: Parameters, arms=None):
     """The least total moment (N·m, summed over the joints) that must be added for the
     muscles to balance ``mext``, and that slack per joint. 0 where the load is feasible."""
-    A, G, bounds = _lp_data(theta, params)
+    A, G, bounds = _lp_data(theta, params, arms)
     # A x + s⁺ − s⁻ = −mext, minimise Σ s⁺ + s⁻
     A_eq = np.hstack([A, np.eye(3), -np.eye(3)])
     G_ub = np.hstack([G, np.zeros((4, 6))])
@@ -67,12 +68,12 @@ def feasibility_gap(theta, mext, params: Parameters):
 LP_CHUNK = 256
 
 
-def joint_ranges_all(theta, params: Parameters) -> np.ndarray:
+def joint_ranges_all(theta, params: Parameters, arms=None) -> np.ndarray:
     """:func:`joint_ranges` of n postures ``theta`` (n, 3), shape (n, 3, 2), in closed form:
     the polytope is a product over the muscles (F_i in [0, cap_i], its w_j in
     [0, β_max,j F_i]), so each joint's extreme moment takes every muscle at 0 or at its
     capacity, with its w at the end of its range that helps."""
-    AF, Aw = lifted_matrices(moment_arms(np.atleast_2d(theta), params), params)
+    AF, Aw = lifted_matrices(posture_arms(np.atleast_2d(theta), params, arms), params)
     cap = params.fmax * max_force_ratio(params)
     up, down = AF.copy(), AF.copy()  # (n, 3, 6): the best moment per newton of each muscle
     up[..., BETA_COLUMNS] += params.beta_max * np.maximum(Aw, 0.0)
@@ -82,12 +83,12 @@ def joint_ranges_all(theta, params: Parameters) -> np.ndarray:
     return np.stack([lo, hi], axis=-1)
 
 
-def _stacked_gap_lp(theta, mext, params: Parameters):
+def _stacked_gap_lp(theta, mext, params: Parameters, arms=None):
     """One LP for the feasibility gaps of n postures: the block-diagonal stack of
     :func:`feasibility_gap`'s LPs (variables F, w, s⁺, s⁻ per posture). Returns the
     (gap (n,), slack (n, 3)), or None if HiGHS did not solve it."""
     n = theta.shape[0]
-    AF, Aw = lifted_matrices(moment_arms(theta, params), params)
+    AF, Aw = lifted_matrices(posture_arms(theta, params, arms), params)
     nv = 16
     block_eq = np.concatenate([AF, Aw, np.broadcast_to(np.eye(3), (n, 3, 3)),
                                np.broadcast_to(-np.eye(3), (n, 3, 3))], axis=2)  # (n, 3, 16)
@@ -113,20 +114,22 @@ def _stacked_gap_lp(theta, mext, params: Parameters):
     return z[:, 10:].sum(axis=1), z[:, 10:13] - z[:, 13:16]
 
 
-def feasibility_gaps(theta, mext, params: Parameters, chunk: int = LP_CHUNK):
+def feasibility_gaps(theta, mext, params: Parameters, chunk: int = LP_CHUNK, arms=None):
     """:func:`feasibility_gap` for n postures ``theta`` (n, 3) rad, ``mext`` (n, 3) N·m:
     (gap (n,), slack (n, 3)), one stacked LP per ``chunk`` postures (a chunk HiGHS does
     not solve falls back to one LP per posture)."""
     theta = np.atleast_2d(np.asarray(theta, dtype=float))
     mext = np.atleast_2d(np.asarray(mext, dtype=float))
     n = theta.shape[0]
+    arms = posture_arms(theta, params, arms)
     gap, slack = np.full(n, np.nan), np.full((n, 3), np.nan)
     for start in range(0, n, chunk):
         part = slice(start, min(start + chunk, n))
-        out = _stacked_gap_lp(theta[part], mext[part], params)
+        out = _stacked_gap_lp(theta[part], mext[part], params, arms[part])
         if out is None:
-            out = tuple(np.array(v) for v in zip(*(feasibility_gap(t, m, params)
-                                                    for t, m in zip(theta[part], mext[part], strict=True)),
+            out = tuple(np.array(v) for v in zip(*(feasibility_gap(t, m, params, r)
+                                                    for t, m, r in zip(theta[part], mext[part], arms[part],
+                                                                       strict=True)),
                                                  strict=True))
         gap[part], slack[part] = out
     return gap, slack
@@ -139,16 +142,16 @@ def balanced(gap, mext) -> np.ndarray:
     return np.isfinite(gap) & (gap <= 1e-9 * scale)
 
 
-def diagnose(theta, mext, params: Parameters) -> dict | None:
+def diagnose(theta, mext, params: Parameters, arms=None) -> dict | None:
     """None where the muscles can balance ``mext`` (N·m) at posture ``theta`` (rad);
     otherwise a JSON-ready diagnosis naming the joints whose moment is out of reach."""
-    gap, slack = feasibility_gap(theta, mext, params)
+    gap, slack = feasibility_gap(theta, mext, params, arms)
     if balanced(np.array([gap]), mext)[0]:
         return None
-    return _diagnosis(mext, gap, slack, joint_ranges(theta, params))
+    return _diagnosis(mext, gap, slack, joint_ranges(theta, params, arms))
 
 
-def diagnose_all(theta, mext, params: Parameters) -> list[dict | None]:
+def diagnose_all(theta, mext, params: Parameters, arms=None) -> list[dict | None]:
     """:func:`diagnose` of n postures ``theta`` (n, 3) rad, ``mext`` (n, 3) N·m: one
     stacked LP per chunk for the gaps, the joint ranges in closed form."""
     theta = np.atleast_2d(np.asarray(theta, dtype=float))
@@ -156,11 +159,12 @@ def diagnose_all(theta, mext, params: Parameters) -> list[dict | None]:
     out: list[dict | None] = [None] * theta.shape[0]
     if theta.shape[0] == 0:
         return out
-    gap, slack = feasibility_gaps(theta, mext, params)
+    arms = posture_arms(theta, params, arms)
+    gap, slack = feasibility_gaps(theta, mext, params, arms=arms)
     bad = np.flatnonzero(~balanced(gap, mext))
     if bad.size == 0:
         return out
-    ranges = joint_ranges_all(theta[bad], params)
+    ranges = joint_ranges_all(theta[bad], params, arms[bad])
     for k, p in enumerate(bad):
         out[p] = _diagnosis(mext[p], float(gap[p]), slack[p], ranges[k])
     return out
@@ -188,11 +192,11 @@ def _diagnosis(mext, gap, slack, ranges) -> dict:
     return {"kind": "infeasible", "message": message, "joints": joints, "shortfall_Nm": gap}
 
 
-def largest_load(theta, direction, params: Parameters) -> float:
+def largest_load(theta, direction, params: Parameters, arms=None) -> float:
     """The largest s such that the muscles can balance the external moment −s·d at
     posture ``theta`` (rad) for the direction ``d`` (3,): the size of the load they can
     hold that way (N·m per unit of d). An LP over (F, w, s)."""
-    A, G, bounds = _lp_data(theta, params)
+    A, G, bounds = _lp_data(theta, params, arms)
     d = np.asarray(direction, dtype=float)
     res = linprog(np.r_[np.zeros(10), -1.0], A_ub=np.hstack([G, np.zeros((4, 1))]), b_ub=np.zeros(4),
                   A_eq=np.hstack([A, -d[:, None]]), b_eq=np.zeros(3), bounds=bounds + [(0.0, None)], method="highs")

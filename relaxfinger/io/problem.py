@@ -17,6 +17,7 @@ docs/model.md §10), and a refused value names the likely unit slip::
 
 from __future__ import annotations
 
+import dataclasses
 import hashlib
 import math
 import re
@@ -28,8 +29,19 @@ from typing import Any
 import numpy as np
 
 from ..methods import METHODS as _METHODS
-from ..model.params import DEFAULT, JOINTS, MUSCLES, PER_MUSCLE, PHYSICAL_RANGES, SCALARS, SEGMENTS, Parameters
-from ..model.problem import USUAL_RANGE_DEG, Problem, external_moments, index_runs, posture_warnings
+from ..model.params import (
+    DEFAULT,
+    JOINTS,
+    MOMENT_ARMS,
+    MUSCLES,
+    PER_MUSCLE,
+    PHYSICAL_RANGES,
+    SCALARS,
+    SEGMENTS,
+    Parameters,
+)
+from ..model.problem import USUAL_RANGE_DEG, Geometry, Problem, external_moments, index_runs, posture_warnings
+from .geometry import GeometryError, arm_problem, read_geometry, split_geometry
 
 __all__ = [
     "ProblemError",
@@ -110,7 +122,7 @@ def load_problem(path) -> Problem:
     return _from_dict(data, src, hashlib.sha256(raw).hexdigest(), DEFAULT)
 
 
-def problem_from_arrays(
+def problem_from_arrays(  # long: keyword options of the public constructor, one per problem-file part
     name: str,
     theta,
     mext=None,
@@ -120,6 +132,7 @@ def problem_from_arrays(
     fingertip_force=None,
     solver: Mapping[str, Any] | None = None,
     source: str = "<arrays>",
+    arms=None,
 ) -> Problem:
     """A :class:`Problem` built in code, validated like a file.
 
@@ -129,6 +142,8 @@ def problem_from_arrays(
     when ``fingertip_force`` ([fx, fy] N, (2,) or (n, 2)) is given.
     ``params`` is used as is (a :class:`~relaxfinger.model.params.Parameters`).
     ``source`` names the input in error messages and in ``Problem.path``.
+    ``arms``: the moment arms (m) of a geometry given as data, (13,) for all postures or
+    (n, 13) in :data:`~relaxfinger.model.params.MOMENT_ARMS` order, instead of the law.
     """
     if not isinstance(params, Parameters):
         raise ProblemError(source, "params",
@@ -151,7 +166,24 @@ def problem_from_arrays(
     if solver is not None:
         data["solver"] = dict(solver)
     digest = hashlib.sha256(repr(data).encode()).hexdigest()
-    return _from_dict(data, source, digest, params)
+    problem = _from_dict(data, source, digest, params)
+    return problem if arms is None else _with_given_arms(problem, source, arms)
+
+
+def _with_given_arms(problem: Problem, source: str, arms) -> Problem:
+    table = np.array(_array_to_list(source, "arms", arms), dtype=float)
+    if table.shape == (len(MOMENT_ARMS),):
+        table = np.tile(table, (problem.n, 1))
+    if table.shape != (problem.n, len(MOMENT_ARMS)):
+        raise ProblemError(source, "arms", f"expected {len(MOMENT_ARMS)} moment arms (m) for all postures or "
+                           f"one row per posture ({problem.n}, {len(MOMENT_ARMS)}), got shape {table.shape}")
+    for k, name in enumerate(MOMENT_ARMS):
+        fault = arm_problem(table[:, k])
+        if fault:
+            raise ProblemError(source, f"arms[{name}]", fault)
+    problem = problem.with_arms(table)
+    return dataclasses.replace(problem, geometry=Geometry("arrays", source),
+                               warnings=posture_warnings(problem.theta, problem.params, problem.arms))
 
 
 # --------------------------------------------------------------------------- validation
@@ -248,7 +280,11 @@ def _from_dict(data: Mapping[str, Any], src: str, digest: str, base: Parameters)
         raise ProblemError(src, "name", f"expected lower-case letters, digits, '_' or '-' ([a-z0-9_-]+), got {name!r}")
     description = _string(src, "description", data.get("description", ""))
 
-    params = _params(src, data.get("model"), base)
+    try:
+        model, spec = split_geometry(src, data.get("model"))
+    except GeometryError as exc:
+        raise ProblemError(src, exc.key, str(exc)) from None
+    params = _params(src, model, base)
     solver = _solver(src, data.get("solver"))
 
     if "postures" not in data:
@@ -256,6 +292,12 @@ def _from_dict(data: Mapping[str, Any], src: str, digest: str, base: Parameters)
     theta = _postures(src, _table(src, "postures", data["postures"]))
     theta.setflags(write=False)
     times = _motion_times(src, data["postures"])
+    try:
+        geometry = read_geometry(spec, theta, times)
+    except GeometryError as exc:
+        raise ProblemError(src, exc.key, str(exc)) from None
+    if geometry.fmax is not None:  # the geometry's forces, under the file's own [model] values
+        params = _params(src, model, base.replace(fmax=geometry.fmax))
 
     load_kind, mext, force = _load(src, data.get("load"), theta, params)
     mext.setflags(write=False)
@@ -276,7 +318,9 @@ def _from_dict(data: Mapping[str, Any], src: str, digest: str, base: Parameters)
         fingertip_force=force,
         params=params,
         solver=solver,
-        warnings=posture_warnings(theta, params),
+        warnings=posture_warnings(theta, params, geometry.arms) + geometry.geometry.warnings,
+        arms=geometry.arms,
+        geometry=geometry.geometry,
     )
 
 

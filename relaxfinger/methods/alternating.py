@@ -44,7 +44,7 @@ from ..formulation.feasibility import balanced, feasibility_gaps
 from ..formulation.polish import PostureBlock, polish
 from ..formulation.relaxation import polish_from_relaxation
 from ..model.extensor import equilibrium_matrix, lifted_matrices
-from ..model.geometry import moment_arms
+from ..model.geometry import posture_arms
 from ..model.muscle import invert_force, local_inversion, max_force_ratio
 from ..model.params import BETA_COLUMNS
 from .base import AlternatingOptions, RawSolution, progress
@@ -228,9 +228,11 @@ def built_stack(workspace: Workspace, n: int) -> StackedSubproblems:
                          else StackedSubproblems(n))
 
 
-def solve_alternating(theta, mext, params, options: AlternatingOptions, workspace: Workspace) -> RawSolution:
+def solve_alternating(theta, mext, params, options: AlternatingOptions, workspace: Workspace,
+                      arms=None) -> RawSolution:
     """Solve every posture with the alternating pipeline. ``theta`` (n, 3) rad, ``mext``
-    (n, 3) N·m; the stacked QPs are those of ``workspace`` (:func:`built_stack`).
+    (n, 3) N·m, ``arms`` (n, 13) m the tabulated moment arms (None: the law); the stacked
+    QPs are those of ``workspace`` (:func:`built_stack`).
     Returns a :class:`RawSolution` (forces N, activations, strains, β).
 
     Every sweep works on the postures still open, its QPs in chunks (:func:`chunks`,
@@ -243,7 +245,8 @@ def solve_alternating(theta, mext, params, options: AlternatingOptions, workspac
     t0 = time.perf_counter()
     for sub in workspace.items("alternating"):
         sub.cold()  # this call's answer must not depend on the ones before it
-    run = _Alternation(np.atleast_2d(theta), np.atleast_2d(mext), params, options, workspace)
+    theta = np.atleast_2d(theta)
+    run = _Alternation(theta, np.atleast_2d(mext), params, options, workspace, posture_arms(theta, params, arms))
     if options.warm_start and run.smooth():
         run.seed_trajectory()
     run.run_sweeps(np.flatnonzero(~run.done))
@@ -295,11 +298,12 @@ class _Alternation:
     ``infeasible``), the answers kept from the polish (``has_answer``, ``PX``, ``PB``,
     ``PL``, ``PA``, ``PE``), and the messages, traces and timings."""
 
-    def __init__(self, theta, mext, params, options: AlternatingOptions, workspace: Workspace):
+    def __init__(self, theta, mext, params, options: AlternatingOptions, workspace: Workspace, arms):
         self.theta, self.mext, self.params, self.options, self.workspace = theta, mext, params, options, workspace
+        self.arms = arms
         self.timings = {"build": 0.0, "qp": 0.0, "polish": 0.0}
         n = self.n = theta.shape[0]
-        self.AF, self.Aw = lifted_matrices(moment_arms(theta, params), params)  # N·m per N
+        self.AF, self.Aw = lifted_matrices(arms, params)  # N·m per N
         self.block = PostureBlock(self.AF, self.Aw, mext)
         self.bmax_all = np.broadcast_to(params.beta_max, (n, 4))
         self.cap = max_force_ratio(params) * (1 - 1e-9)
@@ -359,7 +363,7 @@ class _Alternation:
         feasibility LP per chunk): they never certify, and sweeping them costs the most."""
         if rows.size == 0:
             return rows
-        gap, _ = feasibility_gaps(self.theta[rows], self.mext[rows], self.params)
+        gap, _ = feasibility_gaps(self.theta[rows], self.mext[rows], self.params, arms=self.arms[rows])
         bad = rows[~balanced(gap, self.mext[rows])]
         self.done[bad] = self.infeasible[bad] = True
         for p in bad:

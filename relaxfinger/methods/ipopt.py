@@ -57,6 +57,7 @@ except ImportError as exc:  # pragma: no cover - depends on the environment
     ) from exc
 
 from ..formulation.direct_nlp import MIN_ITERATIONS, PostureNLP, solve_postures
+from ..model.geometry import posture_arms
 from ..model.muscle import MAUREL_K, MAUREL_P, MAUREL_W
 from ..model.params import BETA_COLUMNS, Parameters
 from .base import NlpOptions, RawSolution, progress
@@ -172,9 +173,11 @@ def ipopt_nlp(workspace: Workspace, params: Parameters, tol: float, max_iter: in
     return workspace.get(key, lambda: IpoptNLP(params, tol, max_iter))
 
 
-def solve_ipopt(theta, mext, params: Parameters, options: NlpOptions, workspace: Workspace) -> IpoptSolution:
+def solve_ipopt(theta, mext, params: Parameters, options: NlpOptions, workspace: Workspace,
+                arms=None) -> IpoptSolution:
     """Solve every posture's direct NLP with IPOPT (exact Hessian via CasADi); see the
-    module doc. ``theta`` (n, 3) rad, ``mext`` (n, 3) N·m; the built solver is kept in
+    module doc. ``theta`` (n, 3) rad, ``mext`` (n, 3) N·m, ``arms`` (n, 13) m the
+    tabulated moment arms (None: the law); the built solver is kept in
     ``workspace`` for later solves.
 
     Returns an :class:`IpoptSolution`: forces N (= ``hill_force(activation, strain)``),
@@ -189,7 +192,8 @@ def solve_ipopt(theta, mext, params: Parameters, options: NlpOptions, workspace:
     solver = ipopt_nlp(workspace, params, tol, max_iter)  # built once per parameter set (timed)
     n = np.atleast_2d(theta).shape[0]
     bar = progress(n, "ipopt", options.progress and n > 1)
-    solution = solve_postures(theta, mext, params, solver.solve, starts=options.starts, seed=options.seed,
+    arms = posture_arms(np.atleast_2d(theta), params, arms)
+    solution = solve_postures(arms, mext, params, solver.solve, starts=options.starts, seed=options.seed,
                               warm_start=options.warm_start, on_posture=lambda done, m: bar.update(done, done, m))
     bar.close()
     return IpoptSolution(**solution.fields(params), kkt_point=np.zeros(n, dtype=bool), trace=None,

@@ -27,7 +27,7 @@ import numpy as np
 from ..formulation.polish import PostureBlock
 from ..formulation.relaxation import polish_from_relaxation
 from ..model.extensor import lifted_matrices
-from ..model.geometry import moment_arms
+from ..model.geometry import posture_arms
 from ..model.muscle import invert_force
 from ..model.params import Parameters
 from .base import Options, RawSolution
@@ -48,9 +48,10 @@ def _lp_failure(empty: bool, highs_message: str) -> str:
 
 
 def solve_lifted(theta, mext, params: Parameters, options: Options, workspace: Workspace,
-                 lp_options: dict | None = None) -> RawSolution:
+                 lp_options: dict | None = None, arms=None) -> RawSolution:
     """Solve every posture by relaxation and polish. ``theta`` (n, 3) rad, ``mext`` (n, 3)
-    N·m; ``workspace`` is not used (the LP is built afresh per solve); ``lp_options`` go
+    N·m, ``arms`` (n, 13) m the tabulated moment arms (None: the law); ``workspace`` is
+    not used (the LP is built afresh per solve); ``lp_options`` go
     to HiGHS (scipy's linprog ``options``, e.g. ``maxiter``). Returns a
     :class:`RawSolution`: ``kkt_point`` where the polish's KKT certificate holds,
     ``timings`` the seconds of the LPs ("lp"), the polishes ("polish") and the whole
@@ -59,7 +60,7 @@ def solve_lifted(theta, mext, params: Parameters, options: Options, workspace: W
     theta = np.atleast_2d(theta)
     mext = np.atleast_2d(mext)
     n = theta.shape[0]
-    AF, Aw = lifted_matrices(moment_arms(theta, params), params)
+    AF, Aw = lifted_matrices(posture_arms(theta, params, arms), params)
     zero_load = np.max(np.abs(mext), axis=1) == 0.0
     x = np.zeros((n, 6))
     beta = np.broadcast_to(0.5 * params.beta_max, (n, 4)).copy()

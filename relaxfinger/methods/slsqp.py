@@ -25,6 +25,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ..formulation.direct_nlp import MIN_ITERATIONS, solve_postures
+from ..model.geometry import posture_arms
 from ..model.params import Parameters
 from .base import NlpOptions, RawSolution, progress
 from .workspace import Workspace
@@ -45,9 +46,11 @@ class SlsqpSolution(RawSolution):
     multistart: list = field(default_factory=list)
 
 
-def solve_slsqp(theta, mext, params: Parameters, options: NlpOptions, workspace: Workspace) -> SlsqpSolution:
+def solve_slsqp(theta, mext, params: Parameters, options: NlpOptions, workspace: Workspace,
+                arms=None) -> SlsqpSolution:
     """Solve every posture's direct NLP with SLSQP (see the module doc for the options).
-    ``theta`` (n, 3) rad, ``mext`` (n, 3) N·m; ``workspace`` is not used (SLSQP builds
+    ``theta`` (n, 3) rad, ``mext`` (n, 3) N·m, ``arms`` (n, 13) m the tabulated moment
+    arms (None: the law); ``workspace`` is not used (SLSQP builds
     nothing worth keeping).
 
     Returns a :class:`SlsqpSolution` (a :class:`RawSolution` plus ``multistart``): forces
@@ -61,7 +64,8 @@ def solve_slsqp(theta, mext, params: Parameters, options: NlpOptions, workspace:
     maxiter = max(int(options.max_iterations), MIN_ITERATIONS)
     n = np.atleast_2d(theta).shape[0]
     bar = progress(n, "slsqp", options.progress and n > 1)
-    solution = solve_postures(theta, mext, params, lambda nlp, z0: nlp.solve(z0, ftol, maxiter),
+    arms = posture_arms(np.atleast_2d(theta), params, arms)
+    solution = solve_postures(arms, mext, params, lambda nlp, z0: nlp.solve(z0, ftol, maxiter),
                               starts=options.starts, seed=options.seed, warm_start=options.warm_start,
                               on_posture=lambda done, m: bar.update(done, done, m))
     bar.close()

@@ -35,6 +35,22 @@ def moment_arms(theta, params: Parameters = DEFAULT) -> np.ndarray:
     return out
 
 
+def posture_arms(theta, params: Parameters = DEFAULT, arms=None) -> np.ndarray:
+    """The 13 moment arms (m) the postures ``theta`` (rad, (..., 3)) are solved with:
+    ``arms`` where given (a problem's tabulated geometry, shape (..., 13) — MyoHand's, a
+    table's, OpenSim's), else the law of :func:`moment_arms`. Every layer that needs a
+    posture's moment arms takes them through here, so that a geometry given as data is
+    used everywhere the law would be."""
+    if arms is None:
+        return moment_arms(theta, params)
+    arms = np.asarray(arms, dtype=float)
+    theta = np.asarray(theta, dtype=float)
+    if arms.shape != theta.shape[:-1] + (len(MOMENT_ARMS),):
+        raise ValueError(f"arms must have shape {theta.shape[:-1] + (len(MOMENT_ARMS),)} for theta of shape "
+                         f"{theta.shape}, got {arms.shape}")
+    return arms
+
+
 def bowstring_peak(arm: MomentArm) -> float | None:
     """The joint angle (rad) where a bowstring arm r(θ) = h cos(θ/2) + d sin(θ/2) is
     largest, θ* = 2 atan(d/h) (where dr/dθ = 0; r(θ*) = √(h² + d²)); None for a constant

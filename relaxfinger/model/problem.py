@@ -18,13 +18,44 @@ from typing import Any
 import numpy as np
 
 from .. import __version__
-from .geometry import bowstring_peak, fingertip_moments, gravity_moments, moment_arms, past_bowstring_peak
+from .geometry import bowstring_peak, fingertip_moments, gravity_moments, past_bowstring_peak, posture_arms
 from .params import JOINTS, MOMENT_ARM_JOINT, MOMENT_ARMS, Parameters
 
-__all__ = ["Problem", "USUAL_RANGE_DEG", "external_moments", "posture_warnings", "index_runs"]
+__all__ = ["Problem", "Geometry", "LAW", "USUAL_RANGE_DEG", "external_moments", "posture_warnings", "index_runs"]
 
 #: Usual range of motion per joint in degrees, for warnings only (docs/model.md §1).
 USUAL_RANGE_DEG: Mapping[str, tuple[float, float]] = {"DIP": (-20.0, 90.0), "PIP": (-10.0, 110.0), "MCP": (-30.0, 90.0)}
+
+
+@dataclass(frozen=True)
+class Geometry:
+    """Where a problem's moment arms come from. ``kind`` is ``law`` (the parameters'
+    moment-arm law, docs/model.md §4), ``myohand`` (MuJoCo's MyoHand at each posture),
+    ``table`` (a CSV file) or ``opensim`` (OpenSim MuscleAnalysis files); ``source``
+    names the files or the packages and their versions; ``fmax_from`` names where the
+    maximal forces come from when the geometry brings them (MyoHand), else "";
+    ``warnings`` what the geometry says of the postures (one line each; part of the
+    problem's warnings)."""
+
+    kind: str = "law"
+    source: str = ""
+    fmax_from: str = ""
+    warnings: tuple[str, ...] = ()
+
+    def to_json(self) -> dict[str, str]:
+        """The ``geometry`` entry of ``validate --json`` and of a result document."""
+        return {"kind": self.kind, "source": self.source, "fmax_from": self.fmax_from}
+
+    def describe(self) -> str:
+        """One line for people: where the moment arms (and forces) come from."""
+        if self.kind == "law":
+            return "moment arms from the parameters' law (docs/model.md §4)"
+        text = f"moment arms from {self.source}"
+        return text + (f"; maximal forces from {self.fmax_from}" if self.fmax_from else "")
+
+
+#: The default geometry: the moment-arm law of the parameters.
+LAW = Geometry()
 
 
 @dataclass(frozen=True, eq=False)
@@ -37,6 +68,10 @@ class Problem:
     holds only the keys the file gave (the CLI's options override them). ``warnings``
     are human-readable strings (angles outside the usual range of motion; bowstring
     moment arms past their peak, docs/model.md §4).
+
+    ``arms`` (n, 13) m holds the moment arms of a geometry given as data (MyoHand's, a
+    table's, OpenSim's; docs/models.md), None for the law of the parameters;
+    ``geometry`` says where they come from (a :class:`Geometry`).
     """
 
     name: str
@@ -53,6 +88,8 @@ class Problem:
     #: (n,) s: the ``time`` column of a ``.mot`` input, or None (postures are then
     #: numbered 0 … n−1).
     times: np.ndarray | None = None
+    arms: np.ndarray | None = None
+    geometry: Geometry = LAW
 
     @property
     def n(self) -> int:
@@ -61,8 +98,27 @@ class Problem:
 
     @property
     def moment_arms_m(self) -> np.ndarray:
-        """The 13 moment arms (m) at each posture, shape (n, 13), MOMENT_ARMS order."""
-        return moment_arms(self.theta, self.params)
+        """The 13 moment arms (m) at each posture, shape (n, 13), MOMENT_ARMS order: the
+        problem's tabulated ``arms``, else the law of its parameters."""
+        return posture_arms(self.theta, self.params, self.arms)
+
+    def rows(self, start: int, stop: int) -> Problem:
+        """The postures ``start`` … ``stop − 1`` as a problem of their own (the same
+        input, parameters and geometry)."""
+        sl = slice(start, stop)
+
+        def part(a):
+            return None if a is None else a[sl]
+
+        return dataclasses.replace(self, theta=self.theta[sl], mext=self.mext[sl],
+                                   fingertip_force=part(self.fingertip_force), times=part(self.times),
+                                   arms=part(self.arms))
+
+    def with_arms(self, arms: np.ndarray) -> Problem:
+        """The same problem with the tabulated moment arms ``arms`` (n, 13) m."""
+        arms = np.array(arms, dtype=float)
+        arms.setflags(write=False)
+        return dataclasses.replace(self, arms=posture_arms(self.theta, self.params, arms))
 
     def with_params(self, params: Parameters) -> Problem:
         """The same postures and load with the parameters ``params``: a ``moments`` load
@@ -73,12 +129,13 @@ class Problem:
         if self.load_kind != "moments":
             mext = external_moments(self.theta, params, self.fingertip_force)
             mext.setflags(write=False)
-        return dataclasses.replace(self, mext=mext, params=params, warnings=posture_warnings(self.theta, params))
+        return dataclasses.replace(self, mext=mext, params=params,
+                                   warnings=posture_warnings(self.theta, params, self.arms) + self.geometry.warnings)
 
     def posture_json(self, k: int) -> dict[str, Any]:
         """The ``index``, ``angles_rad``, ``mext_Nm`` and ``moment_arms_m`` of posture k
         (the keys a result posture shares with ``validate``)."""
-        arms = moment_arms(self.theta[k], self.params)
+        arms = posture_arms(self.theta[k], self.params, None if self.arms is None else self.arms[k])
         return {
             "index": int(k),
             "angles_rad": {j: float(v) for j, v in zip(JOINTS, self.theta[k], strict=True)},
@@ -103,6 +160,7 @@ class Problem:
             "sha256": self.sha256,
             "n": self.n,
             "load_kind": self.load_kind,
+            "geometry": self.geometry.to_json(),
             "solver": dict(self.solver),
             "postures": postures,
             "warnings": list(self.warnings),
@@ -118,10 +176,12 @@ def external_moments(theta: np.ndarray, params: Parameters, fingertip_force: np.
     return mext
 
 
-def posture_warnings(theta: np.ndarray, params: Parameters) -> tuple[str, ...]:
+def posture_warnings(theta: np.ndarray, params: Parameters, arms: np.ndarray | None = None) -> tuple[str, ...]:
     """What is unusual about the postures ``theta`` (n, 3) rad, one line each: angles
-    outside the usual range of motion, bowstring moment arms past their peak."""
-    return tuple(_range_warnings(theta) + _bowstring_warnings(theta, params))
+    outside the usual range of motion and, where the moment arms follow the law (no
+    tabulated ``arms``), bowstring moment arms past their peak."""
+    bowstring = _bowstring_warnings(theta, params) if arms is None else []
+    return tuple(_range_warnings(theta) + bowstring)
 
 
 def index_runs(indices: Sequence[int], most: int | None = None) -> str:

@@ -131,7 +131,8 @@ def explain(problem, k: int = 0, qp_solver: str = "CLARABEL"):
     tests."""
     if not 0 <= k < problem.n:
         raise IndexError(f"posture {k} is not in the problem (0 … {problem.n - 1})")
-    one = problem_from_arrays(f"{problem.name}_posture{k}", problem.theta[k], problem.mext[k], problem.params)
+    one = problem_from_arrays(f"{problem.name}_posture{k}", problem.theta[k], problem.mext[k], problem.params,
+                              arms=None if problem.arms is None else problem.arms[k])
     workspace = Workspace()  # its own: the one-posture stack read below is the one this solve used
     result = solve(one, "alternating",
                    Options(trace=True, warm_start=False, alternating=AlternatingOptions(qp_solver=qp_solver)),
@@ -312,7 +313,8 @@ def explain_html(problem, k: int, text: str, facts: dict, path) -> None:
         ax.grid(alpha=0.3)
         fig.savefig(Path(tmp) / "merit.png", dpi=100)
         plt.close(fig)
-        one = problem_from_arrays("one", problem.theta[k], problem.mext[k], params)
+        one = problem_from_arrays("one", problem.theta[k], problem.mext[k], params,
+                                  arms=None if problem.arms is None else problem.arms[k])
         multistart = solve(one, "slsqp", Options(nlp=NlpOptions(starts=20, seed=0)), certify=False).multistart
         assert multistart is not None  # a multistart solve records every start
         ms = multistart[0]

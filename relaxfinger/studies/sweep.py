@@ -126,8 +126,11 @@ def solve_sample(problem, vary: dict[str, float], seed: int, index: int, workspa
     # (A sample's result does not depend on the workspace, nor on what was solved in it
     # before: the alternation's stacks follow from the postures and its QP solvers start afresh.)
     factors = sample_factors(vary, seed, index)
-    res = solve(problem.with_params(sample_parameters(problem.params, factors)), "alternating",
-                solver_options_from(problem, {}), workspace=workspace)
+    sample = problem.with_params(sample_parameters(problem.params, factors))
+    if problem.arms is not None and "moment_arms" in factors:
+        # A tabulated geometry's moment arms are scaled as the law's h and d would be.
+        sample = sample.with_arms(problem.arms * factors["moment_arms"])
+    res = solve(sample, "alternating", solver_options_from(problem, {}), workspace=workspace)
     # float64 arrays: 8 bytes a number on the wire and in the client's memory.
     out = {"index": int(index), "factors": np.concatenate([factors[k] for k in sorted(factors)])}
     out.update({q: res.array(q) for q in QUANTITIES})
