@@ -46,9 +46,16 @@ it was.
 exit status: 0 every posture optimal; 1 report written but some posture infeasible or
 failed; 2 bad input.
 
+With --beside OTHER.toml, a second problem of the same postures (MyoHand's geometry
+beside the default, docs/models.md, or another parameter set) is solved with the same
+method and options and shown beside: moment arms, forces, activations, beta, cost and
+certificate of both, and where they differ most; results_beside.json is its document.
+
 examples:
   relaxfinger report problems/closing_opening.toml --out reports/closing_opening
   relaxfinger report problems/table2.toml --out reports/table2 --method lifted
+  relaxfinger report problems/myohand_closing_opening.toml --beside problems/closing_opening_myorange.toml \
+      --out reports/myohand
 """
 
 
@@ -61,6 +68,9 @@ def _report_arguments(p: argparse.ArgumentParser) -> None:
                    help="raw sEMG recording to compare with (columns time, posture, and muscles such as FDP, FDS, EDC)")
     p.add_argument("--mvc", default=None, metavar="CSV",
                    help="MVC recording for --emg (columns time and the same muscles)")
+    p.add_argument("--beside", default=None, metavar="OTHER.toml",
+                   help="a second problem of the same postures (another geometry or parameter set) to solve with "
+                        "the same method and show beside this one")
     quiet_argument(p)
 
 
@@ -73,8 +83,18 @@ def _run_report(args: argparse.Namespace) -> int:
     method, options = method_and_options(problem, args, {"qp_solver": args.qp_solver})
     if (args.emg is None) != (args.mvc is None):
         raise CLIError("--emg and --mvc go together: the recording and its MVC recording")
+    beside = None
+    if args.beside:
+        from ..render.beside import same_postures
+        other = load_problem(args.beside)
+        why = same_postures(problem, other)
+        if why:
+            raise CLIError(f"--beside: {why}")
     with solver_output_to_stderr():
         result = solve(problem, method, options)
+        if args.beside:
+            from ..render.beside import Beside
+            beside = Beside(other, solve(other, method, options))
         emg = None
         if args.emg:
             from ..studies.emg import EmgError, compare
@@ -84,14 +104,19 @@ def _run_report(args: argparse.Namespace) -> int:
                 raise CLIError(str(exc)) from None
         names = write_report(problem, result, out, input_path=args.problem,
                              command_line=args.command_line, emg=emg,
-                             emg_files=(args.emg, args.mvc) if args.emg else ())
+                             emg_files=(args.emg, args.mvc) if args.emg else (), beside=beside)
+    results = [result] + ([beside.result] if beside is not None else [])
     if not args.quiet:
-        c = result.counts
-        sys.stderr.write(f"{problem.name}: report in {out} ({len(names)} files); {c['optimal']} optimal, "
-                         f"{c['infeasible']} infeasible, {c['failed']} failed\n")
-    elif not result.all_optimal:
-        say(why_incomplete(result))
-    return EXIT_OK if result.all_optimal else EXIT_INCOMPLETE
+        for res in results:
+            c = res.counts
+            sys.stderr.write(f"{res.problem}: {c['optimal']} optimal, {c['infeasible']} infeasible, "
+                             f"{c['failed']} failed\n")
+        sys.stderr.write(f"report in {out} ({len(names)} files)\n")
+    else:
+        for res in results:
+            if not res.all_optimal:
+                say(why_incomplete(res))
+    return EXIT_OK if all(res.all_optimal for res in results) else EXIT_INCOMPLETE
 
 
 COMMAND = Command(

@@ -25,6 +25,7 @@ import numpy as np
 from ..io.exports import no_answer, write_exports
 from ..io.problem import index_runs
 from ..model.params import BETA_MUSCLES, JOINTS, MUSCLES, SOURCES
+from .beside import Beside, beside_figures, beside_section
 from .common import COLORS, fmt, html_page, manifest_versions, markdown, markdown_table, staged_folder
 
 #: Allouch et al. 2014, Table 2 as printed (docs/model.md §9): forces N, β, neural activations.
@@ -103,7 +104,7 @@ def _no_answer_text(ax, result) -> None:
                 color="crimson", fontsize=12)
 
 
-def _figures(problem, result, folder: Path, emg=None) -> dict[str, str]:
+def _figures(problem, result, folder: Path, emg=None, beside: Beside | None = None) -> dict[str, str]:
     """Write the PNG figures; returns {key: file name}."""
     import matplotlib.pyplot as plt
 
@@ -112,6 +113,8 @@ def _figures(problem, result, folder: Path, emg=None) -> dict[str, str]:
         # All-NaN panels (an infeasible posture has no forces) are drawn empty.
         warnings.simplefilter("ignore")
         drawn = figures(problem, result, emg)
+        if beside is not None:
+            drawn.update(beside_figures(problem, result, beside, *posture_axis(problem)))
     for key, fig in drawn.items():
         files[key] = f"fig_{key}.png"
         fig.savefig(folder / files[key], dpi=110)
@@ -285,7 +288,7 @@ def _indices(ks: list[int]) -> str:
     return ("posture " if len(ks) == 1 else "postures ") + index_runs(ks, most=20)
 
 
-def _sections(problem, result, files, emg=None) -> list[tuple[str, list[str]]]:
+def _sections(problem, result, files, emg=None, beside: Beside | None = None) -> list[tuple[str, list[str]]]:
     """(title, Markdown lines) of each section; the HTML is rendered from the same."""
     doc = result.to_json()
     s = [("Summary", _summary_lines(problem, result, doc)),
@@ -321,6 +324,8 @@ def _sections(problem, result, files, emg=None) -> list[tuple[str, list[str]]]:
             f"{len(emg.postures)} recorded postures; the sEMG went through the processing chain and "
             "the Eq. 10 filter (docs/model.md §7) and was averaged over each posture's samples.", "",
             f"![emg]({files['emg']})", ""] + markdown_table(["muscle", "Pearson r", "RMSE"], rows)))
+    if beside is not None:
+        s.append(beside_section(problem, result, beside, files))
     s.append(("Warnings", [f"- {w}" for w in _warnings(problem, result, doc, emg)] or ["None."]))
     return s
 
@@ -345,7 +350,8 @@ def _input_lines(problem) -> list[str]:
     p = problem.params
     rows = [(m, fmt(p.fmax[i]), fmt(p.l0[i] * 1e3), fmt(p.ia[i]), fmt(p.shape_A[i])) for i, m in enumerate(MUSCLES)]
     lines = markdown_table(["muscle", "Fmax (N)", "l0 (mm)", "ia", "A"], rows)
-    lines += ["", "Sources:", ""] + [f"- `{k}`: {v}" for k, v in SOURCES.items()]
+    lines += ["", f"Geometry: {problem.geometry.describe()}.", "", "Sources:", ""]
+    lines += [f"- `{k}`: {v}" for k, v in SOURCES.items()]
     theta = np.degrees(problem.theta)
     lines += ["", f"Joint angles (°): DIP {theta[:, 0].min():.1f}–{theta[:, 0].max():.1f}, "
               f"PIP {theta[:, 1].min():.1f}–{theta[:, 1].max():.1f}, "
@@ -391,15 +397,23 @@ def _warnings(problem, result, doc: dict, emg) -> list[str]:
 
 
 def write_report(problem, result, out_dir, input_path=None, command_line=None, emg=None,
-                 emg_files=()) -> list[str]:
+                 emg_files=(), beside: Beside | None = None) -> list[str]:
     """Write the report of ``result`` (a :class:`~relaxfinger.results.SolveResult` of
     ``problem``) into ``out_dir`` (created; files of the same names are replaced), with
     the sEMG comparison ``emg`` (:class:`~relaxfinger.studies.emg.EmgComparison`) of the
-    recording files ``emg_files`` if given. Returns the names of the files written."""
+    recording files ``emg_files`` if given, and the comparison with a second problem of
+    the same postures ``beside`` (:class:`~relaxfinger.render.beside.Beside`) if given.
+    Returns the names of the files written."""
     with staged_folder(out_dir) as folder:
-        files = _figures(problem, result, folder, emg)
-        sections = _sections(problem, result, files, emg)
+        files = _figures(problem, result, folder, emg, beside)
+        sections = _sections(problem, result, files, emg, beside)
         man = manifest(problem, result, input_path, command_line)
+        if beside is not None:
+            path = Path(beside.problem.path)
+            man["beside"] = {"problem": beside.problem.name, "input_file": str(path),
+                             "input_sha256": hashlib.sha256(path.read_bytes()).hexdigest()}
+            (folder / "results_beside.json").write_text(json.dumps(beside.result.to_json(), indent=1) + "\n",
+                                                        encoding="utf-8")
         if emg_files:
             man["emg_files"] = {str(f): hashlib.sha256(Path(f).read_bytes()).hexdigest() for f in emg_files}
         if emg is not None:

@@ -1,0 +1,82 @@
+"""`relaxfinger report A.toml --beside B.toml`: a second problem of the same postures
+shown beside the first (relaxfinger.render.beside)."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+
+from relaxfinger.io.problem import problem_from_arrays
+from relaxfinger.model.geometry import moment_arms
+from relaxfinger.model.params import DEFAULT
+from relaxfinger.pipeline import solve
+from relaxfinger.render.beside import largest_differences, same_postures
+
+THETA = np.radians([[10.0, 20.0, 15.0], [30.0, 45.0, 40.0], [50.0, 70.0, 60.0]])
+MEXT = np.array([[0.6e-3, 1.2e-3, 2.0e-3], [0.9e-3, 1.6e-3, 2.6e-3], [0.4e-3, 2.0e-3, 3.1e-3]])
+
+
+def _problem_file(folder: Path, name: str, angles, extra: str = "") -> Path:
+    rows = ", ".join("[" + ", ".join(f"{v:.6f}" for v in row) + "]" for row in angles)
+    loads = ", ".join("[" + ", ".join(f"{v * 1e3:.6f}" for v in row) + "]" for row in MEXT[:len(angles)])
+    path = folder / f"{name}.toml"
+    path.write_text(f'name = "{name}"\n[postures]\nunits = "deg"\nangles = [{rows}]\n'
+                    f'[load]\nkind = "moments"\nunits = "N*mm"\nmoments = [{loads}]\n{extra}', encoding="utf-8")
+    return path
+
+
+def test_largest_differences_are_those_of_the_two_answers():
+    a = problem_from_arrays("law", THETA, MEXT)
+    # The same postures with moment arms 20 % longer: a second geometry, given as data.
+    b = problem_from_arrays("longer", THETA, MEXT, arms=1.2 * moment_arms(THETA, DEFAULT))
+    ra, rb = solve(a), solve(b)
+    assert same_postures(a, b) is None
+    rows = {name: (d, k, va, vb) for name, d, k, va, vb in largest_differences(ra, rb)}
+    Fa, Fb = ra.array("force_N"), rb.array("force_N")
+    for i, m in enumerate(("FDP", "FDS", "LU", "RI", "UI", "EDC")):
+        d, k, va, vb = rows[f"F {m} (N)"]
+        assert d == np.max(np.abs(Fa[:, i] - Fb[:, i])) and va == Fa[k, i] and vb == Fb[k, i]
+    # Longer arms balance the same moments with smaller forces, so the cost falls.
+    d, k, va, vb = rows["cost"]
+    assert va > vb and d == np.max(np.abs(ra.array("cost") - rb.array("cost")))
+
+
+def test_same_postures_names_what_differs(tmp_path):
+    a = problem_from_arrays("a", THETA, MEXT)
+    assert "2 postures" in same_postures(a, problem_from_arrays("b", THETA[:2], MEXT[:2]))
+    shifted = THETA.copy()
+    shifted[1, 2] += np.radians(1.0)
+    assert "posture 1 " in same_postures(a, problem_from_arrays("c", shifted, MEXT))
+
+
+def test_cli_report_beside_writes_both_answers(tmp_path):
+    deg = np.degrees(THETA)
+    a = _problem_file(tmp_path, "a", deg)
+    b = _problem_file(tmp_path, "b", deg, "[model]\nfmax = { LU = 40.0 }\n")
+    out = tmp_path / "out"
+    run = subprocess.run([sys.executable, "-m", "relaxfinger", "report", str(a), "--beside", str(b), "--out", str(out),
+                          "--quiet"], capture_output=True, text=True)
+    assert run.returncode == 0, run.stderr
+    beside = json.loads((out / "results_beside.json").read_text())
+    solo = subprocess.run([sys.executable, "-m", "relaxfinger", "solve", str(b), "--json", "-", "--quiet"],
+                          capture_output=True, text=True)
+    alone = json.loads(solo.stdout)
+    assert [p["force_N"] for p in beside["postures"]] == [p["force_N"] for p in alone["postures"]]
+    report = (out / "report.md").read_text()
+    assert "## Beside b" in report and "fig_beside_arms.png" in report
+    assert json.loads((out / "manifest.json").read_text())["beside"]["problem"] == "b"
+
+
+def test_cli_report_beside_refuses_other_postures(tmp_path):
+    deg = np.degrees(THETA)
+    a = _problem_file(tmp_path, "a", deg)
+    b = _problem_file(tmp_path, "b", deg[:2])
+    out = tmp_path / "out"
+    run = subprocess.run([sys.executable, "-m", "relaxfinger", "report", str(a), "--beside", str(b), "--out", str(out)],
+                         capture_output=True, text=True)
+    assert run.returncode == 2 and not out.exists()
+    assert run.stderr.count("\n") == 1 and "same postures" in run.stderr and "Traceback" not in run.stderr
