@@ -4,7 +4,8 @@ the committed parameter sweeps.
     python reports/regenerate.py            (from the repository root, or anywhere)
 
 Writes reports/closing_opening/ (with the sEMG comparison against a seeded SYNTHETIC
-recording at 13 positions, written to build/synthetic_emg/), reports/table2/, and the
+recording at 13 positions, written to build/synthetic_emg/), reports/table2/,
+reports/myohand/ (MyoHand's geometry beside the default; needs `pip install '.[myo]'`), and the
 sweeps reports/sweep_table2/ and reports/sweep_closing_opening/ (`relaxfinger sweep` on a
 local Dask cluster). tests/test_report.py regenerates the reports into a temporary
 folder and compares the numbers with the committed ones; tests/test_cli_sweep.py
@@ -25,6 +26,10 @@ from relaxfinger.cli import main  # noqa: E402
 #: (problem file relative to the repository root, report folder name)
 REPORTS = (("problems/closing_opening.toml", "closing_opening"), ("problems/table2.toml", "table2"))
 
+#: (problem file, report folder name, the problem shown beside it): MyoHand's geometry
+#: beside the default one on the same motion; needs the optional extra ``myo``.
+MYOHAND_REPORT = ("problems/myohand_closing_opening.toml", "myohand", "problems/closing_opening_myorange.toml")
+
 #: (problem file, sweep folder name, the sweep's options)
 SWEEPS = (
     ("problems/table2.toml", "sweep_table2", ["--samples", "1000", "--seed", "2014"]),
@@ -36,6 +41,13 @@ SWEEPS = (
 #: The closing–opening report compares with a SYNTHETIC recording at 13 positions, as
 #: the paper recorded (seeded: the same file every time).
 EMG_POSTURES = 13
+
+
+def myohand_installed() -> bool:
+    """Whether MuJoCo and MyoSuite's models are installed (the extra ``myo``)."""
+    import importlib.util
+
+    return all(importlib.util.find_spec(m) is not None for m in ("mujoco", "myo_sim"))
 
 
 def regenerate(out_root: Path, sweeps: bool = True) -> int:
@@ -66,6 +78,11 @@ def regenerate(out_root: Path, sweeps: bool = True) -> int:
             synthetic_recording(result, postures.tolist(), rec, mvc, seed=2014)
             extra = ["--emg", str(rec), "--mvc", str(mvc)]
         status = max(status, main(["report", problem, "--out", out(name), "--quiet", *extra]))
+    problem, name, other = MYOHAND_REPORT
+    if myohand_installed():
+        status = max(status, main(["report", problem, "--beside", other, "--out", out(name), "--quiet"]))
+    else:
+        print(f"regenerate: {name}/ not written: MyoHand needs pip install '.[myo]'", file=sys.stderr)
     for problem, name, options in SWEEPS if sweeps else ():
         status = max(status, main(["sweep", problem, *options, "--out", out(name), "--quiet"]))
     return status

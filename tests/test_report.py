@@ -160,9 +160,12 @@ def test_committed_reports_regenerate_to_the_same_numbers(tmp_path):
     module = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(module)
     assert module.regenerate(tmp_path, sweeps=False) == 0
-    for _, name in module.REPORTS:
-        new = json.loads((tmp_path / name / "results.json").read_text())
-        old = json.loads((ROOT / "reports" / name / "results.json").read_text())
+    documents = [(name, "results.json") for _, name in module.REPORTS]
+    if module.myohand_installed():
+        documents += [(module.MYOHAND_REPORT[1], doc) for doc in ("results.json", "results_beside.json")]
+    for name, doc in documents:
+        new = json.loads((tmp_path / name / doc).read_text())
+        old = json.loads((ROOT / "reports" / name / doc).read_text())
         assert len(new["postures"]) == len(old["postures"])
         for a, b in zip(new["postures"], old["postures"], strict=True):
             assert a["status"] == b["status"]
