@@ -50,6 +50,8 @@ class Geometry:
         """One line for people: where the moment arms (and forces) come from."""
         if self.kind == "law":
             return "moment arms from the parameters' law (docs/model.md §4)"
+        if self.fmax_from == self.source:
+            return f"moment arms and maximal forces from {self.source}"
         text = f"moment arms from {self.source}"
         return text + (f"; maximal forces from {self.fmax_from}" if self.fmax_from else "")
 

@@ -90,14 +90,15 @@ def beside_figures(problem, result, beside: Beside, pos, xlabel: str) -> dict:
         gap = np.array([np.nan if p.gap is None else max(p.gap, 1e-17) for p in res.postures])
         twin.plot(pos, gap, color="C3", ls=ls, lw=1.0, label=f"proven gap, {name}")
     ax.set_ylabel("paper's cost")
-    twin.set_ylabel("proven relative gap", color="C3")
-    if any(p.gap for r in (result, res_b) for p in r.postures):
-        twin.set_yscale("log")
-    twin.legend(fontsize=7, loc="lower right")
+    twin.set_ylabel("proven relative gap (dotted: the 1e-6 target)", color="C3")
+    twin.axhline(1e-6, color="C3", lw=0.8, ls=":")
+    twin.set_yscale("log")
+    twin.set_ylim(1e-17, 1e-3)  # a fixed scale: gaps at rounding level stay flat at the foot
+    twin.legend(fontsize=7, loc="center right")
     for ax in axes.flat:
         ax.set_xlabel(xlabel)
         ax.grid(alpha=0.3)
-        ax.legend(fontsize=7, ncol=2)
+        ax.legend(fontsize=7, ncol=2, loc="upper center")
     fig.suptitle(f"solid: {_label(problem)}; dashed: {_label(other)}")
     figs["beside_muscles"] = fig
     return figs
@@ -158,7 +159,7 @@ def beside_section(problem, result, beside: Beside, files: dict[str, str]) -> Se
     ] + markdown_table(["muscle", f"Fmax (N), {problem.name}", f"Fmax (N), {other.name}"], fmax) + [
         "", f"![moment arms]({files['beside_arms']})", "", f"![muscles]({files['beside_muscles']})", "",
         "Where they differ most (over the postures where both have an answer):", ""]
-    rows = [(name, fmt(d), "–" if p < 0 else str(p), fmt(a), fmt(b))
+    rows = [(name, fmt(d), "–" if p < 0 or d == 0 else str(p), fmt(a), fmt(b))
             for name, d, p, a, b in largest_differences(result, res_b)]
     lines += markdown_table(["quantity", "largest difference", "at posture", problem.name, other.name], rows)
     return (f"Beside {other.name}", lines)
