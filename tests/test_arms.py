@@ -263,6 +263,25 @@ def test_a_version_0_file_says_its_unit_in_its_text(tmp_path):
     assert not read_storage(tmp_path / "v1.sto").in_degrees  # version 1: only inDegrees= counts
 
 
+@pytest.mark.parametrize("header, suffix, degrees", [
+    ("", ".mot", True), ("inDegrees=no\n", ".mot", True), ("", ".sto", False),
+    ("version=1\n", ".mot", False), ("version=1\ninDegrees=yes\n", ".sto", True),
+])
+def test_the_unit_of_angles_is_taken_as_opensim_takes_it(tmp_path, header, suffix, degrees):
+    """Hand-written headers: a version-0 .mot (SIMM's) is in degrees whatever it says,
+    as OpenSim's Storage reader has it (checked against it where installed)."""
+    path = tmp_path / f"motion{suffix}"
+    path.write_text(f"motion\n{header}nRows=1\nnColumns=2\nendheader\ntime\tpip_flexion\n0\t30\n", encoding="utf-8")
+    assert read_storage(path).in_degrees is degrees
+    try:
+        import opensim as osim
+    except ImportError:
+        return
+    osim.Logger.removeFileSink()
+    osim.Logger.setLevelString("warn")
+    assert osim.Storage(str(path)).isInDegrees() is degrees
+
+
 def test_opensims_own_readers_read_the_same_numbers():
     """OpenSim's Storage and TimeSeriesTable on every committed file: the same labels,
     numbers and unit as read_storage."""

@@ -209,9 +209,10 @@ def read_storage(path: Path) -> Storage:
     ``OpenSimVersion=`` from its table adapters), OpenSim 3 may write no version line.
     Then comes the line of column labels (tab-separated; whitespace-separated where it
     holds no tab) and whitespace-separated rows of numbers (``nan`` allowed). The unit of
-    angles follows ``inDegrees=yes|no``, and in a file without a version (OpenSim's
-    version 0) the line "Angles are in degrees." (or radians), as OpenSim's own reader
-    does; without either, radians.
+    angles follows OpenSim's own reader: a .mot file without a version (OpenSim's
+    version 0, as SIMM wrote them) is in degrees; otherwise ``inDegrees=yes|no``, and in
+    a version-0 file without it the line "Angles are in degrees."; without either,
+    radians.
 
     Parameters
     ----------
@@ -240,7 +241,7 @@ def read_storage(path: Path) -> Storage:
     if end is None:
         raise StorageError(f"{fname}: no 'endheader' line (not an OpenSim Storage file: .sto/.mot)")
     name, header, text = _storage_header(lines[:end])
-    in_degrees = _in_degrees(header, text)
+    in_degrees = _in_degrees(header, text, Path(path).suffix.lower() == ".mot")
     body = [(i, ln) for i, ln in enumerate(lines[end + 1:], end + 2) if ln.strip()]
     if not body:
         raise StorageError(f"{fname}: no column labels after 'endheader'")
@@ -271,15 +272,16 @@ def _storage_header(lines: list[str]) -> tuple[str, dict[str, str], list[str]]:
     return name, header, text
 
 
-def _in_degrees(header: Mapping[str, str], text: list[str]) -> bool:
+def _in_degrees(header: Mapping[str, str], text: list[str], mot: bool) -> bool:
+    """The unit of angles as OpenSim's Storage reader takes it."""
+    version_0 = header.get("version", "0").strip() in ("", "0")
+    if version_0 and mot:
+        return True  # OpenSim: version-0 motion files (SIMM's) are in degrees, whatever they say
     for key, value in header.items():
         if key.lower() == "indegrees":
             return value.lower() in ("yes", "y")
-    if header.get("version", "0").strip() in ("", "0"):
-        # OpenSim's version-0 files say it in their description.
-        if "Angles are in degrees." in text:
-            return True
-    return False
+    # OpenSim's version-0 files say it in their description.
+    return version_0 and "Angles are in degrees." in text
 
 
 def _check_labels(fname: str, labels: tuple[str, ...]) -> None:
