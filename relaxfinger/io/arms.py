@@ -405,7 +405,7 @@ def _opensim_column(fname: str, table: Storage, arm: str, spec: str) -> np.ndarr
     if muscle not in table.labels:
         raise GeometryError(f"{fname}: no column {muscle} for {arm} (columns: {_listed(table.labels)})", _OPENSIM_KEY)
     values = sign * table.column(muscle) + 0.0  # + 0.0: no negative zeros
-    problem = arm_problem(values)
+    problem = arm_problem(values, "flip the sign in the mapping")
     if problem is not None:
         raise GeometryError(f"{fname}: column {muscle} ({spec} for {arm}): {problem}", _OPENSIM_KEY)
     return values

@@ -178,16 +178,16 @@ def _frozen(a) -> np.ndarray:
     return a
 
 
-def arm_problem(values) -> str | None:
+def arm_problem(values, sign_hint: str = "") -> str | None:
     """What is wrong with one moment arm's values (n,) m, one per posture, or None: not a
     finite number, the wrong sign (relaxfinger's moment arms are positive lengths: the
     sign of each tendon's action is in its equations), or above :data:`MAX_ARM_M`. The
     message names the first posture at fault, for the caller to prefix with the file and
-    the column."""
+    the column; ``sign_hint`` says how to fix a wrong sign where there is a mapping."""
     v = np.asarray(values, dtype=float)
     for test, what in ((~np.isfinite(v), "is not a finite number"),
-                       (v < 0, "is negative (the wrong sign: relaxfinger's moment arms are positive lengths; "
-                               "flip the sign in the mapping)"),
+                       (v < 0, "is negative (the wrong sign: relaxfinger's moment arms are positive lengths"
+                               + (f"; {sign_hint})" if sign_hint else ")")),
                        (v > MAX_ARM_M, f"is above {MAX_ARM_M} m (given in mm?)")):
         bad = np.flatnonzero(test)
         if bad.size:

@@ -16,6 +16,8 @@ import numpy as np
 
 from ..io.exports import answers, no_answer
 from ..model.params import BETA_MUSCLES, JOINTS, MOMENT_ARMS, MUSCLES
+from ..model.problem import Problem
+from ..results import SolveResult
 from .common import COLORS, Section, fmt, markdown_table
 
 __all__ = ["Beside", "same_postures", "beside_figures", "beside_section", "largest_differences"]
@@ -25,8 +27,8 @@ __all__ = ["Beside", "same_postures", "beside_figures", "beside_section", "large
 class Beside:
     """The second problem and its result, shown beside the report's own."""
 
-    problem: object
-    result: object
+    problem: Problem
+    result: SolveResult
 
 
 def same_postures(a, b) -> str | None:
