@@ -105,6 +105,26 @@ def _finite_difference_arms(mj, theta, h=1e-6):
     return out
 
 
+def test_the_middle_finger_part_has_the_whole_models_moment_arms(hand, mj):
+    """relaxfinger compiles only what the six tendons need (middle_finger_model): its arms
+    are those of the whole MyoHand, mj_fwdPosition's actuator moments, to rounding."""
+    mujoco, model, data = mj
+    qadr = [model.joint(JOINT[j]).qposadr[0] for j in ("DIP", "PIP", "MCP")]
+    theta = np.random.default_rng(11).uniform(0.0, np.pi / 2, (40, 3))
+    moment = np.zeros((model.nu, model.nv))
+    whole = np.empty((len(theta), len(MOMENT_ARMS)))
+    for k, posture in enumerate(theta):
+        data.qpos[:] = model.qpos0
+        data.qpos[qadr] = posture
+        mujoco.mj_fwdPosition(model, data)
+        mujoco.mju_sparse2dense(moment, data.actuator_moment, data.moment_rownnz, data.moment_rowadr,
+                                data.moment_colind)
+        for name, (actuator, sign) in MAPPING.items():
+            dof = model.joint(JOINT[name.split("/")[1]]).dofadr[0]
+            whole[k, IDX[name]] = sign * moment[model.actuator(actuator).id, dof]
+    np.testing.assert_allclose(hand.arms(theta), whole, rtol=0, atol=1e-14)
+
+
 def test_the_arms_at_random_postures_are_the_derivatives_of_myohands_tendon_lengths(hand, mj):
     theta = np.random.default_rng(7).uniform(0.02, np.pi / 2 - 0.02, (12, 3))
     np.testing.assert_allclose(hand.arms(theta), _finite_difference_arms(mj, theta), rtol=0, atol=1e-7)
@@ -296,3 +316,60 @@ def test_without_mujoco_the_message_names_the_extra(tmp_path):
     assert proc.stdout == ""
     assert proc.stderr.splitlines() == [f"relaxfinger: error: {path}: model.geometry: geometry \"myohand\" needs "
                                         "MuJoCo and MyoSuite's models: pip install \"relaxfinger[myo]\""]
+
+
+# --------------------------------------------------------------------------- docs/models.md's numbers
+
+
+def _doc_rows(first_cell: str) -> list[list[str]]:
+    """The cells of docs/models.md's table rows whose first cell is in ``first_cell``."""
+    text = (ROOT / "docs" / "models.md").read_text(encoding="utf-8")
+    rows = [[c.strip() for c in line.strip().strip("|").split("|")] for line in text.splitlines()
+            if line.startswith("|")]
+    return [r for r in rows if r[0] in first_cell]
+
+
+def _number(cell: str) -> float:
+    return float(cell.replace("\u2212", "-").replace("+", ""))
+
+
+def test_docs_mapping_table_is_myohands_and_the_laws(hand):
+    """Every row of the mapping table: the actuator and sign relaxfinger uses, MyoHand's
+    arm at full extension (MuJoCo's sign) and the law's at 0°."""
+    from relaxfinger.io.myohand import MYOHAND_MAP
+    from relaxfinger.model.geometry import moment_arms
+
+    rows = _doc_rows(MOMENT_ARMS)
+    assert sorted(r[0] for r in rows) == sorted(MOMENT_ARMS)
+    ours = hand.arms(np.zeros((1, 3)))[0] * 1e3
+    law = moment_arms(np.zeros(3), DEFAULT) * 1e3
+    for name, actuator, sign, myo_mm, law_mm in rows:
+        want_actuator, want_sign = MYOHAND_MAP[name]
+        assert actuator.split("`")[1] == want_actuator, name
+        assert (1 if sign == "+" else -1) == want_sign, name
+        # MuJoCo's value is relaxfinger's arm times the sign.
+        assert _number(myo_mm) == pytest.approx(want_sign * ours[IDX[name]], abs=0.005), name
+        assert _number(law_mm) == pytest.approx(law[IDX[name]], abs=0.05), name
+
+
+def test_docs_force_table_is_myohands_and_the_defaults(hand):
+    rows = _doc_rows(MUSCLES)
+    assert [r[0] for r in rows] == list(MUSCLES)
+    for i, (muscle, _, myo_n, default_n) in enumerate(rows):
+        assert _number(myo_n) == hand.fmax[i] and _number(default_n) == DEFAULT.fmax[i], muscle
+
+
+def test_docs_sign_changes_are_myohands(hand):
+    """The angles where UB/PIP and UI/MCP turn negative, and their least values at 90°,
+    as docs/models.md states them (to the digits it prints)."""
+    text = (ROOT / "docs" / "models.md").read_text(encoding="utf-8")
+    grid = np.radians(np.linspace(0.0, 90.0, 9001))  # 0.01° steps
+    for arm, joint, onset, least in (("UB/PIP", 1, "PIP ≈ 63.3°", "−0.61 mm"), ("UI/MCP", 2, "MCP ≈ 82.8°",
+                                                                                     "−0.75 mm")):
+        theta = np.zeros((grid.size, 3))
+        theta[:, joint] = grid
+        values = hand.arms(theta)[:, IDX[arm]]
+        first = np.degrees(grid[np.flatnonzero(values < 0)[0]])
+        assert f"{onset} on" in text and f"{least} at 90°" in text
+        assert round(first, 1) == float(onset.split("≈ ")[1].rstrip("°")), arm
+        assert round(values[-1] * 1e3, 2) == _number(least.split(" ")[0]), arm

@@ -120,3 +120,20 @@ def test_segments_cannot_be_varied_under_given_moments():
         check_vary({"fmax": 0.2, "segment_mass": 0.1}, moments)
     check_vary({"fmax": 0.2}, moments)
     check_vary({"segment_mass": 0.1}, problem_from_arrays("g", np.radians([10.0, 20.0, 30.0])))
+
+
+def test_a_tabulated_geometry_is_varied_as_the_law_would_be():
+    """A sample scales a table's moment arms by the factors that scale the law's h and d:
+    the law's arms given as data then give the law's answers, sample by sample."""
+    from relaxfinger.model.geometry import moment_arms
+    from relaxfinger.studies.sweep import solve_sample
+
+    theta = np.radians([[10.0, 30.0, 20.0], [40.0, 60.0, 50.0]])
+    mext = np.array([[0.5e-3, 1.0e-3, 2.0e-3], [0.8e-3, 1.5e-3, 2.5e-3]])
+    law = problem_from_arrays("law", theta, mext)
+    table = problem_from_arrays("table", theta, mext, arms=moment_arms(theta, DEFAULT))
+    vary = parse_vary("moment_arms=15%,fmax=20%")
+    for index in (0, 3):
+        a, b = solve_sample(law, vary, 7, index), solve_sample(table, vary, 7, index)
+        np.testing.assert_allclose(b["force_N"], a["force_N"], rtol=1e-12, atol=1e-15)
+        assert not np.allclose(a["force_N"], solve_sample(law, vary, 7, index + 1)["force_N"])

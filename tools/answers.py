@@ -19,7 +19,8 @@ from typing import Any
 
 ALL = ["problems/closing_opening.toml", "problems/table2.toml", "problems/closing_opening_coarse.toml",
        "problems/bench/closing_opening.toml", "problems/bench/degenerate.toml", "problems/bench/near_capacity.toml",
-       "problems/bench/random_submaximal.toml", "problems/bench/table2.toml"]
+       "problems/bench/random_submaximal.toml", "problems/bench/table2.toml", "problems/closing_opening_myorange.toml",
+       "problems/myohand_closing_opening.toml"]
 #: The problems each method solves (the direct NLP methods take seconds per posture).
 METHODS = {"alternating": ALL, "lifted": ALL, "slsqp": ["problems/table2.toml", "problems/bench/degenerate.toml"],
            "ipopt": ["problems/table2.toml", "problems/bench/degenerate.toml"]}

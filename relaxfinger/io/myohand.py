@@ -23,7 +23,7 @@ from ..model.problem import index_runs
 from .geometry import MAX_ARM_M, GeometryError
 
 __all__ = ["MYOHAND_MAP", "MYOHAND_JOINTS", "MYOHAND_ABDUCTION", "MYOHAND_MUSCLES", "RANGE_SLACK_RAD", "MyoHand",
-           "myohand_geometry", "sign_warnings"]
+           "middle_finger_model", "myohand_geometry", "sign_warnings"]
 
 #: relaxfinger's moment arm -> (MyoHand's actuator, sign): the arm is ``sign`` times the
 #: actuator's moment arm about the arm's joint (:data:`~relaxfinger.model.params.MOMENT_ARM_JOINT`).
@@ -52,6 +52,51 @@ _INSTALL = 'geometry "myohand" needs MuJoCo and MyoSuite\'s models: pip install 
 #: The one message MyoHand's model gives when myo-sim composes it (its parts are attached
 #: without a name prefix); it says nothing about the geometry.
 _EMPTY_PREFIX = "Attaching a spec with an empty prefix"
+
+
+def middle_finger_model(mujoco: Any, spec: Any) -> Any:
+    """The compiled part of MyoHand's ``spec`` (a ``mujoco.MjSpec``) that the middle
+    finger's six tendons need: their actuators (:data:`MYOHAND_MUSCLES`) and tendons, the
+    bodies their paths pass (sites, wrapping geoms) and those bodies' ancestors; no
+    visual meshes, contacts, equality constraints or keyframes. The moment arms are those
+    of the whole model (they depend only on the tendons' paths, tests/test_myohand.py
+    checks them against the whole model's finite differences), at a third of its cost
+    per posture."""
+    wanted = set(MYOHAND_MUSCLES.values())
+    tendons = {a.target for a in spec.actuators if a.name in wanted}
+    for element in [a for a in spec.actuators if a.name not in wanted] + \
+            [t for t in spec.tendons if t.name not in tendons] + \
+            [g for g in spec.geoms if g.type == mujoco.mjtGeom.mjGEOM_MESH] + list(spec.meshes) + \
+            list(spec.equalities) + list(spec.keys) + list(spec.excludes) + list(spec.pairs):
+        spec.delete(element)
+    needed = _path_bodies(mujoco, spec.compile())
+
+    def prune(body: Any) -> None:
+        for child in list(body.bodies):
+            if child.name in needed:
+                prune(child)
+            else:
+                spec.delete(child)
+
+    prune(spec.worldbody)
+    return spec.compile()
+
+
+def _path_bodies(mujoco: Any, model: Any) -> set[str]:
+    """The names of the bodies the tendons of ``model`` pass (sites and wrapping geoms),
+    of those of the finger's joints, and of all their ancestors."""
+    wrap = mujoco.mjtWrap
+    bodies = {int(model.site_bodyid[i]) if t == wrap.mjWRAP_SITE else int(model.geom_bodyid[i])
+              for t, i in zip(model.wrap_type, model.wrap_objid, strict=True)
+              if t in (wrap.mjWRAP_SITE, wrap.mjWRAP_SPHERE, wrap.mjWRAP_CYLINDER)}
+    bodies |= {int(model.jnt_bodyid[mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_JOINT, name)])
+               for name in (*MYOHAND_JOINTS, MYOHAND_ABDUCTION)}
+    names = set()
+    for b in bodies:
+        while b > 0:
+            names.add(mujoco.mj_id2name(model, mujoco.mjtObj.mjOBJ_BODY, b))
+            b = int(model.body_parentid[b])
+    return names
 
 
 @contextlib.contextmanager
@@ -85,7 +130,8 @@ class MyoHand:
             raise GeometryError(_INSTALL, "model.geometry") from None
         self._mujoco = mujoco
         with _quiet_compile(mujoco):
-            self._model, self._data = myo_sim.load("myohand")
+            self._model = middle_finger_model(mujoco, myo_sim.load_spec("myohand"))
+        self._data = mujoco.MjData(self._model)
         self.versions: dict[str, str] = {"myo-sim": str(myo_sim.__version__), "MuJoCo": str(mujoco.__version__)}
         model = self._model
         joints = [self._id(mujoco.mjtObj.mjOBJ_JOINT, "joint", name) for name in MYOHAND_JOINTS]
@@ -118,7 +164,7 @@ class MyoHand:
     def arms(self, theta) -> np.ndarray:
         """The 13 moment arms of relaxfinger (n, 13) m, MOMENT_ARMS order, at the postures
         ``theta`` (n, 3) rad [DIP, PIP, MCP]: MyoHand's actuator moments (MuJoCo's
-        ``actuator_moment`` after ``mj_fwdPosition``) with :data:`MYOHAND_MAP`'s signs,
+        ``actuator_moment``, as ``mj_fwdPosition`` computes it) with :data:`MYOHAND_MAP`'s signs,
         MCP abduction at 0 and MyoHand's other joints at their reference posture."""
         mujoco, model, data = self._mujoco, self._model, self._data
         theta = np.atleast_2d(np.asarray(theta, dtype=float))
@@ -128,7 +174,11 @@ class MyoHand:
         data.qpos[self._abduction] = 0.0
         for k, posture in enumerate(theta):
             data.qpos[self._qpos] = posture
-            mujoco.mj_fwdPosition(model, data)
+            # The stages of mj_fwdPosition that the actuator moments need (no collisions).
+            mujoco.mj_kinematics(model, data)
+            mujoco.mj_comPos(model, data)
+            mujoco.mj_tendon(model, data)
+            mujoco.mj_transmission(model, data)
             mujoco.mju_sparse2dense(moment, data.actuator_moment, data.moment_rownnz, data.moment_rowadr,
                                     data.moment_colind)
             out[k] = moment[self._rows, self._cols]
