@@ -373,3 +373,49 @@ def test_docs_sign_changes_are_myohands(hand):
         assert f"{onset} on" in text and f"{least} at 90°" in text
         assert round(first, 1) == float(onset.split("≈ ")[1].rstrip("°")), arm
         assert round(values[-1] * 1e3, 2) == _number(least.split(" ")[0]), arm
+
+
+_NEGATIVE_UB = """
+    name = "m"
+    [postures]
+    units = "deg"
+    angles = [[10, 20, 15], [50, 64, 57], [60, 80, 70]]
+    [load]
+    kind = "fingertip"
+    force = [0.0, 1.0]
+    [model]
+    geometry = "myohand"
+"""
+
+
+def test_other_methods_agree_with_the_certificate_where_myohands_arm_is_negative(hand, tmp_path):
+    """A second and a third method on MyoHand's arms (UB/PIP negative at postures 1, 2):
+    the lifted method finds the certified optimum, and no SLSQP start goes below the
+    proven lower bound."""
+    from relaxfinger.io.problem import load_problem
+    from relaxfinger.methods.base import NlpOptions, Options
+    from relaxfinger.pipeline import solve
+
+    p = load_problem(_write(tmp_path, _NEGATIVE_UB))
+    certified = solve(p)
+    lifted = solve(p, "lifted")
+    slsqp = solve(p, "slsqp", Options(nlp=NlpOptions(starts=8, seed=1)), certify=False)
+    for k in range(p.n):
+        a = certified.postures[k]
+        assert a.status == "optimal" and a.gap is not None and a.gap <= 1e-6
+        assert lifted.postures[k].cost == pytest.approx(a.cost, rel=1e-8)
+        best = min(r["cost"] for r in slsqp.multistart[k] if r["success"] and r["feasible"])
+        assert best >= a.lower_bound * (1 - 1e-9)
+
+
+def test_explain_keeps_myohands_arms(hand, tmp_path):
+    from relaxfinger.io.problem import load_problem
+    from relaxfinger.pipeline import solve
+    from relaxfinger.studies.explain import explain
+
+    p = load_problem(_write(tmp_path, _NEGATIVE_UB))
+    text, facts = explain(p, 2)
+    one = facts["result"].postures[0]
+    assert one.moment_arms_m[IDX["UB/PIP"]] == p.arms[2, IDX["UB/PIP"]] < 0
+    assert one.cost == pytest.approx(solve(p).postures[2].cost, rel=1e-9)
+    assert "posture 2" in text

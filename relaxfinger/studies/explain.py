@@ -9,6 +9,7 @@ the active constraints, the certificate, and why the lifted formulation is exact
 
 from __future__ import annotations
 
+import dataclasses
 import io
 
 import numpy as np
@@ -125,14 +126,23 @@ def _qp_data(prob, solver: str):
     return data
 
 
+def _posture(problem, k: int, name: str):
+    """Posture ``k`` of ``problem`` as a problem of its own, its load as moments: a
+    tabulated geometry keeps its arms there (MyoHand's may be negative, which a geometry
+    given as arrays may not)."""
+    if problem.arms is None:
+        return problem_from_arrays(name, problem.theta[k], problem.mext[k], problem.params)
+    return dataclasses.replace(problem.rows(k, k + 1), name=name, load_kind="moments", fingertip_force=None,
+                               warnings=())
+
+
 def explain(problem, k: int = 0, qp_solver: str = "CLARABEL"):
     """Solve posture ``k`` of ``problem`` alone and return (text, facts): ``facts`` holds
     the numbers behind the text (trace, λ, the canonical data's sizes) for pages and
     tests."""
     if not 0 <= k < problem.n:
         raise IndexError(f"posture {k} is not in the problem (0 … {problem.n - 1})")
-    one = problem_from_arrays(f"{problem.name}_posture{k}", problem.theta[k], problem.mext[k], problem.params,
-                              arms=None if problem.arms is None else problem.arms[k])
+    one = _posture(problem, k, f"{problem.name}_posture{k}")
     workspace = Workspace()  # its own: the one-posture stack read below is the one this solve used
     result = solve(one, "alternating",
                    Options(trace=True, warm_start=False, alternating=AlternatingOptions(qp_solver=qp_solver)),
@@ -313,8 +323,7 @@ def explain_html(problem, k: int, text: str, facts: dict, path) -> None:
         ax.grid(alpha=0.3)
         fig.savefig(Path(tmp) / "merit.png", dpi=100)
         plt.close(fig)
-        one = problem_from_arrays("one", problem.theta[k], problem.mext[k], params,
-                                  arms=None if problem.arms is None else problem.arms[k])
+        one = _posture(problem, k, "one").with_params(params)
         multistart = solve(one, "slsqp", Options(nlp=NlpOptions(starts=20, seed=0)), certify=False).multistart
         assert multistart is not None  # a multistart solve records every start
         ms = multistart[0]
