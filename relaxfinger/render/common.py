@@ -19,11 +19,8 @@ import tempfile
 from collections.abc import Iterable, Iterator, Sequence
 from pathlib import Path
 
-from ..model.params import MUSCLES
 from ..results import format_number
-
-#: One colour per muscle, the same in every figure.
-COLORS = dict(zip(MUSCLES, ("#1f77b4", "#ff7f0e", "#2ca02c", "#d62728", "#9467bd", "#8c564b"), strict=True))
+from .style import COLORS  # noqa: F401  (the one colour per muscle, re-exported)
 
 #: How a report's tables show a number that is missing (no answer, not finite).
 DASH = "\u2013"
