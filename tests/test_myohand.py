@@ -106,7 +106,7 @@ def _finite_difference_arms(mj, theta, h=1e-6):
 
 
 def test_the_middle_finger_part_has_the_whole_models_moment_arms(hand, mj):
-    """relaxfinger compiles only what the six tendons need (middle_finger_model): its arms
+    """Only what the six tendons need is compiled (middle_finger_model): its arms
     are those of the whole MyoHand, mj_fwdPosition's actuator moments, to rounding."""
     mujoco, model, data = mj
     qadr = [model.joint(JOINT[j]).qposadr[0] for j in ("DIP", "PIP", "MCP")]
