@@ -35,6 +35,26 @@ def executed(source: Path = SOURCE, timeout: int = 120):
     client = nbclient.NotebookClient(nb, timeout=timeout, kernel_name="python3", record_timing=False,
                                      resources={"metadata": {"path": str(ROOT)}})
     client.execute()
+    return reproducible(nb)
+
+
+def reproducible(nb):
+    """``nb`` with what varies from run to run taken out: cell ids by position (jupytext
+    draws them at random), and each cell's consecutive stream outputs of one name joined
+    (how the kernel splits a cell's printing depends on timing). Returns ``nb``."""
+    for k, cell in enumerate(nb.cells):
+        cell["id"] = f"cell-{k}"
+        if cell.cell_type != "code":
+            continue
+        joined: list = []
+        for out in cell.outputs:
+            last = joined[-1] if joined else None
+            if (out.output_type == "stream" and last is not None and last.output_type == "stream"
+                    and last.name == out.name):
+                last.text += out.text
+            else:
+                joined.append(out)
+        cell.outputs = joined
     return nb
 
 
