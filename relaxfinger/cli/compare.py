@@ -25,8 +25,9 @@ run once per problem). Success is judged by relaxfinger's own checks, not by a s
 status. DIR gets report.md and report.html (a table per configuration: success rate,
 share at the certified optimum, gaps, largest residuals, shifted geometric mean time with
 a 10 ms shift and failures at the time limit, iterations; a Dolan-More performance
-profile; gap histograms), runs.csv (every run and posture), summary.json and
-manifest.json. Two runs give the same runs.csv apart from the time_s column.
+profile; the gaps per method; each figure also as SVG and PDF), runs.csv (every run and
+posture), summary.json and manifest.json. Two runs give the same runs.csv apart from the
+time_s column.
 
 QP solvers apply to the alternating method, tolerances to slsqp and ipopt (ftol / tol);
 starts: warm (each posture from the previous one) and cold. A known QP solver that is not

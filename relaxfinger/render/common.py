@@ -61,9 +61,11 @@ def markdown(sections: list[Section], manifest_doc: dict, title: str) -> str:
 
 
 def _inline(text: str) -> str:
-    """Markdown emphasis and code of one line, as HTML (the text is escaped first)."""
+    """Markdown emphasis, code and links of one line, as HTML (the text is escaped first)."""
     t = html.escape(text)
     t = re.sub(r"\*\*(.+?)\*\*", r"<strong>\1</strong>", t)
+    t = re.sub(r"(?<![\w*])\*(?=\S)(.+?)(?<=\S)\*(?![\w*])", r"<em>\1</em>", t)  # a figure's caption
+    t = re.sub(r"\[([^\]]+)\]\(([^)\s]+)\)", r'<a href="\2">\1</a>', t)  # its SVG and PDF beside the page
     return re.sub(r"`(.+?)`", r"<code>\1</code>", t)
 
 

@@ -1,6 +1,7 @@
 """The output folder of ``relaxfinger compare``: ``runs.csv`` (every run and posture),
 ``report.md`` and ``report.html`` (a table per configuration, a Dolan–Moré performance
-profile, gap histograms), ``summary.json`` and ``manifest.json``."""
+profile, the gaps' distribution per method), the figures as ``fig_*.png``, ``.svg`` and
+``.pdf``, ``summary.json`` and ``manifest.json``."""
 
 from __future__ import annotations
 
@@ -16,6 +17,7 @@ import numpy as np
 from ..io.problem import load_problem
 from ..studies.compare import AT_OPTIMUM, COLUMNS, SHIFT_S, Comparison
 from .common import fmt, html_page, manifest_versions, markdown, markdown_table, staged_folder
+from .style import FULL_WIDTH, MUSCLE_STYLE, figure_style, save_figure
 
 #: Relative gaps smaller than this are rounding of the two costs (printed as 0).
 GAP_ROUNDING = 1e-12
@@ -46,12 +48,67 @@ def rows_csv(rows) -> str:
     return buf.getvalue()
 
 
-def _figures(rows, folder: Path) -> dict:
-    import matplotlib
-    matplotlib.use("Agg")
+#: Okabe & Ito (2008)'s palette (style.MUSCLE_STYLE's colours and sky blue): one colour
+#: and one marker per method and QP solver or tolerance, a line style per start.
+_PALETTE = (*(str(s["color"]) for s in MUSCLE_STYLE.values()), "#56B4E9")
+_MARKERS = ("o", "s", "^", "v", "D", "P", "X", "*")
+_START_STYLE = {"warm": "-", "cold": "--", "none": "-"}
+#: A panel of the gap figure shows at most this many configurations.
+PANEL_SERIES = 4
+#: The gap axis: |gaps| below the first are drawn at it (rounding of two equal costs), above the last at it.
+_GAP_AXIS = (1e-16, 10.0)
+
+
+def _configs(rows) -> dict[str, dict]:
+    """Per configuration label (in run order): its method, QP solver, tolerance and start."""
+    out: dict[str, dict] = {}
+    for r in rows:
+        out.setdefault(r["label"], {k: r[k] for k in ("method", "qp_solver", "tolerance", "start")})
+    return out
+
+
+def config_styles(rows) -> dict[str, dict]:
+    """The look of each configuration in both figures: colour and marker by method and
+    QP solver or tolerance, line style by start (warm solid, cold dashed), so that the
+    curves stay apart in grey too."""
+    configs = _configs(rows)
+    families = list(dict.fromkeys((c["method"], c["qp_solver"], c["tolerance"]) for c in configs.values()))
+    out = {}
+    for label, c in configs.items():
+        f = families.index((c["method"], c["qp_solver"], c["tolerance"]))
+        out[label] = {"color": _PALETTE[f % len(_PALETTE)], "marker": _MARKERS[f % len(_MARKERS)],
+                      "linestyle": _START_STYLE.get(c["start"], ":")}
+    return out
+
+
+def gap_panels(rows) -> list[tuple[str, list[str]]]:
+    """The panels of the gap figure: (title, configuration labels), one panel per method,
+    split by start and then in fours where a method has more than :data:`PANEL_SERIES`."""
+    configs = _configs(rows)
+    panels = []
+    for method in dict.fromkeys(c["method"] for c in configs.values()):
+        labels = [lb for lb, c in configs.items() if c["method"] == method]
+        groups = [(method, labels)]
+        if len(labels) > PANEL_SERIES:
+            groups = [(f"{method}, {start} start", [lb for lb in labels if configs[lb]["start"] == start])
+                      for start in dict.fromkeys(configs[lb]["start"] for lb in labels)]
+        for title, group in groups:
+            chunks = [group[i:i + PANEL_SERIES] for i in range(0, len(group), PANEL_SERIES)]
+            panels += [(title if len(chunks) == 1 else f"{title} ({j + 1})", chunk) for j, chunk in enumerate(chunks)]
+    return panels
+
+
+def _short(label: str, title: str) -> str:
+    """A configuration's name in its panel's legend: the words the panel's title lacks."""
+    words = [w for w in label.split() if w not in title.replace(",", " ").split()]
+    return " ".join(words) or label
+
+
+def _profile_figure(rows, styles: dict):
+    """The Dolan–Moré performance profile of the configurations' times."""
     import matplotlib.pyplot as plt
 
-    labels = list(dict.fromkeys(r["label"] for r in rows))
+    labels = list(styles)
     keys = list(dict.fromkeys((r["problem"], r["posture"]) for r in rows))
     index = {k: i for i, k in enumerate(keys)}
     T = np.full((len(keys), len(labels)), np.inf)
@@ -61,37 +118,89 @@ def _figures(rows, folder: Path) -> dict:
             T[index[(r["problem"], r["posture"])], labels.index(r["label"])] = max(r["time_s"], 1e-6)
     best = T.min(axis=1, keepdims=True)
     ratio = T / np.where(np.isfinite(best), best, np.inf)
-    taus = np.logspace(0, 3, 300)
-    # Colour per configuration, line style per method: fifteen curves stay apart.
-    colors = plt.get_cmap("tab20")(np.linspace(0, 1, max(len(labels), 2)))
-    styles = {"alternating": "-", "lifted": "-", "slsqp": "--", "ipopt": ":"}
-    fig, ax = plt.subplots(figsize=(10, 5.5), constrained_layout=True)
+    taus = np.logspace(0, 3, 301)
+    fig, ax = plt.subplots(figsize=FULL_WIDTH)
     for j, label in enumerate(labels):
-        ax.step(taus, [(ratio[:, j] <= t).mean() for t in taus], where="post", label=label, lw=1.8,
-                color=colors[j], ls=styles.get(label.split()[0], "-"))
+        # Markers at staggered taus, so that curves on top of each other still show each marker.
+        ax.step(taus, [(ratio[:, j] <= t).mean() for t in taus], where="post", label=label,
+                markevery=(j * 45 // len(labels), 45), **styles[label])
     ax.set_xscale("log")
+    ax.set_xlim(1, 1e3)
     ax.set_xlabel("τ: time within this factor of the fastest configuration on the posture")
     ax.set_ylabel("share of postures solved to the optimum")
     ax.set_ylim(0, 1.02)
-    ax.grid(alpha=0.3)
-    ax.legend(fontsize=8, loc="lower right")
-    ax.set_title("Performance profile (Dolan & Moré 2002)")
-    fig.savefig(folder / "fig_profile.png", dpi=110)
-    plt.close(fig)
-    fig, ax = plt.subplots(figsize=(9, 4.5), constrained_layout=True)
-    bins = list(np.linspace(-16, 1, 35))
-    for j, label in enumerate(labels):
-        g = np.array([r["gap"] for r in rows if r["label"] == label and r["success"]])
-        ax.hist(np.log10(np.clip(np.abs(g), 1e-16, 10.0)), bins=bins, histtype="step", lw=1.6, label=label,
-                color=colors[j], ls=styles.get(label.split()[0], "-"))
-    ax.axvline(np.log10(AT_OPTIMUM), color="r", ls=":", lw=1)
-    ax.set_xlabel("log10 |relative gap to the certified optimum| (red: 1e-6; below 1e-16 at -16)")
-    ax.set_ylabel("postures")
-    ax.legend(fontsize=8)
-    ax.grid(alpha=0.3)
-    fig.savefig(folder / "fig_gaps.png", dpi=110)
-    plt.close(fig)
-    return {"profile": "fig_profile.png", "gaps": "fig_gaps.png"}
+    fig.legend(loc="outside lower center", ncol=3, frameon=False)
+    return fig
+
+
+def _gap_figure(rows, styles: dict):
+    """Small multiples: per panel at most four configurations' empirical distribution
+    functions of |relative gap to the certified optimum|, shared log axis."""
+    import matplotlib.pyplot as plt
+
+    panels = gap_panels(rows)
+    ncols = min(3, len(panels))
+    nrows = -(-len(panels) // ncols)
+    fig, axes = plt.subplots(nrows, ncols, figsize=(FULL_WIDTH[0], 0.4 + 2.1 * nrows), sharex=True, sharey=True,
+                             squeeze=False)
+    lo, hi = _GAP_AXIS
+    x = np.logspace(np.log10(lo), np.log10(hi), 341)
+    for ax, (title, labels) in zip(axes.flat, panels, strict=False):
+        for j, label in enumerate(labels):
+            runs = [r for r in rows if r["label"] == label]
+            g = np.clip([abs(r["gap"]) for r in runs if r["success"]], lo, hi)
+            # Failed runs never reach the curve: it ends at the share of successes.
+            share = (g[None, :] <= x[:, None]).sum(axis=1) / len(runs)
+            ax.step(x, share, where="post", label=_short(label, title), markevery=(8 + 10 * j, 40), **styles[label])
+        ax.axvline(AT_OPTIMUM, color="0.4", ls=":", lw=1)
+        ax.set_title(title)
+        ax.set_xscale("log")
+        ax.legend(loc="lower right")
+    for ax in axes.flat[len(panels):]:
+        ax.set_visible(False)
+    ax = axes.flat[0]
+    ax.set_xlim(lo / 3, hi * 3)
+    ax.set_ylim(0, 1.05)
+    ax.set_xticks([1e-16, 1e-12, 1e-8, 1e-4, 1])
+    size = plt.rcParams["axes.labelsize"]  # as the other axes' labels, not the larger figure label
+    fig.supxlabel("|relative gap to the certified optimum| (below 1e-16 at 1e-16; dotted: 1e-6)", fontsize=size)
+    fig.supylabel("share of postures with a gap at most this", fontsize=size)
+    return fig
+
+
+def figures(rows) -> dict:
+    """The comparison's matplotlib figures by key: ``profile`` (the performance profile)
+    and ``gaps`` (the gaps' distribution, a panel per method), in
+    :func:`relaxfinger.render.style.figure_style`."""
+    styles = config_styles(rows)
+    with figure_style():
+        return {"profile": _profile_figure(rows, styles), "gaps": _gap_figure(rows, styles)}
+
+
+def _figures(rows, folder: Path) -> dict[str, dict[str, str]]:
+    """Write the figures as PNG, SVG and PDF; returns {key: {format: file name}}."""
+    with figure_style():
+        return {key: save_figure(fig, folder, key) for key, fig in figures(rows).items()}
+
+
+def _caption(number: int, files: dict[str, str], text: str) -> list[str]:
+    """The Markdown lines of a figure: the PNG, then its caption with the vector graphics."""
+    return [f"![Figure {number}]({files['png']})", "",
+            f"*Figure {number}. {text}* Vector graphics: [SVG]({files['svg']}), [PDF]({files['pdf']})."]
+
+
+_PROFILE_CAPTION = (
+    "Performance profile (Dolan & Moré 2002): for each configuration, the share of all postures it solved "
+    "to the certified optimum (relative gap at most 1e-6) within τ times the fastest configuration's "
+    "time on that posture; a run that failed or stopped away from the optimum never counts. Higher and "
+    "further left is better; the curve's height at τ = 1 is the share of postures on which the configuration "
+    "was the fastest. Colour and marker: method and QP solver or tolerance; solid: warm start, dashed: cold.")
+_GAPS_CAPTION = (
+    "Gaps to the certified optimum: per configuration, the share of its postures whose answer passed "
+    "relaxfinger's checks with a relative cost gap |cost/optimum − 1| at most the value on the axis "
+    "(an empirical distribution function; gaps below 1e-16, the rounding of two equal costs, at 1e-16). "
+    "A curve ending below 1 leaves that share of postures without an answer. One panel per method, "
+    "split by start where it has more than four configurations; dotted: 1e-6, the bound of “at the optimum”.")
 
 
 def _sections(comparison: Comparison, files: dict) -> list[tuple[str, list[str]]]:
@@ -110,8 +219,8 @@ def _sections(comparison: Comparison, files: dict) -> list[tuple[str, list[str]]
          + markdown_table(["configuration", "postures", "success", "at optimum", "median gap", "largest gap",
                            "largest equilibrium residual (N·m)", "largest Hill residual (N)", "time (ms, SGM)",
                            "iterations (mean)"], rows)),
-        ("Performance profile", [f"![profile]({files['profile']})"]),
-        ("Gaps to the certified optimum", [f"![gaps]({files['gaps']})"]),
+        ("Performance profile", _caption(1, files["profile"], _PROFILE_CAPTION)),
+        ("Gaps to the certified optimum", _caption(2, files["gaps"], _GAPS_CAPTION)),
         ("Skipped", [f"- {name}: {why}" for name, why in comparison.skipped] or ["None."]),
     ]
 
