@@ -343,3 +343,115 @@ def test_posture_counts_are_listed_compactly():
     assert (_posture_counts(np.array([3, 3, 2, 2, 0, 0, 1, 0, 2, 3, 3]))
             == "0–1 (3 each), 2–3 (2 each), 6 (1), 8 (2), 9–10 (3 each)")
     assert _posture_counts(np.array([0, 0])) == ""
+
+
+# --------------------------------------------------------------------------- figures
+
+#: Four postures a few degrees apart: a motion, drawn as bands against the posture.
+MOTION = """\
+name = "motion"
+[postures]
+units = "deg"
+angles = [[10.0, 20.0, 30.0], [14.0, 26.0, 34.0], [18.0, 32.0, 38.0], [22.0, 38.0, 42.0]]
+[load]
+kind = "moments"
+units = "N*mm"
+moments = [[10.0, 20.0, 30.0], [10.0, 22.0, 32.0], [10.0, 24.0, 34.0], [10.0, 26.0, 36.0]]
+"""
+
+
+def _swept(path, samples=10):
+    from relaxfinger.studies import sweep
+
+
+    problem = load_problem(path)
+    vary = sweep.parse_vary(sweep.DEFAULT_VARY)
+    table = sweep.tabulate(sweep.run_sweep(problem, vary, samples, 5), vary)
+    bands = {q: sweep.percentile_bands(table, q) for q in sweep.QUANTITIES}
+    return problem, table, bands, sweep.sensitivity(table), solve(problem)
+
+
+def _check_no_offset_text(fig):
+    fig.canvas.draw()
+    for ax in fig.axes:
+        assert ax.xaxis.get_offset_text().get_text() == "" and ax.yaxis.get_offset_text().get_text() == ""
+
+
+@pytest.mark.parametrize("posture_file", ["three", "motion"])
+def test_bands_figure_draws_the_percentiles_in_each_muscles_style(tmp_path, three, posture_file):
+    """Postures that are not a motion get a glyph per posture, a motion shaded bands; in
+    both the median is numpy's median of the optimal samples, in the muscle's colour and
+    marker, and the nominal answer is drawn beside it."""
+    import matplotlib.pyplot as plt
+    from matplotlib.lines import Line2D
+
+    from relaxfinger.render.style import MUSCLE_STYLE
+    from relaxfinger.render.sweep_report import figures
+    from relaxfinger.studies.sweep import QUANTITIES
+
+    path = three
+    if posture_file == "motion":
+        path = tmp_path / "motion.toml"
+        path.write_text(MOTION, encoding="utf-8")
+    problem, table, bands, sens, nominal = _swept(path)
+    fig = figures(problem, table, bands, sens, nominal)["bands"]
+    panels = np.array(fig.axes).reshape(len(QUANTITIES), len(MUSCLES))
+    for r, q in enumerate(QUANTITIES):
+        for c, m in enumerate(MUSCLES):
+            ax = panels[r, c]
+            style = MUSCLE_STYLE[m]
+            median = [ln for ln in ax.get_lines()
+                      if ln.get_marker() == style["marker"] and ln.get_color() == style["color"]]
+            assert len(median) == 1, (q, m)
+            ok = table.optimal
+            want = [np.percentile(table.values[q][ok[:, k], k, c], 50) for k in range(problem.n)]
+            assert np.asarray(median[0].get_ydata()) == pytest.approx(want, rel=1e-12, abs=1e-300)
+            nom = [ln for ln in ax.get_lines() if ln.get_color() == "k"]
+            assert len(nom) == 1 and np.asarray(nom[0].get_ydata()) == pytest.approx(nominal.array(q)[:, c])
+            if posture_file == "motion":
+                assert median[0].get_linestyle() == Line2D([], [], linestyle=style["linestyle"]).get_linestyle()
+                assert nom[0].get_linestyle() == "--" and len(ax.collections) == 2  # shaded 5–95 % and 25–75 %
+            else:
+                assert nom[0].get_linestyle() == "None" and nom[0].get_marker() == "o"  # a ring per posture
+    _check_no_offset_text(fig)
+    plt.close(fig)
+
+
+def test_sensitivity_figure_writes_the_significant_correlations(three):
+    import matplotlib.pyplot as plt
+
+    from relaxfinger.render.sweep_report import figures, significance
+    from relaxfinger.studies.sweep import output_names
+
+    problem, table, bands, sens, nominal = _swept(three, samples=12)
+    fig = figures(problem, table, bands, sens, nominal)["sensitivity"]
+    ax = fig.axes[0]
+    rho = sens["mean"]
+    assert ax.images[0].get_array().shape == rho.shape == (len(table.parameters), len(output_names()))
+    written = sorted((round(t.get_position()[1]), round(t.get_position()[0]), t.get_text()) for t in ax.texts)
+    threshold = significance(sens["count"])
+    want = sorted((p, k, f"{rho[p, k]:+.2f}") for p, k in zip(*np.nonzero(np.abs(np.nan_to_num(rho)) >= threshold),
+                                                              strict=True))
+    assert written == want and want  # 12 samples: some correlations are above 0.59
+    assert [t.get_text() for t in ax.get_yticklabels()] == table.parameters
+    _check_no_offset_text(fig)
+    plt.close(fig)
+
+
+def test_sweep_folder_has_vector_figures_and_captions(capsys, tmp_path, three):
+    import xml.etree.ElementTree as ET
+
+    assert run(capsys, "sweep", three, "--samples", "4", "--workers", "0", "--quiet", "--out", tmp_path / "s")[0] == 0
+    folder = tmp_path / "s"
+    for key in ("bands", "sensitivity"):
+        assert (folder / f"fig_{key}.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+        assert ET.parse(folder / f"fig_{key}.svg").getroot().tag.endswith("svg")
+        assert (folder / f"fig_{key}.pdf").read_bytes()[:5] == b"%PDF-"
+    md = (folder / "report.md").read_text(encoding="utf-8")
+    for n, key in ((1, "bands"), (2, "sensitivity")):
+        caption = md.split(f"![Figure {n}](fig_{key}.png)", 1)[1].lstrip("\n").splitlines()[0]
+        assert caption.startswith(f"*Figure {n}. ") and caption.endswith(
+            f"* Vector graphics: [SVG](fig_{key}.svg), [PDF](fig_{key}.pdf)."), caption
+    assert "over 4 samples" in md and "a thin whisker 5–95 %" in md  # three postures that are not a motion
+    page = (folder / "index.html").read_text(encoding="utf-8")
+    assert page.count("<em>Figure ") == 2 and '<a href="fig_bands.svg">SVG</a>' in page

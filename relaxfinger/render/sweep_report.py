@@ -24,8 +24,9 @@ import numpy as np
 
 from ..model.params import MUSCLES
 from ..studies.sweep import PERCENTILES, QUANTITIES, SweepTable, output_names, percentile_bands
-from .common import COLORS, fmt, html_page, markdown, markdown_table, staged_folder
+from .common import fmt, html_page, markdown, markdown_table, staged_folder
 from .report import manifest
+from .style import FULL_WIDTH, MUSCLE_STYLE, figure_style, posture_layout, readable_axis, save_figure
 
 _LABELS = {"force_N": "force (N)", "activation": "activation a", "neural_activation": "neural activation u"}
 
@@ -134,69 +135,172 @@ def significance(samples: int) -> float:
 # ----------------------------------------------------------------------------- figures
 
 
-def _figures(table: SweepTable, bands: dict, sens: dict, nominal, folder: Path) -> dict[str, str]:
-    import matplotlib
-    matplotlib.use("Agg")
+#: The outputs' short names in the sensitivity figure (the caption spells them out).
+_SHORT = {"force_N": "F", "activation": "a", "neural_activation": "u"}
+
+
+def _plain_ticks(ax) -> None:
+    """Every tick label written out to three digits (1.5e-05, 0.02): no offset or
+    ×10ⁿ label at the axis' end, which a reader would have to combine with the ticks."""
+    from matplotlib.ticker import FuncFormatter
+
+    ax.yaxis.set_major_formatter(FuncFormatter(lambda v, _: f"{v:.3g}".replace("e-0", "e-").replace("e+0", "e+")))
+
+
+def _band_lines(ax, x, b, style, nominal) -> None:
+    """A motion's bands: shaded 5–95 % and 25–75 %, the median in the muscle's style,
+    the nominal answer dashed."""
+    ax.fill_between(x, b[0], b[4], color=style["color"], alpha=0.18, lw=0)
+    ax.fill_between(x, b[1], b[3], color=style["color"], alpha=0.35, lw=0)
+    ax.plot(x, b[2], markevery=max(1, x.size // 6), **style)
+    if nominal is not None:
+        ax.plot(x, nominal, color="k", ls="--", lw=0.8)
+
+
+def _band_glyphs(ax, x, b, style, nominal) -> None:
+    """Bands of one posture or of postures that are not a motion: per posture a thin
+    whisker 5–95 %, a thick bar 25–75 %, the median as the muscle's marker and the
+    nominal answer as a black ring (around the median where the two agree)."""
+    room = 60.0 / x.size  # points of a panel's width per posture: the glyphs shrink to fit
+    ax.vlines(x, b[0], b[4], color=style["color"], lw=min(0.8, 0.3 * room))
+    ax.vlines(x, b[1], b[3], color=style["color"], lw=min(4.0, 0.6 * room), alpha=0.5)
+    if nominal is not None:
+        ax.plot(x, nominal, ls="none", marker="o", ms=min(7.0, 0.9 * room), mfc="none", mew=0.9, color="k")
+    ax.plot(x, b[2], ls="none", marker=style["marker"], ms=min(3.5, 0.6 * room), color=style["color"])
+
+
+def _bands_legend(fig, layout: str, no_answer: bool) -> None:
+    """One legend for the bands' panels, drawn in grey: it is the same in every panel."""
+    from matplotlib.lines import Line2D
+    from matplotlib.patches import Patch
+
+    if layout == "trajectory":
+        handles = [Patch(color="0.3", alpha=0.18, label="5–95 %"), Patch(color="0.3", alpha=0.45, label="25–75 %"),
+                   Line2D([], [], color="0.3", marker="o", label="median (the muscle's line and marker)"),
+                   Line2D([], [], color="k", ls="--", lw=0.8, label="nominal parameters")]
+    else:
+        handles = [Line2D([], [], color="0.3", lw=0.8, label="5–95 %"),
+                   Line2D([], [], color="0.3", lw=4, alpha=0.5, label="25–75 %"),
+                   Line2D([], [], color="0.3", marker="o", ls="none", label="median (the muscle's marker)"),
+                   Line2D([], [], color="k", marker="o", ms=7, mfc="none", mew=0.9, ls="none",
+                          label="nominal parameters")]
+    if no_answer:
+        handles.append(Line2D([], [], color="crimson", marker="|", ms=8, ls="none",
+                              label="samples without an answer"))
+    fig.legend(handles=handles, loc="outside lower center", ncol=len(handles) if len(handles) <= 4 else 3,
+               frameon=False)
+
+
+def _bands_figure(problem, table: SweepTable, bands: dict, nominal):
+    """The percentile bands per quantity (rows) and muscle (columns) against posture."""
     import matplotlib.pyplot as plt
 
+    layout = posture_layout(problem)
     n = table.status.shape[1]
-    nominal_values = {q: nominal.array(q) for q in QUANTITIES} if nominal is not None else {}
-    fig, axes = plt.subplots(len(QUANTITIES), len(MUSCLES), figsize=(16, 8), constrained_layout=True,
-                             sharex=True, squeeze=False)
     x = np.arange(n)
+    nominal_values = {q: nominal.array(q) for q in QUANTITIES} if nominal is not None else {}
+    fig, axes = plt.subplots(len(QUANTITIES), len(MUSCLES), figsize=(FULL_WIDTH[0], 5.4), sharex=True, squeeze=False)
+    per = no_answer_per_posture(table)
     for r, q in enumerate(QUANTITIES):
         for c, m in enumerate(MUSCLES):
             ax = axes[r, c]
             b = bands[q][:, :, c]
-            color = COLORS[m]
-            if n == 1:
-                ax.errorbar([0], b[2], yerr=[[b[2, 0] - b[0, 0]], [b[4, 0] - b[2, 0]]], fmt="o", color=color,
-                            capsize=6, label="median, 5–95 %")
-                ax.errorbar([0], b[2], yerr=[[b[2, 0] - b[1, 0]], [b[3, 0] - b[2, 0]]], fmt="none", color=color,
-                            lw=5, alpha=0.5, label="25–75 %")
-                if q in nominal_values:
-                    ax.plot([0], nominal_values[q][0, c], "k_", ms=18, label="nominal")
-                ax.set_xticks([])
-            else:
-                ax.fill_between(x, b[0], b[4], color=color, alpha=0.18, lw=0, label="5–95 %")
-                ax.fill_between(x, b[1], b[3], color=color, alpha=0.35, lw=0, label="25–75 %")
-                ax.plot(x, b[2], color=color, lw=1.4, label="median")
-                if q in nominal_values:
-                    ax.plot(x, nominal_values[q][:, c], "k--", lw=0.9, label="nominal")
-                if r == len(QUANTITIES) - 1:
-                    ax.set_xlabel("posture")
+            nom = nominal_values[q][:, c] if q in nominal_values else None
+            (_band_lines if layout == "trajectory" else _band_glyphs)(ax, x, b, MUSCLE_STYLE[m], nom)
+            readable_axis(ax, np.concatenate([b.ravel(), [] if nom is None else nom]))
+            _plain_ticks(ax)
+            if per.any() and n > 1:
+                # A tick at the foot where samples have no answer: the band there rests on
+                # fewer samples (conditional on feasibility).
+                ax.plot(x[per > 0], np.zeros(int((per > 0).sum())), ls="none", marker="|", ms=8,
+                        color="crimson", transform=ax.get_xaxis_transform())
             if r == 0:
                 ax.set_title(m)
             if c == 0:
                 ax.set_ylabel(_LABELS[q])
-            ax.grid(alpha=0.3)
-    per = no_answer_per_posture(table)
-    if per.any() and n > 1:
-        # A tick at the foot of every panel where samples have no answer: the band there
-        # rests on fewer samples (conditional on feasibility).
-        for ax in axes.flat:
-            ax.plot(x[per > 0], np.zeros(int((per > 0).sum())), linestyle="none", marker="|", ms=8,
-                    color="crimson", transform=ax.get_xaxis_transform(), label="samples without an answer")
-    axes[0, 0].legend(fontsize=7)
-    fig.suptitle(f"{len(table.index)} samples: percentile bands of the optimal answers"
-                 + (f" (conditional on feasibility: {int((~table.optimal).any(axis=1).sum())} samples without "
-                    "an answer at some posture, red ticks)" if per.any() else ""))
-    fig.savefig(folder / "fig_bands.png", dpi=100)
-    plt.close(fig)
+    if n == 1:
+        axes[0, 0].set_xticks([])
+        axes[0, 0].set_xlim(-1, 1)
+    else:
+        from matplotlib.ticker import MaxNLocator
+
+        axes[0, 0].xaxis.set_major_locator(MaxNLocator(integer=True, nbins=4))
+        if n <= 30:  # room for the first and last posture's markers
+            axes[0, 0].set_xlim(-0.5, n - 0.5)
+        for ax in axes[-1]:
+            ax.set_xlabel("posture")
+    _bands_legend(fig, layout, bool(per.any()) and n > 1)
+    return fig
+
+
+def _sensitivity_figure(table: SweepTable, sens: dict):
+    """The rank correlations as a heat map, the significant ones written in their cells."""
+    import matplotlib.pyplot as plt
 
     outputs = output_names()
     rho = sens["mean"]
-    fig, ax = plt.subplots(figsize=(max(7.0, 0.42 * len(outputs) + 3), max(3.0, 0.32 * len(table.parameters) + 2)),
-                           constrained_layout=True)
+    P, K = rho.shape
+    fig, ax = plt.subplots(figsize=(FULL_WIDTH[0], max(2.6, 0.17 * P + 1.5)))
+    ax.set_facecolor("0.85")  # the cells of an output that does not vary
     im = ax.imshow(np.ma.masked_invalid(rho), cmap="RdBu_r", vmin=-1, vmax=1, aspect="auto")
-    ax.set_xticks(range(len(outputs)), outputs, rotation=70, ha="right", fontsize=8)
-    ax.set_yticks(range(len(table.parameters)), table.parameters, fontsize=8)
-    fig.colorbar(im, ax=ax, label="Spearman ρ")
-    ax.set_title(f"rank correlation of each parameter with each output (mean over postures; "
-                 f"{sens['count']} samples; blank: the output does not vary)", fontsize=9)
-    fig.savefig(folder / "fig_sensitivity.png", dpi=100)
-    plt.close(fig)
-    return {"bands": "fig_bands.png", "sensitivity": "fig_sensitivity.png"}
+    ax.grid(False)
+    ax.set_xticks(range(K), [" ".join((_SHORT.get(o.split(".")[0], o), *o.split(".")[1:])) for o in outputs],
+                  rotation=90)
+    ax.set_yticks(range(P), table.parameters, fontsize=6)
+    for edge in np.arange(len(MUSCLES), K, len(MUSCLES)) - 0.5:  # between F, a, u and the cost
+        ax.axvline(edge, color="white", lw=2)
+    threshold = significance(sens["count"])
+    for p, k in zip(*np.nonzero(np.abs(np.nan_to_num(rho)) >= threshold), strict=True):
+        ax.text(k, p, f"{rho[p, k]:+.2f}", ha="center", va="center", fontsize=5,
+                color="white" if abs(rho[p, k]) > 0.6 else "black")
+    fig.colorbar(im, ax=ax, label="Spearman ρ", shrink=0.8)
+    return fig
+
+
+def figures(problem, table: SweepTable, bands: dict, sens: dict, nominal=None) -> dict:
+    """The sweep's matplotlib figures by key: ``bands`` (the percentile bands per
+    quantity and muscle) and ``sensitivity`` (the rank correlations), in
+    :func:`relaxfinger.render.style.figure_style`."""
+    with figure_style():
+        return {"bands": _bands_figure(problem, table, bands, nominal), "sensitivity": _sensitivity_figure(table, sens)}
+
+
+def _figures(problem, table: SweepTable, bands: dict, sens: dict, nominal, folder: Path) -> dict[str, dict[str, str]]:
+    """Write the figures as PNG, SVG and PDF; returns {key: {format: file name}}."""
+    with figure_style():
+        drawn = figures(problem, table, bands, sens, nominal)
+        return {key: save_figure(fig, folder, key) for key, fig in drawn.items()}
+
+
+def _caption(number: int, files: dict[str, str], text: str) -> list[str]:
+    """The Markdown lines of a figure: the PNG, then its caption with the vector graphics."""
+    return [f"![Figure {number}]({files['png']})", "",
+            f"*Figure {number}. {text}* Vector graphics: [SVG]({files['svg']}), [PDF]({files['pdf']})."]
+
+
+def _bands_caption(problem, table: SweepTable) -> str:
+    """What the bands' figure shows, for this problem's postures."""
+    S = len(table.index)
+    layout = posture_layout(problem)
+    how = ("shaded 5–95 % and 25–75 %, the median in the muscle's colour, marker and line style, the nominal "
+           "parameters' answer dashed" if layout == "trajectory" else
+           "per posture a thin whisker 5–95 %, a thick bar 25–75 %, the median as the muscle's marker, the "
+           "nominal parameters' answer as a black ring")
+    where = "at the one posture" if problem.n == 1 else "against the posture index"
+    lost = (~table.optimal).any()
+    return (f"Percentile bands of the optimal answers over {S} samples, {where}: force, activation a and "
+            f"neural activation u (rows) of each muscle (columns; each panel its own scale); {how}. Each "
+            "posture's band is over the samples whose answer there is optimal (conditional on feasibility)"
+            + ("; red ticks mark the postures where samples have none." if lost and problem.n > 1 else "."))
+
+
+def _sensitivity_caption(table: SweepTable, sens: dict) -> str:
+    """What the sensitivity figure shows."""
+    return (f"Spearman's rank correlation ρ of each varied parameter (rows) with each output (columns) averaged "
+            f"over the postures, over the {sens['count']} samples optimal at every posture: F force, a activation, "
+            "u neural activation of each muscle, and the cost. Red: the output rises with the parameter, blue: it "
+            f"falls; the value is written where |ρ| is above {significance(sens['count']):.2f} (different from 0 "
+            "at the 5 % level); grey: the output does not vary.")
 
 
 # ----------------------------------------------------------------------------- text
@@ -224,13 +328,12 @@ def _sections(problem, table, bands, count, rows, sens, files, run) -> list:
         "", f"Largest proven relative gap of an optimal answer: {gaps.max():.1e}." if gaps.size else "No lower bound.",
     ])]
     s.append(("Samples without an answer", _no_answer_lines(table)))
-    lines = ["Per posture and muscle, the percentiles over the samples whose answer there is optimal: shaded "
-             "5–95 % and 25–75 %, the median as a line and the nominal parameters' answer dashed. Every "
+    lines = ["Per posture and muscle, the percentiles over the samples whose answer there is optimal. Every "
              "posture is in `bands.csv`, with the number of samples behind it. The bands are conditional on "
              "feasibility: a sample whose muscles cannot hold the load at a posture has no forces there and is "
              "left out of that posture's band"
              + (" (red ticks mark those postures)." if (~ok).any() else " (every sample had an answer here)."),
-             "", f"![bands]({files['bands']})", ""]
+             "", *_caption(1, files["bands"], _bands_caption(problem, table)), ""]
     header = ["posture", "samples"] + [f"F {m} (N)" for m in MUSCLES]
     body = [(k, int(count[k]), *(f"{fmt(bands['force_N'][2, k, i], 3)} [{fmt(bands['force_N'][0, k, i], 3)}, "
                                  f"{fmt(bands['force_N'][4, k, i], 3)}]" for i in range(len(MUSCLES))))
@@ -246,7 +349,8 @@ def _sections(problem, table, bands, count, rows, sens, files, run) -> list:
         "Spearman's rank correlation ρ of each parameter's factor with each output averaged over the postures "
         f"(cost: the mean cost), over the {sens['count']} samples optimal at every posture; |ρ| above "
         f"{threshold:.2f} differs from 0 at the 5 % level. `sensitivity.csv` has every pair, also the largest "
-        "|ρ| at a single posture and where.", "", f"![sensitivity]({files['sensitivity']})", "",
+        "|ρ| at a single posture and where.", "",
+        *_caption(2, files["sensitivity"], _sensitivity_caption(table, sens)), "",
         "The three strongest parameters of each output:", ""]
         + markdown_table(["output", "parameters (ρ)"], strongest)))
     warnings = []
@@ -289,7 +393,7 @@ def write_sweep(problem, table: SweepTable, sens: dict, out_dir, run: dict, nomi
     with staged_folder(out_dir, ".relaxfinger-sweep-") as folder:
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")  # all-NaN bands are drawn empty
-            files = _figures(table, bands, sens, nominal, folder)
+            files = _figures(problem, table, bands, sens, nominal, folder)
         sections = _sections(problem, table, bands, count, rows, sens, files, run)
         man = manifest(problem, nominal, input_path, command_line) if nominal is not None else {}
         man.update(sweep={"samples": int(len(table.index)), "seed": run["seed"], "vary": run["vary"],
