@@ -75,6 +75,92 @@ def test_explain_command_and_html(tmp_path, capsys):
     assert "posture 150" in out and "canonical QP" in out
     html = page.read_text(encoding="utf-8")
     assert html.count('src="data:image/png;base64,') == 3
+    # Every start ends at the optimum there (costs 1e-18 apart): said so, not drawn as an offset axis.
+    assert "All 20 end at c*" in html
+
+
+@pytest.fixture(scope="module")
+def table2_figures(table2):
+    from relaxfinger.render.explain_page import figures
+    from relaxfinger.studies.explain import figure_data
+
+    problem, (_, facts) = table2
+    data = figure_data(problem, 0, facts)
+    return data, figures(data)
+
+
+def _drawn_without_offset_text(fig):
+    fig.canvas.draw()
+    for ax in fig.axes:
+        assert ax.xaxis.get_offset_text().get_text() == "" and ax.yaxis.get_offset_text().get_text() == ""
+
+
+def test_explain_figures_show_one_sweep_as_its_value(table2, table2_figures):
+    data, figs = table2_figures
+    assert set(figs) == {"phi", "merit", "multistart"}
+    for fig in figs.values():
+        _drawn_without_offset_text(fig)
+    # Table 2 takes one sweep: each panel is a point with its number, not a line.
+    assert len(data["trace"]) == 1
+    _, (_, facts) = table2
+    merit, residual = facts["trace"][0]["merit"], facts["trace"][0]["residual"]
+    for ax, value in zip(figs["merit"].axes, (merit, residual), strict=True):
+        (line,) = ax.get_lines()
+        assert list(line.get_ydata()) == [value] and list(ax.get_xticks()) == [1]
+        assert [t.get_text() for t in ax.texts] == [f"{value:.6g}"]
+        lo, hi = ax.get_ylim()
+        assert lo < value < hi and hi - lo > 0.1 * value  # not a spread of rounding
+    # φ_i lies on or above its under-estimator (1 + κ_i) r² for every muscle.
+    for m, d in data["phi"].items():
+        assert np.all(d["phi"] >= d["floor"] * (1 - 1e-12)), m
+
+
+def test_multistart_is_drawn_relative_to_the_certified_optimum(table2, table2_figures):
+    from relaxfinger.render.explain_page import captions, end_points
+
+    data, figs = table2_figures
+    _, (_, facts) = table2
+    answer = facts["result"].postures[0]
+    ax = figs["multistart"].axes[0]
+    lo, hi = ax.get_ylim()
+    assert ax.get_yscale() == "log" and lo <= 1e-16 and hi >= 1.0  # decades, not 1e-17 around a cost
+    shown = np.sort(np.concatenate([ln.get_ydata() for ln in ax.get_lines()]))
+    want = np.sort(np.maximum(np.abs(data["multistart"] / answer.cost - 1), 1e-16))
+    assert shown == pytest.approx(want, rel=1e-12)
+    # No local optimum lies below the proven lower bound; those within 1e-6 are counted as at it.
+    assert np.all(data["multistart"] >= answer.lower_bound * (1 - 1e-9))
+    ends = end_points(data)
+    at = int(np.sum(np.abs(data["multistart"] / answer.cost - 1) <= 1e-6))
+    assert ends["at"] == at and sum(c for _, c in ends["others"]) == data["multistart"].size - at
+    assert f"{at} of {data['multistart'].size} end at c*" in captions(data)["multistart"]
+
+
+def test_explain_page_is_one_self_contained_file_with_captions(table2, tmp_path):
+    import base64
+    import re
+    import xml.etree.ElementTree as ET
+    from html import escape
+
+    from relaxfinger.render.explain_page import write_explain_html
+
+    problem, (text, facts) = table2
+    page = tmp_path / "explain.html"
+    write_explain_html(problem, 0, text, facts, page)
+    html = page.read_text(encoding="utf-8")
+    links = re.findall(r'(?:src|href)="([^"]*)"', html)
+    assert links and all(link.startswith("data:") for link in links)  # nothing outside the file
+    assert html.count('src="data:image/png;base64,') == 3
+    for n in (1, 2, 3):
+        assert f"<figcaption><em>Figure {n}. " in html
+    assert "merit L = 12.5469" in html  # the one sweep's merit as a number
+    svgs = re.findall(r'download="fig_(\w+)\.svg" href="data:image/svg\+xml;base64,([^"]+)"', html)
+    pdfs = re.findall(r'download="fig_(\w+)\.pdf" href="data:application/pdf;base64,([^"]+)"', html)
+    assert [k for k, _ in svgs] == [k for k, _ in pdfs] == ["phi", "merit", "multistart"]
+    for _, data in svgs:
+        assert ET.fromstring(base64.b64decode(data)).tag.endswith("svg")
+    for _, data in pdfs:
+        assert base64.b64decode(data)[:5] == b"%PDF-"
+    assert f"<pre>{escape(text)}</pre>" in html  # the text, whole
 
 
 def test_explain_bad_posture_exits_2(capsys):

@@ -22,9 +22,11 @@ exact (A_F, A_w), each convex subproblem as last solved written out with its num
 (variables, objective, constraints, sizes, DPP status, parameter values and CVXPY's
 canonical QP data P, q, A, b and cones), the iteration trace (merit, cost, coupling
 residual, beta per sweep), the multipliers of the equilibrium as joint-moment prices,
-the active constraints and the certificate. --html FILE writes a page with the same text
-and plots: phi_i(r) with its convex under-estimator, the merit falling, and the local
-optima of 20-start SLSQP.
+the active constraints and the certificate. --html FILE writes one self-contained HTML
+page (it opens offline; nothing beside it is needed) with the same text and three
+captioned figures, each embedded as PNG with its SVG and PDF as downloads: phi_i(r) with
+its convex under-estimator, the merit and the residual per sweep, and the local optima
+of 20-start SLSQP relative to the certified optimum.
 
 examples:
   relaxfinger explain problems/table2.toml
@@ -36,11 +38,13 @@ def _explain_arguments(p: argparse.ArgumentParser) -> None:
     problem_argument(p)
     p.add_argument("--posture", type=int, default=0, metavar="K", help="posture index (default 0)")
     p.add_argument("--qp-solver", default="CLARABEL", metavar="S", help="QP solver (default CLARABEL)")
-    p.add_argument("--html", default=None, metavar="FILE", help="also write an HTML page with plots")
+    p.add_argument("--html", default=None, metavar="FILE",
+                   help="also write one self-contained HTML page (opens offline) with the text and captioned figures")
 
 
 def _run_explain(args: argparse.Namespace) -> int:
-    from ..studies.explain import explain, explain_html
+    from ..render.explain_page import write_explain_html
+    from ..studies.explain import explain
 
     problem = load_problem(args.problem)
     if not 0 <= args.posture < problem.n:
@@ -49,7 +53,7 @@ def _run_explain(args: argparse.Namespace) -> int:
     with solver_output_to_stderr():
         text, facts = explain(problem, args.posture, args.qp_solver.upper())
         if args.html:
-            explain_html(problem, args.posture, text, facts, args.html)
+            write_explain_html(problem, args.posture, text, facts, args.html)
     sys.stdout.write(text)
     return EXIT_OK if facts["result"].all_optimal else EXIT_INCOMPLETE
 

@@ -281,73 +281,30 @@ def _no_answer(w, p, params) -> None:
     w("   No prices, active constraints or certificate: there is no optimum at this posture.\n")
 
 
-def explain_html(problem, k: int, text: str, facts: dict, path) -> None:
-    """A page with the text and three plots: φ_i(r) with its quadratic under-estimator,
-    the merit over the sweeps, and the local optima of 20-start SLSQP."""
-    import base64
-    import html
-    import tempfile
-    from pathlib import Path
-
-    import matplotlib
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
+def figure_data(problem, k: int, facts: dict, starts: int = 20) -> dict:
+    """The numbers behind the figures of ``relaxfinger explain --html`` for posture ``k``
+    (``facts`` from :func:`explain`): per muscle the force ratios ``r`` up to its
+    capacity with φ_i(r) and the convex under-estimator (1 + κ_i) r² (``phi``), the
+    trace's merit and residual per sweep (``trace``), the costs of the local optima of
+    ``starts``-start SLSQP, sorted (``multistart``), and the certified answer's status
+    and cost (``status``, ``optimum``: None without an answer)."""
     from ..certificate.bounds import quadratic_floor
     from ..model.muscle import invert_force, max_force_ratio
 
     params = problem.params
-    imgs = []
-    with tempfile.TemporaryDirectory() as tmp:
-        fig, axes = plt.subplots(2, 3, figsize=(12, 6.5), constrained_layout=True)
-        cap = max_force_ratio(params)
-        kappa = quadratic_floor(params)
-        for i, ax in enumerate(axes.flat):
-            r = np.linspace(0, cap[i] * (1 - 1e-6), 400)
-            phi = invert_force(np.outer(r, np.ones(6)), params).phi[:, i]
-            ax.plot(r, phi, label="φ(r)")
-            ax.plot(r, (1 + kappa[i]) * r**2, "--", label="(1+κ) r², convex under-estimator")
-            ax.set_title(MUSCLES[i])
-            ax.set_xlabel("force ratio r = F/Fmax")
-            ax.grid(alpha=0.3)
-        axes.flat[0].legend(fontsize=8)
-        fig.savefig(Path(tmp) / "phi.png", dpi=100)
-        plt.close(fig)
-        trace = facts["trace"]
-        fig, ax = plt.subplots(figsize=(6, 3.5), constrained_layout=True)
-        ax.semilogy(range(1, len(trace) + 1), [max(abs(t["merit"]), 1e-300) for t in trace], "o-", label="merit")
-        ax.semilogy(range(1, len(trace) + 1), [max(t["residual"], 1e-300) for t in trace], "s--",
-                    label="residual (N·m)")
-        ax.set_xlabel("sweep")
-        ax.legend()
-        ax.grid(alpha=0.3)
-        fig.savefig(Path(tmp) / "merit.png", dpi=100)
-        plt.close(fig)
-        one = _posture(problem, k, "one").with_params(params)
-        multistart = solve(one, "slsqp", Options(nlp=NlpOptions(starts=20, seed=0)), certify=False).multistart
-        assert multistart is not None  # a multistart solve records every start
-        ms = multistart[0]
-        costs = np.array(sorted(r["cost"] for r in ms if r["success"]))
-        answer = facts["result"].postures[0]
-        fig, ax = plt.subplots(figsize=(6, 3.5), constrained_layout=True)
-        ax.plot(np.arange(1, costs.size + 1), costs, "o", label="SLSQP local optima")
-        if answer.status == "optimal":
-            ax.axhline(answer.cost, color="r", ls=":", label="certified optimum")
-        else:
-            ax.set_title(f"no answer: the posture is {answer.status}", fontsize=9)
-        ax.set_xlabel("SLSQP run (sorted)")
-        ax.set_ylabel("cost of the local optimum")
-        ax.legend()
-        ax.grid(alpha=0.3)
-        fig.savefig(Path(tmp) / "multistart.png", dpi=100)
-        plt.close(fig)
-        for name, alt in (("phi.png", "phi and its under-estimator"), ("merit.png", "merit per sweep"),
-                          ("multistart.png", "multistart landscape")):
-            data = base64.b64encode((Path(tmp) / name).read_bytes()).decode("ascii")
-            imgs.append(f'<h2>{html.escape(alt)}</h2><img alt="{html.escape(alt)}" src="data:image/png;base64,{data}">')
-    page = ("<!DOCTYPE html>\n<html lang=\"en\"><head><meta charset=\"utf-8\"><title>relaxfinger explain</title>"
-            "<style>body{font-family:sans-serif;max-width:1200px;margin:2em auto;padding:0 1em}img{max-width:100%}"
-            "pre{background:#f6f6f6;padding:1em;overflow:auto;font-size:12px}</style></head><body>"
-            f"<h1>relaxfinger explain: {html.escape(problem.name)}, posture {k}</h1><pre>{html.escape(text)}</pre>"
-            + "".join(imgs) + "</body></html>\n")
-    Path(path).write_text(page, encoding="utf-8")
+    cap = max_force_ratio(params)
+    kappa = quadratic_floor(params)
+    phi = {}
+    for i, m in enumerate(MUSCLES):
+        r = np.linspace(0, cap[i] * (1 - 1e-6), 400)
+        phi[m] = {"r": r, "phi": invert_force(np.outer(r, np.ones(6)), params).phi[:, i],
+                  "floor": (1 + kappa[i]) * r**2, "kappa": float(kappa[i])}
+    one = _posture(problem, k, "one").with_params(params)
+    multistart = solve(one, "slsqp", Options(nlp=NlpOptions(starts=starts, seed=0)), certify=False).multistart
+    assert multistart is not None  # a multistart solve records every start
+    answer = facts["result"].postures[0]
+    return {"phi": phi,
+            "trace": [{"merit": float(t["merit"]), "residual": float(t["residual"])} for t in facts["trace"]],
+            "multistart": np.array(sorted(r["cost"] for r in multistart[0] if r["success"])),
+            "starts": starts, "status": answer.status,
+            "optimum": float(answer.cost) if answer.status == "optimal" else None}
