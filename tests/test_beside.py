@@ -15,6 +15,7 @@ from relaxfinger.model.geometry import moment_arms
 from relaxfinger.model.params import DEFAULT
 from relaxfinger.pipeline import solve
 from relaxfinger.render.beside import largest_differences, same_postures
+from relaxfinger.render.style import MUSCLE_STYLE
 
 THETA = np.radians([[10.0, 20.0, 15.0], [30.0, 45.0, 40.0], [50.0, 70.0, 60.0]])
 MEXT = np.array([[0.6e-3, 1.2e-3, 2.0e-3], [0.9e-3, 1.6e-3, 2.6e-3], [0.4e-3, 2.0e-3, 3.1e-3]])
@@ -69,6 +70,64 @@ def test_cli_report_beside_writes_both_answers(tmp_path):
     report = (out / "report.md").read_text()
     assert "## Beside b" in report and "fig_beside_arms.png" in report
     assert json.loads((out / "manifest.json").read_text())["beside"]["problem"] == "b"
+    # Both beside figures as PNG, SVG and PDF, each with its caption (after the report's three).
+    lines = report.splitlines()
+    for number, (alt, key) in enumerate((("moment arms", "beside_arms"), ("muscles beside", "beside_muscles")), 4):
+        for fmt in ("png", "svg", "pdf"):
+            assert (out / f"fig_{key}.{fmt}").stat().st_size > 1000, (key, fmt)
+        caption = lines[lines.index(f"![{alt}](fig_{key}.png)") + 1]
+        assert caption.startswith(f"*Figure {number}. ") and f"[SVG](fig_{key}.svg)" in caption
+    # The three postures are no motion (joints move by 20–25° a step): markers, no lines.
+    assert "markers without lines" in lines[lines.index("![muscles beside](fig_beside_muscles.png)") + 1]
+    page = (out / "index.html").read_text()
+    assert page.count("<em>Figure ") == 5 and '<a href="fig_beside_muscles.pdf">PDF</a>' in page
+
+
+def test_beside_figures_draw_both_answers_as_the_postures_need():
+    """Three postures (no motion): each problem's forces as markers without lines, the
+    report's problem filled, the other open; one posture: grouped bars of both, and the
+    silent muscles of both named in the legend."""
+    import matplotlib.pyplot as plt
+
+    from relaxfinger.render.beside import Beside, beside_figures
+
+    a = problem_from_arrays("law", THETA, MEXT)
+    b = problem_from_arrays("longer", THETA, MEXT, arms=1.2 * moment_arms(THETA, DEFAULT))
+    ra, rb = solve(a), solve(b)
+    figs = beside_figures(a, ra, Beside(b, rb), np.arange(3), "posture")
+    try:
+        force_ax = figs["beside_muscles"].axes[0]
+        Fa, Fb = ra.array("force_N"), rb.array("force_N")
+        lines = [ln for ln in force_ax.get_lines() if len(ln.get_xdata()) == 3]
+        assert lines and all(ln.get_linestyle() == "None" for ln in lines)
+        filled = {ln.get_color(): ln for ln in lines if ln.get_markerfacecolor() != "none"}
+        hollow = {ln.get_color(): ln for ln in lines if ln.get_markerfacecolor() == "none"}
+        for i, m in enumerate(("FDP", "FDS", "LU", "RI", "UI", "EDC")):
+            color = MUSCLE_STYLE[m]["color"]
+            if np.all(Fa[:, i] <= 1e-9 * DEFAULT.fmax[i]):
+                assert color not in filled  # silent: not drawn
+            else:
+                np.testing.assert_array_equal(filled[color].get_ydata(), Fa[:, i])
+            if not np.all(Fb[:, i] <= 1e-9 * DEFAULT.fmax[i]):
+                np.testing.assert_array_equal(hollow[color].get_ydata(), Fb[:, i])
+        legend = [t.get_text() for t in figs["beside_muscles"].axes[-1].get_legend().get_texts()]
+        assert legend[:2] == ["filled: law", "open, larger: longer (a ring round the dot: the same)"]
+    finally:
+        for fig in figs.values():
+            plt.close(fig)
+    one_a, one_b = problem_from_arrays("law", THETA[1], MEXT[1]), problem_from_arrays(
+        "longer", THETA[1], MEXT[1], arms=1.2 * moment_arms(THETA[1:2], DEFAULT))
+    ra, rb = solve(one_a), solve(one_b)
+    figs = beside_figures(one_a, ra, Beside(one_b, rb), np.arange(1), "posture")
+    try:
+        heights = [p.get_height() for p in figs["beside_muscles"].axes[0].patches]
+        assert heights == [*ra.postures[0].force_N, *rb.postures[0].force_N]
+        arms = [p.get_height() for p in figs["beside_arms"].axes[0].patches]  # the DIP's two arms, both problems
+        np.testing.assert_allclose(arms, [*one_a.moment_arms_m[0, [0, 8]] * 1e3, *one_b.moment_arms_m[0, [0, 8]] * 1e3],
+                                   rtol=1e-12)
+    finally:
+        for fig in figs.values():
+            plt.close(fig)
 
 
 def test_cli_report_beside_refuses_other_postures(tmp_path):

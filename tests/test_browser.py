@@ -1,7 +1,8 @@
 """The report in a real browser: headless Chromium opens reports' index.html, every image
-loads, no script error and no console message; a screenshot is kept as a test artefact
-(test-artifacts/). Skipped where no Chromium is installed (.ci/run installs Debian's
-`chromium` package when it is missing)."""
+loads, no script error and no console message, and each figure of a report is shown with
+its caption under it; a screenshot is kept as a test artefact (test-artifacts/). Skipped
+where no Chromium is installed (.ci/run installs Debian's `chromium` package when it is
+missing)."""
 
 from __future__ import annotations
 
@@ -28,17 +29,41 @@ def chromium(*args, timeout=120):
     return subprocess.run(cmd, capture_output=True, text=True, timeout=timeout)
 
 
-def check_page(page: Path, name: str, images: int) -> None:
+# Marks on <body>, after loading, how many images were decoded and laid out at a readable
+# size (data-shown) and how many have right under them a visible caption "Figure N. …" with
+# links to the figure's SVG and PDF (data-captioned).
+_FIGURE_CHECK = (
+    "<script>window.addEventListener('load',function(){var im=[].slice.call(document.images);"
+    "var shown=im.filter(function(i){var r=i.getBoundingClientRect();"
+    "return i.complete&&i.naturalWidth>0&&r.width>300&&r.height>100;});"
+    "var captioned=im.filter(function(i){var c=i.nextElementSibling;if(!c||c.tagName!=='P')return false;"
+    "var e=c.querySelector('em'),r=c.getBoundingClientRect(),st=getComputedStyle(c);"
+    "var links=[].map.call(c.querySelectorAll('a'),function(a){return a.getAttribute('href');});"
+    "var ok=links.length===2&&/\\.svg$/.test(links[0])&&/\\.pdf$/.test(links[1]);"
+    "return ok&&e&&/^Figure \\d+\\. /.test(e.textContent)&&r.height>20&&r.width>300&&"
+    "st.visibility==='visible'&&st.display!=='none'&&r.top>=i.getBoundingClientRect().bottom;});"
+    "document.body.dataset.shown=shown.length;document.body.dataset.captioned=captioned.length;});</script>")
+
+
+def check_page(page: Path, name: str, images: int, figures: int | None = None) -> None:
     """``page`` loads in Chromium with at least ``images`` images, none broken, no script
-    error, no console message; its screenshot goes to test-artifacts/NAME.png."""
+    error, no console message; with ``figures``, that many figures are shown, each with its
+    caption under it; its screenshot goes to test-artifacts/NAME.png."""
     url = page.resolve().as_uri()
-    run = chromium("--virtual-time-budget=5000", "--dump-dom", url)
+    checked = page
+    if figures is not None:  # a copy of the page with the figure check, beside it (the figures' links are relative)
+        checked = page.with_name("checked_" + page.name)
+        checked.write_text(page.read_text(encoding="utf-8").replace("</body>", _FIGURE_CHECK + "</body>"),
+                           encoding="utf-8")
+    run = chromium("--virtual-time-budget=5000", "--dump-dom", checked.resolve().as_uri())
     assert run.returncode == 0, run.stderr[-2000:]
     body = re.search(r"<body([^>]*)>", run.stdout)
     assert body, run.stdout[:500]
     attrs = dict(re.findall(r'data-([a-z]+)="(\d+)"', body.group(1)))
     assert int(attrs["images"]) >= images
     assert attrs["broken"] == "0" and attrs["errors"] == "0"
+    if figures is not None:
+        assert int(attrs["images"]) == int(attrs["shown"]) == int(attrs["captioned"]) == figures, attrs
     console = [ln for ln in run.stderr.splitlines() if "CONSOLE" in ln or "Uncaught" in ln]
     assert not console, console
     ARTEFACTS.mkdir(exist_ok=True)
@@ -51,7 +76,7 @@ def check_page(page: Path, name: str, images: int) -> None:
 def test_report_opens_in_chromium(tmp_path, problem, name):
     out = tmp_path / name
     assert main(["report", str(ROOT / "problems" / f"{problem}.toml"), "--out", str(out), "--quiet"]) == 0
-    check_page(out / "index.html", f"report_{name}", 3)
+    check_page(out / "index.html", f"report_{name}", 3, figures=3)
 
 
 def test_sweep_report_opens_in_chromium(tmp_path):

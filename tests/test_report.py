@@ -48,8 +48,8 @@ def closing_report(tmp_path_factory):
 
 def test_report_folder_has_every_file(table2_report):
     names = {p.name for p in table2_report.iterdir()}
-    for name in ("index.html", "report.md", "results.json", "results.csv", "manifest.json",
-                 "fig_muscles.png", "fig_beta.png", "fig_certificate.png",
+    figures = [f"fig_{key}.{fmt}" for key in ("muscles", "beta", "certificate") for fmt in ("png", "svg", "pdf")]
+    for name in ("index.html", "report.md", "results.json", "results.csv", "manifest.json", *figures,
                  "table2_StaticOptimization_force.sto", "table2_StaticOptimization_activation.sto",
                  "forces_N.csv", "activations.csv", "strains.csv", "length_changes_m.csv",
                  "neural_activations.csv", "beta.csv"):
@@ -107,7 +107,12 @@ def test_html_is_self_contained_and_its_images_decode(table2_report):
         assert src.startswith("data:image/png;base64,")
         png = base64.b64decode(src.split(",", 1)[1])
         assert png[:8] == b"\x89PNG\r\n\x1a\n"
+    # No address outside the folder (the SVG's DTD and namespace are in the files beside it, not in the page).
     assert "http://" not in text and "https://" not in text
+    # Each figure's caption links its vector graphics, files beside the page.
+    links = re.findall(r'<a href="([^"]+)">', text)
+    assert links == [f"fig_{key}.{fmt}" for key in ("muscles", "beta", "certificate") for fmt in ("svg", "pdf")]
+    assert all((table2_report / link).is_file() for link in links)
     # The Table 2 section sits beside the paper's printed values.
     assert "Beside the paper" in text and "0.6557" in text
 

@@ -25,7 +25,8 @@ from .common import (
 
 _REPORT_DESCRIPTION = """\
 Solve a problem and write a self-contained report into a folder: index.html (figures
-embedded; opens offline), report.md with the figures beside it as PNG, results.json (the
+embedded; opens offline), report.md with the figures beside it as PNG (and as SVG and
+PDF at print size, fig_*.svg, fig_*.pdf), each with its caption, results.json (the
 result document of 'solve --json'), results.csv (tidy) and one wide CSV per quantity,
 the OpenSim Storage files <name>_StaticOptimization_force.sto and
 <name>_StaticOptimization_activation.sto (time: the motion's time for a .mot input, else
@@ -36,7 +37,7 @@ against the posture index (0-based) or the motion's time (the paper's Fig. 9), b
 with the bands of beta over all optimal solutions, cost, proven lower bound and gap,
 residuals and solver statistics, the paper's Table 2 beside ours for a one-posture
 problem, and the warnings. A posture without an answer (infeasible or failed) is a gap
-marked by a red cross in every figure and NaN (CSV: empty) in the wide exports. With --emg and --mvc, also the sEMG
+marked by a cross in every figure and NaN (CSV: empty) in the wide exports. With --emg and --mvc, also the sEMG
 comparison of the paper's Fig. 11: the recording's neural activations (processing chain
 and Eq. 10 filter, averaged per posture) beside the model's, each normalised to its
 maximum, with Pearson r and RMSE per muscle (input format: docs/emg.md). Files are

@@ -61,9 +61,12 @@ def markdown(sections: list[Section], manifest_doc: dict, title: str) -> str:
 
 
 def _inline(text: str) -> str:
-    """Markdown emphasis and code of one line, as HTML (the text is escaped first)."""
+    """Markdown emphasis, code and links of one line, as HTML (the text is escaped first).
+    A ``*`` inside a word (``N*mm``) is no emphasis."""
     t = html.escape(text)
     t = re.sub(r"\*\*(.+?)\*\*", r"<strong>\1</strong>", t)
+    t = re.sub(r"(?<![\w*])\*(?=\S)(.+?)(?<=\S)\*(?![\w*])", r"<em>\1</em>", t)
+    t = re.sub(r"\[([^\]]+)\]\(([^)\s]+)\)", r'<a href="\2">\1</a>', t)
     return re.sub(r"`(.+?)`", r"<code>\1</code>", t)
 
 

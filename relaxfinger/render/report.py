@@ -18,15 +18,45 @@ import json
 import os
 import platform
 import warnings
+from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
-from ..io.exports import no_answer, write_exports
+from ..io.exports import answers, no_answer, write_exports
 from ..io.problem import index_runs
 from ..model.params import BETA_MUSCLES, JOINTS, MUSCLES, SOURCES
 from .beside import Beside, beside_figures, beside_section
-from .common import COLORS, fmt, html_page, manifest_versions, markdown, markdown_table, staged_folder
+from .charts import (
+    GAP_FLOOR,
+    NO_ANSWER,
+    bars,
+    figure_lines,
+    legend,
+    log_axis,
+    log_bars,
+    mark_no_answer,
+    no_answer_text,
+    plain_ticks,
+    series,
+    silent_label,
+    silent_muscles,
+    target_line,
+    x_axis,
+)
+from .common import fmt, html_page, manifest_versions, markdown, markdown_table, staged_folder
+from .style import (
+    COLORS,
+    FULL_WIDTH,
+    HALF_WIDTH,
+    MUSCLE_STYLE,
+    TRAJECTORY_STEP_RAD,
+    figure_style,
+    posture_layout,
+    readable_axis,
+    save_figure,
+)
 
 #: Allouch et al. 2014, Table 2 as printed (docs/model.md §9): forces N, β, neural activations.
 PAPER_TABLE2 = {
@@ -56,8 +86,39 @@ _TITLE = "relaxfinger report"
 
 # ----------------------------------------------------------------------------- figures
 
-#: How a figure marks a posture without an answer (its lines have a gap there).
-_NO_ANSWER = dict(linestyle="none", marker="x", ms=7, mew=1.6, color="crimson")
+#: The joint angles' look (they are no muscles: greys, markers no muscle has).
+_JOINT_STYLE = {j: {"color": c, "marker": k, "linestyle": s}
+                for j, c, k, s in zip(JOINTS, ("0.0", "0.35", "0.6"), ("*", "h", "p"), ("-", "--", ":"), strict=True)}
+#: The certificate's look: the cost a filled dot, the proven lower bound a ring around it.
+_COST = {"color": "black", "marker": "o", "linestyle": "-"}
+_BOUND = {"color": "0.45", "marker": "o", "linestyle": "--"}
+#: The recording's look in the sEMG figure (grey: no muscle's colour).
+_SEMG = {"color": "0.55", "marker": "*", "linestyle": ":"}
+_QUANTITIES = (("force_N", "force F (N)", 1.0), ("activation", "activation a", 1.0), ("strain", "strain ε", 1.0),
+               ("length_change_m", "length change Δl (mm)", 1e3), ("neural_activation", "neural activation u", 1.0))
+
+
+@dataclass(frozen=True)
+class FigureView:
+    """What every figure of a report draws against: the ``layout``
+    (:func:`~relaxfinger.render.style.posture_layout`), the x values and their label
+    (:func:`posture_axis`), the postures without an answer (``bad``), the silent
+    muscles and the one posture's status (for a one-posture problem)."""
+
+    layout: str
+    x: np.ndarray
+    xlabel: str
+    bad: np.ndarray
+    silent: tuple[str, ...]
+    status: str
+
+    @classmethod
+    def of(cls, problem, result) -> FigureView:
+        """The view of ``result``, the answer of ``problem``."""
+        x, xlabel = posture_axis(problem)
+        return cls(posture_layout(problem), x, xlabel, no_answer(result),
+                   tuple(silent_muscles(answers(result, "force_N"), problem.params.fmax)),
+                   str(result.postures[0].status))
 
 
 def posture_axis(problem) -> tuple[np.ndarray, str]:
@@ -68,218 +129,253 @@ def posture_axis(problem) -> tuple[np.ndarray, str]:
     return np.arange(problem.n), "posture"
 
 
-def _mark_no_answer(ax, x, bad, label=True) -> None:
-    """A cross at the foot of ``ax`` at each posture without an answer, where the lines
-    have a gap (NaN); labelled for the legend."""
-    if bad.any():
-        ax.plot(x[bad], np.zeros(int(bad.sum())), transform=ax.get_xaxis_transform(), clip_on=False,
-                label="no answer (infeasible or failed)" if label else None, **_NO_ANSWER)
-
-
-def _line(ax, x, y, **kw) -> None:
-    """``ax.plot`` of a line with gaps (NaN), with a dot at each point that has no
-    neighbour to draw a line to, so that no answer goes unseen."""
-    ax.plot(x, y, **kw)
-    y = np.asarray(y, dtype=float)
-    ok = np.isfinite(y)
-    left = np.r_[False, ok[:-1]]
-    right = np.r_[ok[1:], False]
-    alone = ok & ~left & ~right
-    if alone.any():
-        ax.plot(np.asarray(x)[alone], y[alone], linestyle="none", marker="o", ms=3.5, color=kw.get("color"))
-
-
-def _x_axis(ax, label: str) -> None:
-    ax.set_xlabel(label)
-    if label == "posture":  # whole numbers: postures are counted
-        from matplotlib.ticker import MaxNLocator
-        ax.xaxis.set_major_locator(MaxNLocator(integer=True))
-
-
-def _no_answer_text(ax, result) -> None:
-    """The one-posture panels: say there is no answer instead of drawing empty bars."""
-    p = result.postures[0]
-    if p.status != "optimal":
-        ax.text(0.5, 0.5, f"no answer: {p.status}", transform=ax.transAxes, ha="center", va="center",
-                color="crimson", fontsize=12)
-
-
-def _figures(problem, result, folder: Path, emg=None, beside: Beside | None = None) -> dict[str, str]:
-    """Write the PNG figures; returns {key: file name}."""
-    import matplotlib.pyplot as plt
-
+def _figures(problem, result, folder: Path, emg=None, beside: Beside | None = None) -> dict[str, dict[str, str]]:
+    """Write the figures as PNG, SVG and PDF; returns {key: {format: file name}}."""
     files = {}
-    with warnings.catch_warnings():
+    with figure_style(), warnings.catch_warnings():
         # All-NaN panels (an infeasible posture has no forces) are drawn empty.
         warnings.simplefilter("ignore")
         drawn = figures(problem, result, emg)
         if beside is not None:
             drawn.update(beside_figures(problem, result, beside, *posture_axis(problem)))
-    for key, fig in drawn.items():
-        files[key] = f"fig_{key}.png"
-        fig.savefig(folder / files[key], dpi=110)
-        plt.close(fig)
+        for key, fig in drawn.items():
+            files[key] = save_figure(fig, folder, key)
     return files
 
 
 def figures(problem, result, emg=None) -> dict:
-    """The report's matplotlib figures by key (muscles, beta, certificate, emg). The x
-    axis is :func:`posture_axis`; postures without an answer are gaps in every line,
-    marked by a cross at the foot of each panel."""
-    import matplotlib
-    matplotlib.use("Agg")
-
-    pos, xlabel = posture_axis(problem)
-    bad = no_answer(result)
-    figs = {"muscles": _muscles_figure(problem, result, pos, xlabel, bad),
-            "beta": _beta_figure(problem, result, pos, xlabel, bad),
-            "certificate": _certificate_figure(problem, result, pos, xlabel, bad)}
-    if emg is not None:
-        figs["emg"] = _emg_figure(emg, pos, xlabel)
+    """The report's matplotlib figures by key (muscles, beta, certificate, emg), drawn
+    as the postures need (:class:`FigureView`): lines against the motion's time or the
+    posture index for a motion, markers without lines for postures that are not a
+    motion, bars for one posture. Postures without an answer are gaps, marked by a cross
+    at the foot of each panel; silent muscles are named in the legend, not drawn."""
+    with figure_style(), warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        view = FigureView.of(problem, result)
+        figs = {"muscles": _muscles_figure(problem, result, view),
+                "beta": _beta_figure(problem, result, view),
+                "certificate": _certificate_figure(problem, result, view)}
+        if emg is not None:
+            figs["emg"] = _emg_figure(emg, view)
+        for fig in figs.values():
+            plain_ticks(fig)
     return figs
 
 
-def _muscles_figure(problem, result, pos, xlabel: str, bad):
+def _muscles_figure(problem, result, v: FigureView):
     """Forces, activations, strains, length changes, neural activations and the joint
-    angles against the postures (the paper's Fig. 9)."""
+    angles at the postures (the paper's Fig. 9)."""
     import matplotlib.pyplot as plt
 
-    from ..io.exports import answers
-
-    n = problem.n
-    quantities = [("force_N", "force (N)", 1.0), ("activation", "activation a", 1.0),
-                  ("strain", "strain ε", 1.0), ("length_change_m", "length change Δl (mm)", 1e3),
-                  ("neural_activation", "neural activation u", 1.0)]
-    fig, axes = plt.subplots(3, 2, figsize=(11, 10), constrained_layout=True)
-    for ax, (field, label, scale) in zip(axes.flat, quantities, strict=False):
+    fig, axes = plt.subplots(3, 2, figsize=(FULL_WIDTH[0], 6.6))
+    drawn = [i for i, m in enumerate(MUSCLES) if m not in v.silent]
+    for ax, (field, label, scale) in zip(axes.flat, _QUANTITIES, strict=False):
         values = answers(result, field) * scale
-        if n == 1:
-            ax.bar(MUSCLES, np.nan_to_num(values[0]), color=[COLORS[m] for m in MUSCLES])
-            _no_answer_text(ax, result)
+        if v.layout == "single":
+            names = [m + ("\n(silent)" if m in v.silent else "") for m in MUSCLES]
+            bars(ax, names, [(values[0], None, None, False)], [COLORS[m] for m in MUSCLES])
+            no_answer_text(ax, v.status)
         else:
-            for i, m in enumerate(MUSCLES):
-                _line(ax, pos, values[:, i], label=m, color=COLORS[m], lw=1.6)
-            _mark_no_answer(ax, pos, bad)
-            _x_axis(ax, xlabel)
+            for i in drawn:
+                series(ax, v.layout, v.x, values[:, i], MUSCLE_STYLE[MUSCLES[i]], label=MUSCLES[i])
+            mark_no_answer(ax, v.x, v.bad)
+            x_axis(ax, v.xlabel)
+            readable_axis(ax, values[:, drawn])
         ax.set_ylabel(label)
-        ax.grid(alpha=0.3)
-    if n > 1:
-        axes.flat[0].legend(ncol=3, fontsize=9)
-    # The last panel: the joint angles, to read the x axis as postures.
-    ax = axes.flat[5]
-    if n == 1:
-        ax.bar(JOINTS, np.degrees(problem.theta[0]), color="0.5")
+    _angles_panel(axes.flat[5], problem, v)
+    if v.layout != "single":
+        legend(axes.flat[0], [(MUSCLE_STYLE[m], silent_label(m)) for m in v.silent], ncol=4 if v.silent else 7,
+               top=True)
+    return fig
+
+
+def _angles_panel(ax, problem, v: FigureView) -> None:
+    """The last panel of the muscles' figure: the joint angles, to read the x axis as postures."""
+    theta = np.degrees(np.asarray(problem.theta, dtype=float))
+    if v.layout == "single":
+        bars(ax, JOINTS, [(theta[0], None, None, False)], [str(_JOINT_STYLE[j]["color"]) for j in JOINTS], 4)
     else:
         for j, name in enumerate(JOINTS):
-            ax.plot(pos, np.degrees(problem.theta[:, j]), label=name, lw=1.6)
-        _mark_no_answer(ax, pos, bad)
-        ax.legend(fontsize=9)
-        _x_axis(ax, xlabel)
+            series(ax, v.layout, v.x, theta[:, j], _JOINT_STYLE[name], label=name)
+        mark_no_answer(ax, v.x, v.bad, label=False)
+        x_axis(ax, v.xlabel)
+        readable_axis(ax, theta)
+        ax.legend(ncol=3, loc="best")
     ax.set_ylabel("joint angle (°)")
-    ax.grid(alpha=0.3)
-    fig.suptitle(f"{problem.name}: muscles against {xlabel.split(' ')[0]} (the paper's Fig. 9)"
-                 + (f"; {int(bad.sum())} posture(s) without an answer: gaps, red crosses" if bad.any() else ""))
-    return fig
 
 
-def _beta_figure(problem, result, pos, xlabel: str, bad):
-    """β of the answer with the band of β over all optimal solutions."""
+def _beta_band(result) -> np.ndarray:
+    """(n, 4, 2) the interval of each β over all optimal solutions, NaN where there is none."""
+    return np.array([p.beta_interval if p.beta_interval is not None else np.full((4, 2), np.nan)
+                     for p in result.postures], dtype=float)
+
+
+def unidentified_beta(result) -> list[str]:
+    """The β muscles whose β is unidentified (the muscle carries no force) at every
+    posture with an answer; none without any answer."""
+    beta = answers(result, "beta")[~no_answer(result)]
+    if beta.shape[0] == 0:
+        return []
+    return [m for j, m in enumerate(BETA_MUSCLES) if not np.isfinite(beta[:, j]).any()]
+
+
+def _beta_figure(problem, result, v: FigureView):
+    """β of the answer with the interval of β over all optimal solutions."""
     import matplotlib.pyplot as plt
 
-    from ..io.exports import answers
-
-    beta = answers(result, "beta")
-    bands = np.array([p.beta_interval if p.beta_interval is not None else np.full((4, 2), np.nan)
-                      for p in result.postures])
-    colors = [COLORS[m] for m in BETA_MUSCLES]
-    if problem.n == 1:
-        fig, ax = plt.subplots(figsize=(8, 4), constrained_layout=True)
-        x = np.arange(4)
-        ax.bar(x, np.nan_to_num(beta[0]), color=colors, alpha=0.8, label="β of the answer")
-        _no_answer_text(ax, result)
-        known = np.isfinite(bands[0]).all(axis=1)  # none without an answer
-        if known.any():
-            b = bands[0][known]
-            ax.errorbar(x[known], b.mean(axis=1), yerr=(b[:, 1] - b[:, 0]) / 2, fmt="none", ecolor="k", capsize=8,
-                        label="all optimal β")
-        ax.set_xticks(x, BETA_MUSCLES)
-        ax.legend(fontsize=9)
-        ax.set_ylabel("β")
-        ax.set_ylim(-0.05, 1.05)
-        ax.grid(alpha=0.3)
+    beta, band = answers(result, "beta"), _beta_band(result)
+    free = unidentified_beta(result)
+    if v.layout == "single":
+        fig, ax = plt.subplots(figsize=HALF_WIDTH)
+        _beta_bars(ax, beta[0], band[0], free)
+        no_answer_text(ax, v.status)
         return fig
-    # One panel per coefficient: the band of a silent muscle spans its whole box.
-    fig, axes = plt.subplots(1, 4, figsize=(12, 3.6), constrained_layout=True, sharey=True)
+    fig, axes = plt.subplots(1, 4, figsize=(FULL_WIDTH[0], 2.6), sharex=True, sharey=True)
     for j, (ax, m) in enumerate(zip(axes, BETA_MUSCLES, strict=True)):
-        ax.fill_between(pos, bands[:, j, 0], bands[:, j, 1], color=colors[j], alpha=0.2, lw=0,
-                        label="all optimal β")
-        _line(ax, pos, beta[:, j], color=colors[j], lw=1.8, label="answer")
-        _mark_no_answer(ax, pos, bad)
+        style, lo, hi = MUSCLE_STYLE[m], band[:, j, 0], band[:, j, 1]
+        known = np.isfinite(beta[:, j]) & np.isfinite(lo)
+        if v.layout == "trajectory" and known.any():
+            ax.fill_between(v.x, np.where(known, lo, np.nan), np.where(known, hi, np.nan), color=style["color"],
+                            alpha=0.25, linewidth=0)
+        elif known.any():
+            b = beta[known, j]
+            ax.errorbar(v.x[known], b, yerr=[np.maximum(b - lo[known], 0), np.maximum(hi[known] - b, 0)], fmt="none",
+                        ecolor=style["color"], elinewidth=1.0, capsize=2.5)
+        series(ax, v.layout, v.x, beta[:, j], style)
+        if m in free:
+            ax.text(0.5, 0.5, f"β {m} unidentified:\n{m} carries no force\nat any posture", transform=ax.transAxes,
+                    ha="center", va="center", fontsize=7)
+        mark_no_answer(ax, v.x, v.bad, label=False)
         ax.set_title(f"β {m}")
-        _x_axis(ax, xlabel)
-        ax.set_ylim(-0.05, 1.05)
-        ax.grid(alpha=0.3)
+        x_axis(ax, v.xlabel)
+    axes[0].set_ylim(-0.05, 1.08)
+    axes[0].set_xlim(*_margins(v.x))
     axes[0].set_ylabel("β")
-    axes[0].legend(fontsize=8)
+    legend(axes[0], entries=_beta_key(v), ncol=3, top=True)
     return fig
 
 
-def _certificate_figure(problem, result, pos, xlabel: str, bad):
-    """Cost and proven lower bound, the relative gap and the equilibrium residual."""
-    import matplotlib.pyplot as plt
+def _margins(x) -> tuple[float, float]:
+    """The x limits that hold every posture, with a margin (a panel without data keeps them)."""
+    lo, hi = float(np.min(x)), float(np.max(x))
+    pad = 0.05 * (hi - lo) if hi > lo else 0.5
+    return lo - pad, hi + pad
 
-    n = problem.n
-    cost = np.where(bad, np.nan, [p.cost for p in result.postures])
+
+def _beta_key(v: FigureView) -> list:
+    """The β figure's legend (in grey: each panel has its muscle's colour)."""
+    from matplotlib.lines import Line2D
+    from matplotlib.patches import Patch
+
+    entries: list[tuple[Any, str]] = [
+        (Line2D([], [], color="0.4", marker="o", linestyle="-" if v.layout == "trajectory" else "None"),
+         "β of the answer")]
+    entries.append((Patch(color="0.4", alpha=0.25, linewidth=0), "all optimal β") if v.layout == "trajectory" else
+                   (Line2D([], [], color="0.4", marker="|", markersize=9, linestyle="None"),
+                    "all optimal β (error bar)"))
+    if v.bad.any():
+        entries.append((Line2D([], [], **NO_ANSWER), "no answer (infeasible or failed)"))
+    return entries
+
+
+def _beta_bars(ax, beta, band, free) -> None:
+    """One posture's β as bars, the interval of all optimal β as an error bar, and
+    "unidentified" where the muscle carries no force."""
+    x = np.arange(len(BETA_MUSCLES))
+    bars(ax, BETA_MUSCLES, [(beta, "β of the answer", None, False)], [COLORS[m] for m in BETA_MUSCLES])
+    known = np.isfinite(beta) & np.isfinite(band).all(axis=1)
+    if known.any():
+        b = beta[known]
+        ax.errorbar(x[known], b, yerr=[np.maximum(b - band[known, 0], 0), np.maximum(band[known, 1] - b, 0)],
+                    fmt="none", ecolor="black", elinewidth=1.0, capsize=6, label="all optimal β")
+    for j, m in enumerate(BETA_MUSCLES):
+        if m in free:
+            ax.text(j, 0.5, f"unidentified\n({m} silent)", ha="center", va="center", rotation=90, fontsize=7)
+    ax.set_ylim(0.0, 1.25)
+    ax.set_ylabel("β")
+    ax.legend(loc="upper left", fontsize=6, ncol=2)
+
+
+def _certificate_values(problem, result, v: FigureView) -> dict:
+    """Cost, proven lower bound, relative gap and equilibrium residual per posture (NaN
+    where there is none), the certificate's gap target and the floors of the log axes."""
+    cost = np.where(v.bad, np.nan, [p.cost for p in result.postures])
     lower = np.array([np.nan if p.lower_bound is None else p.lower_bound for p in result.postures])
     with np.errstate(divide="ignore", invalid="ignore"):
         gap = (cost - lower) / cost
-    eq = np.where(bad, np.nan, [p.residuals.equilibrium_Nm for p in result.postures])
-    fig, axes = plt.subplots(1, 3, figsize=(12, 3.8), constrained_layout=True)
-    kind = dict(marker="o") if n == 1 else dict(lw=1.6)
-    _line(axes[0], pos, cost, label="cost", color="C0", **kind)
-    _line(axes[0], pos, lower, linestyle="--", label="proven lower bound", color="C1", **kind)
+    target = next((p.certificate.tolerance for p in result.postures if p.certificate and p.certificate.tolerance), 1e-6)
+    load = float(np.max(np.abs(np.asarray(problem.mext, dtype=float)), initial=0.0))
+    return {"cost": cost, "lower": lower, "gap": gap, "target": float(target),
+            "residual": np.where(v.bad, np.nan, [p.residuals.equilibrium_Nm for p in result.postures]),
+            # A residual below the rounding of the load's moments is no error.
+            "residual_floor": GAP_FLOOR * max(load, 1e-6)}
+
+
+def _certificate_figure(problem, result, v: FigureView):
+    """Cost and proven lower bound, the relative gap and the equilibrium residual."""
+    import matplotlib.pyplot as plt
+
+    c = _certificate_values(problem, result, v)
+    fig, axes = plt.subplots(1, 3, figsize=(FULL_WIDTH[0], 2.6))
+    if v.layout == "single":
+        _certificate_bars(axes, c, v.status)
+        return fig
+    step = max(1, len(v.x) // 12)
+    series(axes[0], v.layout, v.x, c["cost"], _COST, label="cost of the answer", markersize=3, markevery=step)
+    series(axes[0], v.layout, v.x, c["lower"], _BOUND, label="proven lower bound", hollow=True, markersize=6,
+           markevery=step)
+    readable_axis(axes[0], np.r_[c["cost"], c["lower"]])
     axes[0].set_ylabel("paper's cost")
-    _line(axes[1], pos, np.maximum(gap, 1e-17), color="C0", **kind)
-    axes[1].axhline(1e-6, color="r", lw=0.8, ls=":")
-    axes[1].set_ylabel("relative gap (red: 1e-6 target)")
-    _line(axes[2], pos, np.maximum(eq, 1e-20), color="C0", **kind)
+    gap = log_axis(axes[1], c["gap"], GAP_FLOOR)
+    target_line(axes[1], c["target"])
+    series(axes[1], v.layout, v.x, gap, _COST, label="proven gap", markersize=3)
+    axes[1].set_ylabel("proven relative gap")
+    residual = log_axis(axes[2], c["residual"], c["residual_floor"], "rounding of the load")
+    series(axes[2], v.layout, v.x, residual, _COST, label="largest residual", markersize=3)
     axes[2].set_ylabel("equilibrium residual (N·m)")
     for ax in axes:
-        _mark_no_answer(ax, pos, bad, label=ax is axes[0])
-        _x_axis(ax, xlabel)
-        if n == 1:
-            _no_answer_text(ax, result)
-            ax.set_xticks(pos)
-            ax.set_xlim(pos[0] - 0.5, pos[0] + 0.5)
-        ax.grid(alpha=0.3)
-    if np.isfinite(gap).any():
-        axes[1].set_yscale("log")
-    if np.isfinite(eq).any():
-        axes[2].set_yscale("log")
-    axes[0].legend(fontsize=9)
+        mark_no_answer(ax, v.x, v.bad)
+        x_axis(ax, v.xlabel)
+    axes[0].legend(fontsize=6)
     return fig
 
 
-def _emg_figure(emg, pos, xlabel: str):
+def _certificate_bars(axes, c: dict, status: str) -> None:
+    """One posture's certificate: the cost beside the proven lower bound, the gap
+    beside its target and the residual, each a bar with its value written."""
+    bars(axes[0], ["cost", "proven\nlower bound"], [((c["cost"][0], c["lower"][0]), None, None, False)],
+         [str(_COST["color"]), str(_BOUND["color"])], digits=10)
+    axes[0].set_ylabel("paper's cost")
+    log_bars(axes[1], ["proven\nrelative gap"], [(c["gap"][:1], None, None, False)], ["0.45"], GAP_FLOOR)
+    target_line(axes[1], c["target"])
+    axes[1].set_ylabel("proven relative gap")
+    log_bars(axes[2], ["equilibrium\nresidual"], [(c["residual"][:1], None, None, False)], ["0.45"],
+             c["residual_floor"], "rounding of the load")
+    axes[2].set_ylabel("equilibrium residual (N·m)")
+    for ax in axes:
+        no_answer_text(ax, status)
+
+
+def _emg_figure(emg, v: FigureView):
     """The model's neural activations beside the recording's (the paper's Fig. 11)."""
     import matplotlib.pyplot as plt
 
     k = len(emg.muscles)
-    fig, axes = plt.subplots(1, k, figsize=(4 * k, 3.6), constrained_layout=True, squeeze=False)
+    fig, axes = plt.subplots(1, k, figsize=(FULL_WIDTH[0], 2.6), squeeze=False, sharey=True)
+    x = v.x[emg.postures]
+    layout = "unordered" if v.layout == "single" else v.layout
     for j, (ax, m) in enumerate(zip(axes[0], emg.muscles, strict=True)):
-        x = pos[emg.postures]
-        ax.plot(x, emg.model[:, j], "o-", color=COLORS[m], label="model")
-        ax.plot(x, emg.experiment[:, j], "s--", color="k", label="sEMG" + (" (SYNTHETIC)" if emg.synthetic else ""))
+        series(ax, layout, x, emg.model[:, j], MUSCLE_STYLE[m], label="model", markevery=1)
+        series(ax, layout, x, emg.experiment[:, j], _SEMG, label="sEMG" + (" (SYNTHETIC)" if emg.synthetic else ""),
+               markevery=1, markersize=6)
         ax.set_title(f"{m}: r = {emg.pearson_r[m]:.2f}, RMSE = {emg.rmse[m]:.2f}")
-        _x_axis(ax, xlabel)
+        x_axis(ax, v.xlabel)
         ax.set_ylim(-0.05, 1.1)
-        ax.grid(alpha=0.3)
     axes[0][0].set_ylabel("neural activation / its maximum")
-    axes[0][0].legend(fontsize=8)
+    axes[0][0].legend(fontsize=6)
     if emg.synthetic:
         fig.suptitle("SYNTHETIC recording (generated, not measured): the comparison shows the method only")
     return fig
-
 
 # ----------------------------------------------------------------------------- text
 
@@ -289,22 +385,25 @@ def _indices(ks: list[int]) -> str:
 
 
 def _sections(problem, result, files, emg=None, beside: Beside | None = None) -> list[tuple[str, list[str]]]:
-    """(title, Markdown lines) of each section; the HTML is rendered from the same."""
+    """(title, Markdown lines) of each section; the HTML is rendered from the same. Each
+    figure is followed by its caption (``Figure N. …``), numbered in the order shown."""
     doc = result.to_json()
+    view = FigureView.of(problem, result)
     s = [("Summary", _summary_lines(problem, result, doc)),
          ("Inputs and parameters", _input_lines(problem))]
-    axis = ("the motion's time (s, from the .mot file)" if problem.times is not None
-            else "the posture index (0-based, as in the JSON and CSVs)")
+    axis = _axis_text(problem)
     bad = [q["index"] for q in doc["postures"] if q["status"] != "optimal"]
     gaps_note = ([f"Postures without an answer (infeasible or failed: {_indices(bad)}) are gaps in every line and "
-                  "a red cross at the foot of each panel; their rows in the wide CSVs and the .sto files are "
-                  "empty / NaN."] if bad else [])
-    s.append((f"Muscles against {'time' if problem.times is not None else 'posture'}",
-              [f"Against {axis}."] + ([""] + gaps_note if gaps_note else []) + ["", f"![muscles]({files['muscles']})"]))
-    s.append(("Extensor mechanism: β", [
-        "β of the answer, and shaded the interval of each β over all optimal solutions (β of a "
-        "silent muscle is free).", "", f"![beta]({files['beta']})"]))
-    s.append(("Cost, proven lower bound and residuals", [f"![certificate]({files['certificate']})"]))
+                  "a cross at the foot of each panel; their rows in the wide CSVs and the .sto files are "
+                  "empty / NaN."] if bad and problem.n > 1 else [])
+    title = {"single": "Muscles at the posture", "unordered": "Muscles at each posture"}.get(
+        view.layout, f"Muscles against {'time' if problem.times is not None else 'posture'}")
+    intro = [f"Against {axis}."] if view.layout != "single" else []
+    s.append((title, intro + ([""] + gaps_note if gaps_note else []) + [""]
+              + figure_lines(1, "muscles", files["muscles"], _muscles_caption(problem, view))))
+    s.append(("Extensor mechanism: β", figure_lines(2, "beta", files["beta"], _beta_caption(result, view, axis))))
+    s.append(("Cost, proven lower bound and residuals", figure_lines(
+        3, "certificate", files["certificate"], _certificate_caption(problem, result, view, axis))))
     s.append(("Solver statistics", _statistics_lines(doc)))
     if problem.n == 1:
         q = doc["postures"][0]
@@ -316,18 +415,118 @@ def _sections(problem, result, files, emg=None, beside: Beside | None = None) ->
             "The paper's printed values (Allouch et al. 2014, Table 2; docs/model.md §9). Its moment "
             "arms and Fmax are not published, so compare which muscles are silent and which β "
             "sit at bounds, not the digits.", ""] + markdown_table(["quantity", "relaxfinger", "paper"], rows)))
+    number = 4
     if emg is not None:
         label = "a SYNTHETIC recording (generated by relaxfinger, not measured)" if emg.synthetic else "the recording"
         rows = [(m, fmt(emg.pearson_r[m], 3), fmt(emg.rmse[m], 3)) for m in emg.muscles]
         s.append(("sEMG comparison (the paper's Fig. 11)", [
             f"Neural activations of the model and of {label}, each normalised to its maximum over the "
             f"{len(emg.postures)} recorded postures; the sEMG went through the processing chain and "
-            "the Eq. 10 filter (docs/model.md §7) and was averaged over each posture's samples.", "",
-            f"![emg]({files['emg']})", ""] + markdown_table(["muscle", "Pearson r", "RMSE"], rows)))
+            "the Eq. 10 filter (docs/model.md §7) and was averaged over each posture's samples.", ""]
+            + figure_lines(number, "emg", files["emg"], _emg_caption(emg, label, axis)) + [""]
+            + markdown_table(["muscle", "Pearson r", "RMSE"], rows)))
+        number += 1
     if beside is not None:
-        s.append(beside_section(problem, result, beside, files))
+        s.append(beside_section(problem, result, beside, files, number))
     s.append(("Warnings", [f"- {w}" for w in _warnings(problem, result, doc, emg)] or ["None."]))
     return s
+
+
+def _axis_text(problem) -> str:
+    return ("the motion's time (s, from the .mot file)" if problem.times is not None
+            else "the posture index (0-based, as in the JSON and CSVs)")
+
+
+def _names(names) -> str:
+    """'LU', 'LU and RI', 'LU, RI and UI'."""
+    names = list(names)
+    return names[0] if len(names) == 1 else ", ".join(names[:-1]) + " and " + names[-1]
+
+
+def _no_answer_caption(v: FigureView) -> str:
+    if v.layout == "single":
+        return f" The posture has no answer ({v.status}): the panels say so." if v.status != "optimal" else ""
+    if not v.bad.any():
+        return ""
+    return (" A posture without an answer (infeasible or failed) is a gap in the lines and a cross (×) at the foot "
+            "of each panel.")
+
+
+def _muscles_caption(problem, v: FigureView) -> str:
+    """What the muscles' figure shows, for its layout."""
+    what = ("The six muscles' forces F, activations a, strains ε, length changes Δl and neural activations u "
+            "(the paper's Fig. 9)")
+    style = " Each muscle has its colour, marker and line style, the same in every figure."
+    if v.layout == "single":
+        theta = ", ".join(f"{j} {np.degrees(t):.4g}°" for j, t in zip(JOINTS, problem.theta[0], strict=True))
+        text = (f"{what} at the one posture ({theta}): a bar per muscle, its value written above it (3 significant "
+                "digits); the last panel the joint angles (°).")
+        if v.silent:
+            text += f" {_names(v.silent)} carr{'ies' if len(v.silent) == 1 else 'y'} no force (silent: bars of 0)."
+        return text + _no_answer_caption(v)
+    if v.layout == "unordered":
+        text = (f"{what} at each of the {problem.n} postures, and their joint angles (last panel). The postures are "
+                f"not one motion (a joint moves by more than {np.degrees(TRAJECTORY_STEP_RAD):.0f}° from one to the "
+                "next), so each value is a marker, with no line between postures; x is the posture index (0-based, "
+                "as in the JSON and CSVs).")
+    else:
+        text = (f"{what} against {_axis_text(problem)}, and the joint angles (last panel): a line per muscle, with "
+                "a marker every few postures.")
+    if v.silent:
+        text += (f" {_names(v.silent)}: silent (0 at every posture), named in the legend and not drawn, so that "
+                 "no line hides under another.")
+    return text + style + _no_answer_caption(v)
+
+
+def _beta_caption(result, v: FigureView, axis: str) -> str:
+    """What the β figure shows, for its layout."""
+    what = "The force-distribution coefficients β of the extensor mechanism (docs/model.md §2)"
+    span = ("the interval of β over all optimal solutions (the β that balance the load at the optimal forces; "
+            "of no width where β is identified)")
+    if v.layout == "single":
+        text = f"{what} at the one posture: a bar is β of the answer (its value written), the error bar {span}."
+    elif v.layout == "unordered":
+        text = (f"{what}, one panel each, at each posture: the marker is β of the answer, the error bar {span}; "
+                "no line between postures, which are not one motion.")
+    else:
+        text = f"{what}, one panel each, against {axis}: the line is β of the answer, shaded {span}."
+    text += " Where a muscle carries no force its β is unidentified (reported as null): no bar, marker or line there."
+    free = unidentified_beta(result)
+    if free:
+        one = len(free) == 1
+        where = "the chart says" if v.layout == "single" else "its panel says" if one else "their panels say"
+        text += (f" β of {_names(free)} is unidentified at every posture (the muscle{'' if one else 's'} "
+                 f"{'is' if one else 'are'} silent); {where} so.")
+    return text + _no_answer_caption(v)
+
+
+def _certificate_caption(problem, result, v: FigureView, axis: str) -> str:
+    """What the certificate's figure shows, for its layout."""
+    c = _certificate_values(problem, result, v)
+    floors = (f"values below {GAP_FLOOR:.0e} (rounding; a bound above the cost by rounding) are drawn at that floor "
+              f"(dotted)")
+    residual = (f"the largest equilibrium residual |moments of the muscles + M_ext| (N·m), log axis; values below "
+                f"{c['residual_floor']:.0e} N·m (rounding of the load's moments) are drawn at that floor")
+    if v.layout == "single":
+        text = ("The certificate of the one posture, as bars with their values written. Left: the paper's cost of "
+                "the answer beside the proven lower bound on the global optimum (10 digits: they agree where the "
+                f"answer is the global optimum). Middle: the proven relative gap (cost − bound)/cost, log axis, with "
+                f"the certificate's target {c['target']:g} (dashed); {floors}. Right: {residual}.")
+    else:
+        lines = v.layout == "trajectory"
+        text = (f"The certificate of each posture against {axis} ({'lines' if lines else 'markers without lines'}). "
+                f"Left: the paper's cost of the answer (filled dots{', solid' if lines else ''}) and the proven lower "
+                f"bound on the global optimum (rings{', dashed' if lines else ''}); where the ring holds the dot the "
+                "answer is the global optimum. Middle: the proven relative gap "
+                f"(cost − bound)/cost, log axis, with the certificate's target {c['target']:g} (dashed); {floors}. "
+                f"Right: {residual}.")
+    return text + _no_answer_caption(v)
+
+
+def _emg_caption(emg, label: str, axis: str) -> str:
+    return (f"Neural activations of the model (in the muscle's colour and marker) and of {label} (grey stars, "
+            f"dotted), each normalised to its maximum over the {len(emg.postures)} recorded postures, against "
+            f"{axis}; Pearson r and RMSE in each panel's title and in the table below.")
 
 
 def _summary_lines(problem, result, doc: dict) -> list[str]:

@@ -53,8 +53,9 @@ RC: Mapping[str, Any] = MappingProxyType({
     "svg.hashsalt": "relaxfinger", "svg.fonttype": "none", "pdf.fonttype": 42, "figure.constrained_layout.use": True,
 })
 #: Consecutive postures at most this far apart (rad, every joint) are a motion, drawn as
-#: lines; farther apart they are a set of postures, drawn as points.
-TRAJECTORY_STEP_RAD = np.radians(10.0)
+#: lines; farther apart they are a set of postures, drawn as points. 20° holds the
+#: closing–opening motion sampled at 25 positions (13° a step at the PIP).
+TRAJECTORY_STEP_RAD = np.radians(20.0)
 
 
 @contextlib.contextmanager
