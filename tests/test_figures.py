@@ -256,7 +256,20 @@ def test_gaps_and_residuals_are_on_log_axes_above_their_floors(cases, kind):
                                                           for p in case.doc["postures"]]))):
         assert ax.get_yscale() == "log"
         drawn = next(ln for ln in ax.get_lines() if len(ln.get_xdata()) == case.problem.n)
-        floor = ax.get_ylim()[0] * 3.0
+        floor = ax.get_ylim()[0] * 10.0
         np.testing.assert_allclose(drawn.get_ydata(), np.maximum(values, floor), rtol=1e-12)
         assert ax.get_ylim()[1] > values.max()
-    assert gap_ax.get_ylim()[0] * 3.0 == 1e-16 and gap_ax.get_ylim()[1] > 1e-6  # the target is in view
+    assert gap_ax.get_ylim()[0] * 10.0 == pytest.approx(1e-16, rel=1e-12)
+    assert gap_ax.get_ylim()[1] > 1e-6  # the target is in view
+
+
+def test_the_same_figure_gives_the_same_files_and_markdown_stays_text(cases, tmp_path):
+    """A second report of Table 2: the SVG and PDF carry no date, so their bytes are the
+    same; the page shows a unit's asterisk (N*mm) as written, not as emphasis."""
+    again = tmp_path / "again"
+    assert main(["report", str(ROOT / "problems" / "table2.toml"), "--out", str(again), "--quiet"]) == 0
+    for key in KEYS:
+        for fmt in ("svg", "pdf"):
+            assert (again / f"fig_{key}.{fmt}").read_bytes() == (cases["single"].out / f"fig_{key}.{fmt}").read_bytes()
+    page = (again / "index.html").read_text(encoding="utf-8")
+    assert "M_ext in N*mm" in page and page.count("<em>") == len(KEYS)

@@ -153,7 +153,7 @@ def _arms_figure(problem, other, pos, xlabel: str):
         ax.set_title(f"moment arms at the {joint}")
         ax.set_ylabel("moment arm (mm)")
         if layout != "single":  # one posture: the bars are named on the axis
-            x_axis(ax, xlabel)
+            x_axis(ax, xlabel, ticks=5)
             ax.legend(ncol=2, fontsize=6, loc="upper center", bbox_to_anchor=(0.5, -0.2))
     fig.legend(*_key(problem, other, layout), loc="outside upper center", ncol=2)
     return fig

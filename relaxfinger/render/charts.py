@@ -86,13 +86,13 @@ def mark_no_answer(ax, x, bad, label: bool = True) -> None:
                 label="no answer (infeasible or failed)" if label else None, **NO_ANSWER)
 
 
-def x_axis(ax, label: str) -> None:
-    """The posture axis' label; whole-number ticks for the posture index (postures are counted)."""
+def x_axis(ax, label: str, ticks: int | None = None) -> None:
+    """The posture axis' label; whole-number ticks for the posture index (postures are
+    counted); at most ``ticks`` intervals (a narrow panel needs few)."""
     from matplotlib.ticker import MaxNLocator
 
     ax.set_xlabel(label)
-    if label == "posture":
-        ax.xaxis.set_major_locator(MaxNLocator(integer=True))
+    ax.xaxis.set_major_locator(MaxNLocator(nbins=ticks or "auto", integer=label == "posture"))
 
 
 def line_label(ax, y: float, text: str, below: bool = False) -> None:
@@ -100,22 +100,23 @@ def line_label(ax, y: float, text: str, below: bool = False) -> None:
     ``ax`` (a label on the line itself, no legend to look up)."""
     from matplotlib.transforms import blended_transform_factory
 
-    ax.text(0.99, y, text, transform=blended_transform_factory(ax.transAxes, ax.transData), ha="right",
-            va="top" if below else "bottom", fontsize=6, color="0.3")
+    ax.annotate(text, (0.99, y), xycoords=blended_transform_factory(ax.transAxes, ax.transData),
+                xytext=(0, -2 if below else 2), textcoords="offset points", ha="right",
+                va="top" if below else "bottom", fontsize=6, color="0.3")
 
 
-def log_axis(ax, values, floor: float, what: str = "rounding") -> np.ndarray:
+def log_axis(ax, values, floor: float) -> np.ndarray:
     """A log y axis for ``values`` (≥ 0) that holds ``floor``: the values below it are
-    returned at the floor (to be drawn there) and a dotted line marks it, labelled
-    ``what``; the axis spans the floor to a decade above the largest value (three
-    decades at least)."""
+    returned at the floor (to be drawn there) and a dotted line marks it, labelled; the
+    axis spans a decade below the floor to a decade above the largest value (three
+    decades above the floor at least)."""
     v = np.asarray(values, dtype=float)
     shown = np.where(np.isfinite(v), np.maximum(v, floor), np.nan)
     top = float(np.nanmax(shown)) if np.isfinite(shown).any() else floor
     ax.set_yscale("log")
-    ax.set_ylim(floor / 3.0, max(top * 10.0, floor * 1e3))  # three decades at least: no minor-tick labels
+    ax.set_ylim(floor / 10.0, max(top * 10.0, floor * 1e3))  # three decades at least: no minor-tick labels
     ax.axhline(floor, color="0.5", linewidth=0.8, linestyle=(0, (1, 2)))
-    line_label(ax, floor, f"floor {floor:.0e}: {what}", below=True)  # the values are drawn above it
+    line_label(ax, floor, f"floor {floor:.0e}", below=True)  # the values are drawn above it
     return shown
 
 
@@ -150,13 +151,12 @@ def bars(ax, names: Sequence[str], groups: Sequence[tuple], colors: Sequence[str
     ax.grid(axis="x", visible=False)
 
 
-def log_bars(ax, names: Sequence[str], groups: Sequence[tuple], colors: Sequence[str], floor: float,
-             what: str = "rounding") -> None:
-    """Bars on a log axis (:func:`log_axis`, its ``floor`` and ``what`` it is): one group
+def log_bars(ax, names: Sequence[str], groups: Sequence[tuple], colors: Sequence[str], floor: float) -> None:
+    """Bars on a log axis (:func:`log_axis` with its ``floor``): one group
     per name, one bar per entry of ``groups`` (``(values, label, hatch, hollow)``), each
     rising from the foot of the axis, its value written above it."""
     v = np.array([np.asarray(g[0], dtype=float) for g in groups])
-    log_axis(ax, v.ravel(), floor, what)
+    log_axis(ax, v.ravel(), floor)
     bottom = ax.get_ylim()[0]
     x = np.arange(len(names))
     width = 0.8 / len(groups) if len(names) > 1 or len(groups) > 1 else 0.5

@@ -20,6 +20,7 @@ import platform
 import warnings
 from dataclasses import dataclass
 from pathlib import Path
+from types import MappingProxyType
 from typing import Any
 
 import numpy as np
@@ -87,13 +88,14 @@ _TITLE = "relaxfinger report"
 # ----------------------------------------------------------------------------- figures
 
 #: The joint angles' look (they are no muscles: greys, markers no muscle has).
-_JOINT_STYLE = {j: {"color": c, "marker": k, "linestyle": s}
-                for j, c, k, s in zip(JOINTS, ("0.0", "0.35", "0.6"), ("*", "h", "p"), ("-", "--", ":"), strict=True)}
+_JOINT_STYLE = MappingProxyType({
+    j: MappingProxyType({"color": c, "marker": k, "linestyle": s})
+    for j, c, k, s in zip(JOINTS, ("0.0", "0.35", "0.6"), ("*", "h", "p"), ("-", "--", ":"), strict=True)})
 #: The certificate's look: the cost a filled dot, the proven lower bound a ring around it.
-_COST = {"color": "black", "marker": "o", "linestyle": "-"}
-_BOUND = {"color": "0.45", "marker": "o", "linestyle": "--"}
+_COST = MappingProxyType({"color": "black", "marker": "o", "linestyle": "-"})
+_BOUND = MappingProxyType({"color": "0.45", "marker": "o", "linestyle": "--"})
 #: The recording's look in the sEMG figure (grey: no muscle's colour).
-_SEMG = {"color": "0.55", "marker": "*", "linestyle": ":"}
+_SEMG = MappingProxyType({"color": "0.55", "marker": "*", "linestyle": ":"})
 _QUANTITIES = (("force_N", "force F (N)", 1.0), ("activation", "activation a", 1.0), ("strain", "strain ε", 1.0),
                ("length_change_m", "length change Δl (mm)", 1e3), ("neural_activation", "neural activation u", 1.0))
 
@@ -247,7 +249,7 @@ def _beta_figure(problem, result, v: FigureView):
                     ha="center", va="center", fontsize=7)
         mark_no_answer(ax, v.x, v.bad, label=False)
         ax.set_title(f"β {m}")
-        x_axis(ax, v.xlabel)
+        x_axis(ax, v.xlabel, ticks=4)
     axes[0].set_ylim(-0.05, 1.08)
     axes[0].set_xlim(*_margins(v.x))
     axes[0].set_ylabel("β")
@@ -330,12 +332,12 @@ def _certificate_figure(problem, result, v: FigureView):
     target_line(axes[1], c["target"])
     series(axes[1], v.layout, v.x, gap, _COST, label="proven gap", markersize=3)
     axes[1].set_ylabel("proven relative gap")
-    residual = log_axis(axes[2], c["residual"], c["residual_floor"], "rounding of the load")
-    series(axes[2], v.layout, v.x, residual, _COST, label="largest residual", markersize=3)
+    residual = log_axis(axes[2], c["residual"], c["residual_floor"])
+    series(axes[2], v.layout, v.x, residual, _COST, label="largest residual", markersize=3, linewidth=0.8)
     axes[2].set_ylabel("equilibrium residual (N·m)")
     for ax in axes:
         mark_no_answer(ax, v.x, v.bad)
-        x_axis(ax, v.xlabel)
+        x_axis(ax, v.xlabel, ticks=5)
     axes[0].legend(fontsize=6)
     return fig
 
@@ -350,7 +352,7 @@ def _certificate_bars(axes, c: dict, status: str) -> None:
     target_line(axes[1], c["target"])
     axes[1].set_ylabel("proven relative gap")
     log_bars(axes[2], ["equilibrium\nresidual"], [(c["residual"][:1], None, None, False)], ["0.45"],
-             c["residual_floor"], "rounding of the load")
+             c["residual_floor"])
     axes[2].set_ylabel("equilibrium residual (N·m)")
     for ax in axes:
         no_answer_text(ax, status)
@@ -369,7 +371,7 @@ def _emg_figure(emg, v: FigureView):
         series(ax, layout, x, emg.experiment[:, j], _SEMG, label="sEMG" + (" (SYNTHETIC)" if emg.synthetic else ""),
                markevery=1, markersize=6)
         ax.set_title(f"{m}: r = {emg.pearson_r[m]:.2f}, RMSE = {emg.rmse[m]:.2f}")
-        x_axis(ax, v.xlabel)
+        x_axis(ax, v.xlabel, ticks=5)
         ax.set_ylim(-0.05, 1.1)
     axes[0][0].set_ylabel("neural activation / its maximum")
     axes[0][0].legend(fontsize=6)
