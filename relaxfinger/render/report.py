@@ -1,14 +1,18 @@
 """``relaxfinger report``: a self-contained report of one solved problem.
 
 The output folder gets ``index.html`` (figures embedded, opens offline), ``report.md``
-(figures beside it as PNG), ``results.json`` (docs/contract.md), the CSV and OpenSim exports
-of :mod:`relaxfinger.io.exports`, and ``manifest.json`` (what reproduces the run). The report
+(figures beside it as PNG, and as SVG and PDF at print size for a paper, each with its
+caption), ``results.json`` (docs/contract.md), the CSV and OpenSim exports of
+:mod:`relaxfinger.io.exports`, and ``manifest.json`` (what reproduces the run). The report
 has the inputs and parameters with their sources, the Fig. 9 analogue (forces,
-activations, strains and length changes, neural activations against the posture index or
-the motion's time), β against the same with the bands of β over all optimal solutions, cost and proven lower
-bound with the gap, residuals and solver statistics, the paper's Table 2 beside ours for
-a one-posture problem, and the warnings. Everything is written into a temporary folder
-first and moved into place at the end, so a failed run leaves nothing half-written.
+activations, strains and length changes, neural activations at the postures), β with the
+interval of β over all optimal solutions, cost and proven lower bound with the gap,
+residuals and solver statistics, the paper's Table 2 beside ours for a one-posture
+problem, and the warnings. Each figure is drawn as its postures need
+(:func:`relaxfinger.render.style.posture_layout`): bars for one posture, markers without
+lines for postures that are not a motion, lines against the motion's time or the posture
+index for a motion. Everything is written into a temporary folder first and moved into
+place at the end, so a failed run leaves nothing half-written.
 """
 
 from __future__ import annotations
