@@ -9,6 +9,7 @@ import sys
 from pathlib import Path
 
 import numpy as np
+import pytest
 
 from relaxfinger.io.problem import problem_from_arrays
 from relaxfinger.model.geometry import moment_arms
@@ -54,6 +55,7 @@ def test_same_postures_names_what_differs(tmp_path):
     assert "posture 1 " in same_postures(a, problem_from_arrays("c", shifted, MEXT))
 
 
+@pytest.mark.slow
 def test_cli_report_beside_writes_both_answers(tmp_path):
     deg = np.degrees(THETA)
     a = _problem_file(tmp_path, "a", deg)

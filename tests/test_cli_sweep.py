@@ -438,6 +438,7 @@ def test_sensitivity_figure_writes_the_significant_correlations(three):
     plt.close(fig)
 
 
+@pytest.mark.slow
 def test_sweep_folder_has_vector_figures_and_captions(capsys, tmp_path, three):
     import xml.etree.ElementTree as ET
 

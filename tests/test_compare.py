@@ -167,6 +167,7 @@ def test_the_profile_tells_every_configuration_apart(full_comparison):
     plt.close(fig)
 
 
+@pytest.mark.slow
 def test_the_comparison_folder_has_vector_figures_and_captions(full_comparison, tmp_path):
     import xml.etree.ElementTree as ET
 

@@ -135,6 +135,7 @@ def test_multistart_is_drawn_relative_to_the_certified_optimum(table2, table2_fi
     assert f"{at} of {data['multistart'].size} end at c*" in captions(data)["multistart"]
 
 
+@pytest.mark.slow
 def test_explain_page_is_one_self_contained_file_with_captions(table2, tmp_path):
     import base64
     import re

@@ -21,6 +21,9 @@ from relaxfinger.pipeline import solve
 from relaxfinger.render.report import figures
 from relaxfinger.render.style import MUSCLE_STYLE, posture_layout
 
+#: Every test here renders reports of four problems (about 20 s): the fast loop leaves them out.
+pytestmark = pytest.mark.slow
+
 ROOT = Path(__file__).resolve().parents[1]
 KEYS = ("muscles", "beta", "certificate")
 
