@@ -49,7 +49,7 @@ HALF_WIDTH: tuple[float, float] = (3.5, 2.8)
 RC: Mapping[str, Any] = MappingProxyType({
     "font.size": 8, "axes.titlesize": 8, "axes.labelsize": 8, "legend.fontsize": 7, "xtick.labelsize": 7,
     "ytick.labelsize": 7, "lines.linewidth": 1.2, "lines.markersize": 4, "axes.grid": True, "grid.alpha": 0.3,
-    "axes.formatter.useoffset": False, "axes.formatter.limits": (-3, 4), "figure.dpi": 100, "savefig.dpi": 200,
+    "axes.formatter.useoffset": False, "axes.formatter.limits": (-3, 4), "figure.dpi": 100, "savefig.dpi": 150,
     "svg.hashsalt": "relaxfinger", "svg.fonttype": "none", "pdf.fonttype": 42, "figure.constrained_layout.use": True,
 })
 #: Consecutive postures at most this far apart (rad, every joint) are a motion, drawn as
@@ -83,6 +83,8 @@ def save_figure(fig: Any, folder: Path, key: str) -> dict[str, str]:
         if fmt == "pdf":
             metadata = {"CreationDate": None, "ModDate": None}
         fig.savefig(Path(folder) / files[fmt], format=fmt, metadata=metadata)
+        # The layout is solved once, at the first file: the others take the same positions.
+        fig.set_layout_engine("none")
     plt.close(fig)
     return files
 
