@@ -16,7 +16,7 @@ import json
 import re
 import shutil
 import tempfile
-from collections.abc import Iterable, Iterator, Sequence
+from collections.abc import Iterable, Iterator, Mapping, Sequence
 from pathlib import Path
 
 from ..results import format_number
@@ -32,6 +32,13 @@ def fmt(v, digits: int | None = 4, missing: str = DASH) -> str:
     return format_number(v, digits, missing)
 
 Section = tuple[str, list[str]]
+
+
+def figure_caption(number: int, files: Mapping[str, str], text: str) -> list[str]:
+    """The Markdown lines of a figure of the comparison's and the sweep's folders: the
+    PNG, then its caption (``Figure N.``) with the vector graphics (SVG, PDF) for print."""
+    return [f"![Figure {number}]({files['png']})", "",
+            f"*Figure {number}. {text}* Vector graphics: [SVG]({files['svg']}), [PDF]({files['pdf']})."]
 
 
 def markdown_table(header: Sequence[str], rows: Iterable[Sequence]) -> list[str]:

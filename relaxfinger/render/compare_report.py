@@ -16,7 +16,7 @@ import numpy as np
 
 from ..io.problem import load_problem
 from ..studies.compare import AT_OPTIMUM, COLUMNS, SHIFT_S, Comparison
-from .common import fmt, html_page, manifest_versions, markdown, markdown_table, staged_folder
+from .common import figure_caption, fmt, html_page, manifest_versions, markdown, markdown_table, staged_folder
 from .style import FULL_WIDTH, MUSCLE_STYLE, figure_style, save_figure
 
 #: Relative gaps smaller than this are rounding of the two costs (printed as 0).
@@ -183,12 +183,6 @@ def _figures(rows, folder: Path) -> dict[str, dict[str, str]]:
         return {key: save_figure(fig, folder, key) for key, fig in figures(rows).items()}
 
 
-def _caption(number: int, files: dict[str, str], text: str) -> list[str]:
-    """The Markdown lines of a figure: the PNG, then its caption with the vector graphics."""
-    return [f"![Figure {number}]({files['png']})", "",
-            f"*Figure {number}. {text}* Vector graphics: [SVG]({files['svg']}), [PDF]({files['pdf']})."]
-
-
 _PROFILE_CAPTION = (
     "Performance profile (Dolan & Moré 2002): for each configuration, the share of all postures it solved "
     "to the certified optimum (relative gap at most 1e-6) within τ times the fastest configuration's "
@@ -219,8 +213,8 @@ def _sections(comparison: Comparison, files: dict) -> list[tuple[str, list[str]]
          + markdown_table(["configuration", "postures", "success", "at optimum", "median gap", "largest gap",
                            "largest equilibrium residual (N·m)", "largest Hill residual (N)", "time (ms, SGM)",
                            "iterations (mean)"], rows)),
-        ("Performance profile", _caption(1, files["profile"], _PROFILE_CAPTION)),
-        ("Gaps to the certified optimum", _caption(2, files["gaps"], _GAPS_CAPTION)),
+        ("Performance profile", figure_caption(1, files["profile"], _PROFILE_CAPTION)),
+        ("Gaps to the certified optimum", figure_caption(2, files["gaps"], _GAPS_CAPTION)),
         ("Skipped", [f"- {name}: {why}" for name, why in comparison.skipped] or ["None."]),
     ]
 

@@ -24,7 +24,7 @@ import numpy as np
 
 from ..model.params import MUSCLES
 from ..studies.sweep import PERCENTILES, QUANTITIES, SweepTable, output_names, percentile_bands
-from .common import fmt, html_page, markdown, markdown_table, staged_folder
+from .common import figure_caption, fmt, html_page, markdown, markdown_table, staged_folder
 from .report import manifest
 from .style import FULL_WIDTH, MUSCLE_STYLE, figure_style, posture_layout, readable_axis, save_figure
 
@@ -272,12 +272,6 @@ def _figures(problem, table: SweepTable, bands: dict, sens: dict, nominal, folde
         return {key: save_figure(fig, folder, key) for key, fig in drawn.items()}
 
 
-def _caption(number: int, files: dict[str, str], text: str) -> list[str]:
-    """The Markdown lines of a figure: the PNG, then its caption with the vector graphics."""
-    return [f"![Figure {number}]({files['png']})", "",
-            f"*Figure {number}. {text}* Vector graphics: [SVG]({files['svg']}), [PDF]({files['pdf']})."]
-
-
 def _bands_caption(problem, table: SweepTable) -> str:
     """What the bands' figure shows, for this problem's postures."""
     S = len(table.index)
@@ -333,7 +327,7 @@ def _sections(problem, table, bands, count, rows, sens, files, run) -> list:
              "feasibility: a sample whose muscles cannot hold the load at a posture has no forces there and is "
              "left out of that posture's band"
              + (" (red ticks mark those postures)." if (~ok).any() else " (every sample had an answer here)."),
-             "", *_caption(1, files["bands"], _bands_caption(problem, table)), ""]
+             "", *figure_caption(1, files["bands"], _bands_caption(problem, table)), ""]
     header = ["posture", "samples"] + [f"F {m} (N)" for m in MUSCLES]
     body = [(k, int(count[k]), *(f"{fmt(bands['force_N'][2, k, i], 3)} [{fmt(bands['force_N'][0, k, i], 3)}, "
                                  f"{fmt(bands['force_N'][4, k, i], 3)}]" for i in range(len(MUSCLES))))
@@ -350,7 +344,7 @@ def _sections(problem, table, bands, count, rows, sens, files, run) -> list:
         f"(cost: the mean cost), over the {sens['count']} samples optimal at every posture; |ρ| above "
         f"{threshold:.2f} differs from 0 at the 5 % level. `sensitivity.csv` has every pair, also the largest "
         "|ρ| at a single posture and where.", "",
-        *_caption(2, files["sensitivity"], _sensitivity_caption(table, sens)), "",
+        *figure_caption(2, files["sensitivity"], _sensitivity_caption(table, sens)), "",
         "The three strongest parameters of each output:", ""]
         + markdown_table(["output", "parameters (ρ)"], strongest)))
     warnings = []
