@@ -181,9 +181,7 @@ def _with_given_arms(problem: Problem, source: str, arms) -> Problem:
         fault = arm_problem(table[:, k])
         if fault:
             raise ProblemError(source, f"arms[{name}]", fault)
-    problem = problem.with_arms(table)
-    return dataclasses.replace(problem, geometry=Geometry("arrays", source),
-                               warnings=posture_warnings(problem.theta, problem.params, problem.arms))
+    return dataclasses.replace(problem, geometry=Geometry("arrays", source)).with_arms(table)
 
 
 # --------------------------------------------------------------------------- validation

@@ -117,10 +117,13 @@ class Problem:
                                    arms=part(self.arms))
 
     def with_arms(self, arms: np.ndarray) -> Problem:
-        """The same problem with the tabulated moment arms ``arms`` (n, 13) m."""
+        """The same problem with the tabulated moment arms ``arms`` (n, 13) m (the warnings
+        are those of the postures with these arms)."""
         arms = np.array(arms, dtype=float)
         arms.setflags(write=False)
-        return dataclasses.replace(self, arms=posture_arms(self.theta, self.params, arms))
+        arms = posture_arms(self.theta, self.params, arms)
+        return dataclasses.replace(self, arms=arms,
+                                   warnings=posture_warnings(self.theta, self.params, arms) + self.geometry.warnings)
 
     def with_params(self, params: Parameters) -> Problem:
         """The same postures and load with the parameters ``params``: a ``moments`` load
