@@ -25,7 +25,7 @@ import numpy as np
 
 from .certificate.certify import GAP_TOLERANCE, CheckedAnswer, LowerBounds
 from .certificate.certify import certify as certify_answer
-from .certificate.check import BOUNDS_TOL, HILL_TOL_N, paper_cost, residuals
+from .certificate.check import onto_bounds, paper_cost, residuals
 from .certificate.identifiability import beta_intervals
 from .formulation.feasibility import diagnose_all
 from .methods import METHODS, PLANNED_METHODS, installed_qp_solvers
@@ -256,8 +256,8 @@ def _no_answer(k: int, diagnosis: dict | None, res, message: str) -> tuple[int, 
     if diagnosis is not None:
         return STATUSES.index(Status.INFEASIBLE), Diagnosis.from_json(diagnosis)
     failed = [name for name, v, tol in (("equilibrium", res.equilibrium_Nm[k], res.equilibrium_tol_Nm[k]),
-                                        ("Hill relation", res.hill_N[k], HILL_TOL_N),
-                                        ("bounds", res.bounds[k], BOUNDS_TOL)) if not (v <= tol)]
+                                        ("Hill relation", res.hill_N[k], res.hill_tol_N),
+                                        ("bounds", res.bounds[k], 0.0)) if not (v <= tol)]
     text = f"the returned point fails relaxfinger's checks: {', '.join(failed)}" + (f" ({message})" if message else "")
     return STATUSES.index(Status.FAILED), Diagnosis(kind=Status.FAILED.value, message=text, checks_failed=failed)
 
@@ -285,7 +285,7 @@ def _check_and_certify(problem: Problem, arms: np.ndarray, method: str, raw: Raw
     A cheaper point the certificate finds replaces the answer of a method that adopts
     it (:attr:`~relaxfinger.methods.Method.adopts_better`); a baseline keeps its own
     answer and its own gap."""
-    F, a, e, beta = (np.asarray(v, dtype=float) for v in (raw.force, raw.activation, raw.strain, raw.beta))
+    F, a, e, beta = onto_bounds(raw.force, raw.activation, raw.strain, raw.beta, problem.params)
     res = residuals(problem.theta, problem.mext, F, a, e, beta, problem.params, arms)
     out = _Checked(F, a, e, beta, res, res.passed(), np.full(problem.n, np.nan))
     if not (out.ok.any() and certify):

@@ -105,6 +105,31 @@ def length_change_m(strain, params) -> np.ndarray:
     return np.asarray(strain, dtype=float) * params.muscle_length
 
 
+#: The reproducibility contract (docs/contract.md, "Reproducibility"): on another machine,
+#: BLAS or thread count, a number of an answer (forces, activations, strains, β and their
+#: intervals, costs, lower bounds) may differ from the committed one by at most
+#: ``REPRODUCE_RTOL`` of its size plus ``REPRODUCE_ATOL`` in its own unit. Floating-point
+#: sums and products round differently with other SIMD kernels and BLAS blockings (about
+#: 1e-16 relative each); the alternation and the polish carry such differences to about
+#: 1e-12 of an answer, and a nearly silent muscle's force or a nearly free β (about 1e-12
+#: absolute) to the same order in absolute terms: the tolerances leave a factor of 100
+#: above both.
+REPRODUCE_RTOL = 1e-10
+REPRODUCE_ATOL = 1e-10
+
+
+def reproduces(committed, recomputed, rtol: float = REPRODUCE_RTOL, atol: float = REPRODUCE_ATOL) -> bool:
+    """Whether two numbers (or arrays of one shape) agree within the reproducibility
+    contract: |a − b| ≤ atol + rtol · max(|a|, |b|) element by element, NaN only where both
+    are NaN."""
+    a = np.asarray(committed, dtype=float)
+    b = np.asarray(recomputed, dtype=float)
+    both_nan = np.isnan(a) & np.isnan(b)
+    with np.errstate(invalid="ignore"):
+        close = np.abs(a - b) <= atol + rtol * np.maximum(np.abs(a), np.abs(b))
+    return bool(np.all(close | both_nan))
+
+
 #: The packages an answer and its report depend on, whose versions a result's
 #: ``environment`` and a report's manifest record (the same list in both).
 PACKAGES = ("relaxfinger", "numpy", "scipy", "cvxpy", "clarabel", "osqp", "highspy", "matplotlib", "casadi")
@@ -124,12 +149,40 @@ def package_versions() -> dict[str, str]:
     return versions
 
 
-def environment() -> dict[str, str]:
-    """Versions of Python and of the numerical packages the answer depends on, and the
-    machine: a result's ``environment``."""
+def environment() -> dict:
+    """Versions of Python and of the numerical packages the answer depends on, the
+    machine, and what its last digits depend on (:func:`numerics`): a result's
+    ``environment``."""
     import platform
 
-    return {"python": platform.python_version(), **package_versions(), "machine": platform.machine()}
+    return {"python": platform.python_version(), **package_versions(), "machine": platform.machine(),
+            "numerics": numerics()}
+
+
+#: The environment variables that choose numpy's SIMD kernels and the BLAS's kernel and threads.
+NUMERIC_VARIABLES = ("NPY_DISABLE_CPU_FEATURES", "NPY_ENABLE_CPU_FEATURES", "OPENBLAS_CORETYPE",
+                     "OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS")
+
+
+def numerics() -> dict:
+    """What the last digits of an answer depend on besides the versions (the
+    reproducibility contract, docs/contract.md): the CPU features numpy's kernels
+    dispatch on (``baseline``, and the optional ones ``found`` and ``not_found`` on this
+    CPU), every BLAS loaded in the process with its version, kernel (``architecture``) and
+    thread count (as threadpoolctl reports them), and the variables that choose them."""
+    import os
+
+    from numpy._core._multiarray_umath import __cpu_baseline__, __cpu_dispatch__, __cpu_features__
+    from threadpoolctl import threadpool_info
+
+    blas = [{"library": d.get("internal_api"), "version": d.get("version"), "architecture": d.get("architecture"),
+             "threads": d.get("num_threads"), "file": os.path.basename(d.get("filepath") or "")}
+            for d in threadpool_info() if d.get("user_api") == "blas"]
+    return {"cpu_baseline": list(__cpu_baseline__),
+            "cpu_found": [f for f in __cpu_dispatch__ if __cpu_features__.get(f)],
+            "cpu_not_found": [f for f in __cpu_dispatch__ if not __cpu_features__.get(f)],
+            "blas": blas, "cpu_count": os.cpu_count(),
+            "variables": {v: os.environ[v] for v in NUMERIC_VARIABLES if v in os.environ}}
 
 
 @dataclass(frozen=True)

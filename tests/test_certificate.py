@@ -142,28 +142,23 @@ def test_near_capacity_loads_are_certified_or_reported(near_capacity):
 
 @pytest.mark.slow
 def test_certificates_are_valid_against_slsqp_and_ipopt_multistart(near_capacity):
-    """No feasible point that 8-start SLSQP or IPOPT finds on 40 random and 60
-    near-capacity postures lies below the reported lower bound."""
-    methods = ["slsqp"]
-    try:
-        import casadi  # noqa: F401
-        methods.append("ipopt")
-    except ImportError:
-        pass
+    """No point that relaxfinger's checks accept, of those SLSQP and IPOPT reach from the
+    neutral start and 8 random ones on 40 random and 60 near-capacity postures, costs less
+    than the reported lower bound: the bound holds for every point within the checks'
+    tolerances, not only for exactly feasible ones, so the comparison allows nothing but
+    the rounding of the cost's sum."""
     random = random_problem(21, 40)
     cases = [(random, solve(random)), near_capacity]
     checked = 0
     for problem, result in cases:
         lbs = np.array([p.lower_bound for p in result.postures])
         assert np.all(np.isfinite(lbs))
-        for method in methods:
-            runs = solve(problem, method, Options(nlp=NlpOptions(starts=8, seed=3)), certify=False).multistart
-            for k, posture_runs in enumerate(runs):
-                for run in posture_runs:
-                    if run["feasible"] and np.isfinite(run["cost"]):
-                        checked += 1
-                        assert run["cost"] >= lbs[k] * (1 - 1e-12), (problem.name, method, k, run["cost"], lbs[k])
-    assert checked >= 400
+        for k in range(problem.n):
+            costs = _multistart_points(problem, k, starts=8, seed=3 + k)
+            checked += len(costs)
+            for cost in costs:
+                assert cost >= lbs[k] * (1 - 32 * np.finfo(float).eps), (problem.name, k, cost, lbs[k])
+    assert checked >= 900
 
 
 @pytest.mark.slow
@@ -173,7 +168,8 @@ def test_near_capacity_postures_close_at_the_dual_stage():
     There φ' grows without bound. With φ' of the model (a ≤ 1) the polish
     reaches the optimum itself — within 1e-9 of the capacity for some muscles — so the
     dual bound at its multipliers closes the gap: every posture is certified at the
-    dual stage, and no bound lies above a feasible point of 8-start SLSQP. (With the
+    dual stage (to within 1e-9 plus the share of the checks' tolerances), and no bound
+    lies above a feasible point of 8-start SLSQP. (With the
     interior branch's φ' beyond a = 1 these needed the refinement or the branch and
     bound.)"""
     whole = near_capacity_problem(5, 100, 0.99, 0.999)
@@ -183,12 +179,31 @@ def test_near_capacity_postures_close_at_the_dual_stage():
     for p in doc["postures"]:
         assert p["status"] == "optimal"
         assert p["certificate"]["closed_by"] == "dual" and p["certified_kkt"]
-        assert p["gap"] <= 1e-9
+        # The bound meets the cost but for the share of the checks' tolerances.
+        share = _tolerance_share(problem, p)
+        assert p["gap"] <= share + 1e-9 and share <= 1e-6, (p["index"], p["gap"], share)
     multistart = solve(problem, "slsqp", Options(nlp=NlpOptions(starts=8, seed=0)), certify=False).multistart
     for p, runs in zip(doc["postures"], multistart, strict=True):
         for run in runs:
             if run["feasible"]:
                 assert run["cost"] >= p["lower_bound"] * (1 - 1e-12)
+
+
+def _tolerance_share(problem, p) -> float:
+    """The share of a posture's cost by which points the checks accept may lie below the
+    exact optimum, as the bound allows for it (docs/model.md §8): τ Σ|λ_j| + Σ η_i w_i at
+    the answer's least-squares multipliers, over the cost."""
+    from relaxfinger.certificate.bounds import _costs, acceptance_slack, stationarity_multipliers
+    from relaxfinger.model.muscle import invert_force
+    from relaxfinger.model.params import BETA_MUSCLES, MUSCLES
+
+    k = p["index"]
+    F = np.array([[p["force_N"][m] for m in MUSCLES]])
+    beta = np.array([[np.nan if p["beta"][m] is None else p["beta"][m] for m in BETA_MUSCLES]])
+    AF, Aw = lifted_matrices(problem.moment_arms_m[k:k + 1], DEFAULT)
+    lam = stationarity_multipliers(AF, Aw, DEFAULT, F, beta, invert_force(F / DEFAULT.fmax).dphi)
+    slack = acceptance_slack(AF, Aw, problem.mext[k:k + 1], DEFAULT, lam, _costs(AF, Aw, DEFAULT, lam))
+    return float(slack[0]) / p["cost"]
 
 
 def test_branch_and_bound_finds_the_global_optimum_from_a_poor_local_one():
@@ -237,7 +252,7 @@ def _multistart_points(problem, k, starts: int, seed: int):
     """Costs of the points that relaxfinger's direct NLP (SLSQP, and IPOPT where CasADi is
     installed) reaches at posture k from the neutral start and ``starts`` random ones,
     kept where relaxfinger's independent checks (relaxfinger.certificate.check) pass them."""
-    from relaxfinger.certificate.check import paper_cost, residuals
+    from relaxfinger.certificate.check import onto_bounds, paper_cost, residuals
     from relaxfinger.formulation.direct_nlp import PostureNLP
     from relaxfinger.model.muscle import hill_force
 
@@ -259,8 +274,9 @@ def _multistart_points(problem, k, starts: int, seed: int):
             z, _ = run(z0)
             if not np.all(np.isfinite(z)):
                 continue
-            eps, act, beta = z[None, :6], z[None, 6:12], z[None, 12:]
-            F = hill_force(act, eps)
+            # As the pipeline does: a coordinate a hair outside its bound is moved onto it.
+            F, act, eps, beta = onto_bounds(hill_force(z[None, 6:12], z[None, :6]), z[None, 6:12], z[None, :6],
+                                            z[None, 12:], DEFAULT)
             if residuals(problem.theta[k:k + 1], problem.mext[k:k + 1], F, act, eps, beta, DEFAULT).passed()[0]:
                 costs.append(float(paper_cost(F, act, eps, DEFAULT)[0]))
     return costs
@@ -288,7 +304,8 @@ def test_certified_kkt_only_where_no_cheaper_feasible_point_exists():
         # The certificate's own search: a cheaper point it found, and its bound.
         if cert.get("improved"):
             assert cert["method_cost"] <= cost * (1 + 1e-9), (sel[k], cert["method_cost"], cost)
-        assert p["gap"] <= 1e-9, (sel[k], p["gap"])
+        share = _tolerance_share(problem, p)
+        assert p["gap"] <= share + 1e-9 and share <= 1e-6, (sel[k], p["gap"], share)
         others = _multistart_points(problem, k, starts=3, seed=k)
         found += len(others)
         assert cost <= min(others, default=np.inf) * (1 + 1e-9), (sel[k], cost, min(others))

@@ -34,6 +34,7 @@ import numpy as np
 from ..model.extensor import equilibrium_matrix
 from ..model.muscle import _z_derivatives, active_force_length, max_force_ratio, passive_force_length
 from ..model.params import BETA_COLUMNS, Parameters
+from .check import equilibrium_tolerance, hill_tolerance
 
 
 def quadratic_floor(params: Parameters, ratio: float = 1.0 + 3e-4, smallest: float = 1e-10) -> np.ndarray:
@@ -71,6 +72,39 @@ def _quadratic_floor(params: Parameters, ratio: float, smallest: float) -> np.nd
     return kappa * (1.0 - 1e-12)
 
 
+def acceptance_slack(AF, Aw, mext, params: Parameters, lam, c, box: Box | None = None) -> np.ndarray:
+    """How far below LB(λ) the cost of a point the checks accept can lie (n,). The checks
+    pass a point within its bounds exactly, whose joint moments balance the load to τ
+    (:func:`~relaxfinger.certificate.check.equilibrium_tolerance`) and whose forces lie
+    within η_i = :func:`~relaxfinger.certificate.check.hill_tolerance` / Fmax_i of the
+    Hill curve (docs/model.md §8). For such a point
+
+        cost ≥ LB(λ) − τ Σ_j |λ_j| − Σ_i η_i w_i,
+
+    where muscle i's window holds x = 0 at ε = 0 (the root, and the nodes at the foot of
+    a muscle's force range) w_i = 0 for c_i ≥ 0 and |c_i| + 4η_i for c_i < 0, elsewhere
+    the largest |2x + c_i| over its window [lo_i, hi_i]. τ carries a margin for the
+    rounding of the checks' moments. ``c`` (n, 6) the prices c_i(λ); ``box`` as in
+    :func:`exact_dual_bound`."""
+    lam = np.abs(np.asarray(lam, dtype=float))
+    cap = max_force_ratio(params)
+    fmax = params.fmax
+    eta = hill_tolerance(params) / fmax
+    box = Box() if box is None else box
+    lo = np.zeros_like(c) if box.lo is None else np.broadcast_to(np.asarray(box.lo, dtype=float), c.shape)
+    hi = np.broadcast_to(cap, c.shape) if box.hi is None else np.broadcast_to(np.asarray(box.hi, dtype=float), c.shape)
+    foot = lo <= 0.0
+    if box.eps_lo is not None:
+        foot = foot & (np.asarray(box.eps_lo, dtype=float) <= 0.0) & (np.asarray(box.eps_hi, dtype=float) >= 0.0)
+    w = np.where(foot, np.where(c >= 0.0, 0.0, 4.0 * eta - c),
+                 np.maximum(np.abs(2.0 * lo + c), np.abs(2.0 * hi + c)))
+    # The largest sum of moment magnitudes at a joint: the scale of the checks' rounding.
+    reach = (np.einsum("pjm,m->pj", np.abs(AF), fmax * cap)
+             + np.einsum("pjb,b->pj", np.abs(Aw), fmax[BETA_COLUMNS] * params.beta_max * cap[BETA_COLUMNS]))
+    tau = equilibrium_tolerance(mext) * (1.0 + 1e-9) + 64.0 * _ULP * reach.max(axis=1)
+    return tau * lam.sum(axis=1) + (eta * w).sum(axis=1)
+
+
 def dual_lower_bound(AF, Aw, mext, params: Parameters, lam, kappa=None) -> np.ndarray:
     """LB(λ) of the module doc for n postures: ``AF`` (n, 3, 6) and ``Aw`` (n, 3, 4) the
     lifted matrices (N·m per N), ``mext`` (n, 3) N·m, ``lam`` (n, 3) multipliers per unit
@@ -84,6 +118,7 @@ def dual_lower_bound(AF, Aw, mext, params: Parameters, lam, kappa=None) -> np.nd
     x = np.clip(-c / (2.0 * q), 0.0, cap)
     inner = q * x * x + c * x
     lb = np.einsum("pj,pj->p", lam, np.asarray(mext, dtype=float)) + inner.sum(axis=1)
+    lb = lb - acceptance_slack(AF, Aw, mext, params, lam, c)
     return np.where(np.all(np.isfinite(lam), axis=1), lb, -np.inf)
 
 
@@ -638,6 +673,6 @@ def exact_dual_bound(AF, Aw, mext, params: Parameters, lam, box: Box | None = No
     tol = np.maximum(rtol * rough / 6.0, 1e-300)[:, None] * np.ones((1, 6))
     q_lo, q_hi, x = inner_minimum(c, np.arange(6)[None, :] * np.ones((n, 1), dtype=int), params, box,
                                   tol=tol, eps_hint=eps_hint, search=DUAL_SEARCH)
-    lower = base + q_lo.sum(axis=1)
+    lower = base + q_lo.sum(axis=1) - acceptance_slack(AF, Aw, mext, params, lam, c, box)
     upper = base + q_hi.sum(axis=1)
     return np.where(good, lower, -np.inf), np.where(good, upper, np.inf), x

@@ -34,7 +34,7 @@ from ..model.muscle import hill_force, invert_force
 from ..model.params import BETA_COLUMNS
 from .bounds import dual_lower_bound, exact_dual_bound, quadratic_floor, stationarity_multipliers
 from .branch import GAP_TOLERANCE, MAX_NODES, KKTPoint, SearchLimits, branch_and_bound, root_boxes
-from .check import paper_cost, residuals
+from .check import onto_bounds, paper_cost, residuals
 
 __all__ = ["GAP_TOLERANCE", "MAX_NODES", "CheckedAnswer", "LowerBounds", "SearchLimits", "certify", "derive_once"]
 
@@ -213,7 +213,7 @@ class _Certification:
         nlp = PostureNLP(AF[p], Aw[p], mext[p], params)
         z, _ = nlp.solve(np.r_[np.nan_to_num(eps), np.nan_to_num(act), np.nan_to_num(bet)], 1e-14, 500)
         eps_r, act_r, beta_r = z[:6], z[6:12], z[12:]
-        F_r = hill_force(act_r, eps_r, params)
+        F_r, act_r, eps_r, beta_r = onto_bounds(hill_force(act_r, eps_r, params), act_r, eps_r, beta_r, params)
         arms = None if self.arms is None else self.arms[p:p + 1]
         res = residuals(theta[p:p + 1], mext[p:p + 1], F_r[None], act_r[None], eps_r[None], beta_r[None], params,
                         arms)

@@ -27,8 +27,23 @@ _I = {name: k for k, name in enumerate(MOMENT_ARMS)}
 #: absolute 1e-9 N·m alone would have allowed 2e-6 relative.
 EQUILIBRIUM_TOL_NM = 1e-12
 EQUILIBRIUM_RTOL = 1e-9
-HILL_TOL_N = 1e-8
+#: The Hill relation must hold to HILL_RTOL · min Fmax (N): relative to the muscles'
+#: strength, and tight, because a force the relation does not pay for in activation
+#: lowers the cost. The certificate's bound covers every point the checks accept, so
+#: this slack widens its gap by about HILL_RTOL · Σ|c_i| (docs/model.md §8): 1e-12 keeps
+#: that below 1e-8 of Table 2's cost, and is still 2,000 times what rounding leaves
+#: (every method's answer on the shipped problems is within 4e-15 N).
+HILL_RTOL = 1e-12
+#: How far outside its bounds (F ≥ 0 relative to Fmax, 0 ≤ a ≤ 1, |ε| ≤ ε_max, 0 ≤ β ≤
+#: β_max) a method's answer may come back: :func:`onto_bounds` moves such a coordinate onto
+#: its bound, and the checks then ask for the bounds exactly. So every point the checks
+#: pass lies in the model's box, which the certificate's bounds rely on (docs/model.md §8).
 BOUNDS_TOL = 1e-9
+
+
+def hill_tolerance(params: Parameters) -> float:
+    """The Hill residual (N) an answer may have: HILL_RTOL · min Fmax."""
+    return HILL_RTOL * float(np.min(params.fmax))
 
 
 def equilibrium_tolerance(mext) -> np.ndarray:
@@ -44,18 +59,46 @@ class Residuals:
     muscles + M_ext| (N·m), ``hill_N`` the largest |F − Fmax (a f(ε) + fp(ε))| (N),
     ``bounds`` the largest violation of 0 ≤ a ≤ 1, |ε| ≤ ε_max, 0 ≤ β ≤ β_max
     (dimensionless) and F ≥ 0 (relative to Fmax); ``equilibrium_tol_Nm`` what the
-    equilibrium residual may be (:func:`equilibrium_tolerance`)."""
+    equilibrium residual may be (:func:`equilibrium_tolerance`), ``hill_tol_N`` what the
+    Hill residual may be (:func:`hill_tolerance`); the bounds must hold exactly."""
 
     equilibrium_Nm: np.ndarray
     hill_N: np.ndarray
     bounds: np.ndarray
     equilibrium_tol_Nm: np.ndarray | float = EQUILIBRIUM_TOL_NM
+    hill_tol_N: float = HILL_RTOL * 9.0
 
     def passed(self) -> np.ndarray:
         """Where every check holds, per posture (n,)."""
-        ok = ((self.equilibrium_Nm <= self.equilibrium_tol_Nm) & (self.hill_N <= HILL_TOL_N)
-              & (self.bounds <= BOUNDS_TOL))
+        ok = (self.equilibrium_Nm <= self.equilibrium_tol_Nm) & (self.hill_N <= self.hill_tol_N) & (self.bounds <= 0.0)
         return ok & np.isfinite(self.equilibrium_Nm) & np.isfinite(self.hill_N) & np.isfinite(self.bounds)
+
+
+def onto_bounds(force, activation, strain, beta, params: Parameters, within: float = BOUNDS_TOL):
+    """The point an answer stands for: each force, activation, strain and β that lies
+    outside its bound by at most ``within`` (a force relative to its Fmax) moved onto the
+    bound; a larger violation is left for the checks to reject. A force a hair below 0
+    that the Hill relation gives (a slightly compressed passive muscle, a f(ε) + fp(ε) < 0)
+    becomes 0 with the activation that makes the relation give 0, so that the relation
+    still holds. Returns new arrays (force N, activation, strain, β), NaN kept."""
+    fmax, em, bmax = params.fmax, params.strain_max, params.beta_max
+    F = np.asarray(force, dtype=float)
+    a = _onto(np.asarray(activation, dtype=float), 0.0, 1.0, within)
+    e = _onto(np.asarray(strain, dtype=float), -em, em, within)
+    b = _onto(np.asarray(beta, dtype=float), 0.0, bmax, within)
+    up = (F < 0) & (F >= -within * fmax)
+    if np.any(up):
+        f, fp = active_force_length(e, params.ia), passive_force_length(e, params.passive_b1, params.passive_b2)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            a = np.where(up & (a * f + fp < 0), np.clip(-fp / f, 0.0, 1.0), a)
+        F = np.where(up, 0.0, F)
+    return F, a, e, b
+
+
+def _onto(v, lo, hi, within):
+    """``v`` with the values within ``within`` below ``lo`` or above ``hi`` moved onto them."""
+    v = np.where((v < lo) & (v >= lo - within), lo, v)
+    return np.where((v > hi) & (v <= hi + within), hi, v)
 
 
 def joint_moments(theta, force, beta, params: Parameters, arms=None) -> np.ndarray:
@@ -78,7 +121,8 @@ def joint_moments(theta, force, beta, params: Parameters, arms=None) -> np.ndarr
 def residuals(theta, mext, force, activation, strain, beta, params: Parameters, arms=None) -> Residuals:
     """Residuals of n answers (arrays with a leading posture axis), with the moment arms
     ``arms`` (n, 13) m where the geometry is tabulated. β of a muscle without force does
-    not matter; NaN there is allowed."""
+    not matter; NaN there is allowed. The bounds are measured exactly: an answer a hair
+    outside them is first moved onto them (:func:`onto_bounds`)."""
     F = np.asarray(force, dtype=float)
     a = np.asarray(activation, dtype=float)
     e = np.asarray(strain, dtype=float)
@@ -94,7 +138,8 @@ def residuals(theta, mext, force, activation, strain, beta, params: Parameters, 
     bv = np.maximum(-b, b - params.beta_max)
     viol = np.maximum(viol, np.max(np.where(with_force, bv, 0.0), axis=-1))
     return Residuals(equilibrium_Nm=eq, hill_N=hill, bounds=np.maximum(viol, 0.0),
-                     equilibrium_tol_Nm=np.broadcast_to(equilibrium_tolerance(mext), eq.shape))
+                     equilibrium_tol_Nm=np.broadcast_to(equilibrium_tolerance(mext), eq.shape),
+                     hill_tol_N=hill_tolerance(params))
 
 
 def paper_cost(force, activation, strain, params: Parameters) -> np.ndarray:

@@ -15,6 +15,7 @@ from pathlib import Path
 import numpy as np
 
 from ..io.problem import load_problem
+from ..results import numerics
 from ..studies.compare import AT_OPTIMUM, COLUMNS, SHIFT_S, Comparison
 from .common import figure_caption, fmt, html_page, manifest_versions, markdown, markdown_table, staged_folder
 from .style import FULL_WIDTH, MUSCLE_STYLE, figure_style, save_figure
@@ -232,7 +233,7 @@ def write_comparison(comparison: Comparison, out_dir, command_line=None) -> list
                "configurations": [c.label for c in comparison.configs],
                "skipped": [list(s) for s in comparison.skipped],
                "time_limit_s": comparison.time_limit, "command_line": command_line,
-               "versions": manifest_versions()}
+               "versions": manifest_versions(), "numerics": numerics()}
         (folder / "report.md").write_text(markdown(sections, man, _TITLE), encoding="utf-8")
         (folder / "report.html").write_text(html_page(sections, folder, man, _TITLE), encoding="utf-8")
         (folder / "summary.json").write_text(

@@ -32,6 +32,7 @@ import numpy as np
 from ..io.exports import answers, no_answer, write_exports
 from ..io.problem import index_runs
 from ..model.params import BETA_MUSCLES, JOINTS, MUSCLES, SOURCES
+from ..results import numerics
 from .beside import Beside, beside_figures, beside_section
 from .charts import (
     GAP_FLOOR,
@@ -84,6 +85,7 @@ def manifest(problem, result, input_path: Path | None, command_line: list[str] |
         "versions": manifest_versions(),
         "machine": {"platform": platform.platform(), "processor": platform.processor() or platform.machine(),
                     "cpu_count": os.cpu_count()},
+        "numerics": numerics(),
     }
 
 
