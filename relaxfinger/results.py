@@ -106,16 +106,25 @@ def length_change_m(strain, params) -> np.ndarray:
 
 
 #: The reproducibility contract (docs/contract.md, "Reproducibility"): on another machine,
-#: BLAS or thread count, a number of an answer (forces, activations, strains, β and their
-#: intervals, costs, lower bounds) may differ from the committed one by at most
-#: ``REPRODUCE_RTOL`` of its size plus ``REPRODUCE_ATOL`` in its own unit. Floating-point
-#: sums and products round differently with other SIMD kernels and BLAS blockings (about
-#: 1e-16 relative each); the alternation and the polish carry such differences to about
-#: 1e-12 of an answer, and a nearly silent muscle's force or a nearly free β (about 1e-12
-#: absolute) to the same order in absolute terms: the tolerances leave a factor of 100
-#: above both.
+#: BLAS or thread count, a number of an answer (forces, activations, strains, length
+#: changes, costs, lower bounds) may differ from the committed one by at most
+#: ``REPRODUCE_RTOL`` of its size plus ``REPRODUCE_ATOL`` in its own unit (N, N·m, or none),
+#: and a gap by ``REPRODUCE_ATOL``. Sums and products round differently with other SIMD
+#: kernels and BLAS blockings (about 1e-16 relative each); on the committed problems,
+#: solved by every method under a second numpy dispatch and OpenBLAS kernel, the answers
+#: moved by at most 7e-14 relative in a cost, 2e-15 in a bound, 2e-13 N in a force and
+#: 2e-12 in a pinned β (``python tools/answers.py --within``): the tolerances leave a
+#: factor of 50 or more.
 REPRODUCE_RTOL = 1e-10
 REPRODUCE_ATOL = 1e-10
+#: A β interval's ends are found by a search that stops within about 1e-10, and an end
+#: moved by 7e-11 between the two numerics: they reproduce within ``INTERVAL_ATOL``. A β
+#: is reproduced when it lies in its committed interval (so widened): where the interval
+#: is wide, every β in it is an equally good answer, and which one a method returns
+#: follows the rounding (a free β moved by 2e-5 between the two numerics).
+INTERVAL_ATOL = 1e-8
+#: The numbers of a posture that the contract covers, compared by :func:`reproduces`.
+REPRODUCED = ("force_N", "activation", "neural_activation", "strain", "length_change_m")
 
 
 def reproduces(committed, recomputed, rtol: float = REPRODUCE_RTOL, atol: float = REPRODUCE_ATOL) -> bool:
@@ -126,8 +135,51 @@ def reproduces(committed, recomputed, rtol: float = REPRODUCE_RTOL, atol: float 
     b = np.asarray(recomputed, dtype=float)
     both_nan = np.isnan(a) & np.isnan(b)
     with np.errstate(invalid="ignore"):
-        close = np.abs(a - b) <= atol + rtol * np.maximum(np.abs(a), np.abs(b))
+        close = (a == b) | (np.abs(a - b) <= atol + rtol * np.maximum(np.abs(a), np.abs(b)))
     return bool(np.all(close | both_nan))
+
+
+def posture_differences(committed: dict, recomputed: dict) -> list[str]:
+    """What of a recomputed posture of the result JSON the reproducibility contract does
+    not allow, against the committed one: another status; a force, activation, strain or
+    length change, the cost or the lower bound outside :func:`reproduces`; a gap more than
+    ``REPRODUCE_ATOL`` away; a β interval's end more than ``INTERVAL_ATOL`` away, or a β
+    outside its committed interval so widened. Empty when the posture reproduces.
+    Residuals, iterations and times are not covered."""
+    a, b = committed, recomputed
+    if a["status"] != b["status"]:
+        return [f"status {a['status']} vs {b['status']}"]
+    found = [f"{key} {a[key]!r} vs {b[key]!r}" for key in ("cost", "lower_bound")
+             if not reproduces(_number(a.get(key)), _number(b.get(key)))]
+    if not reproduces(_number(a.get("gap")), _number(b.get("gap")), rtol=0.0):
+        found.append(f"gap {a.get('gap')!r} vs {b.get('gap')!r}")
+    for key in REPRODUCED:
+        found += [f"{key}.{m} {v!r} vs {b[key].get(m)!r}" for m, v in (a.get(key) or {}).items()
+                  if not reproduces(_number(v), _number(b[key].get(m)))]
+    spans, others = a.get("beta_interval") or {}, b.get("beta_interval") or {}
+    for m, beta in (a.get("beta") or {}).items():
+        span, other, mine = _numbers(spans.get(m)), _numbers(others.get(m)), _number(b["beta"].get(m))
+        if not reproduces(span, other, 0.0, INTERVAL_ATOL):
+            found.append(f"beta_interval.{m} {spans.get(m)!r} vs {others.get(m)!r}")
+        if beta is None or np.isnan(mine):  # a muscle without force: β is not an answer
+            inside = beta is None and np.isnan(mine)
+        elif np.all(np.isfinite(span)):
+            inside = span[0] - INTERVAL_ATOL <= mine <= span[1] + INTERVAL_ATOL
+        else:  # no interval: β itself is compared
+            inside = reproduces(_number(beta), mine)
+        if not inside:
+            found.append(f"beta.{m} {mine!r} against {beta!r} in {spans.get(m)!r}")
+    return found
+
+
+def _numbers(span) -> np.ndarray:
+    """A β interval of the JSON as two numbers, NaN where absent."""
+    return np.array([np.nan, np.nan]) if span is None else np.array([_number(v) for v in span])
+
+
+def _number(value) -> float:
+    """A JSON number, with null as NaN."""
+    return np.nan if value is None else float(value)
 
 
 #: The packages an answer and its report depend on, whose versions a result's

@@ -19,6 +19,9 @@ from relaxfinger.model.muscle import active_force_length, invert_force, passive_
 from relaxfinger.model.params import DEFAULT, MUSCLES
 from relaxfinger.pipeline import solve
 
+# Numbers that could depend on the CPU, BLAS or thread count: CI runs these again as another machine.
+pytestmark = pytest.mark.machine
+
 ROOT = Path(__file__).resolve().parents[1]
 
 

@@ -23,6 +23,9 @@ from relaxfinger.model.muscle import max_force_ratio
 from relaxfinger.model.params import DEFAULT
 from relaxfinger.pipeline import solve
 
+# Numbers that could depend on the CPU, BLAS or thread count: CI runs these again as another machine.
+pytestmark = pytest.mark.machine
+
 ROOT = Path(__file__).resolve().parents[1]
 GAP = 1e-6
 
@@ -138,6 +141,34 @@ def test_near_capacity_loads_are_certified_or_reported(near_capacity):
             assert cert["closed_by"] in ("dual", "refinement", "branch and bound")
     closed = sum(p["gap"] <= GAP for p in doc["postures"])
     assert closed >= 0.95 * len(doc["postures"])
+
+
+@pytest.mark.parametrize("name", ["table2", "closing_opening"])
+def test_an_accepted_point_that_spends_the_tolerances_stays_above_the_bound(name):
+    """The cheapest use of the checks' slack, built by hand from the certified answer: every
+    force lowered by (1 − δ), so that the joint moments miss the load by 0.999 of the
+    equilibrium tolerance, and every activation lowered further until the Hill residual is
+    0.999 of its tolerance. The checks accept the point, it costs less than the answer (by
+    more than a bound of exactly feasible points left: ~1e-12), and not less than the
+    reported lower bound."""
+    from relaxfinger.certificate.check import equilibrium_tolerance, hill_tolerance, paper_cost, residuals
+    from relaxfinger.model.muscle import active_force_length, passive_force_length
+
+    problem = load_problem(ROOT / "problems" / f"{name}.toml")
+    params = problem.params
+    ps = solve(problem).postures
+    F, a, e, beta = (np.array([getattr(p, k) for p in ps]) for k in ("force_N", "activation", "strain", "beta"))
+    lower = np.array([p.lower_bound for p in ps])
+    delta = 0.999 * equilibrium_tolerance(problem.mext) / np.max(np.abs(problem.mext), axis=1)
+    F2 = F * (1.0 - delta)[:, None]
+    f, fp = active_force_length(e, params.ia), passive_force_length(e, params.passive_b1, params.passive_b2)
+    a2 = (F2 / params.fmax - fp - 0.999 * hill_tolerance(params) / params.fmax) / f
+    a2 = np.where(F2 > 0, np.clip(a2, 0.0, 1.0), a)  # a silent muscle keeps its activation
+    res = residuals(problem.theta, problem.mext, F2, a2, e, beta, params)
+    assert res.passed().all()
+    cost, spent = np.array([p.cost for p in ps]), paper_cost(F2, a2, e, params)
+    assert np.all((cost - spent) / cost > 1e-9)           # cheaper than the answer by far more than rounding
+    assert np.all(spent >= lower * (1 - 8 * np.finfo(float).eps)), np.max((lower - spent) / cost)
 
 
 @pytest.mark.slow

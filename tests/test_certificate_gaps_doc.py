@@ -17,7 +17,7 @@ from relaxfinger.model.params import DEFAULT, MUSCLES
 from relaxfinger.pipeline import solve
 
 # 500 near-capacity postures solved and certified once for the whole file (seconds).
-pytestmark = pytest.mark.slow
+pytestmark = [pytest.mark.slow, pytest.mark.machine]
 
 B = "benchmarks/README.md"
 M = "docs/method.md"

@@ -15,6 +15,9 @@ from relaxfinger.model.muscle import active_force_length, passive_force_length
 from relaxfinger.model.params import DEFAULT
 from relaxfinger.pipeline import solve
 
+# Numbers that could depend on the CPU, BLAS or thread count: CI runs these again as another machine.
+pytestmark = pytest.mark.machine
+
 ROOT = Path(__file__).resolve().parents[1]
 
 

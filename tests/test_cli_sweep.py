@@ -22,6 +22,7 @@ from relaxfinger.formulation.feasibility import largest_load
 from relaxfinger.io.problem import load_problem
 from relaxfinger.model.params import DEFAULT, MUSCLES
 from relaxfinger.pipeline import solve
+from relaxfinger.results import reproduces
 from relaxfinger.studies.sweep import rank_correlation
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -270,9 +271,11 @@ def test_rank_correlation_is_spearmans_with_ties_and_constant_columns():
     assert math.isclose(rank_correlation(x[:, :1], x[:, :1] ** 3)[0, 0], 1.0)
 
 
+@pytest.mark.machine
 def test_committed_sweeps_reproduce():
     """Samples of the committed sweeps (reports/regenerate.py SWEEPS), recomputed here
-    one by one: the same factors to the last digit, the same statuses and numbers."""
+    one by one: the same factors, statuses and numbers, within the reproducibility
+    contract (the factors are exp of a normal draw, whose last digit is the CPU's)."""
     import importlib.util
 
     from relaxfinger.studies.sweep import DEFAULT_VARY, QUANTITIES, parse_vary, solve_sample
@@ -295,13 +298,12 @@ def test_committed_sweeps_reproduce():
             committed = rows[index * problem.n:(index + 1) * problem.n]
             for k, row in enumerate(committed):
                 assert int(row["sample"]) == index and int(row["posture"]) == k
-                assert [repr(float(f)) for f in mine["factors"]] == [row[p] for p in summary["parameters"]]
+                assert reproduces([float(row[p]) for p in summary["parameters"]], mine["factors"]), (name, index)
                 assert row["status"] == mine["status"][k] == "optimal"
-                assert float(row["cost"]) == pytest.approx(mine["cost"][k], rel=1e-9)
+                assert reproduces(float(row["cost"]), mine["cost"][k]), (name, k)
                 for q in QUANTITIES:
                     for i, m in enumerate(MUSCLES):
-                        assert float(row[f"{q}.{m}"]) == pytest.approx(mine[q][k][i], rel=1e-8, abs=1e-12), \
-                            (name, k, q, m)
+                        assert reproduces(float(row[f"{q}.{m}"]), mine[q][k][i]), (name, k, q, m)
 
 
 @pytest.mark.slow

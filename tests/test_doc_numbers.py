@@ -2,7 +2,8 @@
 
 Each check finds a sentence or table of a Markdown file by its words, reads the numbers
 printed there, re-runs the command the document names (as the equivalent library call, in
-process) and compares, to the digits printed. If the code changes an answer or someone
+process) and compares, to the digits printed (and the reproducibility contract's relative
+tolerance, docs/contract.md). If the code changes an answer or someone
 edits a number, the check fails; if the sentence is reworded, the check fails too, and
 must be moved with it. Times depend on the machine and are not checked here; counts,
 costs, bounds and gaps do not.
@@ -29,6 +30,10 @@ from relaxfinger.model.muscle import hill_force, max_force_ratio
 from relaxfinger.model.params import BETA_MUSCLES, DEFAULT, MUSCLES
 from relaxfinger.pipeline import solve
 from relaxfinger.render.report import PAPER_TABLE2
+from relaxfinger.results import REPRODUCE_RTOL
+
+# Numbers that could depend on the CPU, BLAS or thread count: CI runs these again as another machine.
+pytestmark = pytest.mark.machine
 
 ROOT = Path(__file__).resolve().parents[1]
 PROBLEMS = ROOT / "problems"
@@ -74,7 +79,9 @@ def assert_printed(s: str, value: float, what: str = "") -> None:
     if v == 0 and "." not in s and "e" not in s:  # a bare "0": exactly zero
         assert abs(value) <= 1e-12, f"{what}: printed 0, computed {value!r}"
         return
-    assert abs(value - v) <= half * (1 + 1e-9), f"{what}: printed {s}, computed {value!r}"
+    # Half a unit of the last digit printed, widened by what another machine may change
+    # (the reproducibility contract): a value on the edge of rounding stays accepted.
+    assert abs(value - v) <= half * (1 + 1e-9) + REPRODUCE_RTOL * abs(value), f"{what}: printed {s}, computed {value!r}"
 
 
 def numbers(s: str) -> list[str]:
@@ -195,14 +202,17 @@ def test_table2_beta(t2):
 
 def test_table2_cost_bound_gap_and_residuals(t2, t2_slsqp):
     p, q = _posture(t2), _posture(t2_slsqp)
-    cost, bound, gap = find(T2, rf"Ours: ({_NUMBER}) \(the paper's cost.*?`lower_bound` is ({_NUMBER}) \(`gap` ({_NUMBER}), closed by the exact dual bound\)")
+    cost, bound, gap = find(T2, rf"Ours: ({_NUMBER}) \(the paper's cost.*?`lower_bound` is ({_NUMBER}) \(`gap` ({_NUMBER}), closed by the exact dual bound; the gap is what the checks' tolerances allow an accepted point to save")
     assert_printed(cost, p["cost"], "cost")
     assert_printed(bound, p["lower_bound"], "lower bound")
     assert_printed(gap, p["gap"], "gap")
     assert p["certificate"]["closed_by"] == "dual"
     (agree,) = find(T2, r"the same to (10⁻¹³) from both methods")
     assert rel(q["cost"], p["cost"]) <= printed(agree)[0]
-    assert p["residuals"]["equilibrium_Nm"] <= 1e-18 and p["residuals"]["hill_N"] <= 1e-18
+    # Rounding: within 64 units in the last place of the load's moments and of the forces.
+    moment_ulp = np.spacing(max(abs(m) for m in p["mext_Nm"].values()))
+    force_ulp = np.spacing(max(p["force_N"].values()))
+    assert p["residuals"]["equilibrium_Nm"] <= 64 * moment_ulp and p["residuals"]["hill_N"] <= 64 * force_ulp
     assert q["residuals"]["equilibrium_Nm"] <= 1e-15 and not q["certified_kkt"]
 
 
@@ -323,16 +333,19 @@ def test_table2_strains(t2):
 def test_table2_multistart(t2, t2_slsqp, table2):
     runs = t2_slsqp["multistart"][0]
     best = _posture(t2)["cost"]
-    n_opt, c_opt, n_high, c_high, pct, n_lu, c_lu = find(
-        T2, rf"`multistart` in the JSON: (\d+) converge to the certified optimum \(({_NUMBER})\); (\d+) converge, by SLSQP's own test, to a point of cost ({_NUMBER}), ({_NUMBER}) % higher; (\d+) converges to ({_NUMBER}); none stops at the iteration limit")
-    assert all(r["converged"] and r["success"] for r in runs) and len(runs) == 20
-    for n, c in ((n_opt, c_opt), (n_high, c_high), (n_lu, c_lu)):
-        v, half = printed(c)
-        assert sum(abs(r["cost"] - v) <= half for r in runs) == int(n), c
-    assert int(n_opt) + int(n_high) + int(n_lu) == len(runs)
+    c_opt, c_high, pct, c_lu = find(T2, rf"the certified optimum \(({_NUMBER})\), a point of cost ({_NUMBER}), ({_NUMBER}) % higher, that SLSQP's own test accepts as converged, and a third at ({_NUMBER})\.")
+    counts = find(T2, r"On the machine that wrote this page (\d+) runs reach the optimum, (\d+) the higher point and (\d+) the third")
+    assert len(runs) == 20 and sum(map(int, counts)) == len(runs)
+    # Every converged run ends at one of the three points, to the digits printed. How the
+    # starts split among them is decided near a saddle by the last digits of the
+    # arithmetic, which the page says may move a start or two: the counts get that room.
+    optima = [printed(c) for c in (c_opt, c_high, c_lu)]
+    ended = Counter(next(k for k, (v, half) in enumerate(optima) if abs(r["cost"] - v) <= half)
+                    for r in runs if r["converged"] and r["success"])
+    assert sum(ended.values()) >= len(runs) - 2
+    assert all(ended[k] >= 1 and abs(ended[k] - int(n)) <= 2 for k, n in enumerate(counts)), (ended, counts)
     assert_printed(c_opt, best)
-    worst_cost = max(r["cost"] for r in runs)
-    assert_printed(pct, 100 * (worst_cost / best - 1))
+    assert_printed(pct, 100 * (max(r["cost"] for r in runs if r["converged"]) / best - 1))
     distinct, worst = find(T2, rf"\(`multistart_summary`: (\d+) distinct optima, the worst ({_NUMBER}) % above the proven bound\)")
     s = t2_slsqp["multistart_summary"][0]
     assert s["distinct_optima"] == int(distinct)
@@ -343,18 +356,19 @@ def test_table2_multistart(t2, t2_slsqp, table2):
     points = []
     for _ in range(20):
         z, run = nlp.solve(nlp.random_start(rng), ftol=1e-12, maxiter=200)
-        points.append((run["cost"], hill_force(z[6:12], z[:6], table2.params), z[12:]))
+        if run["converged"]:
+            points.append((run["cost"], hill_force(z[6:12], z[:6], table2.params), z[12:]))
     b_ri_max, ui, edc, b_ui = find(T2, rf"RI silent\*\* with β_RI anywhere between 0 and ({_NUMBER}) \(UI ({_NUMBER}) N, EDC ({_NUMBER}) N, β_UI ({_NUMBER})\)")
-    high = [pt for pt in points if rel(pt[0], printed(c_high)[0]) < 1e-5]
-    assert len(high) == int(n_high)
-    assert all(abs(F[MUSCLES.index("RI")]) < 1e-6 for _, F, _ in high)
+    high = [pt for pt in points if rel(pt[0], optima[1][0]) < 1e-5]
+    assert high and all(abs(F[MUSCLES.index("RI")]) < 1e-9 for _, F, _ in high)  # silent: ~1e-16 N
     assert_printed(b_ri_max, max(z[BETA_MUSCLES.index("RI")] for _, _, z in high))
     assert_printed(ui, high[0][1][MUSCLES.index("UI")]), assert_printed(edc, high[0][1][MUSCLES.index("EDC")])
     assert_printed(b_ui, high[0][2][BETA_MUSCLES.index("UI")])
-    (b_lu,) = find(T2, rf"run has LU silent with β_LU = ({_NUMBER})")
-    lu = [pt for pt in points if rel(pt[0], printed(c_lu)[0]) < 1e-5]
-    assert len(lu) == int(n_lu) and abs(lu[0][1][MUSCLES.index("LU")]) < 1e-6
-    assert_printed(b_lu, lu[0][2][BETA_MUSCLES.index("LU")])
+    (b_lu,) = find(T2, rf"LU all but silent \(under a tenth of its force at the optimum\) with β_LU under ({_NUMBER}):")
+    lu = [pt for pt in points if rel(pt[0], optima[2][0]) < 1e-5]
+    optimum_lu = _posture(t2)["force_N"]["LU"]
+    assert lu and all(F[MUSCLES.index("LU")] < 0.1 * optimum_lu for _, F, _ in lu), (optimum_lu, lu)
+    assert all(z[BETA_MUSCLES.index("LU")] < float(b_lu) for _, _, z in lu)
 
 
 def test_table2_validate_warnings(table2):
@@ -609,9 +623,13 @@ def test_compare_slsqp_and_ipopt_findings(compare_data):
     lo, hi = find("docs/compare.md", r"at `ftol` 1e-8 it also fails\s+relaxfinger's equilibrium check on (\d+)–(\d+) %")
     fail = [100 * sum(r["success"] == "0" for r in _runs(runs, "slsqp", "1e-08", s)) / int(total) for s in ("warm", "cold")]
     assert round(min(fail)) == int(lo) and round(max(fail)) == int(hi)
-    find("docs/compare.md", r"still ends in a local optimum on three postures")
-    for start in ("warm", "cold"):
-        assert local(_runs(runs, "ipopt", "1e-12", start))[0] == 3
+    ip_warm, ip_cold = find("docs/compare.md", r"still ends in a local optimum\s+on (\d+) postures warm-started and (\d+) from cold starts")
+    for n_s, start in ((ip_warm, "warm"), (ip_cold, "cold")):
+        assert local(_runs(runs, "ipopt", "1e-12", start))[0] == int(n_s)
+    at_warm, at_cold = find("docs/compare.md", rf"finds the optimum more often \(({_NUMBER}) % warm-started, ({_NUMBER}) %\s+from cold starts at `tol` 1e-12\)")
+    for pct, start in ((at_warm, "warm"), (at_cold, "cold")):
+        rs = _runs(runs, "ipopt", "1e-12", start)
+        assert_printed(pct, 100 * sum(r["at_optimum"] == "1" for r in rs) / len(rs))
     (pct,) = find("docs/compare.md", r"at 1e-8 its residuals\s+fail the checks on about (\d+) %")
     fail = 100 * sum(r["success"] == "0" for r in _runs(runs, "ipopt", "1e-08", "warm")) / int(total)
     assert round(fail) == int(pct)

@@ -20,9 +20,10 @@ from relaxfinger.model.params import BETA_MUSCLES, MUSCLES
 from relaxfinger.pipeline import solve
 from relaxfinger.render.report import figures
 from relaxfinger.render.style import MUSCLE_STYLE, posture_layout
+from relaxfinger.results import reproduces
 
 #: Every test here renders reports of four problems (about 20 s): the fast loop leaves them out.
-pytestmark = pytest.mark.slow
+pytestmark = [pytest.mark.slow, pytest.mark.machine]
 
 ROOT = Path(__file__).resolve().parents[1]
 KEYS = ("muscles", "beta", "certificate")
@@ -158,21 +159,26 @@ def test_one_posture_is_bars_labelled_with_their_values(cases):
     case = cases["single"]
     q = case.doc["postures"][0]
     force_ax = case.figs["muscles"].axes[0]
-    assert [b.get_height() for b in force_ax.patches] == [q["force_N"][m] for m in MUSCLES]
+    assert reproduces([b.get_height() for b in force_ax.patches], [q["force_N"][m] for m in MUSCLES])
     assert [b.get_facecolor()[:3] for b in force_ax.patches] == [
         tuple(int(MUSCLE_STYLE[m]["color"][k:k + 2], 16) / 255 for k in (1, 3, 5)) for m in MUSCLES]
     silent = case.silent()
     assert silent == {"FDP", "FDS"}  # Table 2's posture: the flexors rest
     ticks = [t.get_text() for t in force_ax.get_xticklabels()]
     assert ticks == [m + ("\n(silent)" if m in silent else "") for m in MUSCLES]
-    values = [t.get_text() for t in force_ax.texts]
-    assert values == [f"{q['force_N'][m]:.3g}" for m in MUSCLES]
+    # Each bar's label is its value to three significant digits, read back as a number.
+    values = [float(t.get_text()) for t in force_ax.texts]
+    for v, m in zip(values, MUSCLES, strict=True):
+        f = q["force_N"][m]
+        half = 0.0 if f == 0 else 0.5 * 10.0 ** (np.floor(np.log10(abs(f))) - 2)  # half the third digit
+        assert abs(v - f) <= half * (1 + 1e-9), (m, v, f)
     # β: a bar per β muscle, the interval of all optimal β as an error bar on it.
     beta_ax = case.figs["beta"].axes[0]
-    assert [b.get_height() for b in beta_ax.patches] == [q["beta"][m] for m in BETA_MUSCLES]
+    assert reproduces([b.get_height() for b in beta_ax.patches], [q["beta"][m] for m in BETA_MUSCLES])
     segments = np.concatenate([c.get_segments() for c in beta_ax.collections])
     spans = sorted((float(s[:, 1].min()), float(s[:, 1].max())) for s in segments)
-    assert spans == sorted(tuple(q["beta_interval"][m]) for m in BETA_MUSCLES)
+    # The bar is drawn as β − (β − lo) … β + (hi − β): lo and hi to rounding, not to the bit.
+    assert reproduces(spans, sorted(tuple(q["beta_interval"][m]) for m in BETA_MUSCLES))
 
 
 def test_postures_that_are_no_motion_are_markers_without_lines(cases):

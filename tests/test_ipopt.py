@@ -21,6 +21,9 @@ from relaxfinger.methods.workspace import Workspace  # noqa: E402
 from relaxfinger.model.geometry import gravity_moments  # noqa: E402
 from relaxfinger.model.params import DEFAULT  # noqa: E402
 
+# Numbers that could depend on the CPU, BLAS or thread count: CI runs these again as another machine.
+pytestmark = pytest.mark.machine
+
 
 @pytest.fixture(scope="module", params=["gravity", "random"])
 def case(request):

@@ -6,6 +6,8 @@ from __future__ import annotations
 import csv
 import json
 import math
+import os
+import platform
 import tempfile
 import time
 from pathlib import Path
@@ -352,4 +354,50 @@ def test_package_versions_are_the_environments():
     versions = package_versions()
     assert versions["numpy"] == np.__version__ and versions["cvxpy"] == metadata.version("cvxpy")
     env = environment()
-    assert {k: env[k] for k in versions} == versions and set(env) == {"python", "machine", *versions}
+    assert {k: env[k] for k in versions} == versions and set(env) == {"python", "machine", "numerics", *versions}
+
+
+@pytest.mark.skipif(platform.machine().lower() not in ("x86_64", "amd64"), reason="x86-64's numpy dispatch")
+def test_numerics_record_what_the_last_digits_depend_on():
+    """A process started as a second machine (numpy's X86_V3/V4 kernels off, OpenBLAS's
+    Nehalem kernel, one thread) says so in ``environment()["numerics"]``."""
+    import subprocess
+    import sys
+
+    variables = {"NPY_DISABLE_CPU_FEATURES": "X86_V3 X86_V4", "OPENBLAS_CORETYPE": "Nehalem",
+                 "OPENBLAS_NUM_THREADS": "1"}
+    code = "import json; from relaxfinger.results import environment; print(json.dumps(environment()['numerics']))"
+    out = subprocess.run([sys.executable, "-c", code], env={**os.environ, **variables}, capture_output=True, text=True,
+                         check=True, cwd=Path(__file__).resolve().parents[1]).stdout
+    n = json.loads(out)
+    assert {k: n["variables"].get(k) for k in variables} == variables
+    assert not {"X86_V3", "X86_V4"} & set(n["cpu_found"]) and "X86_V2" in n["cpu_baseline"]
+    openblas = [b for b in n["blas"] if b["library"] == "openblas"]
+    assert openblas and all(b["threads"] == 1 and b["architecture"] == "Nehalem" for b in openblas)
+    assert n["cpu_count"] >= 1
+
+
+def test_posture_differences_follow_the_contract():
+    """A posture of the committed Table 2 report against itself changed by hand: inside
+    the tolerances nothing is listed; past them, exactly what moved."""
+    import copy
+
+    from relaxfinger.results import INTERVAL_ATOL, REPRODUCE_ATOL, REPRODUCE_RTOL, posture_differences
+
+    committed = json.loads((Path(__file__).resolve().parents[1] / "reports" / "table2" / "results.json")
+                           .read_text(encoding="utf-8"))["postures"][0]
+    assert posture_differences(committed, committed) == []
+    near = copy.deepcopy(committed)
+    near["force_N"]["EDC"] *= 1 + 0.5 * REPRODUCE_RTOL
+    near["cost"] += 0.5 * REPRODUCE_ATOL
+    near["gap"] += 0.5 * REPRODUCE_ATOL
+    near["beta_interval"]["UI"][1] += 0.5 * INTERVAL_ATOL
+    near["beta"]["UI"] = committed["beta_interval"]["UI"][0]  # another β of the interval
+    assert posture_differences(committed, near) == []
+    far = copy.deepcopy(committed)
+    far["force_N"]["EDC"] += 2 * (REPRODUCE_ATOL + REPRODUCE_RTOL * committed["force_N"]["EDC"])
+    far["gap"] += 2 * REPRODUCE_ATOL
+    far["beta"]["UI"] = committed["beta_interval"]["UI"][1] + 2 * INTERVAL_ATOL
+    found = posture_differences(committed, far)
+    assert [d.split()[0] for d in found] == ["gap", "force_N.EDC", "beta.UI"], found
+    assert posture_differences(committed, {**committed, "status": "failed"}) == ["status optimal vs failed"]

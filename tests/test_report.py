@@ -15,6 +15,7 @@ import pytest
 
 from relaxfinger.cli import main
 from relaxfinger.model.params import BETA_MUSCLES, MUSCLES
+from relaxfinger.results import posture_differences
 
 ROOT = Path(__file__).resolve().parents[1]
 TABLE2 = str(ROOT / "problems" / "table2.toml")
@@ -155,9 +156,11 @@ def test_bad_input_exits_2_and_writes_nothing(tmp_path, capsys):
 
 
 @pytest.mark.slow
+@pytest.mark.machine
 def test_committed_reports_regenerate_to_the_same_numbers(tmp_path):
     """reports/regenerate.py into a temporary folder: every number of each results.json
-    (forces, activations, strains, β, cost, lower bound) matches the committed one."""
+    (forces, activations, strains, β and their intervals, cost, lower bound, gap) matches
+    the committed one within the reproducibility contract."""
     import importlib.util
 
     spec = importlib.util.spec_from_file_location("regenerate", ROOT / "reports" / "regenerate.py")
@@ -173,15 +176,7 @@ def test_committed_reports_regenerate_to_the_same_numbers(tmp_path):
         old = json.loads((ROOT / "reports" / name / doc).read_text())
         assert len(new["postures"]) == len(old["postures"])
         for a, b in zip(new["postures"], old["postures"], strict=True):
-            assert a["status"] == b["status"]
-            for key in ("force_N", "activation", "strain", "beta"):
-                for m, v in b[key].items():
-                    if v is None:
-                        assert a[key][m] is None, (name, a["index"], key, m)
-                    else:
-                        assert a[key][m] == pytest.approx(v, rel=1e-8, abs=1e-12), (name, a["index"], key, m)
-            assert a["cost"] == pytest.approx(b["cost"], rel=1e-10)
-            assert a["lower_bound"] == pytest.approx(b["lower_bound"], rel=1e-8)
+            assert not posture_differences(b, a), (name, doc, a["index"], posture_differences(b, a)[:3])
         # The committed folder has the same files.
         assert sorted(p.name for p in (tmp_path / name).iterdir()) == sorted(
             p.name for p in (ROOT / "reports" / name).iterdir())

@@ -15,6 +15,9 @@ from relaxfinger.methods.workspace import Workspace
 from relaxfinger.model.geometry import gravity_moments
 from relaxfinger.model.params import DEFAULT
 
+# Numbers that could depend on the CPU, BLAS or thread count: CI runs these again as another machine.
+pytestmark = pytest.mark.machine
+
 
 def central_jacobian(fun, z, h=1e-7):
     cols = [(np.atleast_1d(fun(z + h * e)) - np.atleast_1d(fun(z - h * e))) / (2 * h) for e in np.eye(z.size)]

@@ -281,6 +281,7 @@ def test_lazy_postures_index_like_a_list(tmp_path):
     assert result.counts == _as_list(result).counts
 
 
+@pytest.mark.machine
 def test_committed_problem_is_one_chunk_and_its_answer_unchanged_by_the_columns():
     """closing_opening (300 postures) is one chunk; assembling it and listing its
     postures gives what the one-chunk document says."""

@@ -13,6 +13,9 @@ from pathlib import Path
 
 import pytest
 
+# Numbers that could depend on the CPU, BLAS or thread count: CI runs these again as another machine.
+pytestmark = pytest.mark.machine
+
 ROOT = Path(__file__).resolve().parents[1]
 SOURCE = ROOT / "docs" / "tutorial.md"
 NOTEBOOK = ROOT / "docs" / "tutorial.ipynb"
@@ -51,15 +54,36 @@ def printed(cell) -> str:
 
 def missing_lines(expected: list[str], text: str) -> list[str]:
     """The lines of ``expected`` that do not appear, in order, as whole lines of ``text``
-    (trailing spaces ignored); empty when every one does."""
+    (trailing spaces ignored; numbers as :func:`same_line` compares them); empty when
+    every one does."""
     lines = [line.rstrip() for line in text.splitlines()]
     at, missing = 0, []
     for want in expected:
-        try:
-            at = lines.index(want, at) + 1
-        except ValueError:
+        found = next((i for i in range(at, len(lines)) if same_line(want, lines[i])), None)
+        if found is None:
             missing.append(want)
+        else:
+            at = found + 1
     return missing
+
+
+_DECIMAL = re.compile(r"\d+\.\d+(?:e[-+]?\d+)?|\d+e[-+]?\d+")
+
+
+def same_line(want: str, got: str) -> bool:
+    """Whether a printed line is the expected one: the same words and integers, and each
+    decimal number within one unit of its last printed digit. Both are the same value
+    rounded to the same digits, and on another machine the value may differ in its last
+    bits (docs/contract.md#reproducibility), so a value on the edge of rounding may
+    print one unit away."""
+    if _DECIMAL.sub("#", want) != _DECIMAL.sub("#", got):
+        return False
+    for w, g in zip(_DECIMAL.findall(want), _DECIMAL.findall(got), strict=True):
+        mantissa, _, exp = w.partition("e")
+        unit = 10.0 ** ((int(exp) if exp else 0) - len(mantissa.partition(".")[2]))
+        if len(w) != len(g) or abs(float(w) - float(g)) > unit * (1 + 1e-9):  # another format, or too far
+            return False
+    return True
 
 
 def figure_cells(nb) -> list[int]:
@@ -95,6 +119,13 @@ def test_the_checks_catch_a_wrong_output_and_a_missing_figure():
     assert missing_lines(blocks[1][1], printed(nb.cells[0])) == ["b 3"]
     assert missing_lines(["b 2", "a 1"], "a 1\nb 2\n") == ["a 1"]  # out of order
     assert missing_lines(["a"], "a 1\n") == ["a"]                  # whole lines only
+    # Decimals within one unit of their last digit; words, integers and formats exactly.
+    assert missing_lines(["gap 0.4054094, 40 runs"], "gap 0.4054093, 40 runs\n") == []
+    assert missing_lines(["gap 0.4054094, 40 runs"], "gap 0.4054092, 40 runs\n") != []
+    assert missing_lines(["gap 0.4054094, 40 runs"], "gap 0.4054094, 41 runs\n") != []
+    assert missing_lines(["bound 2.794550e-06"], "bound 2.794551e-06\n") == []
+    assert missing_lines(["bound 2.794550e-06"], "bound 2.794550e-05\n") != []
+    assert missing_lines(["cost 0.27%"], "cost 0.270%\n") != []
     assert figure_cells(nb) == [0] and images(nb.cells[0]) == 0
 
 

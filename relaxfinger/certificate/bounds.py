@@ -73,8 +73,9 @@ def _quadratic_floor(params: Parameters, ratio: float, smallest: float) -> np.nd
 
 
 def acceptance_slack(AF, Aw, mext, params: Parameters, lam, c, box: Box | None = None) -> np.ndarray:
-    """How far below LB(λ) the cost of a point the checks accept can lie (n,). The checks
-    pass a point within its bounds exactly, whose joint moments balance the load to τ
+    """How far below LB(λ) the cost of a point the checks accept can lie (n,).
+
+    The checks pass a point within its bounds exactly, whose joint moments balance the load to τ
     (:func:`~relaxfinger.certificate.check.equilibrium_tolerance`) and whose forces lie
     within η_i = :func:`~relaxfinger.certificate.check.hill_tolerance` / Fmax_i of the
     Hill curve (docs/model.md §8). For such a point

@@ -65,8 +65,8 @@ class Residuals:
     equilibrium_Nm: np.ndarray
     hill_N: np.ndarray
     bounds: np.ndarray
-    equilibrium_tol_Nm: np.ndarray | float = EQUILIBRIUM_TOL_NM
-    hill_tol_N: float = HILL_RTOL * 9.0
+    equilibrium_tol_Nm: np.ndarray | float
+    hill_tol_N: float
 
     def passed(self) -> np.ndarray:
         """Where every check holds, per posture (n,)."""
