@@ -11,9 +11,11 @@ from __future__ import annotations
 
 import argparse
 import contextlib
+import errno
 import json
 import math
 import os
+import stat
 import sys
 from collections.abc import Callable, Iterator, Mapping
 from dataclasses import dataclass
@@ -42,6 +44,10 @@ class RunError(Exception):
 #: What a command writes, checked before any work: (argument, option, "folder" or "file").
 Output = tuple[str, str, str]
 
+#: What a command reads, which none of its outputs may be: (argument, what it is in a
+#: message, "problem" — a problem file, with the files it names — or "file").
+Input = tuple[str, str, str]
+
 
 @dataclass(frozen=True)
 class Command:
@@ -54,6 +60,10 @@ class Command:
     run: Callable[[argparse.Namespace], int]
     #: What the command writes, checked before any work.
     outputs: tuple[Output, ...] = ()
+    #: What the command reads: no output may be one of them.
+    inputs: tuple[Input, ...] = ()
+    #: The names (shell patterns) of the files the command writes into its output folder.
+    writes: tuple[str, ...] = ()
 
 
 # --------------------------------------------------------------------------- output helpers
@@ -66,21 +76,37 @@ def write_json(doc: Any, dest: str) -> None:
 
 
 def write_text(text: str, dest: str) -> None:
-    """Write ``text`` to the file ``dest``, or to stdout when ``dest`` is ``-``."""
+    """Write ``text`` to the file ``dest`` as every output is written (regular files
+    whole under a temporary name, the rest in place: :func:`relaxfinger.io.stream.destination`),
+    or to stdout when ``dest`` is ``-``."""
     if dest == "-":
         sys.stdout.write(text)
         sys.stdout.flush()
     else:
-        with open(dest, "w", encoding="utf-8") as fh:
-            fh.write(text)
+        from ..io.stream import write_file
+
+        write_file(dest, text)
 
 
 def _nearest_existing(path: Path) -> Path:
     """``path`` or its nearest ancestor that exists (the folder a new path is made in)."""
     path = Path(os.path.abspath(path))
-    while not path.exists() and path != path.parent:
+    while not _exists(path) and path != path.parent:
         path = path.parent
     return path
+
+
+def _exists(path) -> bool:
+    """Whether ``path`` exists (a name too long for the file system does not)."""
+    try:
+        os.stat(path)
+    except (FileNotFoundError, NotADirectoryError):
+        return False
+    except OSError as exc:
+        if exc.errno == errno.ENAMETOOLONG:
+            return False
+        raise
+    return True
 
 
 def _existing_base(folder: Path, option: str, given: str) -> Path:
@@ -102,53 +128,229 @@ def _probe_writable(folder: Path, option: str, given: str) -> None:
         raise CLIError(f"{option} {given}: cannot write in {folder} ({exc.strerror or exc})") from None
 
 
+def name_max(folder) -> int:
+    """The longest file name (bytes) the file system of ``folder`` takes."""
+    try:
+        return os.pathconf(folder, "PC_NAME_MAX")
+    except (OSError, ValueError):
+        return 255
+
+
+def check_names_fit(given: str, option: str, names, why: str = "", folder: str | None = None) -> None:
+    """Before any work: each of ``names``, to be made in ``folder`` (default: the folder
+    ``given``, the path in messages) or in its nearest existing ancestor, is no longer
+    than the file system allows."""
+    limit = name_max(_nearest_existing(Path(given if folder is None else folder)))
+    for name in names:
+        size = len(os.fsencode(name))
+        if size > limit:
+            shown = name if len(name) <= 60 else f"{name[:28]}…{name[-28:]}"
+            raise CLIError(f"{option} {given}: the name {shown} is {size} bytes long, more than the {limit} "
+                           f"the file system allows{why}")
+
+
 def check_output_folder(given: str, option: str = "--out") -> None:
     """Before any work: the folder ``given`` can be created (or exists) and written into,
     and so can its parent (the files are staged beside it and moved in at the end).
     Raises :class:`CLIError` naming the user's path."""
     out = Path(given)
-    if out.exists() and not out.is_dir():
+    if _exists(out) and not out.is_dir():
         raise CLIError(f"{option} {given}: exists and is not a directory")
-    _probe_writable(_existing_base(out.parent, option, given), option, given)
+    base = _existing_base(out.parent, option, given)
+    new = Path(os.path.abspath(out)).relative_to(_nearest_existing(out)).parts
+    check_names_fit(given, option, new)
+    _probe_writable(base, option, given)
     if out.is_dir():
         _probe_writable(out, option, given)
 
 
 def check_output_file(given: str | None, option: str) -> None:
     """Before any work: the file ``given`` (``-`` is standard output) can be written:
-    its folder exists and is writable, and it is not itself a folder."""
+    in place (a device, a pipe, a file descriptor's path) it opens for writing without
+    being truncated; else (a file, new or regular, or a symlink's target) its folder
+    exists and is writable, its name fits, and it is not itself a folder."""
     if given is None or given == "-":
         return
-    path = Path(given)
-    if path.is_dir():
+    from ..io.stream import destination
+
+    target, in_place = destination(given)
+    try:
+        mode = os.stat(target).st_mode if _exists(target) else None
+    except OSError as exc:  # e.g. a loop of symlinks
+        raise CLIError(f"{option} {given}: {exc.strerror or exc}") from None
+    if mode is not None and stat.S_ISDIR(mode):
         raise CLIError(f"{option} {given}: is a directory, expected a file name")
+    if in_place:
+        _probe_in_place(given, option, mode)
+        return
+    path = Path(target)
     parent = path.parent
-    if not parent.exists():
+    if not _exists(parent):
         _existing_base(parent, option, given)
         raise CLIError(f"{option} {given}: the folder {parent} does not exist")
     if not parent.is_dir():
         raise CLIError(f"{option} {given}: {parent} is not a directory")
-    if path.exists():
-        if not os.access(path, os.W_OK):
-            raise CLIError(f"{option} {given}: cannot write the file (permission denied or read-only)")
-    else:
-        _probe_writable(parent, option, given)
+    check_names_fit(given, option, [path.name], folder=str(parent))
+    if mode is not None:
+        try:
+            os.close(os.open(path, os.O_WRONLY | os.O_APPEND))
+        except OSError as exc:
+            raise CLIError(f"{option} {given}: cannot write the file ({exc.strerror or exc})") from None
+    _probe_writable(parent, option, given)
+
+
+def _probe_in_place(given: str, option: str, mode: int | None) -> None:
+    """Before any work: what is written in place (a device, a pipe, a path through
+    /proc) takes writing. A FIFO is not opened (that would wait for a reader, or end the
+    input of the one there); the rest is opened without truncation and written nothing,
+    which fails where it would fail (``/proc/version``)."""
+    what = {stat.S_ISSOCK: "a socket", stat.S_ISBLK: "a block device (a disk)"}
+    for test, name in what.items():
+        if mode is not None and test(mode):
+            raise CLIError(f"{option} {given}: is {name}; relaxfinger writes files, character devices and pipes")
+    if mode is not None and stat.S_ISFIFO(mode):
+        if not os.access(given, os.W_OK):
+            raise CLIError(f"{option} {given}: cannot write the pipe (permission denied)")
+        return
+    try:
+        fd = os.open(given, os.O_WRONLY | os.O_APPEND | os.O_NONBLOCK | os.O_NOCTTY)
+        try:
+            os.write(fd, b"")
+        finally:
+            os.close(fd)
+    except OSError as exc:
+        raise CLIError(f"{option} {given}: cannot write it ({exc.strerror or exc})") from None
 
 
 def check_outputs(args: argparse.Namespace, outputs: tuple[Output, ...]) -> None:
     """The one check of every command's outputs, before any work: each folder or file
-    it will write can be written (a mistake found at the end would lose the run)."""
-    for dest, option, kind in outputs:
-        given = getattr(args, dest, None)
-        if given is None:
+    it will write can be written (a mistake found at the end would lose the run),
+    standard output takes one of them at most, no two are the same file, and none is
+    one of the command's inputs (``args._inputs``; for a folder: none of the files it
+    writes there, ``args._writes``)."""
+    given: list[tuple[str, str, str]] = [(getattr(args, dest), option, kind) for dest, option, kind in outputs
+                                         if getattr(args, dest, None) is not None]
+    stdout = [option for value, option, kind in given if value == "-" and kind == "file"]
+    if len(stdout) > 1:
+        raise CLIError(f"{_and(stdout)} {'both' if len(stdout) == 2 else 'all'} write to stdout ('-'): "
+                       "it takes one output at most")
+    for value, option, kind in given:
+        (check_output_folder if kind == "folder" else check_output_file)(value, option)
+    _check_distinct(given)
+    inputs = list(_inputs(args))
+    for value, option, kind in given:
+        if kind == "folder":
+            _check_folder_inputs(value, option, inputs, getattr(args, "_writes", ()))
             continue
-        (check_output_folder if kind == "folder" else check_output_file)(given, option)
+        for path, what in inputs:
+            if _same_file(value, path):
+                raise CLIError(f"{option} {value}: is {what}, an input of the command; relaxfinger never writes "
+                               "over its inputs")
+
+
+def _and(names: list[str]) -> str:
+    return names[0] if len(names) == 1 else f"{', '.join(names[:-1])} and {names[-1]}"
+
+
+def _identity(path: str):
+    """What tells two spellings of one file apart from two files: the device and inode
+    of what exists (``-``: standard output's), else the resolved path; None for
+    ``/dev/null``, which takes any number of outputs."""
+    try:
+        st = os.fstat(1) if path == "-" else os.stat(path)
+    except OSError:
+        return ("new", os.path.realpath(path)) if path != "-" else ("stdout",)
+    null = os.stat(os.devnull)
+    if stat.S_ISCHR(st.st_mode) and st.st_rdev == null.st_rdev:  # /dev/null or a node of it
+        return None
+    return ("file", st.st_dev, st.st_ino)
+
+
+def _same_file(a: str, b: str) -> bool:
+    key = _identity(a)
+    return key is not None and key == _identity(b)
+
+
+def _check_distinct(given: list[tuple[str, str, str]]) -> None:
+    """No two outputs are the same file, however spelled (``./X``, a symlink, a hard link)."""
+    seen: dict[Any, tuple[str, str]] = {}
+    for value, option, _ in given:
+        key = _identity(value)
+        if key is None:
+            continue
+        if key in seen:
+            first, where = seen[key]
+            raise CLIError(f"{first} {where} and {option} {value} are the same file: each output needs its own")
+        seen[key] = (option, value)
+
+
+def _inputs(args: argparse.Namespace) -> Iterator[tuple[str, str]]:
+    """The files the command reads (path, what it is): its arguments, and the files a
+    problem file names (a .mot motion, a moment-arm table, OpenSim's files)."""
+    for dest, option, kind in getattr(args, "_inputs", ()):
+        value = getattr(args, dest, None)
+        for path in [] if value is None else value if isinstance(value, list) else [value]:
+            yield path, option
+            if kind == "problem":
+                for named, key in problem_files(path):
+                    yield named, f"{key} of {path}"
+
+
+def problem_files(path: str) -> list[tuple[str, str]]:
+    """The files the problem file ``path`` names, with their keys (none where it cannot
+    be read: loading it says why)."""
+    import tomllib
+
+    from ..io.geometry import GeometryError, split_geometry
+
+    try:
+        data = tomllib.loads(Path(path).read_text(encoding="utf-8"))
+    except (OSError, ValueError):
+        return []
+    base = Path(path).parent
+    files = []
+    mot = data.get("postures", {}).get("mot") if isinstance(data.get("postures"), dict) else None
+    if isinstance(mot, dict) and isinstance(mot.get("file"), str):
+        files.append((str(base / mot["file"]), "postures.mot.file"))
+    try:
+        _, spec = split_geometry(path, data.get("model"))
+    except GeometryError:
+        spec = None
+    if spec is not None and spec.kind == "table":
+        files.append((str(spec.base / spec.table), "model.moment_arms.table"))
+    if spec is not None and spec.kind == "opensim" and spec.files:
+        files += [(str(spec.base / f), f"model.moment_arms.opensim.{j}") for j, f in spec.files.items()]
+    return files
+
+
+def _check_folder_inputs(given: str, option: str, inputs: list[tuple[str, str]], writes) -> None:
+    """The files of the folder ``given`` that the command will write (by the names
+    ``writes``) are none of its inputs, and regular files or new (a symlink to one is
+    followed)."""
+    import fnmatch
+
+    if not os.path.isdir(given):
+        return
+    for name in sorted(os.listdir(given)):
+        if not any(fnmatch.fnmatchcase(name, pattern) for pattern in writes):
+            continue
+        there = os.path.join(given, name)
+        for path, what in inputs:
+            if _same_file(there, path):
+                raise CLIError(f"{option} {given}: it would write {name} over {path}, {what}, an input of the "
+                               "command; relaxfinger never writes over its inputs")
+        if os.path.exists(there) and not os.path.isfile(there):
+            raise CLIError(f"{option} {given}: {there} exists and is not a regular file (relaxfinger would "
+                           "write its own there)")
 
 
 def human_stream(args: argparse.Namespace) -> TextIO:
-    """Where human-readable text goes: stderr when a JSON document goes to stdout
-    (``--json -``), so stdout holds only the JSON; otherwise stdout."""
-    return sys.stderr if getattr(args, "json", None) == "-" else sys.stdout
+    """Where human-readable text goes: stderr when one of the command's outputs goes to
+    stdout (``--json -``, ``--csv -``, ``--json /dev/stdout``, …), so stdout holds only
+    that; otherwise stdout."""
+    given = [getattr(args, dest, None) for dest, _, kind in getattr(args, "_outputs", ()) if kind == "file"]
+    to_stdout = any(value == "-" or _same_file(value, "-") for value in given if value is not None)
+    return sys.stderr if to_stdout else sys.stdout
 
 
 def why_incomplete(result) -> str:
@@ -197,6 +399,10 @@ def solver_output_to_stderr() -> Iterator[None]:
 # --------------------------------------------------------------------------- arguments
 
 
+#: The problem file as an input of a command (with the files it names): no output may be one.
+PROBLEM_INPUT: Input = ("problem", "the problem file", "problem")
+
+
 def problem_argument(p: argparse.ArgumentParser) -> None:
     """The problem file, the first argument of every command but compare."""
     p.add_argument("problem", metavar="PROBLEM.toml", help="problem file (format: problems/README.md)")
@@ -211,6 +417,10 @@ def json_argument(p: argparse.ArgumentParser, what: str) -> None:
 
 #: The output of a command that writes a folder (``--out DIR``), checked before any work.
 OUT_FOLDER: Output = ("out", "--out", "folder")
+
+
+#: The figures a command writes into its folder (each as PNG, SVG and PDF).
+FIGURE_FILES = ("fig_*.png", "fig_*.svg", "fig_*.pdf")
 
 
 def out_folder_argument(p: argparse.ArgumentParser, what: str) -> None:
@@ -369,7 +579,7 @@ def build_parser(commands: Mapping[str, Command], only: str | None = None) -> ar
                            formatter_class=argparse.RawDescriptionHelpFormatter)
         if only is None or only == name:
             cmd.add_arguments(p)
-        p.set_defaults(_run=cmd.run, _parser=p, _outputs=cmd.outputs)
+        p.set_defaults(_run=cmd.run, _parser=p, _outputs=cmd.outputs, _inputs=cmd.inputs, _writes=cmd.writes)
     return parser
 
 

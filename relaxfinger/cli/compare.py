@@ -10,6 +10,7 @@ from pathlib import Path
 from ..io.problem import load_problem
 from .common import (
     EXIT_OK,
+    FIGURE_FILES,
     OUT_FOLDER,
     CLIError,
     Command,
@@ -100,4 +101,6 @@ COMMAND = Command(
     add_arguments=_compare_arguments,
     run=_run_compare,
     outputs=(OUT_FOLDER,),
+    inputs=(("problems", "a problem file compared", "problem"),),
+    writes=("runs.csv", "report.md", "report.html", "summary.json", "manifest.json", *FIGURE_FILES),
 )

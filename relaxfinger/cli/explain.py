@@ -3,17 +3,19 @@
 from __future__ import annotations
 
 import argparse
-import sys
 
 from ..io.problem import load_problem
 from .common import (
     EXIT_INCOMPLETE,
     EXIT_OK,
+    PROBLEM_INPUT,
     CLIError,
     Command,
     check_qp_solver,
+    human_stream,
     problem_argument,
     solver_output_to_stderr,
+    write_text,
 )
 
 _EXPLAIN_DESCRIPTION = """\
@@ -39,11 +41,12 @@ def _explain_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--posture", type=int, default=0, metavar="K", help="posture index (default 0)")
     p.add_argument("--qp-solver", default="CLARABEL", metavar="S", help="QP solver (default CLARABEL)")
     p.add_argument("--html", default=None, metavar="FILE",
-                   help="also write one self-contained HTML page (opens offline) with the text and captioned figures")
+                   help="also write one self-contained HTML page (opens offline) with the text and captioned "
+                        "figures; '-' writes it to standard output (the text then goes to standard error)")
 
 
 def _run_explain(args: argparse.Namespace) -> int:
-    from ..render.explain_page import write_explain_html
+    from ..render.explain_page import explain_html
     from ..studies.explain import explain
 
     problem = load_problem(args.problem)
@@ -52,9 +55,10 @@ def _run_explain(args: argparse.Namespace) -> int:
     check_qp_solver(args.qp_solver)
     with solver_output_to_stderr():
         text, facts = explain(problem, args.posture, args.qp_solver.upper())
-        if args.html:
-            write_explain_html(problem, args.posture, text, facts, args.html)
-    sys.stdout.write(text)
+        page = explain_html(problem, args.posture, text, facts) if args.html else None
+    if page is not None:  # after the numerical libraries' output is back on stderr: --html - is stdout
+        write_text(page, args.html)
+    human_stream(args).write(text)
     return EXIT_OK if facts["result"].all_optimal else EXIT_INCOMPLETE
 
 
@@ -64,4 +68,5 @@ COMMAND = Command(
     add_arguments=_explain_arguments,
     run=_run_explain,
     outputs=(("html", "--html", "file"),),
+    inputs=(PROBLEM_INPUT,),
 )

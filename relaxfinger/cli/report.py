@@ -6,13 +6,17 @@ import argparse
 import sys
 from pathlib import Path
 
+from ..io.exports import WIDE, storage_names
 from ..io.problem import load_problem
 from .common import (
     EXIT_INCOMPLETE,
     EXIT_OK,
+    FIGURE_FILES,
     OUT_FOLDER,
+    PROBLEM_INPUT,
     CLIError,
     Command,
+    check_names_fit,
     method_and_options,
     method_argument,
     out_folder_argument,
@@ -81,6 +85,8 @@ def _run_report(args: argparse.Namespace) -> int:
 
     problem = load_problem(args.problem)
     out = Path(args.out)
+    check_names_fit(args.out, "--out", storage_names(problem.name),
+                    " (an OpenSim Storage file of the report, named after the problem: shorten its name)")
     method, options = method_and_options(problem, args, {"qp_solver": args.qp_solver})
     if (args.emg is None) != (args.mvc is None):
         raise CLIError("--emg and --mvc go together: the recording and its MVC recording")
@@ -126,4 +132,8 @@ COMMAND = Command(
     add_arguments=_report_arguments,
     run=_run_report,
     outputs=(OUT_FOLDER,),
+    inputs=(PROBLEM_INPUT, ("beside", "the --beside problem file", "problem"), ("emg", "the --emg recording", "file"),
+            ("mvc", "the --mvc recording", "file")),
+    writes=("index.html", "report.md", "manifest.json", "results.json", "results_beside.json", "emg_comparison.json",
+            "results.csv", *(f"{stem}.csv" for stem, _, _ in WIDE), *storage_names("*"), *FIGURE_FILES),
 )

@@ -6,7 +6,6 @@ from __future__ import annotations
 import argparse
 import contextlib
 import math
-import sys
 from collections.abc import Callable
 from typing import Any, TextIO
 
@@ -14,6 +13,7 @@ from ..io.problem import load_problem
 from .common import (
     EXIT_INCOMPLETE,
     EXIT_OK,
+    PROBLEM_INPUT,
     SHOW_ALL_UP_TO,
     SHOW_HEAD,
     SHOW_TAIL,
@@ -94,7 +94,8 @@ def _solve_arguments(p: argparse.ArgumentParser) -> None:
     json_argument(p, "the result document (docs/contract.md)")
     p.add_argument("--csv", metavar="OUT", default=None,
                    help="write a tidy CSV (posture, muscle, quantity, value); '-' = stdout")
-    p.add_argument("--trace", metavar="FILE", default=None, help="write the alternating iteration trace as JSON")
+    p.add_argument("--trace", metavar="FILE", default=None,
+                   help="write the alternating iteration trace as JSON; '-' = stdout")
     p.add_argument("--no-certify", action="store_true",
                    help="skip the proven lower bound of each posture's optimum (lower_bound is then null)")
     quiet_argument(p, "no summary table and no progress bar")
@@ -116,24 +117,27 @@ def _run_solve(args: argparse.Namespace) -> int:
             raise CLIError(f"{name} must be positive, got {value}")
     if args.seed is not None and args.seed < 0:
         raise CLIError(f"--seed must be non-negative, got {args.seed}")
-    if sum(dest == "-" for dest in (args.json, args.csv) if dest) > 1:
-        raise CLIError("only one of --json and --csv can write to stdout")
     check_dask_options(args)
     method, options = method_and_options(problem, args, {
         "qp_solver": args.qp_solver, "tolerance": args.tolerance, "max_iterations": args.max_iterations,
         "starts": args.starts, "seed": args.seed})
     options.trace = bool(args.trace)
-    out = human_stream(args) if not (args.csv == "-") else sys.stderr
+    out = human_stream(args)
     qp = options.qp_solver.upper() if method == "alternating" else None
     # The document and the CSV are written chunk by chunk as the answers come (opened
     # before standard output is lent to the numerical libraries' chatter), by a process
     # of their own while the next chunk solves where the run has several.
     chunk_size = args.chunk_size or CHUNK_SIZE
     writers: list[Any] = []
-    if args.json:
-        writers.append(JsonWriter(args.json, document_head(problem.name, method, qp, problem.geometry.to_json())))
-    if args.csv:
-        writers.append(CsvWriter(args.csv))
+    try:
+        if args.json:
+            writers.append(JsonWriter(args.json, document_head(problem.name, method, qp, problem.geometry.to_json())))
+        if args.csv:
+            writers.append(CsvWriter(args.csv))
+    except BaseException:  # the one opened first leaves nothing behind
+        for w in writers:
+            w.discard()
+        raise
     writers = in_background(writers, len(chunk_bounds(problem.n, chunk_size)))
     with solver_output_to_stderr(), contextlib.ExitStack() as stack:
         try:
@@ -219,4 +223,5 @@ COMMAND = Command(
     add_arguments=_solve_arguments,
     run=_run_solve,
     outputs=(("json", "--json", "file"), ("csv", "--csv", "file"), ("trace", "--trace", "file")),
+    inputs=(PROBLEM_INPUT,),
 )

@@ -11,7 +11,9 @@ from ..io.problem import load_problem
 from .common import (
     EXIT_INCOMPLETE,
     EXIT_OK,
+    FIGURE_FILES,
     OUT_FOLDER,
+    PROBLEM_INPUT,
     PROG,
     CLIError,
     Command,
@@ -137,4 +139,7 @@ COMMAND = Command(
     add_arguments=_sweep_arguments,
     run=_run_sweep,
     outputs=(OUT_FOLDER,),
+    inputs=(PROBLEM_INPUT,),
+    writes=("samples.csv", "bands.csv", "sensitivity.csv", "summary.json", "manifest.json", "report.md", "index.html",
+            *FIGURE_FILES),
 )

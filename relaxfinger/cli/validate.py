@@ -9,6 +9,7 @@ from ..io.problem import Problem, load_problem
 from ..model.params import JOINTS, MOMENT_ARM_JOINT, MOMENT_ARMS
 from .common import (
     EXIT_OK,
+    PROBLEM_INPUT,
     SHOW_ALL_UP_TO,
     SHOW_HEAD,
     SHOW_TAIL,
@@ -114,4 +115,5 @@ COMMAND = Command(
     add_arguments=_validate_arguments,
     run=_run_validate,
     outputs=(("json", "--json", "file"),),
+    inputs=(PROBLEM_INPUT,),
 )

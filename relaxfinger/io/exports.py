@@ -78,6 +78,11 @@ def wide_csv(result, field: str, names) -> str:
     return buf.getvalue()
 
 
+def storage_names(name: str) -> list[str]:
+    """The names of the two OpenSim Storage files of the problem ``name``."""
+    return [f"{name}_StaticOptimization_{kind}.sto" for kind in ("force", "activation")]
+
+
 def write_exports(result, out_dir: Path, name: str, times=None) -> list[str]:
     """Write results.csv (tidy), the wide CSVs and the two .sto files into ``out_dir``
     (``times``: the motion's time of each posture, or None); returns the file names
@@ -89,9 +94,8 @@ def write_exports(result, out_dir: Path, name: str, times=None) -> list[str]:
     for stem, field, names in WIDE:
         (out_dir / f"{stem}.csv").write_text(wide_csv(result, field, names), encoding="utf-8")
         written.append(f"{stem}.csv")
-    for kind, field in (("force", "force_N"), ("activation", "activation")):
-        fname = f"{name}_StaticOptimization_{kind}.sto"
-        text = storage_text(f"{name}_StaticOptimization_{kind}", MUSCLES, answers(result, field), times=times)
+    for fname, field in zip(storage_names(name), ("force_N", "activation"), strict=True):
+        text = storage_text(fname.removesuffix(".sto"), MUSCLES, answers(result, field), times=times)
         (out_dir / fname).write_text(text, encoding="utf-8")
         written.append(fname)
     return written

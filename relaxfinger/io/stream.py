@@ -3,10 +3,12 @@ chunk (:func:`relaxfinger.pipeline.solve`'s ``on_chunk``), so a long trial reach
 disk as it is solved and never sits whole in memory as text or as dicts.
 
 The bytes are those of ``json.dumps(result.to_json(), indent=2)`` and of
-:meth:`~relaxfinger.results.SolveResult.to_csv`. A file is written beside its
-destination and moved there when complete: a run that stops half-way leaves no
-half-written document under the name given (standard output, ``-``, is written as the
-run goes).
+:meth:`~relaxfinger.results.SolveResult.to_csv`. A regular file is written beside its
+destination (beside a symlink's target) and moved there when complete: a run that stops
+half-way leaves no half-written document under the name given. Standard output (``-``),
+devices, pipes and file descriptors' paths (``/dev/fd/N``) are written in place as the
+run goes, never replaced (:func:`destination`; docs/contract.md, "Where relaxfinger
+writes").
 
 :func:`in_background` moves the writers of a run of several chunks into a process of
 their own (:class:`WriterProcess`), so a chunk is formatted and written on the other
@@ -14,9 +16,12 @@ core while the next one is solved."""
 
 from __future__ import annotations
 
+import contextlib
+import hashlib
 import json
 import os
 import signal
+import stat
 import sys
 from pathlib import Path
 
@@ -27,44 +32,132 @@ _SLOT = "\x00postures"
 
 
 class _Output:
-    """A text destination: a file written under a temporary name and moved into place
-    by :meth:`commit`, or standard output (``-``)."""
+    """A text destination (:func:`destination`): a regular file written under a
+    temporary name beside it (beside a symlink's target) and moved into place by
+    :meth:`commit`; a device, a pipe or a file descriptor's path written in place; or
+    standard output (``-``). An error names the destination as given, never the
+    temporary name."""
 
     def __init__(self, dest: str):
         self.dest = dest
+        self.tmp: Path | None = None
         if dest == "-":
-            self.fh, self.tmp = _stdout(), None
-        else:
-            path = Path(dest)
-            self.tmp = path.with_name(f".{path.name}.relaxfinger-partial")
-            self.fh = open(self.tmp, "w", encoding="utf-8")
+            self.fh, self.target = _stdout(), dest
+            return
+        self.target, in_place = destination(dest)
+        if not in_place:
+            self.tmp = Path(partial_name(self.target))
+        try:
+            self.fh = open(self.tmp or dest, "w", encoding="utf-8")
+        except OSError as exc:
+            raise _named(exc, dest) from None
 
     def write(self, text: str) -> None:
-        """Write one chunk's answers (a :class:`~relaxfinger.results.PostureColumns`)."""
-        self.fh.write(text)
+        """Write ``text`` after what was written."""
+        try:
+            self.fh.write(text)
+        except OSError as exc:
+            raise _named(exc, self.dest) from None
 
     def commit(self) -> None:
-        if self.tmp is None:
-            self.fh.flush()
-            if self.fh is not sys.stdout:
-                self.fh.close()
-            return
-        self.fh.close()
-        os.replace(self.tmp, self.dest)
+        """Complete the output: flush it, and move a file written under its temporary
+        name into place."""
+        try:
+            if self.tmp is None:
+                self.fh.flush()
+                if self.fh is not sys.stdout:
+                    self.fh.close()
+                return
+            self.fh.close()
+            os.replace(self.tmp, self.target)
+        except OSError as exc:
+            raise _named(exc, self.dest) from None
 
     def discard(self) -> None:
-        """Drop what was written (the destination is left as it was)."""
-        if self.tmp is not None:
-            self.fh.close()
-            self.tmp.unlink(missing_ok=True)
-        elif self.fh is not sys.stdout:
-            self.fh.close()
+        """Drop what was written (a file is left as it was; what went to a device or a
+        pipe is gone)."""
+        with contextlib.suppress(OSError):  # a full disk or a closed pipe: nothing more to keep
+            if self.tmp is not None:
+                self.fh.close()
+                self.tmp.unlink(missing_ok=True)
+            elif self.fh is not sys.stdout:
+                self.fh.close()
 
     @property
     def forkable(self) -> bool:
         """Whether a forked process can write here (not a standard output captured in
         this process, which has no file descriptor)."""
         return self.fh is not sys.stdout
+
+
+def write_file(dest: str, text: str) -> None:
+    """Write ``text`` whole to the file output ``dest`` as :class:`_Output` does (``-``:
+    standard output)."""
+    out = _Output(dest)
+    try:
+        out.write(text)
+        out.commit()
+    except BaseException:
+        out.discard()
+        raise
+
+
+def destination(given: str) -> tuple[str, bool]:
+    """Where the file output ``given`` is written, and whether in place. In place: what
+    exists and is not a regular file (``/dev/null``, a FIFO, a terminal) and what is
+    reached through ``/proc`` (``/dev/fd/N`` of a process substitution, ``/dev/stdout``):
+    they are never replaced. Else a regular file (or a new one) written beside itself
+    and renamed onto itself; for a symlink, onto its target, so the link stays."""
+    if _through_proc(given):
+        return given, True
+    try:
+        mode = os.stat(given).st_mode
+    except OSError:  # not there yet (or not reachable: opening it says why)
+        mode = None
+    if mode is not None and not stat.S_ISREG(mode):
+        return given, True
+    return (os.path.realpath(given) if os.path.islink(given) else given), False
+
+
+def _through_proc(given: str) -> bool:
+    """Whether ``given`` or a symlink it leads through lies in ``/proc`` (a file
+    descriptor's link or a file of the kernel's)."""
+    path = os.path.abspath(given)
+    for _ in range(40):  # the kernel's limit of links followed
+        try:
+            folder = os.path.realpath(os.path.dirname(path))
+            if folder == "/proc" or folder.startswith("/proc/"):
+                return True
+            path = os.path.join(folder, os.path.basename(path))
+            if not os.path.islink(path):
+                return False
+            path = os.path.join(folder, os.readlink(path))
+        except OSError:
+            return False
+    return False
+
+
+#: What ends the temporary name of a file written beside its destination.
+PARTIAL = ".relaxfinger-partial"
+
+
+def partial_name(target: str) -> str:
+    """The temporary name beside ``target``: ``.NAME.relaxfinger-partial``, or, where
+    that would be longer than the file system allows, a digest of the name instead."""
+    folder, name = os.path.split(target)
+    tmp = f".{name}{PARTIAL}"
+    try:
+        limit = os.pathconf(folder or ".", "PC_NAME_MAX")
+    except (OSError, ValueError):
+        limit = 255
+    if len(os.fsencode(tmp)) > limit:
+        tmp = f".{hashlib.sha256(os.fsencode(name)).hexdigest()[:16]}{PARTIAL}"
+    return os.path.join(folder, tmp)
+
+
+def _named(exc: OSError, dest: str) -> OSError:
+    """``exc`` naming the destination as the user gave it (not a temporary name)."""
+    return OSError(exc.errno, exc.strerror or str(exc), dest)
 
 
 def _stdout():
@@ -174,8 +267,9 @@ class WriterProcess:
         ctx = multiprocessing.get_context("fork")
         self.names = ", ".join(w.out.dest if w.out.dest != "-" else "standard output" for w in writers)
         self._tmp = [w.out.tmp for w in writers if w.out.tmp is not None]
-        self._left = ", ".join((["standard output holds an incomplete document"] if len(self._tmp) < len(writers)
-                                else []) + (["no file was written"] if self._tmp else []))
+        in_place = [w.out.dest if w.out.dest != "-" else "standard output" for w in writers if w.out.tmp is None]
+        self._left = ", ".join(([f"{' and '.join(in_place)} hold{'s' if len(in_place) == 1 else ''} an incomplete "
+                                 "document"] if in_place else []) + (["no file was written"] if self._tmp else []))
         chunks_in, self._chunks = ctx.Pipe(duplex=False)
         self._replies, replies_out = ctx.Pipe(duplex=False)
         self.process = ctx.Process(target=_serve, name="relaxfinger-writer", daemon=True,

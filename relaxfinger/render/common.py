@@ -13,6 +13,7 @@ import base64
 import contextlib
 import html
 import json
+import os
 import re
 import shutil
 import tempfile
@@ -155,8 +156,8 @@ def html_page(sections: list[Section], folder: Path, manifest_doc: dict, title: 
 @contextlib.contextmanager
 def staged_folder(out_dir, prefix: str = ".relaxfinger-report-") -> Iterator[Path]:
     """A temporary folder beside ``out_dir`` whose files are moved into ``out_dir``
-    (created; files of the same names replaced) when the block ends without an error,
-    so that a failed run leaves nothing half-written."""
+    (created; files of the same names replaced, a symlink's target in its place) when
+    the block ends without an error, so that a failed run leaves nothing half-written."""
     out_dir = Path(out_dir)
     try:
         out_dir.parent.mkdir(parents=True, exist_ok=True)
@@ -165,7 +166,8 @@ def staged_folder(out_dir, prefix: str = ".relaxfinger-report-") -> Iterator[Pat
             yield folder
             out_dir.mkdir(exist_ok=True)
             for f in sorted(folder.iterdir()):
-                shutil.move(str(f), str(out_dir / f.name))
+                dest = out_dir / f.name
+                shutil.move(str(f), os.path.realpath(dest) if dest.is_symlink() else str(dest))
     except OSError as exc:
         if prefix not in str(exc.filename or "") and exc.filename not in (str(out_dir), str(out_dir.parent)):
             raise

@@ -18,6 +18,7 @@ from pathlib import Path
 
 import numpy as np
 
+from ..io.stream import write_file
 from ..model.params import MUSCLES
 from ..studies.compare import AT_OPTIMUM
 from ..studies.explain import figure_data
@@ -205,9 +206,15 @@ def _page(problem, k: int, text: str, blocks: list[str]) -> str:
 
 
 def write_explain_html(problem, k: int, text: str, facts: dict, path) -> None:
-    """Write the page of posture ``k`` (``text`` and ``facts`` from
-    :func:`relaxfinger.studies.explain.explain`) to ``path``: one self-contained HTML
-    file, each figure a PNG with its caption and its SVG and PDF as embedded downloads."""
+    """Write :func:`explain_html` to the file ``path`` (as every output is written:
+    :func:`relaxfinger.io.stream.write_file`)."""
+    write_file(str(path), explain_html(problem, k, text, facts))
+
+
+def explain_html(problem, k: int, text: str, facts: dict) -> str:
+    """The page of posture ``k`` (``text`` and ``facts`` from
+    :func:`relaxfinger.studies.explain.explain`): one self-contained HTML file, each
+    figure a PNG with its caption and its SVG and PDF as embedded downloads."""
     data = figure_data(problem, k, facts)
     text_of = captions(data)
     titles = {"phi": "φ and its under-estimator", "merit": "merit per sweep", "multistart": "multistart landscape"}
@@ -222,4 +229,4 @@ def write_explain_html(problem, k: int, text: str, facts: dict, path) -> None:
             blocks.append(f"<h2>{html.escape(titles[key])}</h2><figure><img alt=\"{html.escape(titles[key])}\" "
                           f"src=\"data:image/png;base64,{raw['png']}\"><figcaption><em>Figure {number}. "
                           f"{html.escape(text_of[key])}</em> Vector graphics: {links}.</figcaption></figure>")
-    Path(path).write_text(_page(problem, k, text, blocks), encoding="utf-8")
+    return _page(problem, k, text, blocks)
