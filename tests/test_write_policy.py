@@ -82,11 +82,12 @@ def _read_in_thread(path_or_fd) -> tuple[threading.Thread, list[bytes]]:
     return thread, got
 
 
-def test_a_fifo_gets_the_whole_document_and_stays_a_fifo(tmp_path, capsys, problem):
+@pytest.mark.parametrize("chunks", [[], ["--chunk-size", "1"]], ids=["in process", "writer process"])
+def test_a_fifo_gets_the_whole_document_and_stays_a_fifo(tmp_path, capsys, problem, chunks):
     fifo = tmp_path / "result.fifo"
     os.mkfifo(fifo)
     thread, got = _read_in_thread(fifo)
-    code, _, err = run(capsys, "solve", problem, "--json", fifo, "--quiet")
+    code, _, err = run(capsys, "solve", problem, "--json", fifo, "--quiet", *chunks)
     thread.join(30)
     assert code == 0, err
     assert_document(got[0].decode())
@@ -276,16 +277,34 @@ def test_a_path_that_takes_no_writing_is_refused(capsys, problem, no_solve, give
 
 
 @pytest.mark.slow
-def test_the_declared_file_names_cover_what_a_report_writes(tmp_path, capsys, problem):
-    """The names an output folder is checked for are those the report writes; the
-    folder may be the problem file's own."""
+@pytest.mark.parametrize("command, argv", [
+    ("report", []),
+    ("sweep", ["--samples", "2", "--workers", "0"]),
+    ("compare", ["--methods", "alternating", "--qp-solvers", "CLARABEL", "--starts", "warm"]),
+])
+def test_the_declared_file_names_cover_what_a_folder_command_writes(tmp_path, capsys, problem, command, argv):
+    """The names an output folder is checked for are those the command writes; the
+    folder may be the problem file's own; a file there that is a symlink stays one, its
+    target written."""
     import fnmatch
 
     from relaxfinger.cli import COMMANDS
 
-    code, _, err = run(capsys, "report", problem, "--out", tmp_path, "--quiet")
+    (tmp_path / "kept").mkdir()
+    (tmp_path / "manifest.json").symlink_to(tmp_path / "kept" / "manifest.json")
+    code, _, err = run(capsys, command, problem, "--out", tmp_path, "--quiet", *argv)
     assert code == 0, err
-    written = sorted(set(os.listdir(tmp_path)) - {"three.toml"})
-    patterns = COMMANDS["report"].writes
+    assert (tmp_path / "manifest.json").is_symlink()
+    assert "command_line" in json.loads((tmp_path / "kept" / "manifest.json").read_text(encoding="utf-8"))
+    written = sorted(set(os.listdir(tmp_path)) - {"three.toml", "kept"})
+    patterns = COMMANDS[command].writes
     assert all(any(fnmatch.fnmatchcase(n, p) for p in patterns) for n in written), written
     assert (tmp_path / "three.toml").read_text(encoding="utf-8") == PROBLEM
+
+
+@pytest.mark.slow
+def test_the_explain_page_to_standard_output_sends_the_text_to_standard_error(capsys, problem):
+    code, out, err = run(capsys, "explain", problem, "--html", "-")
+    assert code == 0, err
+    assert out.startswith("<!DOCTYPE html>") and out.rstrip().endswith("</html>")
+    assert "certificate" in err.lower() and not Path("-").exists()
