@@ -80,13 +80,13 @@ def _report_arguments(p: argparse.ArgumentParser) -> None:
 
 
 def _run_report(args: argparse.Namespace) -> int:
-    from ..pipeline import solve
-    from ..render.report import write_report
-
     problem = load_problem(args.problem)
-    out = Path(args.out)
     check_names_fit(args.out, "--out", storage_names(problem.name),
                     " (an OpenSim Storage file of the report, named after the problem: shorten its name)")
+    from ..pipeline import solve  # after the checks: the report's imports take a while
+    from ..render.report import write_report
+
+    out = Path(args.out)
     method, options = method_and_options(problem, args, {"qp_solver": args.qp_solver})
     if (args.emg is None) != (args.mvc is None):
         raise CLIError("--emg and --mvc go together: the recording and its MVC recording")
