@@ -195,11 +195,16 @@ def test_standard_output_for_two_outputs_is_refused(capsys, problem, no_solve, o
 
 
 def test_standard_output_under_another_name_counts_as_standard_output(tmp_path, problem):
+    """A link of its own to /proc/self/fd/1 stands for /dev/stdout (which a failure of
+    this test would replace)."""
+    link = tmp_path / "stdout"
+    link.symlink_to("/proc/self/fd/1")
     with open(tmp_path / "out.txt", "w") as stdout:
         r = subprocess.run([sys.executable, "-m", "relaxfinger", "solve", str(problem), "--json", "-",
-                            "--csv", "/dev/stdout"], stdout=stdout, stderr=subprocess.PIPE, text=True, timeout=60)
+                            "--csv", str(link)], stdout=stdout, stderr=subprocess.PIPE, text=True, timeout=60)
     assert r.returncode == 2
-    assert "--json - and --csv /dev/stdout are the same file" in r.stderr
+    assert f"--json - and --csv {link} are the same file" in r.stderr
+    assert link.is_symlink()
     assert (tmp_path / "out.txt").read_text() == ""
 
 
