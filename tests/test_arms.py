@@ -264,12 +264,13 @@ def test_a_version_0_file_says_its_unit_in_its_text(tmp_path):
 
 
 @pytest.mark.parametrize("header, suffix, degrees", [
-    ("", ".mot", True), ("inDegrees=no\n", ".mot", True), ("", ".sto", False),
-    ("version=1\n", ".mot", False), ("version=1\ninDegrees=yes\n", ".sto", True),
+    ("", ".mot", True), ("", ".sto", False), ("version=1\n", ".mot", False),
+    ("version=1\ninDegrees=yes\n", ".sto", True), ("version=1\ninDegrees=y\n", ".sto", True),
 ])
 def test_the_unit_of_angles_is_taken_as_opensim_takes_it(tmp_path, header, suffix, degrees):
-    """Hand-written headers: a version-0 .mot (SIMM's) is in degrees whatever it says,
-    as OpenSim's Storage reader has it (checked against it where installed)."""
+    """Hand-written headers: a version-0 .mot (SIMM's) is in degrees, as OpenSim's
+    Storage reader has it (checked against it where installed); one that says
+    inDegrees=no contradicts itself and is refused (tests/test_storage_reader.py)."""
     path = tmp_path / f"motion{suffix}"
     path.write_text(f"motion\n{header}nRows=1\nnColumns=2\nendheader\ntime\tpip_flexion\n0\t30\n", encoding="utf-8")
     assert read_storage(path).in_degrees is degrees

@@ -419,3 +419,58 @@ def test_explain_keeps_myohands_arms(hand, tmp_path):
     assert one.moment_arms_m[IDX["UB/PIP"]] == p.arms[2, IDX["UB/PIP"]] < 0
     assert one.cost == pytest.approx(solve(p).postures[2].cost, rel=1e-9)
     assert "posture 2" in text
+
+
+# --------------------------------------------------------------------------- sources and the working folder
+
+
+def test_a_myohand_problem_leaves_no_log_in_the_working_folder(hand, tmp_path, monkeypatch, capfd):
+    """Loading the shipped problem (MyoHand built, its arms at 300 postures) and a
+    MuJoCo warning raised meanwhile: nothing printed, no MUJOCO_LOG.TXT where the user is."""
+    import mujoco
+
+    from relaxfinger.io.myohand import _quiet
+    from relaxfinger.io.problem import load_problem
+
+    monkeypatch.chdir(tmp_path)
+    assert load_problem(PROBLEM).n == 300
+    model = mujoco.MjModel.from_xml_string("<mujoco><worldbody><body><joint/><geom size='1'/></body></worldbody>"
+                                           "</mujoco>")
+    data = mujoco.MjData(model)
+    data.qpos[0] = np.nan
+    with _quiet(mujoco):
+        mujoco.mj_checkPos(model, data)  # a C-level warning: its default handler would write the log
+    assert data.warning[mujoco.mjtWarning.mjWARN_BADQPOS].number == 1
+    assert capfd.readouterr() == ("", "")
+    assert not list(tmp_path.iterdir())
+    assert not (ROOT / "MUJOCO_LOG.TXT").exists()  # none committed either
+
+
+def test_the_sources_cite_myohand_where_its_values_are_used(hand, tmp_path):
+    from relaxfinger.io.problem import load_problem
+    from relaxfinger.render.report import source_of
+
+    p = load_problem(PROBLEM)
+    cited = f"{hand.source}, the MyoSim model of Wang et al. 2022 in MyoSuite (Caggiano et al. 2022)"
+    assert source_of(p, "fmax") == f"{cited}: its actuators' maximal forces"
+    assert source_of(p, "moment_arms") == f"{cited}: its actuators' moment arms at each posture"
+    assert source_of(p, "l0").startswith("FDP, FDS: Brand et al. 1981")  # MyoHand brings no l0
+    path = _write(tmp_path, """
+        name = "m"
+        [postures]
+        angles = [[0.1, 0.2, 0.3]]
+        [model]
+        geometry = "myohand"
+        fmax = { LU = 12.0 }
+    """)
+    assert source_of(load_problem(path), "fmax") == f"the problem's own value ([model]) for LU; the others: {cited}: " \
+                                                    "its actuators' maximal forces"
+
+
+def test_the_committed_myohand_report_cites_myohand_not_chao():
+    md = (ROOT / "reports" / "myohand" / "report.md").read_text(encoding="utf-8")
+    sources = md[md.index("Sources:"):md.index("Joint angles")]
+    (fmax,) = [ln for ln in sources.splitlines() if ln.startswith("- `fmax`")]
+    (arms,) = [ln for ln in sources.splitlines() if ln.startswith("- `moment_arms`")]
+    assert "MyoHand (myo-sim" in fmax and "Chao" not in fmax
+    assert "MyoHand (myo-sim" in arms and "An et al." not in arms

@@ -206,3 +206,47 @@ def test_numbers_are_written_as_each_output_needs():
     assert fmt(2 / 3, 10, missing="") == "0.6666666667" and fmt(float("nan"), 10, missing="") == ""
     assert fmt(2 / 3, None, missing="") == "0.6666666666666666" and float(fmt(0.1 + 0.2, None)) == 0.1 + 0.2
     assert fmt(np.float64("nan"), None, missing="") == "" and fmt(7, 4) == "7"
+
+
+# --------------------------------------------------------------------------- the sources of this problem's values
+
+
+def _problem_with(tmp_path, model: str, extra: str = ""):
+    from relaxfinger.io.problem import load_problem
+
+    path = tmp_path / "p.toml"
+    path.write_text(f'name = "p"\n[postures]\nangles = [[0.1, 0.2, 0.3], [0.2, 0.3, 0.4]]\n[model]\n{model}\n{extra}',
+                    encoding="utf-8")
+    return load_problem(path)
+
+
+def test_the_sources_of_the_defaults_are_the_published_ones(tmp_path):
+    from relaxfinger.io.problem import load_problem
+    from relaxfinger.model.params import SOURCES
+    from relaxfinger.render.report import source_of
+
+    p = load_problem(TABLE2)
+    assert {k: source_of(p, k) for k in SOURCES} == dict(SOURCES)
+
+
+def test_the_sources_name_the_problems_own_values_and_its_table(tmp_path):
+    from relaxfinger.model.params import SOURCES
+    from relaxfinger.render.report import source_of
+
+    p = _problem_with(tmp_path, 'fmax = { LU = 12.0, RI = 100.0 }\ngravity = 9.81\npassive_b2 = 7.0\n'
+                                'segment_mass = { P3 = 0.005 }\n[model.moment_arms]\n"RI/MCP" = 0.005')
+    assert source_of(p, "fmax") == f"the problem's own values ([model]) for LU, RI; the others: {SOURCES['fmax']}"
+    assert source_of(p, "gravity") == "the problem's own value ([model])"
+    assert source_of(p, "passive") == SOURCES["passive"]  # b2 = 7 is the published value
+    assert source_of(p, "segment_mass") == f"the problem's own value ([model]) for P3; the others: " \
+                                           f"{SOURCES['segment_mass']}"
+    assert source_of(p, "moment_arms") == f"the problem's own value ([model]) for RI/MCP; the others: " \
+                                          f"{SOURCES['moment_arms']}"
+    # a table of moment arms: the table, not An et al.
+    from relaxfinger.model.params import MOMENT_ARMS
+
+    rows = "\n".join(",".join(["0.005"] * 13) for _ in range(2))
+    (tmp_path / "arms.csv").write_text(",".join(MOMENT_ARMS) + "\n" + rows + "\n", encoding="utf-8")
+    t = _problem_with(tmp_path, '[model.moment_arms]\ntable = "arms.csv"')
+    assert source_of(t, "moment_arms") == f"the table {tmp_path / 'arms.csv'}"
+    assert source_of(t, "fmax") == SOURCES["fmax"]

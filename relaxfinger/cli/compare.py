@@ -31,7 +31,10 @@ time_s column.
 
 QP solvers apply to the alternating method, tolerances to slsqp and ipopt (ftol / tol);
 starts: warm (each posture from the previous one) and cold. A known QP solver that is not
-installed, or ipopt without CasADi, is listed as skipped.
+installed, or ipopt without CasADi, is listed as skipped. Each method, QP solver,
+tolerance, start and problem file is given once (a repeat is an error: it would count
+its postures twice); problems that share a name are told apart by their paths. time_s is
+the time measured, of a failed run too; the summary counts a failure at --time-limit.
 
 examples:
   relaxfinger compare problems/bench/*.toml --out reports/compare
@@ -61,10 +64,13 @@ def _compare_arguments(p: argparse.ArgumentParser) -> None:
 def _run_compare(args: argparse.Namespace) -> int:
     from ..pipeline import UsageError
     from ..render.compare_report import write_comparison
-    from ..studies.compare import compare, configurations
+    from ..studies.compare import compare, configurations, problem_labels
 
-    for path in args.problems:
-        load_problem(path)  # bad input is reported before anything runs
+    names = [load_problem(path).name for path in args.problems]  # bad input is reported before anything runs
+    try:
+        problem_labels(args.problems, names)
+    except UsageError as exc:
+        raise CLIError(str(exc)) from None
     try:
         tolerances = [float(t) for t in _csv_list(args.tolerances)]
     except ValueError:

@@ -3,8 +3,8 @@
 * :func:`read_arms_csv`: a CSV table, a row per posture and a column per moment arm (m);
 * :func:`read_opensim_arms`: the ``<name>_MuscleAnalysis_MomentArm_<coordinate>.sto``
   files OpenSim's MuscleAnalysis writes (Delp et al. 2007; Seth et al. 2018), one per
-  joint, with the model's muscle (and sign) for each moment arm;
-* :func:`read_storage`: OpenSim's Storage format (.sto, .mot) itself.
+  joint, with the model's muscle (and sign) for each moment arm, read by
+  :func:`relaxfinger.io.storage.read_storage` (OpenSim's Storage format, .sto and .mot).
 
 Every message is one line naming the file and the column (and the row where it is a
 value); the readers raise :class:`relaxfinger.io.geometry.GeometryError`, which
@@ -15,14 +15,14 @@ from __future__ import annotations
 
 import csv
 from collections.abc import Mapping
-from dataclasses import dataclass
 from pathlib import Path
-from types import MappingProxyType
 
 import numpy as np
 
 from ..model.params import JOINTS, MOMENT_ARM_JOINT, MOMENT_ARMS
 from .geometry import GeometryError, arm_problem
+from .storage import Storage, StorageError, read_storage
+from .storage import read_text as _read_text
 
 __all__ = ["POSTURE_COLUMN", "TIME_TOLERANCE_S", "Storage", "StorageError", "read_storage", "read_arms_csv",
            "read_opensim_arms"]
@@ -35,19 +35,7 @@ POSTURE_COLUMN = "posture"
 TIME_TOLERANCE_S = 1e-6
 _TABLE_KEY = "model.moment_arms.table"
 _OPENSIM_KEY = "model.moment_arms.opensim"
-_ROW_KEYS = ("nRows", "nr", "datarows")  # the spellings OpenSim's Storage reader accepts
-_COLUMN_KEYS = ("nColumns", "nc", "datacolumns")
 _MAX_LISTED = 10
-
-
-def _read_text(path: Path) -> str:
-    """The file's text (UTF-8, an optional byte-order mark dropped); ValueError saying why not."""
-    try:
-        return Path(path).read_bytes().decode("utf-8-sig")
-    except OSError as exc:
-        raise ValueError(f"{Path(path).name}: cannot read ({exc.strerror or exc})") from None
-    except UnicodeDecodeError:
-        raise ValueError(f"{Path(path).name}: not UTF-8 text") from None
 
 
 def _listed(names) -> str:
@@ -164,161 +152,6 @@ def _check_posture_column(name: str, column: np.ndarray, rows: list[tuple[int, l
         r = int(bad[0])
         raise GeometryError(f"{name}: column {POSTURE_COLUMN}, row {r} (line {rows[r][0]}): {column[r]:g}, expected "
                             f"{r} (the rows are the problem's postures, in order, from 0)", _TABLE_KEY)
-
-
-# --------------------------------------------------------------------------- OpenSim Storage
-
-
-class StorageError(ValueError):
-    """An OpenSim Storage file is unusable; ``str(err)`` is one line starting with the
-    file's name."""
-
-
-@dataclass(frozen=True)
-class Storage:
-    """An OpenSim Storage file (.sto, .mot) as read by :func:`read_storage`.
-
-    ``name`` is the header's first line where it is not a ``key=value`` line (OpenSim
-    writes the table's name there); ``header`` the header's ``key=value`` lines as
-    written (e.g. ``version``, ``nRows``, ``nColumns``, ``inDegrees``,
-    ``OpenSimVersion``); ``labels`` the column labels (``time`` first, as OpenSim writes
-    them); ``data`` the (rows, columns) numbers, read-only; ``in_degrees`` whether the
-    file's rotational values are in degrees.
-    """
-
-    name: str
-    header: Mapping[str, str]
-    labels: tuple[str, ...]
-    data: np.ndarray
-    in_degrees: bool
-
-    def column(self, label: str) -> np.ndarray:
-        """The values (rows,) of the column ``label``; KeyError where there is none."""
-        try:
-            return self.data[:, self.labels.index(label)]
-        except ValueError:
-            raise KeyError(label) from None
-
-
-def read_storage(path: Path) -> Storage:
-    """Read an OpenSim Storage file (.sto, .mot) the way OpenSim writes it.
-
-    The header runs up to the line ``endheader``: the table's name on the first line,
-    ``key=value`` lines and free text (e.g. "Units are S.I. units ..."). OpenSim 4 writes
-    ``version=1`` (MuscleAnalysis, via ``Storage``; ``version=3`` with
-    ``OpenSimVersion=`` from its table adapters), OpenSim 3 may write no version line.
-    Then comes the line of column labels (tab-separated; whitespace-separated where it
-    holds no tab) and whitespace-separated rows of numbers (``nan`` allowed). The unit of
-    angles follows OpenSim's own reader: a .mot file without a version (OpenSim's
-    version 0, as SIMM wrote them) is in degrees; otherwise ``inDegrees=yes|no``, and in
-    a version-0 file without it the line "Angles are in degrees."; without either,
-    radians.
-
-    Parameters
-    ----------
-    path : Path
-        The file.
-
-    Returns
-    -------
-    Storage
-        The header, the labels and the numbers.
-
-    Raises
-    ------
-    StorageError
-        One line starting with the file's name: unreadable; not a Storage file (no
-        ``endheader``); no column line; a label empty or twice; a row of another length
-        than the labels or with a value that is not a number; ``nRows`` or ``nColumns``
-        in the header disagreeing with the data.
-    """
-    fname = Path(path).name
-    try:
-        lines = _read_text(path).splitlines()
-    except ValueError as exc:
-        raise StorageError(str(exc)) from None
-    end = next((i for i, ln in enumerate(lines) if ln.strip().lower() == "endheader"), None)
-    if end is None:
-        raise StorageError(f"{fname}: no 'endheader' line (not an OpenSim Storage file: .sto/.mot)")
-    name, header, text = _storage_header(lines[:end])
-    in_degrees = _in_degrees(header, text, Path(path).suffix.lower() == ".mot")
-    body = [(i, ln) for i, ln in enumerate(lines[end + 1:], end + 2) if ln.strip()]
-    if not body:
-        raise StorageError(f"{fname}: no column labels after 'endheader'")
-    label_line = body[0][1]
-    labels = tuple(s.strip() for s in (label_line.rstrip("\t\r ").split("\t") if "\t" in label_line
-                                       else label_line.split()))
-    _check_labels(fname, labels)
-    data = _storage_rows(fname, labels, body[1:])
-    _check_counts(fname, header, data.shape)
-    data.setflags(write=False)
-    return Storage(name, MappingProxyType(header), labels, data, in_degrees)
-
-
-def _storage_header(lines: list[str]) -> tuple[str, dict[str, str], list[str]]:
-    """(name, key=value pairs, free text lines) of the header lines before ``endheader``."""
-    name = ""
-    header: dict[str, str] = {}
-    text = []
-    for k, ln in enumerate(lines):
-        s = ln.strip()
-        if "=" in s:
-            key, value = s.split("=", 1)
-            header[key.strip()] = value.strip()
-        elif k == 0:
-            name = s
-        elif s:
-            text.append(s)
-    return name, header, text
-
-
-def _in_degrees(header: Mapping[str, str], text: list[str], mot: bool) -> bool:
-    """The unit of angles as OpenSim's Storage reader takes it."""
-    version_0 = header.get("version", "0").strip() in ("", "0")
-    if version_0 and mot:
-        return True  # OpenSim: version-0 motion files (SIMM's) are in degrees, whatever they say
-    for key, value in header.items():
-        if key.lower() == "indegrees":
-            return value.lower() in ("yes", "y")
-    # OpenSim's version-0 files say it in their description.
-    return version_0 and "Angles are in degrees." in text
-
-
-def _check_labels(fname: str, labels: tuple[str, ...]) -> None:
-    for j, label in enumerate(labels):
-        if not label:
-            raise StorageError(f"{fname}: column {j + 1} of the column line has no label")
-        if label in labels[:j]:
-            raise StorageError(f"{fname}: column {label}: twice in the column line")
-
-
-def _storage_rows(fname: str, labels: tuple[str, ...], rows: list[tuple[int, str]]) -> np.ndarray:
-    data = np.empty((len(rows), len(labels)))
-    for r, (line, text) in enumerate(rows):
-        fields = text.split()
-        if len(fields) != len(labels):
-            raise StorageError(f"{fname}: row {r} (line {line}): {len(fields)} values, the column line names "
-                               f"{len(labels)} columns")
-        for j, field in enumerate(fields):
-            try:
-                data[r, j] = float(field)
-            except ValueError:
-                raise StorageError(f"{fname}: column {labels[j]}, row {r} (line {line}): {field!r} is not a number"
-                                   ) from None
-    return data
-
-
-def _check_counts(fname: str, header: Mapping[str, str], shape: tuple[int, ...]) -> None:
-    for keys, found, what in ((_ROW_KEYS, shape[0], "data rows"), (_COLUMN_KEYS, shape[1], "columns")):
-        for key in keys:
-            if key not in header:
-                continue
-            try:
-                said = int(header[key])
-            except ValueError:
-                raise StorageError(f"{fname}: {key}={header[key]} in the header is not a whole number") from None
-            if said != found:
-                raise StorageError(f"{fname}: {key}={said} in the header, but the file has {found} {what}")
 
 
 # --------------------------------------------------------------------------- OpenSim moment arms

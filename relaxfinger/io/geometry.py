@@ -159,7 +159,8 @@ def read_geometry(spec: GeometrySpec | None, theta: np.ndarray, times: np.ndarra
         from .myohand import myohand_geometry
 
         arms, fmax, source, warnings = myohand_geometry(theta)
-        return GeometryData(_frozen(arms), Geometry("myohand", source, source, tuple(warnings)), _frozen(fmax))
+        geometry = Geometry("myohand", source, source, tuple(warnings), tuple(map(float, fmax)))
+        return GeometryData(_frozen(arms), geometry, _frozen(fmax))
     from .arms import read_arms_csv, read_opensim_arms
 
     if spec.kind == "table":

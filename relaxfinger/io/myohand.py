@@ -11,6 +11,7 @@ model files come from the optional extra ``myo`` (``pip install "relaxfinger[myo
 from __future__ import annotations
 
 import contextlib
+import threading
 import warnings
 from collections.abc import Iterator, Mapping
 from types import MappingProxyType
@@ -22,9 +23,11 @@ from ..model.params import JOINTS, MOMENT_ARM_JOINT, MOMENT_ARMS, MUSCLES
 from ..model.problem import index_runs
 from .geometry import MAX_ARM_M, GeometryError
 
-__all__ = ["MYOHAND_MAP", "MYOHAND_JOINTS", "MYOHAND_ABDUCTION", "MYOHAND_MUSCLES", "RANGE_SLACK_RAD", "MyoHand",
-           "middle_finger_model", "myohand_geometry", "sign_warnings"]
+__all__ = ["MYOHAND_CITATION", "MYOHAND_MAP", "MYOHAND_JOINTS", "MYOHAND_ABDUCTION", "MYOHAND_MUSCLES",
+           "RANGE_SLACK_RAD", "MyoHand", "middle_finger_model", "myohand_geometry", "sign_warnings"]
 
+#: Whose model MyoHand is, as the report's sources cite it (docs/models.md).
+MYOHAND_CITATION = "the MyoSim model of Wang et al. 2022 in MyoSuite (Caggiano et al. 2022)"
 #: relaxfinger's moment arm -> (MyoHand's actuator, sign): the arm is ``sign`` times the
 #: actuator's moment arm about the arm's joint (:data:`~relaxfinger.model.params.MOMENT_ARM_JOINT`).
 #: MuJoCo's arms are negative where they flex; relaxfinger's flexor arms are positive
@@ -99,19 +102,37 @@ def _path_bodies(mujoco: Any, model: Any) -> set[str]:
     return names
 
 
+#: One build or evaluation of MyoHand at a time holds MuJoCo's process-wide warning
+#: handler, so that two threads cannot restore each other's handler too early.
+_HANDLER_LOCK = threading.RLock()
+
+
 @contextlib.contextmanager
-def _quiet_compile(mujoco: Any) -> Iterator[None]:
-    """Silence what composing MyoHand prints: the Python UserWarning about the empty
-    prefix, and MuJoCo's C-level warning handler, which prints to stderr and appends to
-    a MUJOCO_LOG.TXT in the working directory. The handler before is restored."""
-    before = mujoco.get_mju_user_warning()
-    mujoco.set_mju_user_warning(lambda message: None)
-    try:
-        with warnings.catch_warnings():
-            warnings.filterwarnings("ignore", message=_EMPTY_PREFIX)
-            yield
-    finally:
-        mujoco.set_mju_user_warning(before)
+def _quiet(mujoco: Any) -> Iterator[None]:
+    """Keep MuJoCo's messages out of the user's terminal and folder: composing MyoHand
+    gives a Python UserWarning about the empty prefix, and MuJoCo's default log handler
+    prints each C-level warning or error to stderr and appends it to a MUJOCO_LOG.TXT
+    in the working directory. For the duration (process-wide, under a lock) a user
+    warning handler drops the warnings and, where MuJoCo has its log configuration
+    (3.17 and later), the default handler writes neither to the console nor to a file;
+    both are restored after."""
+    config = getattr(mujoco, "MjLogConfig", None)
+    with _HANDLER_LOCK:
+        before = mujoco.get_mju_user_warning()
+        logging = config.get() if config is not None else None
+        mujoco.set_mju_user_warning(lambda message: None)
+        if config is not None:
+            silent = config.get()
+            silent.logto_file = silent.logto_console = False
+            silent.set()
+        try:
+            with warnings.catch_warnings():
+                warnings.filterwarnings("ignore", message=_EMPTY_PREFIX)
+                yield
+        finally:
+            if logging is not None:
+                logging.set()
+            mujoco.set_mju_user_warning(before)
 
 
 class MyoHand:
@@ -129,9 +150,9 @@ class MyoHand:
         except ImportError:
             raise GeometryError(_INSTALL, "model.geometry") from None
         self._mujoco = mujoco
-        with _quiet_compile(mujoco):
+        with _quiet(mujoco):
             self._model = middle_finger_model(mujoco, myo_sim.load_spec("myohand"))
-        self._data = mujoco.MjData(self._model)
+            self._data = mujoco.MjData(self._model)
         self.versions: dict[str, str] = {"myo-sim": str(myo_sim.__version__), "MuJoCo": str(mujoco.__version__)}
         model = self._model
         joints = [self._id(mujoco.mjtObj.mjOBJ_JOINT, "joint", name) for name in MYOHAND_JOINTS]
@@ -172,16 +193,17 @@ class MyoHand:
         out = np.empty((theta.shape[0], len(MOMENT_ARMS)))
         data.qpos[:] = model.qpos0
         data.qpos[self._abduction] = 0.0
-        for k, posture in enumerate(theta):
-            data.qpos[self._qpos] = posture
-            # The stages of mj_fwdPosition that the actuator moments need (no collisions).
-            mujoco.mj_kinematics(model, data)
-            mujoco.mj_comPos(model, data)
-            mujoco.mj_tendon(model, data)
-            mujoco.mj_transmission(model, data)
-            mujoco.mju_sparse2dense(moment, data.actuator_moment, data.moment_rownnz, data.moment_rowadr,
-                                    data.moment_colind)
-            out[k] = moment[self._rows, self._cols]
+        with _quiet(mujoco):  # a warning of MuJoCo's here would land in the user's folder too
+            for k, posture in enumerate(theta):
+                data.qpos[self._qpos] = posture
+                # The stages of mj_fwdPosition that the actuator moments need (no collisions).
+                mujoco.mj_kinematics(model, data)
+                mujoco.mj_comPos(model, data)
+                mujoco.mj_tendon(model, data)
+                mujoco.mj_transmission(model, data)
+                mujoco.mju_sparse2dense(moment, data.actuator_moment, data.moment_rownnz, data.moment_rowadr,
+                                        data.moment_colind)
+                out[k] = moment[self._rows, self._cols]
         return out * self._signs
 
 

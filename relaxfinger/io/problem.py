@@ -42,6 +42,7 @@ from ..model.params import (
 )
 from ..model.problem import USUAL_RANGE_DEG, Geometry, Problem, external_moments, index_runs, posture_warnings
 from .geometry import GeometryError, arm_problem, read_geometry, split_geometry
+from .storage import StorageError, read_storage
 
 __all__ = [
     "ProblemError",
@@ -399,60 +400,35 @@ def _solver(src: str, solver: Any) -> dict[str, Any]:
     return out
 
 
-def read_mot(path, columns) -> tuple[np.ndarray, bool]:
-    """Joint angles from an OpenSim motion (.mot) or storage file: the header up to
-    ``endheader`` (``inDegrees=yes|no``), a line of column names, whitespace-separated
-    rows. Returns (angles (n, 3) in the file's unit for the ``columns`` [DIP, PIP, MCP]
-    named, in that order; whether the file is in degrees). Raises ValueError saying
-    what is wrong."""
-    names, rows, in_degrees = _mot_table(path)
-    missing = [c for c in columns if c not in names]
+def read_mot(path, columns, shown: str | None = None) -> tuple[np.ndarray, bool]:
+    """Joint angles from an OpenSim motion (.mot) or Storage file, read by
+    :func:`relaxfinger.io.storage.read_storage` (OpenSim's rules for the header, the
+    labels, the counts, the time and the unit). Returns (angles (n, 3) in the file's unit
+    for the ``columns`` [DIP, PIP, MCP] named, in that order; whether the file is in
+    degrees, as OpenSim reads the unit). Raises
+    :class:`~relaxfinger.io.storage.StorageError` where the file is at fault and
+    ``KeyError`` where a named column is missing, one line starting with ``shown``
+    (default: the file's name)."""
+    table = read_storage(path, shown)
+    fname = Path(path).name if shown is None else shown
+    missing = [c for c in columns if c not in table.labels]
     if missing:
-        raise ValueError(f"no column {', '.join(repr(c) for c in missing)} (columns: {', '.join(names)})")
-    data = _mot_columns(names, rows, columns)
-    if not np.all(np.isfinite(data)):
-        raise ValueError("NaN or inf among the angles")
-    return data, in_degrees
+        raise KeyError(f"{fname}: no column {', '.join(repr(c) for c in missing)} (columns: {', '.join(table.labels)})")
+    if not table.data.shape[0]:
+        raise StorageError(f"{fname}: no rows after the column line; expected one row per posture")
+    data = np.column_stack([table.column(c) for c in columns])
+    bad = np.argwhere(~np.isfinite(data))
+    if bad.size:
+        r, j = (int(x) for x in bad[0])
+        raise StorageError(f"{fname}: column {columns[j]}, row {r}: {data[r, j]} is not an angle")
+    return data, table.in_degrees
 
 
-def read_mot_time(path) -> np.ndarray | None:
-    """The ``time`` column (s) of an OpenSim motion file, or None without one."""
-    names, rows, _ = _mot_table(path)
-    if "time" not in names:
-        return None
-    time = _mot_columns(names, rows, ["time"])[:, 0]
-    if not np.all(np.isfinite(time)):
-        raise ValueError("NaN or inf in the time column")
-    return time
-
-
-def _mot_columns(names, rows, columns) -> np.ndarray:
-    try:
-        return np.array([[float(r[names.index(c)]) for c in columns] for r in rows])
-    except (ValueError, IndexError):
-        raise ValueError("a data row is short or holds a value that is not a number") from None
-
-
-def _mot_table(path):
-    """(column names, rows as lists of strings, whether in degrees) of a .mot file."""
-    lines = Path(path).read_text(encoding="utf-8").splitlines()
-    try:
-        end = next(i for i, ln in enumerate(lines) if ln.strip().lower() == "endheader")
-    except StopIteration:
-        raise ValueError("no 'endheader' line (not an OpenSim .mot/.sto file)") from None
-    header = {}
-    for ln in lines[:end]:
-        if "=" in ln:
-            k, v = ln.split("=", 1)
-            header[k.strip().lower()] = v.strip().lower()
-    in_degrees = header.get("indegrees", "no") == "yes"
-    if end + 1 >= len(lines):
-        raise ValueError("no column line after 'endheader'")
-    names = lines[end + 1].split()
-    rows = [ln.split() for ln in lines[end + 2:] if ln.strip()]
-    if not rows:
-        raise ValueError("no data rows")
-    return names, rows, in_degrees
+def read_mot_time(path, shown: str | None = None) -> np.ndarray | None:
+    """The ``time`` column (s) of an OpenSim motion file (finite and increasing, as
+    :func:`~relaxfinger.io.storage.read_storage` checks), or None without one."""
+    table = read_storage(path, shown)
+    return np.array(table.column("time")) if "time" in table.labels else None
 
 
 def _motion_times(src: str, postures: Mapping[str, Any]) -> np.ndarray | None:
@@ -460,11 +436,11 @@ def _motion_times(src: str, postures: Mapping[str, Any]) -> np.ndarray | None:
     checked by :func:`_postures_from_mot` already), else None."""
     if "mot" not in postures:
         return None
-    path = Path(src).parent / postures["mot"]["file"]
+    fname = postures["mot"]["file"]
     try:
-        times = read_mot_time(path)
-    except ValueError as exc:
-        raise ProblemError(src, "postures.mot", f"{path}: {exc}") from None
+        times = read_mot_time(Path(src).parent / fname, fname)
+    except StorageError as exc:
+        raise ProblemError(src, "postures.mot.file", str(exc)) from None
     if times is not None:
         times.setflags(write=False)
     return times
@@ -480,13 +456,12 @@ def _postures_from_mot(src: str, mot: Any) -> np.ndarray:
     if (not isinstance(columns, list) or len(columns) != 3 or not all(isinstance(c, str) for c in columns)):
         raise ProblemError(src, "postures.mot.columns", "expected the three column names [DIP, PIP, MCP], "
                            "e.g. [\"dip_flexion\", \"pip_flexion\", \"mcp_flexion\"]")
-    path = Path(src).parent / fname
     try:
-        angles, in_degrees = read_mot(path, columns)
-    except OSError as exc:
-        raise ProblemError(src, "postures.mot.file", f"{path}: cannot read ({exc.strerror or exc})") from None
-    except ValueError as exc:
-        raise ProblemError(src, "postures.mot", f"{path}: {exc}") from None
+        angles, in_degrees = read_mot(Path(src).parent / fname, columns, fname)
+    except KeyError as exc:
+        raise ProblemError(src, "postures.mot.columns", str(exc.args[0])) from None
+    except StorageError as exc:
+        raise ProblemError(src, "postures.mot.file", str(exc)) from None
     units = "deg" if in_degrees else "rad"
     theta = angles * _ANGLE_UNITS[units]
     _check_limits(src, "postures.mot", theta, units, deg_hint="say inDegrees=yes in the file's header")

@@ -35,12 +35,14 @@ class Geometry:
     names the files or the packages and their versions; ``fmax_from`` names where the
     maximal forces come from when the geometry brings them (MyoHand), else "";
     ``warnings`` what the geometry says of the postures (one line each; part of the
-    problem's warnings)."""
+    problem's warnings); ``fmax`` the maximal forces (N, MUSCLES order) the geometry
+    brings, before the problem's own ``[model]`` values (empty where it brings none)."""
 
     kind: str = "law"
     source: str = ""
     fmax_from: str = ""
     warnings: tuple[str, ...] = ()
+    fmax: tuple[float, ...] = ()
 
     def to_json(self) -> dict[str, str]:
         """The ``geometry`` entry of ``validate --json`` and of a result document."""

@@ -16,7 +16,7 @@ import numpy as np
 
 from ..io.problem import load_problem
 from ..results import numerics
-from ..studies.compare import AT_OPTIMUM, COLUMNS, SHIFT_S, Comparison
+from ..studies.compare import AT_OPTIMUM, COLUMNS, SHIFT_S, Comparison, problem_labels
 from .common import figure_caption, fmt, html_page, manifest_versions, markdown, markdown_table, staged_folder
 from .style import FULL_WIDTH, MUSCLE_STYLE, figure_style, save_figure
 
@@ -37,7 +37,8 @@ def _rounded_gap(g: float) -> float:
 
 def rows_csv(rows) -> str:
     """The CSV of every run: costs to 10 significant digits, gaps (0 below 1e-12, the
-    rounding of the two costs), residuals to 3; ``time_s`` last."""
+    rounding of the two costs), residuals to 3; ``time_s`` (the time measured, a
+    failure's too) last."""
     buf = io.StringIO()
     w = csv.writer(buf, lineterminator="\n")
     w.writerow(COLUMNS)
@@ -201,12 +202,14 @@ _GAPS_CAPTION = (
 def _sections(comparison: Comparison, files: dict) -> list[tuple[str, list[str]]]:
     """(title, Markdown lines) of each section of the comparison's report."""
     problems = [load_problem(p) for p in comparison.problem_paths]
+    labels = problem_labels(comparison.problem_paths, [p.name for p in problems])
     rows = [(label, s["postures"], f"{100 * s['success_rate']:.1f} %", f"{100 * s['at_optimum_rate']:.1f} %",
              _number(s["median_gap"], 2), _number(s["max_gap"], 2), _number(s["max_equilibrium_Nm"], 2),
              _number(s["max_hill_N"], 2), f"{s['sgm_time_ms']:.3f}", f"{s['mean_iterations']:.1f}")
             for label, s in comparison.summary.items()]
     return [
-        ("Problems", [f"- `{p.name}`: {p.n} postures — {p.description}" for p in problems]),
+        ("Problems", [f"- `{label}`: {p.n} postures — {p.description}"
+                      for label, p in zip(labels, problems, strict=True)]),
         ("Configurations", ["Success = the answer passed relaxfinger's checks; at optimum = also within "
                             f"{AT_OPTIMUM:g} (relative) of the certified optimum. Time: shifted geometric mean "
                             f"per posture, shift {SHIFT_S * 1e3:g} ms, failures at the time limit "

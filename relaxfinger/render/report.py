@@ -30,8 +30,9 @@ from typing import Any
 import numpy as np
 
 from ..io.exports import answers, no_answer, write_exports
+from ..io.myohand import MYOHAND_CITATION
 from ..io.problem import index_runs
-from ..model.params import BETA_MUSCLES, JOINTS, MUSCLES, SOURCES
+from ..model.params import BETA_MUSCLES, DEFAULT, JOINTS, MUSCLES, PER_SEGMENT, SCALARS, SEGMENTS, SOURCES
 from ..results import numerics
 from .beside import Beside, beside_figures, beside_section
 from .charts import (
@@ -558,13 +559,65 @@ def _input_lines(problem) -> list[str]:
     rows = [(m, fmt(p.fmax[i]), fmt(p.l0[i] * 1e3), fmt(p.ia[i]), fmt(p.shape_A[i])) for i, m in enumerate(MUSCLES)]
     lines = markdown_table(["muscle", "Fmax (N)", "l0 (mm)", "ia", "A"], rows)
     lines += ["", f"Geometry: {problem.geometry.describe()}.", "", "Sources:", ""]
-    lines += [f"- `{k}`: {v}" for k, v in SOURCES.items()]
+    lines += [f"- `{k}`: {source_of(problem, k)}" for k in SOURCES]
     theta = np.degrees(problem.theta)
     lines += ["", f"Joint angles (°): DIP {theta[:, 0].min():.1f}–{theta[:, 0].max():.1f}, "
               f"PIP {theta[:, 1].min():.1f}–{theta[:, 1].max():.1f}, "
               f"MCP {theta[:, 2].min():.1f}–{theta[:, 2].max():.1f}; "
               f"largest external moment {np.abs(problem.mext).max() * 1e3:.3g} N·mm."]
     return lines
+
+
+def _group_values(params, group: str) -> dict[str, Any]:
+    """The values of a parameter group of SOURCES by name (a muscle, segment, moment arm
+    or constant), comparable with ``==``."""
+    if group == "moment_arms":
+        return {n: (a.law, a.h, a.d) for n, a in params.moment_arms.items()}
+    if group == "passive":
+        return {"b1": params.passive_b1, "b2": params.passive_b2}
+    if group in SCALARS:
+        return {group: getattr(params, group)}
+    names = {"band_fractions": ("RB", "UB"), "beta_max": BETA_MUSCLES}.get(
+        group, SEGMENTS if group in PER_SEGMENT else MUSCLES)
+    return dict(zip(names, map(float, getattr(params, group)), strict=True))
+
+
+def _geometry_source(geometry) -> str:
+    """Where a geometry given as data has its moment arms from, for the sources."""
+    if geometry.kind == "myohand":
+        return f"{geometry.source}, {MYOHAND_CITATION}: its actuators' moment arms at each posture"
+    if geometry.kind == "table":
+        return f"the table {geometry.source}"
+    if geometry.kind == "arrays":
+        return f"the arrays given with the problem ({geometry.source})"
+    return geometry.source
+
+
+def _fmax_source(geometry) -> str:
+    """Where a geometry that brings maximal forces has them from, for the sources."""
+    cited = f", {MYOHAND_CITATION}" if geometry.kind == "myohand" else ""
+    return f"{geometry.fmax_from}{cited}: its actuators' maximal forces"
+
+
+def source_of(problem, group: str) -> str:
+    """Where the values of ``problem`` in the parameter group ``group`` (a key of
+    :data:`~relaxfinger.model.params.SOURCES`) come from: its geometry where that brings
+    them (moment arms as data, MyoHand's maximal forces), the published source where they
+    are relaxfinger's defaults, and the problem's own ``[model]`` values, by name, where
+    they differ from both."""
+    g = problem.geometry
+    if group == "moment_arms" and g.kind != "law":
+        return _geometry_source(g)
+    ours = _group_values(problem.params, group)
+    base, reference = SOURCES[group], _group_values(DEFAULT, group)
+    if group == "fmax" and g.fmax:
+        base, reference = _fmax_source(g), dict(zip(MUSCLES, g.fmax, strict=True))
+    own = [n for n in ours if ours[n] != reference[n]]
+    if not own:
+        return base
+    if len(own) == len(ours):
+        return "the problem's own value ([model])" if len(ours) == 1 else "the problem's own values ([model])"
+    return f"the problem's own value{'s' if len(own) > 1 else ''} ([model]) for {', '.join(own)}; the others: {base}"
 
 
 def _statistics_lines(doc: dict) -> list[str]:

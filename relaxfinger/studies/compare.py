@@ -5,7 +5,7 @@ Per run (one configuration on one problem) and posture: the status after
 relaxfinger's validation (success = ``optimal``, whatever the solver said), the cost and
 its relative gap to the certified optimum (the default pipeline with its certificate, run
 once per problem as the reference), the largest equilibrium and Hill residuals, the
-iterations, and the time. Per configuration: the success rate, the share at the certified
+iterations, and the time measured (a failure's too). Per configuration: the success rate, the share at the certified
 optimum (gap ≤ 1e-6), the shifted geometric mean of the time per posture (shift 10 ms,
 failures counted at the time limit), and a Dolan–Moré performance profile over all
 postures. Times per posture are the method's own where it solves posture by posture
@@ -17,6 +17,7 @@ postures. Times per posture are the method's own where it solves posture by post
 from __future__ import annotations
 
 import dataclasses
+import os
 import warnings
 
 import numpy as np
@@ -58,19 +59,36 @@ class Config:
         return " ".join(parts)
 
 
+def _once(what: str, given, shown) -> None:
+    """UsageError where two of the values ``given`` are one configuration: their forms
+    ``shown`` (as the labels print them) are equal, which would run one configuration
+    twice and count its postures twice."""
+    seen: dict = {}
+    for value, form in zip(given, shown, strict=True):
+        if form in seen:
+            same = "" if str(seen[form]) == str(value) else f" ({seen[form]!r} and {value!r} are both {form})"
+            raise UsageError(f"{what} {form} is given twice{same}; each configuration runs once")
+        seen[form] = value
+
+
 def configurations(methods, qp_names, tolerances, starts):
     """The configurations to run and the (name, reason) of those skipped. Raises
-    UsageError for unknown names."""
+    UsageError for unknown names and for a method, QP solver, tolerance or start given
+    twice (as its label prints it: QP solvers in capitals, tolerances to 6 digits)."""
     unknown = [m for m in methods if m not in METHODS]
     if unknown:
         raise UsageError(f"unknown method {', '.join(repr(m) for m in unknown)}; valid methods: {', '.join(METHODS)}")
-    qp_names = [q.upper() for q in qp_names]
-    bad = [q for q in qp_names if q not in QP_SOLVERS]
+    bad = [q for q in qp_names if q.upper() not in QP_SOLVERS]
     if bad:
         raise UsageError(f"unknown QP solver {', '.join(repr(q) for q in bad)}; known: {', '.join(QP_SOLVERS)}")
     bad = [s for s in starts if s not in STARTS]
     if bad:
         raise UsageError(f"unknown start {', '.join(repr(s) for s in bad)}; valid: {', '.join(STARTS)}")
+    _once("method", methods, methods)
+    _once("QP solver", qp_names, [q.upper() for q in qp_names])
+    _once("tolerance", tolerances, [f"{float(t):g}" for t in tolerances])
+    _once("start", starts, starts)
+    qp_names = [q.upper() for q in qp_names]
     installed = installed_qp_solvers()
     skipped = [(f"alternating {q}", "not installed") for q in qp_names
                if q not in installed and "alternating" in methods]
@@ -91,21 +109,37 @@ def configurations(methods, qp_names, tolerances, starts):
     return out, skipped
 
 
+def problem_labels(problem_paths, names) -> list[str]:
+    """The name of each problem in the rows, from the paths as given and the problems'
+    ``names``: its name, or its path where two problems share a name. Raises UsageError
+    where one file is given twice (its postures would be counted twice)."""
+    for i, path in enumerate(problem_paths):
+        for earlier in problem_paths[:i]:
+            if os.path.samefile(earlier, path):
+                same = "is given twice" if str(earlier) == str(path) else f"and {earlier} are the same file"
+                raise UsageError(f"problem {path} {same}; each problem runs once")
+    names = list(names)
+    labels = [str(p) if names.count(n) > 1 else n for p, n in zip(problem_paths, names, strict=True)]
+    return labels if len(set(labels)) == len(labels) else [str(p) for p in problem_paths]
+
+
 def run_comparison(problem_paths, configs, time_limit: float = 10.0, progress=None):
     """Run every configuration on every problem. Returns (rows: list of dict, one per
-    run and posture; references: {problem: {"cost": [...], "lower_bound": [...]}})."""
+    run and posture; references: {problem: {"cost": [...], "lower_bound": [...]}}),
+    each problem named as :func:`problem_labels` names it. ``time_s`` is the time
+    measured, of a failure too; ``time_limit`` is what :func:`summary` counts a failure
+    at, not part of the rows."""
     rows = []
     refs = {}
-    for path in problem_paths:
-        problem = load_problem(path)
+    problems = [load_problem(p) for p in problem_paths]
+    for problem, label in zip(problems, problem_labels(problem_paths, [p.name for p in problems]), strict=True):
         # Every run gets a workspace of its own: its time includes building its stacks, as in a new process.
         ref = solve(problem, workspace=Workspace())  # the certified optimum: the default pipeline and its certificate
         ref_cost = np.array([p.cost if p.status == "optimal" else np.nan for p in ref.postures])
-        refs[problem.name] = {"cost": ref_cost.tolist(),
-                              "lower_bound": [p.lower_bound for p in ref.postures]}
+        refs[label] = {"cost": ref_cost.tolist(), "lower_bound": [p.lower_bound for p in ref.postures]}
         for cfg in configs:
             if progress:
-                progress(f"{problem.name}: {cfg.label}")
+                progress(f"{label}: {cfg.label}")
             opts = Options(warm_start=cfg.start != "cold",
                            alternating=AlternatingOptions(qp_solver=cfg.qp_solver or "CLARABEL"))
             if cfg.tolerance is not None:
@@ -121,13 +155,13 @@ def run_comparison(problem_paths, configs, time_limit: float = 10.0, progress=No
                     gap = (p.cost - ref_cost[k]) / ref_cost[k] if ok and ref_cost[k] > 0 else (
                         0.0 if ok and ref_cost[k] == 0 and p.cost == 0 else float("nan"))
                 rows.append({
-                    "problem": problem.name, "posture": k, "method": cfg.method, "qp_solver": cfg.qp_solver or "",
+                    "problem": label, "posture": k, "method": cfg.method, "qp_solver": cfg.qp_solver or "",
                     "tolerance": "" if cfg.tolerance is None else f"{cfg.tolerance:g}", "start": cfg.start,
                     "status": p.status, "success": ok,
                     "at_optimum": bool(ok and np.isfinite(gap) and gap <= AT_OPTIMUM),
                     "cost": p.cost if ok else float("nan"), "reference_cost": float(ref_cost[k]), "gap": float(gap),
                     "equilibrium_Nm": p.residuals.equilibrium_Nm, "hill_N": p.residuals.hill_N,
-                    "iterations": p.iterations, "time_s": min(float(t), time_limit) if ok else time_limit,
+                    "iterations": p.iterations, "time_s": float(t),
                     "label": cfg.label})
     return rows, refs
 
@@ -136,6 +170,12 @@ def shifted_geometric_mean(times, shift: float = SHIFT_S) -> float:
     """exp(mean(log(t + shift))) − shift: a mean time in which no posture dominates."""
     t = np.asarray(times, dtype=float)
     return float(np.exp(np.mean(np.log(t + shift))) - shift)
+
+
+def counted_time(row, time_limit: float) -> float:
+    """The time a run counts for in the summary (s): its measured ``time_s``, at most
+    ``time_limit``; a failure (or infeasible posture) at ``time_limit``."""
+    return min(row["time_s"], time_limit) if row["success"] else time_limit
 
 
 def summary(rows, time_limit: float):
@@ -154,7 +194,7 @@ def summary(rows, time_limit: float):
             "max_equilibrium_Nm": (float(max(r["equilibrium_Nm"] for r in rs if r["success"])) if gaps.size
                                    else float("nan")),
             "max_hill_N": float(max(r["hill_N"] for r in rs if r["success"])) if gaps.size else float("nan"),
-            "sgm_time_ms": 1e3 * shifted_geometric_mean([r["time_s"] if r["success"] else time_limit for r in rs]),
+            "sgm_time_ms": 1e3 * shifted_geometric_mean([counted_time(r, time_limit) for r in rs]),
             "mean_iterations": float(np.mean([r["iterations"] for r in rs])),
         }
     return out
