@@ -119,7 +119,7 @@ def _quiet(mujoco: Any) -> Iterator[None]:
     config = getattr(mujoco, "MjLogConfig", None)
     with _HANDLER_LOCK:
         before = mujoco.get_mju_user_warning()
-        logging = config.get() if config is not None else None
+        before_log = config.get() if config is not None else None
         mujoco.set_mju_user_warning(lambda message: None)
         if config is not None:
             silent = config.get()
@@ -130,8 +130,8 @@ def _quiet(mujoco: Any) -> Iterator[None]:
                 warnings.filterwarnings("ignore", message=_EMPTY_PREFIX)
                 yield
         finally:
-            if logging is not None:
-                logging.set()
+            if before_log is not None:
+                before_log.set()
             mujoco.set_mju_user_warning(before)
 
 
