@@ -29,28 +29,59 @@ from .certificate.check import onto_bounds, paper_cost, residuals
 from .certificate.identifiability import beta_intervals
 from .formulation.feasibility import diagnose_all
 from .methods import METHODS, PLANNED_METHODS, installed_qp_solvers
-from .methods.base import AlternatingOptions, NlpOptions, Options, RawSolution, progress
+from .methods.base import (
+    AlternatingOptions,
+    NlpOptions,
+    Options,
+    RawSolution,
+    UsageError,
+    check_flag,
+    check_instance,
+    progress,
+)
 from .methods.workspace import Workspace
 from .model.activation import neural_from_activation
 from .model.extensor import lifted_matrices
-from .model.params import BETA_INDEX
+from .model.params import BETA_INDEX, nearest, one_of
 from .model.problem import Problem
 from .results import STATUSES, Diagnosis, PostureColumns, Postures, SolveResult, Status, length_change_m
 
-
-class UsageError(ValueError):
-    """An unknown method or QP solver: the message lists the valid names."""
+#: The keys of :func:`solver_options_from`'s overrides: a problem file's ``[solver]``
+#: settings (but the method) and the common options.
+SOLVER_OPTIONS = ("qp_solver", "tolerance", "max_iterations", "starts", "seed", "trace", "progress", "warm_start")
 
 
 def check_names(method: str, qp_solver: str | None) -> None:
     """Raise :class:`UsageError` unless ``method`` is a method of this version and
     ``qp_solver`` (for a method that takes one) is installed here."""
+    if not isinstance(method, str):
+        raise UsageError(f"method: expected a method name ({', '.join(METHODS)}), got a {type(method).__name__}")
+    if qp_solver is not None and not isinstance(qp_solver, str):
+        raise UsageError(f"qp_solver: expected a QP solver's name, got a {type(qp_solver).__name__}")
     if method not in METHODS:
         extra = f" ('{method}' is planned, not in this version)" if method in PLANNED_METHODS else ""
-        raise UsageError(f"unknown method '{method}'{extra}; valid methods: {', '.join(METHODS)}")
+        raise UsageError(f"unknown method '{method}'{extra}; valid methods: {', '.join(METHODS)}"
+                         + nearest(method, tuple(METHODS)))
     if qp_solver is not None and METHODS[method].qp_solver and qp_solver.upper() not in installed_qp_solvers():
+        installed = installed_qp_solvers()
         raise UsageError(f"QP solver '{qp_solver}' is not installed; installed QP solvers: "
-                         f"{', '.join(installed_qp_solvers())}")
+                         f"{', '.join(installed)}{nearest(qp_solver, installed)}")
+
+
+def _check_solve_arguments(problem, options, certify, workspace, chunk_size, on_chunk) -> None:
+    """The arguments of :func:`solve` of the right types (before any work)."""
+    check_instance("problem", problem, Problem, "relaxfinger.load_problem(path) reads a problem file; "
+                   "relaxfinger.problem_from_arrays builds one in code")
+    if options is not None:
+        check_instance("options", options, Options, "e.g. relaxfinger.Options(alternating="
+                       "relaxfinger.AlternatingOptions(qp_solver='OSQP'))")
+    check_flag("certify", certify)
+    if workspace is not None:
+        check_instance("workspace", workspace, Workspace)
+    if isinstance(chunk_size, bool) or not isinstance(chunk_size, int):
+        raise UsageError(f"chunk_size: expected an integer ≥ 1, got a {type(chunk_size).__name__}")
+    if on_chunk is not None and not callable(on_chunk):
+        raise UsageError(f"on_chunk: expected a function of a chunk's columns, got a {type(on_chunk).__name__}")
 
 
 def run_method(method: str, problem: Problem, options: Options, workspace: Workspace) -> RawSolution:
@@ -177,6 +208,7 @@ def solve(problem: Problem, method: str = "alternating", options: Options | None
     chunk's :class:`~relaxfinger.results.PostureColumns` in order, e.g. to write it.
     What the methods build (QP stacks, NLPs) is kept in ``workspace`` (a new one when
     None): a caller that solves again passes the same one to skip the building."""
+    _check_solve_arguments(problem, options, certify, workspace, chunk_size, on_chunk)
     options = options or Options()
     check_names(method, options.qp_solver)
     options = dataclasses.replace(
@@ -373,14 +405,16 @@ def solver_options_from(problem: Problem, overrides: dict[str, Any]) -> Options:
     kw: dict[str, Any] = {key: table[key] for key in ("qp_solver", "tolerance", "max_iterations", "starts", "seed")
                           if key in table}
     kw.update({k: v for k, v in overrides.items() if v is not None})
-    unknown = set(kw) - {"qp_solver", "tolerance", "max_iterations", "starts", "seed", "trace", "progress",
-                         "warm_start"}
+    unknown = sorted(set(kw) - set(SOLVER_OPTIONS))
     if unknown:
-        raise TypeError(f"unknown solver options: {', '.join(sorted(unknown))}")
+        raise UsageError(f"unknown solver option {unknown[0]}; {one_of(unknown[0], SOLVER_OPTIONS)}")
     alternating = {k: kw[k] for k in ("qp_solver", "max_iterations") if k in kw}
     nlp = {k: kw[k] for k in ("tolerance", "max_iterations", "starts", "seed") if k in kw}
     common = {k: kw[k] for k in ("trace", "progress", "warm_start") if k in kw}
-    return Options(alternating=AlternatingOptions(**alternating), nlp=NlpOptions(**nlp), **common)
+    try:
+        return Options(alternating=AlternatingOptions(**alternating), nlp=NlpOptions(**nlp), **common)
+    except UsageError as exc:  # named as given here, not by the class that holds it
+        raise UsageError(f"solver option {str(exc).split('.', 1)[1]}") from None
 
 
 def multistart_summary(runs: list[dict], lower_bound: float | None, rtol: float = 1e-7) -> dict:

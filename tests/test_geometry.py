@@ -9,7 +9,7 @@ import math
 
 import numpy as np
 import pytest
-from hypothesis import given, settings
+from hypothesis import assume, given, settings
 from hypothesis import strategies as st
 
 from relaxfinger.model.geometry import (
@@ -383,6 +383,8 @@ def test_parameters_are_read_only():
     st.floats(0.0, 20e-3),
 )
 def test_bowstring_override_matches_tendon_length_derivative(theta, h, d):
+    # a law accepted over the PIP's usual range (-10°…110°): at least 0.1 mm at -10°
+    assume(h * math.cos(math.radians(5)) - d * math.sin(math.radians(5)) >= 1.001e-4)
     p = DEFAULT.with_overrides({"moment_arms": {"FDS/PIP": {"h": h, "d": d}}})
     th = np.array(theta)
     step = 1e-6

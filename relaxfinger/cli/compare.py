@@ -69,8 +69,8 @@ def _run_compare(args: argparse.Namespace) -> int:
         tolerances = [float(t) for t in _csv_list(args.tolerances)]
     except ValueError:
         raise CLIError(f"--tolerances must be numbers, got {args.tolerances!r}") from None
-    if not all(t > 0 for t in tolerances):
-        raise CLIError("--tolerances must be positive")
+    if not all(0 < t < float("inf") for t in tolerances):
+        raise CLIError("--tolerances must be positive finite numbers")
     if not args.time_limit > 0:
         raise CLIError(f"--time-limit must be positive, got {args.time_limit}")
     out = Path(args.out)

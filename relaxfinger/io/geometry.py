@@ -11,7 +11,8 @@ of another model (docs/models.md).
 Without them the moment arms follow the parameters' law (docs/model.md §4). Every value
 a geometry brings is checked the same way (:func:`arm_problem`): a moment arm is a
 length of the sign relaxfinger's equations take (positive) and at most
-:data:`MAX_ARM_M`.
+:data:`MAX_ARM_M`. A posture whose arms are all 0 is refused (:func:`arms_problem`); a
+joint no tendon can turn there is warned about (:func:`arms_warnings`).
 """
 
 from __future__ import annotations
@@ -23,18 +24,20 @@ from typing import Any
 
 import numpy as np
 
-from ..model.params import JOINTS, MOMENT_ARMS
-from ..model.problem import LAW, Geometry
+from ..model.params import JOINTS, MOMENT_ARM_JOINT, MOMENT_ARMS, one_of
+from ..model.problem import LAW, Geometry, index_runs
 
-__all__ = ["GEOMETRIES", "MAX_ARM_M", "GeometryError", "GeometrySpec", "GeometryData", "split_geometry",
-           "read_geometry", "arm_problem"]
+__all__ = ["GEOMETRIES", "GEOMETRY_KEY", "TABLE_KEYS", "MAX_ARM_M", "GeometryError", "GeometrySpec", "GeometryData",
+           "split_geometry", "read_geometry", "arm_problem", "arms_problem", "arms_warnings"]
 
-#: The values of ``[model] geometry``.
+#: The ``[model]`` key that names a geometry, and its values.
+GEOMETRY_KEY = "geometry"
 GEOMETRIES: tuple[str, ...] = ("law", "myohand")
+#: The keys of ``[model.moment_arms]`` that bring a tabulated geometry instead of the law.
+TABLE_KEYS: tuple[str, ...] = ("table", "opensim")
 #: The largest moment arm a geometry may bring (m): a finger's tendons pass within a
 #: few centimetres of its joints, so a larger value is a unit or column mistake.
 MAX_ARM_M = 0.05
-_TABLE_KEYS = ("table", "opensim")
 _OPENSIM_KEYS = ("DIP", "PIP", "MCP", "muscles")
 
 
@@ -69,17 +72,16 @@ def split_geometry(src: str, model: Any) -> tuple[Any, GeometrySpec | None]:
     rest = dict(model)
     base = Path(src).parent
     specs = []
-    kind = rest.pop("geometry", "law")
+    kind = rest.pop(GEOMETRY_KEY, "law")
     if not isinstance(kind, str) or kind not in GEOMETRIES:
-        raise GeometryError(f"expected one of {', '.join(repr(g) for g in GEOMETRIES)}, got {kind!r}",
-                            "model.geometry")
+        raise GeometryError(f"{one_of(str(kind), GEOMETRIES)}, got {kind!r}", f"model.{GEOMETRY_KEY}")
     if kind == "myohand":
         specs.append(GeometrySpec("myohand", base))
     arms = rest.get("moment_arms")
-    if isinstance(arms, dict) and any(k in arms for k in _TABLE_KEYS):
+    if isinstance(arms, dict) and any(k in arms for k in TABLE_KEYS):
         arms = dict(arms)
         specs.extend(_table_specs(arms, base))
-        law_keys = [k for k in arms if k not in _TABLE_KEYS]
+        law_keys = [k for k in arms if k not in TABLE_KEYS]
         if law_keys:
             raise GeometryError("the moment arms come from a table; a law for "
                                 f"{', '.join(law_keys)} does not apply", f"model.moment_arms.{law_keys[0]}")
@@ -111,7 +113,7 @@ def _opensim_spec(table: Any, base: Path) -> GeometrySpec:
                             key)
     for k in table:
         if k not in _OPENSIM_KEYS:
-            raise GeometryError(f"unknown key; expected one of {', '.join(_OPENSIM_KEYS)}", f"{key}.{k}")
+            raise GeometryError(f"unknown key; {one_of(k, _OPENSIM_KEYS)}", f"{key}.{k}")
     files = {}
     for joint in JOINTS:
         path = table.get(joint)
@@ -126,8 +128,7 @@ def _opensim_spec(table: Any, base: Path) -> GeometrySpec:
                             f"{key}.muscles")
     for name, muscle in muscles.items():
         if name not in MOMENT_ARMS:
-            raise GeometryError(f"unknown moment arm; expected one of {', '.join(MOMENT_ARMS)}",
-                                f"{key}.muscles.{name}")
+            raise GeometryError(f"unknown moment arm; {one_of(name, MOMENT_ARMS)}", f"{key}.muscles.{name}")
         if not isinstance(muscle, str) or not muscle.lstrip("+-"):
             raise GeometryError(f"expected a muscle name of the model, e.g. \"FDPM\" or \"-EDCM\", got {muscle!r}",
                                 f"{key}.muscles.{name}")
@@ -159,17 +160,28 @@ def read_geometry(spec: GeometrySpec | None, theta: np.ndarray, times: np.ndarra
         from .myohand import myohand_geometry
 
         arms, fmax, source, warnings = myohand_geometry(theta)
-        return GeometryData(_frozen(arms), Geometry("myohand", source, source, tuple(warnings)), _frozen(fmax))
+        _check_arms(arms, "MyoHand", f"model.{GEOMETRY_KEY}")
+        geometry = Geometry("myohand", source, source, tuple(warnings) + arms_warnings(arms))
+        return GeometryData(_frozen(arms), geometry, _frozen(fmax))
     from .arms import read_arms_csv, read_opensim_arms
 
     if spec.kind == "table":
         path = spec.base / spec.table
-        return GeometryData(_frozen(read_arms_csv(path, n)), Geometry("table", str(path)))
+        arms = read_arms_csv(path, n)
+        _check_arms(arms, path.name, "model.moment_arms.table")
+        return GeometryData(_frozen(arms), Geometry("table", str(path), warnings=arms_warnings(arms)))
     assert spec.files is not None and spec.muscles is not None
     files = {j: spec.base / f for j, f in spec.files.items()}
     arms = read_opensim_arms(files, spec.muscles, n, times)
+    _check_arms(arms, ", ".join(files[j].name for j in JOINTS), "model.moment_arms.opensim")
     source = "OpenSim MuscleAnalysis " + ", ".join(str(files[j]) for j in JOINTS)
-    return GeometryData(_frozen(arms), Geometry("opensim", source))
+    return GeometryData(_frozen(arms), Geometry("opensim", source, warnings=arms_warnings(arms)))
+
+
+def _check_arms(arms: np.ndarray, where: str, key: str) -> None:
+    fault = arms_problem(arms)
+    if fault:
+        raise GeometryError(f"{where}: {fault}", key)
 
 
 def _frozen(a) -> np.ndarray:
@@ -195,3 +207,43 @@ def arm_problem(values, sign_hint: str = "") -> str | None:
             more = f" (and {bad.size - 1} more postures)" if bad.size > 1 else ""
             return f"posture {k}: {v[k]:.6g} m {what}{more}"
     return None
+
+
+#: The moment arms of the extensor mechanism (the others flex their joint).
+_EXTENDING = ("TE/DIP", "ES/PIP", "RB/PIP", "UB/PIP", "EDC/MCP")
+
+
+def arms_problem(arms) -> str | None:
+    """What makes a geometry's moment arms (n, 13) m meaningless, or None: a posture at
+    which every arm is 0 (no tendon crosses any joint: a missing row, or a column of
+    the wrong file). The message names the first such posture."""
+    rows = np.flatnonzero(np.all(np.asarray(arms, dtype=float) == 0, axis=1))
+    if not rows.size:
+        return None
+    more = f" (and {rows.size - 1} more postures)" if rows.size > 1 else ""
+    return f"posture {int(rows[0])}: all 13 moment arms are 0, no tendon crosses any joint{more}"
+
+
+def arms_warnings(arms) -> tuple[str, ...]:
+    """One line per joint whose moment arms (n, 13) m leave it unable to turn: at the
+    postures named, every tendon crossing it has a zero arm (no moment at all), or every
+    flexing or every extending one does; a load there that needs the missing moment is
+    infeasible."""
+    zero = np.asarray(arms, dtype=float) == 0
+    out = []
+    for j, joint in enumerate(JOINTS):
+        at = [k for k in range(len(MOMENT_ARMS)) if MOMENT_ARM_JOINT[k] == j]
+        ext = [k for k in at if MOMENT_ARMS[k] in _EXTENDING]
+        flex = [k for k in at if k not in ext]
+        none = zero[:, at].all(axis=1)
+        for rows, what in ((none, f"every moment arm at {joint} is 0: no muscle makes a moment there"),
+                           (zero[:, flex].all(axis=1) & ~none, f"no tendon flexes {joint} "
+                            f"({', '.join(MOMENT_ARMS[k] for k in flex)} = 0)"),
+                           (zero[:, ext].all(axis=1) & ~none, f"no tendon extends {joint} "
+                            f"({', '.join(MOMENT_ARMS[k] for k in ext)} = 0)")):
+            idx = np.flatnonzero(rows).tolist()
+            if idx:
+                where = (f"posture {idx[0]}" if len(idx) == 1
+                         else f"{len(idx)} of {len(rows)} postures ({index_runs(idx)})")
+                out.append(f"{where}: {what}; a load there that needs it cannot be balanced")
+    return tuple(out)

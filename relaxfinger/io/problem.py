@@ -20,6 +20,7 @@ from __future__ import annotations
 import dataclasses
 import hashlib
 import math
+import os
 import re
 import tomllib
 from collections.abc import Mapping, Sequence
@@ -29,19 +30,31 @@ from typing import Any
 import numpy as np
 
 from ..methods import METHODS as _METHODS
+from ..methods.base import MAX_COUNT, MAX_SEED
 from ..model.params import (
     DEFAULT,
     JOINTS,
     MOMENT_ARMS,
     MUSCLES,
+    OVERRIDE_KEYS,
     PER_MUSCLE,
     PHYSICAL_RANGES,
     SCALARS,
     SEGMENTS,
     Parameters,
+    one_of,
 )
 from ..model.problem import USUAL_RANGE_DEG, Geometry, Problem, external_moments, index_runs, posture_warnings
-from .geometry import GeometryError, arm_problem, read_geometry, split_geometry
+from .geometry import (
+    GEOMETRY_KEY,
+    TABLE_KEYS,
+    GeometryError,
+    arm_problem,
+    arms_problem,
+    arms_warnings,
+    read_geometry,
+    split_geometry,
+)
 
 __all__ = [
     "ProblemError",
@@ -67,6 +80,9 @@ ANGLE_LIMITS_RAD: tuple[float, float] = (-math.pi / 2, math.pi)
 CLOSING_OPENING_DEFAULT_MAX_DEG: tuple[float, float, float] = (70.0, 100.0, 80.0)
 #: Default number of positions of the ``closing_opening`` trajectory (docs/model.md §9).
 CLOSING_OPENING_DEFAULT_N = 300
+#: The most positions a generated trajectory may have (an hour sampled at 250 Hz is
+#: 900 000; a longer motion comes from a .mot file).
+MAX_POSITIONS = 1_000_000
 
 _NAME_RE = re.compile(r"[a-z0-9_-]+")
 _TOP_KEYS = ("name", "description", "postures", "load", "model", "solver")
@@ -78,6 +94,10 @@ _LOAD_KEYS = ("kind", "units", "moments", "force")
 _ANGLE_UNITS = {"rad": 1.0, "deg": math.pi / 180.0}
 _MOMENT_UNITS = {"N*m": 1.0, "N*mm": 1e-3, "N*cm": 1e-2}
 _SOLVER_KEYS = ("method", "qp_solver", "tolerance", "max_iterations", "starts", "seed")
+#: The keys of ``[model]``: the parameters' overrides and the geometry's name.
+_MODEL_KEYS = OVERRIDE_KEYS + (GEOMETRY_KEY,)
+#: The keys of ``[model.moment_arms]``: a law per moment arm, or a tabulated geometry.
+_MOMENT_ARM_KEYS = MOMENT_ARMS + TABLE_KEYS
 #: Per-muscle quantities that must be strictly positive when overridden in ``[model]``.
 _POSITIVE_PER_MUSCLE = {"fmax": "a positive force in N", "l0": "a positive length in m"}
 
@@ -101,7 +121,11 @@ class ProblemError(Exception):
 
 
 def load_problem(path) -> Problem:
-    """Read, validate and evaluate a problem file. Raises :class:`ProblemError`."""
+    """Read, validate and evaluate a problem file (``path``: a str or os.PathLike).
+    Raises :class:`ProblemError`."""
+    if not isinstance(path, (str, os.PathLike)):
+        raise ProblemError(repr(path), None, f"expected the path of a problem file (a str or pathlib.Path), "
+                           f"got {_type_name(path)}")
     src = str(path)
     try:
         raw = Path(path).read_bytes()
@@ -111,6 +135,8 @@ def load_problem(path) -> Problem:
         raise ProblemError(src, None, "is a directory, expected a problem file (TOML)") from None
     except OSError as exc:
         raise ProblemError(src, None, f"cannot read file: {exc.strerror or exc}") from None
+    except (ValueError, TypeError) as exc:  # a path the system cannot take, e.g. with a NUL character
+        raise ProblemError(repr(src), None, f"cannot read file: {exc}") from None
     try:
         text = raw.decode("utf-8")
     except UnicodeDecodeError as exc:
@@ -145,22 +171,22 @@ def problem_from_arrays(  # long: keyword options of the public constructor, one
     ``arms``: the moment arms (m) of a geometry given as data, (13,) for all postures or
     (n, 13) in :data:`~relaxfinger.model.params.MOMENT_ARMS` order, instead of the law.
     """
-    if not isinstance(params, Parameters):
-        raise ProblemError(source, "params",
-                           f"expected a relaxfinger.model.params.Parameters, got {type(params).__name__}")
-    t = _array_to_list(source, "postures.angles", theta)
+    _check_arguments(source, params, solver)
+    t = _array_to_list(source, "postures.angles", theta, "one posture [DIP, PIP, MCP] (3,) or n postures (n, 3), rad")
     if t and not isinstance(t[0], list):
         t = [t]
     data: dict[str, Any] = {"name": name, "postures": {"units": "rad", "angles": t}}
-    if description:
+    if not (isinstance(description, str) and description == ""):
         data["description"] = description
     if mext is not None and fingertip_force is not None:
         raise ProblemError(source, "load",
                            "give either mext (kind moments) or fingertip_force (kind fingertip), not both")
     if mext is not None:
-        data["load"] = {"kind": "moments", "units": "N*m", "moments": _array_to_list(source, "load.moments", mext)}
+        data["load"] = {"kind": "moments", "units": "N*m", "moments": _array_to_list(
+            source, "load.moments", mext, "moments [DIP, PIP, MCP] (3,) or one row per posture (n, 3), N·m")}
     elif fingertip_force is not None:
-        data["load"] = {"kind": "fingertip", "force": _array_to_list(source, "load.force", fingertip_force)}
+        data["load"] = {"kind": "fingertip", "force": _array_to_list(
+            source, "load.force", fingertip_force, "a force [fx, fy] (2,) or one row per posture (n, 2), N")}
     else:
         data["load"] = {"kind": "gravity"}
     if solver is not None:
@@ -170,8 +196,21 @@ def problem_from_arrays(  # long: keyword options of the public constructor, one
     return problem if arms is None else _with_given_arms(problem, source, arms)
 
 
+def _check_arguments(source: Any, params: Any, solver: Any) -> None:
+    """The arguments of :func:`problem_from_arrays` that are not arrays, of the right types."""
+    if not isinstance(source, str):
+        raise ProblemError("<arrays>", "source", f"expected a string naming the input, got {_type_name(source)}")
+    if not isinstance(params, Parameters):
+        raise ProblemError(source, "params",
+                           f"expected a relaxfinger.model.params.Parameters, got {type(params).__name__}")
+    if solver is not None and not isinstance(solver, Mapping):
+        raise ProblemError(source, "solver", f"expected a mapping of [solver] keys ({', '.join(_SOLVER_KEYS)}), "
+                           f"got {_type_name(solver)}")
+
+
 def _with_given_arms(problem: Problem, source: str, arms) -> Problem:
-    table = np.array(_array_to_list(source, "arms", arms), dtype=float)
+    table = np.array(_array_to_list(source, "arms", arms, f"{len(MOMENT_ARMS)} moment arms (m) for all postures "
+                                    f"or one row per posture ({problem.n}, {len(MOMENT_ARMS)})"), dtype=float)
     if table.shape == (len(MOMENT_ARMS),):
         table = np.tile(table, (problem.n, 1))
     if table.shape != (problem.n, len(MOMENT_ARMS)):
@@ -181,23 +220,38 @@ def _with_given_arms(problem: Problem, source: str, arms) -> Problem:
         fault = arm_problem(table[:, k])
         if fault:
             raise ProblemError(source, f"arms[{name}]", fault)
-    return dataclasses.replace(problem, geometry=Geometry("arrays", source)).with_arms(table)
+    fault = arms_problem(table)
+    if fault:
+        raise ProblemError(source, "arms", fault)
+    geometry = Geometry("arrays", source, warnings=arms_warnings(table))
+    return dataclasses.replace(problem, geometry=geometry).with_arms(table)
 
 
 # --------------------------------------------------------------------------- validation
 
 
-def _array_to_list(src: str, key: str, value):
+def _array_to_list(src: str, key: str, value, what: str) -> list:
+    """``value`` (a number array of one or two axes) as nested lists of floats, for the
+    file's validators to check; a ProblemError saying ``what`` was expected otherwise."""
     try:
-        arr = np.asarray(value, dtype=float)
-    except (TypeError, ValueError):
-        raise ProblemError(src, key, f"expected an array of numbers, got {value!r}") from None
-    return arr.tolist()
+        arr = np.asarray(value)
+    except (TypeError, ValueError):  # ragged
+        arr = np.asarray(None)
+    if arr.dtype.kind not in "iuf" or arr.ndim not in (1, 2):
+        got = (f"an array of shape {arr.shape}" if arr.dtype.kind in "iuf"
+               else f"{_type_name(value)} (not all numbers)" if isinstance(value, (list, tuple))
+               else _type_name(value))
+        raise ProblemError(src, key, f"expected {what}, got {got}")
+    return arr.astype(float).tolist()
 
 
 def _type_name(value: Any) -> str:
+    if value is None:
+        return "None"
     if isinstance(value, bool):
         return "a boolean"
+    if isinstance(value, int) and value.bit_length() > 64:
+        return "an integer beyond 64 bits"
     if isinstance(value, str):
         return f"the string {value!r}"
     if isinstance(value, dict):
@@ -213,7 +267,7 @@ def _check_keys(src: str, where: str, table: Mapping[str, Any], allowed: Sequenc
     for key in table:
         if key not in allowed:
             full = f"{where}.{key}" if where else key
-            raise ProblemError(src, full, f"unknown key; expected one of {', '.join(allowed)}")
+            raise ProblemError(src, full, f"unknown key; {one_of(key, allowed)}")
 
 
 def _table(src: str, key: str, value: Any) -> dict[str, Any]:
@@ -231,17 +285,17 @@ def _string(src: str, key: str, value: Any) -> str:
 def _number(src: str, key: str, value: Any) -> float:
     if isinstance(value, bool) or not isinstance(value, (int, float)):
         raise ProblemError(src, key, f"expected a number, got {_type_name(value)}")
-    v = float(value)
+    v = float(value) if not isinstance(value, int) or value.bit_length() <= 1024 else math.inf
     if not math.isfinite(v):
-        raise ProblemError(src, key, f"expected a finite number, got {value!r}")
+        raise ProblemError(src, key, f"expected a finite number, got {_type_name(value)}")
     return v
 
 
-def _integer(src: str, key: str, value: Any, minimum: int | None, what: str = "an integer") -> int:
+def _integer(src: str, key: str, value: Any, minimum: int, maximum: int, what: str) -> int:
     if isinstance(value, bool) or not isinstance(value, int):
         raise ProblemError(src, key, f"expected {what}, got {_type_name(value)}")
-    if minimum is not None and value < minimum:
-        raise ProblemError(src, key, f"expected {what}, got {value}")
+    if not minimum <= value <= maximum:
+        raise ProblemError(src, key, f"expected {what}, got {_type_name(value)}")
     return value
 
 
@@ -278,6 +332,7 @@ def _from_dict(data: Mapping[str, Any], src: str, digest: str, base: Parameters)
         raise ProblemError(src, "name", f"expected lower-case letters, digits, '_' or '-' ([a-z0-9_-]+), got {name!r}")
     description = _string(src, "description", data.get("description", ""))
 
+    _check_model_keys(src, data.get("model"))
     try:
         model, spec = split_geometry(src, data.get("model"))
     except GeometryError as exc:
@@ -320,6 +375,17 @@ def _from_dict(data: Mapping[str, Any], src: str, digest: str, base: Parameters)
         arms=geometry.arms,
         geometry=geometry.geometry,
     )
+
+
+def _check_model_keys(src: str, model: Any) -> None:
+    """The keys of ``[model]`` and ``[model.moment_arms]`` are those the file may give
+    (the parameters' overrides, the geometry's keys); the names inside the per-muscle
+    and per-segment tables are Parameters.with_overrides's to check."""
+    if not isinstance(model, dict):
+        return  # refused as not a table by _params
+    _check_keys(src, "model", model, _MODEL_KEYS)
+    if isinstance(model.get("moment_arms"), dict):
+        _check_keys(src, "model.moment_arms", model["moment_arms"], _MOMENT_ARM_KEYS)
 
 
 def _params(src: str, model: Any, base: Parameters) -> Parameters:
@@ -378,7 +444,7 @@ def _solver(src: str, solver: Any) -> dict[str, Any]:
     if "method" in solver:
         m = _string(src, "solver.method", solver["method"])
         if m not in METHODS:
-            raise ProblemError(src, "solver.method", f"expected one of {', '.join(METHODS)}, got {m!r}")
+            raise ProblemError(src, "solver.method", f"{one_of(m, METHODS)}, got {m!r}")
         out["method"] = m
     if "qp_solver" in solver:
         s = _string(src, "solver.qp_solver", solver["qp_solver"])
@@ -393,9 +459,10 @@ def _solver(src: str, solver: Any) -> dict[str, Any]:
         out["tolerance"] = t
     for key in ("max_iterations", "starts"):
         if key in solver:
-            out[key] = _integer(src, f"solver.{key}", solver[key], 1, "a positive integer")
+            out[key] = _integer(src, f"solver.{key}", solver[key], 1, MAX_COUNT,
+                                f"an integer 1\u2026{MAX_COUNT} (the solvers count in 32 bits)")
     if "seed" in solver:
-        out["seed"] = _integer(src, "solver.seed", solver["seed"], 0, "a non-negative integer")
+        out["seed"] = _integer(src, "solver.seed", solver["seed"], 0, MAX_SEED, f"an integer 0\u2026{MAX_SEED}")
     return out
 
 
@@ -511,7 +578,7 @@ def _postures(src: str, postures: dict[str, Any]) -> np.ndarray:
     if "units" in postures:
         units = _string(src, "postures.units", postures["units"])
         if units not in _ANGLE_UNITS:
-            raise ProblemError(src, "postures.units", f"expected \"rad\" or \"deg\", got {units!r}")
+            raise ProblemError(src, "postures.units", f"{one_of(units, tuple(_ANGLE_UNITS))}, got {units!r}")
         if has_traj:
             raise ProblemError(src, "postures.units",
                                "applies to angles only; a trajectory's peak angles are given by max_flexion_deg")
@@ -540,9 +607,9 @@ def _postures(src: str, postures: dict[str, Any]) -> np.ndarray:
         raise ProblemError(src, "postures.trajectory.kind", f"missing; expected one of {', '.join(_TRAJECTORY_KINDS)}")
     kind = _string(src, "postures.trajectory.kind", traj["kind"])
     if kind not in _TRAJECTORY_KINDS:
-        raise ProblemError(src, "postures.trajectory.kind",
-                           f"expected one of {', '.join(_TRAJECTORY_KINDS)}, got {kind!r}")
-    n = _integer(src, "postures.trajectory.n", traj.get("n", CLOSING_OPENING_DEFAULT_N), 2, "an integer >= 2")
+        raise ProblemError(src, "postures.trajectory.kind", f"{one_of(kind, _TRAJECTORY_KINDS)}, got {kind!r}")
+    n = _integer(src, "postures.trajectory.n", traj.get("n", CLOSING_OPENING_DEFAULT_N), 2, MAX_POSITIONS,
+                 f"an integer 2\u2026{MAX_POSITIONS}")
     peak_deg = np.array(_vector(src, "postures.trajectory.max_flexion_deg",
                                 traj.get("max_flexion_deg", list(CLOSING_OPENING_DEFAULT_MAX_DEG)), 3,
                                 "[DIP, PIP, MCP] in deg"))
@@ -583,7 +650,7 @@ def _load(src: str, load: Any, theta: np.ndarray, params: Parameters):
     _check_keys(src, "load", load, _LOAD_KEYS)
     kind = _string(src, "load.kind", load.get("kind", "gravity"))
     if kind not in LOAD_KINDS:
-        raise ProblemError(src, "load.kind", f"expected one of {', '.join(LOAD_KINDS)}, got {kind!r}")
+        raise ProblemError(src, "load.kind", f"{one_of(kind, LOAD_KINDS)}, got {kind!r}")
 
     if kind == "moments":
         if "force" in load:
@@ -593,8 +660,7 @@ def _load(src: str, load: Any, theta: np.ndarray, params: Parameters):
                                "missing; kind \"moments\" needs moments = [DIP, PIP, MCP] (or one triple per posture)")
         units = _string(src, "load.units", load.get("units", "N*m"))
         if units not in _MOMENT_UNITS:
-            raise ProblemError(src, "load.units",
-                               f"expected one of {', '.join(repr(u) for u in _MOMENT_UNITS)}, got {units!r}")
+            raise ProblemError(src, "load.units", f"{one_of(units, tuple(_MOMENT_UNITS))}, got {units!r}")
         mext = _per_posture(src, "load.moments", load["moments"], 3, "[DIP, PIP, MCP]", n) * _MOMENT_UNITS[units]
         return kind, mext, None
 

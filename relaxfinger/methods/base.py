@@ -1,18 +1,93 @@
-"""What every method shares: its options, its raw answer, and a progress bar."""
+"""What every method shares: its options, its raw answer, and a progress bar.
+
+The options check their values when made (``__post_init__``): a value of the wrong type
+or outside its range is a :class:`UsageError` naming the option, e.g.
+``NlpOptions.starts: expected an integer 1…2147483647, got -2``.
+"""
 
 from __future__ import annotations
 
 import contextlib
 import contextvars
 import dataclasses
+import math
+import numbers
 import os
 import sys
 import threading
 import time
+from collections.abc import Mapping
 from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
+
+#: The largest iteration or start count: the solvers count in 32-bit integers.
+MAX_COUNT = 2**31 - 1
+#: The largest seed (64 bits).
+MAX_SEED = 2**63 - 1
+
+
+class UsageError(ValueError):
+    """A bad argument of a solve: an unknown method or QP solver (the message lists the
+    valid names), an argument of the wrong type or an option outside its range (the
+    message, one line, names it)."""
+
+
+def _shown(value: Any) -> str:
+    if isinstance(value, int) and not isinstance(value, bool) and value.bit_length() > 64:
+        return "an integer beyond 64 bits"
+    text = repr(value)
+    return text if len(text) <= 60 else f"a {type(value).__name__}"
+
+
+def check_count(where: str, value: Any, least: int = 1, most: int = MAX_COUNT) -> int:
+    """``value`` as an int in least…most; else a :class:`UsageError` naming ``where``."""
+    whole = not isinstance(value, (bool, np.bool_)) and isinstance(value, numbers.Integral)
+    if not (whole and least <= int(value) <= most):
+        raise UsageError(f"{where}: expected an integer {least}\u2026{most}, got {_shown(value)}")
+    return int(value)
+
+
+def check_real(where: str, value: Any, least: float = 0.0, *, above: bool = False, infinite: bool = False) -> float:
+    """``value`` as a float ≥ ``least`` (> with ``above``), finite unless ``infinite``
+    allows +∞; else a :class:`UsageError` naming ``where``."""
+    sign = ">" if above else "\u2265"
+    what = f"a{'' if infinite else ' finite'} number {sign} {least:g}"
+    ok = not isinstance(value, (bool, np.bool_)) and isinstance(value, numbers.Real)
+    try:
+        v = float(value) if ok else math.nan
+    except OverflowError:  # an int beyond the floats
+        v = math.nan
+    if math.isnan(v) or (math.isinf(v) and not infinite) or v < least or (above and v == least):
+        raise UsageError(f"{where}: expected {what}, got {_shown(value)}")
+    return v
+
+
+def check_flag(where: str, value: Any) -> bool:
+    """``value`` as a bool (True or False only)."""
+    if not isinstance(value, (bool, np.bool_)):
+        raise UsageError(f"{where}: expected True or False, got {_shown(value)}")
+    return bool(value)
+
+
+def check_name(where: str, value: Any, optional: bool = False) -> str | None:
+    """``value``, a non-empty string (or None where ``optional``)."""
+    if value is None and optional:
+        return None
+    if not isinstance(value, str) or not value:
+        raise UsageError(f"{where}: expected a name (a non-empty string){' or None' if optional else ''}, "
+                         f"got {_shown(value)}")
+    return value
+
+
+def check_instance(where: str, value: Any, kind: type, hint: str = "") -> Any:
+    """``value`` if it is a ``kind``; else a :class:`UsageError` naming ``where`` and
+    what was given (with ``hint``: how to make one)."""
+    if not isinstance(value, kind):
+        raise UsageError(f"{where}: expected a relaxfinger.{kind.__name__}, got a {type(value).__name__}"
+                         + (f" ({hint})" if hint else ""))
+    return value
 
 
 @dataclass
@@ -55,6 +130,28 @@ class AlternatingOptions:
     progress: bool = field(default=False, init=False)
     warm_start: bool = field(default=True, init=False)
 
+    def __post_init__(self) -> None:
+        w = "AlternatingOptions."
+        self.qp_solver = str(check_name(w + "qp_solver", self.qp_solver))
+        given = self.qp_solver_options
+        if not (isinstance(given, Mapping) and all(isinstance(k, str) for k in given)):
+            raise UsageError(f"{w}qp_solver_options: expected a dict of the QP solver's options by name, "
+                             f"got {_shown(self.qp_solver_options)}")
+        self.qp_solver_options = dict(self.qp_solver_options)
+        self.canon_backend = check_name(w + "canon_backend", self.canon_backend, optional=True)
+        self.max_iterations = check_count(w + "max_iterations", self.max_iterations)
+        self.min_iterations = check_count(w + "min_iterations", self.min_iterations, 0)
+        self.rho0 = check_real(w + "rho0", self.rho0, above=True)
+        self.rho_growth = check_real(w + "rho_growth", self.rho_growth, 1.0)
+        self.rho_max = check_real(w + "rho_max", self.rho_max, self.rho0)
+        self.min_curvature = check_real(w + "min_curvature", self.min_curvature, above=True)
+        self.polish_threshold = check_real(w + "polish_threshold", self.polish_threshold, infinite=True)
+        self.polish_iterations = check_count(w + "polish_iterations", self.polish_iterations, 0)
+        self.trajectory_stride = check_count(w + "trajectory_stride", self.trajectory_stride)
+        self.feasibility_check_after = check_count(w + "feasibility_check_after", self.feasibility_check_after)
+        self.seed_rounds = check_count(w + "seed_rounds", self.seed_rounds, 0)
+        self.trajectory_step = check_real(w + "trajectory_step", self.trajectory_step, infinite=True)
+
 
 @dataclass
 class NlpOptions:
@@ -75,6 +172,12 @@ class NlpOptions:
     trace: bool = field(default=False, init=False)
     progress: bool = field(default=False, init=False)
     warm_start: bool = field(default=True, init=False)
+
+    def __post_init__(self) -> None:
+        self.max_iterations = check_count("NlpOptions.max_iterations", self.max_iterations)
+        self.tolerance = check_real("NlpOptions.tolerance", self.tolerance, above=True)
+        self.starts = check_count("NlpOptions.starts", self.starts)
+        self.seed = check_count("NlpOptions.seed", self.seed, 0, MAX_SEED)
 
 
 #: The options of the common group, copied into a method's own (:meth:`Options.for_method`).
@@ -98,6 +201,13 @@ class Options:
     warm_start: bool = True
     alternating: AlternatingOptions = field(default_factory=AlternatingOptions)
     nlp: NlpOptions = field(default_factory=NlpOptions)
+
+    def __post_init__(self) -> None:
+        for name in COMMON_OPTIONS:
+            setattr(self, name, check_flag(f"Options.{name}", getattr(self, name)))
+        check_instance("Options.alternating", self.alternating, AlternatingOptions,
+                       "e.g. relaxfinger.AlternatingOptions(qp_solver='OSQP')")
+        check_instance("Options.nlp", self.nlp, NlpOptions, "e.g. relaxfinger.NlpOptions(starts=5, seed=1)")
 
     @property
     def qp_solver(self) -> str:

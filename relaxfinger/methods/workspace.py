@@ -13,6 +13,8 @@ from __future__ import annotations
 from collections.abc import Callable, Hashable
 from typing import Any, TypeVar
 
+from .base import check_count
+
 __all__ = ["Workspace"]
 
 T = TypeVar("T")
@@ -26,7 +28,7 @@ class Workspace:
     must not grow without bound)."""
 
     def __init__(self, max_items: int = 64) -> None:
-        self.max_items = int(max_items)
+        self.max_items = check_count("Workspace.max_items", max_items)
         self._built: dict[Hashable, Any] = {}
 
     def get(self, key: Hashable, build: Callable[[], T]) -> T:

@@ -7,8 +7,6 @@ All functions broadcast over leading posture axes.
 
 from __future__ import annotations
 
-import math
-
 import numpy as np
 
 from .params import DEFAULT, MOMENT_ARM_JOINT, MOMENT_ARMS, MomentArm, Parameters
@@ -26,12 +24,7 @@ def moment_arms(theta, params: Parameters = DEFAULT) -> np.ndarray:
         raise ValueError("theta must have shape (..., 3): [DIP, PIP, MCP] in rad")
     out = np.empty(theta.shape[:-1] + (len(MOMENT_ARMS),))
     for k, name in enumerate(MOMENT_ARMS):
-        arm = params.moment_arms[name]
-        if arm.law == "bowstring":
-            half = 0.5 * theta[..., MOMENT_ARM_JOINT[k]]
-            out[..., k] = arm.h * np.cos(half) + arm.d * np.sin(half)
-        else:
-            out[..., k] = arm.h
+        out[..., k] = params.moment_arms[name].at(theta[..., MOMENT_ARM_JOINT[k]])
     return out
 
 
@@ -57,9 +50,7 @@ def bowstring_peak(arm: MomentArm) -> float | None:
     arm. Past θ* the law's r falls with flexion, a property of the straight-line
     geometry beyond the range over which it was fitted to An et al.'s (1979) tendon
     paths: there it is an extrapolation (docs/model.md §4)."""
-    if arm.law != "bowstring":
-        return None
-    return 2.0 * math.atan2(arm.d, arm.h)
+    return arm.peak
 
 
 def past_bowstring_peak(theta, params: Parameters = DEFAULT) -> np.ndarray:

@@ -9,6 +9,10 @@ errors, and a problem file's values must lie in :data:`PHYSICAL_RANGES`. Numbers
 from __future__ import annotations
 
 import dataclasses
+import difflib
+import math
+import numbers
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from functools import cached_property
 from types import MappingProxyType
@@ -38,6 +42,29 @@ MOMENT_ARMS: tuple[str, ...] = (
 MOMENT_ARM_JOINT: tuple[int, ...] = tuple(JOINTS.index(n.split("/")[1]) for n in MOMENT_ARMS)
 #: Phalanges, proximal to distal.
 SEGMENTS: tuple[str, ...] = ("P1", "P2", "P3")
+#: Usual range of motion per joint in degrees (docs/model.md §1): postures outside it are
+#: warned about, and a moment-arm law must give a usable arm over it.
+USUAL_RANGE_DEG: Mapping[str, tuple[float, float]] = MappingProxyType(
+    {"DIP": (-20.0, 90.0), "PIP": (-10.0, 110.0), "MCP": (-30.0, 90.0)})
+
+
+def nearest(given: str, allowed: Sequence[str]) -> str:
+    """' (did you mean b?)' with the name of ``allowed`` closest to ``given`` (case
+    aside), or '' where none is close."""
+    lower = {a.lower(): a for a in allowed}
+    near = difflib.get_close_matches(str(given).lower(), list(lower), n=1, cutoff=0.6)
+    return f" (did you mean {lower[near[0]]}?)" if near else ""
+
+
+def one_of(given: str, allowed: Sequence[str]) -> str:
+    """'expected one of a, b, c' for a name ``given`` that is not in ``allowed``, with
+    the nearest allowed name where one is close: '… (did you mean b?)'."""
+    return f"expected one of {', '.join(allowed)}{nearest(given, allowed)}"
+
+
+#: The keys a moment arm's table in ``[model.moment_arms]`` may give, by law.
+ARM_KEYS: Mapping[str, tuple[str, ...]] = MappingProxyType({"bowstring": ("law", "h", "d"),
+                                                           "constant": ("law", "h")})
 
 
 @dataclass(frozen=True)
@@ -55,8 +82,33 @@ class MomentArm:
     source: str = ""
 
     def __post_init__(self) -> None:
-        if self.law not in ("bowstring", "constant"):
+        if self.law not in ARM_KEYS:
             raise ValueError(f"moment-arm law must be 'bowstring' or 'constant', not {self.law!r}")
+
+    @property
+    def peak(self) -> float | None:
+        """The joint angle (rad) where a bowstring arm is largest, θ* = 2 atan(d/h)
+        (r(θ*) = √(h² + d²)); None for a constant arm."""
+        return 2.0 * math.atan2(self.d, self.h) if self.law == "bowstring" else None
+
+    def at(self, theta) -> np.ndarray:
+        """The arm r(θ) (m) at the joint angle(s) ``theta`` (rad)."""
+        theta = np.asarray(theta, dtype=float)
+        if self.law == "constant":
+            return np.full(theta.shape, float(self.h))
+        return self.h * np.cos(0.5 * theta) + self.d * np.sin(0.5 * theta)
+
+    def extremes(self, lo: float, hi: float) -> tuple[tuple[float, float], tuple[float, float]]:
+        """((θ, r) where the arm is least, (θ, r) where it is largest) over lo ≤ θ ≤ hi
+        (rad, within [−π/2, π]; h > 0): at an end, or at the bowstring's peak
+        θ* = 2 atan(d/h) for the largest (r is a cosine of θ/2 there, and its trough
+        lies outside)."""
+        angles = [lo, hi]
+        if self.peak is not None and lo < self.peak < hi:
+            angles.append(self.peak)
+        r = self.at(angles)
+        least, most = int(np.argmin(r)), int(np.argmax(r))
+        return (angles[least], float(r[least])), (angles[most], float(r[most]))
 
 
 _AN1979 = "An et al. 1979 digit-3 tendon geometry, scaled as in Synek et al. 2019 (PeerJ 7:e7470)"
@@ -106,6 +158,8 @@ PER_MUSCLE = ("fmax", "l0", "ia", "shape_A")
 PER_SEGMENT = ("segment_length", "segment_mass", "com_fraction")
 #: Scalar quantities that the ``[model]`` table may override.
 SCALARS = ("passive_b1", "passive_b2", "strain_max", "gravity", "twitch_time", "emg_delay")
+#: Every quantity :meth:`Parameters.with_overrides` takes, in the order messages list them.
+OVERRIDE_KEYS = PER_MUSCLE + PER_SEGMENT + SCALARS + ("moment_arms",)
 
 
 #: Why the passive law's constants must be positive (the certificate's proofs rest on it).
@@ -117,7 +171,9 @@ CERTIFICATE_PASSIVE = ("the certificate's proofs need the passive law fp(ε) = b
 class PhysicalRange:
     """The values a problem file may give a parameter (SI units), the unit slips that
     would bring an outside value into it (name, factor to SI) and where the range comes
-    from (docs/model.md §10). ``why`` replaces the usual message where the bound is an
+    from (docs/model.md §10). ``zero``: exactly 0 is allowed too (what leaves the
+    quantity out, e.g. a weightless finger), though values between 0 and ``lo`` are
+    not. ``why`` replaces the usual message for a value ≤ 0 where refusing it is an
     assumption of the certificate rather than physiology."""
 
     lo: float
@@ -128,20 +184,22 @@ class PhysicalRange:
     lo_open: bool = False
     hi_open: bool = False
     why: str = ""
+    zero: bool = False
 
     def contains(self, v: float) -> bool:
         """Whether the value ``v`` (SI units) lies in the range."""
         above = v > self.lo if self.lo_open else v >= self.lo
         below = v < self.hi if self.hi_open else v <= self.hi
-        return above and below
+        return (above and below) or (self.zero and v == 0)
 
     def interval(self) -> str:
-        """The range as text, e.g. ``1…500 N`` or ``(0, ∞)``."""
+        """The range as text, e.g. ``1…500 N``, ``0 or 0.5…20 m/s^2`` or ``(0, 1)``."""
         unit = f" {self.unit}" if self.unit else ""
+        zero = "0 or " if self.zero else ""
         if not (self.lo_open or self.hi_open):
-            return f"{self.lo:g}\u2026{self.hi:g}{unit}"
+            return f"{zero}{self.lo:g}\u2026{self.hi:g}{unit}"
         hi = "\u221e" if np.isinf(self.hi) else f"{self.hi:g}"
-        return f"{'(' if self.lo_open else '['}{self.lo:g}, {hi}{')' if self.hi_open else ']'}{unit}"
+        return f"{zero}{'(' if self.lo_open else '['}{self.lo:g}, {hi}{')' if self.hi_open else ']'}{unit}"
 
     def problem(self, v: float) -> str | None:
         """None for a value inside the range; else the one-line complaint, with the likely
@@ -149,9 +207,13 @@ class PhysicalRange:
         if self.contains(v):
             return None
         unit = f" {self.unit}" if self.unit else ""
-        if self.why:
+        if self.why and v <= 0:
             return f"{v:g}{unit} is not allowed: {self.why}"
-        msg = f"{v:g}{unit} is outside {self.interval()}"
+        if self.zero:
+            within = dataclasses.replace(self, zero=False).interval()
+            msg = f"{v:g}{unit} is neither 0 nor within {within}"
+        else:
+            msg = f"{v:g}{unit} is outside {self.interval()}"
         fits = [(name, factor) for name, factor in self.slips if self.contains(v * factor)]
         if fits:
             names = " or ".join(name for name, _ in fits)
@@ -175,18 +237,23 @@ PHYSICAL_RANGES: Mapping[str, PhysicalRange] = MappingProxyType({
     "shape_A": PhysicalRange(0.0, 0.12, "", "Manal & Buchanan 2003"),
     "segment_length": PhysicalRange(0.005, 0.08, "m", "phalanx lengths 0.1-0.27 of a 0.16-0.22 m hand "
                                     "(Buchholz et al. 1992), with margin", slips=(_MM, _CM)),
-    "segment_mass": PhysicalRange(0.0, 0.05, "kg", "the whole hand is 0.6 % of body mass (de Leva 1996)",
-                                  slips=(_G,)),
+    "segment_mass": PhysicalRange(1e-4, 0.05, "kg", "the whole hand is 0.6 % of body mass (de Leva 1996): "
+                                  "phalanges of a few grams in an adult, down to about 1 g in a newborn; 0 leaves "
+                                  "the phalanx's weight out", slips=(_G,), zero=True),
     "com_fraction": PhysicalRange(0.1, 0.9, "", "estimate: well inside the phalanx (default 0.45)",
                                   slips=(_PCT,)),
-    "passive_b1": PhysicalRange(0.0, np.inf, "", "the certificate (docs/model.md §8)", lo_open=True,
-                                hi_open=True, why=CERTIFICATE_PASSIVE),
-    "passive_b2": PhysicalRange(0.0, np.inf, "", "the certificate (docs/model.md §8)", lo_open=True,
-                                hi_open=True, why=CERTIFICATE_PASSIVE),
-    "strain_max": PhysicalRange(0.0, 1.0, "", "definition: a strain above -1 (Maurel's law needs 1 + ε > 0)",
-                                slips=(_PCT,), lo_open=True, hi_open=True),
-    "gravity": PhysicalRange(0.0, 20.0, "m/s^2", "standard gravity 9.80665 m/s^2; 0 to 2 g allowed",
-                             slips=(("ft/s^2", 0.3048),)),
+    "passive_b1": PhysicalRange(1e-4, 1.0, "", "exponential passive laws fp = b1 (exp(b2 eps) - 1) of the "
+                                "literature: b1 0.03 (Allouch et al. 2014), 1/(e^4 - 1) = 0.019 (Thelen 2003), "
+                                "with a wide margin; > 0 for the certificate (docs/model.md §10.3)",
+                                why=CERTIFICATE_PASSIVE),
+    "passive_b2": PhysicalRange(0.5, 50.0, "", "exponential passive laws of the literature: b2 7 (Allouch et al. "
+                                "2014), k_PE/eps0 = 4/0.6 = 6.7 (Thelen 2003), with a wide margin; > 0 for the "
+                                "certificate (docs/model.md §10.3)", why=CERTIFICATE_PASSIVE),
+    "strain_max": PhysicalRange(0.05, 0.95, "", "a muscle works between about 0.5 and 1.6 times its optimal "
+                                "length (Gordon, Huxley & Julian 1966), |eps| <= 0.5 in Allouch et al. 2014; "
+                                "below 1 for Maurel's law (1 + eps > 0)", slips=(_PCT,)),
+    "gravity": PhysicalRange(0.5, 20.0, "m/s^2", "standard gravity 9.80665 m/s^2; from below the Moon's "
+                             "1.62 m/s^2 to 2 g, or 0 (weightless)", slips=(("ft/s^2", 0.3048),), zero=True),
     "twitch_time": PhysicalRange(0.005, 0.2, "s", "twitch contraction times of human muscle 20-100 ms "
                                  "(Buchthal & Schmalbruch 1970), with margin", slips=(_MS,)),
     "emg_delay": PhysicalRange(0.0, 0.2, "s", "electromechanical delay 10-100 ms (Buchanan et al. 2004), "
@@ -194,6 +261,10 @@ PHYSICAL_RANGES: Mapping[str, PhysicalRange] = MappingProxyType({
 })
 #: Largest moment-arm geometry h, |d| a problem file may give, m (An et al. 1979: 2-17 mm).
 MOMENT_ARM_LIMIT_M = 0.05
+#: Least arm a moment-arm law may give over its joint's usual range of motion, m: a
+#: tendon, about a millimetre thick, runs at least its own radius from the joint's axis
+#: (the default law's least arm is UI/MCP's 0.29 mm at MCP -30 deg).
+MOMENT_ARM_MIN_M = 1e-4
 
 
 _T = TypeVar("_T")
@@ -323,15 +394,8 @@ class Parameters:
         changes: dict[str, Any] = {}
         for key, value in overrides.items():
             if key in PER_MUSCLE or key in PER_SEGMENT:
-                names = MUSCLES if key in PER_MUSCLE else SEGMENTS
-                arr = np.array(getattr(self, key), dtype=float)
-                if not isinstance(value, Mapping):
-                    raise ValueError(f"model.{key}: expected a table by name ({', '.join(names)})")
-                for name, v in value.items():
-                    if name not in names:
-                        raise KeyError(f"model.{key}.{name}: unknown name; expected one of {', '.join(names)}")
-                    arr[names.index(name)] = _number(f"model.{key}.{name}", v)
-                changes[key] = _frozen(arr)
+                changes[key] = _named_values(f"model.{key}", value, getattr(self, key),
+                                             MUSCLES if key in PER_MUSCLE else SEGMENTS)
             elif key in SCALARS:
                 changes[key] = _number(f"model.{key}", value)
             elif key == "moment_arms":
@@ -340,13 +404,11 @@ class Parameters:
                 arms = dict(self.moment_arms)
                 for name, spec in value.items():
                     if name not in MOMENT_ARMS:
-                        raise KeyError(f"model.moment_arms.{name}: unknown moment arm; "
-                                       f"expected one of {', '.join(MOMENT_ARMS)}")
-                    arms[name] = _moment_arm(f"model.moment_arms.{name}", spec, arms[name])
+                        raise KeyError(f"model.moment_arms.{name}: unknown moment arm; {one_of(name, MOMENT_ARMS)}")
+                    arms[name] = _moment_arm(name, spec, arms[name])
                 changes[key] = MappingProxyType(arms)
             else:
-                known = ", ".join(PER_MUSCLE + PER_SEGMENT + SCALARS + ("moment_arms",))
-                raise KeyError(f"model.{key}: unknown parameter; expected one of {known}")
+                raise KeyError(f"model.{key}: unknown parameter; {one_of(key, OVERRIDE_KEYS)}")
         try:
             return self.replace(**changes)
         except ValueError as exc:
@@ -375,22 +437,42 @@ def _check_array(name: str, value: np.ndarray, n: int) -> None:
 
 
 def _number(key: str, value: Any) -> float:
-    if isinstance(value, bool) or not isinstance(value, (int, float)):
+    if isinstance(value, (bool, np.bool_)) or not isinstance(value, numbers.Real):
         raise ValueError(f"{key}: expected a number, got {value!r}")
-    v = float(value)
-    if not np.isfinite(v):
+    try:
+        v = float(value)
+    except OverflowError:  # an int beyond any float
+        raise ValueError(f"{key}: expected a finite number, got one beyond the floats' range "
+                         "(\u00b11.8e308)") from None
+    if not math.isfinite(v):
         raise ValueError(f"{key}: expected a finite number, got {value!r}")
     return v
 
 
-def _moment_arm(key: str, spec: Any, current: MomentArm) -> MomentArm:
+def _named_values(key: str, value: Any, current: np.ndarray, names: tuple[str, ...]) -> np.ndarray:
+    """``current`` with the entries the table ``value`` gives by name replaced."""
+    if not isinstance(value, Mapping):
+        raise ValueError(f"{key}: expected a table by name ({', '.join(names)})")
+    arr = np.array(current, dtype=float)
+    for name, v in value.items():
+        if name not in names:
+            raise KeyError(f"{key}.{name}: unknown name; {one_of(name, names)}")
+        arr[names.index(name)] = _number(f"{key}.{name}", v)
+    return _frozen(arr)
+
+
+def _moment_arm(name: str, spec: Any, current: MomentArm) -> MomentArm:
+    """The moment arm ``name`` as a ``[model.moment_arms]`` entry gives it (a number: a
+    constant arm; a table: its law's keys, :data:`ARM_KEYS`, the others as ``current``
+    has them), checked over its joint's usual range of motion (:func:`law_problem`)."""
+    key = f"model.moment_arms.{name}"
     if isinstance(spec, Mapping):
-        unknown = set(spec) - {"law", "h", "d"}
-        if unknown:
-            raise KeyError(f"{key}.{sorted(unknown)[0]}: unknown key; expected law, h, d")
         law = spec.get("law", current.law if "d" not in spec else "bowstring")
-        if law not in ("bowstring", "constant"):
+        if not isinstance(law, str) or law not in ARM_KEYS:
             raise ValueError(f"{key}.law: expected 'bowstring' or 'constant', got {law!r}")
+        unknown = [k for k in spec if k not in ARM_KEYS[law]]
+        if unknown:
+            raise KeyError(f"{key}.{unknown[0]}: unknown key for law {law!r}; {one_of(unknown[0], ARM_KEYS[law])}")
         h = _number(f"{key}.h", spec.get("h", current.h))
         d = _number(f"{key}.d", spec.get("d", current.d if law == "bowstring" else 0.0))
     else:
@@ -401,7 +483,28 @@ def _moment_arm(key: str, spec: Any, current: MomentArm) -> MomentArm:
             slip = f" (given in mm? {h:g} mm = {h * 1e-3:g} m)"
         raise ValueError(f"{key}: moment-arm geometry must be positive and below {MOMENT_ARM_LIMIT_M:g} m "
                          f"(SI units), got h={h:g}, d={d:g}{slip}")
-    return MomentArm(law, h, d, "problem file override")
+    arm = MomentArm(law, h, d, "problem file override")
+    fault = law_problem(arm, JOINTS[MOMENT_ARM_JOINT[MOMENT_ARMS.index(name)]])
+    if fault:
+        raise ValueError(f"{key}: {fault}")
+    return arm
+
+
+def law_problem(arm: MomentArm, joint: str) -> str | None:
+    """What is wrong with the moment arm ``arm`` of a tendon crossing ``joint``, or None:
+    the arm its law gives must lie in :data:`MOMENT_ARM_MIN_M` … :data:`MOMENT_ARM_LIMIT_M`
+    m over the joint's usual range of motion (:data:`USUAL_RANGE_DEG`), the range the
+    law was fitted over (relaxfinger's moment arms are positive lengths: the sign of each
+    tendon's action is in its equations)."""
+    lo, hi = USUAL_RANGE_DEG[joint]
+    least, most = arm.extremes(math.radians(lo), math.radians(hi))
+    bad = least if least[1] < MOMENT_ARM_MIN_M else most if most[1] > MOMENT_ARM_LIMIT_M else None
+    if bad is None:
+        return None
+    law = (f"the bowstring law r = h cos(\u03b8/2) + d sin(\u03b8/2) with h = {arm.h:g} m, d = {arm.d:g} m"
+           if arm.law == "bowstring" else f"the constant law r = h = {arm.h:g} m")
+    return (f"{law} gives {bad[1]:.3g} m at {joint} {math.degrees(bad[0]):.1f}\u00b0; a moment arm must lie in "
+            f"{MOMENT_ARM_MIN_M:g}\u2026{MOMENT_ARM_LIMIT_M:g} m over the usual range {joint} {lo:g}\u2026{hi:g}\u00b0")
 
 
 DEFAULT = Parameters()

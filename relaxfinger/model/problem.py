@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
-from collections.abc import Mapping, Sequence
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -19,12 +19,9 @@ import numpy as np
 
 from .. import __version__
 from .geometry import bowstring_peak, fingertip_moments, gravity_moments, past_bowstring_peak, posture_arms
-from .params import JOINTS, MOMENT_ARM_JOINT, MOMENT_ARMS, Parameters
+from .params import JOINTS, MOMENT_ARM_JOINT, MOMENT_ARMS, USUAL_RANGE_DEG, Parameters
 
 __all__ = ["Problem", "Geometry", "LAW", "USUAL_RANGE_DEG", "external_moments", "posture_warnings", "index_runs"]
-
-#: Usual range of motion per joint in degrees, for warnings only (docs/model.md §1).
-USUAL_RANGE_DEG: Mapping[str, tuple[float, float]] = {"DIP": (-20.0, 90.0), "PIP": (-10.0, 110.0), "MCP": (-30.0, 90.0)}
 
 
 @dataclass(frozen=True)
