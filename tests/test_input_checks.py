@@ -137,8 +137,16 @@ def test_the_default_law_written_out_loads(tmp_path):
     np.testing.assert_array_equal(p.moment_arms_m, load_problem(_file(tmp_path, "")).moment_arms_m)
 
 
+def test_a_passive_law_absurd_only_in_combination_is_refused(tmp_path, capsys):
+    detail = _refused(tmp_path, capsys, "[model]\npassive_b2 = 50\nstrain_max = 0.95", "model.passive_b2",
+                      "above 100 x Fmax (published laws: about 1)")
+    assert "b1 (exp(b2 strain_max) - 1) = 1.28e+19 x Fmax" in detail
+
+
+# the passive laws the ranges admit at their extremes: the weakest, and the strongest
+# (100 x Fmax at the strain bound) at the steepest, the longest and the tiniest b1
 @pytest.mark.slow
-@pytest.mark.parametrize("corner", [(1e-4, 0.5, 0.05), (1.0, 50.0, 0.95), (1e-4, 50.0, 0.95), (1.0, 0.5, 0.05)])
+@pytest.mark.parametrize("corner", [(1e-4, 0.5, 0.05), (1.0, 50.0, 0.09), (1.0, 4.8, 0.95), (1e-4, 50.0, 0.27)])
 def test_the_corners_of_the_passive_ranges_solve_with_a_bound(tmp_path, corner):
     b1, b2, em = corner
     path = tmp_path / "c.toml"

@@ -26,7 +26,7 @@ from relaxfinger.io.problem import load_problem, problem_from_arrays
 from relaxfinger.methods.base import AlternatingOptions, NlpOptions, Options
 from relaxfinger.model.geometry import moment_arms
 from relaxfinger.model.params import BETA_MUSCLES, DEFAULT, JOINTS, MOMENT_ARMS, MUSCLES
-from relaxfinger.pipeline import solve
+from relaxfinger.pipeline import UsageError, solve
 
 ROOT = Path(__file__).resolve().parents[1]
 TABLE2 = ROOT / "problems" / "table2.toml"
@@ -831,7 +831,7 @@ def test_solver_settings_reach_each_method_under_the_names_it_reads(tmp_path):
                           "polish_threshold", "polish_iterations", "trace", "warm_start", "trajectory_stride",
                           "feasibility_check_after", "seed_rounds", "trajectory_step"]
     assert flat["max_iterations"] == 7 and flat["tolerance"] == 1e-9 and flat["qp_solver"] == "osqp"
-    with pytest.raises(TypeError, match="unknown solver options: rho"):
+    with pytest.raises(UsageError, match="unknown solver option rho; expected one of qp_solver"):
         solver_options_from(load_problem(path), {"rho": 1.0})
 
 

@@ -43,6 +43,7 @@ from ..model.params import (
     SEGMENTS,
     Parameters,
     one_of,
+    passive_problem,
 )
 from ..model.problem import USUAL_RANGE_DEG, Geometry, Problem, external_moments, index_runs, posture_warnings
 from .geometry import (
@@ -400,7 +401,7 @@ def _params(src: str, model: Any, base: Parameters) -> Parameters:
                     raise ProblemError(src, f"model.{key}.{muscle}", f"expected {spec}, got {v!r}")
     _check_physical(src, model)
     try:
-        return base.with_overrides(model)
+        params = base.with_overrides(model)
     except (KeyError, ValueError) as exc:
         msg = str(exc.args[0]) if exc.args else str(exc)
         key, sep, rest = msg.partition(": ")
@@ -410,6 +411,11 @@ def _params(src: str, model: Any, base: Parameters) -> Parameters:
                 key = f"model.{first}"
             raise ProblemError(src, key, rest) from None
         raise ProblemError(src, "model", msg) from None
+    passive = [k for k in ("passive_b2", "passive_b1", "strain_max") if k in model]
+    fault = passive_problem(params) if passive else None
+    if fault:
+        raise ProblemError(src, f"model.{passive[0]}", fault)
+    return params
 
 
 def _check_physical(src: str, model: Mapping[str, Any]) -> None:

@@ -259,6 +259,12 @@ PHYSICAL_RANGES: Mapping[str, PhysicalRange] = MappingProxyType({
     "emg_delay": PhysicalRange(0.0, 0.2, "s", "electromechanical delay 10-100 ms (Buchanan et al. 2004), "
                                "with margin", slips=(_MS,)),
 })
+#: Largest passive force at the strain bound a problem file may give, in units of Fmax:
+#: b1 (exp(b2 ε_max) − 1). Published laws give about 1 (Allouch et al. 2014: 0.96 at
+#: ε = 0.5; Thelen 2003: 1 at ε0 = 0.6 by definition); tendons are built to a safety
+#: factor of about 2–8 over their muscle's maximal force (Ker, Alexander & Bennett 1988),
+#: so no tissue carries 100 × Fmax.
+PASSIVE_AT_BOUND_MAX = 100.0
 #: Largest moment-arm geometry h, |d| a problem file may give, m (An et al. 1979: 2-17 mm).
 MOMENT_ARM_LIMIT_M = 0.05
 #: Least arm a moment-arm law may give over its joint's usual range of motion, m: a
@@ -427,6 +433,19 @@ class Parameters:
         out["beta_max"] = dict(zip(BETA_MUSCLES, map(float, self.beta_max), strict=True))
         out["moment_arms"] = {n: {"law": a.law, "h": a.h, "d": a.d} for n, a in self.moment_arms.items()}
         return out
+
+
+def passive_problem(params: Parameters) -> str | None:
+    """What is absurd about the passive law of ``params`` as a whole, or None: the
+    passive force at the strain bound, b1 (exp(b2 ε_max) − 1), above
+    :data:`PASSIVE_AT_BOUND_MAX` × Fmax (each constant may lie in its range while their
+    combination does not)."""
+    at_bound = params.passive_b1 * math.expm1(min(params.passive_b2 * params.strain_max, 700.0))
+    if at_bound <= PASSIVE_AT_BOUND_MAX:
+        return None
+    return (f"passive_b1 = {params.passive_b1:g}, passive_b2 = {params.passive_b2:g} and strain_max = "
+            f"{params.strain_max:g} give a passive force b1 (exp(b2 strain_max) - 1) = {at_bound:.3g} x Fmax at the "
+            f"strain bound, above {PASSIVE_AT_BOUND_MAX:g} x Fmax (published laws: about 1)")
 
 
 def _check_array(name: str, value: np.ndarray, n: int) -> None:
