@@ -29,8 +29,8 @@ from typing import Any
 
 import numpy as np
 
+from ..methods import MAX_COUNT, MAX_SEED
 from ..methods import METHODS as _METHODS
-from ..methods.base import MAX_COUNT, MAX_SEED
 from ..model.params import (
     DEFAULT,
     JOINTS,

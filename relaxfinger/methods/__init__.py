@@ -13,7 +13,13 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
 
-__all__ = ["Method", "METHODS", "PLANNED_METHODS", "QP_SOLVERS", "installed_qp_solvers"]
+__all__ = ["Method", "METHODS", "PLANNED_METHODS", "QP_SOLVERS", "MAX_COUNT", "MAX_SEED", "installed_qp_solvers"]
+
+#: The largest iteration or start count an option may give: the solvers count in 32-bit
+#: integers.
+MAX_COUNT = 2**31 - 1
+#: The largest seed of the random starts (64 bits, as a problem file's integers).
+MAX_SEED = 2**63 - 1
 
 
 @dataclass(frozen=True)

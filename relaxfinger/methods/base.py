@@ -22,10 +22,7 @@ from typing import Any
 
 import numpy as np
 
-#: The largest iteration or start count: the solvers count in 32-bit integers.
-MAX_COUNT = 2**31 - 1
-#: The largest seed (64 bits).
-MAX_SEED = 2**63 - 1
+from . import MAX_COUNT, MAX_SEED
 
 
 class UsageError(ValueError):
