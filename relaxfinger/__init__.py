@@ -30,7 +30,7 @@ _WHERE = {
     "PostureResult": "relaxfinger.results",
     "SolveResult": "relaxfinger.results",
     "Workspace": "relaxfinger.methods.workspace",
-    "UsageError": "relaxfinger.pipeline",
+    "UsageError": "relaxfinger.methods.base",
 }
 
 __all__ = ["__version__", "solve", "load_problem", "problem_from_arrays", "Problem", "ProblemError", "Options",
