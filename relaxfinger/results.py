@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import bisect
 import csv
+import dataclasses
 import enum
 import io
 import json
@@ -51,12 +52,16 @@ class Diagnosis:
     joints: list[dict[str, Any]] | None = None
     shortfall_Nm: float | None = None
     checks_failed: list[str] | None = None
+    #: What the method returned at the posture, which is not an answer (the posture's own
+    #: numbers are null): :func:`last_iterate_record`, None where there was nothing.
+    last_iterate: dict[str, Any] | None = None
 
     @classmethod
     def from_json(cls, record: dict[str, Any]) -> Diagnosis:
         """The diagnosis of a JSON record (:meth:`to_json`, or the feasibility LPs' record)."""
         return cls(kind=record["kind"], message=record["message"], joints=record.get("joints"),
-                   shortfall_Nm=record.get("shortfall_Nm"), checks_failed=record.get("checks_failed"))
+                   shortfall_Nm=record.get("shortfall_Nm"), checks_failed=record.get("checks_failed"),
+                   last_iterate=record.get("last_iterate"))
 
     def to_json(self) -> dict[str, Any]:
         """The posture's ``diagnosis`` record of the result JSON (docs/contract.md)."""
@@ -65,6 +70,8 @@ class Diagnosis:
             out.update(joints=self.joints, shortfall_Nm=self.shortfall_Nm)
         else:
             out["checks_failed"] = self.checks_failed
+        if self.last_iterate is not None:
+            out["last_iterate"] = self.last_iterate
         return out
 
 
@@ -290,6 +297,19 @@ class PostureResult:
     #: How the lower bound was reached, or None where the certificate did not run.
     certificate: Certificate | None = None
 
+    def __post_init__(self) -> None:
+        """A posture without an answer has none: its numbers of :data:`ANSWER` are NaN,
+        and what the method returned there is its diagnosis's ``last_iterate``."""
+        if self.status == Status.OPTIMAL:
+            return
+        values = {name: np.asarray(getattr(self, name), dtype=float) for name in ANSWER}
+        if not any(np.isfinite(v).any() for v in values.values()):
+            return
+        if self.diagnosis is not None and self.diagnosis.last_iterate is None:
+            self.diagnosis = dataclasses.replace(self.diagnosis, last_iterate=last_iterate_record(values))
+        for name, v in values.items():
+            setattr(self, name, np.full(v.shape, np.nan) if v.ndim else float("nan"))
+
     @property
     def gap(self) -> float | None:
         """(cost − lower bound) / cost, the proven relative distance to the global
@@ -335,6 +355,21 @@ class PostureResult:
 VECTORS = (("angles_rad", JOINTS), ("mext_Nm", JOINTS), ("moment_arms_m", MOMENT_ARMS), ("beta", BETA_MUSCLES),
            ("force_N", MUSCLES), ("activation", MUSCLES), ("strain", MUSCLES), ("length_change_m", MUSCLES),
            ("neural_activation", MUSCLES))
+#: The numbers of a posture that are its answer: NaN (null in the JSON, empty in the
+#: CSVs, NaN in the .sto files) at a posture without an answer, whatever the method
+#: returned there (kept, for the diagnosis, as ``last_iterate``).
+ANSWER = ("force_N", "activation", "strain", "length_change_m", "neural_activation", "beta", "cost")
+
+
+def last_iterate_record(values: dict[str, Any]) -> dict[str, Any]:
+    """The JSON record of what a method returned at a posture without an answer: each of
+    :data:`ANSWER` by muscle name (``cost`` a number), null where not finite."""
+    names = dict(VECTORS)
+    return {name: finite_json(float(values[name]) if name == "cost" else
+                              dict(zip(names[name], np.asarray(values[name], dtype=float).tolist(), strict=True)))
+            for name in ANSWER}
+
+
 #: The residuals of relaxfinger's checks, in the order of a posture's ``residuals``.
 RESIDUALS = ("equilibrium_Nm", "hill_N", "bounds")
 #: Quantities of the tidy CSV, in its row order.
@@ -376,6 +411,24 @@ class PostureColumns:
     reason: list | None = None
     method_cost: dict[int, float] = field(default_factory=dict)
     _text: dict | None = field(default=None, repr=False, compare=False)
+
+    def __post_init__(self) -> None:
+        """The rows of postures without an answer hold NaN in every number of
+        :data:`ANSWER` (copies: the caller's arrays stay as they were); what the method
+        returned there becomes the row's diagnosis's ``last_iterate``."""
+        rows = np.flatnonzero(np.asarray(self.status) != 0)
+        if rows.size == 0:
+            return
+        values = {name: np.array(getattr(self, name), dtype=float) for name in ANSWER}
+        self.diagnosis = dict(self.diagnosis)
+        for k in rows.tolist():
+            found = self.diagnosis.get(k)
+            row = {name: v[k] for name, v in values.items()}
+            if found is not None and found.last_iterate is None and any(np.isfinite(v).any() for v in row.values()):
+                self.diagnosis[k] = dataclasses.replace(found, last_iterate=last_iterate_record(row))
+        for name, v in values.items():
+            v[rows] = np.nan
+            setattr(self, name, v)
 
     def __len__(self) -> int:
         return int(self.cost.shape[0])
@@ -500,7 +553,7 @@ def _nested(value) -> str:
     """A posture's dict-valued entry as it stands 6 spaces in, or null."""
     if value is None:
         return "null"
-    return json.dumps(value, indent=2, allow_nan=False).replace("\n", "\n      ")
+    return json_text(value).replace("\n", "\n      ")
 
 
 def _nested_column(values) -> np.ndarray:
@@ -757,6 +810,30 @@ def _json_value(v):
     if isinstance(v, dict):
         return {k: _json_value(x) for k, x in v.items()}
     return v
+
+
+def finite_json(value):
+    """``value`` as strict JSON can hold it: every float that is not finite (a Python or
+    numpy float) as None (null), numpy scalars and arrays as Python numbers and lists,
+    tuples as lists, through dicts and lists; anything else as it is."""
+    if isinstance(value, (float, np.floating)):
+        return float(value) if math.isfinite(value) else None
+    if isinstance(value, np.ndarray):
+        return finite_json(value.tolist())
+    if isinstance(value, np.generic):  # numpy integers and booleans
+        return value.item()
+    if isinstance(value, dict):
+        return {k: finite_json(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [finite_json(v) for v in value]
+    return value
+
+
+def json_text(doc, indent: int | None = 2) -> str:
+    """``doc`` as strict JSON text: non-finite numbers as null (:func:`finite_json`),
+    written with ``allow_nan=False`` so that no NaN or Infinity can reach a file. Every
+    JSON document relaxfinger writes goes through here."""
+    return json.dumps(finite_json(doc), indent=indent, allow_nan=False)
 
 
 def format_number(v, digits: int | None = None, missing: str = "") -> str:

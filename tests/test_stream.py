@@ -119,7 +119,8 @@ def test_posture_records_with_every_optional_key_are_jsons_bytes():
     assert p0["certificate"] == {"tolerance": 1e-6, "closed_by": None, "nodes": 400, "reason": "node limit (400 nodes)",
                                  "method_cost": 1.75, "improved": True}
     assert p0["gap"] == (1.5 - 1.25) / 1.5 and p0["index"] == 5
-    assert cols.posture(1).beta_interval is None and cols.posture(2).cost == np.inf
+    assert cols.posture(1).beta_interval is None and np.isnan(cols.posture(2).cost)  # failed: no answer
+    assert cols.posture(2).diagnosis.last_iterate["cost"] is None  # what the method returned: inf
 
 
 def _dies_writing_after_the_first_chunk(monkeypatch, action):

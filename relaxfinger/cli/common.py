@@ -11,7 +11,6 @@ from __future__ import annotations
 
 import argparse
 import contextlib
-import json
 import math
 import os
 import sys
@@ -62,7 +61,9 @@ class Command:
 def write_json(doc: Any, dest: str) -> None:
     """Write ``doc`` as JSON to the file ``dest``, or to stdout when ``dest`` is ``-``.
     An OSError (e.g. a missing directory) propagates and becomes exit status 2."""
-    write_text(json.dumps(doc, indent=2, allow_nan=False) + "\n", dest)
+    from ..results import json_text  # numpy: not at start-up
+
+    write_text(json_text(doc) + "\n", dest)
 
 
 def write_text(text: str, dest: str) -> None:

@@ -6,6 +6,11 @@ outside it cannot be balanced by any method; :func:`diagnose` says which joint's
 is out of reach and the range the muscles can make there. :func:`feasibility_gaps` and
 :func:`diagnose_all` do the same for many postures with one LP per chunk of postures
 (the postures' LPs are independent, so their block-diagonal stack is solved at once).
+
+The gap LPs see each posture's load at size 1: its moments, forces and slacks are
+divided by its largest |moment| (:func:`load_scale`) and the gap multiplied back. The LP
+is the same, but HiGHS's tolerances are absolute and it reads a number of 1e20 or more as
+infinite, so a load of any finite size gets a finite gap with the same relative accuracy.
 """
 
 from __future__ import annotations
@@ -48,20 +53,36 @@ def joint_ranges(theta, params: Parameters, arms=None) -> np.ndarray:
     return out
 
 
+def load_scale(mext) -> np.ndarray:
+    """What the gap LPs divide a posture's moments (N·m), forces and slacks by: its
+    largest |moment|, 1 for no load; shape ``mext.shape[:-1]``."""
+    size = np.max(np.abs(np.asarray(mext, dtype=float)), axis=-1)
+    return np.where(size > 0, size, 1.0)
+
+
+def _unscaled(scale, value):
+    """A gap or slack of the scaled LP in N·m (inf past the largest float)."""
+    with np.errstate(over="ignore"):
+        return scale * value
+
+
 def feasibility_gap(theta, mext, params: Parameters, arms=None):
     """The least total moment (N·m, summed over the joints) that must be added for the
     muscles to balance ``mext``, and that slack per joint. 0 where the load is feasible."""
     A, G, bounds = _lp_data(theta, params, arms)
-    # A x + s⁺ − s⁻ = −mext, minimise Σ s⁺ + s⁻
+    mext = np.asarray(mext, dtype=float)
+    scale = float(load_scale(mext))
+    # A x + s⁺ − s⁻ = −mext, minimise Σ s⁺ + s⁻ (x and s in units of the load's size)
     A_eq = np.hstack([A, np.eye(3), -np.eye(3)])
     G_ub = np.hstack([G, np.zeros((4, 6))])
     c = np.concatenate([np.zeros(10), np.ones(6)])
-    res = linprog(c, A_ub=G_ub, b_ub=np.zeros(4), A_eq=A_eq, b_eq=-np.asarray(mext, dtype=float),
+    bounds = [(lo, hi if hi is None else hi / scale) for lo, hi in bounds]
+    res = linprog(c, A_ub=G_ub, b_ub=np.zeros(4), A_eq=A_eq, b_eq=-mext / scale,
                   bounds=bounds + [(0.0, None)] * 6, method="highs")
     if res.status != 0:
         return np.nan, np.full(3, np.nan)
     s = res.x[10:13] - res.x[13:16]
-    return float(res.fun), s
+    return float(_unscaled(scale, res.fun)), _unscaled(scale, s)
 
 
 #: Postures per stacked feasibility LP (HiGHS's time per posture is flat up to here).
@@ -85,9 +106,12 @@ def joint_ranges_all(theta, params: Parameters, arms=None) -> np.ndarray:
 
 def _stacked_gap_lp(theta, mext, params: Parameters, arms=None):
     """One LP for the feasibility gaps of n postures: the block-diagonal stack of
-    :func:`feasibility_gap`'s LPs (variables F, w, s⁺, s⁻ per posture). Returns the
-    (gap (n,), slack (n, 3)), or None if HiGHS did not solve it."""
+    :func:`feasibility_gap`'s LPs (variables F, w, s⁺, s⁻ per posture, each posture's in
+    units of its load's size). Returns the (gap (n,), slack (n, 3)), or None if HiGHS did
+    not solve it."""
     n = theta.shape[0]
+    mext = np.asarray(mext, dtype=float)
+    scale = load_scale(mext)
     AF, Aw = lifted_matrices(posture_arms(theta, params, arms), params)
     nv = 16
     block_eq = np.concatenate([AF, Aw, np.broadcast_to(np.eye(3), (n, 3, 3)),
@@ -104,14 +128,14 @@ def _stacked_gap_lp(theta, mext, params: Parameters, arms=None):
          (np.r_[ub_rows.ravel(), ub_rows.ravel()],
           np.r_[(base + 6 + np.arange(4)).ravel(), (base + BETA_COLUMNS).ravel()])), shape=(4 * n, nv * n))
     cap = params.fmax * max_force_ratio(params)
-    upper = np.tile(np.r_[cap, np.full(10, np.inf)], n)
+    upper = np.concatenate([cap / scale[:, None], np.full((n, 10), np.inf)], axis=1).ravel()
     c = np.tile(np.r_[np.zeros(10), np.ones(6)], n)
-    res = linprog(c, A_ub=A_ub, b_ub=np.zeros(4 * n), A_eq=A_eq, b_eq=-np.asarray(mext, dtype=float).ravel(),
+    res = linprog(c, A_ub=A_ub, b_ub=np.zeros(4 * n), A_eq=A_eq, b_eq=-(mext / scale[:, None]).ravel(),
                   bounds=np.stack([np.zeros(nv * n), upper], axis=1), method="highs")
     if res.status != 0:
         return None
     z = res.x.reshape(n, nv)
-    return z[:, 10:].sum(axis=1), z[:, 10:13] - z[:, 13:16]
+    return _unscaled(scale, z[:, 10:].sum(axis=1)), _unscaled(scale[:, None], z[:, 10:13] - z[:, 13:16])
 
 
 def feasibility_gaps(theta, mext, params: Parameters, chunk: int = LP_CHUNK, arms=None):
@@ -170,8 +194,9 @@ def diagnose_all(theta, mext, params: Parameters, arms=None) -> list[dict | None
     return out
 
 
-def _diagnosis(mext, gap, slack, ranges) -> dict:
-    """The JSON-ready diagnosis of a load the muscles cannot balance."""
+def _diagnosis(mext, gap, slack, ranges) -> dict | None:
+    """The JSON-ready diagnosis of a load the muscles cannot balance; None where that is
+    not proven: HiGHS did not solve the gap LP and every joint alone is within range."""
     need = -np.asarray(mext, dtype=float)
     joints: list[dict[str, Any]] = []
     for j, name in enumerate(JOINTS):
@@ -179,17 +204,21 @@ def _diagnosis(mext, gap, slack, ranges) -> dict:
         joints.append({"joint": name, "required_Nm": float(need[j]), "range_Nm": [float(lo), float(hi)],
                        "within_range": bool(lo - 1e-12 <= need[j] <= hi + 1e-12),
                        "shortfall_Nm": float(abs(slack[j])) if np.isfinite(slack[j]) else None})
-    out_of_range = [d["joint"] for d in joints if not d["within_range"]]
+    out_of_range = [d for d in joints if not d["within_range"]]
     if out_of_range:
-        parts = [f"{d['joint']} needs {d['required_Nm']:.4g} N·m, "
-                 f"the muscles make {d['range_Nm'][0]:.4g} to {d['range_Nm'][1]:.4g} N·m"
-                 for d in joints if not d["within_range"]]
-        message = "the muscles cannot balance the load: " + "; ".join(parts)
-    else:
+        message = "the muscles cannot balance the load: " + "; ".join(
+            f"{d['joint']} needs {d['required_Nm']:.4g} N·m, "
+            f"the muscles make {d['range_Nm'][0]:.4g} to {d['range_Nm'][1]:.4g} N·m" for d in out_of_range)
+    elif np.isfinite(slack).any():
         worst = JOINTS[int(np.nanargmax(np.abs(slack)))]
         message = (f"the muscles cannot balance the three moments together (each joint alone is within range); "
                    f"the largest shortfall is at the {worst}, {float(np.nanmax(np.abs(slack))):.4g} N·m")
-    return {"kind": "infeasible", "message": message, "joints": joints, "shortfall_Nm": gap}
+    else:
+        return None
+    if gap == np.inf:  # each joint's shortfall is a float, their sum is not
+        message += "; the total shortfall is beyond the largest floating-point number"
+    return {"kind": "infeasible", "message": message, "joints": joints,
+            "shortfall_Nm": float(gap) if np.isfinite(gap) else None}
 
 
 def largest_load(theta, direction, params: Parameters, arms=None) -> float:

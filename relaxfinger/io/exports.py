@@ -7,10 +7,12 @@ the time column included — ``inDegrees``, ``endheader``), then a tab-separated
 line and one row per posture. ``time`` is the motion's time (s) when the postures come
 from a ``.mot`` file, else the posture index 0 … n−1.
 
-Only an answer is exported as numbers: a posture that is infeasible or failed has NaN
-in every column of the .sto files and empty cells (CSV's missing value) in the wide
-CSVs, whose ``status`` column says why. The tidy ``results.csv`` keeps what the method
-returned, beside its ``status`` row (the result document's form).
+Only an answer is exported as numbers, the same way in every output: a posture that is
+infeasible or failed has NaN in every column of the .sto files, empty cells (CSV's
+missing value) in the wide CSVs, whose ``status`` column says why, and empty values in
+the tidy ``results.csv`` beside its ``status`` row, as its numbers are null in the result
+document (relaxfinger.results.ANSWER). What the method returned there is only in the
+document, as its diagnosis's ``last_iterate``.
 """
 
 from __future__ import annotations

@@ -20,7 +20,7 @@ import signal
 import sys
 from pathlib import Path
 
-from ..results import CSV_HEADER
+from ..results import CSV_HEADER, json_text
 
 #: What stands for the posture list while the document around it is laid out.
 _SLOT = "\x00postures"
@@ -137,7 +137,7 @@ class CsvWriter:
 
 
 def _dumps(doc) -> str:
-    return json.dumps(doc, indent=2, allow_nan=False)
+    return json_text(doc)
 
 
 class WriterError(RuntimeError):

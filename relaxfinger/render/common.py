@@ -12,14 +12,13 @@ from __future__ import annotations
 import base64
 import contextlib
 import html
-import json
 import re
 import shutil
 import tempfile
 from collections.abc import Iterable, Iterator, Mapping, Sequence
 from pathlib import Path
 
-from ..results import format_number
+from ..results import format_number, json_text
 from .style import COLORS  # noqa: F401  (the one colour per muscle, re-exported)
 
 #: How a report's tables show a number that is missing (no answer, not finite).
@@ -63,7 +62,7 @@ def markdown(sections: list[Section], manifest_doc: dict, title: str) -> str:
     out = [f"# {title}", ""]
     for heading, lines in sections:
         out += [f"## {heading}", "", *lines, ""]
-    out += ["## Reproducibility manifest", "", "```json", json.dumps(manifest_doc, indent=2), "```", ""]
+    out += ["## Reproducibility manifest", "", "```json", json_text(manifest_doc), "```", ""]
     return "\n".join(out)
 
 
@@ -146,7 +145,7 @@ def html_page(sections: list[Section], folder: Path, manifest_doc: dict, title: 
         body.append(f"<h2>{html.escape(heading)}</h2>")
         body += _html_lines(lines, folder)
     body.append("<h2>Reproducibility manifest</h2>")
-    body.append(f"<pre>{html.escape(json.dumps(manifest_doc, indent=2))}</pre>")
+    body.append(f"<pre>{html.escape(json_text(manifest_doc))}</pre>")
     title = html.escape(title)
     return (f"<!DOCTYPE html>\n<html lang=\"en\"><head><meta charset=\"utf-8\"><title>{title}</title>"
             f"<style>{_STYLE}</style>{_CHECK}</head><body><h1>{title}</h1>\n" + "\n".join(body) + "\n</body></html>\n")

@@ -8,14 +8,13 @@ from __future__ import annotations
 import csv
 import hashlib
 import io
-import json
 import math
 from pathlib import Path
 
 import numpy as np
 
 from ..io.problem import load_problem
-from ..results import numerics
+from ..results import json_text, numerics
 from ..studies.compare import AT_OPTIMUM, COLUMNS, SHIFT_S, Comparison
 from .common import figure_caption, fmt, html_page, manifest_versions, markdown, markdown_table, staged_folder
 from .style import FULL_WIDTH, MUSCLE_STYLE, figure_style, save_figure
@@ -237,8 +236,8 @@ def write_comparison(comparison: Comparison, out_dir, command_line=None) -> list
         (folder / "report.md").write_text(markdown(sections, man, _TITLE), encoding="utf-8")
         (folder / "report.html").write_text(html_page(sections, folder, man, _TITLE), encoding="utf-8")
         (folder / "summary.json").write_text(
-            json.dumps({"summary": comparison.summary, "references": comparison.references}, indent=1) + "\n",
+            json_text({"summary": comparison.summary, "references": comparison.references}, indent=1) + "\n",
             encoding="utf-8")
-        (folder / "manifest.json").write_text(json.dumps(man, indent=2) + "\n", encoding="utf-8")
+        (folder / "manifest.json").write_text(json_text(man) + "\n", encoding="utf-8")
         names = sorted(f.name for f in folder.iterdir())
     return names

@@ -18,7 +18,6 @@ place at the end, so a failed run leaves nothing half-written.
 from __future__ import annotations
 
 import hashlib
-import json
 import os
 import platform
 import warnings
@@ -32,7 +31,7 @@ import numpy as np
 from ..io.exports import answers, no_answer, write_exports
 from ..io.problem import index_runs
 from ..model.params import BETA_MUSCLES, JOINTS, MUSCLES, SOURCES
-from ..results import numerics
+from ..results import json_text, numerics
 from .beside import Beside, beside_figures, beside_section
 from .charts import (
     GAP_FLOOR,
@@ -402,8 +401,8 @@ def _sections(problem, result, files, emg=None, beside: Beside | None = None) ->
     axis = _axis_text(problem)
     bad = [q["index"] for q in doc["postures"] if q["status"] != "optimal"]
     gaps_note = ([f"Postures without an answer (infeasible or failed: {_indices(bad)}) are gaps in every line and "
-                  "a cross at the foot of each panel; their rows in the wide CSVs and the .sto files are "
-                  "empty / NaN."] if bad and problem.n > 1 else [])
+                  "a cross at the foot of each panel; their numbers are null in results.json, empty in the "
+                  "CSVs and NaN in the .sto files."] if bad and problem.n > 1 else [])
     title = {"single": "Muscles at the posture", "unordered": "Muscles at each posture"}.get(
         view.layout, f"Muscles against {'time' if problem.times is not None else 'posture'}")
     intro = [f"Against {axis}."] if view.layout != "single" else []
@@ -591,7 +590,8 @@ def _warnings(problem, result, doc: dict, emg) -> list[str]:
     if emg is not None and emg.synthetic:
         warnings.append("the sEMG comparison uses a SYNTHETIC recording: it shows the method, "
                         "not agreement with a subject")
-    unidentified = sum(int(np.sum(~np.isfinite(q.beta))) for q in result.postures)
+    # (a posture without an answer has no β at all: not unidentified, it has its own warning)
+    unidentified = int(np.sum(~np.isfinite(answers(result, "beta")[~no_answer(result)])))
     if unidentified:
         warnings.append(f"{unidentified} β value(s) unidentified (their muscle carries no force): reported as null")
     for q in doc["postures"]:
@@ -619,19 +619,19 @@ def write_report(problem, result, out_dir, input_path=None, command_line=None, e
             path = Path(beside.problem.path)
             man["beside"] = {"problem": beside.problem.name, "input_file": str(path),
                              "input_sha256": hashlib.sha256(path.read_bytes()).hexdigest()}
-            (folder / "results_beside.json").write_text(json.dumps(beside.result.to_json(), indent=1) + "\n",
+            (folder / "results_beside.json").write_text(json_text(beside.result.to_json(), indent=1) + "\n",
                                                         encoding="utf-8")
         if emg_files:
             man["emg_files"] = {str(f): hashlib.sha256(Path(f).read_bytes()).hexdigest() for f in emg_files}
         if emg is not None:
-            (folder / "emg_comparison.json").write_text(json.dumps({
+            (folder / "emg_comparison.json").write_text(json_text({
                 "synthetic": emg.synthetic, "muscles": emg.muscles, "postures": emg.postures.tolist(),
                 "model_normalised": emg.model.tolist(), "experiment_normalised": emg.experiment.tolist(),
                 "pearson_r": emg.pearson_r, "rmse": emg.rmse}, indent=1) + "\n", encoding="utf-8")
         (folder / "report.md").write_text(markdown(sections, man, _TITLE), encoding="utf-8")
         (folder / "index.html").write_text(html_page(sections, folder, man, _TITLE), encoding="utf-8")
-        (folder / "manifest.json").write_text(json.dumps(man, indent=2) + "\n", encoding="utf-8")
-        (folder / "results.json").write_text(json.dumps(result.to_json(), indent=1) + "\n", encoding="utf-8")
+        (folder / "manifest.json").write_text(json_text(man) + "\n", encoding="utf-8")
+        (folder / "results.json").write_text(json_text(result.to_json(), indent=1) + "\n", encoding="utf-8")
         write_exports(result, folder, problem.name, times=problem.times)
         names = sorted(f.name for f in folder.iterdir())
     return names

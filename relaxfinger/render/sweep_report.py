@@ -16,13 +16,13 @@ from __future__ import annotations
 
 import csv
 import io
-import json
 import math
 from pathlib import Path
 
 import numpy as np
 
 from ..model.params import MUSCLES
+from ..results import json_text
 from ..studies.sweep import PERCENTILES, QUANTITIES, SweepTable, output_names, percentile_bands
 from .common import figure_caption, fmt, html_page, markdown, markdown_table, staged_folder
 from .report import manifest
@@ -410,8 +410,8 @@ def write_sweep(problem, table: SweepTable, sens: dict, out_dir, run: dict, nomi
         (folder / "samples.csv").write_text(samples_csv(table), encoding="utf-8")
         (folder / "bands.csv").write_text(bands_csv(bands, count), encoding="utf-8")
         (folder / "sensitivity.csv").write_text(sensitivity_csv(rows), encoding="utf-8")
-        (folder / "summary.json").write_text(json.dumps(summary, indent=1, allow_nan=False) + "\n", encoding="utf-8")
-        (folder / "manifest.json").write_text(json.dumps(man, indent=2) + "\n", encoding="utf-8")
+        (folder / "summary.json").write_text(json_text(summary, indent=1) + "\n", encoding="utf-8")
+        (folder / "manifest.json").write_text(json_text(man) + "\n", encoding="utf-8")
         (folder / "report.md").write_text(markdown(sections, man, "relaxfinger sweep"), encoding="utf-8")
         (folder / "index.html").write_text(html_page(sections, folder, man, "relaxfinger sweep"), encoding="utf-8")
         names = sorted(f.name for f in folder.iterdir())

@@ -124,14 +124,23 @@ def compare(result, recording, mvc, params: Parameters = DEFAULT) -> EmgComparis
     exp = np.array([u[posture == k].mean(axis=0) for k in held])
     idx = [MUSCLES.index(m) for m in muscles]
     mod = result.array("neural_activation")[held][:, idx]
-    exp_n = exp / np.where(exp.max(axis=0) > 0, exp.max(axis=0), 1.0)
-    mod_n = mod / np.where(mod.max(axis=0) > 0, mod.max(axis=0), 1.0)
+    # A posture without an answer has no activations (NaN): both sides are compared,
+    # and normalised, over the postures with one.
+    ok = np.isfinite(mod).all(axis=1)
+    exp_n = exp / _largest(exp[ok])
+    mod_n = mod / _largest(mod[ok])
     r, rmse = {}, {}
     for j, m in enumerate(muscles):
-        a, b = mod_n[:, j], exp_n[:, j]
-        r[m] = float(np.corrcoef(a, b)[0, 1]) if held.size > 1 and a.std() > 0 and b.std() > 0 else float("nan")
-        rmse[m] = float(np.sqrt(np.mean((a - b) ** 2)))
+        a, b = mod_n[ok, j], exp_n[ok, j]
+        r[m] = float(np.corrcoef(a, b)[0, 1]) if a.size > 1 and a.std() > 0 and b.std() > 0 else float("nan")
+        rmse[m] = float(np.sqrt(np.mean((a - b) ** 2))) if a.size else float("nan")
     return EmgComparison(muscles, held, mod_n, exp_n, r, rmse, synthetic)
+
+
+def _largest(values) -> np.ndarray:
+    """Each column's largest value, 1 where it is not positive or there is no row."""
+    top = values.max(axis=0) if len(values) else np.zeros(values.shape[1])
+    return np.where(top > 0, top, 1.0)
 
 
 @dataclass(frozen=True)

@@ -22,6 +22,7 @@ from ..methods.workspace import Workspace
 from ..model.extensor import lifted_matrices
 from ..model.params import BETA_MUSCLES, JOINTS, MUSCLES
 from ..pipeline import solve
+from ..results import format_number
 
 
 def trace_record(it: dict) -> dict:
@@ -276,8 +277,10 @@ def _no_answer(w, p, params) -> None:
               f"{'' if j['within_range'] else '  (outside: no forces can make it)'}"
               + (f"; short by {j['shortfall_Nm'] * 1e3:.4g} at the closest point" if j.get("shortfall_Nm") else "")
               + "\n")
-    w("   forces of the closest point found (N; not an answer): "
-      + ", ".join(f"{m} {f:.4g}" for m, f in zip(MUSCLES, p.force_N, strict=True)) + "\n")
+    last = (p.diagnosis.last_iterate if p.diagnosis else None) or {}
+    if last.get("force_N"):
+        w("   forces of the closest point found (N; not an answer): "
+          + ", ".join(f"{m} {format_number(last['force_N'][m], 4, missing='-')}" for m in MUSCLES) + "\n")
     w("   No prices, active constraints or certificate: there is no optimum at this posture.\n")
 
 
