@@ -8,6 +8,7 @@ from __future__ import annotations
 import csv
 import json
 import math
+import warnings
 from pathlib import Path
 
 import numpy as np
@@ -15,7 +16,7 @@ import pytest
 from cli_cases import run
 
 from relaxfinger.formulation.feasibility import diagnose, diagnose_all, feasibility_gaps, joint_ranges_all
-from relaxfinger.io.problem import load_problem
+from relaxfinger.io.problem import load_problem, problem_from_arrays
 from relaxfinger.model.params import BETA_MUSCLES, DEFAULT, MUSCLES
 from relaxfinger.pipeline import solve
 from relaxfinger.results import ANSWER, CSV_QUANTITIES, finite_json, json_text, posture_differences
@@ -135,6 +136,21 @@ def test_a_sum_past_the_largest_float_is_said_and_null():
     assert strict(json_text(d))["shortfall_Nm"] is None
 
 
+@pytest.mark.parametrize("method", ["alternating", "lifted", "slsqp", "ipopt"])
+def test_every_method_answers_a_load_up_to_the_largest_float_as_infeasible(method):
+    """However large a finite load, each method's answer is a valid infeasible posture,
+    the other postures' answers optimal; a total shortfall past the largest float is null."""
+    theta = np.array([[0.5236, 0.7854, 0.3491]] * 2 + [[2.0735, 2.0735, 2.0735]])
+    mext = np.array([[1e300, -1e300, 1e300], [1.7e308, -1.7e308, 1.7e308], [5e-4, 3.5e-4, 1.5e-4]])
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)  # the methods' own overflow on the way
+        result = solve(problem_from_arrays("huge", theta, mext), method)
+    doc = strict(json_text(result.to_json()))
+    assert [p["status"] for p in doc["postures"]] == ["infeasible", "infeasible", "optimal"]
+    assert doc["postures"][0]["diagnosis"]["shortfall_Nm"] == pytest.approx(3e300, rel=1e-9)
+    assert doc["postures"][1]["diagnosis"]["shortfall_Nm"] is None
+
+
 def test_solve_with_a_huge_moment_exits_1_with_strict_json_and_the_other_answers_unchanged(solved, beyond):
     code, folder = solved
     assert code == 1
@@ -240,3 +256,35 @@ def test_the_api_and_the_table_show_no_numbers_for_a_posture_without_an_answer(b
     assert len(rows) == 2 and all(set(r[2:]) == {"-"} for r in rows)
     code, out, _ = run(capsys, "explain", path, "--posture", "1")
     assert code in (0, 1) and "forces of the closest point found (N; not an answer)" in out and "nan" not in out
+
+
+def test_a_failed_posture_is_treated_as_an_infeasible_one_in_every_output(beyond):
+    """A posture whose point fails the checks (``failed``) has no numbers either: its
+    columns hold NaN from the moment they are made, so the document, the tidy and wide
+    CSVs and the .sto rows agree, and the rejected point is its ``last_iterate``."""
+    import dataclasses
+
+    from relaxfinger.io.exports import WIDE, storage_text, wide_csv
+    from relaxfinger.results import Diagnosis, Postures
+
+    folder, _ = beyond
+    result = solve(load_problem(folder / "answered.toml"))
+    (cols,) = result.chunks
+    point = cols.force_N[1].copy()
+    failed = dataclasses.replace(cols, status=np.array([0, 2], np.int8), message=["", "fails"],
+                                 diagnosis={1: Diagnosis("failed", "fails", checks_failed=["equilibrium"])})
+    assert np.array_equal(cols.force_N[1], point)  # the caller's arrays stay as they were
+    out = dataclasses.replace(result, postures=Postures([failed]))
+    doc = strict(json_text(out.to_json()))
+    streamed = strict("[\n" + ",\n".join(failed.json_records()) + "\n]")
+    assert streamed == doc["postures"]
+    p = doc["postures"][1]
+    assert all(p[key] == {m: None for m in MUSCLES} for key in CSV_QUANTITIES) and p["cost"] is None
+    assert p["diagnosis"]["last_iterate"]["force_N"] == dict(zip(MUSCLES, point.tolist(), strict=True))
+    assert doc["postures"][0] == result.to_json()["postures"][0]
+    tidy = [line.split(",") for line in out.to_csv().splitlines()[1:] if line.startswith("1,")]
+    assert {v for _, _, q, v in tidy if q not in ("status",) and not q.startswith("residual_")} == {""}
+    for _, field, names in WIDE:
+        assert wide_csv(out, field, names).splitlines()[2] == "1,failed" + "," * len(names)
+    sto = storage_text("x", MUSCLES, out.array("force_N")).splitlines()
+    assert sto[-1] == "1.0\t" + "\t".join(["NaN"] * len(MUSCLES))

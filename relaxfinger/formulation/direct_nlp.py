@@ -58,6 +58,7 @@ A posture whose external moment is exactly zero has the exact answer a = ε = 0 
 
 from __future__ import annotations
 
+import sys
 import time
 import warnings
 from collections.abc import Callable
@@ -103,16 +104,18 @@ def scales(AF, Aw, mext, params: Parameters) -> tuple[float, float]:
     # Non-negative least-norm balance by a penalised NNLS in y = x capacity / m_s (O(1)):
     # min ‖1e3 (M0 y / capacity + M_ext / m_s)‖² + ‖y‖², y ≥ 0.
     A = np.vstack([1e3 * M0 / capacity, np.eye(6)])
-    b = np.concatenate([-1e3 * np.asarray(mext) / ms, np.zeros(6)])
+    mext = np.asarray(mext, dtype=float)  # divided first where 1e3 |M_ext| would overflow:
+    b = np.concatenate([-1e3 * mext / ms if ms < 1e300 else -1e3 * (mext / ms), np.zeros(6)])
     try:
         y, _ = nnls(A, b)
     except RuntimeError:  # iteration limit: fall back on the unconstrained least norm
         y = np.linalg.lstsq(M0 / capacity, -np.asarray(mext) / ms, rcond=None)[0]
-    x0 = y * ms / capacity
-    cs = 2.0 * float(x0 @ x0)
-    # Never below the cost of the smallest balance the scale floor allows.
-    cs = max(cs, 2.0 * (ms / capacity) ** 2)
-    return ms, cs
+    with np.errstate(over="ignore"):  # a load far beyond any muscle: cs at the largest float
+        x0 = y * ms / capacity
+        cs = 2.0 * float(x0 @ x0)
+        # Never below the cost of the smallest balance the scale floor allows.
+        cs = max(cs, 2.0 * float(np.float64(ms / capacity) ** 2))
+    return ms, min(cs, sys.float_info.max)
 
 
 class PostureNLP:

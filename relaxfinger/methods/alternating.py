@@ -316,8 +316,10 @@ class _Alternation:
         beta0 = np.broadcast_to(0.5 * params.beta_max, (n, 4)).copy()
         M0 = equilibrium_matrix(self.AFd_all, self.Awd_all, beta0)
         xln = np.einsum("pij,pj->pi", np.linalg.pinv(M0), -mext)
-        self.s_all = np.maximum(np.max(np.abs(xln), axis=1), 1e-12)
-        self.ms_all = np.maximum(np.sqrt(np.einsum("pij,pij->p", M0, M0)) * self.s_all, 1e-300)  # Frobenius norm
+        norm = np.sqrt(np.einsum("pij,pij->p", M0, M0))  # Frobenius norm
+        # (at most 1e300 N·m in ms: a load near the largest float is out of reach anyway)
+        self.s_all = np.clip(np.max(np.abs(xln), axis=1), 1e-12, 1e300 / np.maximum(norm, 1.0))
+        self.ms_all = np.maximum(norm * self.s_all, 1e-300)
         self.zero_load = np.max(np.abs(mext), axis=1) == 0.0
         # The state of every posture.
         self.X = np.zeros((n, 6))
