@@ -117,7 +117,8 @@ def _profile_figure(rows, styles: dict):
         if r["at_optimum"]:
             T[index[(r["problem"], r["posture"])], labels.index(r["label"])] = max(r["time_s"], 1e-6)
     best = T.min(axis=1, keepdims=True)
-    ratio = T / np.where(np.isfinite(best), best, np.inf)
+    with np.errstate(invalid="ignore"):  # a posture none solved (infeasible): NaN, never within τ
+        ratio = T / np.where(np.isfinite(best), best, np.inf)
     taus = np.logspace(0, 3, 301)
     fig, ax = plt.subplots(figsize=FULL_WIDTH)
     for j, label in enumerate(labels):
