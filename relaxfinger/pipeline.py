@@ -29,7 +29,15 @@ from .certificate.check import onto_bounds, paper_cost, residuals
 from .certificate.identifiability import beta_intervals
 from .formulation.feasibility import diagnose_all
 from .methods import METHODS, PLANNED_METHODS, installed_qp_solvers
-from .methods.base import AlternatingOptions, NlpOptions, Options, RawSolution, progress
+from .methods.base import (
+    AlternatingOptions,
+    NlpOptions,
+    Options,
+    RawSolution,
+    iteration_limit_fault,
+    join_solutions,
+    progress,
+)
 from .methods.workspace import Workspace
 from .model.activation import neural_from_activation
 from .model.extensor import lifted_matrices
@@ -51,6 +59,16 @@ def check_names(method: str, qp_solver: str | None) -> None:
     if qp_solver is not None and METHODS[method].qp_solver and qp_solver.upper() not in installed_qp_solvers():
         raise UsageError(f"QP solver '{qp_solver}' is not installed; installed QP solvers: "
                          f"{', '.join(installed_qp_solvers())}")
+
+
+def check_iterations(options: Options) -> None:
+    """Raise :class:`UsageError` unless both ``max_iterations`` of ``options`` (the
+    alternation's sweeps, the direct NLP's iterations) are integers from 1 to
+    :data:`~relaxfinger.methods.base.MAX_ITERATIONS`."""
+    for group in ("alternating", "nlp"):
+        fault = iteration_limit_fault(getattr(options, group).max_iterations)
+        if fault:
+            raise UsageError(f"options.{group}.max_iterations: {fault}")
 
 
 def run_method(method: str, problem: Problem, options: Options, workspace: Workspace) -> RawSolution:
@@ -105,15 +123,54 @@ class ChunkResult:
     multistart_summary: list | None = None
 
 
+def error_text(exc: BaseException, limit: int = 300) -> str:
+    """A solver's error as one line: its type and the first line of its message (an
+    option dump or a traceback below it is left out), at most ``limit`` characters."""
+    first = next((line.strip() for line in str(exc).splitlines() if line.strip()), "")
+    text = f"{type(exc).__name__}: {first}" if first else type(exc).__name__
+    return text if len(text) <= limit else text[:limit - 1] + "…"
+
+
+def in_pieces(run, start: int, stop: int, fail) -> list:
+    """``[run(start, stop)]`` for the postures ``start`` … ``stop − 1``; where that raises
+    (anything but a :class:`UsageError`), the pieces of its two halves in order, down to
+    single postures, a posture that raises alone standing as ``fail(k, exc)``. So one
+    posture's solver error costs that posture only, and a group that fails as a whole
+    costs about twice its solves."""
+    try:
+        return [run(start, stop)]
+    except UsageError:
+        raise
+    except Exception as exc:  # a solver's error, whatever its kind: it costs its posture only
+        if stop - start <= 1:
+            return [fail(start, exc)]
+    mid = (start + stop) // 2
+    return in_pieces(run, start, mid, fail) + in_pieces(run, mid, stop, fail)
+
+
+def run_method_isolated(method: str, problem: Problem, options: Options, workspace: Workspace) -> RawSolution:
+    """:func:`run_method`, where a method that raises is run again on each half of the
+    postures (:func:`in_pieces`): a posture at which it still raises has no point, and
+    the error as its message."""
+    def run(a: int, b: int) -> RawSolution:
+        return run_method(method, sub_problem(problem, a, b), options, workspace)
+
+    def fail(k: int, exc: Exception) -> RawSolution:
+        return RawSolution.without_point(1, f"{method} stopped with an error at this posture: {error_text(exc)}")
+
+    return join_solutions(in_pieces(run, 0, problem.n, fail))
+
+
 def solve_chunk(problem: Problem, start: int, method: str, options: Options, certify: bool = True,
                 workspace: Workspace | None = None) -> ChunkResult:
     """Solve, check and certify every posture of ``problem`` (a chunk whose first
     posture is posture ``start`` of the run), in ``workspace`` (a new one when None, as
     on a Dask worker). The answer depends on the chunk only, not on what ran before it
     in the process or the workspace (the alternation's stacks are chosen from the
-    chunk's postures alone), so a Dask worker gives the same bits as this process."""
+    chunk's postures alone), so a Dask worker gives the same bits as this process. A
+    solver error costs only the postures it happens at (:func:`run_method_isolated`)."""
     t0 = time.perf_counter()
-    raw = run_method(method, problem, options, Workspace() if workspace is None else workspace)
+    raw = run_method_isolated(method, problem, options, Workspace() if workspace is None else workspace)
     out = assemble_chunk(problem, method, options, raw, certify, start)
     out.validation_time_s = time.perf_counter() - t0 - raw.time_s
     return out
@@ -179,6 +236,7 @@ def solve(problem: Problem, method: str = "alternating", options: Options | None
     None): a caller that solves again passes the same one to skip the building."""
     options = options or Options()
     check_names(method, options.qp_solver)
+    check_iterations(options)
     options = dataclasses.replace(
         options, alternating=dataclasses.replace(options.alternating, qp_solver=options.qp_solver.upper()))
     chunk_bounds(problem.n, chunk_size)  # a bad size before any work
@@ -231,21 +289,28 @@ def _lower_bounds(problem: Problem, arms, point, ok, raw: RawSolution) -> LowerB
     n = problem.n
     F, a, e, beta = point
     lam = raw.lam if raw.lam is not None else np.full((n, 3), np.nan)
+
+    def run(b0: int, b1: int) -> tuple[int, LowerBounds]:
+        b = slice(b0, b1)
+        AF, Aw = lifted_matrices(arms[b], problem.params)
+        return b0, certify_answer(problem.theta[b], problem.mext[b], AF, Aw, problem.params,
+                                  CheckedAnswer(F[b], a[b], e[b], beta[b], ok[b], lam=lam[b]), arms=arms[b])
+
+    def fail(k: int, exc: Exception) -> tuple[int, LowerBounds]:
+        return k, LowerBounds(lower=np.full(1, np.nan), stage=[None], nodes=np.zeros(1, dtype=np.int64),
+                              reason=[f"the certificate stopped with an error: {error_text(exc)}"])
+
     parts = []
     for b0 in range(0, n, CERTIFY_BLOCK):
-        b = slice(b0, min(n, b0 + CERTIFY_BLOCK))
-        AF, Aw = lifted_matrices(arms[b], problem.params)
-        parts.append(certify_answer(problem.theta[b], problem.mext[b], AF, Aw, problem.params,
-                                    CheckedAnswer(F[b], a[b], e[b], beta[b], ok[b], lam=lam[b]), arms=arms[b]))
-        progress.passed("certified", b.stop - b.start)
+        parts += in_pieces(run, b0, min(n, b0 + CERTIFY_BLOCK), fail)
+        progress.passed("certified", min(n, b0 + CERTIFY_BLOCK) - b0)
     if len(parts) == 1:
-        return parts[0]
+        return parts[0][1]
     return LowerBounds(
-        lower=np.concatenate([c.lower for c in parts]),
-        better={b0 + p: v for b0, c in zip(range(0, n, CERTIFY_BLOCK), parts, strict=True)
-                for p, v in c.better.items()},
-        stage=[s for c in parts for s in c.stage], nodes=np.concatenate([c.nodes for c in parts]),
-        reason=[r for c in parts for r in c.reason])
+        lower=np.concatenate([c.lower for _, c in parts]),
+        better={b0 + p: v for b0, c in parts for p, v in c.better.items()},
+        stage=[s for _, c in parts for s in c.stage], nodes=np.concatenate([c.nodes for _, c in parts]),
+        reason=[r for _, c in parts for r in c.reason])
 
 
 def _no_answer(k: int, diagnosis: dict | None, res, message: str) -> tuple[int, Diagnosis]:
@@ -258,7 +323,11 @@ def _no_answer(k: int, diagnosis: dict | None, res, message: str) -> tuple[int, 
     failed = [name for name, v, tol in (("equilibrium", res.equilibrium_Nm[k], res.equilibrium_tol_Nm[k]),
                                         ("Hill relation", res.hill_N[k], res.hill_tol_N),
                                         ("bounds", res.bounds[k], 0.0)) if not (v <= tol)]
-    text = f"the returned point fails relaxfinger's checks: {', '.join(failed)}" + (f" ({message})" if message else "")
+    if np.isnan(res.equilibrium_Nm[k]) and np.isnan(res.hill_N[k]):
+        text = "the method returned no point" + (f": {message}" if message else "")
+    else:
+        text = (f"the returned point fails relaxfinger's checks: {', '.join(failed)}"
+                + (f" ({message})" if message else ""))
     return STATUSES.index(Status.FAILED), Diagnosis(kind=Status.FAILED.value, message=text, checks_failed=failed)
 
 
@@ -310,6 +379,34 @@ def _kkt_point(raw: RawSolution, n: int) -> np.ndarray:
     return np.asarray(flags if flags is not None else np.zeros(n, dtype=bool), dtype=bool)
 
 
+def _beta_intervals(problem: Problem, F: np.ndarray, ok: np.ndarray, arms: np.ndarray) -> np.ndarray:
+    """(n, 4, 2): the β intervals of the postures ``ok`` at their forces ``F``, NaN at
+    the others and at a posture whose intervals could not be computed."""
+    intervals = np.full((problem.n, 4, 2), np.nan)
+    rows = np.flatnonzero(ok)
+
+    def run(a: int, b: int) -> tuple[int, np.ndarray]:
+        r = rows[a:b]
+        # (NaN where the forces balance the load only to the checks' tolerance; no warning.)
+        return a, beta_intervals(problem.theta[r], F[r], problem.mext[r], problem.params, unbalanced="nan",
+                                 return_info=True, arms=arms[r])[0]
+
+    for a, part in in_pieces(run, 0, rows.size, lambda k, exc: (k, np.full((1, 4, 2), np.nan))) if rows.size else []:
+        intervals[rows[a:a + part.shape[0]]] = part
+    return intervals
+
+
+def _diagnoses(problem: Problem, rows: np.ndarray, arms: np.ndarray) -> list[dict | None]:
+    """The feasibility LPs' diagnoses of the postures ``rows`` (None where the load can
+    be balanced, or where the LPs could not tell)."""
+    def run(a: int, b: int) -> list[dict | None]:
+        r = rows[a:b]
+        return diagnose_all(problem.theta[r], problem.mext[r], problem.params, arms[r])
+
+    pieces = in_pieces(run, 0, rows.size, lambda k, exc: [None]) if rows.size else []
+    return [d for piece in pieces for d in piece]
+
+
 def assemble_chunk(problem: Problem, method: str, options: Options, raw: RawSolution, certify: bool = True,
                    start: int = 0) -> ChunkResult:
     """Validate a method's raw answer for the postures of ``problem`` (posture ``start``
@@ -325,17 +422,13 @@ def assemble_chunk(problem: Problem, method: str, options: Options, raw: RawSolu
     # β of a muscle without force is not identified by the answer.
     identified = c.F[:, list(BETA_INDEX)] > 1e-9 * params.fmax[list(BETA_INDEX)]
     # Where the answer is optimal, how far each β can move without changing it.
-    intervals = np.full((n, 4, 2), np.nan)
-    if ok.any():
-        intervals[ok] = beta_intervals(problem.theta[ok], c.F[ok], problem.mext[ok], params, unbalanced="nan",
-                                       arms=arms[ok])
+    intervals = _beta_intervals(problem, c.F, ok, arms)
     certificate_time = time.perf_counter() - t_cert
     status = np.zeros(n, dtype=np.int8)
     messages = list(raw.messages) if raw.messages else [""] * n
     diagnoses = {}
     failed_rows = np.flatnonzero(~ok)
-    found = diagnose_all(problem.theta[failed_rows], problem.mext[failed_rows], params, arms[failed_rows])
-    for k, diagnosis in zip(failed_rows.tolist(), found, strict=True):
+    for k, diagnosis in zip(failed_rows.tolist(), _diagnoses(problem, failed_rows, arms), strict=True):
         status[k], diagnoses[k] = _no_answer(k, diagnosis, res, messages[k])
         messages[k] = diagnoses[k].message
     columns = PostureColumns(
@@ -372,7 +465,14 @@ def solver_options_from(problem: Problem, overrides: dict[str, Any]) -> Options:
     table.pop("method", None)
     kw: dict[str, Any] = {key: table[key] for key in ("qp_solver", "tolerance", "max_iterations", "starts", "seed")
                           if key in table}
-    kw.update({k: v for k, v in overrides.items() if v is not None})
+    given = {k: v for k, v in overrides.items() if v is not None}
+    # Named as the user gave them: the file's key, or the command line's option.
+    for where, value in ((f"{problem.path}: solver.max_iterations", table.get("max_iterations")),
+                         ("--max-iterations", given.get("max_iterations"))):
+        fault = None if value is None else iteration_limit_fault(value)
+        if fault:
+            raise UsageError(f"{where}: {fault}")
+    kw.update(given)
     unknown = set(kw) - {"qp_solver", "tolerance", "max_iterations", "starts", "seed", "trace", "progress",
                          "warm_start"}
     if unknown:

@@ -32,9 +32,15 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..model.extensor import equilibrium_matrix
-from ..model.muscle import _z_derivatives, active_force_length, max_force_ratio, passive_force_length
+from ..model.muscle import RATIO_LIMIT, _z_derivatives, active_force_length, max_force_ratio, passive_force_length
 from ..model.params import BETA_COLUMNS, Parameters
 from .check import equilibrium_tolerance, hill_tolerance
+
+
+#: Where a stiff passive law's force overflows, the interval arithmetic meets inf and NaN;
+#: a NaN bound counts as none (−inf) and a NaN cell is never dropped, so no bound is
+#: wrong, and the floating-point warnings say nothing to the user.
+_QUIET = np.errstate(over="ignore", invalid="ignore")
 
 
 def quadratic_floor(params: Parameters, ratio: float = 1.0 + 3e-4, smallest: float = 1e-10) -> np.ndarray:
@@ -51,9 +57,10 @@ def quadratic_floor(params: Parameters, ratio: float = 1.0 + 3e-4, smallest: flo
     return params.derived(_quadratic_floor, ratio, smallest)
 
 
+@_QUIET
 def _quadratic_floor(params: Parameters, ratio: float, smallest: float) -> np.ndarray:
     em, b1, b2 = params.strain_max, params.passive_b1, params.passive_b2
-    n = int(np.ceil(np.log(em / smallest) / np.log(ratio)))
+    n = max(int(np.ceil(np.log(em / smallest) / np.log(ratio))), 1)  # (a strain range below smallest: one cell)
     pos = em * ratio ** -np.arange(n + 1)[::-1]          # smallest … ε_max
     edges = np.concatenate([[0.0], pos])                # cells [edges[k], edges[k+1]]
     lo, hi = edges[:-1], edges[1:]
@@ -61,10 +68,11 @@ def _quadratic_floor(params: Parameters, ratio: float, smallest: float) -> np.nd
     f_lo = active_force_length(lo, ia)                  # f is largest at the cell's inner end
     p_hi = passive_force_length(hi, b1, b2)             # fp is largest at the outer end
     e_lo, e_hi = lo / em, hi / em
-    # Branch a* ≤ 1: 1/(f² + (fp/e)²) with f ≤ f(ε1) and fp/e ≤ fp(ε2)/e2.
-    bound_a = 1.0 / (f_lo**2 + (p_hi / e_hi) ** 2)
-    # Branch a = 1: (1 + e²)/(f + fp)² with e ≥ e1, f ≤ f(ε1), fp ≤ fp(ε2).
-    bound_b = (1.0 + e_lo**2) / (f_lo + p_hi) ** 2
+    with np.errstate(over="ignore"):  # a stiff passive law: fp² overflows, the bound is 0
+        # Branch a* ≤ 1: 1/(f² + (fp/e)²) with f ≤ f(ε1) and fp/e ≤ fp(ε2)/e2.
+        bound_a = 1.0 / (f_lo**2 + (p_hi / e_hi) ** 2)
+        # Branch a = 1: (1 + e²)/(f + fp)² with e ≥ e1, f ≤ f(ε1), fp ≤ fp(ε2).
+        bound_b = (1.0 + e_lo**2) / (f_lo + p_hi) ** 2
     kappa = np.minimum(bound_a, bound_b).min(axis=1)
     # Negative strains (fp < 0): only a = 1 is relevant, (1 + e²)/(f + fp)² ≥ 1/(max f)² ≥ 1.
     kappa = np.minimum(kappa, 1.0)
@@ -72,7 +80,9 @@ def _quadratic_floor(params: Parameters, ratio: float, smallest: float) -> np.nd
     return kappa * (1.0 - 1e-12)
 
 
-def acceptance_slack(AF, Aw, mext, params: Parameters, lam, c, box: Box | None = None) -> np.ndarray:
+@_QUIET
+def acceptance_slack(AF, Aw, mext, params: Parameters, lam, c, box: Box | None = None,
+                     cost_bound=None) -> np.ndarray:
     """How far below LB(λ) the cost of a point the checks accept can lie (n,).
 
     The checks pass a point within its bounds exactly, whose joint moments balance the load to τ
@@ -85,8 +95,12 @@ def acceptance_slack(AF, Aw, mext, params: Parameters, lam, c, box: Box | None =
     where muscle i's window holds x = 0 at ε = 0 (the root, and the nodes at the foot of
     a muscle's force range) w_i = 0 for c_i ≥ 0 and |c_i| + 4η_i for c_i < 0, elsewhere
     the largest |2x + c_i| over its window [lo_i, hi_i]. τ carries a margin for the
-    rounding of the checks' moments. ``c`` (n, 6) the prices c_i(λ); ``box`` as in
-    :func:`exact_dual_bound`."""
+    rounding of the checks' moments at forces up to the capacity, or, given
+    ``cost_bound`` (n,), the cost of a point the checks accept, up to R = max(√cost_bound,
+    2) Fmax: a point with a force ratio above R costs more than that point, so the
+    optimum lies below (2 is above the capacities of the published Hill constants,
+    whose bounds stay as they are; a stiff passive law's capacity may be 1e100).
+    ``c`` (n, 6) the prices c_i(λ); ``box`` as in :func:`exact_dual_bound`."""
     lam = np.abs(np.asarray(lam, dtype=float))
     cap = max_force_ratio(params)
     fmax = params.fmax
@@ -100,13 +114,25 @@ def acceptance_slack(AF, Aw, mext, params: Parameters, lam, c, box: Box | None =
     w = np.where(foot, np.where(c >= 0.0, 0.0, 4.0 * eta - c),
                  np.maximum(np.abs(2.0 * lo + c), np.abs(2.0 * hi + c)))
     # The largest sum of moment magnitudes at a joint: the scale of the checks' rounding.
-    reach = (np.einsum("pjm,m->pj", np.abs(AF), fmax * cap)
-             + np.einsum("pjb,b->pj", np.abs(Aw), fmax[BETA_COLUMNS] * params.beta_max * cap[BETA_COLUMNS]))
+    top = np.broadcast_to(cap, c.shape)
+    if cost_bound is not None:
+        top = np.minimum(top, np.maximum(np.sqrt(np.asarray(cost_bound, dtype=float)), 2.0)[:, None])
+    reach = (np.einsum("pjm,pm->pj", np.abs(AF), fmax * top)
+             + np.einsum("pjb,pb->pj", np.abs(Aw), fmax[BETA_COLUMNS] * params.beta_max * top[:, BETA_COLUMNS]))
     tau = equilibrium_tolerance(mext) * (1.0 + 1e-9) + 64.0 * _ULP * reach.max(axis=1)
     return tau * lam.sum(axis=1) + (eta * w).sum(axis=1)
 
 
-def dual_lower_bound(AF, Aw, mext, params: Parameters, lam, kappa=None) -> np.ndarray:
+def acceptance_slack_at(AF, Aw, mext, params: Parameters, lam, cost_bound=None) -> np.ndarray:
+    """:func:`acceptance_slack` at the multipliers ``lam`` (n, 3), over the whole box:
+    about how much less than the optimum a point the checks accept may cost (n,), to
+    first order where ``lam`` are the optimum's multipliers."""
+    lam = np.nan_to_num(np.asarray(lam, dtype=float))
+    return acceptance_slack(AF, Aw, mext, params, lam, _costs(AF, Aw, params, lam), cost_bound=cost_bound)
+
+
+@_QUIET
+def dual_lower_bound(AF, Aw, mext, params: Parameters, lam, kappa=None, cost_bound=None) -> np.ndarray:
     """LB(λ) of the module doc for n postures: ``AF`` (n, 3, 6) and ``Aw`` (n, 3, 4) the
     lifted matrices (N·m per N), ``mext`` (n, 3) N·m, ``lam`` (n, 3) multipliers per unit
     cost (the polish's λ). Returns (n,) lower bounds of the paper's cost; valid for any
@@ -119,7 +145,7 @@ def dual_lower_bound(AF, Aw, mext, params: Parameters, lam, kappa=None) -> np.nd
     x = np.clip(-c / (2.0 * q), 0.0, cap)
     inner = q * x * x + c * x
     lb = np.einsum("pj,pj->p", lam, np.asarray(mext, dtype=float)) + inner.sum(axis=1)
-    lb = lb - acceptance_slack(AF, Aw, mext, params, lam, c)
+    lb = lb - acceptance_slack(AF, Aw, mext, params, lam, c, cost_bound=cost_bound)
     return np.where(np.all(np.isfinite(lam), axis=1), lb, -np.inf)
 
 
@@ -519,6 +545,7 @@ class _Minima:
                        None if self.hint is None else self.hint[k], self.e_lo[k], self.e_hi[k])
 
 
+@_QUIET
 def inner_minimum(c, muscle, params: Parameters, box: Box | None = None, tol=1e-12, eps_hint=None,
                   search: StrainSearch = StrainSearch()):
     """Proven bounds on q(c) = min over the Hill curve of r² + cr + a² + (ε/ε_max)² with
@@ -553,6 +580,9 @@ def inner_minimum(c, muscle, params: Parameters, box: Box | None = None, tol=1e-
     em = params.strain_max
     e_lo, e_hi = (np.full(m, v) for v in (-em, em)) if box.eps_lo is None else (
         np.clip(np.broadcast_to(np.asarray(v, dtype=float), shape).ravel(), -em, em) for v in (box.eps_lo, box.eps_hi))
+    # Beyond the strain where fp reaches RATIO_LIMIT ≥ hi no point is feasible (X ≥ fp):
+    # a stiff passive law's force there would only overflow.
+    e_hi = np.minimum(e_hi, _strain_of_ratio_limit(params))
     lower = np.zeros(m)
     upper = np.zeros(m)
     x_up = np.zeros(m)
@@ -571,6 +601,15 @@ def inner_minimum(c, muscle, params: Parameters, box: Box | None = None, tol=1e-
         k = rest[s:s + search.chunk]
         lower[k], upper[k], x_up[k] = _branch_in_strain(minima.take(k), params, search)
     return lower.reshape(shape), upper.reshape(shape), x_up.reshape(shape)
+
+
+def _strain_of_ratio_limit(params: Parameters) -> float:
+    """A strain beyond which fp(ε) > RATIO_LIMIT (above any capacity, so no feasible
+    point lies there): fp⁻¹(RATIO_LIMIT) with a margin for its rounding; far beyond
+    ε_max unless the passive law is extremely stiff."""
+    b1, b2 = params.passive_b1, params.passive_b2
+    with np.errstate(over="ignore", divide="ignore"):
+        return float(np.log1p(RATIO_LIMIT / b1) / b2 * (1.0 + 1e-9))
 
 
 def _branch_in_strain(minima: _Minima, params: Parameters, search: StrainSearch):
@@ -650,8 +689,9 @@ def _costs(AF, Aw, params: Parameters, lam):
 DUAL_SEARCH = StrainSearch(max_rounds=40)
 
 
+@_QUIET
 def exact_dual_bound(AF, Aw, mext, params: Parameters, lam, box: Box | None = None, eps_hint=None,
-                     rtol: float = 1e-10):
+                     rtol: float = 1e-10, cost_bound=None):
     """The dual function LB(λ) of the module doc with φ itself (not an under-estimator):
     each muscle's minimum bounded from below by :func:`inner_minimum`. An optional
     ``box`` (:class:`Box`, arrays (n, 6)) restricts the force ratios (a node of the
@@ -661,7 +701,8 @@ def exact_dual_bound(AF, Aw, mext, params: Parameters, lam, box: Box | None = No
     node) for any finite λ, and at the optimum's multipliers equals it to ``rtol``
     wherever the muscles' costs are convex near their forces. ``eps_hint`` (n, 6),
     optional: the strains of the point whose multipliers λ are, where the inner minima
-    lie (it only speeds the search; any hint gives a valid bound)."""
+    lie (it only speeds the search; any hint gives a valid bound). ``cost_bound`` (n,),
+    optional: the cost of a point the checks accept (:func:`acceptance_slack`)."""
     lam = np.asarray(lam, dtype=float)
     good = np.all(np.isfinite(lam), axis=1)
     lam = np.where(good[:, None], lam, 0.0)
@@ -670,10 +711,10 @@ def exact_dual_bound(AF, Aw, mext, params: Parameters, lam, box: Box | None = No
     base = np.einsum("pj,pj->p", lam, np.asarray(mext, dtype=float))
     # The tolerance per muscle: a share of the posture's cost scale (the quadratic floor
     # bound, cheap and close) so that the whole bound is tight to rtol.
-    rough = np.abs(dual_lower_bound(AF, Aw, mext, params, lam))
+    rough = np.abs(dual_lower_bound(AF, Aw, mext, params, lam, cost_bound=cost_bound))
     tol = np.maximum(rtol * rough / 6.0, 1e-300)[:, None] * np.ones((1, 6))
     q_lo, q_hi, x = inner_minimum(c, np.arange(6)[None, :] * np.ones((n, 1), dtype=int), params, box,
                                   tol=tol, eps_hint=eps_hint, search=DUAL_SEARCH)
-    lower = base + q_lo.sum(axis=1) - acceptance_slack(AF, Aw, mext, params, lam, c, box)
+    lower = base + q_lo.sum(axis=1) - acceptance_slack(AF, Aw, mext, params, lam, c, box, cost_bound)
     upper = base + q_hi.sum(axis=1)
     return np.where(good, lower, -np.inf), np.where(good, upper, np.inf), x

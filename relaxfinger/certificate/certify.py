@@ -30,11 +30,11 @@ import numpy as np
 
 from ..formulation.polish import PostureBlock, polish
 from ..formulation.relaxation import SAMPLES, default_samples, relax
-from ..model.muscle import hill_force, invert_force
+from ..model.muscle import RATIO_LIMIT, hill_force, invert_force
 from ..model.params import BETA_COLUMNS
-from .bounds import dual_lower_bound, exact_dual_bound, quadratic_floor, stationarity_multipliers
+from .bounds import acceptance_slack_at, dual_lower_bound, exact_dual_bound, quadratic_floor, stationarity_multipliers
 from .branch import GAP_TOLERANCE, MAX_NODES, KKTPoint, SearchLimits, branch_and_bound, root_boxes
-from .check import onto_bounds, paper_cost, residuals
+from .check import equilibrium_tolerance, hill_tolerance, onto_bounds, paper_cost, residuals
 
 __all__ = ["GAP_TOLERANCE", "MAX_NODES", "CheckedAnswer", "LowerBounds", "SearchLimits", "certify", "derive_once"]
 
@@ -138,13 +138,15 @@ def certify(theta, mext, AF, Aw, params, answer: CheckedAnswer, limits: SearchLi
         up = v > run.lower[idx[hard]]
         run.lower[idx[hard[up]]], run.lam_best[hard[up]] = v[up], lam_v[up]
         for k in hard:
-            if run.closed(k):
+            if run.closed(k) or run.beyond_the_checks(k):
                 continue
             run.refine_locally(k)
             if not run.closed(k):
                 run.branch(k)
-    # A bound never exceeds a feasible point's cost (rounding aside).
-    run.lower[idx] = np.minimum(run.lower[idx], run.best_cost)
+    # A bound never exceeds a feasible point's cost (rounding aside), nor the cost of a
+    # force ratio beyond the capacity the model represents (RATIO_LIMIT).
+    run.lower[idx] = np.minimum(np.minimum(run.lower[idx], run.best_cost), RATIO_LIMIT**2)
+    run.settle()
     return run.result()
 
 
@@ -166,6 +168,37 @@ class _Certification:
 
     def result(self) -> LowerBounds:
         return LowerBounds(self.lower, self.better, self.stage, self.nodes, self.reason)
+
+    def beyond_the_checks(self, k) -> bool:
+        """Whether what the checks accept is itself worth more than the gap aimed for at
+        posture k (a load close to the checks' absolute floor of 1e-12 N·m): a bound
+        that covers every accepted point then stays that far below the cost, and no
+        stage can close the gap; the reason is recorded."""
+        p = self.idx[k]
+        cost = self.best_cost[k]
+        slack = float(acceptance_slack_at(self.AF[p:p + 1], self.Aw[p:p + 1], self.mext[p:p + 1], self.params,
+                                          self.lam_best[k:k + 1], cost_bound=np.array([cost]))[0])
+        if not (cost > 0 and slack > self.tol * cost):
+            return False
+        self.stage[p] = None
+        tau = float(equilibrium_tolerance(self.mext[p]))
+        self.reason[p] = (f"the checks accept an equilibrium residual of {tau:.1e} N·m (and the rounding of "
+                          f"their moments) and a Hill residual of {hill_tolerance(self.params):.1e} N, worth about "
+                          f"{slack / cost:.1e} of the cost at this load: no bound that covers every accepted point "
+                          f"comes within {self.tol:.0e} of it")
+        return True
+
+    def settle(self) -> None:
+        """A stage only where the gap is closed by the final numbers, and a reason
+        wherever it is not (whatever stopped the stages on the way)."""
+        for k, p in enumerate(self.idx):
+            if self.closed(k):
+                continue
+            self.stage[p] = None
+            if not self.reason[p]:
+                gap = float(_gap(self.best_cost[k], self.lower[p]))
+                self.reason[p] = (f"the bounds leave a relative gap of {gap:.1e}" if np.isfinite(gap) else
+                                  "no finite lower bound could be proven at this posture")
 
     def closed(self, k) -> bool:
         return bool(_gap(self.best_cost[k], self.lower[self.idx[k]]) <= self.tol)
@@ -189,8 +222,11 @@ class _Certification:
         if need.any():
             block = PostureBlock(AF[idx[need]], Aw[idx[need]], mext[idx[need]])
             lam_kkt[need] = polish(block, params, x[need], b[need], e[need], max_iterations=25).lam
-        lb = exact_dual_bound(AF[idx], Aw[idx], mext[idx], params, lam_kkt, eps_hint=e)[0]
         cost = paper_cost(F, answer.activation[idx], answer.strain[idx], params)
+        lb = exact_dual_bound(AF[idx], Aw[idx], mext[idx], params, lam_kkt, eps_hint=e, cost_bound=cost)[0]
+        # The dual bound at λ = 0 is 0 exactly (every cost is a sum of squares): it
+        # closes the gap of a zero-force answer to a load below the checks' resolution.
+        lb = np.fmax(lb, 0.0)
         # Where that leaves a gap: the quadratic floor bound at the answer's least-squares
         # multipliers too.
         rest = np.flatnonzero(_gap(cost, lb) > self.tol)
@@ -198,7 +234,8 @@ class _Certification:
             sub = idx[rest]
             lam_ls = stationarity_multipliers(AF[sub], Aw[sub], params, F[rest], answer.beta[sub],
                                               invert_force(x[rest], params).dphi)
-            lb[rest] = np.fmax(lb[rest], dual_lower_bound(AF[sub], Aw[sub], mext[sub], params, lam_ls))
+            lb[rest] = np.fmax(lb[rest], dual_lower_bound(AF[sub], Aw[sub], mext[sub], params, lam_ls,
+                                                          cost_bound=cost[rest]))
         self.best_cost = cost.copy()
         self.lower[idx] = lb
         self.stage = ["dual" if k else None for k in np.isin(np.arange(self.lower.size), idx)]
@@ -223,7 +260,7 @@ class _Certification:
         inv_r = invert_force(F_r[None] / params.fmax, params)
         lam_r = stationarity_multipliers(AF[p:p + 1], Aw[p:p + 1], params, F_r[None], beta_r[None], inv_r.dphi)
         lb_r = float(exact_dual_bound(AF[p:p + 1], Aw[p:p + 1], mext[p:p + 1], params, lam_r,
-                                      eps_hint=eps_r[None])[0][0])
+                                      eps_hint=eps_r[None], cost_bound=np.array([c_r]))[0][0])
         lb_p, lam_p = self.bound_from_polish(p, F_r / params.fmax, beta_r, eps_r)
         if lb_p[0] > lb_r:
             lb_r, lam_r = float(lb_p[0]), lam_p
@@ -244,7 +281,9 @@ class _Certification:
         q = p[rows]
         pr = polish(PostureBlock(AF[q], Aw[q], mext[q]), params, x_p[rows], np.concatenate([beta_p, b_zero[other]]),
                     eps_p[rows], max_iterations=25)
-        v = exact_dual_bound(AF[q], Aw[q], mext[q], params, pr.lam, eps_hint=pr.eps)[0]
+        # (the cost of the best point known at each: the answer's, or a cheaper one's)
+        cost = self.best_cost[np.searchsorted(self.idx, q)]
+        v = exact_dual_bound(AF[q], Aw[q], mext[q], params, pr.lam, eps_hint=pr.eps, cost_bound=cost)[0]
         best, lam_b = v[:p.size].copy(), pr.lam[:p.size].copy()
         second = v[p.size:] > best[other]
         best[other[second]] = v[p.size:][second]

@@ -87,7 +87,8 @@ def _solve_arguments(p: argparse.ArgumentParser) -> None:
                    help="CVXPY QP solver of the alternating method: CLARABEL (default), OSQP, or any installed one")
     p.add_argument("--tolerance", type=float, default=None, metavar="TOL", help="SLSQP's ftol (default 1e-12)")
     p.add_argument("--max-iterations", type=int, default=None, metavar="N",
-                   help="alternation sweeps (default 200) or SLSQP iterations (at least 200)")
+                   help="alternation sweeps (default 200) or SLSQP and IPOPT iterations (at least 200); "
+                        "at most 1000000")
     p.add_argument("--starts", type=int, default=None, metavar="N",
                    help="slsqp, ipopt: N seeded random starts per posture (default 1: warm-started trajectory)")
     p.add_argument("--seed", type=int, default=None, metavar="S", help="seed of the random starts (default 0)")

@@ -70,6 +70,7 @@ from ..model.extensor import equilibrium_matrix, lifted_matrices
 from ..model.geometry import posture_arms
 from ..model.muscle import active_force_length, hill_force, passive_force_length
 from ..model.params import BETA_COLUMNS, Parameters
+from .feasibility import negligible_load, negligible_load_message
 
 __all__ = ["PostureNLP", "posture_nlp", "scales", "DirectSolution", "solve_postures", "FEASIBILITY_TOL",
            "MIN_ITERATIONS", "NEUTRAL_ACTIVATION"]
@@ -97,7 +98,8 @@ def scales(AF, Aw, mext, params: Parameters) -> tuple[float, float]:
     optimal cost itself (``ftol`` is a relative accuracy of it), which only the
     non-negative balance does."""
     fmax = np.asarray(params.fmax, dtype=float)
-    capacity = float(np.abs(AF * fmax).max())
+    # (Where every moment arm is zero nothing balances a load, and any scale will do.)
+    capacity = float(np.abs(AF * fmax).max()) or 1.0
     ms = max(float(np.abs(mext).max()), _MOMENT_FLOOR * capacity, 1e-300)
     M0 = equilibrium_matrix(AF, Aw, 0.5 * np.asarray(params.beta_max)) * fmax
     # Non-negative least-norm balance by a penalised NNLS in y = x capacity / m_s (O(1)):
@@ -275,12 +277,13 @@ class PostureNLP:
 
     def zero_load_run(self) -> tuple[np.ndarray, dict]:
         """The exact answer of a posture without external moment (a = ε = 0, β mid-box)
-        and its record."""
+        and its record; also the answer of a load below the checks' resolution
+        (:func:`~relaxfinger.formulation.feasibility.negligible_load`), which says so."""
         z = self.neutral_start()
         z[6:12] = 0.0
         return z, {"cost": 0.0, "success": True, "converged": True, "feasible": True,
                    "residual_Nm": float(np.abs(self.residual(z)).max()), "iterations": 0,
-                   "message": "", "start": "zero load"}
+                   "message": negligible_load_message(self.mext) if np.any(self.mext) else "", "start": "zero load"}
 
 
 def posture_nlp(theta, mext, params: Parameters, arms=None) -> PostureNLP:
@@ -331,21 +334,33 @@ def _runs(nlp: PostureNLP, solve_one: LocalSolve, starts: int, rng_seed: int, pr
     """Every run at one posture (see the module doc): ``previous`` is the warm start, or
     None; ``rng_seed`` seeds the random starts when ``starts`` > 1."""
     runs: list[tuple[np.ndarray, dict]] = []
-    if not np.any(nlp.mext):
+    if negligible_load(nlp.mext):
         return [nlp.zero_load_run()]
     if starts == 1:
         if previous is not None:
-            runs.append(solve_one(nlp, previous))
-            runs[-1][1]["start"] = "warm"
+            runs.append(_guarded(solve_one, nlp, previous, "warm"))
         if not runs or not runs[-1][1]["success"]:
-            runs.append(solve_one(nlp, nlp.neutral_start()))
-            runs[-1][1]["start"] = "neutral"
+            runs.append(_guarded(solve_one, nlp, nlp.neutral_start(), "neutral"))
         return runs
     rng = np.random.default_rng(rng_seed)
     for _ in range(starts):
-        runs.append(solve_one(nlp, nlp.random_start(rng)))
-        runs[-1][1]["start"] = "random"
+        runs.append(_guarded(solve_one, nlp, nlp.random_start(rng), "random"))
     return runs
+
+
+def _guarded(solve_one: LocalSolve, nlp: PostureNLP, z0, start: str) -> tuple[np.ndarray, dict]:
+    """One local solve from ``z0`` with its ``start`` recorded; a solver that raises ends
+    the run without a point, its error the run's message (one posture's error costs that
+    run only)."""
+    try:
+        z, record = solve_one(nlp, z0)
+    except Exception as exc:  # the local solver's error, whatever its kind
+        first = next((line.strip() for line in str(exc).splitlines() if line.strip()), "")
+        z = np.full(16, np.nan)
+        record = nlp.run_record(z, False, f"the local solver stopped with an error: {type(exc).__name__}: {first}",
+                                0, "")
+    record["start"] = start
+    return z, record
 
 
 def solve_postures(arms, mext, params: Parameters, solve_one: LocalSolve, starts: int = 1, seed: int = 0,

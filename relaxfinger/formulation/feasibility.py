@@ -21,6 +21,26 @@ from ..model.geometry import posture_arms
 from ..model.muscle import max_force_ratio
 from ..model.params import BETA_COLUMNS, BETA_INDEX, JOINTS, Parameters
 
+#: A load whose external moments are all at most this (N·m) is answered by zero forces:
+#: it is the floor of the checks' equilibrium tolerance (certificate.check's
+#: EQUILIBRIUM_TOL_NM), about 1e-12 of the moments the muscles can make (~1 N·m), so
+#: zero forces balance it as well as the checks can tell, and no answer costs less than
+#: their cost, 0. A solver given such a load would work on data twelve orders of
+#: magnitude below its own tolerances (docs/method.md §7).
+NEGLIGIBLE_LOAD_NM = 1e-12
+
+
+def negligible_load(mext) -> np.ndarray:
+    """Where a load ``mext`` (..., 3) N·m is at most :data:`NEGLIGIBLE_LOAD_NM` at every
+    joint (zero included), shape (...)."""
+    return np.max(np.abs(np.asarray(mext, dtype=float)), axis=-1) <= NEGLIGIBLE_LOAD_NM
+
+
+def negligible_load_message(mext) -> str:
+    """What a posture answered by zero forces for its negligible, nonzero load says."""
+    return (f"the load (at most {float(np.max(np.abs(mext))):.1e} N·m) is below {NEGLIGIBLE_LOAD_NM:.0e} N·m, "
+            "the resolution of the equilibrium check: zero forces balance it")
+
 
 def _lp_data(theta, params: Parameters, arms=None):
     AF, Aw = lifted_matrices(posture_arms(theta, params, arms), params)
@@ -142,11 +162,18 @@ def balanced(gap, mext) -> np.ndarray:
     return np.isfinite(gap) & (gap <= 1e-9 * scale)
 
 
+def unbalanced(gap, mext) -> np.ndarray:
+    """Where a feasibility gap (n,) proves that the muscles cannot balance the load: a
+    gap the LP found (not NaN, where HiGHS did not solve it) above 1e-9 of the load."""
+    return ~np.isnan(gap) & ~balanced(gap, mext)
+
+
 def diagnose(theta, mext, params: Parameters, arms=None) -> dict | None:
-    """None where the muscles can balance ``mext`` (N·m) at posture ``theta`` (rad);
+    """None where the muscles can balance ``mext`` (N·m) at posture ``theta`` (rad), or
+    where the LP could not tell (only a solved LP proves a load out of reach);
     otherwise a JSON-ready diagnosis naming the joints whose moment is out of reach."""
     gap, slack = feasibility_gap(theta, mext, params, arms)
-    if balanced(np.array([gap]), mext)[0]:
+    if not unbalanced(np.array([gap]), mext)[0]:
         return None
     return _diagnosis(mext, gap, slack, joint_ranges(theta, params, arms))
 
@@ -161,7 +188,7 @@ def diagnose_all(theta, mext, params: Parameters, arms=None) -> list[dict | None
         return out
     arms = posture_arms(theta, params, arms)
     gap, slack = feasibility_gaps(theta, mext, params, arms=arms)
-    bad = np.flatnonzero(~balanced(gap, mext))
+    bad = np.flatnonzero(unbalanced(gap, mext))
     if bad.size == 0:
         return out
     ranges = joint_ranges_all(theta[bad], params, arms[bad])

@@ -40,7 +40,7 @@ import cvxpy as cp
 import numpy as np
 import osqp  # noqa: F401
 
-from ..formulation.feasibility import balanced, feasibility_gaps
+from ..formulation.feasibility import feasibility_gaps, negligible_load, negligible_load_message, unbalanced
 from ..formulation.polish import PostureBlock, polish
 from ..formulation.relaxation import polish_from_relaxation
 from ..model.extensor import equilibrium_matrix, lifted_matrices
@@ -317,8 +317,12 @@ class _Alternation:
         M0 = equilibrium_matrix(self.AFd_all, self.Awd_all, beta0)
         xln = np.einsum("pij,pj->pi", np.linalg.pinv(M0), -mext)
         self.s_all = np.maximum(np.max(np.abs(xln), axis=1), 1e-12)
-        self.ms_all = np.maximum(np.sqrt(np.einsum("pij,pij->p", M0, M0)) * self.s_all, 1e-300)  # Frobenius norm
-        self.zero_load = np.max(np.abs(mext), axis=1) == 0.0
+        # (Frobenius norm; never below a thousandth of the load, which it is not where the
+        # least-norm ratios balance it, and is where the moment arms vanish.)
+        self.ms_all = np.maximum(np.sqrt(np.einsum("pij,pij->p", M0, M0)) * self.s_all,
+                                 np.maximum(1e-3 * np.max(np.abs(mext), axis=1), 1e-300))
+        # A load below the checks' resolution has the zero-load answer (zero forces).
+        self.zero_load = negligible_load(mext)
         # The state of every posture.
         self.X = np.zeros((n, 6))
         self.BETA = beta0.copy()
@@ -332,7 +336,8 @@ class _Alternation:
         self.PX, self.PB, self.PL = np.zeros((n, 6)), np.zeros((n, 4)), np.full((n, 3), np.nan)
         self.PA, self.PE = np.full((n, 6), np.nan), np.full((n, 6), np.nan)
         self.iterations = np.zeros(n, dtype=int)
-        self.messages = [""] * n
+        self.messages = [negligible_load_message(m) if z and np.any(m) else "" for m, z in zip(mext, self.zero_load,
+                                                                                              strict=True)]
         self.trace: list[list[dict]] | None = [[] for _ in range(n)] if options.trace else None
         self.bar = progress(options.max_iterations, "alternating", options.progress and n > 1)
         self.sweep = 0
@@ -364,7 +369,7 @@ class _Alternation:
         if rows.size == 0:
             return rows
         gap, _ = feasibility_gaps(self.theta[rows], self.mext[rows], self.params, arms=self.arms[rows])
-        bad = rows[~balanced(gap, self.mext[rows])]
+        bad = rows[unbalanced(gap, self.mext[rows])]
         self.done[bad] = self.infeasible[bad] = True
         for p in bad:
             self.messages[p] = "the muscles cannot balance the load (feasibility LP)"
@@ -375,30 +380,47 @@ class _Alternation:
         by chunk, each chunk on the smallest stack that holds it, padded with copies of
         its first posture. ``data`` holds the step's arrays (one row per posture); returns
         the solutions (one row of ``width`` per posture, NaN where the QP failed) and each
-        failed posture's status."""
+        failed posture's status. A stack the QP solver fails on (or raises on) is solved
+        again posture by posture, so that a posture it cannot solve costs only itself."""
         out = np.full((data[0].shape[0], width), np.nan)
         failed: dict[int, str] = {}
         for part in chunks(np.arange(data[0].shape[0])):
-            size = stack_size(part.size)
-            rows = np.r_[part, np.full(size - part.size, part[0])]
-            tb = time.perf_counter()
-            sub = built_stack(self.workspace, size)
-            tq = time.perf_counter()
-            self.timings["build"] += tq - tb
-            parts = [v[rows] for v in data]
-            if step == "forces":
-                J, c0, sqrt_h, grad, lower, upper = parts
-                sol, status = sub.solve_forces(J, c0, sqrt_h, grad, lower, upper, self.options)
-            else:
-                B, b0, bmax = parts
-                sol = sub.solve_betas(B, b0, bmax, self.options)
-                status = sub.betas.status
-            self.timings["qp"] += time.perf_counter() - tq
-            if sol is None:
-                failed.update((int(k), status) for k in part)
-            else:
+            sol, status = self._solve_stack(step, data, part)
+            if sol is not None:
                 out[part] = sol[:part.size]
+                continue
+            if part.size == 1:
+                failed[int(part[0])] = status
+                continue
+            for k in part:
+                one, status = self._solve_stack(step, data, np.array([k]))
+                if one is None:
+                    failed[int(k)] = status
+                else:
+                    out[k] = one[0]
         return out, failed
+
+    def _solve_stack(self, step: str, data, part):
+        """One stack's QP for the postures ``part``: (solution rows or None, status), the
+        status a solver's error where it raised one."""
+        size = stack_size(part.size)
+        rows = np.r_[part, np.full(size - part.size, part[0])]
+        tb = time.perf_counter()
+        sub = built_stack(self.workspace, size)
+        tq = time.perf_counter()
+        self.timings["build"] += tq - tb
+        parts = [v[rows] for v in data]
+        try:
+            if step == "forces":
+                sol, status = sub.solve_forces(*parts, self.options)
+            else:
+                sol = sub.solve_betas(*parts, self.options)
+                status = sub.betas.status
+        except Exception as exc:  # the QP solver's error, whatever its kind: the stack has no answer
+            first = next((line for line in str(exc).splitlines() if line.strip()), "")
+            sol, status = None, f"{type(exc).__name__}: {first}".strip()
+        self.timings["qp"] += time.perf_counter() - tq
+        return sol, status
 
     def run_sweeps(self, open_idx):
         """Alternate on the postures ``open_idx`` until each is certified or the sweeps
@@ -624,7 +646,8 @@ class _Alternation:
         raw = RawSolution(
             force=x * self.params.fmax, activation=activation, strain=strain, beta=beta,
             iterations=self.iterations, messages=self.messages, time_s=time.perf_counter() - t0,
-            kkt_point=certified | self.zero_load, trace=self.trace, lam=np.where(certified[:, None], lam, np.nan),
+            kkt_point=certified | self.zero_load & ~np.any(self.mext, axis=1), trace=self.trace,
+            lam=np.where(certified[:, None], lam, np.where(self.zero_load[:, None], 0.0, np.nan)),
             timings=self.timings,
         )
         self.timings["total"] = raw.time_s

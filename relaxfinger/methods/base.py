@@ -77,6 +77,22 @@ class NlpOptions:
     warm_start: bool = field(default=True, init=False)
 
 
+#: The most iterations (alternation sweeps, SLSQP or IPOPT iterations) a solve may be
+#: given: far more than any posture needs (a few to a few hundred), and within the C
+#: int that SciPy's SLSQP and IPOPT take.
+MAX_ITERATIONS = 1_000_000
+
+
+def iteration_limit_fault(value) -> str | None:
+    """What is wrong with ``value`` as a ``max_iterations`` (None if nothing): it must
+    be an integer from 1 to :data:`MAX_ITERATIONS`."""
+    if isinstance(value, bool) or not isinstance(value, (int, np.integer)):
+        return f"expected an integer from 1 to {MAX_ITERATIONS}, got {value!r}"
+    if not 1 <= value <= MAX_ITERATIONS:
+        return f"expected an integer from 1 to {MAX_ITERATIONS}, got {value}"
+    return None
+
+
 #: The options of the common group, copied into a method's own (:meth:`Options.for_method`).
 COMMON_OPTIONS = ("trace", "progress", "warm_start")
 
@@ -159,6 +175,56 @@ class RawSolution:
     posture_time_s: np.ndarray | None = None
     lam: np.ndarray | None = None
     timings: dict[str, float] = field(default_factory=dict)
+
+    @classmethod
+    def without_point(cls, n: int, message: str) -> RawSolution:
+        """The answer of ``n`` postures at which a method returned nothing: no point (NaN),
+        ``message`` at each (the checks then fail them, and the feasibility LPs say
+        whether their load could have been balanced at all)."""
+        nan6 = np.full((n, 6), np.nan)
+        return cls(force=nan6, activation=nan6.copy(), strain=nan6.copy(), beta=np.full((n, 4), np.nan),
+                   iterations=np.zeros(n, dtype=np.int64), messages=[message] * n, time_s=0.0,
+                   kkt_point=np.zeros(n, dtype=bool), lam=np.full((n, 3), np.nan))
+
+
+def join_solutions(parts: list[RawSolution]) -> RawSolution:
+    """One answer from the answers of consecutive groups of postures, in order: rows
+    joined, times and timings summed; a per-posture record (``trace``, ``multistart``,
+    ``posture_time_s``) that some parts lack is empty (or NaN) for their postures."""
+    if len(parts) == 1:
+        return parts[0]
+    sizes = [p.force.shape[0] for p in parts]
+
+    def rows(name: str, empty):
+        values = [getattr(p, name, None) for p in parts]
+        if all(v is None for v in values):
+            return None
+        return [x for v, m in zip(values, sizes, strict=True)
+                for x in (v if v is not None else [empty() for _ in range(m)])]
+
+    def stacked(name: str, fill) -> np.ndarray | None:
+        values = [getattr(p, name) for p in parts]
+        known = [np.asarray(v) for v in values if v is not None]
+        if not known:
+            return None
+        return np.concatenate([np.asarray(v) if v is not None else np.full((m,) + known[0].shape[1:], fill)
+                               for v, m in zip(values, sizes, strict=True)])
+
+    timings: dict[str, float] = {}
+    for p in parts:
+        for key, value in p.timings.items():
+            timings[key] = timings.get(key, 0.0) + value
+    kind = next((type(p) for p in parts if hasattr(p, "multistart")), RawSolution)
+    fields_ = dict(
+        force=np.concatenate([p.force for p in parts]), activation=np.concatenate([p.activation for p in parts]),
+        strain=np.concatenate([p.strain for p in parts]), beta=np.concatenate([p.beta for p in parts]),
+        iterations=np.concatenate([np.asarray(p.iterations, dtype=np.int64) for p in parts]),
+        messages=[m for p in parts for m in (p.messages or [""] * p.force.shape[0])],
+        time_s=sum(p.time_s for p in parts), kkt_point=stacked("kkt_point", False), trace=rows("trace", list),
+        posture_time_s=stacked("posture_time_s", np.nan), lam=stacked("lam", np.nan), timings=timings)
+    if kind is not RawSolution:
+        fields_["multistart"] = rows("multistart", list)
+    return kind(**fields_)
 
 
 class progress:

@@ -21,7 +21,8 @@ Options read
 ``tolerance`` → IPOPT ``tol`` and ``constr_viol_tol`` (scaled units, i.e. relative),
 raised to :data:`TOL_FLOOR` (1e-10; the shared default 1e-12 is SLSQP's ``ftol`` and is
 below what an interior-point method reaches reliably). ``max_iterations`` → ``max_iter =
-max(max_iterations, 200)``. ``starts``, ``seed``, ``progress``. IPOPT prints nothing
+max(max_iterations, 200)``, at most :data:`~relaxfinger.methods.base.MAX_ITERATIONS`.
+``starts``, ``seed``, ``progress``. IPOPT prints nothing
 (``print_level`` 0, ``print_time`` off, no banner).
 
 ``bound_relax_factor`` is 0: IPOPT's default relaxes every bound by 1e-8, and projecting
@@ -60,7 +61,7 @@ from ..formulation.direct_nlp import MIN_ITERATIONS, PostureNLP, solve_postures
 from ..model.geometry import posture_arms
 from ..model.muscle import MAUREL_K, MAUREL_P, MAUREL_W
 from ..model.params import BETA_COLUMNS, Parameters
-from .base import NlpOptions, RawSolution, progress
+from .base import MAX_ITERATIONS, NlpOptions, RawSolution, progress
 from .workspace import Workspace
 
 __all__ = ["solve_ipopt", "IpoptNLP", "IpoptSolution", "ipopt_nlp", "TOL_FLOOR"]
@@ -188,7 +189,7 @@ def solve_ipopt(theta, mext, params: Parameters, options: NlpOptions, workspace:
     False, ``trace`` None, ``multistart`` the record of every run."""
     t0 = time.perf_counter()
     tol = max(float(options.tolerance), TOL_FLOOR)
-    max_iter = max(int(options.max_iterations), MIN_ITERATIONS)
+    max_iter = min(max(int(options.max_iterations), MIN_ITERATIONS), MAX_ITERATIONS)  # the solver takes a C int
     solver = ipopt_nlp(workspace, params, tol, max_iter)  # built once per parameter set (timed)
     n = np.atleast_2d(theta).shape[0]
     bar = progress(n, "ipopt", options.progress and n > 1)

@@ -24,6 +24,7 @@ import time
 
 import numpy as np
 
+from ..formulation.feasibility import negligible_load, negligible_load_message
 from ..formulation.polish import PostureBlock
 from ..formulation.relaxation import polish_from_relaxation
 from ..model.extensor import lifted_matrices
@@ -61,15 +62,16 @@ def solve_lifted(theta, mext, params: Parameters, options: Options, workspace: W
     mext = np.atleast_2d(mext)
     n = theta.shape[0]
     AF, Aw = lifted_matrices(posture_arms(theta, params, arms), params)
-    zero_load = np.max(np.abs(mext), axis=1) == 0.0
+    # A load below the checks' resolution has the zero-load answer (zero forces).
+    zero_load = negligible_load(mext)
     x = np.zeros((n, 6))
     beta = np.broadcast_to(0.5 * params.beta_max, (n, 4)).copy()
-    kkt_point = zero_load.copy()
-    messages = [""] * n
+    kkt_point = zero_load & ~np.any(mext, axis=1)
+    messages = [negligible_load_message(m) if z and np.any(m) else "" for m, z in zip(mext, zero_load, strict=True)]
     iterations = np.zeros(n, dtype=int)
     timings: dict[str, float] = {}
     todo = np.flatnonzero(~zero_load)
-    lam = np.full((n, 3), np.nan)
+    lam = np.where(zero_load[:, None], 0.0, np.full((n, 3), np.nan))
     activation, strain = np.full((n, 6), np.nan), np.full((n, 6), np.nan)
     inverted = np.zeros(n, dtype=bool)  # by the polish, exactly, at the returned forces
     # One LP per chunk: its size, and HiGHS's memory, stay bounded for any number of

@@ -11,7 +11,8 @@ Options read
 relative accuracy there), so no per-method default is needed; values below
 :data:`FTOL_FLOOR` are raised to it. ``max_iterations`` → ``maxiter =
 max(max_iterations, 200)`` (:data:`~relaxfinger.formulation.direct_nlp.MIN_ITERATIONS`;
-that option counts sweeps for the default method). ``starts``, ``seed``, ``warm_start``,
+that option counts sweeps for the default method), at most
+:data:`~relaxfinger.methods.base.MAX_ITERATIONS`. ``starts``, ``seed``, ``warm_start``,
 ``progress``. With ``starts`` > 1 every run is listed in ``raw.multistart``.
 
 SLSQP proves nothing about optimality, so ``kkt_point`` is all False.
@@ -27,7 +28,7 @@ import numpy as np
 from ..formulation.direct_nlp import MIN_ITERATIONS, solve_postures
 from ..model.geometry import posture_arms
 from ..model.params import Parameters
-from .base import NlpOptions, RawSolution, progress
+from .base import MAX_ITERATIONS, NlpOptions, RawSolution, progress
 from .workspace import Workspace
 
 __all__ = ["solve_slsqp", "SlsqpSolution", "FTOL_FLOOR"]
@@ -61,7 +62,7 @@ def solve_slsqp(theta, mext, params: Parameters, options: NlpOptions, workspace:
     False, ``trace`` None."""
     t0 = time.perf_counter()
     ftol = max(float(options.tolerance), FTOL_FLOOR)
-    maxiter = max(int(options.max_iterations), MIN_ITERATIONS)
+    maxiter = min(max(int(options.max_iterations), MIN_ITERATIONS), MAX_ITERATIONS)  # the solver takes a C int
     n = np.atleast_2d(theta).shape[0]
     bar = progress(n, "slsqp", options.progress and n > 1)
     arms = posture_arms(np.atleast_2d(theta), params, arms)

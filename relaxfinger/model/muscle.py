@@ -88,15 +88,32 @@ def active_force_length(eps, ia, derivatives: int = 0):
 def passive_force_length(eps, b1: float = DEFAULT.passive_b1, b2: float = DEFAULT.passive_b2, derivatives: int = 0):
     """Passive force factor fp(ε) = b1 (exp(b2 ε) − 1), in units of Fmax (negative for
     ε < 0; the constraint F ≥ 0 keeps forces physical). ``derivatives`` as for
-    :func:`active_force_length`."""
-    be = b2 * np.asarray(eps, dtype=float)
-    e = np.exp(be)
-    fp = b1 * np.expm1(be)
-    if derivatives == 0:
-        return fp
-    if derivatives == 1:
-        return fp, b1 * b2 * e
-    return fp, b1 * b2 * e, b1 * b2 * b2 * e
+    :func:`active_force_length`. Where it overflows (a stiff law at a large strain) it
+    is +inf, and so are its derivatives: a force no muscle can reach, so every search
+    over ε leaves such strains out; never NaN."""
+    with np.errstate(over="ignore", invalid="ignore"):
+        be = b2 * np.asarray(eps, dtype=float)
+        fp = b1 * np.expm1(be)
+        if derivatives == 0:
+            return fp
+        e = np.exp(be)
+        d1 = _times_exp((b1, b2), be, e)
+        if derivatives == 1:
+            return fp, d1
+        return fp, d1, _times_exp((b1, b2, b2), be, e)
+
+
+def _times_exp(factors, be, e):
+    """The product of the positive constants ``factors`` times exp(be), given e =
+    exp(be), where the constants' product may itself overflow (then by logarithms, so
+    that a tiny exp(be) still gives a finite product, and 0 stays 0)."""
+    with np.errstate(over="ignore", invalid="ignore"):
+        k = factors[0]
+        for f in factors[1:]:
+            k = k * f
+        if np.all(np.isfinite(k)):
+            return k * e
+        return np.exp(be + sum(np.log(f) for f in factors))
 
 
 def force_ratio(a, eps, params: Parameters = DEFAULT):
@@ -176,7 +193,7 @@ def _newton_bracketed(fun, lo, hi, iterations: int = 100, start=None, ftol=None)
         same = np.signbit(fx) == np.signbit(flo)
         lo, flo = np.where(same, x, lo), np.where(same, fx, flo)
         hi = np.where(same, hi, x)
-        with np.errstate(divide="ignore", invalid="ignore"):
+        with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
             xn = x - fx / dx
         converged = (fx == 0) | (np.abs(xn - x) <= 4e-16 * np.maximum(1.0, np.abs(x)))
         if ftol is not None:
@@ -281,13 +298,20 @@ def max_force_ratio(params: Parameters = DEFAULT, grid: int = 4001) -> np.ndarra
     return params.derived(_capacity, grid)
 
 
+#: The largest force ratio F/Fmax the model represents: a muscle's capacity is at most
+#: this. It binds only for a passive law so stiff that its force exceeds it within the
+#: strain range (its squares, the cost, would overflow); the Hill curve, continuous,
+#: still reaches it, and a force ratio beyond it would cost more than 1e200.
+RATIO_LIMIT = 1e100
+
+
 def _capacity(params: Parameters, grid: int) -> np.ndarray:
     em = params.strain_max
     pts = np.concatenate([np.broadcast_to([-em, em], (6, 2)), _peaks_and_troughs(params, grid)], axis=1)
     pts = np.where(np.isfinite(pts), pts, em)
     vals = (active_force_length(pts, params.ia[:, None])
             + passive_force_length(pts, params.passive_b1, params.passive_b2))
-    return vals.max(axis=1)
+    return np.minimum(vals.max(axis=1), RATIO_LIMIT)
 
 
 def _h_parts(eps, r, ia, b1, b2, em):
@@ -380,7 +404,7 @@ class _StrainGrid:
         # the feasible set is a narrow interval around a peak, narrower than any grid cell.
         # The purely passive point a = 0 joins the grid too: beside it a steep passive
         # curve can leave a feasible strip narrower than a cell.
-        with np.errstate(invalid="ignore", divide="ignore"):
+        with np.errstate(invalid="ignore", divide="ignore", over="ignore"):
             e0 = np.log1p(r / b1) / b2
         self.e0 = e0 = np.where(np.abs(e0) <= em, e0, np.nan)
         # (a hair below ε0, so that rounding cannot make the point itself infeasible)
@@ -427,7 +451,7 @@ class _StrainGrid:
 
     def slack(self, e):
         # ≥ 0 exactly where 0 ≤ a(ε) ≤ 1.
-        with np.errstate(divide="ignore", invalid="ignore"):
+        with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
             a = (self.r - passive_force_length(e, self.b1, self.b2)) / active_force_length(e, self.ia)
         return np.where(np.isfinite(a), np.minimum(a, 1.0 - a), -1.0)
 
@@ -467,7 +491,7 @@ def _interior_candidates(G: _StrainGrid):
         # Past the neighbour's boundary either a < 0 (ε beyond the passive point ε0,
         # known in closed form) or a > 1 (past a root of f + fp = r, by safeguarded
         # Newton, then moved onto the feasible side if rounding left it outside).
-        with np.errstate(divide="ignore", invalid="ignore"):
+        with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
             a_nb = (r - passive_force_length(e_nb, b1, b2)) / active_force_length(e_nb, ia)
         root = _newton_bracketed(full, mid, np.where(inside & ~ok_nb & (a_nb > 1), e_nb, mid))
         # Where rounding leaves the root just outside (a = 1 + 1e-16), step back towards
@@ -542,7 +566,7 @@ def _least_cost_candidate(G: _StrainGrid, E, Aa, B):
     # branch, the implicit function theorem on the boundary branches.
     _, _, fp2 = passive_force_length(e_safe, b1, b2, derivatives=2)
     _, _, f2 = active_force_length(e_safe, ia, derivatives=2)
-    with np.errstate(divide="ignore", invalid="ignore"):
+    with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
         de1 = 1.0 / fp1             # a = 0 branch: dε/dr from fp(ε) = r
         de2 = 1.0 / (f1 + fp1)      # a = 1 branch: dε/dr from f + fp = r
         e_rr1 = -fp2 * de1**3
@@ -590,10 +614,10 @@ def _full_activation_point(r, e, muscle, params: Parameters):
     # g(e) < 0 (a start) and lands beyond it, on the far side from the peak, when
     # g(e) ≥ 0 (a bracket end; twice the step and a few ulps more, against rounding).
     g, g1 = full(e)
-    with np.errstate(divide="ignore", invalid="ignore"):
+    with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
         step = -g / g1
     outside = g < 0
-    with np.errstate(divide="ignore", invalid="ignore"):
+    with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
         away = np.sign(e - peak) * 4 * _ULP * np.maximum(1.0, np.abs(r)) / np.abs(g1)
     lo = np.where(have, np.where(outside, e, e + 2 * step + away), np.nan)
     root = _newton_bracketed(full, lo, np.where(have, peak, np.nan), start=np.where(outside, e + step, e),
@@ -622,7 +646,7 @@ def _branch_derivatives(r, e, muscle, params: Parameters):
     em = params.strain_max
     _, f1, f2 = active_force_length(e, ia, derivatives=2)
     _, fp1, fp2 = passive_force_length(e, params.passive_b1, params.passive_b2, derivatives=2)
-    with np.errstate(divide="ignore", invalid="ignore"):
+    with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
         de = 1.0 / (f1 + fp1)
         e_rr = -(f2 + fp2) * de**3
     return 2 * r + 2 * e / em**2 * de, 2 + 2 / em**2 * (de**2 + e * e_rr)
@@ -661,7 +685,7 @@ def local_inversion(r, eps0, params: Parameters = DEFAULT, iterations: int = 30)
         e = np.where(still, e, e_new)
     else:
         a, f, f1, fp, fp1, he, hee, her, hrr = _h_parts(e, r, ia, b1, b2, em)
-    with np.errstate(invalid="ignore", divide="ignore"):
+    with np.errstate(invalid="ignore", divide="ignore", over="ignore"):
         # ε held at ±ε_max by h_ε pushing outwards: only a moves with r.
         at_bound = (np.abs(e) >= em) & (np.sign(e) * he < 0)
         d2phi = 2 + np.where(at_bound, hrr, hrr - her**2 / hee)
