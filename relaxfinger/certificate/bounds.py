@@ -36,7 +36,6 @@ from ..model.muscle import RATIO_LIMIT, _z_derivatives, active_force_length, max
 from ..model.params import BETA_COLUMNS, Parameters
 from .check import equilibrium_tolerance, hill_tolerance
 
-
 #: Where a stiff passive law's force overflows, the interval arithmetic meets inf and NaN;
 #: a NaN bound counts as none (−inf) and a NaN cell is never dropped, so no bound is
 #: wrong, and the floating-point warnings say nothing to the user.

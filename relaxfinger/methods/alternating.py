@@ -412,9 +412,11 @@ class _Alternation:
         parts = [v[rows] for v in data]
         try:
             if step == "forces":
-                sol, status = sub.solve_forces(*parts, self.options)
+                J, c0, sqrt_h, grad, lower, upper = parts
+                sol, status = sub.solve_forces(J, c0, sqrt_h, grad, lower, upper, self.options)
             else:
-                sol = sub.solve_betas(*parts, self.options)
+                B, b0, bmax = parts
+                sol = sub.solve_betas(B, b0, bmax, self.options)
                 status = sub.betas.status
         except Exception as exc:  # the QP solver's error, whatever its kind: the stack has no answer
             first = next((line for line in str(exc).splitlines() if line.strip()), "")

@@ -652,6 +652,7 @@ def _branch_derivatives(r, e, muscle, params: Parameters):
     return 2 * r + 2 * e / em**2 * de, 2 + 2 / em**2 * (de**2 + e * e_rr)
 
 
+@np.errstate(over="ignore", invalid="ignore")  # a stiff passive law: inf there is "not on this branch"
 def local_inversion(r, eps0, params: Parameters = DEFAULT, iterations: int = 30):
     """Fast local Hill inversion for the optimisation's inner loop: Newton on h_ε = 0 from
     the strains ``eps0`` (shape (..., 6)) on the interior branch (no global branch
