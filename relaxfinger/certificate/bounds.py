@@ -689,6 +689,7 @@ DUAL_SEARCH = StrainSearch(max_rounds=40)
 
 
 @_QUIET
+# long: the posture's data, the multipliers, and what narrows the search (box, hint, tolerance, a cost)
 def exact_dual_bound(AF, Aw, mext, params: Parameters, lam, box: Box | None = None, eps_hint=None,
                      rtol: float = 1e-10, cost_bound=None):
     """The dual function LB(λ) of the module doc with φ itself (not an under-estimator):
