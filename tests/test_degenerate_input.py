@@ -216,7 +216,6 @@ STIFF = [{"passive_b2": 1000.0}, {"passive_b2": 1e4}, {"passive_b1": 1e300}, {"p
 SLOW = {("alternating", 1e4)}
 
 
-@pytest.mark.slow
 @pytest.mark.parametrize("method", METHODS)
 @pytest.mark.parametrize("change", STIFF, ids=lambda c: "-".join(f"{k}={v:g}" for k, v in c.items()))
 def test_absurd_hill_constants_give_proper_statuses(method, change):
