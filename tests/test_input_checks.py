@@ -304,7 +304,7 @@ def test_every_listed_model_key_is_accepted(tmp_path):
 # --------------------------------------------------------------------------- the [solver] table and counts
 
 @pytest.mark.parametrize("text, key, words", [
-    ("max_iterations = 2147483648", "solver.max_iterations", "expected an integer 1…2147483647"),
+    ("max_iterations = 2147483648", "solver.max_iterations", "expected an integer 1…1000000"),
     ("starts = 0", "solver.starts", "expected an integer 1…2147483647"),
     ("seed = -1", "solver.seed", "expected an integer 0…9223372036854775807"),
     ("tolerance = nan", "solver.tolerance", "expected a finite number"),
@@ -324,8 +324,7 @@ def test_a_trajectory_of_a_trillion_positions_is_refused(tmp_path, capsys):
 def test_max_iterations_beyond_32_bits_on_the_command_line_is_refused_before_any_work(capsys):
     code, out, err = run(capsys, "solve", TABLE2, "--method", "slsqp", "--max-iterations", "2147483648")
     assert (code, out) == (2, "")
-    assert err == ("relaxfinger: error: solver option max_iterations: expected an integer 1…2147483647, "
-                   "got 2147483648\n")
+    assert err == "relaxfinger: error: --max-iterations: expected an integer 1…1000000, got 2147483648\n"
 
 
 # --------------------------------------------------------------------------- the Python API
@@ -380,7 +379,7 @@ def test_the_promised_error_classes_are_the_public_ones():
     (lambda: problem_from_arrays("x", [0.1, 0.2, 0.3], solver={"tolerance": 10**400}), "solver.tolerance",
      "expected a finite number, got an integer beyond 64 bits"),
     (lambda: problem_from_arrays("x", [0.1, 0.2, 0.3], solver={"max_iterations": 2**31}), "solver.max_iterations",
-     "expected an integer 1…2147483647"),
+     "expected an integer 1…1000000"),
     (lambda: problem_from_arrays("x", [0.1, 0.2, 0.3], solver=[("seed", 1)]), "solver", "expected a mapping"),
     (lambda: problem_from_arrays("x", [0.1, 0.2, 0.3], mext=np.array([1, 2, 3j])), "load.moments", "expected moments"),
     (lambda: problem_from_arrays("x", [0.1, 0.2, 0.3], description=None), "description", "expected a string"),
@@ -407,7 +406,7 @@ OPTIONS = [
     (lambda: NlpOptions(tolerance=math.nan), "NlpOptions.tolerance: expected a finite number > 0, got nan"),
     (lambda: NlpOptions(tolerance=10**400), "NlpOptions.tolerance: expected a finite number > 0, got an integer "
                                             "beyond 64 bits"),
-    (lambda: NlpOptions(max_iterations=2**31), "NlpOptions.max_iterations: expected an integer 1…2147483647"),
+    (lambda: NlpOptions(max_iterations=2**31), "NlpOptions.max_iterations: expected an integer 1…1000000"),
     (lambda: NlpOptions(max_iterations=2.5), "NlpOptions.max_iterations: expected an integer"),
     (lambda: NlpOptions(seed=True), "NlpOptions.seed: expected an integer 0…"),
     (lambda: AlternatingOptions(qp_solver=None), "AlternatingOptions.qp_solver: expected a name"),

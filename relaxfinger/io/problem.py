@@ -29,7 +29,7 @@ from typing import Any
 
 import numpy as np
 
-from ..methods import MAX_COUNT, MAX_SEED
+from ..methods import MAX_COUNT, MAX_ITERATIONS, MAX_SEED
 from ..methods import METHODS as _METHODS
 from ..model.params import (
     DEFAULT,
@@ -464,10 +464,9 @@ def _solver(src: str, solver: Any) -> dict[str, Any]:
         if not t > 0:
             raise ProblemError(src, "solver.tolerance", f"expected a positive number, got {solver['tolerance']!r}")
         out["tolerance"] = t
-    for key in ("max_iterations", "starts"):
+    for key, most in (("max_iterations", MAX_ITERATIONS), ("starts", MAX_COUNT)):
         if key in solver:
-            out[key] = _integer(src, f"solver.{key}", solver[key], 1, MAX_COUNT,
-                                f"an integer 1\u2026{MAX_COUNT} (the solvers count in 32 bits)")
+            out[key] = _integer(src, f"solver.{key}", solver[key], 1, most, f"an integer 1\u2026{most}")
     if "seed" in solver:
         out["seed"] = _integer(src, "solver.seed", solver["seed"], 0, MAX_SEED, f"an integer 0\u2026{MAX_SEED}")
     return out

@@ -13,11 +13,16 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
 
-__all__ = ["Method", "METHODS", "PLANNED_METHODS", "QP_SOLVERS", "MAX_COUNT", "MAX_SEED", "installed_qp_solvers"]
+__all__ = ["Method", "METHODS", "PLANNED_METHODS", "QP_SOLVERS", "MAX_COUNT", "MAX_ITERATIONS", "MAX_SEED",
+           "installed_qp_solvers"]
 
 #: The largest iteration or start count an option may give: the solvers count in 32-bit
 #: integers.
 MAX_COUNT = 2**31 - 1
+#: The most iterations (alternation sweeps, SLSQP or IPOPT iterations) a solve may be
+#: given: far more than any posture needs (a few to a few hundred), and within the C
+#: int that SciPy's SLSQP and IPOPT take.
+MAX_ITERATIONS = 1_000_000
 #: The largest seed of the random starts (64 bits, as a problem file's integers).
 MAX_SEED = 2**63 - 1
 
