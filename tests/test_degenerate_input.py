@@ -25,6 +25,7 @@ from relaxfinger.methods import alternating
 from relaxfinger.methods.base import MAX_ITERATIONS, AlternatingOptions, NlpOptions, Options
 from relaxfinger.methods.workspace import Workspace
 from relaxfinger.model.muscle import RATIO_LIMIT, max_force_ratio, passive_force_length
+from relaxfinger.model.geometry import posture_arms
 from relaxfinger.model.params import DEFAULT, MOMENT_ARMS
 from relaxfinger.pipeline import in_pieces
 
@@ -89,19 +90,16 @@ def test_a_tiny_load_at_one_posture_costs_nothing_else(capsys, tmp_path, method)
     assert doc["postures"][0]["gap"] <= 1e-6
 
 
-@pytest.mark.parametrize("extra", ["[model]\ngravity = 1e-11\n",
-                                   "[model]\nsegment_mass = { P1 = 1e-12, P2 = 1e-12, P3 = 1e-12 }\n"])
-def test_a_weightless_finger_is_answered(capsys, tmp_path, extra):
+@pytest.mark.parametrize("extra, key", [("[model]\ngravity = 1e-11\n", "model.gravity"),
+                                        ("[model]\nsegment_mass = { P1 = 1e-12, P2 = 1e-12, P3 = 1e-12 }\n",
+                                         "model.segment_mass")])
+def test_a_nearly_weightless_finger_is_refused_with_its_range(capsys, tmp_path, extra, key):
+    # (the loads it would give are answered: see the tests of negligible loads below)
     path = write(tmp_path, "p.toml", f'name = "light"\n[postures]\nangles = {ANGLES!r}\n{extra}')
     code, out, err = run(capsys, "solve", path, "--json", "-")
-    assert code == 0, err
-    doc = json.loads(out)
-    assert [p["status"] for p in doc["postures"]] == ["optimal"] * 3
-    for p in doc["postures"]:
-        if max(abs(v) for v in p["mext_Nm"].values()) <= NEGLIGIBLE_LOAD_NM:
-            assert p["cost"] == 0.0 and p["lower_bound"] == 0.0
-        else:  # (1.2e-12 N·m at the first posture with the masses: the checks accept 1e-12 of it)
-            assert p["certificate"]["closed_by"] is None and "the checks accept" in p["certificate"]["reason"]
+    assert (code, out) == (2, "")
+    assert err.startswith("relaxfinger: error: ") and key in err and "within" in err, err
+    assert len(err.strip().splitlines()) == 1
 
 
 @pytest.mark.parametrize("size", [1e-19, 1e-16, 3e-13, NEGLIGIBLE_LOAD_NM])
@@ -216,11 +214,10 @@ STIFF = [{"passive_b2": 1000.0}, {"passive_b2": 1e4}, {"passive_b1": 1e300}, {"p
 SLOW = {("alternating", 1e4)}
 
 
-@pytest.mark.parametrize("method", METHODS)
-@pytest.mark.parametrize("change", STIFF, ids=lambda c: "-".join(f"{k}={v:g}" for k, v in c.items()))
+@pytest.mark.parametrize("method, change",
+                         [(m, c) for m in METHODS for c in STIFF if (m, c.get("passive_b2")) not in SLOW],
+                         ids=lambda x: x if isinstance(x, str) else "-".join(f"{k}={v:g}" for k, v in x.items()))
 def test_absurd_hill_constants_give_proper_statuses(method, change):
-    if (method, change.get("passive_b2")) in SLOW:
-        pytest.skip("minutes")
     base = relaxfinger.problem_from_arrays("stiff", ANGLES)  # the segments' weights
     problem = dataclasses.replace(base, params=DEFAULT.replace(**change))
     result = solve_quietly(problem, method)
@@ -232,7 +229,10 @@ def test_absurd_hill_constants_give_proper_statuses(method, change):
 
 @pytest.mark.parametrize("method", METHODS)
 def test_moment_arms_of_zero_cannot_balance_a_load(method):
-    problem = relaxfinger.problem_from_arrays("no_arms", ANGLES, arms=np.zeros(len(MOMENT_ARMS)))
+    # (a table of zeros for every joint is refused at load; zeros at one joint are not)
+    arms = posture_arms(np.asarray(ANGLES), DEFAULT).copy()
+    arms[:, [MOMENT_ARMS.index("FDP/DIP"), MOMENT_ARMS.index("TE/DIP")]] = 0.0
+    problem = relaxfinger.problem_from_arrays("no_dip_arms", ANGLES, mext=[[5e-4, 3.5e-4, 1.5e-4]] * 3, arms=arms)
     result = solve_quietly(problem, method)
     assert_proper(result)
     assert [p.status for p in result.postures] == ["infeasible"] * 3
@@ -257,16 +257,15 @@ def test_an_iteration_limit_in_the_file_beyond_the_maximum_is_refused(capsys, tm
     path = moments_file(tmp_path, [[0.5, 0.35, 0.15]] * 3, extra="[solver]\nmax_iterations = 2147483648\n")
     code, out, err = run(capsys, "solve", path)
     assert code == 2 and out == ""
-    assert "solver.max_iterations: expected an integer 1…1000000, got 2147483648" in err
+    assert "solver.max_iterations: expected an integer 1…1000000, got the number 2147483648" in err
     assert len(err.strip().splitlines()) == 1
 
 
-@pytest.mark.parametrize("options", [Options(nlp=NlpOptions(max_iterations=2**31)),
-                                     Options(alternating=AlternatingOptions(max_iterations=0))])
-def test_the_api_refuses_an_iteration_limit_out_of_range(options):
-    problem = relaxfinger.problem_from_arrays("limits", ANGLES[:1], mext=[5e-4, 3.5e-4, 1.5e-4])
-    with pytest.raises(relaxfinger.UsageError, match="max_iterations: expected an integer 1…1000000"):
-        relaxfinger.solve(problem, "slsqp", options)
+@pytest.mark.parametrize("make", [lambda: NlpOptions(max_iterations=2**31),
+                                  lambda: AlternatingOptions(max_iterations=0)])
+def test_the_api_refuses_an_iteration_limit_out_of_range(make):
+    with pytest.raises(relaxfinger.UsageError, match="max_iterations: expected an integer 1\u20261000000"):
+        make()
 
 
 @pytest.mark.parametrize("method", ["slsqp", "ipopt"])
