@@ -24,8 +24,8 @@ from relaxfinger.formulation.feasibility import NEGLIGIBLE_LOAD_NM
 from relaxfinger.methods import alternating
 from relaxfinger.methods.base import MAX_ITERATIONS, AlternatingOptions, NlpOptions, Options
 from relaxfinger.methods.workspace import Workspace
-from relaxfinger.model.muscle import RATIO_LIMIT, max_force_ratio, passive_force_length
 from relaxfinger.model.geometry import posture_arms
+from relaxfinger.model.muscle import RATIO_LIMIT, max_force_ratio, passive_force_length
 from relaxfinger.model.params import DEFAULT, MOMENT_ARMS
 from relaxfinger.pipeline import in_pieces
 
