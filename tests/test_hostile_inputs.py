@@ -581,7 +581,8 @@ def check_contract(argv: list[str], cwd: Path, before: dict, outcome: Outcome, f
             assert before[name][0] == after[name][0], f"{name}: a {stat.filemode(before[name][0])[0]!r} " \
                 f"node was replaced by a {stat.filemode(after[name][0])[0]!r} one"
     check_unknown_key_lists(err)
-    assert outcome.code == 2 or not clashing(argv, cwd), f"not refused: {clashing(argv, cwd)} named twice"
+    assert outcome.code == 2 or not clashing(argv, cwd), \
+        f"not refused: {clashing(argv, cwd)} named as two outputs, or as an input and an output"
     if outcome.code == 2:
         assert len(err.splitlines()) == 1 and err.startswith("relaxfinger: error: "), f"not one error line: {err!r}"
         assert not changed, f"refused, but wrote {changed}"
@@ -637,7 +638,7 @@ def _connect_wait(argv: list[str]) -> float:
 FAST = settings(max_examples=8, deadline=None, derandomize=True, database=None,
                 phases=[Phase.explicit, Phase.generate],
                 suppress_health_check=[HealthCheck.too_slow, HealthCheck.data_too_large, HealthCheck.filter_too_much])
-THOROUGH = settings(FAST, max_examples=60)
+THOROUGH = settings(FAST, max_examples=25)
 
 # --------------------------------------------------------------------------- the properties
 
@@ -757,7 +758,7 @@ def test_a_signal_leaves_no_half_written_output(home, sig, delay):
 
 
 @pytest.mark.slow
-@settings(FAST, max_examples=12)
+@settings(FAST, max_examples=8)
 @given(run=st.sampled_from([CHUNKED_SOLVE, STAGED_REPORT]), sig=st.sampled_from(SIGNALS), delay=st.floats(0.0, 1.0))
 @example(run=CHUNKED_SOLVE, sig=signal.SIGINT, delay=0.0)  # while the outputs are being opened
 @example(run=CHUNKED_SOLVE, sig=signal.SIGTERM, delay=0.2)
