@@ -304,8 +304,9 @@ OPTIONS: dict[str, dict[str, list]] = {
               "--workers": WORKERS, "--connect-timeout": TIMEOUTS, "--quiet": [FLAG]},
 }
 #: Given unless drawn otherwise (required, or cheap in place of a costly default).
-USUALLY = {"--out": "outdir", "--samples": "1", "--workers": "0", "--methods": "alternating",
-           "--qp-solvers": "CLARABEL", "--starts": "warm"}
+USUALLY = {("report", "--out"): "outdir", ("compare", "--out"): "outdir", ("sweep", "--out"): "outdir",
+           ("sweep", "--samples"): "1", ("sweep", "--workers"): "0", ("compare", "--methods"): "alternating",
+           ("compare", "--qp-solvers"): "CLARABEL", ("compare", "--starts"): "warm"}
 
 
 @st.composite
@@ -316,11 +317,11 @@ def command_lines(draw) -> list[str]:
     problems = draw(st.lists(inputs, min_size=1, max_size=2 if command == "compare" else 1))
     argv = [command, *problems]
     for option, values in OPTIONS[command].items():
-        if draw(st.integers(0, 3)) == 0:  # drawn: one time in four
+        if draw(st.sampled_from([False, False, False, True])):  # drawn: one time in four
             value = draw(st.sampled_from(values))
             argv += [option] if value is FLAG else [option, value]
-        elif option in USUALLY and (command, option) != ("solve", "--workers") and draw(st.integers(0, 9)):
-            argv += [option, USUALLY[option]]
+        elif (command, option) in USUALLY and draw(st.sampled_from([True] * 9 + [False])):
+            argv += [option, USUALLY[command, option]]
     return argv
 
 # --------------------------------------------------------------------------- running one
