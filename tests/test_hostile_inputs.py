@@ -467,7 +467,7 @@ def strict_json(text: str, where: str):
 
 FILE_OPTIONS = {"--json": "json", "--trace": "json", "--csv": "csv", "--html": "html"}
 PYTHON_WARNING = re.compile(r"^.*:\d+: \w*Warning: ", re.M)
-UNKNOWN = re.compile(r": (\S+): unknown [^;]*; expected one of (.*)$", re.M)
+UNKNOWN = re.compile(r": (\S+): unknown [^;]*; expected one of (.*?)(?: \(did you mean [^)]*\))?$", re.M)
 
 
 def named_outputs(argv: list[str]) -> tuple[dict[str, str], list[str]]:
