@@ -13,16 +13,21 @@ exit status 2 with one ``relaxfinger: error: ...`` line on stderr, never a trace
 (any other exception is a bug: one ``internal error`` line, exit status 1).
 
 Exit status: 0 success; 1 the run completed but some posture is infeasible or failed,
-or it could not be carried out (:class:`RunError`); 2 bad input or usage.
+or it could not be carried out (:class:`RunError`); 2 bad input or usage, or an
+interrupt (SIGINT); 128 + the signal's number for SIGTERM (143) and SIGHUP (129). Each
+signal stops the run through the same clean-up (:mod:`relaxfinger.io.stops`): no file
+is left half-written and the outputs that existed are left as they were.
 """
 
 from __future__ import annotations
 
 import argparse
+import contextlib
 import os
 import sys
 
 from ..io.problem import ProblemError
+from ..io.stops import Stopped, stops_raised
 from . import compare, explain, report, solve, sweep, validate
 from .common import (
     EXIT_BAD_INPUT,
@@ -70,6 +75,23 @@ def main(argv: list[str] | None = None) -> int:
         return code if isinstance(code, int) else (0 if code is None else EXIT_BAD_INPUT)
     # What reproduces the run, for the manifests: the arguments given, not the host's.
     args.command_line = [PROG, *given]
+    with stops_raised():  # SIGTERM and SIGHUP clean up as SIGINT does (io.stops)
+        try:
+            return _dispatch(args)
+        except KeyboardInterrupt as exc:  # also one that came while an error was reported
+            return _stopped(exc)
+
+
+def _stopped(exc: KeyboardInterrupt) -> int:
+    """The line and the exit status of a run stopped by a signal (its clean-up has run):
+    2 for SIGINT, as before; 128 + the number for SIGTERM and SIGHUP, as shells give it."""
+    with contextlib.suppress(OSError):  # a closed terminal (SIGHUP) takes no message
+        error_line(f"stopped by {exc}" if isinstance(exc, Stopped) else "interrupted")
+    return 128 + exc.signum if isinstance(exc, Stopped) else EXIT_BAD_INPUT
+
+
+def _dispatch(args: argparse.Namespace) -> int:
+    """Check the outputs and run the command; every error becomes an exit status."""
     try:
         check_outputs(args, args._outputs)
         return int(args._run(args))
@@ -83,8 +105,6 @@ def main(argv: list[str] | None = None) -> int:
     except OSError as exc:
         where = f"{exc.filename}: " if getattr(exc, "filename", None) else ""
         return error_line(f"{where}{exc.strerror or exc}")
-    except KeyboardInterrupt:
-        return error_line("interrupted")
     except Exception as exc:  # a bug: one line, not a traceback (RELAXFINGER_TRACEBACK=1 shows it)
         if os.environ.get("RELAXFINGER_TRACEBACK"):
             raise

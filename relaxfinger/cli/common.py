@@ -291,33 +291,93 @@ def dask_client(args: argparse.Namespace, stack: contextlib.ExitStack):
         what = "sweep runs" if args.command == "sweep" else "--workers and --scheduler run"
         raise CLIError(f"{what} on Dask, which is not installed: pip install 'relaxfinger[dist]' "
                        "(or --workers 0 to run in this process)") from None
-    from ..studies.sweep import check_workers, local_cluster
+    from ..studies.sweep import local_cluster
 
     if args.scheduler is None:
         workers = args.workers or os.cpu_count() or 1
         cluster = stack.enter_context(local_cluster(workers))
         client = stack.enter_context(distributed.Client(cluster))
         return client, f"a local Dask cluster of {workers} worker process(es)", workers
-    wait = args.connect_timeout
+    client, workers = _scheduler_client(distributed, args.scheduler, args.connect_timeout, stack)
+    return client, f"the Dask scheduler at {args.scheduler} ({workers} workers at the start)", workers
+
+
+def _scheduler_client(distributed, address: str, wait: float, stack: contextlib.ExitStack):
+    """A client of the running scheduler at ``address`` with at least one worker, all of
+    this relaxfinger version, and their number. :class:`RunError` unless each step is
+    done within about ``wait`` seconds (twice that for a scheduler that stops answering
+    half-way), or if what answers is no Dask scheduler."""
+    from ..studies.sweep import check_workers
+
+    at = f"the Dask scheduler at {address}"
+    quiet = f"cannot connect to {at} within {wait:g} s: it accepts connections but does not answer"
     try:
-        client = distributed.Client(args.scheduler, timeout=wait)
+        _greet(distributed, address, wait)
+        client = _within(2 * wait, lambda: distributed.Client(address, timeout=wait), quiet)
     except ValueError as exc:  # not an address at all
-        raise CLIError(f"--scheduler {args.scheduler!r}: {exc}") from None
+        raise CLIError(f"--scheduler {address!r}: {exc}") from None
+    except RunError:
+        raise
+    except TimeoutError:  # before OSError, of which it is one
+        raise RunError(quiet) from None
     except OSError as exc:  # refused or timed out
-        raise RunError(f"cannot connect to the Dask scheduler at {args.scheduler} within {wait:g} s: {exc}") from None
+        raise RunError(f"cannot connect to {at} within {wait:g} s: {exc}") from None
     except Exception as exc:  # something answers there, but not a Dask scheduler
-        raise RunError(f"cannot connect to the Dask scheduler at {args.scheduler}: what answers there does not "
-                       f"speak Dask's protocol ({type(exc).__name__})") from None
+        raise RunError(f"cannot connect to {at}: what answers there does not speak Dask's protocol "
+                       f"({type(exc).__name__})") from None
     stack.enter_context(client)
     try:
-        client.wait_for_workers(1, timeout=wait)
+        _within(2 * wait, lambda: client.wait_for_workers(1, timeout=wait),
+                f"{at} stopped answering (waited {2 * wait:g} s for a first worker)")
+    except RunError:
+        raise
     except Exception:
-        raise RunError(f"the Dask scheduler at {args.scheduler} has no workers (waited {wait:g} s)") from None
+        raise RunError(f"{at} has no workers (waited {wait:g} s)") from None
     try:
-        workers = check_workers(client)
+        return client, _within(2 * wait, lambda: check_workers(client),
+                               f"{at}: its workers did not say which relaxfinger they run within {2 * wait:g} s")
     except RuntimeError as exc:
-        raise RunError(f"the Dask scheduler at {args.scheduler}: {exc}") from None
-    return client, f"the Dask scheduler at {args.scheduler} ({workers} workers at the start)", workers
+        raise RunError(f"{at}: {exc}") from None
+
+
+def _greet(distributed, address: str, wait: float) -> None:
+    """Open one connection to the scheduler at ``address`` and exchange Dask's greeting,
+    within ``wait`` seconds (TimeoutError if it does not answer). Dask bounds the TCP
+    connection by its timeout but then waits for the greeting with no deadline: a port
+    that accepts and never answers (a dead remote behind ``ssh -L``) would hold the run."""
+    import asyncio
+
+    async def greet() -> None:
+        args = distributed.Security().get_connection_args("client")
+        comm = await asyncio.wait_for(distributed.comm.connect(address, timeout=wait, **args), wait + 0.5)
+        await comm.close()
+
+    asyncio.run(greet())
+
+
+def _within(seconds: float, call: Callable[[], Any], silent: str) -> Any:
+    """``call()``'s result (or its exception) if it comes within ``seconds``, else
+    :class:`RunError` with the message ``silent``. The call runs in a thread of its own,
+    left to the end of the process if it never returns: distributed's blocking calls have
+    steps without a deadline, and cannot be cancelled from outside."""
+    import concurrent.futures
+    import threading
+
+    done: concurrent.futures.Future = concurrent.futures.Future()
+
+    def run() -> None:
+        try:
+            done.set_result(call())
+        except BaseException as exc:
+            done.set_exception(exc)
+
+    threading.Thread(target=run, name="relaxfinger-dask-connect", daemon=True).start()
+    try:
+        return done.result(seconds)
+    except concurrent.futures.TimeoutError:
+        if done.done():  # the call's own TimeoutError, which is the same class
+            raise
+        raise RunError(silent) from None
 
 
 # --------------------------------------------------------------------------- the parser

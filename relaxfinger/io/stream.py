@@ -21,6 +21,7 @@ import sys
 from pathlib import Path
 
 from ..results import CSV_HEADER
+from .stops import Stopped, stops_raised, unbroken
 
 #: What stands for the posture list while the document around it is laid out.
 _SLOT = "\x00postures"
@@ -248,21 +249,29 @@ class WriterProcess:
 
 
 def _serve(writers, chunks, replies, parent_ends) -> None:
-    """The writer process: write each chunk as it comes; at the end commit every file,
-    or on the run's end of file (it stopped or died) or an error discard them, and say
-    which."""
+    """The writer process (:func:`_write_all`). SIGINT is left to the run; SIGTERM and
+    SIGHUP, which the whole process group gets from ``timeout`` or a closed terminal,
+    make it discard its files and stop."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # an interrupt is the run's to handle
     for end in parent_ends:  # else the run's death would not end this pipe
         end.close()
+    with stops_raised((signal.SIGTERM, signal.SIGHUP)):  # this process's files go with it
+        _write_all(writers, chunks, replies)
+
+
+def _write_all(writers, chunks, replies) -> None:
+    """Write each chunk as it comes; at the end commit every file, or on the run's end
+    of file (it stopped or died), an error or a signal discard them, and say which."""
     writer = None
     try:
         while (message := _receive(chunks)) is not None:
             if isinstance(message, _Finish):
-                for writer in writers:  # every document complete before any is moved into place
-                    writer.end(message)
-                for writer in writers:
-                    writer.out.commit()
-                replies.send("done")
+                with unbroken():  # a signal now would leave one file new and one old
+                    for writer in writers:  # every document complete before any is moved into place
+                        writer.end(message)
+                    for writer in writers:
+                        writer.out.commit()
+                    replies.send("done")
                 return
             for writer in writers:
                 writer.write(message)
@@ -289,6 +298,8 @@ def _receive(chunks):
 def _describe(exc: BaseException, writer) -> str:
     dest = "the output" if writer is None else \
         "standard output" if writer.out.dest == "-" else writer.out.dest
+    if isinstance(exc, Stopped):
+        return f"cannot write {dest}: the process writing it was stopped by {exc}"
     if isinstance(exc, OSError):
         return f"cannot write {dest}: {exc.strerror or exc}"
     return f"cannot write {dest}: {type(exc).__name__}: {exc}"
@@ -307,4 +318,8 @@ def in_background(writers: list, n_chunks: int) -> list:
             return [WriterProcess(writers)]
         except OSError:  # no process to be had: write here, as a run of one chunk does
             pass
+        except BaseException:  # e.g. a signal while it starts: its files go (a started process drops its own)
+            for w in writers:
+                w.discard()
+            raise
     return writers

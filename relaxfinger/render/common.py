@@ -19,6 +19,7 @@ import tempfile
 from collections.abc import Iterable, Iterator, Mapping, Sequence
 from pathlib import Path
 
+from ..io.stops import unbroken
 from ..results import format_number
 from .style import COLORS  # noqa: F401  (the one colour per muscle, re-exported)
 
@@ -156,16 +157,18 @@ def html_page(sections: list[Section], folder: Path, manifest_doc: dict, title: 
 def staged_folder(out_dir, prefix: str = ".relaxfinger-report-") -> Iterator[Path]:
     """A temporary folder beside ``out_dir`` whose files are moved into ``out_dir``
     (created; files of the same names replaced) when the block ends without an error,
-    so that a failed run leaves nothing half-written."""
+    so that a failed or stopped run leaves nothing half-written (a stop signal during
+    the move takes effect after it: :func:`relaxfinger.io.stops.unbroken`)."""
     out_dir = Path(out_dir)
     try:
         out_dir.parent.mkdir(parents=True, exist_ok=True)
         with tempfile.TemporaryDirectory(dir=out_dir.parent, prefix=prefix) as tmp:
             folder = Path(tmp)
             yield folder
-            out_dir.mkdir(exist_ok=True)
-            for f in sorted(folder.iterdir()):
-                shutil.move(str(f), str(out_dir / f.name))
+            with unbroken():  # a signal now would leave some files new and some old
+                out_dir.mkdir(exist_ok=True)
+                for f in sorted(folder.iterdir()):
+                    shutil.move(str(f), str(out_dir / f.name))
     except OSError as exc:
         if prefix not in str(exc.filename or "") and exc.filename not in (str(out_dir), str(out_dir.parent)):
             raise

@@ -1,0 +1,99 @@
+"""The signals that stop a run: SIGINT (Ctrl-C), and SIGTERM and SIGHUP (what ``timeout``,
+a batch scheduler and a closed terminal send, often to the whole process group).
+
+Python turns SIGINT into :class:`KeyboardInterrupt` and lets the other two end the
+process at once, skipping every clean-up: a file written under its temporary name and a
+staging folder would stay behind. :func:`stops_raised` makes the three alike: each raises
+in the main thread (:class:`KeyboardInterrupt` for SIGINT, :class:`Stopped` for the
+others, a subclass of it), so the clean-up of an interrupted run runs for all of them,
+and the signals that follow the first are ignored while it runs. :func:`unbroken` holds
+a signal back during a step that must not be cut in two (moving finished files into
+place) and delivers it when the step is done.
+
+A signal the process was started ignoring (``nohup``, a background job's SIGINT) stays
+ignored.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import signal
+import threading
+from collections.abc import Iterator
+
+#: The signals that stop a run, as this system has them.
+STOP_SIGNALS: tuple[signal.Signals, ...] = tuple(
+    getattr(signal, name) for name in ("SIGINT", "SIGTERM", "SIGHUP") if hasattr(signal, name))
+
+
+class Stopped(KeyboardInterrupt):
+    """A SIGTERM or SIGHUP, raised where the run is (as SIGINT raises KeyboardInterrupt)."""
+
+    def __init__(self, signum: int):
+        self.signum = int(signum)
+        super().__init__(signal.Signals(signum).name)
+
+
+class _FirstStop:
+    """The handler of the stop signals: the first one raises, the ones after it are
+    ignored, so that the clean-up the first started runs to its end."""
+
+    def __init__(self) -> None:
+        self.stopping = False
+
+    def __call__(self, signum: int, frame) -> None:
+        if self.stopping:
+            return
+        self.stopping = True
+        raise KeyboardInterrupt if signum == signal.SIGINT else Stopped(signum)
+
+
+def _handled(signals) -> list[signal.Signals]:
+    """Of ``signals``, those this process may handle: not ignored since its start, and
+    only in the main thread (the one Python runs handlers in)."""
+    if threading.current_thread() is not threading.main_thread():
+        return []
+    return [s for s in signals if signal.getsignal(s) not in (signal.SIG_IGN, None)]
+
+
+@contextlib.contextmanager
+def _handlers(signals, handler) -> Iterator[dict]:
+    """``handler`` for ``signals`` during the block; the previous handlers, by signal,
+    are given to the block and put back after it."""
+    previous = {s: signal.signal(s, handler) for s in signals}
+    try:
+        yield previous
+    finally:
+        for s, h in previous.items():
+            signal.signal(s, h)
+
+
+@contextlib.contextmanager
+def stops_raised(signals=STOP_SIGNALS) -> Iterator[None]:
+    """During the block, the first of ``signals`` raises in the main thread (see the
+    module's description) and later ones are ignored; the handlers before it are put
+    back after it."""
+    first = _FirstStop()
+    with _handlers(_handled(signals), first):
+        try:
+            yield
+        finally:
+            first.stopping = True  # one that comes now has nothing left to stop
+
+
+@contextlib.contextmanager
+def unbroken() -> Iterator[None]:
+    """A step no stop signal cuts in two: a signal that comes during the block is
+    handled as it would have been, once the block is done."""
+    came: list[int] = []
+    try:
+        with _handlers(_handled(STOP_SIGNALS), lambda signum, frame: came.append(signum)) as previous:
+            yield
+    finally:
+        if came:  # also when the step failed: the signal is not lost
+            handler = previous[signal.Signals(came[0])]
+            if callable(handler):
+                handler(came[0], None)
+            else:  # SIG_DFL: what the system does with it
+                signal.raise_signal(came[0])
+
