@@ -20,6 +20,7 @@ import time
 from pathlib import Path
 
 import pytest
+from cli_cases import run
 
 from relaxfinger.cli import main
 from relaxfinger.io.stops import Stopped, stops_raised, unbroken
@@ -122,7 +123,7 @@ def test_a_signal_ignored_at_the_start_stays_ignored():
 
 @pytest.mark.slow
 @POSIX
-@pytest.mark.parametrize("sig", [signal.SIGTERM, signal.SIGHUP, signal.SIGINT])
+@pytest.mark.parametrize("sig", [signal.SIGTERM, signal.SIGHUP, signal.SIGINT], ids=lambda s: s.name)
 def test_solve_stopped_mid_run_leaves_the_outputs_as_they_were(tmp_path, sig):
     """A solve of 150 one-posture chunks, its writer process writing: the signal to the
     whole group (the writer process gets it too) leaves the old outputs and no partial
@@ -176,7 +177,7 @@ def _staging(parent: Path, prefix: str):
 
 @pytest.mark.slow
 @POSIX
-@pytest.mark.parametrize("sig", [signal.SIGTERM, signal.SIGHUP])
+@pytest.mark.parametrize("sig", [signal.SIGTERM, signal.SIGHUP], ids=lambda s: s.name)
 def test_report_stopped_while_staging_leaves_the_folder_as_it_was(tmp_path, sig):
     """The report's files are made in a staging folder beside --out: the signal while it
     exists leaves --out (and its parent) as they were."""
@@ -234,20 +235,44 @@ def test_sweep_on_a_local_cluster_stopped_leaves_nothing(tmp_path, when):
 # --------------------------------------------------------------------------- a scheduler that does not answer
 
 
-@contextlib.contextmanager
-def _silent_port():
-    """A port that accepts connections and holds them, never sending a byte."""
-    held: list[socket.socket] = []
+def _serve(handle) -> tuple[socket.socket, int]:
+    """A port whose every accepted connection goes to ``handle(conn)`` (in a thread)."""
     server = socket.create_server(("127.0.0.1", 0))
 
     def accept() -> None:
         with contextlib.suppress(OSError):
             while True:
-                held.append(server.accept()[0])
+                handle(server.accept()[0])
 
     threading.Thread(target=accept, daemon=True).start()
+    return server, server.getsockname()[1]
+
+
+@contextlib.contextmanager
+def _silent_port():
+    """A port that accepts connections and holds them, never sending a byte."""
+    held: list[socket.socket] = []
+    server, port = _serve(held.append)
     try:
-        yield server.getsockname()[1]
+        yield port
+    finally:
+        server.close()
+        for conn in held:
+            conn.close()
+
+
+@contextlib.contextmanager
+def _banner_port():
+    """A port that answers at once, in another protocol (as an SSH server greets)."""
+    held: list[socket.socket] = []
+
+    def greet(conn: socket.socket) -> None:
+        conn.sendall(b"SSH-2.0-OpenSSH_9.6\r\n")
+        held.append(conn)
+
+    server, port = _serve(greet)
+    try:
+        yield port
     finally:
         server.close()
         for conn in held:
@@ -256,8 +281,12 @@ def _silent_port():
 
 @contextlib.contextmanager
 def _http_port():
-    """An HTTP server: it answers, but not in Dask's protocol."""
-    server = http.server.ThreadingHTTPServer(("127.0.0.1", 0), http.server.SimpleHTTPRequestHandler)
+    """An HTTP server: it waits for a request line, which Dask's greeting does not end."""
+    class Quiet(http.server.SimpleHTTPRequestHandler):
+        def log_message(self, *args) -> None:
+            pass
+
+    server = http.server.ThreadingHTTPServer(("127.0.0.1", 0), Quiet)
     threading.Thread(target=server.serve_forever, daemon=True).start()
     try:
         yield server.server_address[1]
@@ -267,7 +296,7 @@ def _http_port():
 
 
 @contextlib.contextmanager
-def _greeting_port():
+def _greeting_address():
     """A port that greets as a Dask scheduler does (Dask's own listener), then never
     answers a request."""
     from distributed.comm import listen
@@ -297,49 +326,122 @@ def _greeting_port():
         thread.join(10)
 
 
-def _run_against(address: str, command: str, tmp_path: Path, timeout_s: float = 3.0):
-    """``relaxfinger COMMAND`` against the scheduler ``address``; (exit status, stderr lines, seconds)."""
-    extra = ["--samples", "2", "--out", str(tmp_path / "s")] if command == "sweep" else []
+@contextlib.contextmanager
+def _greets_once_port():
+    """A port whose first connection reaches a greeting Dask listener and whose later
+    ones are held in silence: a scheduler that stops answering just after the greeting."""
+    held: list[socket.socket] = []
+
+    def pipe(a: socket.socket, b: socket.socket) -> None:
+        with contextlib.suppress(OSError):
+            while data := a.recv(65536):
+                b.sendall(data)
+
+    with _greeting_address() as target:
+        host, port = target.removeprefix("tcp://").rsplit(":", 1)
+
+        def handle(conn: socket.socket) -> None:
+            if held:
+                held.append(conn)
+                return
+            upstream = socket.create_connection((host, int(port)))
+            held.extend([conn, upstream])
+            for a, b in ((conn, upstream), (upstream, conn)):
+                threading.Thread(target=pipe, args=(a, b), daemon=True).start()
+
+        server, port_ = _serve(handle)
+        try:
+            yield port_
+        finally:
+            server.close()
+            for conn in held:
+                conn.close()
+
+
+@pytest.fixture(scope="module")
+def warm():
+    """What a run imports before it connects, imported once (the times measured are the
+    connection's)."""
+    pytest.importorskip("distributed")
+    import relaxfinger.pipeline  # noqa: F401
+    import relaxfinger.studies.sweep  # noqa: F401
+
+
+def _against(capsys, address: str, command: str, tmp_path: Path, timeout_s: float = 3.0):
+    """``relaxfinger COMMAND`` (in this process) against the scheduler at ``address``;
+    (exit status, stderr lines, seconds)."""
+    extra = ["--samples", "2", "--out", tmp_path / "s"] if command == "sweep" else []
     t0 = time.monotonic()
-    proc = subprocess.run([sys.executable, "-m", "relaxfinger", command, TABLE2, *extra, "--scheduler", address,
-                           "--connect-timeout", f"{timeout_s:g}"], capture_output=True, text=True, timeout=120)
-    return proc.returncode, proc.stderr.splitlines(), time.monotonic() - t0
+    code, _, err = run(capsys, command, TABLE2, *extra, "--scheduler", address, "--connect-timeout", f"{timeout_s:g}")
+    return code, err.splitlines(), time.monotonic() - t0
 
 
-#: What starting Python and importing relaxfinger may take on a busy machine (s).
-_STARTUP_S = 8.0
+def _quiet(address: str, timeout_s: float = 3.0) -> str:
+    return (f"relaxfinger: error: cannot connect to the Dask scheduler at {address} within {timeout_s:g} s: "
+            "it accepts connections but does not answer")
+
+
+#: How much longer than the deadline the runs below may take on a busy machine (s).
+_SLACK_S = 4.0
 
 
 @pytest.mark.slow
 @pytest.mark.parametrize("command", ["solve", "sweep"])
-def test_a_port_that_accepts_and_never_answers_ends_the_run_in_time(tmp_path, command):
+def test_a_port_that_accepts_and_never_answers_ends_the_run_in_time(capsys, tmp_path, warm, command):
     with _silent_port() as port:
         address = f"tcp://127.0.0.1:{port}"
-        code, lines, elapsed = _run_against(address, command, tmp_path)
-    assert code == 1
-    assert lines == [f"relaxfinger: error: cannot connect to the Dask scheduler at {address} within 3 s: "
-                     "it accepts connections but does not answer"]
-    assert 3.0 <= elapsed < 3.0 + _STARTUP_S
+        code, lines, elapsed = _against(capsys, address, command, tmp_path)
+    assert (code, lines) == (1, [_quiet(address)])
+    assert 3.0 <= elapsed < 3.0 + _SLACK_S
     assert not (tmp_path / "s").exists()
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("command", ["solve", "sweep"])
-def test_a_port_that_speaks_http_is_named_at_once(tmp_path, command):
+def test_an_http_server_ends_the_run_in_time(capsys, tmp_path, warm):
     with _http_port() as port:
         address = f"tcp://127.0.0.1:{port}"
-        code, lines, elapsed = _run_against(address, command, tmp_path)
-    assert code == 1
-    assert lines == [f"relaxfinger: error: cannot connect to the Dask scheduler at {address}: what answers "
-                     "there does not speak Dask's protocol (MemoryError)"]
-    assert elapsed < _STARTUP_S
+        code, lines, elapsed = _against(capsys, address, "solve", tmp_path)
+    assert (code, lines) == (1, [_quiet(address)])
+    assert elapsed < 3.0 + _SLACK_S
+
+
+@pytest.mark.parametrize("command", ["solve", "sweep"])
+def test_a_port_that_answers_another_protocol_is_named_at_once(capsys, tmp_path, warm, command):
+    with _banner_port() as port:
+        address = f"tcp://127.0.0.1:{port}"
+        code, lines, elapsed = _against(capsys, address, command, tmp_path)
+    assert (code, lines) == (1, [f"relaxfinger: error: cannot connect to the Dask scheduler at {address}: what "
+                                 "answers there does not speak Dask's protocol (MemoryError)"])
+    assert elapsed < _SLACK_S
 
 
 @pytest.mark.slow
-def test_a_scheduler_that_greets_and_then_never_answers_ends_the_run_in_time(tmp_path):
-    with _greeting_port() as address:
-        code, lines, elapsed = _run_against(address, "solve", tmp_path, timeout_s=2.0)
-    assert code == 1
-    assert lines == [f"relaxfinger: error: cannot connect to the Dask scheduler at {address} within 2 s: "
-                     "it accepts connections but does not answer"]
-    assert 2.0 <= elapsed < 2 * 2.0 + _STARTUP_S
+def test_a_scheduler_that_greets_and_then_never_answers_ends_the_run_in_time(capsys, tmp_path, warm):
+    """The greeting comes, the first request is never answered (the client's own deadline)."""
+    with _greeting_address() as address:
+        code, lines, elapsed = _against(capsys, address, "solve", tmp_path, timeout_s=2.0)
+    assert (code, lines) == (1, [_quiet(address, 2.0)])
+    assert 2.0 <= elapsed < 2.0 + _SLACK_S
+
+
+@pytest.mark.slow
+def test_a_scheduler_that_stops_answering_after_the_greeting_ends_the_run_in_time(capsys, tmp_path, warm):
+    """The first connection is greeted; the client's, which Dask waits on without a
+    deadline, is not: the run ends after twice the timeout."""
+    with _greets_once_port() as port:
+        address = f"tcp://127.0.0.1:{port}"
+        code, lines, elapsed = _against(capsys, address, "solve", tmp_path, timeout_s=2.0)
+    assert (code, lines) == (1, [_quiet(address, 2.0)])
+    assert 4.0 <= elapsed < 4.0 + _SLACK_S
+
+
+@pytest.mark.slow
+def test_a_run_against_a_silent_port_exits(tmp_path):
+    """The whole process (what it leaves running at exit too): one line, exit status 1."""
+    with _silent_port() as port:
+        address = f"tcp://127.0.0.1:{port}"
+        proc = subprocess.run([sys.executable, "-m", "relaxfinger", "sweep", TABLE2, "--samples", "2", "--out",
+                               str(tmp_path / "s"), "--scheduler", address, "--connect-timeout", "3"],
+                              capture_output=True, text=True, timeout=180)
+    assert (proc.returncode, proc.stderr.splitlines()) == (1, [_quiet(address)])
+    assert not (tmp_path / "s").exists()

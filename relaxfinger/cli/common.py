@@ -291,12 +291,23 @@ def dask_client(args: argparse.Namespace, stack: contextlib.ExitStack):
         what = "sweep runs" if args.command == "sweep" else "--workers and --scheduler run"
         raise CLIError(f"{what} on Dask, which is not installed: pip install 'relaxfinger[dist]' "
                        "(or --workers 0 to run in this process)") from None
+    from ..io.stops import unbroken
     from ..studies.sweep import local_cluster
 
     if args.scheduler is None:
+        import tempfile
+
+        import dask
+
         workers = args.workers or os.cpu_count() or 1
-        cluster = stack.enter_context(local_cluster(workers))
-        client = stack.enter_context(distributed.Client(cluster))
+        # The cluster's scratch files (Dask's lock files, spilled data) go with the run,
+        # also with one stopped by a signal.
+        scratch = stack.enter_context(tempfile.TemporaryDirectory(prefix="relaxfinger-dask-",
+                                                                  ignore_cleanup_errors=True))
+        stack.enter_context(dask.config.set({"temporary-directory": scratch}))
+        with unbroken():  # a signal now takes effect once the cluster is there to be closed
+            cluster = stack.enter_context(local_cluster(workers))
+            client = stack.enter_context(distributed.Client(cluster))
         return client, f"a local Dask cluster of {workers} worker process(es)", workers
     client, workers = _scheduler_client(distributed, args.scheduler, args.connect_timeout, stack)
     return client, f"the Dask scheduler at {args.scheduler} ({workers} workers at the start)", workers

@@ -211,7 +211,7 @@ def local_cluster(workers: int, **kwargs):
     Dask starts its workers with MALLOC_TRIM_THRESHOLD_=65536; a fixed threshold turns off
     glibc's adaptive one, and a sweep's solves (many mid-sized arrays) then run about 1.6×
     slower (benchmarks/bench_sweep.py). The cluster's workers keep Dask's other settings
-    (one BLAS thread each)."""
+    (one BLAS thread each). Each worker runs :func:`dask_setup` as it starts."""
     import logging
 
     import dask
@@ -220,10 +220,22 @@ def local_cluster(workers: int, **kwargs):
     env = {k: v for k, v in dask.config.get("distributed.nanny.pre-spawn-environ", {}).items()
            if k != "MALLOC_TRIM_THRESHOLD_"}
     options = dict(n_workers=workers, threads_per_worker=1, processes=True, dashboard_address=None,
-                   silence_logs=logging.CRITICAL)
+                   silence_logs=logging.CRITICAL, preload=[__name__])
     options.update(kwargs)
     with dask.config.set({"distributed.nanny.pre-spawn-environ": env}):
         return distributed.LocalCluster(**options)
+
+
+def dask_setup(worker) -> None:
+    """Run by each worker process of :func:`local_cluster` as it starts (Dask's preload of
+    this module): the worker leaves the run's process group. SIGINT, SIGTERM and SIGHUP
+    sent to the group (Ctrl-C, ``timeout``, a closed terminal) then reach the run alone,
+    which closes the cluster and so stops its workers in order; a worker killed beside
+    it would lose its task half-way. A signal sent to the worker itself still acts, and
+    a worker whose run has died stops itself (Dask's nanny)."""
+    import os
+
+    os.setpgid(0, 0)
 
 
 def run_sweep(problem, vary: dict[str, float], samples: int, seed: int, client=None) -> list[dict]:
