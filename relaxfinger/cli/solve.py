@@ -107,6 +107,7 @@ def _solve_arguments(p: argparse.ArgumentParser) -> None:
 
 
 def _run_solve(args: argparse.Namespace) -> int:
+    from ..io.stops import unbroken
     from ..io.stream import CsvWriter, JsonWriter, WriterError, in_background
     from ..pipeline import CHUNK_SIZE, chunk_bounds, solve
     from ..results import document_head
@@ -131,31 +132,29 @@ def _run_solve(args: argparse.Namespace) -> int:
     chunk_size = args.chunk_size or CHUNK_SIZE
     writers: list[Any] = []
     try:
-        if args.json:
-            writers.append(JsonWriter(args.json, document_head(problem.name, method, qp, problem.geometry.to_json())))
-        if args.csv:
-            writers.append(CsvWriter(args.csv))
-    except BaseException:  # the one opened first leaves nothing behind
-        for w in writers:
-            w.discard()
-        raise
-    writers = in_background(writers, len(chunk_bounds(problem.n, chunk_size)))
-    with solver_output_to_stderr(), contextlib.ExitStack() as stack:
-        try:
+        with unbroken():  # a writer opened is in the list before a signal can stop the run
+            if args.json:
+                writers.append(JsonWriter(args.json, document_head(problem.name, method, qp,
+                                                                   problem.geometry.to_json())))
+            if args.csv:
+                writers.append(CsvWriter(args.csv))
+            writers = in_background(writers, len(chunk_bounds(problem.n, chunk_size)))
+        with solver_output_to_stderr(), contextlib.ExitStack() as stack:
             client = None
             if args.scheduler is not None or args.workers:
                 client, _, _ = dask_client(args, stack)
             result = solve(problem, method, options, certify=not args.no_certify, chunk_size=chunk_size,
                            client=client,
                            on_chunk=_write_to(writers) if writers else None)
-            for w in writers:
-                w.finish(result)
-        except WriterError as exc:
+            with unbroken():  # all outputs new, or all as they were
+                for w in writers:
+                    w.finish(result)
+    except BaseException as exc:  # whatever was opened leaves nothing behind
+        for w in writers:
+            w.discard()
+        if isinstance(exc, WriterError):
             raise RunError(str(exc)) from None
-        except BaseException:
-            for w in writers:
-                w.discard()
-            raise
+        raise
     if args.trace:
         from ..studies.explain import trace_record
         trace = {"problem": problem.name, "method": method,
