@@ -588,8 +588,19 @@ def check_contract(argv: list[str], cwd: Path, before: dict, outcome: Outcome, f
         assert len(err.splitlines()) == 1 and err.startswith("relaxfinger: error: "), f"not one error line: {err!r}"
         assert not changed, f"refused, but wrote {changed}"
         assert outcome.out == "", f"refused, but wrote to stdout: {outcome.out[:200]!r}"
+    elif outcome.code == 1 and not_carried_out(err):
+        # the run could not be carried out (a scheduler that cannot be reached): one line,
+        # and nothing written
+        assert not changed, f"not carried out, but wrote {changed}"
     else:
         check_documents(argv, cwd, outcome, fifo_data)
+
+
+def not_carried_out(err: str) -> bool:
+    """Whether ``err`` says, in one line, that the run could not be carried out (exit 1
+    without documents) rather than that it ran and some posture has no answer."""
+    lines = err.splitlines()
+    return len(lines) == 1 and lines[0].startswith("relaxfinger: error: ") and "the Dask scheduler at" in lines[0]
 
 
 #: Seconds a command may take on these small problems before it counts as hanging (on a

@@ -313,3 +313,24 @@ def test_the_explain_page_to_standard_output_sends_the_text_to_standard_error(ca
     assert code == 0, err
     assert out.startswith("<!DOCTYPE html>") and out.rstrip().endswith("</html>")
     assert "certificate" in err.lower() and not Path("-").exists()
+
+
+# --------------------------------------------------------------------------- empty values
+
+
+@pytest.mark.parametrize("argv, named", [
+    (["solve", "{p}", "--json", ""], "--json"),
+    (["solve", "{p}", "--csv", " "], "--csv"),
+    (["report", "{p}", "--out", ""], "--out"),
+    (["report", "{p}", "--out", "{d}", "--emg", "", "--mvc", ""], "--emg"),
+    (["report", "{p}", "--out", "{d}", "--beside", ""], "--beside"),
+    (["solve", ""], "PROBLEM.toml"),
+    (["compare", "{p}", "", "--out", "{d}"], "PROBLEM"),
+])
+def test_an_empty_value_is_refused_not_taken_as_not_given(capsys, tmp_path, problem, no_solve, argv, named):
+    """``--json ''`` would otherwise be read as no --json at all: the run would write nothing."""
+    argv = [a.format(p=problem, d=tmp_path / "out") for a in argv]
+    code, out, err = run(capsys, *argv)
+    assert (code, out) == (2, "")
+    assert err.startswith(f"relaxfinger: error: {named}: expected a value, got ") and err.count("\n") == 1, err
+    assert not (tmp_path / "out").exists()

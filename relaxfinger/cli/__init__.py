@@ -38,6 +38,7 @@ from .common import (
     Command,
     RunError,
     build_parser,
+    check_no_empty_values,
     check_outputs,
     error_line,
 )
@@ -93,6 +94,7 @@ def _stopped(exc: KeyboardInterrupt) -> int:
 def _dispatch(args: argparse.Namespace) -> int:
     """Check the outputs and run the command; every error becomes an exit status."""
     try:
+        check_no_empty_values(args)
         check_outputs(args, args._outputs)
         return int(args._run(args))
     except ProblemError as exc:

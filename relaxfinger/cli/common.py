@@ -223,6 +223,17 @@ def _probe_in_place(given: str, option: str, mode: int | None) -> None:
         raise CLIError(f"{option} {given}: cannot write it ({exc.strerror or exc})") from None
 
 
+def check_no_empty_values(args: argparse.Namespace) -> None:
+    """Before any work: no argument is an empty (or blank) string, which a command would
+    take as "not given" and silently leave out (``--json ''`` writing nothing)."""
+    for action in args._parser._actions:
+        given = getattr(args, action.dest, None)
+        for value in given if isinstance(given, list) else [given]:
+            if isinstance(value, str) and not value.strip():
+                name = action.option_strings[0] if action.option_strings else action.metavar or action.dest
+                raise CLIError(f"{name}: expected a value, got {value!r}")
+
+
 def check_outputs(args: argparse.Namespace, outputs: tuple[Output, ...]) -> None:
     """The one check of every command's outputs, before any work: each folder or file
     it will write can be written (a mistake found at the end would lose the run),
