@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import math
 import re
+import warnings
 
 import numpy as np
 import pytest
@@ -477,3 +478,12 @@ def test_any_model_value_loads_in_range_or_is_one_line(tmp_path, key, name, valu
     params = problem.params
     for k, rng in PHYSICAL_RANGES.items():
         assert all(rng.contains(float(v)) for v in np.atleast_1d(getattr(params, k))), (k, text)
+
+
+def test_a_fingertip_force_whose_moments_overflow_is_one_line_and_no_warning(tmp_path, capsys):
+    """A force near the largest float is finite, but its moments are not: refused in one
+    line, with no numpy warning before it (a smaller one is an infeasible posture)."""
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        _refused(tmp_path, capsys, '[load]\nkind = "fingertip"\nforce = [1.7e308, 1.7e308]', "load",
+                 "the moments of this force overflow")

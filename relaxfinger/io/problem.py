@@ -354,12 +354,13 @@ def _from_dict(data: Mapping[str, Any], src: str, digest: str, base: Parameters)
     if geometry.fmax is not None:  # the geometry's forces, under the file's own [model] values
         params = _params(src, model, base.replace(fmax=geometry.fmax))
 
-    load_kind, mext, force = _load(src, data.get("load"), theta, params)
+    with np.errstate(over="ignore", invalid="ignore"):  # (a force near the largest float: refused below)
+        load_kind, mext, force = _load(src, data.get("load"), theta, params)
     mext.setflags(write=False)
     if force is not None:
         force.setflags(write=False)
-    if not np.all(np.isfinite(mext)):  # cannot happen for finite inputs; guard anyway
-        raise ProblemError(src, "load", "the external moments are not finite")
+    if not np.all(np.isfinite(mext)):  # finite forces whose moments are not
+        raise ProblemError(src, "load", "the moments of this force overflow (it is near the largest float)")
 
     return Problem(
         name=name,
