@@ -119,9 +119,10 @@ def test_explain_of_a_zero_load_needs_no_qp(tmp_path, capsys):
 
 
 @pytest.mark.parametrize("extra, words", [
-    (["--methods", ""], "nothing to compare"),
-    (["--methods", "alternating", "--qp-solvers", ""], "nothing to compare"),
-    (["--methods", "slsqp", "--tolerances", ""], "nothing to compare"),
+    (["--methods", ""], "--methods: expected a value, got ''"),
+    (["--methods", "alternating", "--qp-solvers", ""], "--qp-solvers: expected a value, got ''"),
+    (["--methods", "slsqp", "--tolerances", ""], "--tolerances: expected a value, got ''"),
+    (["--methods", ","], "nothing to compare"),
 ])
 def test_compare_with_nothing_to_compare_is_bad_input(tmp_path, capsys, extra, words):
     code, _, err = run(capsys, "compare", TABLE2, "--out", tmp_path / "c", "--quiet", *extra)
