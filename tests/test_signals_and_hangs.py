@@ -226,7 +226,7 @@ def test_sweep_on_a_local_cluster_stopped_leaves_nothing(tmp_path, when):
     else:
         _wait_for(proc, _staging(work, ".relaxfinger-sweep-"), "staging folder")
     code, lines, elapsed = _stopped(proc, signal.SIGTERM)
-    assert (code, lines) == (143, ["relaxfinger: error: stopped by SIGTERM"])
+    assert (code, lines) == (143, ["relaxfinger: error: stopped by SIGTERM"]), f"exit {code}:\n" + "\n".join(lines)
     assert _listing(work) == before
     assert not [p for p in tmp.rglob("*") if p.is_file()], list(tmp.rglob("*"))
     assert elapsed < 20

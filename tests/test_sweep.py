@@ -137,3 +137,30 @@ def test_a_tabulated_geometry_is_varied_as_the_law_would_be():
         a, b = solve_sample(law, vary, 7, index), solve_sample(table, vary, 7, index)
         np.testing.assert_allclose(b["force_N"], a["force_N"], rtol=1e-12, atol=1e-15)
         assert not np.allclose(a["force_N"], solve_sample(law, vary, 7, index + 1)["force_N"])
+
+
+@pytest.mark.slow
+def test_a_local_cluster_beside_another_one_starts_without_a_warning():
+    """Dask's scheduler serves HTTP on port 8787 even without a dashboard; with the port
+    taken (another cluster, a second sweep) Dask moves to a free one and warns. A user's
+    second sweep must not print that warning."""
+    import socket
+    import warnings
+
+    pytest.importorskip("distributed")
+    from relaxfinger.studies.sweep import local_cluster
+
+    holder = socket.socket()
+    try:
+        holder.bind(("127.0.0.1", 8787))
+        holder.listen(1)
+    except OSError:
+        pass  # something holds it already: the same situation
+    try:
+        with warnings.catch_warnings(record=True) as seen:
+            warnings.simplefilter("always")
+            with local_cluster(1):
+                pass
+    finally:
+        holder.close()
+    assert not [str(w.message) for w in seen if "already in use" in str(w.message)]

@@ -17,10 +17,17 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-from scipy import signal
 from scipy.special import lambertw
 
 from .params import DEFAULT
+
+
+def _signal():
+    # scipy.signal takes about a second to import (it pulls in scipy.stats); only the
+    # sEMG filters need it, never a solve.
+    from scipy import signal
+
+    return signal
 
 #: Centre O = (0.3085, 0.3085) of the Manal-Buchanan A-line (biceps node point).
 _O = 0.3085
@@ -233,7 +240,7 @@ def neural_activation_from_excitation(e, fs: float, twitch_time: float = DEFAULT
     # Exact steady state of lfilter's transposed direct form II at unit gain (lfilter_zi
     # solves a system whose conditioning ~1/(1 + gamma)^2 costs ~1e-13 here).
     zi = np.array([-(beta1 + beta2), -beta2]).reshape((2,) + (1,) * (e.ndim - 1)) * e[:1]
-    u, _ = signal.lfilter(b, a, e, axis=0, zi=zi)
+    u, _ = _signal().lfilter(b, a, e, axis=0, zi=zi)
     return u
 
 
@@ -256,7 +263,7 @@ def _filtfilt(sos: np.ndarray, x: np.ndarray, what: str) -> np.ndarray:
     if x.shape[0] <= padlen:
         raise ValueError(f"signal too short for the zero-lag {what}: {x.shape[0]} samples, "
                          f"need more than {padlen}")
-    return signal.sosfiltfilt(sos, x, axis=0)
+    return _signal().sosfiltfilt(sos, x, axis=0)
 
 
 def semg_envelope(raw, fs: float, band=(10.0, 450.0), lowpass: float = 6.0, order: int = 2):
@@ -284,9 +291,9 @@ def semg_envelope(raw, fs: float, band=(10.0, 450.0), lowpass: float = 6.0, orde
     if int(order) != order or order < 1:
         raise ValueError(f"filter order must be a positive integer, got {order}")
     x = x - x.mean(axis=0)
-    bp = signal.butter(int(order), [lo, hi], btype="bandpass", fs=fs, output="sos")
+    bp = _signal().butter(int(order), [lo, hi], btype="bandpass", fs=fs, output="sos")
     x = np.abs(_filtfilt(bp, x, "band-pass"))
-    lp = signal.butter(int(order), lowpass, btype="lowpass", fs=fs, output="sos")
+    lp = _signal().butter(int(order), lowpass, btype="lowpass", fs=fs, output="sos")
     return _filtfilt(lp, x, "low-pass")
 
 
@@ -329,8 +336,8 @@ def synthetic_semg(activation_profile, fs: float, seed: int, amplitude: float | 
         raise ValueError(f"fs = {fs} Hz is too low for a synthetic band starting at {lo} Hz")
     rng = np.random.default_rng(seed)
     white = rng.standard_normal(prof.shape)
-    sos = signal.butter(4, [lo, hi], btype="bandpass", fs=fs, output="sos")
-    carrier = signal.sosfilt(sos, white, axis=0)
+    sos = _signal().butter(4, [lo, hi], btype="bandpass", fs=fs, output="sos")
+    carrier = _signal().sosfilt(sos, white, axis=0)
     rms = np.sqrt(np.mean(carrier**2, axis=0))
     carrier = carrier / np.where(rms > 0, rms, 1.0)
     floor = noise_rms * rng.standard_normal(prof.shape)

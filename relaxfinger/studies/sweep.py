@@ -222,7 +222,10 @@ def local_cluster(workers: int, **kwargs):
     options = dict(n_workers=workers, threads_per_worker=1, processes=True, dashboard_address=None,
                    silence_logs=logging.CRITICAL, preload=[__name__])
     options.update(kwargs)
-    with dask.config.set({"distributed.nanny.pre-spawn-environ": env}):
+    with dask.config.set({"distributed.nanny.pre-spawn-environ": env}), warnings.catch_warnings():
+        # The scheduler serves HTTP on Dask's default port even without a dashboard; when
+        # another cluster holds it, Dask takes a free port and says so as a warning.
+        warnings.filterwarnings("ignore", message="Port .* is already in use", category=UserWarning)
         return distributed.LocalCluster(**options)
 
 
