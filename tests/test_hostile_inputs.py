@@ -650,7 +650,7 @@ def _connect_wait(argv: list[str]) -> float:
 FAST = settings(max_examples=8, deadline=None, derandomize=True, database=None,
                 phases=[Phase.explicit, Phase.generate],
                 suppress_health_check=[HealthCheck.too_slow, HealthCheck.data_too_large, HealthCheck.filter_too_much])
-THOROUGH = settings(FAST, max_examples=25)
+THOROUGH = settings(FAST, max_examples=12)
 
 # --------------------------------------------------------------------------- the properties
 

@@ -105,6 +105,36 @@ def test_a_stop_raises_once_and_waits_for_an_unbroken_step():
     assert signal.getsignal(signal.SIGHUP) is signal.SIG_DFL
 
 
+class _SignalledWhenDropped:
+    """An object whose finaliser gets a signal and runs on: its handler runs inside the
+    finaliser, where Python prints an exception and drops it (as in a module lock's
+    callback during an import)."""
+
+    def __init__(self, sig: int):
+        self.sig = sig
+
+    def __del__(self):
+        signal.raise_signal(self.sig)
+        sum(range(1000))  # the handler runs here
+
+
+@POSIX
+@pytest.mark.parametrize("sig", [signal.SIGTERM, signal.SIGINT], ids=lambda s: s.name)
+def test_a_stop_that_lands_in_a_finaliser_still_stops_the_run(capfd, sig):
+    """Python drops an exception raised in a finaliser or a weak reference's callback
+    (it prints "Exception ignored in ..." and a traceback): a stop signal handled there
+    is delivered again after it, and nothing is printed."""
+    expected = KeyboardInterrupt if sig == signal.SIGINT else Stopped
+    reached = []
+    with pytest.raises(expected), stops_raised():
+        _SignalledWhenDropped(sig)  # dropped at once: the finaliser runs here
+        reached.append("after the finaliser")
+        time.sleep(1)
+        reached.append("not stopped")
+    assert reached == ["after the finaliser"]
+    assert capfd.readouterr().err == ""
+
+
 @POSIX
 def test_a_signal_ignored_at_the_start_stays_ignored():
     """``nohup`` starts a process with SIGHUP ignored: the run keeps it so."""

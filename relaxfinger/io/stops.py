@@ -6,7 +6,8 @@ process at once, skipping every clean-up: a file written under its temporary nam
 staging folder would stay behind. :func:`stops_raised` makes the three alike: each raises
 in the main thread (:class:`KeyboardInterrupt` for SIGINT, :class:`Stopped` for the
 others, a subclass of it), so the clean-up of an interrupted run runs for all of them,
-and the signals that follow the first are ignored while it runs. :func:`unbroken` holds
+and the signals that follow the first are ignored while it runs (one whose exception
+Python drops, in a finaliser, is sent again). :func:`unbroken` holds
 a signal back during a step that must not be cut in two (moving finished files into
 place) and delivers it when the step is done.
 
@@ -17,8 +18,11 @@ ignored.
 from __future__ import annotations
 
 import contextlib
+import os
 import signal
+import sys
 import threading
+import time
 from collections.abc import Iterator
 
 #: The signals that stop a run, as this system has them.
@@ -36,16 +40,39 @@ class Stopped(KeyboardInterrupt):
 
 class _FirstStop:
     """The handler of the stop signals: the first one raises, the ones after it are
-    ignored, so that the clean-up the first started runs to its end."""
+    ignored, so that the clean-up the first started runs to its end.
+
+    Python drops an exception raised in a finaliser or a weak reference's callback (as
+    during an import): it only prints it. :meth:`dropped`, the ``sys.unraisablehook``
+    of the block, sees its own exception dropped and sends the signal again, from a
+    thread a moment later, so that it stops the run where the run is."""
 
     def __init__(self) -> None:
         self.stopping = False
+        self.raised: BaseException | None = None
 
     def __call__(self, signum: int, frame) -> None:
         if self.stopping:
             return
         self.stopping = True
-        raise KeyboardInterrupt if signum == signal.SIGINT else Stopped(signum)
+        self.raised = KeyboardInterrupt() if signum == signal.SIGINT else Stopped(signum)
+        raise self.raised
+
+    def dropped(self, unraisable, previous) -> None:
+        exc = unraisable.exc_value
+        if self.raised is None or exc is not self.raised:
+            previous(unraisable)
+            return
+        signum = exc.signum if isinstance(exc, Stopped) else signal.SIGINT
+        self.raised = None
+        self.stopping = False
+        # Not from here: a handler run inside this hook would be dropped too.
+        threading.Thread(target=_send_later, args=(signum,), daemon=True).start()
+
+
+def _send_later(signum: int) -> None:
+    time.sleep(0.01)
+    os.kill(os.getpid(), signum)
 
 
 def _handled(signals) -> list[signal.Signals]:
@@ -74,11 +101,19 @@ def stops_raised(signals=STOP_SIGNALS) -> Iterator[None]:
     module's description) and later ones are ignored; the handlers before it are put
     back after it."""
     first = _FirstStop()
-    with _handlers(_handled(signals), first):
-        try:
-            yield
-        finally:
-            first.stopping = True  # one that comes now has nothing left to stop
+    handled = _handled(signals)
+    previous_hook = sys.unraisablehook
+    if handled:
+        sys.unraisablehook = lambda unraisable: first.dropped(unraisable, previous_hook)
+    try:
+        with _handlers(handled, first):
+            try:
+                yield
+            finally:
+                first.stopping = True  # one that comes now has nothing left to stop
+    finally:
+        if handled:
+            sys.unraisablehook = previous_hook
 
 
 @contextlib.contextmanager
