@@ -284,12 +284,13 @@ def _multistart_points(problem, k, starts: int, seed: int):
     installed) reaches at posture k from the neutral start and ``starts`` random ones,
     kept where relaxfinger's independent checks (relaxfinger.certificate.check) pass them."""
     from relaxfinger.certificate.check import onto_bounds, paper_cost, residuals
-    from relaxfinger.formulation.direct_nlp import PostureNLP
+    from relaxfinger.formulation.direct_nlp import MIN_ITERATIONS, PostureNLP
     from relaxfinger.model.muscle import hill_force
 
     AF, Aw = lifted_matrices(problem.moment_arms_m[k:k + 1], DEFAULT)
     nlp = PostureNLP(AF[0], Aw[0], problem.mext[k], DEFAULT)
-    solvers = [lambda z0: nlp.solve(z0, 1e-14, 500)]
+    # SLSQP as the slsqp method runs it (its 200 iterations), to a tighter ftol.
+    solvers = [lambda z0: nlp.solve(z0, 1e-14, MIN_ITERATIONS)]
     try:
         from relaxfinger.methods.ipopt import ipopt_nlp
         from relaxfinger.methods.workspace import Workspace
