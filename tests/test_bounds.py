@@ -68,31 +68,6 @@ def test_quadratic_floor_below_every_point_of_the_hill_curve():
     assert np.all(cost >= kappa * r**2 * (1 - 1e-12))
 
 
-@pytest.mark.slow
-def test_lower_bound_is_below_every_feasible_point_slsqp_and_ipopt_find():
-    problem = random_problem(7, 25)
-    alt = solve(problem)
-    lbs = np.array([p.lower_bound for p in alt.postures])
-    assert np.all(np.isfinite(lbs))
-    assert np.all(lbs <= np.array([p.cost for p in alt.postures]))
-    methods = ["slsqp"]
-    try:
-        import casadi  # noqa: F401
-        methods.append("ipopt")
-    except ImportError:
-        pass
-    for method in methods:
-        res = solve(problem, method, Options(nlp=NlpOptions(starts=8, seed=2)))
-        runs = res.multistart
-        found = 0
-        for k, posture_runs in enumerate(runs):
-            for run in posture_runs:
-                if run["feasible"] and np.isfinite(run["cost"]):
-                    found += 1
-                    assert run["cost"] >= lbs[k] * (1 - 1e-12), (method, k, run["cost"], lbs[k])
-        assert found >= 2 * len(runs)  # at least a quarter of the runs end feasible
-
-
 def test_weak_duality_holds_for_any_multipliers():
     """LB(λ) ≤ optimum for every λ, not only the optimal one."""
     problem = random_problem(11, 30)

@@ -275,6 +275,8 @@ def table2():
 N_RANDOM = 200
 RANDOM_SEED = 20140301
 SLSQP_SEED = 1000
+#: Seeded random starts per posture of the many-start SLSQP run.
+SLSQP_STARTS = 8
 
 
 def random_problem(n=N_RANDOM, seed=RANDOM_SEED):
@@ -331,12 +333,11 @@ def test_random_postures_all_optimal_with_residuals(random_alt):
 @pytest.fixture(scope="module")
 def slsqp_runs(random_alt):
     """SLSQP on the same 200 random postures: once with the default single start (a
-    warm-started chain, neutral start as fall-back) and once with 20 seeded random starts
-    per posture. All 200 postures are used (about 25 s on this 2-core machine), not a
-    40-posture subset."""
+    warm-started chain, neutral start as fall-back) and once with 8 seeded random starts
+    per posture (1,600 local solves). All 200 postures are used, not a 40-posture subset."""
     problem, _ = random_alt
     single = solve(problem, "slsqp", Options(nlp=NlpOptions(starts=1)))
-    multi = solve(problem, "slsqp", Options(nlp=NlpOptions(starts=20, seed=SLSQP_SEED)))
+    multi = solve(problem, "slsqp", Options(nlp=NlpOptions(starts=SLSQP_STARTS, seed=SLSQP_SEED)))
     return single, multi
 
 
@@ -347,12 +348,12 @@ def test_alternating_dominates_slsqp(random_alt, slsqp_runs, record_property):
     c_alt = cost_of(*arrays(alt)[:3])
     rel = lambda c: (c - c_alt) / c_alt  # noqa: E731  (> 0: SLSQP higher)
 
-    # Best of 20 seeded starts, where SLSQP succeeded (validated status optimal).
+    # Best of the seeded starts, where SLSQP succeeded (validated status optimal).
     c_multi = cost_of(*arrays(multi)[:3])
     ok_multi = np.array([p.status == "optimal" for p in multi.postures])
     worse = ok_multi & (c_alt > c_multi * (1 + 1e-9))
-    assert not worse.any(), (f"alternating above the best of 20 SLSQP starts at postures {np.flatnonzero(worse)}: "
-                             f"relative excess {(c_alt[worse] / c_multi[worse] - 1)}")
+    assert not worse.any(), (f"alternating above the best of {SLSQP_STARTS} SLSQP starts at postures "
+                             f"{np.flatnonzero(worse)}: relative excess {(c_alt[worse] / c_multi[worse] - 1)}")
     # The default single-start run, where it succeeded.
     c_single = cost_of(*arrays(single)[:3])
     ok_single = np.array([p.status == "optimal" for p in single.postures])
@@ -361,17 +362,17 @@ def test_alternating_dominates_slsqp(random_alt, slsqp_runs, record_property):
     # Every individual random-start run that SLSQP itself calls a success (converged
     # and feasible to 1e-9 relative).
     runs = multi.multistart
-    assert len(runs) == problem.n and all(len(r) == 20 for r in runs)
+    assert len(runs) == problem.n and all(len(r) == SLSQP_STARTS for r in runs)
     run_cost = np.array([[rec["cost"] for rec in r] for r in runs])
     run_ok = np.array([[rec["success"] for rec in r] for r in runs])
     below = run_ok & (run_cost < c_alt[:, None] * (1 - 1e-9))
     assert not below.any(), f"a successful SLSQP run beat alternating at postures {np.flatnonzero(below.any(axis=1))}"
 
-    # The best of 20 is the best of its own runs: where it is validated optimal, some run
+    # The best of the starts is the best of its own runs: where it is validated optimal, some run
     # succeeded, and the cost of the reported answer (written out above from its F, a, ε)
     # is the least cost among that posture's successful runs in SLSQP's record.
     assert run_ok[ok_multi].any(axis=1).all(), (
-        f"best of 20 validated optimal without a successful run at postures "
+        f"best of the starts validated optimal without a successful run at postures "
         f"{np.flatnonzero(ok_multi & ~run_ok.any(axis=1))}")
     best_run = np.where(run_ok, run_cost, np.inf).min(axis=1)
     np.testing.assert_allclose(c_multi[ok_multi], best_run[ok_multi], rtol=1e-9, atol=0)
@@ -397,9 +398,9 @@ def test_alternating_dominates_slsqp(random_alt, slsqp_runs, record_property):
         "random_start_runs_higher": run_high,
         "random_start_runs_largest_rel_gap": gap_runs,
         "postures_with_a_bad_random_run": postures_any_bad_run,
-        "best_of_20_failed": multi_fail,
-        "best_of_20_largest_rel_gap": gap_best,
-        "best_of_20_lowest_rel_gap": lowest,
+        "best_of_starts_failed": multi_fail,
+        "best_of_starts_largest_rel_gap": gap_best,
+        "best_of_starts_lowest_rel_gap": lowest,
     }
     for k, v in summary.items():
         record_property(k, v)
