@@ -31,6 +31,18 @@ def _refused(tmp_path, capsys, *args) -> str:
 
 
 @pytest.mark.parametrize("option, value, words", [
+    ("--methods", "alternatin", "unknown method 'alternatin'; valid methods: alternating, lifted, slsqp, ipopt "
+                                "(did you mean alternating?)"),
+    ("--qp-solvers", "CLARABL", "unknown QP solver 'CLARABL'; known: CLARABEL, OSQP, SCS, ECOS, PIQP, PROXQP, "
+                                "HIGHS, CVXOPT, GUROBI, MOSEK, CPLEX, DAQP, QOCO (did you mean CLARABEL?)"),
+    ("--starts", "wram", "unknown start 'wram'; valid: warm, cold (did you mean warm?)"),
+    ("--starts", "hot", "unknown start 'hot'; valid: warm, cold\n"),  # nothing close: no suggestion
+])
+def test_a_mistyped_name_is_refused_with_the_nearest_valid_one(tmp_path, capsys, option, value, words):
+    assert words in _refused(tmp_path, capsys, TABLE2, option, value)
+
+
+@pytest.mark.parametrize("option, value, words", [
     ("--methods", "slsqp,slsqp", "method slsqp is given twice; each configuration runs once"),
     ("--qp-solvers", "CLARABEL,clarabel", "QP solver CLARABEL is given twice ('CLARABEL' and 'clarabel' are both"),
     ("--tolerances", "1e-8,1e-08", "tolerance 1e-08 is given twice"),

@@ -20,6 +20,9 @@ def test_parse_vary():
                        ("fmax", "name=spread"), ("", "at least one")):
         with pytest.raises(ValueError, match=words):
             parse_vary(bad)
+    with pytest.raises(ValueError, match=r"unknown parameter 'fmx'; valid: fmax, l0, moment_arms, segment_length, "
+                                         r"segment_mass \(did you mean fmax\?\)$"):
+        parse_vary("fmx=20%")
 
 
 def test_factors_are_lognormal_with_the_documented_spread():

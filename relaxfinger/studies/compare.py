@@ -26,6 +26,7 @@ from ..io.problem import load_problem
 from ..methods import METHODS, QP_SOLVERS, installed_qp_solvers
 from ..methods.base import AlternatingOptions, NlpOptions, Options
 from ..methods.workspace import Workspace
+from ..model.params import nearest
 from ..pipeline import UsageError, solve
 
 STARTS = ("warm", "cold")
@@ -77,13 +78,16 @@ def configurations(methods, qp_names, tolerances, starts):
     twice (as its label prints it: QP solvers in capitals, tolerances to 6 digits)."""
     unknown = [m for m in methods if m not in METHODS]
     if unknown:
-        raise UsageError(f"unknown method {', '.join(repr(m) for m in unknown)}; valid methods: {', '.join(METHODS)}")
+        raise UsageError(f"unknown method {', '.join(repr(m) for m in unknown)}; valid methods: {', '.join(METHODS)}"
+                         + nearest(unknown[0], tuple(METHODS)))
     bad = [q for q in qp_names if q.upper() not in QP_SOLVERS]
     if bad:
-        raise UsageError(f"unknown QP solver {', '.join(repr(q) for q in bad)}; known: {', '.join(QP_SOLVERS)}")
+        raise UsageError(f"unknown QP solver {', '.join(repr(q) for q in bad)}; known: {', '.join(QP_SOLVERS)}"
+                         + nearest(bad[0], QP_SOLVERS))
     bad = [s for s in starts if s not in STARTS]
     if bad:
-        raise UsageError(f"unknown start {', '.join(repr(s) for s in bad)}; valid: {', '.join(STARTS)}")
+        raise UsageError(f"unknown start {', '.join(repr(s) for s in bad)}; valid: {', '.join(STARTS)}"
+                         + nearest(bad[0], STARTS))
     _once("method", methods, methods)
     _once("QP solver", qp_names, [q.upper() for q in qp_names])
     _once("tolerance", tolerances, [f"{float(t):g}" for t in tolerances])

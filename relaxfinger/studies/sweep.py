@@ -19,7 +19,7 @@ from typing import Any, Iterator
 
 import numpy as np
 
-from ..model.params import MOMENT_ARMS, MUSCLES, SEGMENTS, Parameters
+from ..model.params import MOMENT_ARMS, MUSCLES, SEGMENTS, Parameters, nearest
 from ..results import STATUSES
 
 #: The quantities a sweep can vary, and what one factor applies to.
@@ -54,7 +54,8 @@ def parse_vary(text: str) -> dict[str, float]:
             raise ValueError(f"--vary: expected name=spread, got {part!r}")
         name, spread = (s.strip() for s in part.split("=", 1))
         if name not in VARIABLE:
-            raise ValueError(f"--vary: unknown parameter {name!r}; valid: {', '.join(VARIABLE)}")
+            raise ValueError(f"--vary: unknown parameter {name!r}; valid: {', '.join(VARIABLE)}"
+                             + nearest(name, tuple(VARIABLE)))
         try:
             value = float(spread[:-1]) / 100.0 if spread.endswith("%") else float(spread)
         except ValueError:
