@@ -23,6 +23,9 @@ def test_parse_vary():
     with pytest.raises(ValueError, match=r"unknown parameter 'fmx'; valid: fmax, l0, moment_arms, segment_length, "
                                          r"segment_mass \(did you mean fmax\?\)$"):
         parse_vary("fmx=20%")
+    with pytest.raises(ValueError, match=r"^--vary: fmax is given twice \(fmax=20% and fmax=10%\); give each "
+                                         r"parameter once$"):
+        parse_vary("fmax=20%,moment_arms=15%,fmax=10%")
 
 
 def test_factors_are_lognormal_with_the_documented_spread():

@@ -47,6 +47,7 @@ def parse_vary(text: str) -> dict[str, float]:
     """``"fmax=20%,moment_arms=15%"`` → {"fmax": 0.2, "moment_arms": 0.15}; a spread is a
     percentage or a fraction ("0.2"). Raises ValueError saying what is wrong."""
     out: dict[str, float] = {}
+    given: dict[str, str] = {}
     for part in (p.strip() for p in text.split(",")):
         if not part:
             continue
@@ -64,7 +65,9 @@ def parse_vary(text: str) -> dict[str, float]:
             raise ValueError(f"--vary: the spread of {name} must be positive, got {spread!r}")
         if value > MAX_SPREAD:  # beyond, exp(σ z) leaves the range of floating point
             raise ValueError(f"--vary: the spread of {name} must be at most {100 * MAX_SPREAD:g}%, got {spread!r}")
-        out[name] = value
+        if name in given:  # one spread would silently win over the other
+            raise ValueError(f"--vary: {name} is given twice ({given[name]} and {part}); give each parameter once")
+        out[name], given[name] = value, part
     if not out:
         raise ValueError("--vary: name at least one parameter, e.g. fmax=20%")
     return out
