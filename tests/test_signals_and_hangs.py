@@ -265,48 +265,40 @@ def test_sweep_on_a_local_cluster_stopped_leaves_nothing(tmp_path, when):
 # --------------------------------------------------------------------------- a scheduler that does not answer
 
 
-def _serve(handle) -> tuple[socket.socket, int]:
-    """A port whose every accepted connection goes to ``handle(conn)`` (in a thread)."""
+@contextlib.contextmanager
+def _serve(handle):
+    """A port whose every accepted connection goes to ``handle(conn, held)`` (in a
+    thread); the connections ``handle`` puts in ``held`` are kept open until the block
+    ends, then closed with the port."""
+    held: list[socket.socket] = []
     server = socket.create_server(("127.0.0.1", 0))
 
     def accept() -> None:
         with contextlib.suppress(OSError):
             while True:
-                handle(server.accept()[0])
+                handle(server.accept()[0], held)
 
     threading.Thread(target=accept, daemon=True).start()
-    return server, server.getsockname()[1]
-
-
-@contextlib.contextmanager
-def _silent_port():
-    """A port that accepts connections and holds them, never sending a byte."""
-    held: list[socket.socket] = []
-    server, port = _serve(held.append)
     try:
-        yield port
+        yield server.getsockname()[1]
     finally:
         server.close()
         for conn in held:
             conn.close()
 
 
-@contextlib.contextmanager
+def _silent_port():
+    """A port that accepts connections and holds them, never sending a byte."""
+    return _serve(lambda conn, held: held.append(conn))
+
+
 def _banner_port():
     """A port that answers at once, in another protocol (as an SSH server greets)."""
-    held: list[socket.socket] = []
-
-    def greet(conn: socket.socket) -> None:
+    def greet(conn: socket.socket, held: list[socket.socket]) -> None:
         conn.sendall(b"SSH-2.0-OpenSSH_9.6\r\n")
         held.append(conn)
 
-    server, port = _serve(greet)
-    try:
-        yield port
-    finally:
-        server.close()
-        for conn in held:
-            conn.close()
+    return _serve(greet)
 
 
 @contextlib.contextmanager
@@ -360,8 +352,6 @@ def _greeting_address():
 def _greets_once_port():
     """A port whose first connection reaches a greeting Dask listener and whose later
     ones are held in silence: a scheduler that stops answering just after the greeting."""
-    held: list[socket.socket] = []
-
     def pipe(a: socket.socket, b: socket.socket) -> None:
         with contextlib.suppress(OSError):
             while data := a.recv(65536):
@@ -370,7 +360,7 @@ def _greets_once_port():
     with _greeting_address() as target:
         host, port = target.removeprefix("tcp://").rsplit(":", 1)
 
-        def handle(conn: socket.socket) -> None:
+        def handle(conn: socket.socket, held: list[socket.socket]) -> None:
             if held:
                 held.append(conn)
                 return
@@ -379,13 +369,8 @@ def _greets_once_port():
             for a, b in ((conn, upstream), (upstream, conn)):
                 threading.Thread(target=pipe, args=(a, b), daemon=True).start()
 
-        server, port_ = _serve(handle)
-        try:
+        with _serve(handle) as port_:
             yield port_
-        finally:
-            server.close()
-            for conn in held:
-                conn.close()
 
 
 @pytest.fixture(scope="module")
