@@ -60,6 +60,15 @@ class Config:
         return " ".join(parts)
 
 
+def _known(what: str, given, allowed, listed: str, form=str) -> None:
+    """UsageError naming each of ``given`` whose ``form`` is not in ``allowed``, the
+    list of ``allowed`` after ``listed``, and the name nearest the first of them."""
+    unknown = [g for g in given if form(g) not in allowed]
+    if unknown:
+        raise UsageError(f"unknown {what} {', '.join(repr(g) for g in unknown)}; {listed}: {', '.join(allowed)}"
+                         + nearest(unknown[0], tuple(allowed)))
+
+
 def _once(what: str, given, shown) -> None:
     """UsageError where two of the values ``given`` are one configuration: their forms
     ``shown`` (as the labels print them) are equal, which would run one configuration
@@ -76,18 +85,9 @@ def configurations(methods, qp_names, tolerances, starts):
     """The configurations to run and the (name, reason) of those skipped. Raises
     UsageError for unknown names and for a method, QP solver, tolerance or start given
     twice (as its label prints it: QP solvers in capitals, tolerances to 6 digits)."""
-    unknown = [m for m in methods if m not in METHODS]
-    if unknown:
-        raise UsageError(f"unknown method {', '.join(repr(m) for m in unknown)}; valid methods: {', '.join(METHODS)}"
-                         + nearest(unknown[0], tuple(METHODS)))
-    bad = [q for q in qp_names if q.upper() not in QP_SOLVERS]
-    if bad:
-        raise UsageError(f"unknown QP solver {', '.join(repr(q) for q in bad)}; known: {', '.join(QP_SOLVERS)}"
-                         + nearest(bad[0], QP_SOLVERS))
-    bad = [s for s in starts if s not in STARTS]
-    if bad:
-        raise UsageError(f"unknown start {', '.join(repr(s) for s in bad)}; valid: {', '.join(STARTS)}"
-                         + nearest(bad[0], STARTS))
+    _known("method", methods, METHODS, "valid methods")
+    _known("QP solver", qp_names, QP_SOLVERS, "known", form=str.upper)
+    _known("start", starts, STARTS, "valid")
     _once("method", methods, methods)
     _once("QP solver", qp_names, [q.upper() for q in qp_names])
     _once("tolerance", tolerances, [f"{float(t):g}" for t in tolerances])
