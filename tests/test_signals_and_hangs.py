@@ -23,7 +23,7 @@ import pytest
 from cli_cases import run
 
 from relaxfinger.cli import main
-from relaxfinger.io.stops import Stopped, stops_raised, unbroken
+from relaxfinger.io.stops import Stopped, stop_behind, stops_raised, unbroken
 
 ROOT = Path(__file__).resolve().parents[1]
 TABLE2 = str(ROOT / "problems" / "table2.toml")
@@ -133,6 +133,72 @@ def test_a_stop_that_lands_in_a_finaliser_still_stops_the_run(capfd, sig):
         reached.append("not stopped")
     assert reached == ["after the finaliser"]
     assert capfd.readouterr().err == ""
+
+
+def _initialises_like_pybind11(sig: int):
+    """A module initialiser that a signal interrupts, as pybind11's: it raises
+    ``ImportError('initialization failed')`` from the exception that stopped it."""
+    def initialise(*args, **kwargs):
+        try:
+            signal.raise_signal(sig)
+            sum(range(1000))  # the handler runs here
+        except BaseException as exc:
+            raise ImportError("initialization failed") from exc
+    return initialise
+
+
+def _initialises_and_says_another_thing(sig: int):
+    """One that reports the stop as an error of its own, with no cause to follow."""
+    def initialise(*args, **kwargs):
+        try:
+            signal.raise_signal(sig)
+            sum(range(1000))
+        except BaseException:
+            pass
+        raise RuntimeError("the figures could not be drawn")
+    return initialise
+
+
+@POSIX
+@pytest.mark.parametrize("sig", [signal.SIGHUP, signal.SIGTERM, signal.SIGINT], ids=lambda s: s.name)
+@pytest.mark.parametrize("library", [_initialises_like_pybind11, _initialises_and_says_another_thing],
+                         ids=["pybind11", "uncaused"])
+def test_a_stop_a_library_turns_into_its_own_error_still_stops_the_run(tmp_path, monkeypatch, capsys, sig, library):
+    """A stop that lands while a library initialises, which turns it into an error of its
+    own (matplotlib's pybind11 modules raise ImportError), ends the run as stopped, with
+    the stop's line and status, not as an internal error; the report folder is not made."""
+    import relaxfinger.render.report as report
+
+    monkeypatch.setattr(report, "write_report", library(sig))
+    out = tmp_path / "rep"
+    code = main(["report", TABLE2, "--out", str(out), "--quiet"])
+    expected = (2, "interrupted") if sig == signal.SIGINT else (128 + sig, f"stopped by {signal.Signals(sig).name}")
+    assert (code, capsys.readouterr().err) == (expected[0], f"relaxfinger: error: {expected[1]}\n")
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_the_stop_behind_an_error_is_found_through_its_causes():
+    """stop_behind follows ``raise ... from`` and the exception being handled, and finds
+    no stop behind an error that no stop caused, nor loops on a cycle."""
+    stop = Stopped(signal.SIGTERM)
+    try:
+        try:
+            raise stop
+        except Stopped as exc:
+            raise ImportError("initialization failed") from exc
+    except ImportError as exc:
+        wrapped = exc
+        try:
+            raise ValueError("while reporting it")  # its context: the error being handled
+        except ValueError as outer:
+            handled = outer
+    assert stop_behind(wrapped) is stop and stop_behind(handled) is stop
+    looped = RuntimeError("a")
+    looped.__context__ = ValueError("b")
+    looped.__context__.__context__ = looped
+    assert stop_behind(looped) is None and stop_behind(ValueError()) is None
+    interrupt = KeyboardInterrupt()
+    assert stop_behind(interrupt) is interrupt
 
 
 @POSIX

@@ -27,7 +27,7 @@ import os
 import sys
 
 from ..io.problem import ProblemError
-from ..io.stops import Stopped, stops_raised
+from ..io.stops import Stopped, stop_behind, stops_raised
 from . import compare, explain, report, solve, sweep, validate
 from .common import (
     EXIT_BAD_INPUT,
@@ -76,9 +76,9 @@ def main(argv: list[str] | None = None) -> int:
         return code if isinstance(code, int) else (0 if code is None else EXIT_BAD_INPUT)
     # What reproduces the run, for the manifests: the arguments given, not the host's.
     args.command_line = [PROG, *given]
-    with stops_raised():  # SIGTERM and SIGHUP clean up as SIGINT does (io.stops)
+    with stops_raised() as stop:  # SIGTERM and SIGHUP clean up as SIGINT does (io.stops)
         try:
-            return _dispatch(args)
+            return _dispatch(args, stop)
         except KeyboardInterrupt as exc:  # also one that came while an error was reported
             return _stopped(exc)
 
@@ -91,29 +91,36 @@ def _stopped(exc: KeyboardInterrupt) -> int:
     return 128 + exc.signum if isinstance(exc, Stopped) else EXIT_BAD_INPUT
 
 
-def _dispatch(args: argparse.Namespace) -> int:
-    """Check the outputs and run the command; every error becomes an exit status."""
+def _dispatch(args: argparse.Namespace, stop) -> int:
+    """Check the outputs and run the command; every error becomes an exit status, unless
+    a stop came first: then the error is what a library made of the stop (``stop``, the
+    handler :func:`~relaxfinger.io.stops.stops_raised` gave), and the run was stopped."""
     try:
         check_no_empty_values(args)
         check_outputs(args, args._outputs)
         return int(args._run(args))
-    except ProblemError as exc:
+    except Exception as exc:
+        came = stop.raised or stop_behind(exc)
+        if came is not None:
+            raise came from None
+        return _failed(exc)
+
+
+def _failed(exc: Exception) -> int:
+    """The line and the exit status of a run that raised ``exc``."""
+    if isinstance(exc, (ProblemError, CLIError)):
         return error_line(str(exc))
-    except CLIError as exc:
-        return error_line(str(exc))
-    except RunError as exc:
+    if isinstance(exc, RunError):
         error_line(str(exc))
         return EXIT_INCOMPLETE
-    except OSError as exc:
+    if isinstance(exc, OSError):
         where = f"{exc.filename}: " if getattr(exc, "filename", None) else ""
         return error_line(f"{where}{exc.strerror or exc}")
-    except Exception as exc:  # a bug: one line, not a traceback (RELAXFINGER_TRACEBACK=1 shows it)
-        if os.environ.get("RELAXFINGER_TRACEBACK"):
-            raise
-        error_line(f"internal error: {type(exc).__name__}: {exc} (please report it; "
-                   "RELAXFINGER_TRACEBACK=1 shows where it happened)")
-        return EXIT_INCOMPLETE
-
+    if os.environ.get("RELAXFINGER_TRACEBACK"):  # a bug: one line, not a traceback, unless asked
+        raise exc
+    error_line(f"internal error: {type(exc).__name__}: {exc} (please report it; "
+               "RELAXFINGER_TRACEBACK=1 shows where it happened)")
+    return EXIT_INCOMPLETE
 
 if __name__ == "__main__":  # pragma: no cover
     sys.exit(main())

@@ -7,7 +7,11 @@ staging folder would stay behind. :func:`stops_raised` makes the three alike: ea
 in the main thread (:class:`KeyboardInterrupt` for SIGINT, :class:`Stopped` for the
 others, a subclass of it), so the clean-up of an interrupted run runs for all of them,
 and the signals that follow the first are ignored while it runs (one whose exception
-Python drops, in a finaliser, is sent again). :func:`unbroken` holds
+Python drops, in a finaliser, is sent again). The block is given the handler, whose
+:attr:`~_FirstStop.raised` says whether a stop came: a library may turn the stop's
+exception into its own error (pybind11 raises ``ImportError('initialization failed')``
+from one raised while its module initialises), and the stop still wins over that error;
+:func:`stop_behind` finds one among an error's causes. :func:`unbroken` holds
 a signal back during a step that must not be cut in two (moving finished files into
 place) and delivers it when the step is done.
 
@@ -49,7 +53,8 @@ class _FirstStop:
 
     def __init__(self) -> None:
         self.stopping = False
-        self.raised: BaseException | None = None
+        #: The exception the first stop raised (None: no stop has come).
+        self.raised: KeyboardInterrupt | None = None
 
     def __call__(self, signum: int, frame) -> None:
         if self.stopping:
@@ -96,10 +101,10 @@ def _handlers(signals, handler) -> Iterator[dict]:
 
 
 @contextlib.contextmanager
-def stops_raised(signals=STOP_SIGNALS) -> Iterator[None]:
+def stops_raised(signals=STOP_SIGNALS) -> Iterator[_FirstStop]:
     """During the block, the first of ``signals`` raises in the main thread (see the
     module's description) and later ones are ignored; the handlers before it are put
-    back after it."""
+    back after it. The block is given the handler (its ``raised``: the stop that came)."""
     first = _FirstStop()
     handled = _handled(signals)
     previous_hook = sys.unraisablehook
@@ -108,12 +113,25 @@ def stops_raised(signals=STOP_SIGNALS) -> Iterator[None]:
     try:
         with _handlers(handled, first):
             try:
-                yield
+                yield first
             finally:
                 first.stopping = True  # one that comes now has nothing left to stop
     finally:
         if handled:
             sys.unraisablehook = previous_hook
+
+
+def stop_behind(exc: BaseException) -> KeyboardInterrupt | None:
+    """The stop (a :class:`KeyboardInterrupt`, :class:`Stopped` among them) that ``exc``
+    is or that caused it, through its ``__cause__`` and ``__context__``; None if none did."""
+    seen: set[int] = set()
+    at: BaseException | None = exc
+    while at is not None and id(at) not in seen:
+        if isinstance(at, KeyboardInterrupt):
+            return at
+        seen.add(id(at))
+        at = at.__cause__ or at.__context__
+    return None
 
 
 @contextlib.contextmanager

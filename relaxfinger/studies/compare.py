@@ -23,6 +23,7 @@ import warnings
 import numpy as np
 
 from ..io.problem import load_problem
+from ..io.stops import stop_behind
 from ..methods import METHODS, QP_SOLVERS, installed_qp_solvers
 from ..methods.base import AlternatingOptions, NlpOptions, Options
 from ..methods.workspace import Workspace
@@ -101,7 +102,9 @@ def configurations(methods, qp_names, tolerances, starts):
         if m == "ipopt":
             try:
                 import casadi  # noqa: F401
-            except ImportError:
+            except ImportError as exc:
+                if (stop := stop_behind(exc)) is not None:  # a stop during the import: not a missing package
+                    raise stop from None
                 skipped.append(("ipopt", "CasADi not installed (pip install 'relaxfinger[ipopt]')"))
                 continue
         if m == "alternating":
