@@ -7,7 +7,8 @@
     True
 
 Every method (:data:`relaxfinger.methods.METHODS`) has the signature
-``method(theta, mext, params, options, workspace) -> RawSolution``; :func:`solve` then
+``method(theta, mext, params, options, workspace, arms=None) -> RawSolution``
+(:data:`relaxfinger.methods.SOLVE_SIGNATURE`); :func:`solve` then
 checks each returned point independently (:mod:`relaxfinger.certificate.check`),
 computes the neural activations, and for a point that fails the checks asks the
 feasibility LPs whether the load can be balanced at all.

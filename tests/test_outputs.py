@@ -9,7 +9,6 @@ import math
 import os
 import platform
 import tempfile
-import time
 from pathlib import Path
 
 import numpy as np
@@ -224,33 +223,39 @@ def _commands(out: Path, tmp_path: Path):
     }
 
 
-def _refused_at_once(capsys, argv, out: Path, why: str) -> str:
-    """Run ``argv``: exit 2 in under a second with one error line naming the user's path
-    ``out`` (not the hidden staging folder) and saying ``why``; returns stdout."""
-    t0 = time.perf_counter()
+def _refused_at_once(capsys, monkeypatch, argv, out: Path, why: str) -> str:
+    """Run ``argv``: exit 2 before any method runs (each method is reached through
+    ``Method.solve_function``, which here fails the run if called), with one error line
+    naming the user's path ``out`` (not the hidden staging folder) and saying ``why``;
+    returns stdout."""
+    from relaxfinger.methods import Method
+
+    def no_method(self):
+        raise AssertionError(f"the {self.name} method ran before the output was refused")
+
+    monkeypatch.setattr(Method, "solve_function", no_method)
     code, stdout, err = run(capsys, *argv)
-    elapsed = time.perf_counter() - t0
-    assert code == 2 and elapsed < 1.0, (code, elapsed, err)
+    assert code == 2, (code, err)
     assert len(err.splitlines()) == 1 and err.startswith("relaxfinger: error: ")
     assert str(out) in err and why in err and ".relaxfinger-" not in err
     return stdout
 
 
 @pytest.mark.parametrize("command", ["sweep", "compare", "explain", "report"])
-def test_an_output_below_a_regular_file_is_refused_before_any_work(tmp_path, capsys, command):
+def test_an_output_below_a_regular_file_is_refused_before_any_work(tmp_path, capsys, monkeypatch, command):
     (tmp_path / "afile").write_text("x", encoding="utf-8")
     out = tmp_path / "afile" / "out"
-    stdout = _refused_at_once(capsys, _commands(out, tmp_path)[command], out, "is not a directory")
+    stdout = _refused_at_once(capsys, monkeypatch, _commands(out, tmp_path)[command], out, "is not a directory")
     assert stdout == ""
 
 
 @pytest.mark.parametrize("command", ["sweep", "compare", "explain", "report"])
-def test_an_unwritable_output_is_refused_before_any_work(tmp_path, capsys, command):
+def test_an_unwritable_output_is_refused_before_any_work(tmp_path, capsys, monkeypatch, command):
     base = _unwritable_folder()
     if base is None:
         pytest.skip("no folder here refuses to be written")
     out = base / "relaxfinger-out"
-    _refused_at_once(capsys, _commands(out, tmp_path)[command], out, "cannot write")
+    _refused_at_once(capsys, monkeypatch, _commands(out, tmp_path)[command], out, "cannot write")
 
 
 @pytest.mark.parametrize("command", ["sweep", "compare", "report"])

@@ -309,9 +309,9 @@ def random_alt():
 def test_closing_opening_all_optimal_with_residuals_from_first_principles(closing):
     problem, result = closing
     eq, hl = assert_validated(problem, result, "closing_opening")
-    # The package's own residuals agree in size with ours (both tiny).
-    for p, _e_ours, _h_ours in zip(result.postures, eq, hl, strict=True):
-        assert p.residuals.equilibrium_Nm <= EQ_BOUND_NM and p.residuals.hill_N <= HILL_BOUND_N
+    # The package's own residuals are ours, to rounding (the same definitions, computed apart).
+    for p, e_ours, h_ours in zip(result.postures, eq, hl, strict=True):
+        assert abs(p.residuals.equilibrium_Nm - e_ours) <= 1e-15 and abs(p.residuals.hill_N - h_ours) <= 1e-12
         assert p.residuals.bounds == 0.0 or p.residuals.bounds <= 1e-12
     # Not a trivial answer: the load is gravity, something must pull at every posture,
     # and the rest postures at both ends of the motion are the same posture.
@@ -416,11 +416,10 @@ def test_near_capacity_feasible_loads_are_solved_within_capacity():
     them). Every posture must come back optimal, and no reported force may exceed its
     muscle's capacity Fmax max(f + fp).
 
-    Fails at the time of writing (4 of 40 postures 'failed', RI or FDS at 1.005–1.15 ×
-    capacity, NaN activation): the active-set polish (relaxfinger/formulation/polish.py) has no
-    upper bound x ≤ capacity (a ≤ 1) in its working set or ratio test, and its KKT
-    certificate accepts the point, so the alternation stops after one sweep with a
-    'certified' point outside the Hill model's domain."""
+    It guards the active-set polish (relaxfinger/formulation/polish.py): without the
+    upper bound x ≤ capacity (a ≤ 1) in its working set and ratio test, 4 of these 40
+    postures came back 'failed' (RI or FDS at 1.005–1.15 × capacity, NaN activation),
+    the polish having certified a point outside the Hill model's domain."""
     rng = np.random.default_rng(5)
     n = 40
     cap = FMAX * capacity_ratio()
@@ -469,11 +468,9 @@ def test_merit_decreases_in_every_sweep(which, request):
     assert not bad, f"{which}: merit increased in {len(bad)} sweeps, e.g. {bad[:5]}"
     # The trace records the sweeps each posture took part in. (On a trajectory, postures
     # certified by a polish warm-started from a neighbour take no sweep at all.)
-    n_sweeps = sum(len(t) for t in result.trace)
-    assert n_sweeps >= 1
-    for k, p in enumerate(result.postures):
-        assert (len(result.trace[k]) >= 1) == (p.iterations >= 1), (k, len(result.trace[k]), p.iterations)
-    print(f"\n{which}: {n_sweeps} traced sweeps checked")
+    sweeps = [len(t) for t in result.trace]
+    assert sweeps == [p.iterations for p in result.postures] and sum(sweeps) >= 1
+    print(f"\n{which}: {sum(sweeps)} traced sweeps checked")
 
 
 # --------------------------------------------------------------------------- 4. Table 2 structure
@@ -839,10 +836,19 @@ def test_solver_settings_reach_each_method_under_the_names_it_reads(tmp_path):
 def test_every_method_is_registered_once():
     """The problem file's methods are the registry's; only the convex pipeline adopts
     the certificate's cheaper point; only the alternation takes a QP solver."""
-    from relaxfinger.io.problem import METHODS as FILE_METHODS
-    from relaxfinger.methods import METHODS, QP_SOLVERS, installed_qp_solvers
+    import inspect
 
-    assert FILE_METHODS == tuple(METHODS) == ("alternating", "lifted", "slsqp", "ipopt")
+    from relaxfinger.methods import METHODS, QP_SOLVERS, SOLVE_SIGNATURE, installed_qp_solvers
+
+    assert tuple(METHODS) == ("alternating", "lifted", "slsqp", "ipopt")
+    for name, spec in METHODS.items():  # a file names each; the documented arguments reach each
+        chosen = problem_from_arrays("m", [0.1, 0.2, 0.3], [0, 0, 0.1], solver={"method": name}).solver
+        assert chosen == {"method": name}
+        if not spec.requires:
+            parameters = list(inspect.signature(spec.solve_function()).parameters)
+            assert parameters[:5] == list(SOLVE_SIGNATURE[:5]) and SOLVE_SIGNATURE[5] in parameters, name
+    with pytest.raises(relaxfinger.ProblemError, match="expected one of alternating, lifted, slsqp, ipopt, got"):
+        problem_from_arrays("m", [0.1, 0.2, 0.3], [0, 0, 0.1], solver={"method": "simplex"})
     assert [m for m, spec in METHODS.items() if spec.adopts_better] == ["alternating", "lifted"]
     assert [m for m, spec in METHODS.items() if spec.qp_solver] == ["alternating"]
     assert {"CLARABEL", "OSQP"} <= set(installed_qp_solvers()) <= set(QP_SOLVERS)
@@ -859,9 +865,11 @@ def test_the_public_api_imports_the_numerical_libraries_only_when_used():
             "assert relaxfinger.Status.OPTIMAL == 'optimal' and 'cvxpy' not in sys.modules\n"
             "relaxfinger.solve\n"
             "assert 'relaxfinger.pipeline' in sys.modules\n"
-            "print(sorted(set(relaxfinger.__all__) - set(dir(relaxfinger))))\n")
+            "import importlib\n"
+            "print(sorted(n for n in relaxfinger.__all__ if n != '__version__' and getattr(relaxfinger, n) is not\n"
+            "             getattr(importlib.import_module(relaxfinger._WHERE[n]), n)))\n")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout
-    assert out.strip() == "[]"
+    assert out.strip() == "[]"  # every public name is its defining module's object
     import relaxfinger
 
     assert relaxfinger.Problem is relaxfinger.model.problem.Problem

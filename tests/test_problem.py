@@ -468,3 +468,20 @@ def test_the_problem_data_lives_below_the_file_reader():
     assert Problem is model_problem.Problem
     p = problem_from_arrays("x", [0.1, 0.2, 0.3])
     assert isinstance(p, model_problem.Problem)
+
+
+def test_parameter_sets_compare_and_hash_by_their_values():
+    """Two parameter sets built alike are equal and hash alike (a set or a dict key holds
+    one of them); any one field changed, array or number or moment arm, tells them apart."""
+    import dataclasses
+
+    from relaxfinger.model.params import MomentArm, Parameters
+
+    a, b = Parameters(), Parameters()
+    assert a == b and hash(a) == hash(b) and len({a, b}) == 1
+    arms = dict(a.moment_arms)
+    arms["FDP/DIP"] = MomentArm("constant", 0.005)
+    changed = [a.with_overrides({"fmax": {"FDP": 100.0}}), dataclasses.replace(a, passive_b2=7.5),
+               dataclasses.replace(a, moment_arms=arms)]
+    assert all(c != a for c in changed) and len({a, *changed}) == 4
+    assert (a == "fmax") is False and a != None  # noqa: E711

@@ -3,7 +3,9 @@ alternating method takes.
 
 A method's module is imported only when the method runs (:meth:`Method.solve_function`),
 so that the command line starts without CVXPY or CasADi. Every method's solve function
-has the signature ``solve_<name>(theta, mext, params, options, workspace) -> RawSolution``.
+has the signature ``solve_<name>(theta, mext, params, options, workspace, arms=None) ->
+RawSolution`` (:data:`SOLVE_SIGNATURE`): ``theta`` (n, 3) rad, ``mext`` (n, 3) N·m,
+``arms`` (n, 13) m the tabulated moment arms or None for the law of ``params``.
 """
 
 from __future__ import annotations
@@ -13,8 +15,8 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
 
-__all__ = ["Method", "METHODS", "PLANNED_METHODS", "QP_SOLVERS", "MAX_COUNT", "MAX_ITERATIONS", "MAX_SEED",
-           "installed_qp_solvers"]
+__all__ = ["Method", "METHODS", "SOLVE_SIGNATURE", "PLANNED_METHODS", "QP_SOLVERS", "MAX_COUNT", "MAX_ITERATIONS",
+           "MAX_SEED", "installed_qp_solvers"]
 
 #: The largest iteration or start count an option may give: the solvers count in 32-bit
 #: integers.
@@ -52,6 +54,10 @@ class Method:
         where a package it requires is missing)."""
         return getattr(importlib.import_module(f"{__name__}.{self.module}"), self.function)
 
+
+#: The arguments the pipeline gives every method's solve function, in order (``arms`` by
+#: keyword).
+SOLVE_SIGNATURE: tuple[str, ...] = ("theta", "mext", "params", "options", "workspace", "arms")
 
 #: The methods of this version, by name (the first is the default).
 METHODS: dict[str, Method] = {m.name: m for m in (

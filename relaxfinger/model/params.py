@@ -282,11 +282,12 @@ def _frozen(values) -> np.ndarray:
     return a
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)
 class Parameters:
     """The model's parameters, SI units. Arrays are in :data:`MUSCLES` or
     :data:`SEGMENTS` order and read-only; use :meth:`with_overrides` or
-    :func:`dataclasses.replace` to change them."""
+    :func:`dataclasses.replace` to change them. Two parameter sets are equal when every
+    field holds the same values (arrays element by element), and equal ones hash alike."""
 
     #: Maximum isometric force Fmax per muscle, N.
     fmax: np.ndarray = field(default_factory=lambda: _frozen([184.5, 189.0, 9.0, 126.0, 99.0, 76.5]))
@@ -345,6 +346,24 @@ class Parameters:
         if not (self.passive_b1 > 0 and self.passive_b2 > 0):
             bad = "passive_b1" if not self.passive_b1 > 0 else "passive_b2"
             raise ValueError(f"{bad} must be positive: {CERTIFICATE_PASSIVE}")
+
+    def _values(self) -> tuple:
+        """Every field's value in a hashable form (arrays and mappings as tuples), for
+        ``==`` and :func:`hash` (the dataclass's own ``==`` would compare arrays as truth
+        values, which numpy refuses)."""
+        def hashable(v):
+            if isinstance(v, np.ndarray):
+                return tuple(v.tolist())
+            return tuple(sorted(v.items())) if isinstance(v, Mapping) else v
+        return tuple(hashable(getattr(self, f.name)) for f in dataclasses.fields(self))
+
+    def __eq__(self, other: object) -> bool:
+        if not isinstance(other, Parameters):
+            return NotImplemented
+        return self is other or self._values() == other._values()
+
+    def __hash__(self) -> int:
+        return hash(self._values())
 
     @cached_property
     def _derived_values(self) -> dict[Hashable, Any]:

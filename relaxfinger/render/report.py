@@ -72,8 +72,9 @@ PAPER_TABLE2 = {
 }
 
 def manifest(problem, result, input_path: Path | None, command_line: list[str] | None) -> dict:
-    """What reproduces the run: versions, options (tolerances, seeds), machine, input hash."""
-    digest = hashlib.sha256(Path(input_path).read_bytes()).hexdigest() if input_path else None
+    """What reproduces the run: versions, options (tolerances, seeds), machine, input
+    hash (the problem's, of the bytes it was read from)."""
+    digest = problem.sha256 if input_path else None
     return {
         "problem": problem.name,
         "input_file": str(input_path) if input_path else None,
@@ -81,7 +82,7 @@ def manifest(problem, result, input_path: Path | None, command_line: list[str] |
         "command_line": command_line,
         "method": result.method,
         "qp_solver": result.qp_solver,
-        "options": result.to_json()["options"],
+        "options": result.json_tail()["options"],
         "versions": manifest_versions(),
         "machine": {"platform": platform.platform(), "processor": platform.processor() or platform.machine(),
                     "cpu_count": os.cpu_count()},
@@ -392,10 +393,10 @@ def _indices(ks: list[int]) -> str:
     return ("posture " if len(ks) == 1 else "postures ") + index_runs(ks, most=20)
 
 
-def _sections(problem, result, files, emg=None, beside: Beside | None = None) -> list[tuple[str, list[str]]]:
-    """(title, Markdown lines) of each section; the HTML is rendered from the same. Each
-    figure is followed by its caption (``Figure N. …``), numbered in the order shown."""
-    doc = result.to_json()
+def _sections(problem, result, doc: dict, files, emg=None, beside: Beside | None = None) -> list[tuple[str, list[str]]]:
+    """(title, Markdown lines) of each section, ``doc`` the result's JSON document; the
+    HTML is rendered from the same. Each figure is followed by its caption
+    (``Figure N. …``), numbered in the order shown."""
     view = FigureView.of(problem, result)
     s = [("Summary", _summary_lines(problem, result, doc)),
          ("Inputs and parameters", _input_lines(problem))]
@@ -665,13 +666,13 @@ def write_report(problem, result, out_dir, input_path=None, command_line=None, e
     the same postures ``beside`` (:class:`~relaxfinger.render.beside.Beside`) if given.
     Returns the names of the files written."""
     with staged_folder(out_dir) as folder:
+        doc = result.to_json()  # once: the sections and results.json read the same
         files = _figures(problem, result, folder, emg, beside)
-        sections = _sections(problem, result, files, emg, beside)
+        sections = _sections(problem, result, doc, files, emg, beside)
         man = manifest(problem, result, input_path, command_line)
         if beside is not None:
-            path = Path(beside.problem.path)
-            man["beside"] = {"problem": beside.problem.name, "input_file": str(path),
-                             "input_sha256": hashlib.sha256(path.read_bytes()).hexdigest()}
+            man["beside"] = {"problem": beside.problem.name, "input_file": str(beside.problem.path),
+                             "input_sha256": beside.problem.sha256}
             (folder / "results_beside.json").write_text(json_text(beside.result.to_json(), indent=1) + "\n",
                                                         encoding="utf-8")
         if emg_files:
@@ -684,7 +685,7 @@ def write_report(problem, result, out_dir, input_path=None, command_line=None, e
         (folder / "report.md").write_text(markdown(sections, man, _TITLE), encoding="utf-8")
         (folder / "index.html").write_text(html_page(sections, folder, man, _TITLE), encoding="utf-8")
         (folder / "manifest.json").write_text(json_text(man) + "\n", encoding="utf-8")
-        (folder / "results.json").write_text(json_text(result.to_json(), indent=1) + "\n", encoding="utf-8")
+        (folder / "results.json").write_text(json_text(doc, indent=1) + "\n", encoding="utf-8")
         write_exports(result, folder, problem.name, times=problem.times)
         names = sorted(f.name for f in folder.iterdir())
     return names
