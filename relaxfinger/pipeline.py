@@ -287,7 +287,7 @@ def _result(problem: Problem, method: str, options: Options, chunks: list[ChunkR
     multistart = all(c.multistart is not None for c in chunks)
     validation = [c.validation_time_s for c in chunks]
     return SolveResult(
-        problem=problem.name, method=method, qp_solver=options.qp_solver if METHODS[method].qp_solver else None,
+        problem=problem.name, method=method, qp_solver=METHODS[method].result_qp_solver(options.qp_solver),
         postures=Postures([c.columns for c in chunks]), time_s=sum(c.solve_time_s for c in chunks),
         options=options.to_json(METHODS[method].options_group), warnings=list(problem.warnings),
         trace=None if any(t is None for t in traces) else [r for t in traces for r in t or ()],

@@ -336,3 +336,21 @@ def test_no_certify_skips_the_lower_bound(capsys):
     assert code == 0
     p = json.loads(out)["postures"][0]
     assert p["lower_bound"] is None and p["gap"] is None and p["status"] == "optimal"
+
+
+@pytest.mark.parametrize("method", ["alternating", "lifted", "slsqp", "ipopt"])
+def test_the_documents_qp_solver_is_the_results(capsys, method):
+    """The JSON that solve streams names the QP solver the result records, by the same
+    rule: the alternation's solver in capitals, given in any case; none for a method that
+    takes none."""
+    from relaxfinger.io.problem import load_problem
+    from relaxfinger.methods import METHODS
+    from relaxfinger.methods.base import AlternatingOptions, Options
+    from relaxfinger.pipeline import solve
+
+    if METHODS[method].requires:
+        pytest.importorskip(METHODS[method].requires[0])
+    code, out, err = run(capsys, "solve", TABLE2, "--method", method, "--qp-solver", "osqp", "--json", "-")
+    assert code == 0, err
+    result = solve(load_problem(TABLE2), method, Options(alternating=AlternatingOptions(qp_solver="osqp")))
+    assert json.loads(out)["qp_solver"] == result.qp_solver == ("OSQP" if method == "alternating" else None)

@@ -22,6 +22,7 @@ from pathlib import Path
 from typing import Any, NoReturn, TextIO
 
 from .. import __version__
+from ..methods import DEFAULT_METHOD, method_list
 
 PROG = "relaxfinger"
 EXIT_OK, EXIT_INCOMPLETE, EXIT_BAD_INPUT = 0, 1, 2
@@ -443,7 +444,7 @@ def out_folder_argument(p: argparse.ArgumentParser, what: str) -> None:
 def method_argument(p: argparse.ArgumentParser) -> None:
     """``--method M`` of solve and report."""
     p.add_argument("--method", default=None, metavar="M",
-                   help="alternating (default), lifted, slsqp, ipopt; [solver] method of the file otherwise")
+                   help=f"{method_list()}; [solver] method of the file otherwise")
 
 
 def quiet_argument(p: argparse.ArgumentParser, what: str = "no progress bar and no summary line") -> None:
@@ -456,7 +457,7 @@ def method_and_options(problem, args: argparse.Namespace, overrides: dict[str, A
     its Options (the file's ``[solver]`` table, then ``overrides``), names checked."""
     from ..pipeline import UsageError, check_names, solver_options_from
 
-    method = args.method or problem.solver.get("method") or "alternating"
+    method = args.method or problem.solver.get("method") or DEFAULT_METHOD
     try:
         options = solver_options_from(problem, overrides)
         options.progress = not args.quiet and problem.n > 1

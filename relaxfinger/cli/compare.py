@@ -8,6 +8,7 @@ import sys
 from pathlib import Path
 
 from ..io.problem import load_problem
+from ..methods import METHODS, methods_with
 from .common import (
     EXIT_OK,
     FIGURE_FILES,
@@ -30,9 +31,9 @@ profile; the gaps per method; each figure also as SVG and PDF), runs.csv (every 
 posture), summary.json and manifest.json. Two runs give the same runs.csv apart from the
 time_s column.
 
-QP solvers apply to the alternating method, tolerances to slsqp and ipopt (ftol / tol);
+QP solvers apply to the {qp} method, tolerances to {tol} (ftol / tol);
 starts: warm (each posture from the previous one) and cold. A known QP solver that is not
-installed, or ipopt without CasADi, is listed as skipped. Each method, QP solver,
+installed, or {needy}, is listed as skipped. Each method, QP solver,
 tolerance, start and problem file is given once (a repeat is an error: it would count
 its postures twice); problems that share a name are told apart by their paths. time_s is
 the time measured, of a failed run too; the summary counts a failure at --time-limit.
@@ -43,18 +44,24 @@ examples:
 """
 
 
+def _names(what: str) -> str:
+    """The methods that take ``what``, as a sentence names them: "slsqp and ipopt"."""
+    names = methods_with(what)
+    return " and ".join([", ".join(names[:-1]), names[-1]] if len(names) > 1 else names)
+
+
 def _csv_list(text: str) -> list[str]:
     return [t.strip() for t in text.split(",") if t.strip()]
 
 
 def _compare_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("problems", nargs="+", metavar="PROBLEM", help="problem files (TOML)")
-    p.add_argument("--methods", default="alternating,lifted,slsqp,ipopt", metavar="M,...",
-                   help="methods to compare (default: alternating,lifted,slsqp,ipopt)")
+    every = ",".join(METHODS)
+    p.add_argument("--methods", default=every, metavar="M,...", help=f"methods to compare (default: {every})")
     p.add_argument("--qp-solvers", default="CLARABEL,OSQP,SCS", metavar="S,...",
-                   help="QP solvers of the alternating method (default: CLARABEL,OSQP,SCS)")
+                   help=f"QP solvers of the {_names('qp_solver')} method (default: CLARABEL,OSQP,SCS)")
     p.add_argument("--tolerances", default="1e-8,1e-12", metavar="T,...",
-                   help="tolerances of slsqp and ipopt (default: 1e-8,1e-12)")
+                   help=f"tolerances of {_names('tolerance')} (default: 1e-8,1e-12)")
     p.add_argument("--starts", default="warm,cold", metavar="S,...", help="warm, cold (default: both)")
     p.add_argument("--time-limit", type=float, default=10.0, metavar="SECONDS",
                    help="time a failure counts for, per posture (default 10)")
@@ -103,7 +110,9 @@ def _run_compare(args: argparse.Namespace) -> int:
 
 COMMAND = Command(
     help="compare methods, QP solvers, tolerances and starts against the certified optimum",
-    description=_COMPARE_DESCRIPTION,
+    description=_COMPARE_DESCRIPTION.format(
+        qp=_names("qp_solver"), tol=_names("tolerance"),
+        needy=" or ".join(f"{m} without {spec.needs}" for m, spec in METHODS.items() if spec.requires)),
     add_arguments=_compare_arguments,
     run=_run_compare,
     outputs=(OUT_FOLDER,),

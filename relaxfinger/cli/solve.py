@@ -109,6 +109,7 @@ def _solve_arguments(p: argparse.ArgumentParser) -> None:
 def _run_solve(args: argparse.Namespace) -> int:
     from ..io.stops import unbroken
     from ..io.stream import CsvWriter, JsonWriter, WriterError, in_background
+    from ..methods import METHODS
     from ..pipeline import CHUNK_SIZE, chunk_bounds, solve
     from ..results import document_head
 
@@ -125,7 +126,7 @@ def _run_solve(args: argparse.Namespace) -> int:
         "starts": args.starts, "seed": args.seed})
     options.trace = bool(args.trace)
     out = human_stream(args)
-    qp = options.qp_solver.upper() if method == "alternating" else None
+    qp = METHODS[method].result_qp_solver(options.qp_solver)  # as the result will record it
     # The document and the CSV are written chunk by chunk as the answers come (opened
     # before standard output is lent to the numerical libraries' chatter), by a process
     # of their own while the next chunk solves where the run has several.

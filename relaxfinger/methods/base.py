@@ -288,6 +288,15 @@ class RawSolution:
                    kkt_point=np.zeros(n, dtype=bool), lam=np.full((n, 3), np.nan))
 
 
+@dataclass
+class MultistartSolution(RawSolution):
+    """A :class:`RawSolution` of a direct-NLP method (slsqp, ipopt) with the record of
+    every local run: ``multistart[p]`` lists the runs of posture p as in
+    :attr:`relaxfinger.formulation.direct_nlp.DirectSolution.multistart`."""
+
+    multistart: list = field(default_factory=list)
+
+
 def join_solutions(parts: list[RawSolution]) -> RawSolution:
     """One answer from the answers of consecutive groups of postures, in order: rows
     joined, times and timings summed; a per-posture record (``trace``, ``multistart``,

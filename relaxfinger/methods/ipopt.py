@@ -45,7 +45,6 @@ IPOPT finds a local KKT point of the non-convex NLP, not of the lifted problem;
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
@@ -61,24 +60,15 @@ from ..formulation.direct_nlp import MIN_ITERATIONS, PostureNLP, solve_postures
 from ..model.geometry import posture_arms
 from ..model.muscle import MAUREL_K, MAUREL_P, MAUREL_W
 from ..model.params import BETA_COLUMNS, Parameters
-from .base import MAX_ITERATIONS, NlpOptions, RawSolution, progress
+from .base import MAX_ITERATIONS, MultistartSolution, NlpOptions, progress
 from .workspace import Workspace
 
-__all__ = ["solve_ipopt", "IpoptNLP", "IpoptSolution", "ipopt_nlp", "TOL_FLOOR"]
+__all__ = ["solve_ipopt", "IpoptNLP", "ipopt_nlp", "TOL_FLOOR"]
 
 #: IPOPT's ``tol`` (and ``constr_viol_tol``) is at least this.
 TOL_FLOOR = 1e-10
 #: Number of CasADi parameters: A_F (18, row-major), A_w (12), M_ext (3), m_s, c_s.
 N_PARAMS = 35
-
-
-@dataclass
-class IpoptSolution(RawSolution):
-    """A :class:`~relaxfinger.methods.base.RawSolution` with the record of every IPOPT
-    run: ``multistart[p]`` lists the runs of posture p as in
-    :attr:`relaxfinger.formulation.direct_nlp.DirectSolution.multistart`."""
-
-    multistart: list = field(default_factory=list)
 
 
 def _active_force_length_sx(eps, ia: float):
@@ -175,13 +165,13 @@ def ipopt_nlp(workspace: Workspace, params: Parameters, tol: float, max_iter: in
 
 
 def solve_ipopt(theta, mext, params: Parameters, options: NlpOptions, workspace: Workspace,
-                arms=None) -> IpoptSolution:
+                arms=None) -> MultistartSolution:
     """Solve every posture's direct NLP with IPOPT (exact Hessian via CasADi); see the
     module doc. ``theta`` (n, 3) rad, ``mext`` (n, 3) N·m, ``arms`` (n, 13) m the
     tabulated moment arms (None: the law); the built solver is kept in
     ``workspace`` for later solves.
 
-    Returns an :class:`IpoptSolution`: forces N (= ``hill_force(activation, strain)``),
+    Returns a :class:`~relaxfinger.methods.base.MultistartSolution`: forces N (= ``hill_force(activation, strain)``),
     activations, strains, β; ``iterations`` the IPOPT iterations (of the kept run with
     multistart, of all runs of the posture on a trajectory), ``messages`` "" on success and
     the reason otherwise, ``time_s`` the total (including building the solver when the
@@ -197,5 +187,5 @@ def solve_ipopt(theta, mext, params: Parameters, options: NlpOptions, workspace:
     solution = solve_postures(arms, mext, params, solver.solve, starts=options.starts, seed=options.seed,
                               warm_start=options.warm_start, on_posture=lambda done, m: bar.update(done, done, m))
     bar.close()
-    return IpoptSolution(**solution.fields(params), kkt_point=np.zeros(n, dtype=bool), trace=None,
+    return MultistartSolution(**solution.fields(params), kkt_point=np.zeros(n, dtype=bool), trace=None,
                          time_s=time.perf_counter() - t0)

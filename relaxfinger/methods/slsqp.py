@@ -21,40 +21,30 @@ SLSQP proves nothing about optimality, so ``kkt_point`` is all False.
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass, field
 
 import numpy as np
 
 from ..formulation.direct_nlp import MIN_ITERATIONS, solve_postures
 from ..model.geometry import posture_arms
 from ..model.params import Parameters
-from .base import MAX_ITERATIONS, NlpOptions, RawSolution, progress
+from .base import MAX_ITERATIONS, MultistartSolution, NlpOptions, progress
 from .workspace import Workspace
 
-__all__ = ["solve_slsqp", "SlsqpSolution", "FTOL_FLOOR"]
+__all__ = ["solve_slsqp", "FTOL_FLOOR"]
 
 #: ``ftol`` below this is raised to it (it is already below the rounding of the scaled
 #: objective, where SLSQP can only end with "Positive directional derivative").
 FTOL_FLOOR = 1e-14
 
 
-@dataclass
-class SlsqpSolution(RawSolution):
-    """A :class:`RawSolution` with the record of every SLSQP run: ``multistart[p]`` lists
-    the runs of posture p as in
-    :attr:`relaxfinger.formulation.direct_nlp.DirectSolution.multistart`."""
-
-    multistart: list = field(default_factory=list)
-
-
 def solve_slsqp(theta, mext, params: Parameters, options: NlpOptions, workspace: Workspace,
-                arms=None) -> SlsqpSolution:
+                arms=None) -> MultistartSolution:
     """Solve every posture's direct NLP with SLSQP (see the module doc for the options).
     ``theta`` (n, 3) rad, ``mext`` (n, 3) N·m, ``arms`` (n, 13) m the tabulated moment
     arms (None: the law); ``workspace`` is not used (SLSQP builds
     nothing worth keeping).
 
-    Returns a :class:`SlsqpSolution` (a :class:`RawSolution` plus ``multistart``): forces
+    Returns a :class:`~relaxfinger.methods.base.MultistartSolution` (with ``multistart``): forces
     N (= ``hill_force(activation, strain)``, possibly −1e-9 √c_s Fmax at worst), activations,
     strains, β; ``iterations`` the SLSQP iterations (of the kept run with multistart, of
     all runs of the posture on a trajectory), ``messages`` "" on success and the reason
@@ -70,5 +60,5 @@ def solve_slsqp(theta, mext, params: Parameters, options: NlpOptions, workspace:
                               starts=options.starts, seed=options.seed, warm_start=options.warm_start,
                               on_posture=lambda done, m: bar.update(done, done, m))
     bar.close()
-    return SlsqpSolution(**solution.fields(params), kkt_point=np.zeros(n, dtype=bool), trace=None,
+    return MultistartSolution(**solution.fields(params), kkt_point=np.zeros(n, dtype=bool), trace=None,
                          time_s=time.perf_counter() - t0)

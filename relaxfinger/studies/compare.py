@@ -95,24 +95,21 @@ def configurations(methods, qp_names, tolerances, starts):
     _once("start", starts, starts)
     qp_names = [q.upper() for q in qp_names]
     installed = installed_qp_solvers()
-    skipped = [(f"alternating {q}", "not installed") for q in qp_names
-               if q not in installed and "alternating" in methods]
+    skipped = [(f"{m} {q}", "not installed") for m in methods if METHODS[m].qp_solver
+               for q in qp_names if q not in installed]
     out = []
     for m in methods:
-        if m == "ipopt":
-            try:
-                import casadi  # noqa: F401
-            except ImportError as exc:
-                if (stop := stop_behind(exc)) is not None:  # a stop during the import: not a missing package
-                    raise stop from None
-                skipped.append(("ipopt", "CasADi not installed (pip install 'relaxfinger[ipopt]')"))
-                continue
-        if m == "alternating":
-            out += [Config(m, q, None, s) for q in qp_names if q in installed for s in starts]
-        elif m == "lifted":
-            out.append(Config(m, None, None, "none"))
-        else:
-            out += [Config(m, None, float(t), s) for t in tolerances for s in starts]
+        spec = METHODS[m]
+        try:
+            spec.import_requirements()
+        except ImportError as exc:
+            if (stop := stop_behind(exc)) is not None:  # a stop during the import: not a missing package
+                raise stop from None
+            skipped.append((m, spec.missing))
+            continue
+        solvers = [q for q in qp_names if q in installed] if spec.qp_solver else [None]
+        tols = [float(t) for t in tolerances] if spec.tolerance else [None]
+        out += [Config(m, q, t, s) for q in solvers for t in tols for s in (starts if spec.starts else ["none"])]
     return out, skipped
 
 
