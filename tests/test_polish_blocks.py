@@ -5,6 +5,7 @@ polish's activations are the exact Hill inversion's at its forces."""
 import numpy as np
 
 import relaxfinger.formulation.polish as polish_module
+from relaxfinger.formulation import feasibility
 from relaxfinger.formulation.polish import PostureBlock, polish
 from relaxfinger.formulation.relaxation import relax
 from relaxfinger.methods import lifted
@@ -49,7 +50,7 @@ def test_polish_in_blocks_is_the_polish_of_each_posture(monkeypatch):
 def test_lifted_method_in_chunks_gives_the_same_costs(monkeypatch):
     theta, mext = unrelated(300, seed=12)
     one = lifted.solve_lifted(theta, mext, DEFAULT, Options(), Workspace())
-    monkeypatch.setattr(lifted, "LP_CHUNK", 64)
+    monkeypatch.setattr(feasibility, "LP_CHUNK", 64)
     chunked = lifted.solve_lifted(theta, mext, DEFAULT, Options(), Workspace())
     assert one.kkt_point is not None and chunked.kkt_point is not None
     assert one.kkt_point.all() and chunked.kkt_point.all()

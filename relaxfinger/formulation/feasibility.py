@@ -105,8 +105,11 @@ def feasibility_gap(theta, mext, params: Parameters, arms=None):
     return float(_unscaled(scale, res.fun)), _unscaled(scale, s)
 
 
-#: Postures per stacked feasibility LP (HiGHS's time per posture is flat up to here).
-LP_CHUNK = 256
+#: Postures per stacked LP, the feasibility LPs' and the lifted method's relaxation: the
+#: LP's size, and HiGHS's memory, stay bounded for any number of postures, and HiGHS's
+#: time per posture is flat from 256 postures to here and grows beyond (twice as long at
+#: 1024 for the feasibility LP).
+LP_CHUNK = 512
 
 
 def joint_ranges_all(theta, params: Parameters, arms=None) -> np.ndarray:

@@ -22,7 +22,7 @@ from dataclasses import dataclass, fields
 import numpy as np
 
 from ..model.extensor import equilibrium_matrix
-from ..model.muscle import invert_force, local_inversion, max_force_ratio
+from ..model.muscle import POLISH_CAPACITY_MARGIN, invert_force, local_inversion, max_force_ratio
 from ..model.params import BETA_COLUMNS, BETA_INDEX, Parameters
 
 
@@ -91,7 +91,7 @@ def kkt_violation(block: PostureBlock, params: Parameters, x, beta, lam, dphi, *
         # hold as anywhere: φ' grows without bound towards the capacity, so a cheaper
         # point lies between a force held at a hair below it and the capacity whenever
         # the gradient there is negative.
-        viol = np.where(x > cap * (1 + 1e-12), np.inf, viol)
+        viol = np.where(x > cap * (1 + POLISH_CAPACITY_MARGIN), np.inf, viol)
     # Muscles without force: the column at its best β against λ.
     g0 = dphi + fmax * np.einsum("pjm,pj->pm", block.AF, lam)
     awl = np.einsum("pjb,pj->pb", block.Aw, lam)  # (n, 4)
@@ -347,9 +347,9 @@ def _start(block: PostureBlock, params: Parameters, start, lam, tol_active: floa
     beta = np.clip(np.array(beta, dtype=float), 0.0, bmax)
     eps = np.array(eps, dtype=float)
     xs = np.maximum(x.max(axis=1), 1e-300)
-    # Capacity: the largest force ratio the Hill curve reaches, less a hair (at the
-    # capacity itself φ' is infinite); the optimum may lie within 1e-9 of it.
-    cap = np.broadcast_to(max_force_ratio(params) * (1 - 1e-12), x.shape)
+    # Capacity: the largest force ratio the Hill curve reaches, less a hair; the optimum
+    # may lie within 1e-9 of it.
+    cap = np.broadcast_to(max_force_ratio(params) * (1 - POLISH_CAPACITY_MARGIN), x.shape)
     x = np.minimum(x, cap)
     zero = x <= tol_active * xs[:, None]
     top = ~zero & (x >= cap * (1 - tol_active))

@@ -24,7 +24,7 @@ from typing import Any
 
 import numpy as np
 
-from ..model.params import JOINTS, MOMENT_ARM_JOINT, MOMENT_ARMS, one_of
+from ..model.params import JOINTS, MOMENT_ARM_JOINT, MOMENT_ARMS, frozen_array, one_of
 from ..model.problem import LAW, Geometry, index_runs
 
 __all__ = ["GEOMETRIES", "GEOMETRY_KEY", "TABLE_KEYS", "MAX_ARM_M", "GeometryError", "GeometrySpec", "GeometryData",
@@ -163,32 +163,26 @@ def read_geometry(spec: GeometrySpec | None, theta: np.ndarray, times: np.ndarra
         _check_arms(arms, "MyoHand", f"model.{GEOMETRY_KEY}")
         geometry = Geometry("myohand", source, source, tuple(warnings) + arms_warnings(arms),
                             tuple(map(float, fmax)))
-        return GeometryData(_frozen(arms), geometry, _frozen(fmax))
+        return GeometryData(frozen_array(arms), geometry, frozen_array(fmax))
     from .arms import read_arms_csv, read_opensim_arms
 
     if spec.kind == "table":
         path = spec.base / spec.table
         arms = read_arms_csv(path, n)
         _check_arms(arms, path.name, "model.moment_arms.table")
-        return GeometryData(_frozen(arms), Geometry("table", str(path), warnings=arms_warnings(arms)))
+        return GeometryData(frozen_array(arms), Geometry("table", str(path), warnings=arms_warnings(arms)))
     assert spec.files is not None and spec.muscles is not None
     files = {j: spec.base / f for j, f in spec.files.items()}
     arms = read_opensim_arms(files, spec.muscles, n, times)
     _check_arms(arms, ", ".join(files[j].name for j in JOINTS), "model.moment_arms.opensim")
     source = "OpenSim MuscleAnalysis " + ", ".join(str(files[j]) for j in JOINTS)
-    return GeometryData(_frozen(arms), Geometry("opensim", source, warnings=arms_warnings(arms)))
+    return GeometryData(frozen_array(arms), Geometry("opensim", source, warnings=arms_warnings(arms)))
 
 
 def _check_arms(arms: np.ndarray, where: str, key: str) -> None:
     fault = arms_problem(arms)
     if fault:
         raise GeometryError(f"{where}: {fault}", key)
-
-
-def _frozen(a) -> np.ndarray:
-    a = np.array(a, dtype=float)
-    a.setflags(write=False)
-    return a
 
 
 def arm_problem(values, sign_hint: str = "") -> str | None:

@@ -45,7 +45,7 @@ from ..formulation.polish import PostureBlock, polish
 from ..formulation.relaxation import polish_from_relaxation
 from ..model.extensor import equilibrium_matrix, lifted_matrices
 from ..model.geometry import posture_arms
-from ..model.muscle import invert_force, local_inversion, max_force_ratio
+from ..model.muscle import STEP_CAPACITY_MARGIN, invert_force, local_inversion, max_force_ratio
 from ..model.params import BETA_COLUMNS
 from .base import AlternatingOptions, RawSolution, progress
 from .workspace import Workspace
@@ -306,7 +306,7 @@ class _Alternation:
         self.AF, self.Aw = lifted_matrices(arms, params)  # N·m per N
         self.block = PostureBlock(self.AF, self.Aw, mext)
         self.bmax_all = np.broadcast_to(params.beta_max, (n, 4))
-        self.cap = max_force_ratio(params) * (1 - 1e-9)
+        self.cap = max_force_ratio(params) * (1 - STEP_CAPACITY_MARGIN)
         self.AFd_all = self.AF * params.fmax  # per unit force ratio
         self.Awd_all = self.Aw * params.fmax[BETA_COLUMNS]
         # Per-posture scales: force ratios of the least-norm balance at mid-box β, and the

@@ -24,6 +24,7 @@ import time
 
 import numpy as np
 
+from ..formulation import feasibility
 from ..formulation.feasibility import negligible_load, negligible_load_message
 from ..formulation.polish import PostureBlock
 from ..formulation.relaxation import polish_from_relaxation
@@ -36,8 +37,6 @@ from .workspace import Workspace
 
 #: Force ratios per muscle at which φ is sampled for the LP (the polish does the rest).
 LP_SAMPLES = 17
-#: Postures per LP at most.
-LP_CHUNK = 512
 
 
 def _lp_failure(empty: bool, highs_message: str) -> str:
@@ -74,9 +73,9 @@ def solve_lifted(theta, mext, params: Parameters, options: Options, workspace: W
     lam = np.where(zero_load[:, None], 0.0, np.full((n, 3), np.nan))
     activation, strain = np.full((n, 6), np.nan), np.full((n, 6), np.nan)
     inverted = np.zeros(n, dtype=bool)  # by the polish, exactly, at the returned forces
-    # One LP per chunk: its size, and HiGHS's memory, stay bounded for any number of
-    # postures (the chunks follow from the postures alone).
-    for part in np.array_split(todo, -(-todo.size // LP_CHUNK)) if todo.size else []:
+    # One LP per chunk (the chunks follow from the postures alone).
+    chunk = feasibility.LP_CHUNK
+    for part in np.array_split(todo, -(-todo.size // chunk)) if todo.size else []:
         rl, pr = polish_from_relaxation(PostureBlock(AF[part], Aw[part], mext[part]), params, K=LP_SAMPLES,
                                         timings=timings, lp_options=lp_options)
         for k in np.flatnonzero(~rl.feasible):

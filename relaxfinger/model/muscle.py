@@ -288,6 +288,18 @@ class HillInversion:
     feasible: np.ndarray
 
 
+#: How far below a muscle's capacity (relative) the active-set polish holds a force at
+#: its upper bound: a hair, since φ' is infinite at the capacity itself; its KKT check
+#: (:func:`~relaxfinger.formulation.polish.kkt_violation`) admits the same hair above it.
+POLISH_CAPACITY_MARGIN = 1e-12
+#: How far below capacity (relative) the alternation's force steps stop: further in than
+#: :data:`POLISH_CAPACITY_MARGIN`, so that every iterate of the alternation lies within the
+#: polish's bounds, and the polish, whose inversion is exact, takes a force there to
+#: its bound (the local inversion of the steps runs past a = 1 this close to capacity:
+#: :func:`local_inversion`).
+STEP_CAPACITY_MARGIN = 1e-9
+
+
 def max_force_ratio(params: Parameters = DEFAULT, grid: int = 4001) -> np.ndarray:
     """Largest force ratio each muscle can make, max over |ε| ≤ ε_max of f(ε) + fp(ε)
     (about 1.25 for ia = 1, reached by passive stretch at ε = ε_max). Shape (6,).

@@ -276,7 +276,9 @@ MOMENT_ARM_MIN_M = 1e-4
 _T = TypeVar("_T")
 
 
-def _frozen(values) -> np.ndarray:
+def frozen_array(values) -> np.ndarray:
+    """``values`` as a new read-only float array (a parameter's or a geometry's, shared
+    by every solve that reads it, must not change under them)."""
     a = np.array(values, dtype=float)
     a.setflags(write=False)
     return a
@@ -290,13 +292,13 @@ class Parameters:
     field holds the same values (arrays element by element), and equal ones hash alike."""
 
     #: Maximum isometric force Fmax per muscle, N.
-    fmax: np.ndarray = field(default_factory=lambda: _frozen([184.5, 189.0, 9.0, 126.0, 99.0, 76.5]))
+    fmax: np.ndarray = field(default_factory=lambda: frozen_array([184.5, 189.0, 9.0, 126.0, 99.0, 76.5]))
     #: Optimal fibre length l0 per muscle, m (only converts strain to length change).
-    l0: np.ndarray = field(default_factory=lambda: _frozen([66e-3, 70e-3, 60e-3, 25e-3, 25e-3, 60e-3]))
+    l0: np.ndarray = field(default_factory=lambda: frozen_array([66e-3, 70e-3, 60e-3, 25e-3, 25e-3, 60e-3]))
     #: Index of architecture ia (fibre / muscle length) per muscle, in (0, 1].
-    ia: np.ndarray = field(default_factory=lambda: _frozen([0.33, 0.38, 0.90, 0.40, 0.40, 0.50]))
+    ia: np.ndarray = field(default_factory=lambda: frozen_array([0.33, 0.38, 0.90, 0.40, 0.40, 0.50]))
     #: Manal-Buchanan shape factor A per muscle, in [0, 0.12].
-    shape_A: np.ndarray = field(default_factory=lambda: _frozen([0.1, 0.015, 0.004, 0.002, 0.01, 0.0058]))
+    shape_A: np.ndarray = field(default_factory=lambda: frozen_array([0.1, 0.015, 0.004, 0.002, 0.01, 0.0058]))
     #: The 13 moment arms, by name.
     moment_arms: Mapping[str, MomentArm] = field(default_factory=lambda: MappingProxyType(dict(_DEFAULT_MOMENT_ARMS)))
     #: Passive force fp(eps) = b1 (exp(b2 eps) - 1), in units of Fmax.
@@ -307,13 +309,13 @@ class Parameters:
     #: TE = 0.992 RB + 0.995 UB.
     band_fractions: tuple[float, float] = (0.992, 0.995)
     #: Upper bounds of beta, in BETA_MUSCLES order (EDC, LU, RI, UI).
-    beta_max: np.ndarray = field(default_factory=lambda: _frozen([0.5, 1.0, 1.0, 1.0]))
+    beta_max: np.ndarray = field(default_factory=lambda: frozen_array([0.5, 1.0, 1.0, 1.0]))
     #: Phalanx lengths P1, P2, P3 (P3 from DIP to tip), m.
-    segment_length: np.ndarray = field(default_factory=lambda: _frozen([47.0e-3, 28.8e-3, 21.0e-3]))
+    segment_length: np.ndarray = field(default_factory=lambda: frozen_array([47.0e-3, 28.8e-3, 21.0e-3]))
     #: Phalanx masses, kg.
-    segment_mass: np.ndarray = field(default_factory=lambda: _frozen([12e-3, 6e-3, 4e-3]))
+    segment_mass: np.ndarray = field(default_factory=lambda: frozen_array([12e-3, 6e-3, 4e-3]))
     #: Centre of mass of each phalanx as a fraction of its length from the proximal joint.
-    com_fraction: np.ndarray = field(default_factory=lambda: _frozen([0.45, 0.45, 0.45]))
+    com_fraction: np.ndarray = field(default_factory=lambda: frozen_array([0.45, 0.45, 0.45]))
     #: Gravitational acceleration, m/s^2.
     gravity: float = 9.80665
     #: Twitch time-to-peak T of the EMG-to-neural-activation filter, s.
@@ -496,7 +498,7 @@ def _named_values(key: str, value: Any, current: np.ndarray, names: tuple[str, .
         if name not in names:
             raise KeyError(f"{key}.{name}: unknown name; {one_of(name, names)}")
         arr[names.index(name)] = _number(f"{key}.{name}", v)
-    return _frozen(arr)
+    return frozen_array(arr)
 
 
 def _moment_arm(name: str, spec: Any, current: MomentArm) -> MomentArm:

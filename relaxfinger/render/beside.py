@@ -25,7 +25,6 @@ from .charts import (
     GAP_FLOOR,
     NO_ANSWER,
     bars,
-    figure_lines,
     log_axis,
     log_bars,
     mark_no_answer,
@@ -36,7 +35,7 @@ from .charts import (
     target_line,
     x_axis,
 )
-from .common import Section, fmt, markdown_table
+from .common import Section, figure_caption, fmt, markdown_table
 from .style import FULL_WIDTH, MUSCLE_STYLE, figure_style, posture_layout, readable_axis
 
 __all__ = ["Beside", "same_postures", "beside_figures", "beside_section", "largest_differences"]
@@ -287,8 +286,8 @@ def beside_section(problem, result, beside: Beside, files: Mapping[str, Mapping[
         "",
     ] + markdown_table(["muscle", f"Fmax (N), {problem.name}", f"Fmax (N), {other.name}"], fmax) + [""]
     captions = _captions(problem, result, beside)
-    lines += figure_lines(number, "moment arms", files["beside_arms"], captions[0]) + [""]
-    lines += figure_lines(number + 1, "muscles beside", files["beside_muscles"], captions[1]) + [""]
+    lines += figure_caption(number, files["beside_arms"], captions[0], alt="moment arms") + [""]
+    lines += figure_caption(number + 1, files["beside_muscles"], captions[1], alt="muscles beside") + [""]
     lines += ["Where they differ most (over the postures where both have an answer):", ""]
     rows = [(name, fmt(d), "–" if p < 0 or d == 0 else str(p), fmt(a), fmt(b))
             for name, d, p, a, b in largest_differences(result, res_b)]

@@ -18,7 +18,7 @@ from .common import fmt
 
 __all__ = ["NO_ANSWER", "SILENT_RATIO", "GAP_FLOOR", "silent_muscles", "silent_label", "series", "mark_no_answer",
            "x_axis", "line_label", "log_axis", "target_line", "bars", "log_bars", "no_answer_text", "plain_ticks",
-           "figure_lines", "legend"]
+           "legend"]
 
 #: How a figure marks a posture without an answer: a cross at the foot of the panel
 #: (no muscle has the marker "x"), where the lines have a gap.
@@ -229,10 +229,3 @@ def legend(ax, extra: Sequence[tuple[Mapping[str, Any], str]] = (), ncol: int = 
     drawn = ax.legend(h, t, ncol=ncol, loc="upper center", bbox_to_anchor=(0.5, 1.0), bbox_transform=fig.transFigure,
                       frameon=False)
     drawn.set_in_layout(False)
-
-
-def figure_lines(number: int, key: str, files: Mapping[str, str], caption: str) -> list[str]:
-    """The Markdown of a figure: the PNG, and under it its caption (``Figure N.``) with
-    links to the vector graphics (SVG, PDF) for print."""
-    return [f"![{key}]({files['png']})",
-            f"*Figure {number}. {caption}* Vector graphics: [SVG]({files['svg']}), [PDF]({files['pdf']})."]

@@ -35,10 +35,11 @@ def fmt(v, digits: int | None = 4, missing: str = DASH) -> str:
 Section = tuple[str, list[str]]
 
 
-def figure_caption(number: int, files: Mapping[str, str], text: str) -> list[str]:
-    """The Markdown lines of a figure of the comparison's and the sweep's folders: the
-    PNG, then its caption (``Figure N.``) with the vector graphics (SVG, PDF) for print."""
-    return [f"![Figure {number}]({files['png']})", "",
+def figure_caption(number: int, files: Mapping[str, str], text: str, alt: str | None = None) -> list[str]:
+    """The Markdown lines of a figure: the PNG (``alt`` its alternative text, by default
+    "Figure N"), then its caption (``Figure N.``) with the vector graphics (SVG, PDF) for
+    print."""
+    return [f"![{alt or f'Figure {number}'}]({files['png']})",
             f"*Figure {number}. {text}* Vector graphics: [SVG]({files['svg']}), [PDF]({files['pdf']})."]
 
 

@@ -14,9 +14,9 @@ from pathlib import Path
 import numpy as np
 
 from ..io.problem import load_problem
-from ..results import json_text, numerics
+from ..results import format_number, json_text, numerics
 from ..studies.compare import AT_OPTIMUM, COLUMNS, SHIFT_S, Comparison, problem_labels
-from .common import figure_caption, fmt, html_page, manifest_versions, markdown, markdown_table, staged_folder
+from .common import figure_caption, html_page, manifest_versions, markdown, markdown_table, staged_folder
 from .style import FULL_WIDTH, MUSCLE_STYLE, figure_style, save_figure
 
 #: Relative gaps smaller than this are rounding of the two costs (printed as 0).
@@ -25,9 +25,8 @@ GAP_ROUNDING = 1e-12
 _TITLE = "relaxfinger comparison"
 
 
-def _number(v, digits: int = 10) -> str:
-    """A number of ``runs.csv`` and of the configurations' table: empty when missing."""
-    return fmt(v, digits, missing="")
+#: Significant digits of the costs in ``runs.csv``.
+DIGITS = 10
 
 
 def _rounded_gap(g: float) -> float:
@@ -43,9 +42,10 @@ def rows_csv(rows) -> str:
     w.writerow(COLUMNS)
     for r in rows:
         w.writerow([r["problem"], r["posture"], r["method"], r["qp_solver"], r["tolerance"], r["start"], r["status"],
-                    int(r["success"]), int(r["at_optimum"]), _number(r["cost"]), _number(r["reference_cost"]),
-                    _number(_rounded_gap(r["gap"]), 3), _number(r["equilibrium_Nm"], 3), _number(r["hill_N"], 3),
-                    r["iterations"], _number(r["time_s"], 4)])
+                    int(r["success"]), int(r["at_optimum"]), format_number(r["cost"], DIGITS),
+                    format_number(r["reference_cost"], DIGITS), format_number(_rounded_gap(r["gap"]), 3),
+                    format_number(r["equilibrium_Nm"], 3), format_number(r["hill_N"], 3), r["iterations"],
+                    format_number(r["time_s"], 4)])
     return buf.getvalue()
 
 
@@ -204,8 +204,8 @@ def _sections(comparison: Comparison, files: dict) -> list[tuple[str, list[str]]
     problems = [load_problem(p) for p in comparison.problem_paths]
     labels = problem_labels(comparison.problem_paths, [p.name for p in problems])
     rows = [(label, s["postures"], f"{100 * s['success_rate']:.1f} %", f"{100 * s['at_optimum_rate']:.1f} %",
-             _number(s["median_gap"], 2), _number(s["max_gap"], 2), _number(s["max_equilibrium_Nm"], 2),
-             _number(s["max_hill_N"], 2), f"{s['sgm_time_ms']:.3f}", f"{s['mean_iterations']:.1f}")
+             *(format_number(s[k], 2) for k in ("median_gap", "max_gap", "max_equilibrium_Nm", "max_hill_N")),
+             f"{s['sgm_time_ms']:.3f}", f"{s['mean_iterations']:.1f}")
             for label, s in comparison.summary.items()]
     return [
         ("Problems", [f"- `{label}`: {p.n} postures — {p.description}"

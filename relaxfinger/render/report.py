@@ -38,7 +38,6 @@ from .charts import (
     GAP_FLOOR,
     NO_ANSWER,
     bars,
-    figure_lines,
     legend,
     log_axis,
     log_bars,
@@ -51,7 +50,7 @@ from .charts import (
     target_line,
     x_axis,
 )
-from .common import fmt, html_page, manifest_versions, markdown, markdown_table, staged_folder
+from .common import figure_caption, fmt, html_page, manifest_versions, markdown, markdown_table, staged_folder
 from .style import (
     COLORS,
     FULL_WIDTH,
@@ -409,10 +408,10 @@ def _sections(problem, result, doc: dict, files, emg=None, beside: Beside | None
         view.layout, f"Muscles against {'time' if problem.times is not None else 'posture'}")
     intro = [f"Against {axis}."] if view.layout != "single" else []
     s.append((title, intro + ([""] + gaps_note if gaps_note else []) + [""]
-              + figure_lines(1, "muscles", files["muscles"], _muscles_caption(problem, view))))
-    s.append(("Extensor mechanism: β", figure_lines(2, "beta", files["beta"], _beta_caption(result, view, axis))))
-    s.append(("Cost, proven lower bound and residuals", figure_lines(
-        3, "certificate", files["certificate"], _certificate_caption(problem, result, view, axis))))
+              + figure_caption(1, files["muscles"], _muscles_caption(problem, view), alt="muscles")))
+    s.append(("Extensor mechanism: β", figure_caption(2, files["beta"], _beta_caption(result, view, axis), alt="beta")))
+    s.append(("Cost, proven lower bound and residuals", figure_caption(
+        3, files["certificate"], _certificate_caption(problem, result, view, axis), alt="certificate")))
     s.append(("Solver statistics", _statistics_lines(doc)))
     if problem.n == 1:
         q = doc["postures"][0]
@@ -432,7 +431,7 @@ def _sections(problem, result, doc: dict, files, emg=None, beside: Beside | None
             f"Neural activations of the model and of {label}, each normalised to its maximum over the "
             f"{len(emg.postures)} recorded postures; the sEMG went through the processing chain and "
             "the Eq. 10 filter (docs/model.md §7) and was averaged over each posture's samples.", ""]
-            + figure_lines(number, "emg", files["emg"], _emg_caption(emg, label, axis)) + [""]
+            + figure_caption(number, files["emg"], _emg_caption(emg, label, axis), alt="emg") + [""]
             + markdown_table(["muscle", "Pearson r", "RMSE"], rows)))
         number += 1
     if beside is not None:

@@ -22,18 +22,14 @@ from pathlib import Path
 import numpy as np
 
 from ..model.params import MUSCLES
-from ..results import json_text
+from ..results import format_number, json_text
 from ..studies.sweep import PERCENTILES, QUANTITIES, SweepTable, output_names, percentile_bands
+from .charts import plain_ticks
 from .common import figure_caption, fmt, html_page, markdown, markdown_table, staged_folder
 from .report import manifest
 from .style import FULL_WIDTH, MUSCLE_STYLE, figure_style, posture_layout, readable_axis, save_figure
 
 _LABELS = {"force_N": "force (N)", "activation": "activation a", "neural_activation": "neural activation u"}
-
-
-def _num(v) -> str:
-    """A number as Python writes it back exactly (repr); empty for NaN or None."""
-    return fmt(v, None, missing="")
 
 
 def samples_csv(table: SweepTable) -> str:
@@ -44,13 +40,13 @@ def samples_csv(table: SweepTable) -> str:
     values = [f"{q}.{m}" for q in QUANTITIES for m in MUSCLES]
     w.writerow(["sample", "posture", *table.parameters, "status", "cost", "gap", *values])
     for s, index in enumerate(table.index):
-        factors = [_num(f) for f in table.factors[s]]
+        factors = [format_number(f) for f in table.factors[s]]
         for k in range(table.status.shape[1]):
             numbers = [table.cost[s, k], table.gap[s, k], *(table.values[q][s, k, i] for q in QUANTITIES
                                                            for i in range(len(MUSCLES)))]
             if table.status[s, k] != "optimal":  # not an answer: nothing to average by mistake
                 numbers = [None] * len(numbers)
-            w.writerow([int(index), k, *factors, table.status[s, k], *(_num(v) for v in numbers)])
+            w.writerow([int(index), k, *factors, table.status[s, k], *(format_number(v) for v in numbers)])
     return buf.getvalue()
 
 
@@ -62,7 +58,7 @@ def bands_csv(bands: dict[str, np.ndarray], count: np.ndarray) -> str:
     for k in range(count.size):
         for q, b in bands.items():
             for i, m in enumerate(MUSCLES):
-                w.writerow([k, q, m, int(count[k]), *(_num(v) for v in b[:, k, i])])
+                w.writerow([k, q, m, int(count[k]), *(format_number(v) for v in b[:, k, i])])
     return buf.getvalue()
 
 
@@ -122,7 +118,7 @@ def sensitivity_csv(rows) -> str:
     w = csv.writer(buf, lineterminator="\n")
     w.writerow(["parameter", "output", "rho_mean_over_postures", "rho_largest_at_a_posture", "posture"])
     for name, out, rho, rho_k, at in rows:
-        w.writerow([name, out, _num(rho), _num(rho_k), "" if at is None else at])
+        w.writerow([name, out, format_number(rho), format_number(rho_k), "" if at is None else at])
     return buf.getvalue()
 
 
@@ -137,14 +133,6 @@ def significance(samples: int) -> float:
 
 #: The outputs' short names in the sensitivity figure (the caption spells them out).
 _SHORT = {"force_N": "F", "activation": "a", "neural_activation": "u"}
-
-
-def _plain_ticks(ax) -> None:
-    """Every tick label written out to three digits (1.5e-05, 0.02): no offset or
-    ×10ⁿ label at the axis' end, which a reader would have to combine with the ticks."""
-    from matplotlib.ticker import FuncFormatter
-
-    ax.yaxis.set_major_formatter(FuncFormatter(lambda v, _: f"{v:.3g}".replace("e-0", "e-").replace("e+0", "e+")))
 
 
 def _band_lines(ax, x, b, style, nominal) -> None:
@@ -208,7 +196,6 @@ def _bands_figure(problem, table: SweepTable, bands: dict, nominal):
             nom = nominal_values[q][:, c] if q in nominal_values else None
             (_band_lines if layout == "trajectory" else _band_glyphs)(ax, x, b, MUSCLE_STYLE[m], nom)
             readable_axis(ax, np.concatenate([b.ravel(), [] if nom is None else nom]))
-            _plain_ticks(ax)
             if per.any() and n > 1:
                 # A tick at the foot where samples have no answer: the band there rests on
                 # fewer samples (conditional on feasibility).
@@ -229,6 +216,7 @@ def _bands_figure(problem, table: SweepTable, bands: dict, nominal):
             axes[0, 0].set_xlim(-0.5, n - 0.5)
         for ax in axes[-1]:
             ax.set_xlabel("posture")
+    plain_ticks(fig)
     _bands_legend(fig, layout, bool(per.any()) and n > 1)
     return fig
 
