@@ -46,6 +46,7 @@ from .methods.workspace import Workspace
 from .model.activation import neural_from_activation
 from .model.extensor import lifted_matrices
 from .model.params import BETA_INDEX, nearest, one_of
+from .model.point import MusclePoint
 from .model.problem import Problem
 from .results import STATUSES, Diagnosis, PostureColumns, Postures, SolveResult, Status, length_change_m
 
@@ -310,18 +311,17 @@ def assemble(problem: Problem, method: str, options: Options, raw: RawSolution, 
 CERTIFY_BLOCK = 1_000
 
 
-def _lower_bounds(problem: Problem, arms, point, ok, raw: RawSolution) -> LowerBounds:
-    """The certificate of the answers ``ok`` (relaxfinger.certificate.certify),
-    ``CERTIFY_BLOCK`` postures at a time; ``point`` is (F, a, ε, β)."""
+def _lower_bounds(problem: Problem, arms, point: MusclePoint, ok, raw: RawSolution) -> LowerBounds:
+    """The certificate of the answers ``ok`` at ``point`` (relaxfinger.certificate.certify),
+    ``CERTIFY_BLOCK`` postures at a time."""
     n = problem.n
-    F, a, e, beta = point
     lam = raw.lam if raw.lam is not None else np.full((n, 3), np.nan)
 
     def run(b0: int, b1: int) -> tuple[int, LowerBounds]:
         b = slice(b0, b1)
         AF, Aw = lifted_matrices(arms[b], problem.params)
         return b0, certify_answer(problem.theta[b], problem.mext[b], AF, Aw, problem.params,
-                                  CheckedAnswer(F[b], a[b], e[b], beta[b], ok[b], lam=lam[b]), arms=arms[b])
+                                  CheckedAnswer(point.rows(b), ok[b], lam=lam[b]), arms=arms[b])
 
     def fail(k: int, exc: Exception) -> tuple[int, LowerBounds]:
         return k, LowerBounds(lower=np.full(1, np.nan), stage=[None], nodes=np.zeros(1, dtype=np.int64),
@@ -360,15 +360,12 @@ def _no_answer(k: int, diagnosis: dict | None, res, message: str) -> tuple[int, 
 
 @dataclasses.dataclass
 class _Checked:
-    """A chunk's answers after the checks and the certificate: the point (force N,
-    activation, strain, β), the checks' residuals and verdict, the lower bounds (NaN
-    where none), the certificate's record (None where it did not run) and the method's
-    own cost of the postures whose answer the certificate's cheaper point replaced."""
+    """A chunk's answers after the checks and the certificate: the point, the checks'
+    residuals and verdict, the lower bounds (NaN where none), the certificate's record
+    (None where it did not run) and the method's own cost of the postures whose answer
+    the certificate's cheaper point replaced."""
 
-    F: np.ndarray
-    a: np.ndarray
-    e: np.ndarray
-    beta: np.ndarray
+    point: MusclePoint
     res: Any
     ok: np.ndarray
     lower: np.ndarray
@@ -381,21 +378,18 @@ def _check_and_certify(problem: Problem, arms: np.ndarray, method: str, raw: Raw
     A cheaper point the certificate finds replaces the answer of a method that adopts
     it (:attr:`~relaxfinger.methods.Method.adopts_better`); a baseline keeps its own
     answer and its own gap."""
-    F, a, e, beta = onto_bounds(raw.force, raw.activation, raw.strain, raw.beta, problem.params)
-    res = residuals(problem.theta, problem.mext, F, a, e, beta, problem.params, arms)
-    out = _Checked(F, a, e, beta, res, res.passed(), np.full(problem.n, np.nan))
+    point = onto_bounds(raw.point, problem.params)
+    res = residuals(problem.theta, problem.mext, point, problem.params, arms)
+    out = _Checked(point, res, res.passed(), np.full(problem.n, np.nan))
     if not (out.ok.any() and certify):
         return out
-    out.bounds = _lower_bounds(problem, arms, (F, a, e, beta), out.ok, raw)
+    out.bounds = _lower_bounds(problem, arms, point, out.ok, raw)
     out.lower = out.bounds.lower
     if METHODS[method].adopts_better and out.bounds.better:
-        F, a, e, beta = F.copy(), a.copy(), e.copy(), beta.copy()
-        old_cost = paper_cost(F, a, e, problem.params)
-        for p, (Fp, ap, ep, bp) in out.bounds.better.items():
-            out.method_cost[p] = float(old_cost[p])
-            F[p], a[p], e[p], beta[p] = Fp, ap, ep, bp
-        out.F, out.a, out.e, out.beta = F, a, e, beta
-        out.res = residuals(problem.theta, problem.mext, F, a, e, beta, problem.params, arms)
+        old_cost = paper_cost(point.force, point.activation, point.strain, problem.params)
+        out.method_cost = {p: float(old_cost[p]) for p in out.bounds.better}
+        out.point = point.replaced(out.bounds.better)
+        out.res = residuals(problem.theta, problem.mext, out.point, problem.params, arms)
         out.ok = out.res.passed()
     return out
 
@@ -443,13 +437,14 @@ def assemble_chunk(problem: Problem, method: str, options: Options, raw: RawSolu
     t_cert = time.perf_counter()
     c = _check_and_certify(problem, arms, method, raw, certify)
     ok, res = c.ok, c.res
-    cost = paper_cost(c.F, c.a, c.e, params)
+    point = c.point
+    cost = paper_cost(point.force, point.activation, point.strain, params)
     with np.errstate(invalid="ignore"):
-        u = neural_from_activation(np.clip(np.nan_to_num(c.a), 0.0, 1.0), params.shape_A)
+        u = neural_from_activation(np.clip(np.nan_to_num(point.activation), 0.0, 1.0), params.shape_A)
     # β of a muscle without force is not identified by the answer.
-    identified = c.F[:, list(BETA_INDEX)] > 1e-9 * params.fmax[list(BETA_INDEX)]
+    identified = point.force[:, list(BETA_INDEX)] > 1e-9 * params.fmax[list(BETA_INDEX)]
     # Where the answer is optimal, how far each β can move without changing it.
-    intervals = _beta_intervals(problem, c.F, ok, arms)
+    intervals = _beta_intervals(problem, point.force, ok, arms)
     certificate_time = time.perf_counter() - t_cert
     status = np.zeros(n, dtype=np.int8)
     messages = list(raw.messages) if raw.messages else [""] * n
@@ -460,8 +455,9 @@ def assemble_chunk(problem: Problem, method: str, options: Options, raw: RawSolu
         messages[k] = diagnoses[k].message
     columns = PostureColumns(
         start=start, angles_rad=problem.theta, mext_Nm=problem.mext, moment_arms_m=arms,
-        force_N=c.F, activation=c.a, strain=c.e, length_change_m=length_change_m(c.e, params), neural_activation=u,
-        beta=np.where(identified, c.beta, np.nan), cost=cost,
+        force_N=point.force, activation=point.activation, strain=point.strain,
+        length_change_m=length_change_m(point.strain, params), neural_activation=u,
+        beta=np.where(identified, point.beta, np.nan), cost=cost,
         residuals={"equilibrium_Nm": np.asarray(res.equilibrium_Nm, dtype=float),
                    "hill_N": np.asarray(res.hill_N, dtype=float), "bounds": np.asarray(res.bounds, dtype=float)},
         iterations=np.asarray(raw.iterations, dtype=np.int64),

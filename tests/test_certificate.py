@@ -21,6 +21,7 @@ from relaxfinger.model.extensor import lifted_matrices
 from relaxfinger.model.geometry import moment_arms
 from relaxfinger.model.muscle import max_force_ratio
 from relaxfinger.model.params import DEFAULT
+from relaxfinger.model.point import MusclePoint
 from relaxfinger.pipeline import solve
 
 # Numbers that could depend on the CPU, BLAS or thread count: CI runs these again as another machine.
@@ -164,7 +165,7 @@ def test_an_accepted_point_that_spends_the_tolerances_stays_above_the_bound(name
     f, fp = active_force_length(e, params.ia), passive_force_length(e, params.passive_b1, params.passive_b2)
     a2 = (F2 / params.fmax - fp - 0.999 * hill_tolerance(params) / params.fmax) / f
     a2 = np.where(F2 > 0, np.clip(a2, 0.0, 1.0), a)  # a silent muscle keeps its activation
-    res = residuals(problem.theta, problem.mext, F2, a2, e, beta, params)
+    res = residuals(problem.theta, problem.mext, MusclePoint(F2, a2, e, beta), params)
     assert res.passed().all()
     cost, spent = np.array([p.cost for p in ps]), paper_cost(F2, a2, e, params)
     assert np.all((cost - spent) / cost > 1e-9)           # cheaper than the answer by far more than rounding
@@ -307,10 +308,10 @@ def _multistart_points(problem, k, starts: int, seed: int):
             if not np.all(np.isfinite(z)):
                 continue
             # As the pipeline does: a coordinate a hair outside its bound is moved onto it.
-            F, act, eps, beta = onto_bounds(hill_force(z[None, 6:12], z[None, :6]), z[None, 6:12], z[None, :6],
-                                            z[None, 12:], DEFAULT)
-            if residuals(problem.theta[k:k + 1], problem.mext[k:k + 1], F, act, eps, beta, DEFAULT).passed()[0]:
-                costs.append(float(paper_cost(F, act, eps, DEFAULT)[0]))
+            p = onto_bounds(MusclePoint(hill_force(z[None, 6:12], z[None, :6]), z[None, 6:12], z[None, :6],
+                                        z[None, 12:]), DEFAULT)
+            if residuals(problem.theta[k:k + 1], problem.mext[k:k + 1], p, DEFAULT).passed()[0]:
+                costs.append(float(paper_cost(p.force, p.activation, p.strain, DEFAULT)[0]))
     return costs
 
 
@@ -395,7 +396,7 @@ def test_certificate_reports_the_lp_failure_as_the_reason_for_its_gap():
 
     problem, AF, Aw, optimum, F, act, eps, beta, lam = _table2_poor_local_optimum()
     cert = certify(problem.theta, problem.mext, AF, Aw, DEFAULT,
-                   CheckedAnswer(F[None], act[None], eps[None], beta[None], np.array([True])),
+                   CheckedAnswer(MusclePoint(F[None], act[None], eps[None], beta[None]), np.array([True])),
                    SearchLimits(max_nodes=8, lp_options={"maxiter": 1}))
     assert cert.lower[0] <= optimum * (1 + 1e-12)
     if cert.stage[0] is None:

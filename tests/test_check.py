@@ -13,6 +13,7 @@ from relaxfinger.certificate.check import residuals
 from relaxfinger.io.problem import load_problem, problem_from_arrays
 from relaxfinger.model.muscle import active_force_length, passive_force_length
 from relaxfinger.model.params import DEFAULT
+from relaxfinger.model.point import MusclePoint
 from relaxfinger.pipeline import solve
 
 # Numbers that could depend on the CPU, BLAS or thread count: CI runs these again as another machine.
@@ -54,7 +55,7 @@ def test_equilibrium_check_is_relative_to_the_load(answers, name, delta, passes)
     problem, posture = answers[name]
     assert posture.status == "optimal"
     F, a, eps, beta = _scaled_point(posture, delta)
-    res = residuals(problem.theta, problem.mext, F, a, eps, beta, DEFAULT)
+    res = residuals(problem.theta, problem.mext, MusclePoint(F, a, eps, beta), DEFAULT)
     load = np.abs(problem.mext[0]).max()
     assert res.equilibrium_Nm[0] == pytest.approx(abs(delta) * load, rel=1e-3, abs=1e-15 * load)
     assert res.hill_N[0] <= 1e-12 and res.bounds[0] == 0.0

@@ -32,18 +32,20 @@ from ..formulation.polish import PostureBlock, polish
 from ..formulation.relaxation import SAMPLES, default_samples, relax
 from ..model.muscle import RATIO_LIMIT, hill_force, invert_force
 from ..model.params import BETA_COLUMNS
+from ..model.point import MusclePoint
 from .bounds import acceptance_slack_at, dual_lower_bound, exact_dual_bound, quadratic_floor, stationarity_multipliers
 from .branch import GAP_TOLERANCE, MAX_NODES, KKTPoint, SearchLimits, branch_and_bound, root_boxes
 from .check import equilibrium_tolerance, hill_tolerance, onto_bounds, paper_cost, residuals
 
-__all__ = ["GAP_TOLERANCE", "MAX_NODES", "CheckedAnswer", "LowerBounds", "SearchLimits", "certify", "derive_once"]
+__all__ = ["GAP_TOLERANCE", "MAX_NODES", "CheckedAnswer", "LowerBounds", "Refined", "SearchLimits", "certify",
+           "derive_once"]
 
 
 @dataclass
 class LowerBounds:
     """Per posture (n,): ``lower`` the proven lower bound (NaN where not computed);
-    ``better`` a dict posture → (force N, activation, strain, β) of a point cheaper than
-    the answer that passed the checks; ``stage`` what closed the gap ("dual",
+    ``better`` a dict posture → :class:`~relaxfinger.model.point.MusclePoint` (one
+    posture's) of a point cheaper than the answer that passed the checks; ``stage`` what closed the gap ("dual",
     "refinement", "branch and bound") or None; ``nodes`` branch-and-bound nodes;
     ``reason`` why a gap above the tolerance remains, or None."""
 
@@ -55,16 +57,24 @@ class LowerBounds:
 
 
 @dataclass(frozen=True)
-class CheckedAnswer:
-    """A method's answer for n postures: ``force`` (n, 6) N, ``activation``, ``strain``
-    (n, 6), ``beta`` (n, 4); ``ok`` (n,) the postures whose answer passed the checks
-    (only those are certified); ``lam`` (n, 3), optional, the method's equilibrium
-    multipliers at its KKT points (NaN rows where it has none)."""
+class Refined:
+    """What the refinement reached at one posture: its ``point`` (which passed the
+    checks), its ``cost``, the ``bound`` its multipliers ``lam`` (3,) prove."""
 
-    force: np.ndarray
-    activation: np.ndarray
-    strain: np.ndarray
-    beta: np.ndarray
+    point: MusclePoint
+    cost: float
+    bound: float
+    lam: np.ndarray
+
+
+@dataclass(frozen=True)
+class CheckedAnswer:
+    """A method's answer for n postures: ``point`` its muscle point; ``ok`` (n,) the
+    postures whose answer passed the checks (only those are certified); ``lam`` (n, 3),
+    optional, the method's equilibrium multipliers at its KKT points (NaN rows where it
+    has none)."""
+
+    point: MusclePoint
     ok: np.ndarray
     lam: np.ndarray | None = None
 
@@ -126,12 +136,11 @@ def certify(theta, mext, AF, Aw, params, answer: CheckedAnswer, limits: SearchLi
     ``AF``, ``Aw`` were built from where the geometry is tabulated (None: the law), for
     the checks of the points the refinement finds."""
     limits = SearchLimits() if limits is None else limits
-    run = _Certification(theta, mext, AF, Aw, params, answer, limits)
-    run.arms = arms
-    idx = np.flatnonzero(answer.ok)
+    run = _Certification(theta, mext, AF, Aw, params, answer, limits, arms)
+    idx = run.idx
     if idx.size == 0:
         return run.result()
-    hard = run.dual_bounds(idx)
+    hard = run.open_postures()
     if hard.size:
         # The polish from the answer, for all of them at once.
         v, lam_v = run.bound_from_polish(idx[hard], run.x[hard], run.b[hard], run.e[hard])
@@ -153,18 +162,29 @@ def certify(theta, mext, AF, Aw, params, answer: CheckedAnswer, limits: SearchLi
 class _Certification:
     """One batch's certificate in the making: the postures, and per posture the best
     bound, multipliers and point found so far (``k`` indexes the certified postures
-    ``idx``, ``p = idx[k]`` the batch)."""
+    ``idx``, ``p = idx[k]`` the batch). Made with the dual bounds of every certified
+    posture (:meth:`_dual_bounds`); each later stage improves on them."""
 
-    def __init__(self, theta, mext, AF, Aw, params, answer: CheckedAnswer, limits: SearchLimits):
+    def __init__(self, theta, mext, AF, Aw, params, answer: CheckedAnswer, limits: SearchLimits, arms):
         self.theta, self.mext, self.AF, self.Aw, self.params = theta, mext, AF, Aw, params
-        self.answer, self.limits, self.tol = answer, limits, limits.rtol
-        n = answer.force.shape[0]
+        self.answer, self.limits, self.tol, self.arms = answer, limits, limits.rtol, arms
+        n = len(answer.point)
+        # The certified postures and their answer in force ratios (NaN strain and β at 0).
+        self.idx = idx = np.flatnonzero(answer.ok)
+        self.F = answer.point.force[idx]
+        self.x = self.F / params.fmax
+        self.b = np.nan_to_num(answer.point.beta[idx], nan=0.0)
+        self.e = np.nan_to_num(answer.point.strain[idx])
         self.lower = np.full(n, np.nan)
-        self.stage: list = [None] * n
         self.reason: list = [None] * n
         self.nodes = np.zeros(n, dtype=int)
-        self.better: dict = {}
-        self.arms = None
+        self.better: dict[int, MusclePoint] = {}
+        self.stage: list = ["dual" if k else None for k in np.isin(np.arange(n), idx)]
+        # The cost of the best point known and the multipliers of the best bound, per k.
+        self.best_cost, self.lam_best = np.zeros(0), np.zeros((0, 3))
+        if idx.size:
+            self.lower[idx], self.lam_best, cost = self._dual_bounds()
+            self.best_cost = cost.copy()
 
     def result(self) -> LowerBounds:
         return LowerBounds(self.lower, self.better, self.stage, self.nodes, self.reason)
@@ -207,22 +227,23 @@ class _Certification:
         # Not `not closed`: an undefined (NaN) gap is neither.
         return bool(_gap(self.best_cost[k], self.lower[self.idx[k]]) > self.tol)
 
-    def dual_bounds(self, idx):
-        """The exact dual bound at the KKT multipliers of the postures ``idx`` and, where
-        it leaves a gap, the quadratic floor bound at the answer's least-squares
-        multipliers; returns the k whose gap is still above the tolerance."""
+    def open_postures(self) -> np.ndarray:
+        """The k whose gap is still above the tolerance."""
+        return np.flatnonzero(_gap(self.best_cost, self.lower[self.idx]) > self.tol)
+
+    def _dual_bounds(self):
+        """The exact dual bound at the KKT multipliers of the certified postures and,
+        where it leaves a gap, the quadratic floor bound at the answer's least-squares
+        multipliers: (bound (m,), the KKT multipliers (m, 3), the answer's cost (m,)).
+        Reads the answer only."""
         AF, Aw, mext, params, answer = self.AF, self.Aw, self.mext, self.params, self.answer
-        self.idx = idx
-        self.F = F = answer.force[idx]
-        self.x = x = F / params.fmax
-        self.b = b = np.nan_to_num(answer.beta[idx], nan=0.0)
-        self.e = e = np.nan_to_num(answer.strain[idx])
+        idx, F, x, b, e = self.idx, self.F, self.x, self.b, self.e
         lam_kkt = np.full((idx.size, 3), np.nan) if answer.lam is None else np.array(answer.lam, dtype=float)[idx]
         need = ~np.all(np.isfinite(lam_kkt), axis=1)
         if need.any():
             block = PostureBlock(AF[idx[need]], Aw[idx[need]], mext[idx[need]])
             lam_kkt[need] = polish(block, params, x[need], b[need], e[need], max_iterations=25).lam
-        cost = paper_cost(F, answer.activation[idx], answer.strain[idx], params)
+        cost = paper_cost(F, answer.point.activation[idx], answer.point.strain[idx], params)
         lb = exact_dual_bound(AF[idx], Aw[idx], mext[idx], params, lam_kkt, eps_hint=e, cost_bound=cost)[0]
         # The dual bound at λ = 0 is 0 exactly (every cost is a sum of squares): it
         # closes the gap of a zero-force answer to a load below the checks' resolution.
@@ -232,39 +253,34 @@ class _Certification:
         rest = np.flatnonzero(_gap(cost, lb) > self.tol)
         if rest.size:
             sub = idx[rest]
-            lam_ls = stationarity_multipliers(AF[sub], Aw[sub], params, F[rest], answer.beta[sub],
+            lam_ls = stationarity_multipliers(AF[sub], Aw[sub], params, F[rest], answer.point.beta[sub],
                                               invert_force(x[rest], params).dphi)
             lb[rest] = np.fmax(lb[rest], dual_lower_bound(AF[sub], Aw[sub], mext[sub], params, lam_ls,
                                                           cost_bound=cost[rest]))
-        self.best_cost = cost.copy()
-        self.lower[idx] = lb
-        self.stage = ["dual" if k else None for k in np.isin(np.arange(self.lower.size), idx)]
-        self.lam_best = lam_kkt.copy()
-        return np.flatnonzero(_gap(self.best_cost, lb) > self.tol)
+        return lb, lam_kkt.copy(), cost
 
-    def refine(self, p, act, eps, bet):
-        """SLSQP from (a, ε, β) at posture p: (F, a, ε, β, cost, bound, λ) of the point
-        it reaches if that passes the checks, else None."""
+    def refine(self, p, act, eps, bet) -> Refined | None:
+        """SLSQP from (a, ε, β) at posture p: what it reaches if that passes the checks,
+        else None."""
         from ..formulation.direct_nlp import PostureNLP  # the direct NLP, for the refinement only
         AF, Aw, mext, params, theta = self.AF, self.Aw, self.mext, self.params, self.theta
         nlp = PostureNLP(AF[p], Aw[p], mext[p], params)
         z, _ = nlp.solve(np.r_[np.nan_to_num(eps), np.nan_to_num(act), np.nan_to_num(bet)], 1e-14, 500)
         eps_r, act_r, beta_r = z[:6], z[6:12], z[12:]
-        F_r, act_r, eps_r, beta_r = onto_bounds(hill_force(act_r, eps_r, params), act_r, eps_r, beta_r, params)
+        point = onto_bounds(MusclePoint(hill_force(act_r, eps_r, params), act_r, eps_r, beta_r), params)
+        one = point.as_batch()
         arms = None if self.arms is None else self.arms[p:p + 1]
-        res = residuals(theta[p:p + 1], mext[p:p + 1], F_r[None], act_r[None], eps_r[None], beta_r[None], params,
-                        arms)
-        if not res.passed()[0]:
+        if not residuals(theta[p:p + 1], mext[p:p + 1], one, params, arms).passed()[0]:
             return None
-        c_r = float(paper_cost(F_r[None], act_r[None], eps_r[None], params)[0])
-        inv_r = invert_force(F_r[None] / params.fmax, params)
-        lam_r = stationarity_multipliers(AF[p:p + 1], Aw[p:p + 1], params, F_r[None], beta_r[None], inv_r.dphi)
+        c_r = float(paper_cost(one.force, one.activation, one.strain, params)[0])
+        inv_r = invert_force(one.force / params.fmax, params)
+        lam_r = stationarity_multipliers(AF[p:p + 1], Aw[p:p + 1], params, one.force, one.beta, inv_r.dphi)
         lb_r = float(exact_dual_bound(AF[p:p + 1], Aw[p:p + 1], mext[p:p + 1], params, lam_r,
-                                      eps_hint=eps_r[None], cost_bound=np.array([c_r]))[0][0])
-        lb_p, lam_p = self.bound_from_polish(p, F_r / params.fmax, beta_r, eps_r)
+                                      eps_hint=one.strain, cost_bound=np.array([c_r]))[0][0])
+        lb_p, lam_p = self.bound_from_polish(p, point.force / params.fmax, point.beta, point.strain)
         if lb_p[0] > lb_r:
             lb_r, lam_r = float(lb_p[0]), lam_p
-        return F_r, act_r, eps_r, beta_r, c_r, lb_r, lam_r[0]
+        return Refined(point, c_r, lb_r, lam_r[0])
 
     def bound_from_polish(self, p, x_p, beta_p, eps_p):
         """The best exact dual bound at the multipliers of the KKT points the polish
@@ -290,18 +306,17 @@ class _Certification:
         lam_b[other[second]] = pr.lam[p.size:][second]
         return best, lam_b
 
-    def take(self, k, found, label):
+    def take(self, k, found: Refined | None, label):
         """Keep a refined point and its bound where they improve on what is known."""
         if found is None:
             return
         p = self.idx[k]
-        F_r, act_r, eps_r, beta_r, c_r, lb_r, lam_r = found
-        if lb_r > self.lower[p]:
-            self.lower[p] = lb_r
-            self.lam_best[k] = lam_r
-        if c_r < self.best_cost[k]:
-            self.best_cost[k] = c_r
-            self.better[p] = (F_r, act_r, eps_r, beta_r)
+        if found.bound > self.lower[p]:
+            self.lower[p] = found.bound
+            self.lam_best[k] = found.lam
+        if found.cost < self.best_cost[k]:
+            self.best_cost[k] = found.cost
+            self.better[p] = found.point
         if self.closed(k):
             self.stage[p] = label
 
@@ -315,7 +330,7 @@ class _Certification:
         the β of its silent muscles at 0 (a free β steers where SLSQP goes from there),
         and from the relaxed points of the root nodes that separate a muscle's active
         branch from its passive one (the direct NLP stays on a branch)."""
-        p, activation, strain = self.idx[k], self.answer.activation, self.answer.strain
+        p, activation, strain = self.idx[k], self.answer.point.activation, self.answer.point.strain
         self.take(k, self.refine(p, activation[p], strain[p], self.b[k]), "refinement")
         b_zero, any_silent = _silent_beta_at_zero(self.x[k], self.b[k])
         if any_silent and self.open(k):
@@ -332,10 +347,11 @@ class _Certification:
         refinement from its point and, where it stopped early, from its open nodes'
         relaxed points (which may still find a cheaper point; the bound stands)."""
         p, params = self.idx[k], self.params
-        F_s, a_s, e_s, b_s = self.better[p] if p in self.better else (self.F[k], self.answer.activation[p],
-                                                                       self.e[k], self.b[k])
+        start = self.better.get(p)
+        x_s, b_s, e_s = ((self.x[k], self.b[k], self.e[k]) if start is None else
+                         (start.force / params.fmax, start.beta, start.strain))
         bb = branch_and_bound(self.AF[p], self.Aw[p], self.mext[p], params,
-                              KKTPoint(F_s / params.fmax, b_s, e_s, self.lam_best[k]), self.limits)
+                              KKTPoint(x_s, b_s, e_s, self.lam_best[k]), self.limits)
         self.nodes[p] = bb.nodes
         self.lower[p] = max(self.lower[p], bb.lower)
         if bb.improved:

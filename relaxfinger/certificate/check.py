@@ -16,6 +16,7 @@ from ..model.extensor import band_tensions
 from ..model.geometry import posture_arms
 from ..model.muscle import active_force_length, passive_force_length
 from ..model.params import BETA_COLUMNS, MOMENT_ARMS, Parameters
+from ..model.point import MusclePoint
 
 _I = {name: k for k, name in enumerate(MOMENT_ARMS)}
 
@@ -74,25 +75,25 @@ class Residuals:
         return ok & np.isfinite(self.equilibrium_Nm) & np.isfinite(self.hill_N) & np.isfinite(self.bounds)
 
 
-def onto_bounds(force, activation, strain, beta, params: Parameters, within: float = BOUNDS_TOL):
+def onto_bounds(point: MusclePoint, params: Parameters, within: float = BOUNDS_TOL) -> MusclePoint:
     """The point an answer stands for: each force, activation, strain and β that lies
     outside its bound by at most ``within`` (a force relative to its Fmax) moved onto the
     bound; a larger violation is left for the checks to reject. A force a hair below 0
     that the Hill relation gives (a slightly compressed passive muscle, a f(ε) + fp(ε) < 0)
     becomes 0 with the activation that makes the relation give 0, so that the relation
-    still holds. Returns new arrays (force N, activation, strain, β), NaN kept."""
+    still holds. Returns a new point, NaN kept."""
     fmax, em, bmax = params.fmax, params.strain_max, params.beta_max
-    F = np.asarray(force, dtype=float)
-    a = _onto(np.asarray(activation, dtype=float), 0.0, 1.0, within)
-    e = _onto(np.asarray(strain, dtype=float), -em, em, within)
-    b = _onto(np.asarray(beta, dtype=float), 0.0, bmax, within)
+    F = np.asarray(point.force, dtype=float)
+    a = _onto(np.asarray(point.activation, dtype=float), 0.0, 1.0, within)
+    e = _onto(np.asarray(point.strain, dtype=float), -em, em, within)
+    b = _onto(np.asarray(point.beta, dtype=float), 0.0, bmax, within)
     up = (F < 0) & (F >= -within * fmax)
     if np.any(up):
         f, fp = active_force_length(e, params.ia), passive_force_length(e, params.passive_b1, params.passive_b2)
         with np.errstate(divide="ignore", invalid="ignore"):
             a = np.where(up & (a * f + fp < 0), np.clip(-fp / f, 0.0, 1.0), a)
         F = np.where(up, 0.0, F)
-    return F, a, e, b
+    return MusclePoint(F, a, e, b)
 
 
 def _onto(v, lo, hi, within):
@@ -118,15 +119,15 @@ def joint_moments(theta, force, beta, params: Parameters, arms=None) -> np.ndarr
     return np.stack([dip, pip, mcp], axis=-1)
 
 
-def residuals(theta, mext, force, activation, strain, beta, params: Parameters, arms=None) -> Residuals:
-    """Residuals of n answers (arrays with a leading posture axis), with the moment arms
-    ``arms`` (n, 13) m where the geometry is tabulated. β of a muscle without force does
+def residuals(theta, mext, point: MusclePoint, params: Parameters, arms=None) -> Residuals:
+    """Residuals of n answers (a point whose arrays have a leading posture axis), with
+    the moment arms ``arms`` (n, 13) m where the geometry is tabulated. β of a muscle without force does
     not matter; NaN there is allowed. The bounds are measured exactly: an answer a hair
     outside them is first moved onto them (:func:`onto_bounds`)."""
-    F = np.asarray(force, dtype=float)
-    a = np.asarray(activation, dtype=float)
-    e = np.asarray(strain, dtype=float)
-    b = np.nan_to_num(np.asarray(beta, dtype=float), nan=0.0)
+    F = np.asarray(point.force, dtype=float)
+    a = np.asarray(point.activation, dtype=float)
+    e = np.asarray(point.strain, dtype=float)
+    b = np.nan_to_num(np.asarray(point.beta, dtype=float), nan=0.0)
     eq = np.max(np.abs(joint_moments(theta, F, b, params, arms) + mext), axis=-1)
     hill_F = params.fmax * (a * active_force_length(e, params.ia)
                             + passive_force_length(e, params.passive_b1, params.passive_b2))

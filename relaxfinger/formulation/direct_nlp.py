@@ -71,6 +71,7 @@ from ..model.extensor import equilibrium_matrix, lifted_matrices
 from ..model.geometry import posture_arms
 from ..model.muscle import active_force_length, hill_force, passive_force_length
 from ..model.params import BETA_COLUMNS, Parameters
+from ..model.point import MusclePoint
 from .feasibility import negligible_load, negligible_load_message
 
 __all__ = ["PostureNLP", "posture_nlp", "scales", "DirectSolution", "solve_postures", "FEASIBILITY_TOL",
@@ -316,13 +317,12 @@ class DirectSolution:
     multistart: list[list[dict]]
 
     def fields(self, params: Parameters) -> dict:
-        """Every posture's answer in the paper's variables — ``force`` N (=
-        ``hill_force(activation, strain)``, possibly −1e-9 √c_s Fmax at worst),
-        ``activation``, ``strain`` (n, 6), ``beta`` (n, 4) — with ``iterations``,
+        """Every posture's answer in the paper's variables — ``point``, whose force N is
+        ``hill_force(activation, strain)`` (possibly −1e-9 √c_s Fmax at worst) — with ``iterations``,
         ``messages``, ``posture_time_s`` and ``multistart``: the per-posture fields of a
         method's raw answer."""
         eps, act, beta = self.z[:, :6].copy(), self.z[:, 6:12].copy(), self.z[:, 12:].copy()
-        return {"force": hill_force(act, eps, params), "activation": act, "strain": eps, "beta": beta,
+        return {"point": MusclePoint(hill_force(act, eps, params), act, eps, beta),
                 "iterations": self.iterations, "messages": self.messages, "posture_time_s": self.posture_time_s,
                 "multistart": self.multistart}
 

@@ -47,6 +47,7 @@ from ..model.extensor import equilibrium_matrix, lifted_matrices
 from ..model.geometry import posture_arms
 from ..model.muscle import invert_force, local_inversion, max_force_ratio
 from ..model.params import BETA_COLUMNS
+from ..model.point import MusclePoint
 from .base import AlternatingOptions, RawSolution, progress
 from .workspace import Workspace
 
@@ -647,7 +648,7 @@ class _Alternation:
             inv = invert_force(x[uninverted], self.params)
             activation[uninverted], strain[uninverted] = inv.activation, inv.strain
         raw = RawSolution(
-            force=x * self.params.fmax, activation=activation, strain=strain, beta=beta,
+            point=MusclePoint(x * self.params.fmax, activation, strain, beta),
             iterations=self.iterations, messages=self.messages, time_s=time.perf_counter() - t0,
             kkt_point=certified | self.zero_load & ~np.any(self.mext, axis=1), trace=self.trace,
             lam=np.where(certified[:, None], lam, np.where(self.zero_load[:, None], 0.0, np.nan)),

@@ -22,6 +22,7 @@ from typing import Any
 
 import numpy as np
 
+from ..model.point import MusclePoint
 from . import MAX_COUNT, MAX_ITERATIONS, MAX_SEED
 
 
@@ -253,8 +254,9 @@ class Options:
 class RawSolution:
     """A method's answer for all postures, before relaxfinger's own checks.
 
-    Arrays have one row per posture: ``force`` (n, 6) N, ``activation`` and ``strain``
-    (n, 6), ``beta`` (n, 4). ``iterations`` (n,), ``messages`` one string per posture
+    Arrays have one row per posture: ``point`` the muscle point (force (n, 6) N,
+    activation and strain (n, 6), β (n, 4); read also as ``force``, ``activation``,
+    ``strain``, ``beta``). ``iterations`` (n,), ``messages`` one string per posture
     (empty when the method has nothing to say), ``time_s`` the in-process solve time
     (total), ``kkt_point`` (n,) where the method proved the point a KKT point of the
     lifted problem, ``trace`` optional per-posture iteration records; ``lam`` (n, 3) the
@@ -264,10 +266,7 @@ class RawSolution:
     ``timings`` the seconds the method spent by stage ("build", "qp", "polish", "lp",
     "total", …; empty where it does not say)."""
 
-    force: np.ndarray
-    activation: np.ndarray
-    strain: np.ndarray
-    beta: np.ndarray
+    point: MusclePoint
     iterations: np.ndarray
     messages: list[str]
     time_s: float
@@ -277,15 +276,33 @@ class RawSolution:
     lam: np.ndarray | None = None
     timings: dict[str, float] = field(default_factory=dict)
 
+    @property
+    def force(self) -> np.ndarray:
+        """(n, 6) N, the point's forces."""
+        return self.point.force
+
+    @property
+    def activation(self) -> np.ndarray:
+        """(n, 6), the point's activations."""
+        return self.point.activation
+
+    @property
+    def strain(self) -> np.ndarray:
+        """(n, 6), the point's strains."""
+        return self.point.strain
+
+    @property
+    def beta(self) -> np.ndarray:
+        """(n, 4), the point's β."""
+        return self.point.beta
+
     @classmethod
     def without_point(cls, n: int, message: str) -> RawSolution:
         """The answer of ``n`` postures at which a method returned nothing: no point (NaN),
         ``message`` at each (the checks then fail them, and the feasibility LPs say
         whether their load could have been balanced at all)."""
-        nan6 = np.full((n, 6), np.nan)
-        return cls(force=nan6, activation=nan6.copy(), strain=nan6.copy(), beta=np.full((n, 4), np.nan),
-                   iterations=np.zeros(n, dtype=np.int64), messages=[message] * n, time_s=0.0,
-                   kkt_point=np.zeros(n, dtype=bool), lam=np.full((n, 3), np.nan))
+        return cls(point=MusclePoint.nan(n), iterations=np.zeros(n, dtype=np.int64), messages=[message] * n,
+                   time_s=0.0, kkt_point=np.zeros(n, dtype=bool), lam=np.full((n, 3), np.nan))
 
 
 def join_solutions(parts: list[RawSolution]) -> RawSolution:
@@ -294,7 +311,7 @@ def join_solutions(parts: list[RawSolution]) -> RawSolution:
     ``posture_time_s``) that some parts lack is empty (or NaN) for their postures."""
     if len(parts) == 1:
         return parts[0]
-    sizes = [p.force.shape[0] for p in parts]
+    sizes = [len(p.point) for p in parts]
 
     def rows(name: str, empty):
         values = [getattr(p, name, None) for p in parts]
@@ -317,10 +334,9 @@ def join_solutions(parts: list[RawSolution]) -> RawSolution:
             timings[key] = timings.get(key, 0.0) + value
     kind = next((type(p) for p in parts if hasattr(p, "multistart")), RawSolution)
     fields_ = dict(
-        force=np.concatenate([p.force for p in parts]), activation=np.concatenate([p.activation for p in parts]),
-        strain=np.concatenate([p.strain for p in parts]), beta=np.concatenate([p.beta for p in parts]),
+        point=MusclePoint.join([p.point for p in parts]),
         iterations=np.concatenate([np.asarray(p.iterations, dtype=np.int64) for p in parts]),
-        messages=[m for p in parts for m in (p.messages or [""] * p.force.shape[0])],
+        messages=[m for p in parts for m in (p.messages or [""] * len(p.point))],
         time_s=sum(p.time_s for p in parts), kkt_point=stacked("kkt_point", False), trace=rows("trace", list),
         posture_time_s=stacked("posture_time_s", np.nan), lam=stacked("lam", np.nan), timings=timings)
     if kind is not RawSolution:

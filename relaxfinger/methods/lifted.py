@@ -31,6 +31,7 @@ from ..model.extensor import lifted_matrices
 from ..model.geometry import posture_arms
 from ..model.muscle import invert_force
 from ..model.params import Parameters
+from ..model.point import MusclePoint
 from .base import Options, RawSolution
 from .workspace import Workspace
 
@@ -96,8 +97,8 @@ def solve_lifted(theta, mext, params: Parameters, options: Options, workspace: W
     if not inverted.all():
         inv = invert_force(x[~inverted], params)
         activation[~inverted], strain[~inverted] = inv.activation, inv.strain
-    raw = RawSolution(force=x * params.fmax, activation=activation, strain=strain, beta=beta,
-                      iterations=iterations, messages=messages, time_s=time.perf_counter() - t0,
-                      kkt_point=kkt_point, lam=lam, timings=timings)
+    raw = RawSolution(point=MusclePoint(x * params.fmax, activation, strain, beta), iterations=iterations,
+                      messages=messages, time_s=time.perf_counter() - t0, kkt_point=kkt_point, lam=lam,
+                      timings=timings)
     timings["total"] = raw.time_s
     return raw
