@@ -34,6 +34,7 @@ from __future__ import annotations
 
 import time
 import warnings
+from dataclasses import dataclass
 
 import clarabel  # noqa: F401  (imported here, not at the first solve: a solve measures solving)
 import cvxpy as cp
@@ -273,8 +274,8 @@ class _Open:
         self.params = run.params
         self.AFd, self.Awd, self.mx = run.AFd_all[idx], run.Awd_all[idx], run.mext[idx]
         self.s, self.ms, self.bmax = run.s_all[idx], run.ms_all[idx], run.bmax_all[idx]
-        self.x, self.beta, self.eps = run.X[idx], run.BETA[idx], run.EPS[idx]
-        self.lam, self.rho = run.LAM[idx], run.RHO[idx]
+        self.x, self.beta, self.eps = run.iterate.x[idx], run.iterate.beta[idx], run.iterate.eps[idx]
+        self.lam, self.rho = run.iterate.lam[idx], run.iterate.rho[idx]
         self.active = np.ones(idx.size, dtype=bool)
 
     def matrix(self, beta):
@@ -293,11 +294,46 @@ class _Open:
         return phi.sum(1) / self.s**2 + 0.5 * np.sum((r * c + lam / r) ** 2, axis=1), e, phi.sum(1)
 
 
+@dataclass
+class _Iterate:
+    """The alternation's iterate at every posture: the force ratios ``x`` (n, 6), ``beta``
+    (n, 4), the strains ``eps`` (n, 6) that start the next Hill inversion, the
+    multipliers ``lam`` (n, 3) and the penalties ``rho`` (n,) of the merit."""
+
+    x: np.ndarray
+    beta: np.ndarray
+    eps: np.ndarray
+    lam: np.ndarray
+    rho: np.ndarray
+
+    def put(self, rows, x, beta, eps, lam=None, rho=None) -> None:
+        """The iterate of the postures ``rows`` set (λ and ρ where given)."""
+        self.x[rows], self.beta[rows], self.eps[rows] = x, beta, eps
+        if lam is not None:
+            self.lam[rows] = lam
+        if rho is not None:
+            self.rho[rows] = rho
+
+
+@dataclass
+class _Kept:
+    """The answers kept from the polish: ``has`` (n,) where one is kept; its force ratios
+    ``x`` (n, 6) and ``beta`` (n, 4), the exact inversion's ``activation`` and ``strain``
+    (n, 6) at x, and ``lam`` (n, 3) its multipliers where it is a KKT point (NaN
+    elsewhere)."""
+
+    has: np.ndarray
+    x: np.ndarray
+    beta: np.ndarray
+    activation: np.ndarray
+    strain: np.ndarray
+    lam: np.ndarray
+
+
 class _Alternation:
     """One call of :func:`solve_alternating`: the postures' data and scales, the state of
-    every posture (the iterate ``X``, ``BETA``, ``EPS``, ``LAM``, ``RHO``; ``done``,
-    ``infeasible``), the answers kept from the polish (``has_answer``, ``PX``, ``PB``,
-    ``PL``, ``PA``, ``PE``), and the messages, traces and timings."""
+    every posture (the ``iterate``; ``done``, ``infeasible``), the answers kept from the
+    polish (``kept``), and the messages, traces and timings."""
 
     def __init__(self, theta, mext, params, options: AlternatingOptions, workspace: Workspace, arms):
         self.theta, self.mext, self.params, self.options, self.workspace = theta, mext, params, options, workspace
@@ -325,18 +361,13 @@ class _Alternation:
         self.ms_all = np.maximum(norm * self.s_all, np.maximum(1e-3 * np.max(np.abs(mext), axis=1), 1e-300))
         # A load below the checks' resolution has the zero-load answer (zero forces).
         self.zero_load = negligible_load(mext)
-        # The state of every posture.
-        self.X = np.zeros((n, 6))
-        self.BETA = beta0.copy()
-        self.EPS = np.zeros((n, 6))
-        self.LAM = np.zeros((n, 3))
-        self.RHO = np.full(n, float(options.rho0))
+        self.iterate = _Iterate(x=np.zeros((n, 6)), beta=beta0.copy(), eps=np.zeros((n, 6)), lam=np.zeros((n, 3)),
+                                rho=np.full(n, float(options.rho0)))
         self.done = self.zero_load.copy()
         self.infeasible = np.zeros(n, dtype=bool)
-        # The kept answers (x, β, λ, and the exact inversion's activation and strain at x).
-        self.has_answer = np.zeros(n, dtype=bool)
-        self.PX, self.PB, self.PL = np.zeros((n, 6)), np.zeros((n, 4)), np.full((n, 3), np.nan)
-        self.PA, self.PE = np.full((n, 6), np.nan), np.full((n, 6), np.nan)
+        self.kept = _Kept(has=np.zeros(n, dtype=bool), x=np.zeros((n, 6)), beta=np.zeros((n, 4)),
+                          activation=np.full((n, 6), np.nan), strain=np.full((n, 6), np.nan),
+                          lam=np.full((n, 3), np.nan))
         self.iterations = np.zeros(n, dtype=int)
         self.messages = [negligible_load_message(m) if z and np.any(m) else "" for m, z in zip(mext, self.zero_load,
                                                                                               strict=True)]
@@ -351,10 +382,11 @@ class _Alternation:
     def keep(self, rows, pr, ks, certify=True):
         """Keep rows ``ks`` of a polish as the answers of postures ``rows`` (distinct);
         ``certify``: they are KKT points (done, with their multipliers)."""
-        self.has_answer[rows] = True
-        self.PX[rows], self.PB[rows], self.PA[rows] = pr.x[ks], pr.beta[ks], pr.activation[ks]
-        self.PE[rows] = np.where(np.isfinite(pr.activation[ks]), pr.eps[ks], np.nan)
-        self.PL[rows] = pr.lam[ks] if certify else np.nan
+        kept = self.kept
+        kept.has[rows] = True
+        kept.x[rows], kept.beta[rows], kept.activation[rows] = pr.x[ks], pr.beta[ks], pr.activation[ks]
+        kept.strain[rows] = np.where(np.isfinite(pr.activation[ks]), pr.eps[ks], np.nan)
+        kept.lam[rows] = pr.lam[ks] if certify else np.nan
         if certify:
             self.done[rows] = True
 
@@ -446,7 +478,7 @@ class _Alternation:
         # 3. Multipliers and penalty.
         o.lam = np.where(o.active[:, None], o.lam + o.rho[:, None] * c, o.lam)
         o.rho = np.where(o.active, np.minimum(o.rho * options.rho_growth, options.rho_max), o.rho)
-        self.X[idx], self.BETA[idx], self.EPS[idx], self.LAM[idx], self.RHO[idx] = o.x, o.beta, o.eps, o.lam, o.rho
+        self.iterate.put(idx, o.x, o.beta, o.eps, o.lam, o.rho)
         # The polish, where the coupling residual is small enough to trust the
         # active set; it certifies or the sweeps go on.
         if self.sweep >= options.min_iterations:
@@ -538,7 +570,7 @@ class _Alternation:
         for side in (-1, 1):
             q = idx[open_rows] + side
             ok = (q >= 0) & (q < self.n)
-            ok[ok] = self.has_answer[q[ok]]
+            ok[ok] = self.kept.has[q[ok]]
             ks.append(open_rows[ok])
             qs.append(q[ok])
         # (each posture's left neighbour first)
@@ -559,8 +591,7 @@ class _Alternation:
             if pr is not None:
                 ks = np.flatnonzero(pr.kkt)
                 got = part[rl.feasible][ks]
-                self.X[got], self.BETA[got] = pr.x[ks], pr.beta[ks]
-                self.EPS[got], self.LAM[got] = pr.eps[ks], pr.lam[ks]
+                self.iterate.put(got, pr.x[ks], pr.beta[ks], pr.eps[ks], pr.lam[ks])
                 self.keep(got, pr, ks)
                 for p in got:
                     self.messages[p] = ""
@@ -570,8 +601,9 @@ class _Alternation:
         """Polish postures ``rows`` starting from the certified answers of ``sources``
         (one each; a posture may appear more than once) and keep those that certify."""
         # The neighbour's multipliers start the Newton iteration (closer than least squares).
-        lam0 = self.PL[sources] if np.isfinite(self.PL[sources]).all() else None
-        pr = self.polish_rows(rows, self.PX[sources], self.PB[sources], eps0, max_iterations=budget, lam=lam0)
+        lam0 = self.kept.lam[sources] if np.isfinite(self.kept.lam[sources]).all() else None
+        pr = self.polish_rows(rows, self.kept.x[sources], self.kept.beta[sources], eps0, max_iterations=budget,
+                              lam=lam0)
         # Each posture's first polish that certifies.
         ks = np.flatnonzero(pr.kkt & ~self.done[rows])
         firsts, at = np.unique(rows[ks], return_index=True)
@@ -585,7 +617,7 @@ class _Alternation:
         what certifies."""
         # The postures with a polished answer (not those done for want of a load, nor
         # those the feasibility LP ruled out).
-        certified_idx = np.flatnonzero(self.has_answer)
+        certified_idx = np.flatnonzero(self.kept.has)
         if certified_idx.size == 0 or targets.size == 0:
             return
         # The certified neighbours on either side (targets are not certified).
@@ -600,12 +632,12 @@ class _Alternation:
             rows = targets
             # The nearer one; the left one at equal distance.
             near = np.where(has_l & (~has_r | (targets - left <= right - targets)), left, right)
-        pr = self.polish_from_certified(rows, near, self.EPS[near], self.options.polish_iterations)
+        pr = self.polish_from_certified(rows, near, self.iterate.eps[near], self.options.polish_iterations)
         # The neighbour's point still starts the sweeps better than zero (for a posture
         # polished twice, its last polish).
         last = rows.size - 1 - np.unique(rows[::-1], return_index=True)[1]
         last = last[~self.done[rows[last]]]
-        self.X[rows[last]], self.BETA[rows[last]], self.EPS[rows[last]] = pr.x[last], pr.beta[last], pr.eps[last]
+        self.iterate.put(rows[last], pr.x[last], pr.beta[last], pr.eps[last])
 
     def seed_trajectory(self):
         """On a trajectory: alternate on every ``trajectory_stride``-th posture, then
@@ -637,10 +669,10 @@ class _Alternation:
         rest = np.flatnonzero(~self.done)
         if rest.size:
             self.polish_uncertified(rest)
-        has = self.has_answer
-        x = np.where(has[:, None], self.PX, self.X)
-        beta = np.where(has[:, None], self.PB, self.BETA)
-        lam, activation, strain = self.PL.copy(), self.PA.copy(), self.PE.copy()
+        has = self.kept.has
+        x = np.where(has[:, None], self.kept.x, self.iterate.x)
+        beta = np.where(has[:, None], self.kept.beta, self.iterate.beta)
+        lam, activation, strain = self.kept.lam.copy(), self.kept.activation.copy(), self.kept.strain.copy()
         x[self.zero_load] = 0.0
         # The polished points carry their exact inversion already.
         uninverted = ~has
@@ -661,7 +693,7 @@ class _Alternation:
         """Polish the postures ``rest`` that never certified from their last point; keep
         the answer where it balances the load (not as a KKT point)."""
         options, messages = self.options, self.messages
-        pr = self.polish_rows(rest, self.X[rest], self.BETA[rest], self.EPS[rest])
+        pr = self.polish_rows(rest, self.iterate.x[rest], self.iterate.beta[rest], self.iterate.eps[rest])
         bal = np.isfinite(pr.balance) & (pr.balance <= 1e-10 * np.maximum(np.abs(self.mext[rest]).max(axis=1), 1e-300))
         # Balanced but not a KKT point: its multipliers are not the certificate's.
         self.keep(rest[bal], pr, np.flatnonzero(bal), certify=False)
