@@ -359,7 +359,7 @@ def _no_answer(k: int, diagnosis: dict | None, res, message: str) -> tuple[int, 
 
 
 @dataclasses.dataclass
-class _Checked:
+class Checked:
     """A chunk's answers after the checks and the certificate: the point, the checks'
     residuals and verdict, the lower bounds (NaN where none), the certificate's record
     (None where it did not run) and the method's own cost of the postures whose answer
@@ -373,14 +373,15 @@ class _Checked:
     method_cost: dict[int, float] = dataclasses.field(default_factory=dict)
 
 
-def _check_and_certify(problem: Problem, arms: np.ndarray, method: str, raw: RawSolution, certify: bool) -> _Checked:
-    """The checks of a method's raw answer and, where it passes them, its certificate.
-    A cheaper point the certificate finds replaces the answer of a method that adopts
-    it (:attr:`~relaxfinger.methods.Method.adopts_better`); a baseline keeps its own
-    answer and its own gap."""
+def check_and_certify(problem: Problem, arms: np.ndarray, method: str, raw: RawSolution, certify: bool) -> Checked:
+    """The first stage of :func:`assemble_chunk`: the checks of a method's raw answer
+    and, where it passes them, its certificate. A cheaper point the certificate finds
+    replaces the answer of a method that adopts it
+    (:attr:`~relaxfinger.methods.Method.adopts_better`); a baseline keeps its own answer
+    and its own gap."""
     point = onto_bounds(raw.point, problem.params)
     res = residuals(problem.theta, problem.mext, point, problem.params, arms)
-    out = _Checked(point, res, res.passed(), np.full(problem.n, np.nan))
+    out = Checked(point, res, res.passed(), np.full(problem.n, np.nan))
     if not (out.ok.any() and certify):
         return out
     out.bounds = _lower_bounds(problem, arms, point, out.ok, raw)
@@ -417,6 +418,33 @@ def _beta_intervals(problem: Problem, F: np.ndarray, ok: np.ndarray, arms: np.nd
     return intervals
 
 
+@dataclasses.dataclass(frozen=True)
+class Identified:
+    """What a checked point says beyond itself, per posture: the paper's ``cost``, the
+    ``neural_activation`` (n, 6) behind its activations, ``beta`` (n, 4) where the answer
+    identifies it (NaN elsewhere) and the ``beta_interval`` (n, 4, 2) of the optimal
+    ones."""
+
+    cost: np.ndarray
+    neural_activation: np.ndarray
+    beta: np.ndarray
+    beta_interval: np.ndarray
+
+
+def identify(problem: Problem, checked: Checked, arms: np.ndarray) -> Identified:
+    """The second stage of :func:`assemble_chunk`: the cost, neural activations and
+    identified β of the checked point, and the β intervals where it passed the checks."""
+    params, point = problem.params, checked.point
+    cost = paper_cost(point.force, point.activation, point.strain, params)
+    with np.errstate(invalid="ignore"):
+        u = neural_from_activation(np.clip(np.nan_to_num(point.activation), 0.0, 1.0), params.shape_A)
+    # β of a muscle without force is not identified by the answer.
+    identified = point.force[:, list(BETA_INDEX)] > 1e-9 * params.fmax[list(BETA_INDEX)]
+    # Where the answer is optimal, how far each β can move without changing it.
+    intervals = _beta_intervals(problem, point.force, checked.ok, arms)
+    return Identified(cost, u, np.where(identified, point.beta, np.nan), intervals)
+
+
 def _diagnoses(problem: Problem, rows: np.ndarray, arms: np.ndarray) -> list[dict | None]:
     """The feasibility LPs' diagnoses of the postures ``rows`` (None where the load can
     be balanced, or where the LPs could not tell)."""
@@ -428,47 +456,67 @@ def _diagnoses(problem: Problem, rows: np.ndarray, arms: np.ndarray) -> list[dic
     return [d for piece in pieces for d in piece]
 
 
-def assemble_chunk(problem: Problem, method: str, options: Options, raw: RawSolution, certify: bool = True,
-                   start: int = 0) -> ChunkResult:
-    """Validate a method's raw answer for the postures of ``problem`` (posture ``start``
-    of the run onwards) and keep them by column."""
-    params, n = problem.params, problem.n
-    arms = problem.moment_arms_m
-    t_cert = time.perf_counter()
-    c = _check_and_certify(problem, arms, method, raw, certify)
-    ok, res = c.ok, c.res
-    point = c.point
-    cost = paper_cost(point.force, point.activation, point.strain, params)
-    with np.errstate(invalid="ignore"):
-        u = neural_from_activation(np.clip(np.nan_to_num(point.activation), 0.0, 1.0), params.shape_A)
-    # β of a muscle without force is not identified by the answer.
-    identified = point.force[:, list(BETA_INDEX)] > 1e-9 * params.fmax[list(BETA_INDEX)]
-    # Where the answer is optimal, how far each β can move without changing it.
-    intervals = _beta_intervals(problem, point.force, ok, arms)
-    certificate_time = time.perf_counter() - t_cert
-    status = np.zeros(n, dtype=np.int8)
-    messages = list(raw.messages) if raw.messages else [""] * n
-    diagnoses = {}
-    failed_rows = np.flatnonzero(~ok)
-    for k, diagnosis in zip(failed_rows.tolist(), _diagnoses(problem, failed_rows, arms), strict=True):
-        status[k], diagnoses[k] = _no_answer(k, diagnosis, res, messages[k])
-        messages[k] = diagnoses[k].message
+@dataclasses.dataclass(frozen=True)
+class Verdicts:
+    """Per posture: its ``status`` (index into STATUSES; 0, optimal, where the answer
+    passed the checks), its ``message``, and the ``diagnosis`` of each posture whose
+    answer failed them."""
+
+    status: np.ndarray
+    message: list[str]
+    diagnosis: dict[int, Diagnosis]
+
+
+def diagnose(problem: Problem, checked: Checked, messages: list[str] | None, arms: np.ndarray) -> Verdicts:
+    """The third stage of :func:`assemble_chunk`: each posture's status and message (the
+    method's ``messages``, or none), and for those whose answer failed the checks what
+    the feasibility LPs say of their load (:func:`_no_answer`)."""
+    status = np.zeros(problem.n, dtype=np.int8)
+    message = list(messages) if messages else [""] * problem.n
+    diagnosis = {}
+    failed_rows = np.flatnonzero(~checked.ok)
+    for k, found in zip(failed_rows.tolist(), _diagnoses(problem, failed_rows, arms), strict=True):
+        status[k], diagnosis[k] = _no_answer(k, found, checked.res, message[k])
+        message[k] = diagnosis[k].message
+    return Verdicts(status, message, diagnosis)
+
+
+def posture_columns(problem: Problem, start: int, raw: RawSolution, checked: Checked, identified: Identified,
+                    verdicts: Verdicts, arms: np.ndarray) -> PostureColumns:
+    """The last stage of :func:`assemble_chunk`: the chunk's answers by column, its rows
+    from posture ``start`` of the run, ``arms`` its moment arms (m)."""
+    point, res, ok = checked.point, checked.res, checked.ok
     columns = PostureColumns(
         start=start, angles_rad=problem.theta, mext_Nm=problem.mext, moment_arms_m=arms,
         force_N=point.force, activation=point.activation, strain=point.strain,
-        length_change_m=length_change_m(point.strain, params), neural_activation=u,
-        beta=np.where(identified, point.beta, np.nan), cost=cost,
+        length_change_m=length_change_m(point.strain, problem.params), neural_activation=identified.neural_activation,
+        beta=identified.beta, cost=identified.cost,
         residuals={"equilibrium_Nm": np.asarray(res.equilibrium_Nm, dtype=float),
                    "hill_N": np.asarray(res.hill_N, dtype=float), "bounds": np.asarray(res.bounds, dtype=float)},
         iterations=np.asarray(raw.iterations, dtype=np.int64),
         time_s=None if raw.posture_time_s is None else np.asarray(raw.posture_time_s, dtype=float),
-        status=status, kkt_point=_kkt_point(raw, n) & ok,
-        lower_bound=np.where(ok & np.isfinite(c.lower), c.lower, np.nan), beta_interval=intervals,
-        message=messages, diagnosis=diagnoses)
-    if c.bounds is not None:
-        columns.tolerance, columns.closed_by = GAP_TOLERANCE, list(c.bounds.stage)
-        columns.reason = list(c.bounds.reason)
-        columns.nodes, columns.method_cost = np.asarray(c.bounds.nodes, dtype=np.int64), c.method_cost
+        status=verdicts.status, kkt_point=_kkt_point(raw, problem.n) & ok,
+        lower_bound=np.where(ok & np.isfinite(checked.lower), checked.lower, np.nan),
+        beta_interval=identified.beta_interval, message=verdicts.message, diagnosis=verdicts.diagnosis)
+    if checked.bounds is not None:
+        columns.tolerance, columns.closed_by = GAP_TOLERANCE, list(checked.bounds.stage)
+        columns.reason = list(checked.bounds.reason)
+        columns.nodes, columns.method_cost = np.asarray(checked.bounds.nodes, dtype=np.int64), checked.method_cost
+    return columns
+
+
+def assemble_chunk(problem: Problem, method: str, options: Options, raw: RawSolution, certify: bool = True,
+                   start: int = 0) -> ChunkResult:
+    """Validate a method's raw answer for the postures of ``problem`` (posture ``start``
+    of the run onwards) and keep them by column: :func:`check_and_certify`, then
+    :func:`identify`, :func:`diagnose` and :func:`posture_columns`."""
+    arms = problem.moment_arms_m
+    t_cert = time.perf_counter()
+    checked = check_and_certify(problem, arms, method, raw, certify)
+    identified = identify(problem, checked, arms)
+    certificate_time = time.perf_counter() - t_cert
+    verdicts = diagnose(problem, checked, raw.messages, arms)
+    columns = posture_columns(problem, start, raw, checked, identified, verdicts, arms)
     chunk = ChunkResult(columns, raw.time_s, certificate_time, trace=raw.trace)
     multistart = getattr(raw, "multistart", None)  # the direct NLP's record of every run
     if multistart is not None and options.nlp.starts > 1:

@@ -875,3 +875,102 @@ def test_the_public_api_imports_the_numerical_libraries_only_when_used():
     assert relaxfinger.Problem is relaxfinger.model.problem.Problem
     with pytest.raises(AttributeError, match="no attribute 'solver'"):
         relaxfinger.solver  # noqa: B018
+
+
+# --------------------------------------------------------------------------- the stages of assemble_chunk, alone
+
+
+def _raw_answer(method, problem):
+    """A method's raw answer, as the pipeline runs it (real solvers, nothing checked yet)."""
+    from relaxfinger.methods.workspace import Workspace
+    from relaxfinger.pipeline import run_method
+
+    return run_method(method, problem, Options(), Workspace())
+
+
+def test_check_and_certify_alone_bounds_the_answer_of_a_second_method():
+    """The first stage on its own, for the alternation and the lifted method solved
+    apart at seeded random postures and Table 2's: each checked point balances its load
+    and keeps the Hill relation by the model written out above, each gap is within the
+    tolerance, each method's proven bound lies below the other's cost, and the two
+    costs agree. Without the certificate the stage checks only."""
+    from relaxfinger.certificate.certify import GAP_TOLERANCE
+    from relaxfinger.pipeline import check_and_certify
+
+    for problem in (random_problem(6, seed=7), load_problem(TABLE2)):
+        arms = problem.moment_arms_m
+        checked = {m: check_and_certify(problem, arms, m, _raw_answer(m, problem), True)
+                   for m in ("alternating", "lifted")}
+        cost = {}
+        for method, c in checked.items():
+            p = c.point
+            assert c.ok.all() and c.bounds is not None, method
+            assert np.all(equilibrium_residual(problem.theta, problem.mext, p.force, p.beta) <= EQ_BOUND_NM)
+            assert np.all(hill_residual(p.force, p.activation, p.strain) <= HILL_BOUND_N)
+            cost[method] = cost_of(p.force, p.activation, p.strain)
+            assert np.all((cost[method] - c.lower) / cost[method] <= GAP_TOLERANCE), method
+        assert np.all(checked["alternating"].lower <= cost["lifted"] * (1 + 1e-12))
+        assert np.all(checked["lifted"].lower <= cost["alternating"] * (1 + 1e-12))
+        np.testing.assert_allclose(cost["alternating"], cost["lifted"], rtol=1e-6)
+    plain = check_and_certify(problem, arms, "lifted", _raw_answer("lifted", problem), False)
+    assert plain.ok.all() and plain.bounds is None and np.isnan(plain.lower).all()
+
+
+def test_identify_alone_against_the_model_written_out():
+    """The second stage on its own, at the alternation's checked answer for Table 2's
+    posture and at a copy of it without a point: the cost is the paper's, the neural
+    activations give back the activations through the Manal-Buchanan map (both written
+    out above), a β stands only where its muscle carries force and then lies in its
+    interval; the posture without a point has neither cost, β nor interval."""
+    import dataclasses
+
+    from relaxfinger.model.point import MusclePoint
+    from relaxfinger.pipeline import check_and_certify, identify
+
+    one = load_problem(TABLE2)
+    problem = problem_from_arrays("twice", np.tile(one.theta, (2, 1)), np.tile(one.mext, (2, 1)))
+    raw = _raw_answer("alternating", problem)
+    raw = dataclasses.replace(raw, point=MusclePoint.join([raw.point.rows([0]), MusclePoint.nan(1)]))
+    arms = problem.moment_arms_m
+    checked = check_and_certify(problem, arms, "alternating", raw, False)
+    assert checked.ok.tolist() == [True, False]
+    got = identify(problem, checked, arms)
+    p = checked.point.rows(0)
+    F, a, eps, beta = p.force, p.activation, p.strain, p.beta
+    assert got.cost[0] == pytest.approx(cost_of(F, a, eps), rel=1e-14)
+    for i in range(6):
+        assert activation_from_u(got.neural_activation[0, i], SHAPE_A[i]) == pytest.approx(a[i], abs=1e-12)
+    for j, i in enumerate(BETA_COL):
+        lo, hi = got.beta_interval[0, j]
+        if F[i] > 1e-9 * FMAX[i]:
+            assert got.beta[0, j] == beta[j] and lo - 1e-9 <= beta[j] <= hi + 1e-9
+        else:
+            assert np.isnan(got.beta[0, j])
+    assert np.isnan(got.cost[1]) and np.isnan(got.beta[1]).all() and np.isnan(got.beta_interval[1]).all()
+
+
+def test_diagnose_alone_tells_a_missing_point_from_a_load_out_of_reach():
+    """The third stage on its own, where a method returned no point at two postures: the
+    one whose load lies within the joint ranges written out above has failed, with the
+    method's message; the one whose MCP load lies outside them is infeasible, its
+    diagnosis naming MCP."""
+    from relaxfinger.methods.base import RawSolution
+    from relaxfinger.pipeline import check_and_certify, diagnose
+    from relaxfinger.results import STATUSES, Status
+
+    mext = np.array([[0.5e-3, 0.35e-3, 0.15e-3], [0.0, 0.0, 5.0]])
+    problem = problem_from_arrays("no_point", np.tile(THETA_INF, (2, 1)), mext)
+    ranges, _ = independent_joint_ranges(THETA_INF)
+    within = (ranges[:, 0] <= -mext) & (-mext <= ranges[:, 1])
+    assert within[0].all() and within[1].tolist() == [True, True, False]
+    raw = RawSolution.without_point(2, "gave up")
+    arms = problem.moment_arms_m
+    checked = check_and_certify(problem, arms, "alternating", raw, True)
+    assert not checked.ok.any() and checked.bounds is None
+    verdicts = diagnose(problem, checked, raw.messages, arms)
+    assert [STATUSES[s] for s in verdicts.status] == [Status.FAILED, Status.INFEASIBLE]
+    assert verdicts.message[0] == "the method returned no point: gave up"
+    assert verdicts.diagnosis[0].checks_failed == ["equilibrium", "Hill relation", "bounds"]
+    d = verdicts.diagnosis[1]
+    assert d.kind == "infeasible" and verdicts.message[1] == d.message and "MCP" in d.message
+    assert {j["joint"] for j in d.joints if not j["within_range"]} == {"MCP"}
