@@ -44,10 +44,11 @@ __all__ = ["GAP_TOLERANCE", "MAX_NODES", "CheckedAnswer", "LowerBounds", "Refine
 @dataclass
 class LowerBounds:
     """Per posture (n,): ``lower`` the proven lower bound (NaN where not computed);
-    ``better`` a dict posture → :class:`~relaxfinger.model.point.MusclePoint` (one
-    posture's) of a point cheaper than the answer that passed the checks; ``stage`` what closed the gap ("dual",
-    "refinement", "branch and bound") or None; ``nodes`` branch-and-bound nodes;
-    ``reason`` why a gap above the tolerance remains, or None."""
+    ``better`` a dict posture → one posture's
+    :class:`~relaxfinger.model.point.MusclePoint`, a point cheaper than the answer that
+    passed the checks; ``stage`` what closed the gap ("dual", "refinement", "branch and
+    bound") or None; ``nodes`` branch-and-bound nodes; ``reason`` why a gap above the
+    tolerance remains, or None."""
 
     lower: np.ndarray
     better: dict = field(default_factory=dict)

@@ -318,9 +318,9 @@ class DirectSolution:
 
     def fields(self, params: Parameters) -> dict:
         """Every posture's answer in the paper's variables — ``point``, whose force N is
-        ``hill_force(activation, strain)`` (possibly −1e-9 √c_s Fmax at worst) — with ``iterations``,
-        ``messages``, ``posture_time_s`` and ``multistart``: the per-posture fields of a
-        method's raw answer."""
+        ``hill_force(activation, strain)`` (possibly −1e-9 √c_s Fmax at worst) — with
+        ``iterations``, ``messages``, ``posture_time_s`` and ``multistart``: the
+        per-posture fields of a method's raw answer."""
         eps, act, beta = self.z[:, :6].copy(), self.z[:, 6:12].copy(), self.z[:, 12:].copy()
         return {"point": MusclePoint(hill_force(act, eps, params), act, eps, beta),
                 "iterations": self.iterations, "messages": self.messages, "posture_time_s": self.posture_time_s,
