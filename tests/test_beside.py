@@ -77,10 +77,10 @@ def test_cli_report_beside_writes_both_answers(tmp_path):
     for number, (alt, key) in enumerate((("moment arms", "beside_arms"), ("muscles beside", "beside_muscles")), 4):
         for fmt in ("png", "svg", "pdf"):
             assert (out / f"fig_{key}.{fmt}").stat().st_size > 1000, (key, fmt)
-        caption = lines[lines.index(f"![{alt}](fig_{key}.png)") + 1]
+        caption = lines[lines.index(f"![{alt}](fig_{key}.png)") + 2]
         assert caption.startswith(f"*Figure {number}. ") and f"[SVG](fig_{key}.svg)" in caption
     # The three postures are no motion (joints move by 20–25° a step): markers, no lines.
-    assert "markers without lines" in lines[lines.index("![muscles beside](fig_beside_muscles.png)") + 1]
+    assert "markers without lines" in lines[lines.index("![muscles beside](fig_beside_muscles.png)") + 2]
     page = (out / "index.html").read_text()
     assert page.count("<em>Figure ") == 5 and '<a href="fig_beside_muscles.pdf">PDF</a>' in page
 

@@ -112,7 +112,8 @@ def test_every_figure_has_its_caption_in_the_markdown_and_the_html(cases, kind):
     page = (out / "index.html").read_text(encoding="utf-8")
     for number, key in enumerate(KEYS, start=1):
         k = md.index(f"![{key}](fig_{key}.png)")
-        caption = md[k + 1]
+        blank, caption = md[k + 1], md[k + 2]  # its own paragraph, under the figure
+        assert blank == "", blank
         assert caption.startswith(f"*Figure {number}. ") and len(caption) > 200, caption
         assert f"[SVG](fig_{key}.svg)" in caption and f"[PDF](fig_{key}.pdf)" in caption
         m = re.search(rf'<img alt="{key}" src="data:image/png;base64,[^"]+">\s*<p><em>Figure {number}\. (.+?)</em>',
@@ -140,7 +141,7 @@ def test_one_posture_certificate_is_bars_of_cost_bound_gap_and_residual(cases):
     assert lo == 0.0 and hi > max(heights)
     # The tick labels are numbers a reader reads, not a spread of rounding.
     labels = [t.get_text() for v, t in zip(cost_ax.get_yticks(), cost_ax.get_yticklabels(), strict=True) if v <= hi]
-    assert labels[:3] == ["0", "5e-07", "1e-06"] and "2.5e-06" in labels
+    assert labels[:3] == ["0", "5e-7", "1e-6"] and "2.5e-6" in labels
     assert [t.get_text() for t in cost_ax.texts if "e-06" in t.get_text()] == [f"{q['cost']:.10g}",
                                                                                f"{q['lower_bound']:.10g}"]
     # The gap: a bar from the foot of a log axis up to the gap, below the target line.

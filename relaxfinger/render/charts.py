@@ -180,8 +180,8 @@ def no_answer_text(ax, status: str) -> None:
 
 def _tick(v, _pos=None) -> str:
     """A tick label: the number itself (no offset, no ×10^k on the axis), rounding noise
-    removed (0.30000000000000004 is 0.3)."""
-    return f"{float(f'{v:.12g}'):g}"
+    removed (0.30000000000000004 is 0.3), the exponent without a leading zero (5e-7)."""
+    return f"{float(f'{v:.12g}'):g}".replace("e-0", "e-").replace("e+0", "e+")
 
 
 def plain_ticks(fig) -> None:

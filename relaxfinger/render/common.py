@@ -39,7 +39,7 @@ def figure_caption(number: int, files: Mapping[str, str], text: str, alt: str | 
     """The Markdown lines of a figure: the PNG (``alt`` its alternative text, by default
     "Figure N"), then its caption (``Figure N.``) with the vector graphics (SVG, PDF) for
     print."""
-    return [f"![{alt or f'Figure {number}'}]({files['png']})",
+    return [f"![{alt or f'Figure {number}'}]({files['png']})", "",
             f"*Figure {number}. {text}* Vector graphics: [SVG]({files['svg']}), [PDF]({files['pdf']})."]
 
 
