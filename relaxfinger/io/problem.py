@@ -42,6 +42,7 @@ from ..model.params import (
     SCALARS,
     SEGMENTS,
     Parameters,
+    finite_number,
     one_of,
     passive_problem,
 )
@@ -285,12 +286,12 @@ def _string(src: str, key: str, value: Any) -> str:
 
 
 def _number(src: str, key: str, value: Any) -> float:
-    if isinstance(value, bool) or not isinstance(value, (int, float)):
-        raise ProblemError(src, key, f"expected a number, got {_type_name(value)}")
-    v = float(value) if not isinstance(value, int) or value.bit_length() <= 1024 else math.inf
-    if not math.isfinite(v):
-        raise ProblemError(src, key, f"expected a finite number, got {_type_name(value)}")
-    return v
+    try:
+        return finite_number(value)
+    except TypeError:
+        raise ProblemError(src, key, f"expected a number, got {_type_name(value)}") from None
+    except ValueError:
+        raise ProblemError(src, key, f"expected a finite number, got {_type_name(value)}") from None
 
 
 def _integer(src: str, key: str, value: Any, minimum: int, maximum: int, what: str) -> int:

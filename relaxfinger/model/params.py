@@ -476,17 +476,30 @@ def _check_array(name: str, value: np.ndarray, n: int) -> None:
         raise ValueError(f"{name} must be finite")
 
 
-def _number(key: str, value: Any) -> float:
+def finite_number(value: Any) -> float:
+    """``value`` as a float: TypeError unless it is a real number (a boolean is not),
+    ValueError unless it is finite (an integer beyond the floats' range is not). The one
+    test of a number that the parameters and the problem file share; each says in its
+    own words what was given."""
     if isinstance(value, (bool, np.bool_)) or not isinstance(value, numbers.Real):
-        raise ValueError(f"{key}: expected a number, got {value!r}")
+        raise TypeError("not a number")
     try:
         v = float(value)
     except OverflowError:  # an int beyond any float
-        raise ValueError(f"{key}: expected a finite number, got one beyond the floats' range "
-                         "(\u00b11.8e308)") from None
+        raise ValueError("beyond the floats' range") from None
     if not math.isfinite(v):
-        raise ValueError(f"{key}: expected a finite number, got {value!r}")
+        raise ValueError("not finite")
     return v
+
+
+def _number(key: str, value: Any) -> float:
+    try:
+        return finite_number(value)
+    except TypeError:
+        raise ValueError(f"{key}: expected a number, got {value!r}") from None
+    except ValueError:
+        shown = "one beyond the floats' range (\u00b11.8e308)" if isinstance(value, numbers.Integral) else repr(value)
+        raise ValueError(f"{key}: expected a finite number, got {shown}") from None
 
 
 def _named_values(key: str, value: Any, current: np.ndarray, names: tuple[str, ...]) -> np.ndarray:
