@@ -15,9 +15,9 @@ import enum
 import io
 import json
 import math
-from collections.abc import Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -264,40 +264,199 @@ class PostureResiduals:
         return {k: (None if not np.isfinite(v) else float(v)) for k, v in self.items()}
 
 
+# ----------------------------------------------------------------- the fields of a posture
+
+#: How a field is kept and written (:attr:`Field.kind`). A number is NaN where it is not
+#: finite, which the JSON writes as null and the CSVs as an empty value.
+NUMBER = "number"  # floats, one row (or one per element) per posture
+OPTIONAL = "optional"  # floats, NaN where the posture has none (None in PostureResult), or no column at all
+COUNT = "count"  # integers
+FLAG = "flag"  # booleans
+STATUS = "status"  # indices into STATUSES, written as the status's word
+INTERVAL = "interval"  # (4, 2) [min, max] per β, the whole record null where the posture has none
+OWN = "own"  # kept and written by code of its own: the index, the certificate and diagnosis records, the message
+
+
+@dataclass(frozen=True)
+class Field:
+    """One entry of a posture's record, declared once in :data:`FIELDS`. ``name`` is its
+    attribute in :class:`PostureColumns` and :class:`PostureResult` and its JSON key
+    (``key`` where the JSON's differs); ``of`` the names of its elements (a number per
+    joint, moment arm, muscle or β; empty for one number); ``unit`` its SI unit (""
+    none), which a name ends in (``_N``, ``_Nm`` for N·m, ``_m``, ``_rad``, ``_s``);
+    ``label`` what it is; ``kind`` how it is kept. Every field is in the JSON; ``csv``
+    puts it in the tidy CSV, ``wide`` (a file stem) and ``sto`` (a Storage file's kind)
+    in the exports of io.exports. ``answer``: part of the answer, NaN at a posture
+    without one; ``residual``: one of relaxfinger's checks (in the JSON's ``residuals``,
+    a ``residual_<name>`` row of the CSV); ``derive``: computed from the other fields
+    (given their columns, or one posture's values, by name) when they are made."""
+
+    name: str
+    of: tuple[str, ...] = ()
+    unit: str = ""
+    label: str = ""
+    kind: str = NUMBER
+    key: str = ""
+    csv: bool = False
+    wide: str = ""
+    sto: str = ""
+    answer: bool = False
+    residual: bool = False
+    derive: Callable[[Mapping[str, Any]], Any] | None = None
+
+    @property
+    def json_key(self) -> str:
+        """Its key in a posture's record of the result JSON."""
+        return self.key or self.name
+
+    @property
+    def csv_name(self) -> str:
+        """Its ``quantity`` in the tidy CSV."""
+        return f"residual_{self.name}" if self.residual else self.name
+
+    @property
+    def given(self) -> bool:
+        """Whether :class:`PostureColumns` is given it: an array with a row per posture."""
+        return self.kind != OWN and self.derive is None
+
+
+def _gap(values: Mapping[str, Any]) -> Any:
+    """(cost − lower bound) / cost, NaN without a bound or a positive finite cost."""
+    cost, lower = np.asarray(values["cost"], dtype=float), np.asarray(values["lower_bound"], dtype=float)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        g = (cost - lower) / cost
+    return np.where(np.isfinite(lower) & np.isfinite(cost) & (cost > 0), g, np.nan)
+
+
+#: Every entry of a posture's record, in the order of the result JSON (docs/contract.md):
+#: the one declaration the columns, the posture, the JSON and CSV writers and the exports
+#: are made from. A new quantity is a new row (with ``derive``, or its keyword in
+#: relaxfinger.pipeline.assemble_chunk); a key of the JSON is never renamed.
+FIELDS: tuple[Field, ...] = (
+    Field("index", kind=OWN, label="the posture's index in the problem, from 0"),
+    Field("status", kind=STATUS, csv=True, label="optimal, infeasible or failed, by relaxfinger's checks"),
+    Field("angles_rad", JOINTS, "rad", "joint angles θ"),
+    Field("mext_Nm", JOINTS, "N·m", "the total external moment M_ext, flexing positive"),
+    Field("moment_arms_m", MOMENT_ARMS, "m", "moment arms at the posture"),
+    Field("beta", BETA_MUSCLES, "", "distribution coefficients β; NaN where the muscle has no force (unidentified)",
+          csv=True, wide="beta", answer=True),
+    Field("beta_interval", BETA_MUSCLES, "", "[min, max] of each β over all optimal solutions", kind=INTERVAL),
+    Field("force_N", MUSCLES, "N", "muscle forces F", csv=True, wide="forces_N", sto="force", answer=True),
+    Field("activation", MUSCLES, "", "activations a", csv=True, wide="activations", sto="activation", answer=True),
+    Field("strain", MUSCLES, "", "strains ε of the muscle bellies", csv=True, wide="strains", answer=True),
+    Field("length_change_m", MUSCLES, "m", "length changes Δl = ε · l0/ia", csv=True, wide="length_changes_m",
+          answer=True),
+    Field("neural_activation", MUSCLES, "", "neural activations u", csv=True, wide="neural_activations", answer=True),
+    Field("cost", (), "", "the paper's cost Σ (F/Fmax)² + a² + (ε/ε_max)²", csv=True, answer=True),
+    Field("lower_bound", (), "", "a proven lower bound on the posture's global optimum", kind=OPTIONAL),
+    Field("gap", (), "", "(cost − lower bound)/cost, the proven relative distance to the optimum", kind=OPTIONAL,
+          derive=_gap),
+    Field("kkt_point", key="certified_kkt", kind=FLAG,
+          label="whether the method proved the answer a KKT point of the lifted problem"),
+    Field("certificate", kind=OWN, label="how the lower bound was reached"),
+    Field("equilibrium_Nm", (), "N·m", "the largest |joint moment of the muscles + M_ext|", csv=True, residual=True),
+    Field("hill_N", (), "N", "the largest |F − Fmax (a f(ε) + fp(ε))|", csv=True, residual=True),
+    Field("bounds", (), "", "the largest violation of the bounds", csv=True, residual=True),
+    Field("iterations", kind=COUNT, label="the method's iterations at the posture"),
+    Field("time_s", (), "s", "the method's time at the posture, where it times postures", kind=OPTIONAL),
+    Field("diagnosis", kind=OWN, label="why the posture has no answer"),
+    Field("message", kind=OWN, label="a one-line explanation"),
+)
+
+
+def _output_rank(f: Field) -> tuple[int, bool, bool]:
+    # The tidy CSV, the wide CSVs and last_iterate list the muscles' numbers, then β's,
+    # then the posture's own (its residuals and its status last).
+    return (0 if f.of == MUSCLES else 1 if f.of == BETA_MUSCLES else 2), f.kind == STATUS, f.residual
+
+
+#: The fields in the order of the tidy CSV's rows and of the exports.
+OUTPUT_ORDER: tuple[Field, ...] = tuple(sorted(FIELDS, key=_output_rank))
+#: The fields of the tidy CSV, in its row order.
+CSV_FIELDS = tuple(f for f in OUTPUT_ORDER if f.csv)
+#: The per-muscle quantities of the tidy CSV, in its row order.
+CSV_QUANTITIES = tuple(f.name for f in CSV_FIELDS if f.of == MUSCLES)
+#: The numbers of a posture that are its answer: NaN (null in the JSON, empty in the
+#: CSVs, NaN in the .sto files) at a posture without an answer, whatever the method
+#: returned there (kept, for the diagnosis, as ``last_iterate``).
+ANSWER = tuple(f.name for f in OUTPUT_ORDER if f.answer)
+#: The residuals of relaxfinger's checks, in the order of a posture's ``residuals``.
+RESIDUALS = tuple(f.name for f in FIELDS if f.residual)
+#: The arrays of :class:`PostureColumns` (its keywords, with ``residuals``), in JSON order.
+COLUMNS = tuple(f.name for f in FIELDS if f.given and not f.residual)
+_BY_NAME = {f.name: f for f in FIELDS}
+_DERIVED = tuple(f for f in FIELDS if f.derive is not None)
+_TEXT = tuple(f.name for f in FIELDS if f.kind in (NUMBER, OPTIONAL))  # written as floats
+_NUMBERS = frozenset(f.name for f in FIELDS if f.kind == NUMBER and not f.residual)
+
+
+def last_iterate_record(values: dict[str, Any]) -> dict[str, Any]:
+    """The JSON record of what a method returned at a posture without an answer: each of
+    :data:`ANSWER` by muscle name (``cost`` a number), null where not finite."""
+    def record(f: Field):
+        value = np.asarray(values[f.name], dtype=float)
+        return dict(zip(f.of, value.tolist(), strict=True)) if f.of else float(value)
+
+    return {name: finite_json(record(_BY_NAME[name])) for name in ANSWER}
+
+
+def _value(f: Field, v: Any) -> Any:
+    """A column's row as :class:`PostureResult` holds it."""
+    if f.kind == NUMBER:
+        return v if f.of else float(v)
+    if f.kind == OPTIONAL:
+        return float(v) if v is not None and np.isfinite(v) else None
+    if f.kind == COUNT:
+        return int(v)
+    return bool(v) if f.kind == FLAG else v
+
+
+def _finite(v) -> float | None:
+    return None if not np.isfinite(v) else float(v)
+
+
+def _with_columns(cls):
+    """``cls`` with an annotation for each array of :data:`COLUMNS` after its first field
+    (``start`` or ``index``) and one for each derived field (computed in __post_init__) at
+    its end, for @dataclass to make fields of: the fields are declared in FIELDS only."""
+    first, *own = cls.__dict__.get("__annotations__", {}).items()
+    for f in _DERIVED:
+        setattr(cls, f.name, field(default=None, init=False))
+    cls.__annotations__ = {first[0]: first[1], **{name: "Any" for name in COLUMNS}, **dict(own),
+                           **{f.name: "Any" for f in _DERIVED}}
+    return cls
+
+
 @dataclass
+@_with_columns
 class PostureResult:
-    """The answer at one posture. Arrays in MUSCLES order (β in BETA_MUSCLES order, NaN
-    where unidentified: the muscle has no force). ``cost`` is the paper's cost;
-    ``lower_bound`` a proven lower bound on the posture's optimum, or None (the
-    certificate's, relaxfinger.certificate.certify); ``kkt_point`` whether the method
-    proved the answer a KKT point of the lifted problem (the JSON's ``certified_kkt``)."""
+    """The answer at one posture: each field of :data:`FIELDS` an attribute
+    (``p.force_N``, ``p.cost``, ``p.kkt_point`` …). Arrays in MUSCLES order (β in
+    BETA_MUSCLES order, NaN where unidentified: the muscle has no force); ``status`` a
+    :class:`Status`; ``lower_bound`` a proven lower bound on the posture's optimum, or
+    None (the certificate's, relaxfinger.certificate.certify); ``gap`` computed from it;
+    ``beta_interval`` (4, 2) or None where the posture is not optimal; ``residuals`` a
+    :class:`PostureResiduals`; ``certificate`` and ``diagnosis`` their records or None."""
 
     index: int
-    status: Status
-    angles_rad: np.ndarray
-    mext_Nm: np.ndarray
-    moment_arms_m: np.ndarray
-    force_N: np.ndarray
-    activation: np.ndarray
-    strain: np.ndarray
-    length_change_m: np.ndarray
-    neural_activation: np.ndarray
-    beta: np.ndarray
-    cost: float
     residuals: PostureResiduals
-    iterations: int
-    time_s: float | None
-    lower_bound: float | None = None
-    kkt_point: bool = False
+    certificate: Certificate | None = None
     diagnosis: Diagnosis | None = None
     message: str = ""
-    #: (4, 2): [min, max] of each β over all optimal solutions (the β that balance the
-    #: load at the optimal forces), or None where the posture is not optimal.
-    beta_interval: np.ndarray | None = None
-    #: How the lower bound was reached, or None where the certificate did not run.
-    certificate: Certificate | None = None
+
+    if TYPE_CHECKING:  # what a type checker cannot see: the fields of FIELDS (_with_columns)
+        def __init__(self, **fields: Any) -> None: ...
+
+        def __getattr__(self, name: str) -> Any: ...
 
     def __post_init__(self) -> None:
+        """Its derived fields, once a posture without an answer has none (:meth:`_no_answer`)."""
+        self._no_answer()
+        for f in _DERIVED:
+            if f.derive is not None:
+                setattr(self, f.name, _value(f, f.derive(vars(self))))
+
+    def _no_answer(self) -> None:
         """A posture without an answer has none: its numbers of :data:`ANSWER` are NaN,
         and what the method returned there is its diagnosis's ``last_iterate``."""
         if self.status == Status.OPTIMAL:
@@ -310,99 +469,44 @@ class PostureResult:
         for name, v in values.items():
             setattr(self, name, np.full(v.shape, np.nan) if v.ndim else float("nan"))
 
-    @property
-    def gap(self) -> float | None:
-        """(cost − lower bound) / cost, the proven relative distance to the global
-        optimum; None without a bound or a positive finite cost."""
-        if self.lower_bound is None or not np.isfinite(self.cost) or self.cost <= 0:
-            return None
-        return float((self.cost - self.lower_bound) / self.cost)
+    def value(self, f: Field) -> Any:
+        """The posture's value of field ``f``."""
+        return getattr(self.residuals, f.name) if f.residual else getattr(self, f.name)
 
     def to_json(self) -> dict[str, Any]:
         """The posture's record of the result JSON (docs/contract.md)."""
+        out: dict[str, Any] = {}
+        for f in FIELDS:
+            if f.residual:
+                out.setdefault("residuals", {})[f.json_key] = _finite(self.value(f))
+            else:
+                out[f.json_key] = self._json(f)
+        return out
 
-        def by(names, values):
-            return {n: (None if not np.isfinite(v) else float(v)) for n, v in zip(names, values, strict=True)}
-
-        return {
-            "index": self.index,
-            "status": self.status,
-            "angles_rad": by(JOINTS, self.angles_rad),
-            "mext_Nm": by(JOINTS, self.mext_Nm),
-            "moment_arms_m": by(MOMENT_ARMS, self.moment_arms_m),
-            "beta": by(BETA_MUSCLES, self.beta),
-            "beta_interval": None if self.beta_interval is None else
-            {m: [float(lo), float(hi)] for m, (lo, hi) in zip(BETA_MUSCLES, self.beta_interval, strict=True)},
-            "force_N": by(MUSCLES, self.force_N),
-            "activation": by(MUSCLES, self.activation),
-            "strain": by(MUSCLES, self.strain),
-            "length_change_m": by(MUSCLES, self.length_change_m),
-            "neural_activation": by(MUSCLES, self.neural_activation),
-            "cost": None if not np.isfinite(self.cost) else float(self.cost),
-            "lower_bound": self.lower_bound,
-            "gap": self.gap,
-            "certified_kkt": bool(self.kkt_point),
-            "certificate": None if self.certificate is None else self.certificate.to_json(),
-            "residuals": self.residuals.to_json(),
-            "iterations": int(self.iterations),
-            "time_s": self.time_s,
-            "diagnosis": None if self.diagnosis is None else self.diagnosis.to_json(),
-            "message": self.message,
-        }
-
-
-#: The per-muscle (and per-joint, per-arm, per-β) arrays of a posture, with their names.
-VECTORS = (("angles_rad", JOINTS), ("mext_Nm", JOINTS), ("moment_arms_m", MOMENT_ARMS), ("beta", BETA_MUSCLES),
-           ("force_N", MUSCLES), ("activation", MUSCLES), ("strain", MUSCLES), ("length_change_m", MUSCLES),
-           ("neural_activation", MUSCLES))
-#: The numbers of a posture that are its answer: NaN (null in the JSON, empty in the
-#: CSVs, NaN in the .sto files) at a posture without an answer, whatever the method
-#: returned there (kept, for the diagnosis, as ``last_iterate``).
-ANSWER = ("force_N", "activation", "strain", "length_change_m", "neural_activation", "beta", "cost")
-
-
-def last_iterate_record(values: dict[str, Any]) -> dict[str, Any]:
-    """The JSON record of what a method returned at a posture without an answer: each of
-    :data:`ANSWER` by muscle name (``cost`` a number), null where not finite."""
-    names = dict(VECTORS)
-    return {name: finite_json(float(values[name]) if name == "cost" else
-                              dict(zip(names[name], np.asarray(values[name], dtype=float).tolist(), strict=True)))
-            for name in ANSWER}
-
-
-#: The residuals of relaxfinger's checks, in the order of a posture's ``residuals``.
-RESIDUALS = ("equilibrium_Nm", "hill_N", "bounds")
-#: Quantities of the tidy CSV, in its row order.
-CSV_QUANTITIES = ("force_N", "activation", "strain", "length_change_m", "neural_activation")
+    def _json(self, f: Field) -> Any:
+        v = self.value(f)
+        if f.kind == OWN:
+            return v.to_json() if isinstance(v, (Certificate, Diagnosis)) else v
+        if f.kind == INTERVAL:
+            return None if v is None else {m: [float(lo), float(hi)] for m, (lo, hi) in zip(f.of, v, strict=True)}
+        if f.kind == NUMBER:
+            return {m: _finite(x) for m, x in zip(f.of, v, strict=True)} if f.of else _finite(v)
+        return v
 
 
 @dataclass
+@_with_columns
 class PostureColumns:
     """The answers at postures ``start`` … ``start + n − 1`` by column: one row per
-    posture of each array (the fields of :class:`PostureResult`). ``status`` holds
-    indices into STATUSES, ``kkt_point`` the method's KKT flags; ``lower_bound`` and ``beta_interval`` are NaN where the
-    posture has none; ``diagnosis`` and ``method_cost`` only hold the postures that have
-    one (by row); ``closed_by``, ``nodes``, ``reason`` the certificate's record, None when
-    the certificate did not run."""
+    posture of each array of :data:`COLUMNS` (a field each) and of ``residuals`` (by
+    name). ``status`` holds indices into STATUSES; ``lower_bound`` and ``beta_interval``
+    are NaN where the posture has none; ``time_s`` may be None (not timed);
+    ``diagnosis`` and ``method_cost`` only hold the postures that have one (by row);
+    ``closed_by``, ``nodes``, ``reason`` the certificate's record, None when the
+    certificate did not run."""
 
     start: int
-    angles_rad: np.ndarray
-    mext_Nm: np.ndarray
-    moment_arms_m: np.ndarray
-    force_N: np.ndarray
-    activation: np.ndarray
-    strain: np.ndarray
-    length_change_m: np.ndarray
-    neural_activation: np.ndarray
-    beta: np.ndarray
-    cost: np.ndarray
     residuals: dict[str, np.ndarray]
-    iterations: np.ndarray
-    time_s: np.ndarray | None
-    status: np.ndarray
-    kkt_point: np.ndarray
-    lower_bound: np.ndarray
-    beta_interval: np.ndarray
     message: list[str]
     diagnosis: dict[int, Diagnosis] = field(default_factory=dict)
     tolerance: float | None = None
@@ -412,7 +516,20 @@ class PostureColumns:
     method_cost: dict[int, float] = field(default_factory=dict)
     _text: dict | None = field(default=None, repr=False, compare=False)
 
+    if TYPE_CHECKING:  # what a type checker cannot see: the columns of FIELDS (_with_columns)
+        def __init__(self, **fields: Any) -> None: ...
+
+        def __getattr__(self, name: str) -> Any: ...
+
     def __post_init__(self) -> None:
+        """Its derived columns, once a posture without an answer has none (:meth:`_no_answer`)."""
+        self.diagnosis = dict(self.diagnosis)
+        self._no_answer()
+        for f in _DERIVED:
+            if f.derive is not None:
+                setattr(self, f.name, f.derive(vars(self)))
+
+    def _no_answer(self) -> None:
         """The rows of postures without an answer hold NaN in every number of
         :data:`ANSWER` (copies: the caller's arrays stay as they were); what the method
         returned there becomes the row's diagnosis's ``last_iterate``."""
@@ -420,7 +537,6 @@ class PostureColumns:
         if rows.size == 0:
             return
         values = {name: np.array(getattr(self, name), dtype=float) for name in ANSWER}
-        self.diagnosis = dict(self.diagnosis)
         for k in rows.tolist():
             found = self.diagnosis.get(k)
             row = {name: v[k] for name, v in values.items()}
@@ -431,7 +547,7 @@ class PostureColumns:
             setattr(self, name, v)
 
     def __len__(self) -> int:
-        return int(self.cost.shape[0])
+        return int(self.status.shape[0])
 
     @property
     def optimal(self) -> np.ndarray:
@@ -442,6 +558,10 @@ class PostureColumns:
         """The number of postures of each status."""
         return {s.value: int(np.sum(self.status == i)) for i, s in enumerate(STATUSES)}
 
+    def column(self, f: Field) -> np.ndarray | None:
+        """Field ``f``'s column."""
+        return self.residuals[f.name] if f.residual else getattr(self, f.name)
+
     def certificate(self, k: int) -> Certificate | None:
         """Row ``k``'s certificate record, or None."""
         if self.closed_by is None or self.reason is None or self.nodes is None or self.status[k] != 0:
@@ -451,25 +571,19 @@ class PostureColumns:
 
     def posture(self, k: int) -> PostureResult:
         """Row ``k`` as a :class:`PostureResult`."""
-        ok = self.status[k] == 0
-        interval = self.beta_interval[k]
-        lower = self.lower_bound[k]
+        values = {name: self._row(_BY_NAME[name], k) for name in COLUMNS}
         return PostureResult(
-            index=self.start + k, status=STATUSES[self.status[k]], angles_rad=self.angles_rad[k],
-            mext_Nm=self.mext_Nm[k], moment_arms_m=self.moment_arms_m[k], force_N=self.force_N[k],
-            activation=self.activation[k], strain=self.strain[k], length_change_m=self.length_change_m[k],
-            neural_activation=self.neural_activation[k], beta=self.beta[k], cost=float(self.cost[k]),
-            residuals=PostureResiduals(**{name: float(self.residuals[name][k]) for name in RESIDUALS}),
-            iterations=int(self.iterations[k]), time_s=None if self.time_s is None else float(self.time_s[k]),
-            kkt_point=bool(self.kkt_point[k]), diagnosis=self.diagnosis.get(k), message=self.message[k],
-            beta_interval=interval if ok and np.all(np.isfinite(interval)) else None,
-            lower_bound=float(lower) if np.isfinite(lower) else None, certificate=self.certificate(k))
+            index=self.start + k, residuals=PostureResiduals(**{r: float(self.residuals[r][k]) for r in RESIDUALS}),
+            certificate=self.certificate(k), diagnosis=self.diagnosis.get(k), message=self.message[k], **values)
 
-    def gap(self) -> np.ndarray:
-        """(n,) the proven relative gap, NaN where :attr:`PostureResult.gap` is None."""
-        with np.errstate(invalid="ignore", divide="ignore"):
-            g = (self.cost - self.lower_bound) / self.cost
-        return np.where(np.isfinite(self.lower_bound) & np.isfinite(self.cost) & (self.cost > 0), g, np.nan)
+    def _row(self, f: Field, k: int) -> Any:
+        """Row ``k`` of the column of ``f`` as :class:`PostureResult` holds it."""
+        column = getattr(self, f.name)
+        if f.kind == STATUS:
+            return STATUSES[column[k]]
+        if f.kind == INTERVAL:
+            return column[k] if self.status[k] == 0 and np.all(np.isfinite(column[k])) else None
+        return _value(f, None if column is None else column[k])
 
     # ----------------------------------------------------------------- text output
 
@@ -477,15 +591,40 @@ class PostureColumns:
         """The JSON text of every number (object arrays, one row per posture), made once
         for the document and the CSV alike."""
         if self._text is None:
-            self._text = {name: _float_tokens(getattr(self, name)) for name, _ in VECTORS}
-            self._text.update({name: _float_tokens(self.residuals[name]) for name in RESIDUALS})
-            self._text.update(cost=_float_tokens(self.cost), lower_bound=_float_tokens(self.lower_bound),
-                              gap=_float_tokens(self.gap()))
+            self._text = {name: _float_tokens(column) for name in _TEXT
+                          if (column := self.column(_BY_NAME[name])) is not None}
         return self._text
 
     def release_text(self) -> None:
         """Forget the text of the numbers (once the chunk is written)."""
         self._text = None
+
+    def _text_column(self, f: Field, tok: dict[str, np.ndarray]) -> np.ndarray:
+        """Field ``f``'s JSON text, one row per posture."""
+        n = len(self)
+        if f.name in tok:
+            return tok[f.name]
+        if f.kind == OPTIONAL:  # no column: not measured
+            return _object_column(["null"] * n)
+        if f.kind == COUNT:
+            return _object_column(str(int(i)) for i in getattr(self, f.name).tolist())
+        if f.kind == FLAG:
+            return np.where(getattr(self, f.name), "true", "false").astype(object)[:, None]
+        if f.kind == STATUS:
+            return _status_tokens(self.status)
+        if f.kind == INTERVAL:
+            return _object_column(_interval_blocks(self))
+        return self._own_text(f.name)
+
+    def _own_text(self, name: str) -> np.ndarray:
+        """The JSON text of the index, the message, the certificate or the diagnosis."""
+        n = len(self)
+        if name == "index":
+            return _object_column(str(self.start + k) for k in range(n))
+        if name == "message":
+            return _object_column(map(json.encoder.encode_basestring_ascii, self.message))
+        records = (self.certificate(k) if name == "certificate" else self.diagnosis.get(k) for k in range(n))
+        return _nested_column(_record(r) for r in records)
 
     def json_records(self) -> list[str]:
         """Each row's record as ``json.dumps(posture.to_json(), indent=2)`` writes it inside
@@ -493,18 +632,7 @@ class PostureColumns:
         once: the same bytes, without a dict per posture."""
         n = len(self)
         tok = self._tokens()
-        enc = json.encoder.encode_basestring_ascii
-        column = _object_column
-        table = [column(str(self.start + k) for k in range(n)), _status_tokens(self.status)]
-        table += [tok[name] for name, _ in VECTORS[:4]] + [column(_interval_blocks(self))]
-        table += [tok[name] for name, _ in VECTORS[4:]]
-        table += [tok["cost"], tok["lower_bound"], tok["gap"],
-                  np.where(self.kkt_point, "true", "false").astype(object)[:, None],
-                  _nested_column(_record(self.certificate(k)) for k in range(n))]
-        table += [tok[name] for name in RESIDUALS]
-        table += [column(str(int(i)) for i in self.iterations.tolist()),
-                  column(["null"] * n) if self.time_s is None else _float_tokens(self.time_s),
-                  _nested_column(_record(self.diagnosis.get(k)) for k in range(n)), column(map(enc, self.message))]
+        table = [self._text_column(f, tok) for f in FIELDS]
         rows = np.concatenate([t.reshape(n, -1) for t in table], axis=1).tolist()
         return [_POSTURE_TEMPLATE % tuple(row) for row in rows]
 
@@ -512,9 +640,9 @@ class PostureColumns:
         """The rows of the tidy CSV (:meth:`SolveResult.to_csv`) of these postures."""
         n = len(self)
         tok = self._tokens()
+        words = np.array(STATUSES, dtype=object)[self.status][:, None]  # the status unquoted
         table = [_object_column(str(self.start + k) for k in range(n))]
-        table += [tok[q] for q in CSV_QUANTITIES] + [tok["beta"], tok["cost"]] + [tok[r] for r in RESIDUALS]
-        table.append(np.array(STATUSES, dtype=object)[self.status][:, None])
+        table += [words if f.kind == STATUS else self._text_column(f, tok) for f in CSV_FIELDS]
         values = np.concatenate([t.reshape(n, -1) for t in table], axis=1)
         values[values == "null"] = ""  # the CSV's empty value for a number that is not finite
         rows = np.empty((n, 2 * (values.shape[1] - 1)), dtype=object)  # each value after its posture's index
@@ -587,31 +715,21 @@ def _interval_blocks(cols: PostureColumns) -> list[str]:
 
 def _templates() -> tuple[str, str, str]:
     """The text of a posture record, of its beta_interval and of its CSV rows, with a
-    slot for each value, made by json.dumps itself from a record of placeholders (so the
-    layout is json's)."""
+    slot for each value in the order of :data:`FIELDS` (and of :data:`CSV_FIELDS`), made
+    by json.dumps itself from a record of placeholders (so the layout is json's)."""
     slot = "\x00"
-
-    def vec(names):
-        return {n: slot for n in names}
-
-    record = {"index": slot, "status": slot}
-    for name, names in VECTORS[:4]:
-        record[name] = vec(names)
-    record["beta_interval"] = slot
-    for name, names in VECTORS[4:]:
-        record[name] = vec(names)
-    record.update({"cost": slot, "lower_bound": slot, "gap": slot, "certified_kkt": slot, "certificate": slot,
-                   "residuals": vec(RESIDUALS), "iterations": slot, "time_s": slot, "diagnosis": slot,
-                   "message": slot})
+    record: dict[str, Any] = {}
+    for f in FIELDS:
+        value = {m: slot for m in f.of} if f.of and f.kind != INTERVAL else slot
+        (record.setdefault("residuals", {}) if f.residual else record)[f.json_key] = value
 
     def template(obj, indent):
         text = json.dumps(obj, indent=2).replace("%", "%%").replace("\n", "\n" + " " * indent)
         return text.replace(json.dumps(slot), "%s")
 
     posture = " " * 4 + template(record, 4)
-    interval = template({m: [slot, slot] for m in BETA_MUSCLES}, 6)
-    columns = [(m, q) for q in CSV_QUANTITIES for m in MUSCLES] + [(m, "beta") for m in BETA_MUSCLES]
-    columns += [("", "cost")] + [("", f"residual_{r}") for r in RESIDUALS] + [("", "status")]
+    interval = template({m: [slot, slot] for m in _BY_NAME["beta_interval"].of}, 6)
+    columns = [(m, f.csv_name) for f in CSV_FIELDS for m in (f.of or ("",))]
     rows = "".join(f"%s,{m},{q},%s\n" for m, q in columns)  # the names hold no '%'
     return posture, interval, rows
 
@@ -626,8 +744,8 @@ def concat_columns(chunks: list[PostureColumns]) -> PostureColumns:
     first = chunks[0]
     offsets = np.cumsum([0] + [len(c) for c in chunks])
 
-    def cat(name):
-        return np.concatenate([getattr(c, name) for c in chunks])
+    def cat(name):  # a column that one chunk does not have (time_s) the others do not either
+        return None if getattr(first, name) is None else np.concatenate([getattr(c, name) for c in chunks])
 
     def by_row(name):
         return {int(off) + k: v for off, c in zip(offsets, chunks, strict=False) for k, v in getattr(c, name).items()}
@@ -636,10 +754,8 @@ def concat_columns(chunks: list[PostureColumns]) -> PostureColumns:
     closed_by = [s for c in chunks for s in c.closed_by or ()] if ran else None
     reason = [s for c in chunks for s in c.reason or ()] if ran else None
     return PostureColumns(
-        start=first.start, **{name: cat(name) for name, _ in VECTORS}, cost=cat("cost"),
+        start=first.start, **{name: cat(name) for name in COLUMNS},
         residuals={r: np.concatenate([c.residuals[r] for c in chunks]) for r in RESIDUALS},
-        iterations=cat("iterations"), time_s=None if first.time_s is None else cat("time_s"), status=cat("status"),
-        kkt_point=cat("kkt_point"), lower_bound=cat("lower_bound"), beta_interval=cat("beta_interval"),
         message=[m for c in chunks for m in c.message], diagnosis=by_row("diagnosis"), tolerance=first.tolerance,
         closed_by=closed_by, nodes=cat("nodes") if ran else None, reason=reason, method_cost=by_row("method_cost"))
 
@@ -741,7 +857,7 @@ class SolveResult:
 
     def array(self, name: str) -> np.ndarray:
         """Stack a per-posture quantity, e.g. ``array("force_N")`` → (n, 6)."""
-        if self.chunks is not None and (name in dict(VECTORS) or name == "cost"):
+        if self.chunks is not None and name in _NUMBERS:
             return np.concatenate([getattr(c, name) for c in self.chunks]).astype(float)
         return np.array([getattr(p, name) for p in self.postures])
 
@@ -778,15 +894,10 @@ class SolveResult:
         w = csv.writer(buf, lineterminator="\n")
         w.writerow(["posture", "muscle", "quantity", "value"])
         for p in self.postures:
-            for q in CSV_QUANTITIES:
-                for m, v in zip(MUSCLES, getattr(p, q), strict=True):
-                    w.writerow([p.index, m, q, format_number(v)])
-            for m, v in zip(BETA_MUSCLES, p.beta, strict=True):
-                w.writerow([p.index, m, "beta", format_number(v)])
-            w.writerow([p.index, "", "cost", format_number(p.cost)])
-            for k, v in p.residuals.items():
-                w.writerow([p.index, "", f"residual_{k}", format_number(v)])
-            w.writerow([p.index, "", "status", p.status])
+            for f in CSV_FIELDS:
+                value = p.value(f)
+                for m, v in zip(f.of, value, strict=True) if f.of else [("", value)]:
+                    w.writerow([p.index, m, f.csv_name, v if f.kind == STATUS else format_number(v)])
         return buf.getvalue()
 
 

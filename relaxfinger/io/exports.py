@@ -23,12 +23,14 @@ from pathlib import Path
 
 import numpy as np
 
-from ..model.params import BETA_MUSCLES, MUSCLES
+from ..results import OUTPUT_ORDER
 
-#: Per-muscle quantities written as wide CSVs: (file stem, PostureResult field, names).
-WIDE = (("forces_N", "force_N", MUSCLES), ("activations", "activation", MUSCLES),
-        ("strains", "strain", MUSCLES), ("length_changes_m", "length_change_m", MUSCLES),
-        ("neural_activations", "neural_activation", MUSCLES), ("beta", "beta", BETA_MUSCLES))
+#: The quantities written as wide CSVs, as relaxfinger.results.FIELDS declares them:
+#: (file stem, PostureResult field, names).
+WIDE = tuple((f.wide, f.name, f.of) for f in OUTPUT_ORDER if f.wide)
+#: The quantities written as OpenSim Storage files, as FIELDS declares them: (the file's
+#: kind, PostureResult field, names).
+STORAGE = tuple((f.sto, f.name, f.of) for f in OUTPUT_ORDER if f.sto)
 
 
 def storage_text(name: str, columns, values, in_degrees: bool = False, times=None) -> str:
@@ -82,7 +84,7 @@ def wide_csv(result, field: str, names) -> str:
 
 def storage_names(name: str) -> list[str]:
     """The names of the two OpenSim Storage files of the problem ``name``."""
-    return [f"{name}_StaticOptimization_{kind}.sto" for kind in ("force", "activation")]
+    return [f"{name}_StaticOptimization_{kind}.sto" for kind, _, _ in STORAGE]
 
 
 def write_exports(result, out_dir: Path, name: str, times=None) -> list[str]:
@@ -96,8 +98,8 @@ def write_exports(result, out_dir: Path, name: str, times=None) -> list[str]:
     for stem, field, names in WIDE:
         (out_dir / f"{stem}.csv").write_text(wide_csv(result, field, names), encoding="utf-8")
         written.append(f"{stem}.csv")
-    for fname, field in zip(storage_names(name), ("force_N", "activation"), strict=True):
-        text = storage_text(fname.removesuffix(".sto"), MUSCLES, answers(result, field), times=times)
+    for fname, (_, field, names) in zip(storage_names(name), STORAGE, strict=True):
+        text = storage_text(fname.removesuffix(".sto"), names, answers(result, field), times=times)
         (out_dir / fname).write_text(text, encoding="utf-8")
         written.append(fname)
     return written
