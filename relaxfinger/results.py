@@ -1,6 +1,10 @@
 """One honest result type for every method: what was found, whether relaxfinger's own
 checks passed, and why not where they did not (docs/contract.md, result JSON).
 
+A posture's fields are declared once, in :data:`FIELDS` (name, elements, unit, label,
+how each is kept, which outputs carry it); the columns, the posture, the text of the
+result JSON and the tidy CSV, and the exports' lists are made from that table.
+
 The answers are kept by column (:class:`PostureColumns`, one array row per posture, one
 object per chunk of postures); :attr:`SolveResult.postures` builds a
 :class:`PostureResult` only for the posture asked for, so a long trial costs the memory
@@ -286,7 +290,7 @@ class Field:
     none), which a name ends in (``_N``, ``_Nm`` for N·m, ``_m``, ``_rad``, ``_s``);
     ``label`` what it is; ``kind`` how it is kept. Every field is in the JSON; ``csv``
     puts it in the tidy CSV, ``wide`` (a file stem) and ``sto`` (a Storage file's kind)
-    in the exports of io.exports. ``answer``: part of the answer, NaN at a posture
+    in the exports of io.exports (a column per element). ``answer``: part of the answer, NaN at a posture
     without one; ``residual``: one of relaxfinger's checks (in the JSON's ``residuals``,
     a ``residual_<name>`` row of the CSV); ``derive``: computed from the other fields
     (given their columns, or one posture's values, by name) when they are made."""
@@ -386,6 +390,7 @@ RESIDUALS = tuple(f.name for f in FIELDS if f.residual)
 COLUMNS = tuple(f.name for f in FIELDS if f.given and not f.residual)
 _BY_NAME = {f.name: f for f in FIELDS}
 _DERIVED = tuple(f for f in FIELDS if f.derive is not None)
+_INTERVALS = tuple(f for f in FIELDS if f.kind == INTERVAL)
 _TEXT = tuple(f.name for f in FIELDS if f.kind in (NUMBER, OPTIONAL))  # written as floats
 _NUMBERS = frozenset(f.name for f in FIELDS if f.kind == NUMBER and not f.residual)
 
@@ -400,35 +405,51 @@ def last_iterate_record(values: dict[str, Any]) -> dict[str, Any]:
     return {name: finite_json(record(_BY_NAME[name])) for name in ANSWER}
 
 
-def _value(f: Field, v: Any) -> Any:
-    """A column's row as :class:`PostureResult` holds it."""
-    if f.kind == NUMBER:
-        return v if f.of else float(v)
-    if f.kind == OPTIONAL:
-        return float(v) if v is not None and np.isfinite(v) else None
-    if f.kind == COUNT:
-        return int(v)
-    return bool(v) if f.kind == FLAG else v
+def _optional(v) -> float | None:
+    return float(v) if v is not None and math.isfinite(v) else None
+
+
+def _held(f: Field) -> Callable[[Any], Any]:
+    """How :class:`PostureResult` holds a row of the column of ``f``: one number as a
+    float, an optional one as None where not finite, a count as an int, a flag as a
+    bool, a status as its :class:`Status`, an array as it is."""
+    if f.kind == NUMBER and not f.of:
+        return float
+    holds: dict[str, Callable[[Any], Any]] = {OPTIONAL: _optional, COUNT: int, FLAG: bool, STATUS: STATUSES.__getitem__}
+    return holds.get(f.kind, lambda v: v)
+
+
+#: Each array of :data:`COLUMNS` with how a posture holds its row.
+_HELD = {name: _held(_BY_NAME[name]) for name in COLUMNS}
 
 
 def _finite(v) -> float | None:
-    return None if not np.isfinite(v) else float(v)
+    x = float(v)
+    return x if math.isfinite(x) else None
 
 
-def _with_columns(cls):
-    """``cls`` with an annotation for each array of :data:`COLUMNS` after its first field
-    (``start`` or ``index``) and one for each derived field (computed in __post_init__) at
-    its end, for @dataclass to make fields of: the fields are declared in FIELDS only."""
-    first, *own = cls.__dict__.get("__annotations__", {}).items()
-    for f in _DERIVED:
-        setattr(cls, f.name, field(default=None, init=False))
-    cls.__annotations__ = {first[0]: first[1], **{name: "Any" for name in COLUMNS}, **dict(own),
-                           **{f.name: "Any" for f in _DERIVED}}
-    return cls
+def _with_columns(held: bool):
+    """A decorator giving a class an annotation for each array of :data:`COLUMNS` after
+    its first (``start`` or ``index``), for @dataclass to make fields of, and a property
+    for each derived field, computed when asked for (as a posture holds it where
+    ``held``): the fields are declared in FIELDS only."""
+    def derived(f: Field) -> property:
+        assert f.derive is not None
+        derive, hold = f.derive, _held(f) if held else (lambda v: v)
+        return property(lambda self: hold(derive(vars(self))), doc=f.label)
+
+    def decorate(cls):
+        first, *own = cls.__dict__.get("__annotations__", {}).items()
+        cls.__annotations__ = {first[0]: first[1], **{name: "Any" for name in COLUMNS}, **dict(own)}
+        for f in _DERIVED:
+            setattr(cls, f.name, derived(f))
+        return cls
+
+    return decorate
 
 
 @dataclass
-@_with_columns
+@_with_columns(held=True)
 class PostureResult:
     """The answer at one posture: each field of :data:`FIELDS` an attribute
     (``p.force_N``, ``p.cost``, ``p.kkt_point`` …). Arrays in MUSCLES order (β in
@@ -450,11 +471,8 @@ class PostureResult:
         def __getattr__(self, name: str) -> Any: ...
 
     def __post_init__(self) -> None:
-        """Its derived fields, once a posture without an answer has none (:meth:`_no_answer`)."""
+        """A posture without an answer has none (:meth:`_no_answer`)."""
         self._no_answer()
-        for f in _DERIVED:
-            if f.derive is not None:
-                setattr(self, f.name, _value(f, f.derive(vars(self))))
 
     def _no_answer(self) -> None:
         """A posture without an answer has none: its numbers of :data:`ANSWER` are NaN,
@@ -495,7 +513,7 @@ class PostureResult:
 
 
 @dataclass
-@_with_columns
+@_with_columns(held=False)
 class PostureColumns:
     """The answers at postures ``start`` … ``start + n − 1`` by column: one row per
     posture of each array of :data:`COLUMNS` (a field each) and of ``residuals`` (by
@@ -522,12 +540,9 @@ class PostureColumns:
         def __getattr__(self, name: str) -> Any: ...
 
     def __post_init__(self) -> None:
-        """Its derived columns, once a posture without an answer has none (:meth:`_no_answer`)."""
+        """A posture without an answer has none (:meth:`_no_answer`)."""
         self.diagnosis = dict(self.diagnosis)
         self._no_answer()
-        for f in _DERIVED:
-            if f.derive is not None:
-                setattr(self, f.name, f.derive(vars(self)))
 
     def _no_answer(self) -> None:
         """The rows of postures without an answer hold NaN in every number of
@@ -571,19 +586,14 @@ class PostureColumns:
 
     def posture(self, k: int) -> PostureResult:
         """Row ``k`` as a :class:`PostureResult`."""
-        values = {name: self._row(_BY_NAME[name], k) for name in COLUMNS}
+        values: dict[str, Any] = {name: None if (column := getattr(self, name)) is None else hold(column[k])
+                                  for name, hold in _HELD.items()}  # None: a column not measured (time_s)
+        for f in _INTERVALS:  # only where the posture is optimal
+            if self.status[k] != 0 or not np.all(np.isfinite(values[f.name])):
+                values[f.name] = None
         return PostureResult(
             index=self.start + k, residuals=PostureResiduals(**{r: float(self.residuals[r][k]) for r in RESIDUALS}),
             certificate=self.certificate(k), diagnosis=self.diagnosis.get(k), message=self.message[k], **values)
-
-    def _row(self, f: Field, k: int) -> Any:
-        """Row ``k`` of the column of ``f`` as :class:`PostureResult` holds it."""
-        column = getattr(self, f.name)
-        if f.kind == STATUS:
-            return STATUSES[column[k]]
-        if f.kind == INTERVAL:
-            return column[k] if self.status[k] == 0 and np.all(np.isfinite(column[k])) else None
-        return _value(f, None if column is None else column[k])
 
     # ----------------------------------------------------------------- text output
 

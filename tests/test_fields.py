@@ -36,14 +36,15 @@ def _suffix(unit: str) -> str:
 
 def test_the_table_is_well_formed():
     """Names are unique, a name ends in its unit, a residual is one of
-    PostureResiduals' and the residuals stand together (the JSON nests them)."""
+    PostureResiduals', the residuals stand together (the JSON nests them), and a field
+    with a wide CSV or a .sto file has elements (their columns)."""
     names = [f.name for f in FIELDS]
     assert len(set(names)) == len(names) and len({f.json_key for f in FIELDS}) == len(FIELDS)
     assert all(f.name.endswith(_suffix(f.unit)) for f in FIELDS)
     assert RESIDUALS == tuple(PostureResiduals.__dataclass_fields__)
     at = [k for k, f in enumerate(FIELDS) if f.residual]
     assert at == list(range(at[0], at[0] + len(at)))
-    assert {f.name for f in FIELDS if f.wide or f.sto} <= {f.name for f in CSV_FIELDS}
+    assert all(f.of for f in FIELDS if f.wide or f.sto)  # a column per element
 
 
 def test_every_declared_field_is_in_a_postures_json_in_its_order(result):
