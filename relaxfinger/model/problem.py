@@ -72,7 +72,10 @@ class Problem:
 
     ``arms`` (n, 13) m holds the moment arms of a geometry given as data (MyoHand's, a
     table's, OpenSim's; docs/models.md), None for the law of the parameters;
-    ``geometry`` says where they come from (a :class:`Geometry`).
+    ``geometry`` says where they come from (a :class:`Geometry`). ``moment_arms_m``
+    (n, 13) m are the arms the postures are solved with, whichever the geometry: computed
+    when the problem is made, and again by every change of it (:meth:`rows`,
+    :meth:`with_params`, :meth:`with_arms`, ``dataclasses.replace``).
     """
 
     name: str
@@ -91,17 +94,21 @@ class Problem:
     times: np.ndarray | None = None
     arms: np.ndarray | None = None
     geometry: Geometry = LAW
+    #: (n, 13) m, MOMENT_ARMS order: the tabulated ``arms``, else the law of ``params``.
+    #: Not an argument: it follows from theta, params and arms, so no change can leave
+    #: it stale.
+    moment_arms_m: np.ndarray = field(init=False, repr=False)
+
+    def __post_init__(self) -> None:
+        arms = posture_arms(self.theta, self.params, self.arms)
+        if arms is not self.arms:  # the law's, new here
+            arms.setflags(write=False)
+        object.__setattr__(self, "moment_arms_m", arms)
 
     @property
     def n(self) -> int:
         """Number of postures."""
         return int(self.theta.shape[0])
-
-    @property
-    def moment_arms_m(self) -> np.ndarray:
-        """The 13 moment arms (m) at each posture, shape (n, 13), MOMENT_ARMS order: the
-        problem's tabulated ``arms``, else the law of its parameters."""
-        return posture_arms(self.theta, self.params, self.arms)
 
     def rows(self, start: int, stop: int) -> Problem:
         """The postures ``start`` … ``stop − 1`` as a problem of their own (the same
@@ -120,7 +127,6 @@ class Problem:
         are those of the postures with these arms)."""
         arms = np.array(arms, dtype=float)
         arms.setflags(write=False)
-        arms = posture_arms(self.theta, self.params, arms)
         return dataclasses.replace(self, arms=arms,
                                    warnings=posture_warnings(self.theta, self.params, arms) + self.geometry.warnings)
 
@@ -139,7 +145,7 @@ class Problem:
     def posture_json(self, k: int) -> dict[str, Any]:
         """The ``index``, ``angles_rad``, ``mext_Nm`` and ``moment_arms_m`` of posture k
         (the keys a result posture shares with ``validate``)."""
-        arms = posture_arms(self.theta[k], self.params, None if self.arms is None else self.arms[k])
+        arms = self.moment_arms_m[k]
         return {
             "index": int(k),
             "angles_rad": {j: float(v) for j, v in zip(JOINTS, self.theta[k], strict=True)},
