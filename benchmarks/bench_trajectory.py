@@ -43,6 +43,7 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
+from relaxfinger.formulation.block import PostureBlock  # noqa: E402
 from relaxfinger.io.problem import load_problem  # noqa: E402
 from relaxfinger.methods import alternating  # noqa: E402
 from relaxfinger.methods.base import AlternatingOptions, Options  # noqa: E402
@@ -89,7 +90,7 @@ def per_posture(problem, **kw):
     costs = []
     workspace = Workspace()  # the one-posture stacks built once, as in a process that keeps them
     for k in range(problem.n):
-        raw = alternating.solve_alternating(problem.theta[k:k + 1], problem.mext[k:k + 1], problem.params,
+        raw = alternating.solve_alternating(PostureBlock.of(problem).rows(slice(k, k + 1)), problem.params,
                                             AlternatingOptions(**kw), workspace)
         t += raw.time_s
         from relaxfinger.certificate.check import paper_cost

@@ -7,11 +7,14 @@
     True
 
 Every method (:data:`relaxfinger.methods.METHODS`) has the signature
-``method(theta, mext, params, options, workspace, arms=None) -> RawSolution``
-(:data:`relaxfinger.methods.SOLVE_SIGNATURE`); :func:`solve` then
-checks each returned point independently (:mod:`relaxfinger.certificate.check`),
-computes the neural activations, and for a point that fails the checks asks the
-feasibility LPs whether the load can be balanced at all.
+``method(block, params, options, workspace) -> RawSolution``
+(:data:`relaxfinger.methods.SOLVE_SIGNATURE`), ``block`` the chunk's
+:class:`~relaxfinger.formulation.block.PostureBlock`: its angles, loads, moment arms and
+lifted matrices, made once per chunk (:func:`solve_chunk`) and handed to the method, the
+certificate, the β intervals and the feasibility LPs. :func:`solve` then
+checks each returned point independently (:mod:`relaxfinger.certificate.check`, from the
+moment arms, not the block's matrices), computes the neural activations, and for a point
+that fails the checks asks the feasibility LPs whether the load can be balanced at all.
 """
 
 from __future__ import annotations
@@ -28,6 +31,7 @@ from .certificate.certify import GAP_TOLERANCE, CheckedAnswer, LowerBounds
 from .certificate.certify import certify as certify_answer
 from .certificate.check import onto_bounds, paper_cost, residuals
 from .certificate.identifiability import beta_intervals
+from .formulation.block import PostureBlock
 from .formulation.feasibility import diagnose_all
 from .methods import METHODS, PLANNED_METHODS, installed_qp_solvers
 from .methods.base import (
@@ -44,8 +48,7 @@ from .methods.base import (
 )
 from .methods.workspace import Workspace
 from .model.activation import neural_from_activation
-from .model.extensor import lifted_matrices
-from .model.params import BETA_INDEX, nearest, one_of
+from .model.params import BETA_INDEX, Parameters, nearest, one_of
 from .model.point import MusclePoint
 from .model.problem import Problem
 from .results import STATUSES, Diagnosis, PostureColumns, Postures, SolveResult, Status, length_change_m
@@ -98,10 +101,11 @@ def check_iterations(options: Options) -> None:
             raise UsageError(f"options.{group}.max_iterations: {fault}")
 
 
-def run_method(method: str, problem: Problem, options: Options, workspace: Workspace) -> RawSolution:
-    """The raw answer of ``method`` for the postures of ``problem``, the method given its
-    own options (:meth:`Options.for_method`). A method whose packages are missing is a
-    :class:`UsageError` saying how to install them."""
+def run_method(method: str, block: PostureBlock, params: Parameters, options: Options,
+               workspace: Workspace) -> RawSolution:
+    """The raw answer of ``method`` for the postures of ``block`` with the parameters
+    ``params``, the method given its own options (:meth:`Options.for_method`). A method
+    whose packages are missing is a :class:`UsageError` saying how to install them."""
     spec = METHODS[method]
     try:
         solve_with = spec.solve_function()
@@ -109,8 +113,7 @@ def run_method(method: str, problem: Problem, options: Options, workspace: Works
         if not spec.requires:
             raise
         raise UsageError(str(exc)) from None
-    return solve_with(problem.theta, problem.mext, problem.params, options.for_method(spec.options_group), workspace,
-                      arms=problem.arms)
+    return solve_with(block, params, options.for_method(spec.options_group), workspace)
 
 
 #: Postures per chunk of a long trial: each chunk is solved, checked, certified and
@@ -175,17 +178,20 @@ def in_pieces(run, start: int, stop: int, fail) -> list:
     return in_pieces(run, start, mid, fail) + in_pieces(run, mid, stop, fail)
 
 
-def run_method_isolated(method: str, problem: Problem, options: Options, workspace: Workspace) -> RawSolution:
+def run_method_isolated(method: str, block: PostureBlock, params: Parameters, options: Options,
+                        workspace: Workspace) -> RawSolution:
     """:func:`run_method`, where a method that raises is run again on each half of the
     postures (:func:`in_pieces`): a posture at which it still raises has no point, and
     the error as its message."""
+    n = block.mext.shape[0]
+
     def run(a: int, b: int) -> RawSolution:
-        return run_method(method, sub_problem(problem, a, b), options, workspace)
+        return run_method(method, block if (a, b) == (0, n) else block.rows(slice(a, b)), params, options, workspace)
 
     def fail(k: int, exc: Exception) -> RawSolution:
         return RawSolution.without_point(1, f"{method} stopped with an error at this posture: {error_text(exc)}")
 
-    return join_solutions(in_pieces(run, 0, problem.n, fail))
+    return join_solutions(in_pieces(run, 0, n, fail))
 
 
 def solve_chunk(problem: Problem, start: int, method: str, options: Options, certify: bool = True,
@@ -195,10 +201,13 @@ def solve_chunk(problem: Problem, start: int, method: str, options: Options, cer
     on a Dask worker). The answer depends on the chunk only, not on what ran before it
     in the process or the workspace (the alternation's stacks are chosen from the
     chunk's postures alone), so a Dask worker gives the same bits as this process. A
-    solver error costs only the postures it happens at (:func:`run_method_isolated`)."""
+    solver error costs only the postures it happens at (:func:`run_method_isolated`).
+    The chunk's :class:`PostureBlock` is made here, once, for the method and the
+    validation alike."""
     t0 = time.perf_counter()
-    raw = run_method_isolated(method, problem, options, Workspace() if workspace is None else workspace)
-    out = assemble_chunk(problem, method, options, raw, certify, start)
+    block = PostureBlock.of(problem)
+    raw = run_method_isolated(method, block, problem.params, options, Workspace() if workspace is None else workspace)
+    out = assemble_chunk(problem, block, method, options, raw, certify, start)
     out.validation_time_s = time.perf_counter() - t0 - raw.time_s
     return out
 
@@ -302,7 +311,7 @@ def _result(problem: Problem, method: str, options: Options, chunks: list[ChunkR
 def assemble(problem: Problem, method: str, options: Options, raw: RawSolution, certify: bool = True) -> SolveResult:
     """Validate a method's raw answer for every posture of ``problem`` and build the
     result (one chunk)."""
-    chunk = assemble_chunk(problem, method, options, raw, certify, 0)
+    chunk = assemble_chunk(problem, PostureBlock.of(problem), method, options, raw, certify, 0)
     return _result(problem, method, options, [chunk])
 
 
@@ -311,17 +320,15 @@ def assemble(problem: Problem, method: str, options: Options, raw: RawSolution, 
 CERTIFY_BLOCK = 1_000
 
 
-def _lower_bounds(problem: Problem, arms, point: MusclePoint, ok, raw: RawSolution) -> LowerBounds:
+def _lower_bounds(problem: Problem, block: PostureBlock, point: MusclePoint, ok, raw: RawSolution) -> LowerBounds:
     """The certificate of the answers ``ok`` at ``point`` (relaxfinger.certificate.certify),
-    ``CERTIFY_BLOCK`` postures at a time."""
+    ``CERTIFY_BLOCK`` postures of ``block`` at a time."""
     n = problem.n
     lam = raw.lam if raw.lam is not None else np.full((n, 3), np.nan)
 
     def run(b0: int, b1: int) -> tuple[int, LowerBounds]:
         b = slice(b0, b1)
-        AF, Aw = lifted_matrices(arms[b], problem.params)
-        return b0, certify_answer(problem.theta[b], problem.mext[b], AF, Aw, problem.params,
-                                  CheckedAnswer(point.rows(b), ok[b], lam=lam[b]), arms=arms[b])
+        return b0, certify_answer(block.rows(b), problem.params, CheckedAnswer(point.rows(b), ok[b], lam=lam[b]))
 
     def fail(k: int, exc: Exception) -> tuple[int, LowerBounds]:
         return k, LowerBounds(lower=np.full(1, np.nan), stage=[None], nodes=np.zeros(1, dtype=np.int64),
@@ -373,24 +380,25 @@ class Checked:
     method_cost: dict[int, float] = dataclasses.field(default_factory=dict)
 
 
-def check_and_certify(problem: Problem, arms: np.ndarray, method: str, raw: RawSolution, certify: bool) -> Checked:
+def check_and_certify(problem: Problem, block: PostureBlock, method: str, raw: RawSolution, certify: bool) -> Checked:
     """The first stage of :func:`assemble_chunk`: the checks of a method's raw answer
-    and, where it passes them, its certificate. A cheaper point the certificate finds
+    (from the moment arms ``block.arms``) and, where it passes them, its certificate (on
+    ``block``). A cheaper point the certificate finds
     replaces the answer of a method that adopts it
     (:attr:`~relaxfinger.methods.Method.adopts_better`); a baseline keeps its own answer
     and its own gap."""
     point = onto_bounds(raw.point, problem.params)
-    res = residuals(problem.theta, problem.mext, point, problem.params, arms)
+    res = residuals(problem.theta, problem.mext, point, problem.params, block.arms)
     out = Checked(point, res, res.passed(), np.full(problem.n, np.nan))
     if not (out.ok.any() and certify):
         return out
-    out.bounds = _lower_bounds(problem, arms, point, out.ok, raw)
+    out.bounds = _lower_bounds(problem, block, point, out.ok, raw)
     out.lower = out.bounds.lower
     if METHODS[method].adopts_better and out.bounds.better:
         old_cost = paper_cost(point.force, point.activation, point.strain, problem.params)
         out.method_cost = {p: float(old_cost[p]) for p in out.bounds.better}
         out.point = point.replaced(out.bounds.better)
-        out.res = residuals(problem.theta, problem.mext, out.point, problem.params, arms)
+        out.res = residuals(problem.theta, problem.mext, out.point, problem.params, block.arms)
         out.ok = out.res.passed()
     return out
 
@@ -401,7 +409,7 @@ def _kkt_point(raw: RawSolution, n: int) -> np.ndarray:
     return np.asarray(flags if flags is not None else np.zeros(n, dtype=bool), dtype=bool)
 
 
-def _beta_intervals(problem: Problem, F: np.ndarray, ok: np.ndarray, arms: np.ndarray) -> np.ndarray:
+def _beta_intervals(problem: Problem, F: np.ndarray, ok: np.ndarray, block: PostureBlock) -> np.ndarray:
     """(n, 4, 2): the β intervals of the postures ``ok`` at their forces ``F``, NaN at
     the others and at a posture whose intervals could not be computed."""
     intervals = np.full((problem.n, 4, 2), np.nan)
@@ -410,8 +418,7 @@ def _beta_intervals(problem: Problem, F: np.ndarray, ok: np.ndarray, arms: np.nd
     def run(a: int, b: int) -> tuple[int, np.ndarray]:
         r = rows[a:b]
         # (NaN where the forces balance the load only to the checks' tolerance; no warning.)
-        return a, beta_intervals(problem.theta[r], F[r], problem.mext[r], problem.params, unbalanced="nan",
-                                 return_info=True, arms=arms[r])[0]
+        return a, beta_intervals(block.rows(r), F[r], problem.params, unbalanced="nan", return_info=True)[0]
 
     for a, part in in_pieces(run, 0, rows.size, lambda k, exc: (k, np.full((1, 4, 2), np.nan))) if rows.size else []:
         intervals[rows[a:a + part.shape[0]]] = part
@@ -431,7 +438,7 @@ class Identified:
     beta_interval: np.ndarray
 
 
-def identify(problem: Problem, checked: Checked, arms: np.ndarray) -> Identified:
+def identify(problem: Problem, checked: Checked, block: PostureBlock) -> Identified:
     """The second stage of :func:`assemble_chunk`: the cost, neural activations and
     identified β of the checked point, and the β intervals where it passed the checks."""
     params, point = problem.params, checked.point
@@ -441,16 +448,16 @@ def identify(problem: Problem, checked: Checked, arms: np.ndarray) -> Identified
     # β of a muscle without force is not identified by the answer.
     identified = point.force[:, list(BETA_INDEX)] > 1e-9 * params.fmax[list(BETA_INDEX)]
     # Where the answer is optimal, how far each β can move without changing it.
-    intervals = _beta_intervals(problem, point.force, checked.ok, arms)
+    intervals = _beta_intervals(problem, point.force, checked.ok, block)
     return Identified(cost, u, np.where(identified, point.beta, np.nan), intervals)
 
 
-def _diagnoses(problem: Problem, rows: np.ndarray, arms: np.ndarray) -> list[dict | None]:
+def _diagnoses(problem: Problem, rows: np.ndarray, block: PostureBlock) -> list[dict | None]:
     """The feasibility LPs' diagnoses of the postures ``rows`` (None where the load can
     be balanced, or where the LPs could not tell)."""
     def run(a: int, b: int) -> list[dict | None]:
         r = rows[a:b]
-        return diagnose_all(problem.theta[r], problem.mext[r], problem.params, arms[r])
+        return diagnose_all(block.rows(r), problem.params)
 
     pieces = in_pieces(run, 0, rows.size, lambda k, exc: [None]) if rows.size else []
     return [d for piece in pieces for d in piece]
@@ -467,7 +474,7 @@ class Verdicts:
     diagnosis: dict[int, Diagnosis]
 
 
-def diagnose(problem: Problem, checked: Checked, messages: list[str] | None, arms: np.ndarray) -> Verdicts:
+def diagnose(problem: Problem, checked: Checked, messages: list[str] | None, block: PostureBlock) -> Verdicts:
     """The third stage of :func:`assemble_chunk`: each posture's status and message (the
     method's ``messages``, or none), and for those whose answer failed the checks what
     the feasibility LPs say of their load (:func:`_no_answer`)."""
@@ -475,19 +482,19 @@ def diagnose(problem: Problem, checked: Checked, messages: list[str] | None, arm
     message = list(messages) if messages else [""] * problem.n
     diagnosis = {}
     failed_rows = np.flatnonzero(~checked.ok)
-    for k, found in zip(failed_rows.tolist(), _diagnoses(problem, failed_rows, arms), strict=True):
+    for k, found in zip(failed_rows.tolist(), _diagnoses(problem, failed_rows, block), strict=True):
         status[k], diagnosis[k] = _no_answer(k, found, checked.res, message[k])
         message[k] = diagnosis[k].message
     return Verdicts(status, message, diagnosis)
 
 
 def posture_columns(problem: Problem, start: int, raw: RawSolution, checked: Checked, identified: Identified,
-                    verdicts: Verdicts, arms: np.ndarray) -> PostureColumns:
+                    verdicts: Verdicts) -> PostureColumns:
     """The last stage of :func:`assemble_chunk`: the chunk's answers by column, its rows
-    from posture ``start`` of the run, ``arms`` its moment arms (m)."""
+    from posture ``start`` of the run."""
     point, res, ok = checked.point, checked.res, checked.ok
     columns = PostureColumns(
-        start=start, angles_rad=problem.theta, mext_Nm=problem.mext, moment_arms_m=arms,
+        start=start, angles_rad=problem.theta, mext_Nm=problem.mext, moment_arms_m=problem.moment_arms_m,
         force_N=point.force, activation=point.activation, strain=point.strain,
         length_change_m=length_change_m(point.strain, problem.params), neural_activation=identified.neural_activation,
         beta=identified.beta, cost=identified.cost,
@@ -505,18 +512,18 @@ def posture_columns(problem: Problem, start: int, raw: RawSolution, checked: Che
     return columns
 
 
-def assemble_chunk(problem: Problem, method: str, options: Options, raw: RawSolution, certify: bool = True,
-                   start: int = 0) -> ChunkResult:
+def assemble_chunk(problem: Problem, block: PostureBlock, method: str, options: Options, raw: RawSolution,
+                   certify: bool = True, start: int = 0) -> ChunkResult:
     """Validate a method's raw answer for the postures of ``problem`` (posture ``start``
-    of the run onwards) and keep them by column: :func:`check_and_certify`, then
-    :func:`identify`, :func:`diagnose` and :func:`posture_columns`."""
-    arms = problem.moment_arms_m
+    of the run onwards; ``block`` its :class:`PostureBlock`) and keep them by column:
+    :func:`check_and_certify`, then :func:`identify`, :func:`diagnose` and
+    :func:`posture_columns`."""
     t_cert = time.perf_counter()
-    checked = check_and_certify(problem, arms, method, raw, certify)
-    identified = identify(problem, checked, arms)
+    checked = check_and_certify(problem, block, method, raw, certify)
+    identified = identify(problem, checked, block)
     certificate_time = time.perf_counter() - t_cert
-    verdicts = diagnose(problem, checked, raw.messages, arms)
-    columns = posture_columns(problem, start, raw, checked, identified, verdicts, arms)
+    verdicts = diagnose(problem, checked, raw.messages, block)
+    columns = posture_columns(problem, start, raw, checked, identified, verdicts)
     chunk = ChunkResult(columns, raw.time_s, certificate_time, trace=raw.trace)
     multistart = getattr(raw, "multistart", None)  # the direct NLP's record of every run
     if multistart is not None and options.nlp.starts > 1:

@@ -10,6 +10,7 @@ import numpy as np
 import pytest
 
 from relaxfinger.certificate.check import paper_cost
+from relaxfinger.formulation.block import PostureBlock
 from relaxfinger.io.problem import load_problem
 from relaxfinger.methods.alternating import MAX_STACK, STACK_SIZES, chunks, solve_alternating, stack_size
 from relaxfinger.methods.base import AlternatingOptions, Options
@@ -46,12 +47,13 @@ def test_stack_ladder_and_chunks():
 
 _FRESH = """
 import json, sys, numpy as np
+from relaxfinger.formulation.block import PostureBlock
 from relaxfinger.io.problem import load_problem
 from relaxfinger.methods.alternating import solve_alternating
 from relaxfinger.methods.base import AlternatingOptions
 from relaxfinger.methods.workspace import Workspace
 p = load_problem(sys.argv[1])
-raw = solve_alternating(p.theta, p.mext, p.params, AlternatingOptions(), Workspace())
+raw = solve_alternating(PostureBlock.of(p), p.params, AlternatingOptions(), Workspace())
 np.savez(sys.argv[2], **{k: getattr(raw, k) for k in ("force", "activation", "strain", "beta")})
 """
 
@@ -62,9 +64,9 @@ def test_an_answer_does_not_depend_on_earlier_solves(tmp_path):
     a = random_problem(tmp_path, 70, seed=1)
     b = random_problem(tmp_path, 37, seed=2)
     workspace = Workspace()
-    solve_alternating(a.theta, a.mext, a.params, AlternatingOptions(), workspace)
-    after_a = answer(solve_alternating(b.theta, b.mext, b.params, AlternatingOptions(), workspace))
-    alone = answer(solve_alternating(b.theta, b.mext, b.params, AlternatingOptions(), Workspace()))
+    solve_alternating(PostureBlock.of(a), a.params, AlternatingOptions(), workspace)
+    after_a = answer(solve_alternating(PostureBlock.of(b), b.params, AlternatingOptions(), workspace))
+    alone = answer(solve_alternating(PostureBlock.of(b), b.params, AlternatingOptions(), Workspace()))
     out = tmp_path / "fresh.npz"
     subprocess.run([sys.executable, "-c", _FRESH, str(tmp_path / "rand37_2.toml"), str(out)], check=True,
                    env={**os.environ, "PYTHONHASHSEED": "0"})
@@ -82,18 +84,19 @@ def test_five_thousand_unrelated_postures_in_bounded_stacks(tmp_path):
     and, for a sample, that of the posture solved on its own."""
     problem = random_problem(tmp_path, 5000, seed=3)
     workspace = Workspace()
-    raw = solve_alternating(problem.theta, problem.mext, problem.params, AlternatingOptions(), workspace)
+    raw = solve_alternating(PostureBlock.of(problem), problem.params, AlternatingOptions(), workspace)
     sizes = {stack.n for stack in workspace.items("alternating")}
     assert sizes <= set(STACK_SIZES) and max(sizes) == MAX_STACK
     assert raw.kkt_point is not None and raw.kkt_point.all()
     params = problem.params
     cost = paper_cost(raw.force, raw.activation, raw.strain, params)
-    second = solve_lifted(problem.theta, problem.mext, params, Options(), Workspace())
+    second = solve_lifted(PostureBlock.law(problem.theta, problem.mext, params), params, Options(), Workspace())
     assert second.kkt_point is not None and second.kkt_point.all()
     other = paper_cost(second.force, second.activation, second.strain, params)
     np.testing.assert_allclose(cost, other, rtol=1e-9)
     for p in np.random.default_rng(0).choice(5000, 12, replace=False):
-        one = solve_alternating(problem.theta[p:p + 1], problem.mext[p:p + 1], params, AlternatingOptions(), workspace)
+        one = solve_alternating(PostureBlock.law(problem.theta[p:p + 1], problem.mext[p:p + 1], params), params,
+                                AlternatingOptions(), workspace)
         alone = paper_cost(one.force, one.activation, one.strain, params)[0]
         assert cost[p] == pytest.approx(alone, rel=1e-12)
 
@@ -110,8 +113,10 @@ def test_a_trajectory_chunk_does_not_depend_on_the_chunk_before(tmp_path, qp_sol
     p = load_problem(path)
     options = AlternatingOptions(qp_solver=qp_solver)
     workspace = Workspace()
-    solve_alternating(p.theta[:24], p.mext[:24], p.params, options, workspace)
-    after = answer(solve_alternating(p.theta[24:48], p.mext[24:48], p.params, options, workspace))
-    alone = answer(solve_alternating(p.theta[24:48], p.mext[24:48], p.params, options, Workspace()))
+    solve_alternating(PostureBlock.law(p.theta[:24], p.mext[:24], p.params), p.params, options, workspace)
+    after = answer(solve_alternating(PostureBlock.law(p.theta[24:48], p.mext[24:48], p.params), p.params, options,
+                                     workspace))
+    alone = answer(solve_alternating(PostureBlock.law(p.theta[24:48], p.mext[24:48], p.params), p.params, options,
+                                     Workspace()))
     for key in after:
         assert np.array_equal(after[key], alone[key]), key

@@ -14,6 +14,7 @@ from scipy.optimize import linprog
 from test_bounds import random_problem
 
 from relaxfinger.certificate.bounds import Box, exact_dual_bound, inner_minimum
+from relaxfinger.formulation.block import PostureBlock
 from relaxfinger.formulation.relaxation import relax
 from relaxfinger.io.problem import load_problem, problem_from_arrays
 from relaxfinger.methods.base import NlpOptions, Options
@@ -93,8 +94,9 @@ def test_inner_minimum_brackets_a_brute_force_minimum(c):
 
 def test_relaxation_point_balances_and_its_multipliers_bound():
     problem = random_problem(4, 30)
-    AF, Aw = lifted_matrices(problem.moment_arms_m, DEFAULT)
-    rl = relax(AF, Aw, problem.mext, DEFAULT)
+    block = PostureBlock.of(problem)
+    AF, Aw = block.AF, block.Aw
+    rl = relax(block, DEFAULT)
     assert rl.feasible.all()
     fmax = DEFAULT.fmax
     sel = [5, 2, 3, 4]
@@ -244,7 +246,7 @@ def test_branch_and_bound_finds_the_global_optimum_from_a_poor_local_one():
     from relaxfinger.certificate.branch import KKTPoint, branch_and_bound
 
     problem, AF, Aw, optimum, F, _, eps, beta, lam = _table2_poor_local_optimum()
-    bb = branch_and_bound(AF[0], Aw[0], problem.mext[0], DEFAULT, KKTPoint(F / DEFAULT.fmax, beta, eps, lam))
+    bb = branch_and_bound(PostureBlock.of(problem).rows(0), DEFAULT, KKTPoint(F / DEFAULT.fmax, beta, eps, lam))
     assert bb.improved and bb.closed
     assert bb.cost == pytest.approx(optimum, rel=1e-9)
     assert bb.lower <= optimum and (bb.cost - bb.lower) / bb.cost <= GAP
@@ -378,14 +380,14 @@ def test_branch_and_bound_keeps_nodes_open_when_highs_stops_early():
 
     problem, AF, Aw, optimum, F, act, eps, beta, lam = _table2_poor_local_optimum()
     start = KKTPoint(F / DEFAULT.fmax, beta, eps, lam)
-    bb = branch_and_bound(AF[0], Aw[0], problem.mext[0], DEFAULT, start,
+    bb = branch_and_bound(PostureBlock.of(problem).rows(0), DEFAULT, start,
                           SearchLimits(max_nodes=20, lp_options={"maxiter": 1}))
     assert bb.unresolved == bb.nodes > 0
     assert bb.lp_message is not None and "iteration limit" in bb.lp_message.lower()
     assert not bb.closed
     assert bb.lower <= optimum * (1 + 1e-12)
     # With HiGHS unhindered the same search closes the gap (the LPs are solvable).
-    full = branch_and_bound(AF[0], Aw[0], problem.mext[0], DEFAULT, start)
+    full = branch_and_bound(PostureBlock.of(problem).rows(0), DEFAULT, start)
     assert full.closed and full.unresolved == 0
 
 
@@ -395,7 +397,7 @@ def test_certificate_reports_the_lp_failure_as_the_reason_for_its_gap():
     from relaxfinger.certificate.certify import CheckedAnswer, SearchLimits, certify
 
     problem, AF, Aw, optimum, F, act, eps, beta, lam = _table2_poor_local_optimum()
-    cert = certify(problem.theta, problem.mext, AF, Aw, DEFAULT,
+    cert = certify(PostureBlock.of(problem), DEFAULT,
                    CheckedAnswer(MusclePoint(F[None], act[None], eps[None], beta[None]), np.array([True])),
                    SearchLimits(max_nodes=8, lp_options={"maxiter": 1}))
     assert cert.lower[0] <= optimum * (1 + 1e-12)

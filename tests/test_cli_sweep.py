@@ -18,6 +18,7 @@ import pytest
 from cli_cases import run
 from scipy.stats import spearmanr
 
+from relaxfinger.formulation.block import PostureBlock
 from relaxfinger.formulation.feasibility import largest_load
 from relaxfinger.io.problem import load_problem
 from relaxfinger.model.params import DEFAULT, MUSCLES
@@ -203,7 +204,7 @@ def near_capacity_problem(tmp_path):
     its direction: with Fmax varied by 20 % some samples cannot hold it."""
     theta = np.radians([30.0, 45.0, 30.0])
     direction = np.array([0.2, 0.5, 1.0])
-    s = largest_load(theta, direction, DEFAULT)
+    s = largest_load(PostureBlock.law(theta, np.zeros(3), DEFAULT), direction, DEFAULT)
     m = [float(v) for v in -0.97 * s * direction * 1e3]  # it balances −s·d
     path = tmp_path / "near.toml"
     path.write_text(f'name = "near"\n[postures]\nunits = "deg"\nangles = [[30.0, 45.0, 30.0]]\n'
@@ -313,7 +314,8 @@ def test_the_report_counts_the_samples_without_an_answer_per_posture(capsys, tmp
     does, and say that the bands are conditional on feasibility."""
     theta = np.radians([30.0, 45.0, 30.0])
     direction = np.array([0.2, 0.5, 1.0])
-    near = [float(v) for v in -0.97 * largest_load(theta, direction, DEFAULT) * direction * 1e3]
+    near = [float(v) for v in -0.97 * largest_load(PostureBlock.law(theta, np.zeros(3), DEFAULT), direction,
+                                                   DEFAULT) * direction * 1e3]
     path = tmp_path / "two.toml"
     path.write_text('name = "two"\n[postures]\nunits = "deg"\nangles = [[30.0, 45.0, 30.0], [30.0, 45.0, 30.0]]\n'
                     '[load]\nkind = "moments"\nunits = "N*mm"\n'

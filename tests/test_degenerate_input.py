@@ -20,6 +20,7 @@ import pytest
 from cli_cases import run
 
 import relaxfinger
+from relaxfinger.formulation.block import PostureBlock
 from relaxfinger.formulation.feasibility import NEGLIGIBLE_LOAD_NM
 from relaxfinger.methods import alternating
 from relaxfinger.methods.base import MAX_ITERATIONS, AlternatingOptions, NlpOptions, Options
@@ -139,7 +140,8 @@ def test_a_qp_solver_error_at_one_posture_leaves_the_stack_solved(monkeypatch):
     it): the stack is solved again posture by posture, and only that posture fails."""
     monkeypatch.setattr(alternating, "negligible_load", lambda m: np.max(np.abs(m), axis=-1) == 0.0)
     mext = np.array([[1e-3, 2e-3, 3e-3], [0.0, 0.0, 1e-14], [0.5e-3, 0.35e-3, 0.15e-3]])
-    raw = alternating.solve_alternating(np.array(ANGLES), mext, DEFAULT, AlternatingOptions(), Workspace())
+    raw = alternating.solve_alternating(PostureBlock.law(ANGLES, mext, DEFAULT), DEFAULT, AlternatingOptions(),
+                                        Workspace())
     assert raw.kkt_point[[0, 2]].all() and np.all(np.isfinite(raw.force[[0, 2]]))
     assert "QP solver CLARABEL failed on the forces step: SolverError" in raw.messages[1]
 

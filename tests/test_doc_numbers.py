@@ -22,6 +22,7 @@ import numpy as np
 import pytest
 
 from relaxfinger.certificate.bounds import quadratic_floor
+from relaxfinger.formulation.block import PostureBlock
 from relaxfinger.formulation.direct_nlp import posture_nlp
 from relaxfinger.io.problem import load_problem, problem_from_arrays
 from relaxfinger.methods.base import NlpOptions, Options
@@ -351,7 +352,7 @@ def test_table2_multistart(t2, t2_slsqp, table2):
     assert s["distinct_optima"] == int(distinct)
     assert_printed(worst, 100 * s["worst_gap_to_bound"])
     # The points, as the page's snippet inspects them.
-    nlp = posture_nlp(table2.theta[0], table2.mext[0], table2.params)
+    nlp = posture_nlp(PostureBlock.of(table2).rows(0), table2.params)
     rng = np.random.default_rng(0)
     points = []
     for _ in range(20):

@@ -4,6 +4,7 @@ joint ranges give what the one-posture LPs give, and diagnose_all what diagnose 
 import numpy as np
 import pytest
 
+from relaxfinger.formulation.block import PostureBlock
 from relaxfinger.formulation.feasibility import (
     diagnose,
     diagnose_all,
@@ -25,8 +26,9 @@ def closing_opening(n, force):
 
 def test_joint_ranges_in_closed_form_equal_the_lps():
     theta = np.random.default_rng(5).uniform([0, 0, 0], np.radians([90, 110, 90]), (25, 3))
-    closed = joint_ranges_all(theta, DEFAULT)
-    lp = np.array([joint_ranges(t, DEFAULT) for t in theta])
+    block = PostureBlock.law(theta, np.zeros_like(theta), DEFAULT)
+    closed = joint_ranges_all(block, DEFAULT)
+    lp = np.array([joint_ranges(block.rows(k), DEFAULT) for k in range(len(theta))])
     np.testing.assert_allclose(closed, lp, rtol=1e-12, atol=1e-14)
     # Extending (negative) and flexing (positive) moments at every joint.
     assert np.all(closed[..., 0] < 0) and np.all(closed[..., 1] > 0)
@@ -35,8 +37,9 @@ def test_joint_ranges_in_closed_form_equal_the_lps():
 @pytest.mark.parametrize("chunk", [256, 7])
 def test_stacked_gaps_equal_the_one_posture_lps(chunk):
     theta, mext = closing_opening(60, [0.0, 10.0])
-    gap, slack = feasibility_gaps(theta, mext, DEFAULT, chunk=chunk)
-    one = [feasibility_gap(t, m, DEFAULT) for t, m in zip(theta, mext, strict=True)]
+    block = PostureBlock.law(theta, mext, DEFAULT)
+    gap, slack = feasibility_gaps(block, DEFAULT, chunk=chunk)
+    one = [feasibility_gap(block.rows(k), DEFAULT) for k in range(len(theta))]
     np.testing.assert_allclose(gap, [g for g, _ in one], rtol=1e-9, atol=1e-12)
     # Some loads out of reach, some within.
     assert (gap > 1e-3).sum() >= 10 and (gap == 0).sum() >= 10
@@ -46,8 +49,9 @@ def test_stacked_gaps_equal_the_one_posture_lps(chunk):
 
 def test_diagnose_all_is_diagnose_for_each_posture():
     theta, mext = closing_opening(60, [0.0, 10.0])
-    many = diagnose_all(theta, mext, DEFAULT)
-    one = [diagnose(t, m, DEFAULT) for t, m in zip(theta, mext, strict=True)]
+    block = PostureBlock.law(theta, mext, DEFAULT)
+    many = diagnose_all(block, DEFAULT)
+    one = [diagnose(block.rows(k), DEFAULT) for k in range(len(theta))]
     assert [d is None for d in many] == [d is None for d in one]
     assert sum(d is not None for d in one) >= 10
     for a, b in zip(many, one, strict=True):
@@ -63,4 +67,4 @@ def test_diagnose_all_is_diagnose_for_each_posture():
             assert [ja[k] for k in keys] == [jb[k] for k in keys]
             np.testing.assert_allclose(ja["range_Nm"], jb["range_Nm"], rtol=1e-12, atol=1e-14)
             assert ja["shortfall_Nm"] == pytest.approx(jb["shortfall_Nm"], rel=1e-9, abs=1e-12)
-    assert diagnose_all(np.zeros((0, 3)), np.zeros((0, 3)), DEFAULT) == []
+    assert diagnose_all(PostureBlock.law(np.zeros((0, 3)), np.zeros((0, 3)), DEFAULT), DEFAULT) == []

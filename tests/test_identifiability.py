@@ -12,6 +12,7 @@ import pytest
 from scipy.optimize import linprog, lsq_linear
 
 from relaxfinger.certificate.identifiability import beta_identified, beta_intervals
+from relaxfinger.formulation.block import PostureBlock
 from relaxfinger.model.extensor import extensor_matrix, muscle_moments
 from relaxfinger.model.geometry import moment_arms
 from relaxfinger.model.params import BETA_INDEX, BETA_MUSCLES, DEFAULT, MUSCLES
@@ -57,7 +58,7 @@ def _random_case(rng, n):
 def test_matches_linprog_on_random_balanced_postures():
     rng = np.random.default_rng(20140101)
     theta, F, beta, mext = _random_case(rng, 60)
-    iv, info = beta_intervals(theta, F, mext, return_info=True)
+    iv, info = beta_intervals(PostureBlock.law(theta, mext, DEFAULT), F, return_info=True)
     assert iv.shape == (60, 4, 2)
     assert info.balanced.all()
     np.testing.assert_allclose(info.residual, 0.0)
@@ -82,7 +83,7 @@ def test_all_beta_muscles_active_matches_linprog():
     F = rng.uniform(0.5, 40, size=(n, 6))
     beta = rng.uniform(0, UMAX, size=(n, 4))
     mext = -muscle_moments(F, beta, moment_arms(theta))
-    iv = beta_intervals(theta, F, mext)
+    iv = beta_intervals(PostureBlock.law(theta, mext, DEFAULT), F)
     for i in range(n):
         np.testing.assert_allclose(iv[i], _lp_intervals(*_beta_system(theta[i], F[i], mext[i])), atol=1e-6)
 
@@ -106,7 +107,7 @@ def test_hand_worked_point_and_wide():
     F = np.array([5.0, 3.0, 1.0, 1.0, 1.0, 1.0])  # FDP, FDS, LU, RI, UI, EDC
     beta = np.array([0.4, 0.9, 0.3, 0.9])
     mext = -muscle_moments(F, beta, moment_arms(theta, p), p)
-    iv = beta_intervals(theta[None], F[None], mext[None], p)[0]
+    iv = beta_intervals(PostureBlock.law(theta[None], mext[None], p), F[None], p)[0]
     expect = np.array([[0.3, 0.5], [0.6, 1.0], [0.3, 0.3], [0.6, 1.0]])
     np.testing.assert_allclose(iv, expect, atol=1e-12)
     np.testing.assert_array_equal(beta_identified(iv, 1e-9), [False, False, True, False])
@@ -119,12 +120,12 @@ def test_hand_worked_all_at_upper_bound_is_a_point():
     theta = np.radians([[10.0, 20.0, 30.0]])
     F = np.array([[2.0, 4.0, 3.0, 1.5, 6.0, 8.0]])
     mext = -muscle_moments(F, UMAX[None], moment_arms(theta))
-    iv = beta_intervals(theta, F, mext)
+    iv = beta_intervals(PostureBlock.law(theta, mext, DEFAULT), F)
     np.testing.assert_allclose(iv[0], np.stack([UMAX, UMAX], axis=-1), atol=1e-9)
     assert beta_identified(iv, 1e-6).all()
     # zero β everywhere is pinned too (every DIP term then vanishes, none can be negative)
     mext0 = -muscle_moments(F, np.zeros((1, 4)), moment_arms(theta))
-    np.testing.assert_allclose(beta_intervals(theta, F, mext0)[0], 0.0, atol=1e-9)
+    np.testing.assert_allclose(beta_intervals(PostureBlock.law(theta, mext0, DEFAULT), F)[0], 0.0, atol=1e-9)
 
 
 def test_zero_force_muscles_are_unconstrained():
@@ -134,7 +135,7 @@ def test_zero_force_muscles_are_unconstrained():
                   [3.0, 2.0, 0.0, 0.0, 0.0, 0.0]])  # no β muscle
     beta = np.array([0.2, 0.7, 0.5, 0.4])
     mext = -muscle_moments(F, np.broadcast_to(beta, (3, 4)), moment_arms(theta))
-    iv, info = beta_intervals(theta, F, mext, return_info=True)
+    iv, info = beta_intervals(PostureBlock.law(theta, mext, DEFAULT), F, return_info=True)
     assert info.balanced.all()
     full = np.stack([np.zeros(4), UMAX], axis=-1)
     np.testing.assert_array_equal(iv[0, BCOL["RI"]], full[BCOL["RI"]])
@@ -154,10 +155,10 @@ def test_unbalanced_projects_to_least_residual_and_flags():
     mext = -muscle_moments(F, beta, moment_arms(theta))
     mext[:6, :2] += rng.choice([-1, 1], size=(6, 2)) * 2.0  # 2 N·m: far outside reach
     with pytest.warns(RuntimeWarning, match="not balanced"):
-        beta_intervals(theta, F, mext)
-    iv, info = beta_intervals(theta, F, mext, return_info=True)
+        beta_intervals(PostureBlock.law(theta, mext, DEFAULT), F)
+    iv, info = beta_intervals(PostureBlock.law(theta, mext, DEFAULT), F, return_info=True)
     np.testing.assert_array_equal(info.balanced, [False] * 6 + [True] * 6)
-    nan = beta_intervals(theta, F, mext, unbalanced="nan", return_info=True)[0]
+    nan = beta_intervals(PostureBlock.law(theta, mext, DEFAULT), F, unbalanced="nan", return_info=True)[0]
     assert np.isnan(nan[:6]).all() and np.allclose(nan[6:], iv[6:])
     for i in range(12):
         B, b = _beta_system(theta[i], F[i], mext[i])
@@ -181,11 +182,11 @@ def test_broadcast_shapes_and_identified_nan():
     theta = np.zeros(3)
     F = np.ones((2, 5, 6))
     mext = -muscle_moments(F, np.full(4, 0.3), moment_arms(theta))
-    iv = beta_intervals(theta, F, mext)
+    iv = beta_intervals(PostureBlock.law(theta, mext, DEFAULT), F)
     assert iv.shape == (2, 5, 4, 2)
     assert not beta_identified(np.full((1, 4, 2), np.nan), 1.0).any()
     with pytest.raises(ValueError):
-        beta_intervals(theta, F, mext, unbalanced="ignore")
+        beta_intervals(PostureBlock.law(theta, mext, DEFAULT), F, unbalanced="ignore")
 
 
 def test_both_equations_are_enforced():
@@ -196,7 +197,7 @@ def test_both_equations_are_enforced():
     F = np.array([[2.0, 4.0, 3.0, 1.5, 6.0, 8.0]])
     mext = -muscle_moments(F, np.zeros((1, 4)), moment_arms(theta))
     mext[0, 1] += 0.01  # 10 N·mm at the PIP only
-    iv, info = beta_intervals(theta, F, mext, return_info=True)
+    iv, info = beta_intervals(PostureBlock.law(theta, mext, DEFAULT), F, return_info=True)
     assert not info.balanced[0]
     assert info.residual[0] > 1e-3
     B, b = _beta_system(theta[0], F[0], mext[0])
@@ -208,7 +209,7 @@ def test_round_off_imbalance_counts_as_balanced():
     rng = np.random.default_rng(11)
     theta, F, beta, mext = _random_case(rng, 20)
     mext = mext + rng.normal(scale=1e-14, size=mext.shape)  # N·m, ~1e-12 relative
-    iv, info = beta_intervals(theta, F, mext, return_info=True)
+    iv, info = beta_intervals(PostureBlock.law(theta, mext, DEFAULT), F, return_info=True)
     assert info.balanced.all()
     assert np.all(iv[..., 0] <= beta + 1e-6) and np.all(beta <= iv[..., 1] + 1e-6)
 

@@ -14,6 +14,7 @@ pytest.importorskip("casadi")
 
 from direct_nlp_cases import balance, check_raw_fields, closing_opening, cost_of, random_loads  # noqa: E402
 
+from relaxfinger.formulation.block import PostureBlock  # noqa: E402
 from relaxfinger.methods.alternating import solve_alternating  # noqa: E402
 from relaxfinger.methods.base import AlternatingOptions, NlpOptions, Options, RawSolution  # noqa: E402
 from relaxfinger.methods.ipopt import solve_ipopt  # noqa: E402
@@ -32,8 +33,8 @@ def case(request):
         mext = gravity_moments(theta)
     else:
         theta, mext = random_loads(4, 13)
-    return (theta, mext, solve_ipopt(theta, mext, DEFAULT, NlpOptions(), Workspace()),
-            solve_alternating(theta, mext, DEFAULT, AlternatingOptions(), Workspace()))
+    return (theta, mext, solve_ipopt(PostureBlock.law(theta, mext, DEFAULT), DEFAULT, NlpOptions(), Workspace()),
+            solve_alternating(PostureBlock.law(theta, mext, DEFAULT), DEFAULT, AlternatingOptions(), Workspace()))
 
 
 def test_balance_and_agreement_with_alternating(case):
@@ -56,8 +57,8 @@ def test_raw_solution_fields(case):
 
 def test_multistart_is_reproducible_and_keeps_the_best_success():
     theta, mext = random_loads(2, 11)
-    r1 = solve_ipopt(theta, mext, DEFAULT, NlpOptions(starts=3, seed=5), Workspace())
-    r2 = solve_ipopt(theta, mext, DEFAULT, NlpOptions(starts=3, seed=5), Workspace())
+    r1 = solve_ipopt(PostureBlock.law(theta, mext, DEFAULT), DEFAULT, NlpOptions(starts=3, seed=5), Workspace())
+    r2 = solve_ipopt(PostureBlock.law(theta, mext, DEFAULT), DEFAULT, NlpOptions(starts=3, seed=5), Workspace())
     for name in ("force", "activation", "strain", "beta", "iterations"):
         np.testing.assert_array_equal(getattr(r1, name), getattr(r2, name))
     assert r1.messages == r2.messages == ["", ""]
@@ -71,10 +72,11 @@ def test_multistart_is_reproducible_and_keeps_the_best_success():
         assert all(run["message"] == "" for run in runs if run["success"])
     assert np.all(balance(r1, theta, mext) <= 1e-9)
     # Posture p uses default_rng(seed + p), independently of the batch.
-    alone = solve_ipopt(theta[1:], mext[1:], DEFAULT, NlpOptions(starts=3, seed=6), Workspace())
+    alone = solve_ipopt(PostureBlock.law(theta[1:], mext[1:], DEFAULT), DEFAULT, NlpOptions(starts=3, seed=6),
+                        Workspace())
     assert alone.multistart[0] == r1.multistart[1]
     # Another seed draws other starts.
-    r3 = solve_ipopt(theta, mext, DEFAULT, NlpOptions(starts=3, seed=7), Workspace())
+    r3 = solve_ipopt(PostureBlock.law(theta, mext, DEFAULT), DEFAULT, NlpOptions(starts=3, seed=7), Workspace())
     assert r3.multistart != r1.multistart
 
 
@@ -84,16 +86,16 @@ def test_built_solver_is_kept_in_the_workspace_and_does_not_change_the_answer():
     builds nothing and gives the answer of a solve in a fresh one, bit for bit."""
     theta, mext = random_loads(2, 17)
     workspace = Workspace()
-    first = solve_ipopt(theta, mext, DEFAULT, NlpOptions(), workspace)
+    first = solve_ipopt(PostureBlock.law(theta, mext, DEFAULT), DEFAULT, NlpOptions(), workspace)
     (built,) = workspace.items("ipopt")
-    again = solve_ipopt(theta[::-1], mext[::-1], DEFAULT, NlpOptions(), workspace)
+    again = solve_ipopt(PostureBlock.law(theta[::-1], mext[::-1], DEFAULT), DEFAULT, NlpOptions(), workspace)
     assert workspace.items("ipopt") == [built] and len(workspace) == 1
-    fresh = solve_ipopt(theta[::-1], mext[::-1], DEFAULT, NlpOptions(), Workspace())
+    fresh = solve_ipopt(PostureBlock.law(theta[::-1], mext[::-1], DEFAULT), DEFAULT, NlpOptions(), Workspace())
     for name in ("force", "activation", "strain", "beta", "iterations"):
         np.testing.assert_array_equal(getattr(again, name), getattr(fresh, name))
     np.testing.assert_allclose(cost_of(again)[::-1], cost_of(first), rtol=1e-9)
     # Another tolerance is another solver, beside the first.
-    solve_ipopt(theta[:1], mext[:1], DEFAULT, NlpOptions(tolerance=1e-8), workspace)
+    solve_ipopt(PostureBlock.law(theta[:1], mext[:1], DEFAULT), DEFAULT, NlpOptions(tolerance=1e-8), workspace)
     assert len(workspace.items("ipopt")) == 2 and workspace.items("ipopt")[0] is built
 
 
@@ -102,7 +104,8 @@ def test_nothing_on_stdout_even_on_failure(capfd):
     # An impossible load, a zero load, a feasible one.
     mext = np.array([[50.0, 50.0, 50.0], [0.0, 0.0, 0.0], [0.01, 0.02, 0.03]])
     capfd.readouterr()
-    s = solve_ipopt(theta, mext, DEFAULT, Options(progress=True).for_method("nlp"), Workspace())
+    s = solve_ipopt(PostureBlock.law(theta, mext, DEFAULT), DEFAULT, Options(progress=True).for_method("nlp"),
+                    Workspace())
     out, _ = capfd.readouterr()
     assert out == ""
     assert s.messages[0].startswith("IPOPT:") and s.messages[1:] == ["", ""]
@@ -114,7 +117,7 @@ def test_nothing_on_stdout_even_on_failure(capfd):
 def test_max_iterations_is_raised_to_200():
     theta = closing_opening(9)[2:4]
     mext = gravity_moments(theta)
-    few = solve_ipopt(theta, mext, DEFAULT, NlpOptions(max_iterations=2), Workspace())
+    few = solve_ipopt(PostureBlock.law(theta, mext, DEFAULT), DEFAULT, NlpOptions(max_iterations=2), Workspace())
     assert few.messages == ["", ""]
     assert np.all(balance(few, theta, mext) <= 1e-9)
 

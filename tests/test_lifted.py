@@ -7,6 +7,7 @@ from pathlib import Path
 
 import numpy as np
 
+from relaxfinger.formulation.block import PostureBlock
 from relaxfinger.formulation.feasibility import diagnose
 from relaxfinger.io.problem import load_problem, problem_from_arrays
 from relaxfinger.methods.base import Options
@@ -18,7 +19,7 @@ ROOT = Path(__file__).resolve().parents[1]
 
 
 def _lifted(problem, lp_options=None):
-    raw = solve_lifted(problem.theta, problem.mext, problem.params, Options(), Workspace(), lp_options=lp_options)
+    raw = solve_lifted(PostureBlock.of(problem), problem.params, Options(), Workspace(), lp_options=lp_options)
     return assemble(problem, "lifted", Options(), raw, certify=False)
 
 
@@ -34,7 +35,7 @@ def test_lp_stopped_early_is_a_failure_with_highs_message_not_infeasibility():
     assert "iteration limit" in stopped.message.lower()
     assert "cannot balance" not in stopped.message
     # The load can be balanced (relaxfinger's own feasibility LP finds no obstruction).
-    assert diagnose(problem.theta[0], problem.mext[0], problem.params) is None
+    assert diagnose(PostureBlock.of(problem).rows(0), problem.params) is None
     full = _lifted(problem).postures[0]
     assert full.status == "optimal"
     alternating = solve(problem, certify=False).postures[0]
@@ -49,7 +50,7 @@ def test_lp_proven_infeasible_still_says_the_load_cannot_be_balanced():
     table2 = load_problem(ROOT / "problems" / "table2.toml")
     theta = np.repeat(table2.theta, 2, axis=0)
     mext = np.stack([table2.mext[0] * 1000.0, table2.mext[0]])
-    raw = solve_lifted(theta, mext, table2.params, Options(), Workspace())
+    raw = solve_lifted(PostureBlock.law(theta, mext, table2.params), table2.params, Options(), Workspace())
     assert raw.messages[0] == "the lifted relaxation is infeasible: the muscles cannot balance the load"
     assert "stopped" not in raw.messages[1] and "infeasible" not in raw.messages[1]
     result = assemble(problem_from_arrays("table2_in_nm", theta, mext), "lifted", Options(), raw,
@@ -61,7 +62,7 @@ def test_timings_are_the_stages_of_the_solve():
     """``timings`` holds the seconds of the LPs and the polishes, and the total, which
     includes both."""
     problem = load_problem(ROOT / "problems" / "table2.toml")
-    raw = solve_lifted(problem.theta, problem.mext, problem.params, Options(), Workspace())
+    raw = solve_lifted(PostureBlock.of(problem), problem.params, Options(), Workspace())
     assert set(raw.timings) == {"lp", "polish", "total"}
     assert raw.timings["total"] == raw.time_s
     assert 0 < raw.timings["lp"] + raw.timings["polish"] <= raw.timings["total"]

@@ -15,6 +15,7 @@ import numpy as np
 import pytest
 from cli_cases import run
 
+from relaxfinger.formulation.block import PostureBlock
 from relaxfinger.formulation.feasibility import diagnose, diagnose_all, feasibility_gaps, joint_ranges_all
 from relaxfinger.io.problem import load_problem, problem_from_arrays
 from relaxfinger.model.params import BETA_MUSCLES, DEFAULT, MUSCLES
@@ -113,15 +114,16 @@ def test_a_load_of_any_finite_size_beyond_the_muscles_has_a_finite_shortfall():
     the shortfall the load's size says, in the stacked LP and in one posture's alike."""
     theta = np.tile([0.5236, 0.7854, 0.3491], (4, 1))
     mext = np.array([[1e20, 0.0, 0.0], [0.0, -1e300, 0.0], [5.0, 5.0, 5.0], [1e15, 1e15, 1e15]])
-    gap, slack = feasibility_gaps(theta, mext, DEFAULT)
-    reach = np.abs(joint_ranges_all(theta, DEFAULT)).max(axis=(1, 2))
+    block = PostureBlock.law(theta, mext, DEFAULT)
+    gap, slack = feasibility_gaps(block, DEFAULT)
+    reach = np.abs(joint_ranges_all(block, DEFAULT)).max(axis=(1, 2))
     size = np.abs(mext).sum(axis=1)
     assert np.all(np.isfinite(gap)) and np.all(np.isfinite(slack))
     for k in (0, 1, 3):  # the muscles' few N·m are below the rounding of these loads
         assert gap[k] == pytest.approx(size[k], rel=1e-9)
     assert size[2] - 3 * reach[2] <= gap[2] <= size[2]
-    for k, d in enumerate(diagnose_all(theta, mext, DEFAULT)):
-        alone = diagnose(theta[k], mext[k], DEFAULT)
+    for k, d in enumerate(diagnose_all(block, DEFAULT)):
+        alone = diagnose(block.rows(k), DEFAULT)
         assert d is not None and d["kind"] == "infeasible" and "cannot balance" in d["message"]
         assert d["shortfall_Nm"] == pytest.approx(gap[k], rel=1e-9)
         assert alone["shortfall_Nm"] == pytest.approx(gap[k], rel=1e-6)
@@ -130,7 +132,7 @@ def test_a_load_of_any_finite_size_beyond_the_muscles_has_a_finite_shortfall():
 
 def test_a_sum_past_the_largest_float_is_said_and_null():
     theta = np.array([[0.5236, 0.7854, 0.3491]])
-    (d,) = diagnose_all(theta, np.array([[1.7e308, 1.7e308, 0.0]]), DEFAULT)
+    (d,) = diagnose_all(PostureBlock.law(theta, np.array([[1.7e308, 1.7e308, 0.0]]), DEFAULT), DEFAULT)
     assert d["shortfall_Nm"] is None and "beyond the largest floating-point number" in d["message"]
     assert [j["shortfall_Nm"] for j in d["joints"]][:2] == [pytest.approx(1.7e308)] * 2
     assert strict(json_text(d))["shortfall_Nm"] is None

@@ -322,6 +322,7 @@ def test_typed_records_write_the_documents_records(tmp_path):
     """A posture's status, diagnosis and certificate are typed (relaxfinger.results);
     their JSON is the document's, and the infeasible posture's diagnosis is what the
     feasibility LP of that posture alone says."""
+    from relaxfinger.formulation.block import PostureBlock
     from relaxfinger.formulation.feasibility import diagnose
     from relaxfinger.results import Certificate, Diagnosis, Status
 
@@ -336,7 +337,7 @@ def test_typed_records_write_the_documents_records(tmp_path):
     assert doc["summary"]["optimal"] == 2 and doc["summary"]["infeasible"] == 1
     middle = result.postures[1]
     assert isinstance(middle.diagnosis, Diagnosis) and middle.diagnosis.kind == "infeasible"
-    alone = diagnose(problem.theta[1], problem.mext[1], problem.params)
+    alone = diagnose(PostureBlock.of(problem).rows(1), problem.params)
     assert middle.diagnosis.to_json() == doc["postures"][1]["diagnosis"]
     assert middle.diagnosis.joints == alone["joints"] and middle.diagnosis.message == alone["message"]
     assert middle.diagnosis.shortfall_Nm == pytest.approx(alone["shortfall_Nm"], rel=1e-9)

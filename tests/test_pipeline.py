@@ -846,7 +846,7 @@ def test_every_method_is_registered_once():
         assert chosen == {"method": name}
         if not spec.requires:
             parameters = list(inspect.signature(spec.solve_function()).parameters)
-            assert parameters[:5] == list(SOLVE_SIGNATURE[:5]) and SOLVE_SIGNATURE[5] in parameters, name
+            assert parameters[:len(SOLVE_SIGNATURE)] == list(SOLVE_SIGNATURE), name
     with pytest.raises(relaxfinger.ProblemError, match="expected one of alternating, lifted, slsqp, ipopt, got"):
         problem_from_arrays("m", [0.1, 0.2, 0.3], [0, 0, 0.1], solver={"method": "simplex"})
     assert [m for m, spec in METHODS.items() if spec.adopts_better] == ["alternating", "lifted"]
@@ -882,10 +882,11 @@ def test_the_public_api_imports_the_numerical_libraries_only_when_used():
 
 def _raw_answer(method, problem):
     """A method's raw answer, as the pipeline runs it (real solvers, nothing checked yet)."""
+    from relaxfinger.formulation.block import PostureBlock
     from relaxfinger.methods.workspace import Workspace
     from relaxfinger.pipeline import run_method
 
-    return run_method(method, problem, Options(), Workspace())
+    return run_method(method, PostureBlock.of(problem), problem.params, Options(), Workspace())
 
 
 def test_check_and_certify_alone_bounds_the_answer_of_a_second_method():
@@ -895,11 +896,12 @@ def test_check_and_certify_alone_bounds_the_answer_of_a_second_method():
     tolerance, each method's proven bound lies below the other's cost, and the two
     costs agree. Without the certificate the stage checks only."""
     from relaxfinger.certificate.certify import GAP_TOLERANCE
+    from relaxfinger.formulation.block import PostureBlock
     from relaxfinger.pipeline import check_and_certify
 
     for problem in (random_problem(6, seed=7), load_problem(TABLE2)):
-        arms = problem.moment_arms_m
-        checked = {m: check_and_certify(problem, arms, m, _raw_answer(m, problem), True)
+        block = PostureBlock.of(problem)
+        checked = {m: check_and_certify(problem, block, m, _raw_answer(m, problem), True)
                    for m in ("alternating", "lifted")}
         cost = {}
         for method, c in checked.items():
@@ -912,7 +914,7 @@ def test_check_and_certify_alone_bounds_the_answer_of_a_second_method():
         assert np.all(checked["alternating"].lower <= cost["lifted"] * (1 + 1e-12))
         assert np.all(checked["lifted"].lower <= cost["alternating"] * (1 + 1e-12))
         np.testing.assert_allclose(cost["alternating"], cost["lifted"], rtol=1e-6)
-    plain = check_and_certify(problem, arms, "lifted", _raw_answer("lifted", problem), False)
+    plain = check_and_certify(problem, block, "lifted", _raw_answer("lifted", problem), False)
     assert plain.ok.all() and plain.bounds is None and np.isnan(plain.lower).all()
 
 
@@ -924,6 +926,7 @@ def test_identify_alone_against_the_model_written_out():
     interval; the posture without a point has neither cost, β nor interval."""
     import dataclasses
 
+    from relaxfinger.formulation.block import PostureBlock
     from relaxfinger.model.point import MusclePoint
     from relaxfinger.pipeline import check_and_certify, identify
 
@@ -931,10 +934,10 @@ def test_identify_alone_against_the_model_written_out():
     problem = problem_from_arrays("twice", np.tile(one.theta, (2, 1)), np.tile(one.mext, (2, 1)))
     raw = _raw_answer("alternating", problem)
     raw = dataclasses.replace(raw, point=MusclePoint.join([raw.point.rows([0]), MusclePoint.nan(1)]))
-    arms = problem.moment_arms_m
-    checked = check_and_certify(problem, arms, "alternating", raw, False)
+    block = PostureBlock.of(problem)
+    checked = check_and_certify(problem, block, "alternating", raw, False)
     assert checked.ok.tolist() == [True, False]
-    got = identify(problem, checked, arms)
+    got = identify(problem, checked, block)
     p = checked.point.rows(0)
     F, a, eps, beta = p.force, p.activation, p.strain, p.beta
     assert got.cost[0] == pytest.approx(cost_of(F, a, eps), rel=1e-14)
@@ -954,6 +957,7 @@ def test_diagnose_alone_tells_a_missing_point_from_a_load_out_of_reach():
     one whose load lies within the joint ranges written out above has failed, with the
     method's message; the one whose MCP load lies outside them is infeasible, its
     diagnosis naming MCP."""
+    from relaxfinger.formulation.block import PostureBlock
     from relaxfinger.methods.base import RawSolution
     from relaxfinger.pipeline import check_and_certify, diagnose
     from relaxfinger.results import STATUSES, Status
@@ -964,10 +968,10 @@ def test_diagnose_alone_tells_a_missing_point_from_a_load_out_of_reach():
     within = (ranges[:, 0] <= -mext) & (-mext <= ranges[:, 1])
     assert within[0].all() and within[1].tolist() == [True, True, False]
     raw = RawSolution.without_point(2, "gave up")
-    arms = problem.moment_arms_m
-    checked = check_and_certify(problem, arms, "alternating", raw, True)
+    block = PostureBlock.of(problem)
+    checked = check_and_certify(problem, block, "alternating", raw, True)
     assert not checked.ok.any() and checked.bounds is None
-    verdicts = diagnose(problem, checked, raw.messages, arms)
+    verdicts = diagnose(problem, checked, raw.messages, block)
     assert [STATUSES[s] for s in verdicts.status] == [Status.FAILED, Status.INFEASIBLE]
     assert verdicts.message[0] == "the method returned no point: gave up"
     assert verdicts.diagnosis[0].checks_failed == ["equilibrium", "Hill relation", "bounds"]

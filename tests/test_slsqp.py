@@ -7,6 +7,7 @@ import numpy as np
 import pytest
 from direct_nlp_cases import balance, check_raw_fields, closing_opening, cost_of, random_loads
 
+from relaxfinger.formulation.block import PostureBlock
 from relaxfinger.formulation.direct_nlp import MIN_ITERATIONS, posture_nlp
 from relaxfinger.methods.alternating import solve_alternating
 from relaxfinger.methods.base import AlternatingOptions, NlpOptions, RawSolution
@@ -28,8 +29,8 @@ def central_jacobian(fun, z, h=1e-7):
 def gravity_case():
     theta = closing_opening(13)[:7]  # extension to full flexion
     mext = gravity_moments(theta)
-    return (theta, mext, solve_slsqp(theta, mext, DEFAULT, NlpOptions(), Workspace()),
-            solve_alternating(theta, mext, DEFAULT, AlternatingOptions(), Workspace()))
+    return (theta, mext, solve_slsqp(PostureBlock.law(theta, mext, DEFAULT), DEFAULT, NlpOptions(), Workspace()),
+            solve_alternating(PostureBlock.law(theta, mext, DEFAULT), DEFAULT, AlternatingOptions(), Workspace()))
 
 
 # ---------------------------------------------------------------------- derivatives
@@ -40,7 +41,7 @@ def test_analytic_derivatives_match_finite_differences(seed):
     rng = np.random.default_rng(seed)
     theta, mext = random_loads(1, 100 + seed)
     for load in (mext[0], gravity_moments(closing_opening(9)[seed + 2])):
-        nlp = posture_nlp(theta[0], load, DEFAULT)
+        nlp = posture_nlp(PostureBlock.law(theta[0], load, DEFAULT), DEFAULT)
         for _ in range(4):
             # Random interior points (central differences must not cross a bound).
             z = rng.uniform(nlp.lower + 1e-3, nlp.upper - 1e-3)
@@ -55,7 +56,7 @@ def test_analytic_derivatives_match_finite_differences(seed):
 def test_scaled_slsqp_functions_match_finite_differences():
     """The functions SLSQP actually sees, in the scaled variables u = z / D."""
     theta, mext = random_loads(1, 7)
-    nlp = posture_nlp(theta[0], mext[0], DEFAULT)
+    nlp = posture_nlp(PostureBlock.law(theta[0], mext[0], DEFAULT), DEFAULT)
     fun, jac, cons, _ = nlp.slsqp_functions()
     rng = np.random.default_rng(3)
     z = rng.uniform(nlp.lower + 1e-3, nlp.upper - 1e-3)
@@ -91,7 +92,7 @@ def test_warm_trajectory_matches_cold_starts(gravity_case):
     theta, mext, warm, _ = gravity_case
     cold_cost = []
     for p in range(len(theta)):
-        cold = solve_slsqp(theta[p:p + 1], mext[p:p + 1], DEFAULT, NlpOptions(), Workspace())
+        cold = solve_slsqp(PostureBlock.law(theta[p:p + 1], mext[p:p + 1], DEFAULT), DEFAULT, NlpOptions(), Workspace())
         assert cold.messages == [""]
         assert cold.multistart[0][0]["start"] == "neutral"
         cold_cost.append(cost_of(cold)[0])
@@ -100,7 +101,8 @@ def test_warm_trajectory_matches_cold_starts(gravity_case):
 
 def test_max_iterations_is_raised_to_the_slsqp_minimum(gravity_case):
     theta, mext, s, _ = gravity_case
-    few = solve_slsqp(theta[:2], mext[:2], DEFAULT, NlpOptions(max_iterations=2), Workspace())
+    few = solve_slsqp(PostureBlock.law(theta[:2], mext[:2], DEFAULT), DEFAULT, NlpOptions(max_iterations=2),
+                      Workspace())
     assert few.messages == ["", ""]
     assert MIN_ITERATIONS >= 200
     np.testing.assert_allclose(cost_of(few), cost_of(s)[:2], rtol=1e-9)
@@ -112,8 +114,8 @@ def test_max_iterations_is_raised_to_the_slsqp_minimum(gravity_case):
 def test_multistart_is_reproducible_and_keeps_the_best_success():
     theta, mext = random_loads(2, 11)
     opts = NlpOptions(starts=4, seed=5)
-    r1 = solve_slsqp(theta, mext, DEFAULT, opts, Workspace())
-    r2 = solve_slsqp(theta, mext, DEFAULT, NlpOptions(starts=4, seed=5), Workspace())
+    r1 = solve_slsqp(PostureBlock.law(theta, mext, DEFAULT), DEFAULT, opts, Workspace())
+    r2 = solve_slsqp(PostureBlock.law(theta, mext, DEFAULT), DEFAULT, NlpOptions(starts=4, seed=5), Workspace())
     for name in ("force", "activation", "strain", "beta", "iterations"):
         np.testing.assert_array_equal(getattr(r1, name), getattr(r2, name))
     assert r1.messages == r2.messages
@@ -127,7 +129,7 @@ def test_multistart_is_reproducible_and_keeps_the_best_success():
         assert all(run["message"] == "" for run in runs if run["success"])
     assert np.all(balance(r1, theta, mext) <= 1e-9 * np.abs(mext).max(axis=1))
     # Another seed draws other starts.
-    r3 = solve_slsqp(theta, mext, DEFAULT, NlpOptions(starts=4, seed=6), Workspace())
+    r3 = solve_slsqp(PostureBlock.law(theta, mext, DEFAULT), DEFAULT, NlpOptions(starts=4, seed=6), Workspace())
     assert r3.multistart != r1.multistart
 
 
@@ -135,8 +137,9 @@ def test_multistart_per_posture_seeding_is_independent_of_the_batch():
     """Posture p uses default_rng(seed + p): solving posture 1 alone with seed + 1 gives
     the same runs as solving it second in a batch with seed."""
     theta, mext = random_loads(2, 12)
-    batch = solve_slsqp(theta, mext, DEFAULT, NlpOptions(starts=3, seed=20), Workspace())
-    alone = solve_slsqp(theta[1:], mext[1:], DEFAULT, NlpOptions(starts=3, seed=21), Workspace())
+    batch = solve_slsqp(PostureBlock.law(theta, mext, DEFAULT), DEFAULT, NlpOptions(starts=3, seed=20), Workspace())
+    alone = solve_slsqp(PostureBlock.law(theta[1:], mext[1:], DEFAULT), DEFAULT, NlpOptions(starts=3, seed=21),
+                        Workspace())
     assert alone.multistart[0] == batch.multistart[1]
     np.testing.assert_array_equal(alone.force[0], batch.force[1])
 
@@ -146,7 +149,7 @@ def test_multistart_per_posture_seeding_is_independent_of_the_batch():
 
 def test_random_submaximal_loads_balance():
     theta, mext = random_loads(4, 13)
-    s = solve_slsqp(theta, mext, DEFAULT, NlpOptions(), Workspace())
+    s = solve_slsqp(PostureBlock.law(theta, mext, DEFAULT), DEFAULT, NlpOptions(), Workspace())
     assert s.messages == [""] * 4
     assert np.all(balance(s, theta, mext) <= 1e-9 * np.abs(mext).max(axis=1))
 
@@ -156,8 +159,8 @@ def test_small_loads_are_solved_to_relative_accuracy():
     gravity load is solved with the same relative accuracy."""
     theta = closing_opening(13)[2:3]
     mext = gravity_moments(theta)
-    big = solve_slsqp(theta, mext, DEFAULT, NlpOptions(), Workspace())
-    small = solve_slsqp(theta, 1e-4 * mext, DEFAULT, NlpOptions(), Workspace())
+    big = solve_slsqp(PostureBlock.law(theta, mext, DEFAULT), DEFAULT, NlpOptions(), Workspace())
+    small = solve_slsqp(PostureBlock.law(theta, 1e-4 * mext, DEFAULT), DEFAULT, NlpOptions(), Workspace())
     assert small.messages == [""]
     assert balance(small, theta, 1e-4 * mext)[0] <= 1e-9 * 1e-4 * np.abs(mext).max()
     # φ is ≈ quadratic for small forces: cost(1e-4 M) ≈ 1e-8 cost(M).
@@ -166,7 +169,7 @@ def test_small_loads_are_solved_to_relative_accuracy():
 
 def test_zero_load_is_the_zero_solution():
     theta = np.array([[0.3, 0.4, 0.5]])
-    s = solve_slsqp(theta, np.zeros((1, 3)), DEFAULT, NlpOptions(), Workspace())
+    s = solve_slsqp(PostureBlock.law(theta, np.zeros((1, 3)), DEFAULT), DEFAULT, NlpOptions(), Workspace())
     assert s.messages == [""]
     np.testing.assert_array_equal(s.force, 0.0)
     np.testing.assert_array_equal(s.activation, 0.0)

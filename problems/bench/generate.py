@@ -24,6 +24,7 @@ HERE = Path(__file__).resolve().parent
 ROOT = HERE.parents[1]
 sys.path.insert(0, str(ROOT))
 
+from relaxfinger.formulation.block import PostureBlock  # noqa: E402
 from relaxfinger.formulation.feasibility import largest_load  # noqa: E402
 from relaxfinger.model.extensor import muscle_moments  # noqa: E402
 from relaxfinger.model.geometry import moment_arms  # noqa: E402
@@ -60,7 +61,8 @@ def main() -> int:
     for k in range(20):
         d = rng.normal(size=3)
         d /= np.linalg.norm(d)
-        mext[k] = -rng.uniform(0.90, 0.99) * largest_load(theta[k], d, DEFAULT) * d
+        one = PostureBlock.law(theta[k], np.zeros(3), DEFAULT)  # its own load does not enter
+        mext[k] = -rng.uniform(0.90, 0.99) * largest_load(one, d, DEFAULT) * d
     write("near_capacity", "20 seeded random postures at 90-99 % of the largest load in a random direction",
           theta, mext)
 

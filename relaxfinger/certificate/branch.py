@@ -25,7 +25,7 @@ from typing import Any
 
 import numpy as np
 
-from ..formulation.polish import PostureBlock
+from ..formulation.block import PostureBlock
 from ..formulation.relaxation import polish_from_relaxation
 from ..model.muscle import _peaks, _peaks_and_troughs, invert_force, max_force_ratio
 from ..model.params import Parameters
@@ -127,15 +127,16 @@ class KKTPoint:
     lam: np.ndarray
 
 
-def _bound_nodes(posture, params: Parameters, box: Box, parent_lb, lam_best, limits: SearchLimits):
+def _bound_nodes(one: PostureBlock, params: Parameters, box: Box, parent_lb, lam_best, limits: SearchLimits):
     """The nodes' LPs (and the polish from their relaxed points) and their bounds: the
     exact dual bound at the LP's multipliers and at the incumbent's ``lam_best``, never
     below the parents' ``parent_lb`` (a child's box is smaller); +inf where the LP proved
-    the node empty. ``posture`` is (A_F, A_w, M_ext) of one posture. Returns (Relaxation,
+    the node empty. ``one`` is the posture (a block without posture axis). Returns (Relaxation,
     PolishResult or None, bounds)."""
     m = parent_lb.shape[0]
-    AFm, Awm, mm = (np.broadcast_to(v, (m,) + v.shape) for v in posture)
-    rl, pol = polish_from_relaxation(PostureBlock(AFm, Awm, mm), params, box.lo, box.hi, K=limits.K, max_iterations=40,
+    nodes = one.repeated(m)
+    AFm, Awm, mm = nodes.AF, nodes.Aw, nodes.mext
+    rl, pol = polish_from_relaxation(nodes, params, box.lo, box.hi, K=limits.K, max_iterations=40,
                                      lp_options=limits.lp_options)
     lb = parent_lb.copy()
     for lam_try in (rl.lam, np.broadcast_to(lam_best, (m, 3))):
@@ -165,9 +166,9 @@ def _split(lo, hi, err, xr, cap):
     return np.concatenate([lo1, lo2]), np.concatenate([hi1, hi2])
 
 
-def branch_and_bound(AF, Aw, mext, params: Parameters, start: KKTPoint,
+def branch_and_bound(one: PostureBlock, params: Parameters, start: KKTPoint,
                      limits: SearchLimits = SearchLimits()) -> BranchResult:
-    """Search one posture (``AF`` (3, 6), ``Aw`` (3, 4), ``mext`` (3,)) from the
+    """Search one posture (``one``, a block without posture axis) from the
     incumbent KKT point ``start`` until the relative gap is at most ``limits.rtol`` or
     ``limits.max_nodes`` nodes have been bounded. The root box is the whole domain,
     0 ≤ x_i ≤ cap_i (the capacity itself included)."""
@@ -188,7 +189,7 @@ def branch_and_bound(AF, Aw, mext, params: Parameters, start: KKTPoint,
     while lo.shape[0] and nodes < max_nodes:
         nodes += lo.shape[0]
         # The LP and, for a better incumbent, the polish from each node's relaxed point.
-        rl, pol, lb = _bound_nodes((AF, Aw, mext), params, Box(lo, hi, elo, ehi), parent_lb, best["lam"], limits)
+        rl, pol, lb = _bound_nodes(one, params, Box(lo, hi, elo, ehi), parent_lb, best["lam"], limits)
         failed = ~rl.feasible & ~rl.empty
         if failed.any():
             unresolved += int(failed.sum())

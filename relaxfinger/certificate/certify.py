@@ -28,7 +28,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from ..formulation.polish import PostureBlock, polish
+from ..formulation.block import PostureBlock
+from ..formulation.polish import polish
 from ..formulation.relaxation import SAMPLES, default_samples, relax
 from ..model.muscle import RATIO_LIMIT, hill_force, invert_force
 from ..model.params import BETA_COLUMNS
@@ -107,16 +108,16 @@ def _reason(bb, gap: float) -> str:
             "a muscle's cost is not convex near its force (close to its capacity)")
 
 
-def _root_starts(AF, Aw, mext, params, cost: float, lp_options=None) -> list:
-    """Starts (x, β) for a local method at one posture: the LP points of the branch and
+def _root_starts(one: PostureBlock, params, cost: float, lp_options=None) -> list:
+    """Starts (x, β) for a local method at one posture (``one``, a block without posture
+    axis): the LP points of the branch and
     bound's root nodes (:func:`~relaxfinger.certificate.branch.root_boxes`; none where there is one
     root node) whose LP value is below ``cost``, least first."""
     lo, hi, _, _ = root_boxes(params)
     if lo.shape[0] < 2:
         return []
     m = lo.shape[0]
-    rl = relax(np.broadcast_to(AF, (m,) + AF.shape), np.broadcast_to(Aw, (m,) + Aw.shape),
-               np.broadcast_to(mext, (m,) + mext.shape), params, lo, hi, lp_options=lp_options)
+    rl = relax(one.repeated(m), params, lo, hi, lp_options=lp_options)
     order = [j for j in np.argsort(rl.value) if rl.feasible[j] and rl.value[j] < cost]
     return [(rl.x[j], rl.beta[j]) for j in order]
 
@@ -126,18 +127,16 @@ def _gap(cost, lower):
         return np.where(cost > 0, (cost - lower) / cost, np.where(lower >= cost, 0.0, np.inf))
 
 
-def certify(theta, mext, AF, Aw, params, answer: CheckedAnswer, limits: SearchLimits | None = None,
-            arms=None) -> LowerBounds:
-    """Lower bounds for the postures ``answer.ok`` of an answer (:class:`CheckedAnswer`);
-    ``AF``, ``Aw`` the lifted matrices (n, 3, 6), (n, 3, 4), ``mext`` (n, 3) N·m;
-    ``limits`` the gap aimed for and the branch and bound's limits (default
+def certify(block: PostureBlock, params, answer: CheckedAnswer, limits: SearchLimits | None = None) -> LowerBounds:
+    """Lower bounds for the postures ``answer.ok`` of an answer (:class:`CheckedAnswer`)
+    at the n postures of ``block`` (its lifted matrices and loads for the bounds, its
+    moment arms for the checks of the points the refinement finds); ``limits`` the gap
+    aimed for and the branch and bound's limits (default
     :class:`~relaxfinger.certificate.branch.SearchLimits`; its ``lp_options`` go to
     HiGHS). The dual bound starts from the method's multipliers ``answer.lam``, and only
-    the other postures are polished for theirs. ``arms`` (n, 13) m are the moment arms
-    ``AF``, ``Aw`` were built from where the geometry is tabulated (None: the law), for
-    the checks of the points the refinement finds."""
+    the other postures are polished for theirs."""
     limits = SearchLimits() if limits is None else limits
-    run = _Certification(theta, mext, AF, Aw, params, answer, limits, arms)
+    run = _Certification(block, params, answer, limits)
     idx = run.idx
     if idx.size == 0:
         return run.result()
@@ -166,9 +165,10 @@ class _Certification:
     ``idx``, ``p = idx[k]`` the batch). Made with the dual bounds of every certified
     posture (:meth:`_dual_bounds`); each later stage improves on them."""
 
-    def __init__(self, theta, mext, AF, Aw, params, answer: CheckedAnswer, limits: SearchLimits, arms):
-        self.theta, self.mext, self.AF, self.Aw, self.params = theta, mext, AF, Aw, params
-        self.answer, self.limits, self.tol, self.arms = answer, limits, limits.rtol, arms
+    def __init__(self, block: PostureBlock, params, answer: CheckedAnswer, limits: SearchLimits):
+        self.block, self.params = block, params
+        self.theta, self.mext, self.AF, self.Aw = block.theta, block.mext, block.AF, block.Aw
+        self.answer, self.limits, self.tol = answer, limits, limits.rtol
         n = len(answer.point)
         # The certified postures and their answer in force ratios (NaN strain and β at 0).
         self.idx = idx = np.flatnonzero(answer.ok)
@@ -242,7 +242,7 @@ class _Certification:
         lam_kkt = np.full((idx.size, 3), np.nan) if answer.lam is None else np.array(answer.lam, dtype=float)[idx]
         need = ~np.all(np.isfinite(lam_kkt), axis=1)
         if need.any():
-            block = PostureBlock(AF[idx[need]], Aw[idx[need]], mext[idx[need]])
+            block = self.block.rows(idx[need])
             lam_kkt[need] = polish(block, params, x[need], b[need], e[need], max_iterations=25).lam
         cost = paper_cost(F, answer.point.activation[idx], answer.point.strain[idx], params)
         lb = exact_dual_bound(AF[idx], Aw[idx], mext[idx], params, lam_kkt, eps_hint=e, cost_bound=cost)[0]
@@ -270,8 +270,8 @@ class _Certification:
         eps_r, act_r, beta_r = z[:6], z[6:12], z[12:]
         point = onto_bounds(MusclePoint(hill_force(act_r, eps_r, params), act_r, eps_r, beta_r), params)
         one = point.as_batch()
-        arms = None if self.arms is None else self.arms[p:p + 1]
-        if not residuals(theta[p:p + 1], mext[p:p + 1], one, params, arms).passed()[0]:
+        # The independent check, with the arms (not the matrices the bounds use).
+        if not residuals(theta[p:p + 1], mext[p:p + 1], one, params, self.block.arms[p:p + 1]).passed()[0]:
             return None
         c_r = float(paper_cost(one.force, one.activation, one.strain, params)[0])
         inv_r = invert_force(one.force / params.fmax, params)
@@ -296,7 +296,7 @@ class _Certification:
         other = np.flatnonzero(np.any(b_zero != beta_p, axis=1))   # where the variant differs
         rows = np.r_[np.arange(p.size), other]
         q = p[rows]
-        pr = polish(PostureBlock(AF[q], Aw[q], mext[q]), params, x_p[rows], np.concatenate([beta_p, b_zero[other]]),
+        pr = polish(self.block.rows(q), params, x_p[rows], np.concatenate([beta_p, b_zero[other]]),
                     eps_p[rows], max_iterations=25)
         # (the cost of the best point known at each: the answer's, or a cheaper one's)
         cost = self.best_cost[np.searchsorted(self.idx, q)]
@@ -337,8 +337,7 @@ class _Certification:
         if any_silent and self.open(k):
             self.take(k, self.refine(p, activation[p], strain[p], b_zero), "refinement")
         if self.open(k):
-            for xs, bs in _root_starts(self.AF[p], self.Aw[p], self.mext[p], self.params, self.best_cost[k],
-                                       self.limits.lp_options):
+            for xs, bs in _root_starts(self.block.rows(p), self.params, self.best_cost[k], self.limits.lp_options):
                 self.refine_from(k, xs, bs, "refinement")
                 if self.closed(k):
                     break
@@ -351,7 +350,7 @@ class _Certification:
         start = self.better.get(p)
         x_s, b_s, e_s = ((self.x[k], self.b[k], self.e[k]) if start is None else
                          (start.force / params.fmax, start.beta, start.strain))
-        bb = branch_and_bound(self.AF[p], self.Aw[p], self.mext[p], params,
+        bb = branch_and_bound(self.block.rows(p), params,
                               KKTPoint(x_s, b_s, e_s, self.lam_best[k]), self.limits)
         self.nodes[p] = bb.nodes
         self.lower[p] = max(self.lower[p], bb.lower)

@@ -46,8 +46,7 @@ from typing import NamedTuple
 
 import numpy as np
 
-from ..model.extensor import lifted_matrices
-from ..model.geometry import posture_arms
+from ..formulation.block import PostureBlock
 from ..model.params import BETA_COLUMNS, BETA_INDEX, DEFAULT, Parameters
 
 __all__ = ["BalanceInfo", "beta_intervals", "beta_identified"]
@@ -191,21 +190,20 @@ def _project(B, b, u):
     return pts[idx, k], dist[idx, k]
 
 
-def beta_intervals(theta, force, mext, params: Parameters = DEFAULT, tol: float = 1e-9,
-                   *, unbalanced: str = "project", return_info: bool = False, arms=None):
+def beta_intervals(block: PostureBlock, force, params: Parameters = DEFAULT, tol: float = 1e-9,
+                   *, unbalanced: str = "project", return_info: bool = False):
     """Range of each β over the optimal set at fixed forces, per posture.
 
     Parameters
     ----------
-    theta : array (..., 3)
-        Joint angles [DIP, PIP, MCP], rad.
+    block : PostureBlock
+        The postures: their lifted matrices ``AF`` (..., 3, 6), ``Aw`` (..., 3, 4), N·m
+        per N, and external moments ``mext`` (..., 3) at [DIP, PIP, MCP], N·m, flexing
+        positive (equilibrium is M(θ, β) F + M_ext = 0).
     force : array (..., 6)
         Muscle forces in :data:`~relaxfinger.model.params.MUSCLES` order, N (the optimum's F).
-    mext : array (..., 3)
-        External moments at [DIP, PIP, MCP], N·m, flexing positive (equilibrium is
-        M(θ, β) F + M_ext = 0).
     params : Parameters
-        Model parameters (moment arms, band fractions, ``beta_max``).
+        Model parameters (``beta_max``; those the block was built with).
     tol : float
         Relative tolerance on the scaled equations and on the box (see module docstring).
     unbalanced : {"project", "nan"}
@@ -214,30 +212,30 @@ def beta_intervals(theta, force, mext, params: Parameters = DEFAULT, tol: float 
     return_info : bool
         Also return a :class:`BalanceInfo`; otherwise projected postures raise a
         :class:`RuntimeWarning`.
-    arms : array (..., 13), optional: the postures' tabulated moment arms, m (None: the law).
 
     Returns
     -------
     intervals : array (..., 4, 2)
         ``[min, max]`` of β_j (dimensionless) for j in
         :data:`~relaxfinger.model.params.BETA_MUSCLES` order (EDC, LU, RI, UI); leading shape
-        is the broadcast of the inputs' leading shapes, e.g. (n, 4, 2) for n postures.
+        is the broadcast of the block's and the forces' leading shapes, e.g. (n, 4, 2) for n
+        postures.
     info : BalanceInfo, only with ``return_info=True``.
     """
     if unbalanced not in ("project", "nan"):
         raise ValueError(f"unbalanced must be 'project' or 'nan', not {unbalanced!r}")
-    theta = np.asarray(theta, dtype=float)
+    AF, Aw = np.asarray(block.AF, dtype=float), np.asarray(block.Aw, dtype=float)
     F = np.asarray(force, dtype=float)
-    mext = np.asarray(mext, dtype=float)
-    if theta.shape[-1:] != (3,) or F.shape[-1:] != (6,) or mext.shape[-1:] != (3,):
-        raise ValueError("theta, force, mext must have shapes (..., 3), (..., 6), (..., 3)")
-    lead = np.broadcast_shapes(theta.shape[:-1], F.shape[:-1], mext.shape[:-1])
-    theta = np.broadcast_to(theta, lead + (3,)).reshape(-1, 3)
+    mext = np.asarray(block.mext, dtype=float)
+    if AF.shape[-2:] != (3, 6) or Aw.shape[-2:] != (3, 4) or F.shape[-1:] != (6,) or mext.shape[-1:] != (3,):
+        raise ValueError("block.AF, block.Aw, force, block.mext must have shapes (..., 3, 6), (..., 3, 4), (..., 6), "
+                         "(..., 3)")
+    lead = np.broadcast_shapes(AF.shape[:-2], Aw.shape[:-2], F.shape[:-1], mext.shape[:-1])
+    AF = np.broadcast_to(AF, lead + (3, 6)).reshape(-1, 3, 6)
+    Aw = np.broadcast_to(Aw, lead + (3, 4)).reshape(-1, 3, 4)
     F = np.broadcast_to(F, lead + (6,)).reshape(-1, 6)
     mext = np.broadcast_to(mext, lead + (3,)).reshape(-1, 3)
     u = np.asarray(params.beta_max, dtype=float)
-    arms = None if arms is None else np.broadcast_to(np.asarray(arms, dtype=float), lead + (13,)).reshape(-1, 13)
-    AF, Aw = lifted_matrices(posture_arms(theta, params, arms), params)
     Fsel = F[:, BETA_COLUMNS]
     B = Aw[:, :2, :] * Fsel[:, None, :]  # (n, 2, 4), N·m per unit β
     known = np.einsum("nij,nj->ni", AF, F) + mext  # (n, 3), N·m

@@ -67,11 +67,11 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.optimize import minimize, nnls
 
-from ..model.extensor import equilibrium_matrix, lifted_matrices
-from ..model.geometry import posture_arms
+from ..model.extensor import equilibrium_matrix
 from ..model.muscle import active_force_length, hill_force, passive_force_length
 from ..model.params import BETA_COLUMNS, Parameters
 from ..model.point import MusclePoint
+from .block import PostureBlock
 from .feasibility import negligible_load, negligible_load_message
 
 __all__ = ["PostureNLP", "posture_nlp", "scales", "DirectSolution", "solve_postures", "FEASIBILITY_TOL",
@@ -290,11 +290,10 @@ class PostureNLP:
                    "message": negligible_load_message(self.mext) if np.any(self.mext) else "", "start": "zero load"}
 
 
-def posture_nlp(theta, mext, params: Parameters, arms=None) -> PostureNLP:
-    """The NLP of one posture: ``theta`` (3,) rad, ``mext`` (3,) N·m; ``arms`` (13,) m
-    its tabulated moment arms, None for the law."""
-    AF, Aw = lifted_matrices(posture_arms(np.asarray(theta, dtype=float), params, arms), params)
-    return PostureNLP(AF, Aw, mext, params)
+def posture_nlp(one: PostureBlock, params: Parameters) -> PostureNLP:
+    """The NLP of one posture (a block without posture axis: its lifted matrices and
+    its load ``one.mext`` (3,) N·m)."""
+    return PostureNLP(one.AF, one.Aw, one.mext, params)
 
 
 @dataclass
@@ -366,22 +365,20 @@ def _guarded(solve_one: LocalSolve, nlp: PostureNLP, z0, start: str) -> tuple[np
     return z, record
 
 
-def solve_postures(arms, mext, params: Parameters, solve_one: LocalSolve, starts: int = 1, seed: int = 0,
+def solve_postures(block: PostureBlock, params: Parameters, solve_one: LocalSolve, starts: int = 1, seed: int = 0,
                    warm_start: bool = True, on_posture: Callable[[int, int], None] | None = None) -> DirectSolution:
-    """Solve the direct NLP of every posture with ``solve_one(nlp, z0)``, one local solve
-    of a :class:`PostureNLP` from ``z0`` returning ``(z, record)``. ``arms`` (n, 13) m the
-    postures' moment arms (:func:`~relaxfinger.model.geometry.posture_arms`), ``mext``
-    (n, 3) N·m.
+    """Solve the direct NLP of every posture of ``block`` (its lifted matrices and loads)
+    with ``solve_one(nlp, z0)``, one local solve of a :class:`PostureNLP` from ``z0``
+    returning ``(z, record)``.
 
     A posture with no external moment has the exact answer a = ε = 0. With one start,
     each posture starts from the previous posture's solution when that succeeded (and
     ``warm_start``), and from the neutral start otherwise (or when the warm run fails);
     with N starts, from N seeded random points (``default_rng(seed + posture)``), keeping
     the best successful run. ``on_posture(done, n)`` is called after each posture."""
-    arms = np.atleast_2d(np.asarray(arms, dtype=float))
-    mext = np.atleast_2d(np.asarray(mext, dtype=float))
-    n = arms.shape[0]
-    AF, Aw = lifted_matrices(arms, params)
+    AF, Aw = block.AF, block.Aw
+    mext = np.atleast_2d(np.asarray(block.mext, dtype=float))
+    n = AF.shape[0]
     starts = max(int(starts), 1)
     Z = np.full((n, 16), np.nan)
     iterations = np.zeros(n, dtype=int)

@@ -21,10 +21,9 @@ import numpy as np
 from scipy import sparse
 from scipy.optimize import linprog
 
-from ..model.extensor import lifted_matrices
-from ..model.geometry import posture_arms
 from ..model.muscle import max_force_ratio
 from ..model.params import BETA_COLUMNS, BETA_INDEX, JOINTS, Parameters
+from .block import PostureBlock
 
 #: A load whose external moments are all at most this (N·m) is answered by zero forces:
 #: it is the floor of the checks' equilibrium tolerance (certificate.check's
@@ -47,9 +46,8 @@ def negligible_load_message(mext) -> str:
             "the resolution of the equilibrium check: zero forces balance it")
 
 
-def _lp_data(theta, params: Parameters, arms=None):
-    AF, Aw = lifted_matrices(posture_arms(theta, params, arms), params)
-    A = np.hstack([AF, Aw])  # (3, 10)
+def _lp_data(one: PostureBlock, params: Parameters):
+    A = np.hstack([one.AF, one.Aw])  # (3, 10)
     cap = params.fmax * max_force_ratio(params)
     # w_j − β_max_j F_j ≤ 0
     G = np.zeros((4, 10))
@@ -60,11 +58,11 @@ def _lp_data(theta, params: Parameters, arms=None):
     return A, G, bounds
 
 
-def joint_ranges(theta, params: Parameters, arms=None) -> np.ndarray:
+def joint_ranges(one: PostureBlock, params: Parameters) -> np.ndarray:
     """The least and largest moment (N·m) the muscles can make at each joint of one
-    posture, each joint on its own: shape (3, 2). ``arms`` (13,) m: the posture's
-    tabulated moment arms, None for the law (so for every function here)."""
-    A, G, bounds = _lp_data(theta, params, arms)
+    posture (a block without posture axis; so for every function here that takes
+    ``one``), each joint on its own: shape (3, 2)."""
+    A, G, bounds = _lp_data(one, params)
     out = np.zeros((3, 2))
     for j in range(3):
         for k, sign in enumerate((1.0, -1.0)):
@@ -86,11 +84,12 @@ def _unscaled(scale, value):
         return scale * value
 
 
-def feasibility_gap(theta, mext, params: Parameters, arms=None):
+def feasibility_gap(one: PostureBlock, params: Parameters):
     """The least total moment (N·m, summed over the joints) that must be added for the
-    muscles to balance ``mext``, and that slack per joint. 0 where the load is feasible."""
-    A, G, bounds = _lp_data(theta, params, arms)
-    mext = np.asarray(mext, dtype=float)
+    muscles to balance the posture's load ``one.mext``, and that slack per joint. 0 where
+    the load is feasible."""
+    A, G, bounds = _lp_data(one, params)
+    mext = np.asarray(one.mext, dtype=float)
     scale = float(load_scale(mext))
     # A x + s⁺ − s⁻ = −mext, minimise Σ s⁺ + s⁻ (x and s in units of the load's size)
     A_eq = np.hstack([A, np.eye(3), -np.eye(3)])
@@ -112,12 +111,12 @@ def feasibility_gap(theta, mext, params: Parameters, arms=None):
 LP_CHUNK = 512
 
 
-def joint_ranges_all(theta, params: Parameters, arms=None) -> np.ndarray:
-    """:func:`joint_ranges` of n postures ``theta`` (n, 3), shape (n, 3, 2), in closed form:
+def joint_ranges_all(block: PostureBlock, params: Parameters) -> np.ndarray:
+    """:func:`joint_ranges` of the n postures of ``block``, shape (n, 3, 2), in closed form:
     the polytope is a product over the muscles (F_i in [0, cap_i], its w_j in
     [0, β_max,j F_i]), so each joint's extreme moment takes every muscle at 0 or at its
     capacity, with its w at the end of its range that helps."""
-    AF, Aw = lifted_matrices(posture_arms(np.atleast_2d(theta), params, arms), params)
+    AF, Aw = block.AF, block.Aw
     cap = params.fmax * max_force_ratio(params)
     up, down = AF.copy(), AF.copy()  # (n, 3, 6): the best moment per newton of each muscle
     up[..., BETA_COLUMNS] += params.beta_max * np.maximum(Aw, 0.0)
@@ -127,15 +126,15 @@ def joint_ranges_all(theta, params: Parameters, arms=None) -> np.ndarray:
     return np.stack([lo, hi], axis=-1)
 
 
-def _stacked_gap_lp(theta, mext, params: Parameters, arms=None):
+def _stacked_gap_lp(block: PostureBlock, params: Parameters):
     """One LP for the feasibility gaps of n postures: the block-diagonal stack of
     :func:`feasibility_gap`'s LPs (variables F, w, s⁺, s⁻ per posture, each posture's in
     units of its load's size). Returns the (gap (n,), slack (n, 3)), or None if HiGHS did
     not solve it."""
-    n = theta.shape[0]
-    mext = np.asarray(mext, dtype=float)
+    AF, Aw = block.AF, block.Aw
+    n = AF.shape[0]
+    mext = np.asarray(block.mext, dtype=float)
     scale = load_scale(mext)
-    AF, Aw = lifted_matrices(posture_arms(theta, params, arms), params)
     nv = 16
     block_eq = np.concatenate([AF, Aw, np.broadcast_to(np.eye(3), (n, 3, 3)),
                                np.broadcast_to(-np.eye(3), (n, 3, 3))], axis=2)  # (n, 3, 16)
@@ -161,23 +160,18 @@ def _stacked_gap_lp(theta, mext, params: Parameters, arms=None):
     return _unscaled(scale, z[:, 10:].sum(axis=1)), _unscaled(scale[:, None], z[:, 10:13] - z[:, 13:16])
 
 
-def feasibility_gaps(theta, mext, params: Parameters, chunk: int = LP_CHUNK, arms=None):
-    """:func:`feasibility_gap` for n postures ``theta`` (n, 3) rad, ``mext`` (n, 3) N·m:
-    (gap (n,), slack (n, 3)), one stacked LP per ``chunk`` postures (a chunk HiGHS does
-    not solve falls back to one LP per posture)."""
-    theta = np.atleast_2d(np.asarray(theta, dtype=float))
-    mext = np.atleast_2d(np.asarray(mext, dtype=float))
-    n = theta.shape[0]
-    arms = posture_arms(theta, params, arms)
+def feasibility_gaps(block: PostureBlock, params: Parameters, chunk: int = LP_CHUNK):
+    """:func:`feasibility_gap` for the n postures of ``block``: (gap (n,), slack (n, 3)),
+    one stacked LP per ``chunk`` postures (a chunk HiGHS does not solve falls back to one
+    LP per posture)."""
+    n = block.mext.shape[0]
     gap, slack = np.full(n, np.nan), np.full((n, 3), np.nan)
     for start in range(0, n, chunk):
         part = slice(start, min(start + chunk, n))
-        out = _stacked_gap_lp(theta[part], mext[part], params, arms[part])
+        out = _stacked_gap_lp(block.rows(part), params)
         if out is None:
-            out = tuple(np.array(v) for v in zip(*(feasibility_gap(t, m, params, r)
-                                                    for t, m, r in zip(theta[part], mext[part], arms[part],
-                                                                       strict=True)),
-                                                 strict=True))
+            out = tuple(np.array(v) for v in zip(*(feasibility_gap(block.rows(k), params)
+                                                    for k in range(part.start, part.stop)), strict=True))
         gap[part], slack[part] = out
     return gap, slack
 
@@ -195,30 +189,28 @@ def unbalanced(gap, mext) -> np.ndarray:
     return ~np.isnan(gap) & ~balanced(gap, mext)
 
 
-def diagnose(theta, mext, params: Parameters, arms=None) -> dict | None:
-    """None where the muscles can balance ``mext`` (N·m) at posture ``theta`` (rad), or
+def diagnose(one: PostureBlock, params: Parameters) -> dict | None:
+    """None where the muscles can balance the load ``one.mext`` (N·m) at the posture, or
     where the LP could not tell (only a solved LP proves a load out of reach);
     otherwise a JSON-ready diagnosis naming the joints whose moment is out of reach."""
-    gap, slack = feasibility_gap(theta, mext, params, arms)
-    if not unbalanced(np.array([gap]), mext)[0]:
+    gap, slack = feasibility_gap(one, params)
+    if not unbalanced(np.array([gap]), one.mext)[0]:
         return None
-    return _diagnosis(mext, gap, slack, joint_ranges(theta, params, arms))
+    return _diagnosis(one.mext, gap, slack, joint_ranges(one, params))
 
 
-def diagnose_all(theta, mext, params: Parameters, arms=None) -> list[dict | None]:
-    """:func:`diagnose` of n postures ``theta`` (n, 3) rad, ``mext`` (n, 3) N·m: one
-    stacked LP per chunk for the gaps, the joint ranges in closed form."""
-    theta = np.atleast_2d(np.asarray(theta, dtype=float))
-    mext = np.atleast_2d(np.asarray(mext, dtype=float))
-    out: list[dict | None] = [None] * theta.shape[0]
-    if theta.shape[0] == 0:
+def diagnose_all(block: PostureBlock, params: Parameters) -> list[dict | None]:
+    """:func:`diagnose` of the n postures of ``block``: one stacked LP per chunk for the
+    gaps, the joint ranges in closed form."""
+    mext = np.asarray(block.mext, dtype=float)
+    out: list[dict | None] = [None] * mext.shape[0]
+    if mext.shape[0] == 0:
         return out
-    arms = posture_arms(theta, params, arms)
-    gap, slack = feasibility_gaps(theta, mext, params, arms=arms)
+    gap, slack = feasibility_gaps(block, params)
     bad = np.flatnonzero(unbalanced(gap, mext))
     if bad.size == 0:
         return out
-    ranges = joint_ranges_all(theta[bad], params, arms[bad])
+    ranges = joint_ranges_all(block.rows(bad), params)
     for k, p in enumerate(bad):
         out[p] = _diagnosis(mext[p], float(gap[p]), slack[p], ranges[k])
     return out
@@ -251,11 +243,11 @@ def _diagnosis(mext, gap, slack, ranges) -> dict | None:
             "shortfall_Nm": float(gap) if np.isfinite(gap) else None}
 
 
-def largest_load(theta, direction, params: Parameters, arms=None) -> float:
-    """The largest s such that the muscles can balance the external moment −s·d at
-    posture ``theta`` (rad) for the direction ``d`` (3,): the size of the load they can
-    hold that way (N·m per unit of d). An LP over (F, w, s)."""
-    A, G, bounds = _lp_data(theta, params, arms)
+def largest_load(one: PostureBlock, direction, params: Parameters) -> float:
+    """The largest s such that the muscles can balance the external moment −s·d at the
+    posture of ``one`` (its own load aside) for the direction ``d`` (3,): the size of the
+    load they can hold that way (N·m per unit of d). An LP over (F, w, s)."""
+    A, G, bounds = _lp_data(one, params)
     d = np.asarray(direction, dtype=float)
     res = linprog(np.r_[np.zeros(10), -1.0], A_ub=np.hstack([G, np.zeros((4, 1))]), b_ub=np.zeros(4),
                   A_eq=np.hstack([A, -d[:, None]]), b_eq=np.zeros(3), bounds=bounds + [(0.0, None)], method="highs")

@@ -24,6 +24,7 @@ import numpy as np
 from ..model.extensor import equilibrium_matrix
 from ..model.muscle import POLISH_CAPACITY_MARGIN, invert_force, local_inversion, max_force_ratio
 from ..model.params import BETA_COLUMNS, BETA_INDEX, Parameters
+from .block import PostureBlock
 
 
 @dataclass
@@ -51,20 +52,6 @@ class PolishResult:
 def _rows(record, index):
     """The postures ``index`` of a dataclass of per-posture arrays, as one of its kind."""
     return type(record)(*(getattr(record, f.name)[index] for f in fields(record)))
-
-
-@dataclass(frozen=True)
-class PostureBlock:
-    """n postures of the lifted problem: ``AF`` (n, 3, 6) and ``Aw`` (n, 3, 4) the lifted
-    matrices in N·m per N, ``mext`` (n, 3) the external moments in N·m."""
-
-    AF: np.ndarray
-    Aw: np.ndarray
-    mext: np.ndarray
-
-    def rows(self, index) -> PostureBlock:
-        """The postures ``index`` (an index array, a mask or a slice) of the block."""
-        return _rows(self, index)
 
 
 def kkt_violation(block: PostureBlock, params: Parameters, x, beta, lam, dphi, *, cap=None, d2phi=None):
@@ -340,7 +327,6 @@ def _start(block: PostureBlock, params: Parameters, start, lam, tol_active: floa
     (x, β, ε) and ``lam`` of :func:`polish`, and the start's β with the bounds in the
     working set made exact."""
     x, beta, eps = start
-    fmax = params.fmax
     bmax = np.broadcast_to(params.beta_max, beta.shape)
     sel = BETA_COLUMNS
     x = np.maximum(np.array(x, dtype=float), 0.0)
@@ -360,7 +346,7 @@ def _start(block: PostureBlock, params: Parameters, start, lam, tol_active: floa
     beta = np.where(w_lo, 0.0, np.where(w_hi, bmax, beta))
     om = beta * x[:, sel]
     balance_tol = 1e-13 * np.maximum(np.abs(block.mext).max(axis=1), 1e-300)
-    data = _Scaled(AFd=block.AF * fmax, Awd=block.Aw * fmax[sel], mext=block.mext, bmax=bmax, cap=cap, xs=xs,
+    data = _Scaled(AFd=block.AFd, Awd=block.Awd, mext=block.mext, bmax=bmax, cap=cap, xs=xs,
                    balance_tol=balance_tol)
     # Least-squares multipliers from stationarity on the muscles with force.
     e, a, phi, dphi, d2phi = local_inversion(x, eps, params)

@@ -28,7 +28,8 @@ from scipy.optimize import linprog
 
 from ..model.muscle import invert_force, max_force_ratio
 from ..model.params import BETA_COLUMNS, Parameters
-from .polish import PolishResult, PostureBlock, polish
+from .block import PostureBlock
+from .polish import PolishResult, polish
 
 #: Samples of φ per muscle over its range, unless a caller asks for others.
 SAMPLES = 33
@@ -90,14 +91,14 @@ def _whole_range_samples(params: Parameters, K: int):
     return _samples(params, np.zeros(6), max_force_ratio(params), K)
 
 
-def relax(AF, Aw, mext, params: Parameters, lo=None, hi=None, K: int = SAMPLES,
+def relax(block: PostureBlock, params: Parameters, lo=None, hi=None, K: int = SAMPLES,
           lp_options: dict | None = None) -> Relaxation:
-    """Solve the LP of the module doc for n postures at once. ``AF`` (n, 3, 6), ``Aw``
-    (n, 3, 4) N·m per N, ``mext`` (n, 3) N·m; ``lo``, ``hi`` (n, 6) force-ratio bounds
+    """Solve the LP of the module doc for the n postures of ``block`` at once (its
+    matrices per unit force ratio and its loads); ``lo``, ``hi`` (n, 6) force-ratio bounds
     (default the whole range of each muscle, up to its capacity); ``lp_options`` are
     passed to HiGHS (scipy's linprog ``options``, e.g. ``maxiter``)."""
-    n = AF.shape[0]
-    fmax = params.fmax
+    AFd, Awd, mext = block.AFd, block.Awd, block.mext  # (n, 3, 6), (n, 3, 4) N·m per unit force ratio
+    n = AFd.shape[0]
     if lo is None and hi is None:
         r1, p1 = default_samples(params, K)
         r = np.broadcast_to(r1, (n, 6, K))
@@ -108,8 +109,6 @@ def relax(AF, Aw, mext, params: Parameters, lo=None, hi=None, K: int = SAMPLES,
         hi = np.broadcast_to(cap, (n, 6)) if hi is None else np.asarray(hi, dtype=float)
         r, phi = _samples(params, lo, hi, K)
     nv = 6 * K + 4                                   # μ (6K) then ω (4) per posture
-    AFd = AF * fmax                                  # (n, 3, 6) per unit force ratio
-    Awd = Aw * fmax[BETA_COLUMNS]
     # Equilibrium rows: Σ_ik AFd[:, i] r_ik μ_ik + Awd ω = −M_ext.
     eq_mu = (AFd[:, :, :, None] * r[:, None, :, :]).reshape(n, 3, 6 * K)
     eq_block = np.concatenate([eq_mu, Awd], axis=2)  # (n, 3, nv)
@@ -158,7 +157,7 @@ def relax(AF, Aw, mext, params: Parameters, lo=None, hi=None, K: int = SAMPLES,
         # One posture the muscles cannot balance makes the stacked LP infeasible (and one
         # hard posture can stop it early): solve each posture on its own.
         for p in range(n):
-            one = relax(AF[p:p + 1], Aw[p:p + 1], mext[p:p + 1], params,
+            one = relax(block.rows(slice(p, p + 1)), params,
                         None if lo is None else lo[p:p + 1], None if hi is None else hi[p:p + 1], K, lp_options)
             x[p], om[p], lam[p], value[p], err[p], feasible[p], status[p], message[p] = (
                 one.x[0], one.omega[0], one.lam[0], one.value[0], one.envelope_error[0], one.feasible[0],
@@ -176,7 +175,7 @@ def polish_from_relaxation(block: PostureBlock, params: Parameters, lo=None, hi=
     there are none); adds the times of the two to ``timings["lp"]`` and
     ``timings["polish"]`` when given."""
     t0 = time.perf_counter()
-    rl = relax(block.AF, block.Aw, block.mext, params, lo, hi, K=K, lp_options=lp_options)
+    rl = relax(block, params, lo, hi, K=K, lp_options=lp_options)
     t1 = time.perf_counter()
     ok = rl.feasible
     pol: PolishResult | None = None

@@ -3,9 +3,12 @@ alternating method takes.
 
 A method's module is imported only when the method runs (:meth:`Method.solve_function`),
 so that the command line starts without CVXPY or CasADi. Every method's solve function
-has the signature ``solve_<name>(theta, mext, params, options, workspace, arms=None) ->
-RawSolution`` (:data:`SOLVE_SIGNATURE`): ``theta`` (n, 3) rad, ``mext`` (n, 3) N·m,
-``arms`` (n, 13) m the tabulated moment arms or None for the law of ``params``.
+has the signature ``solve_<name>(block, params, options, workspace) -> RawSolution``
+(:data:`SOLVE_SIGNATURE`): ``block`` the chunk's
+:class:`~relaxfinger.formulation.block.PostureBlock` (``theta`` (n, 3) rad, ``mext``
+(n, 3) N·m, ``arms`` (n, 13) m the moment arms the postures are solved with, whichever
+the geometry, and the lifted matrices built from them), ``params`` the
+:class:`~relaxfinger.model.params.Parameters` the block was built with.
 """
 
 from __future__ import annotations
@@ -77,9 +80,8 @@ class Method:
         return qp_solver.upper() if self.qp_solver else None
 
 
-#: The arguments the pipeline gives every method's solve function, in order (``arms`` by
-#: keyword).
-SOLVE_SIGNATURE: tuple[str, ...] = ("theta", "mext", "params", "options", "workspace", "arms")
+#: The arguments the pipeline gives every method's solve function, in order.
+SOLVE_SIGNATURE: tuple[str, ...] = ("block", "params", "options", "workspace")
 
 #: The methods of this version, by name (the first is the default).
 METHODS: dict[str, Method] = {m.name: m for m in (

@@ -41,11 +41,11 @@ import cvxpy as cp
 import numpy as np
 import osqp  # noqa: F401
 
+from ..formulation.block import PostureBlock
 from ..formulation.feasibility import feasibility_gaps, negligible_load, negligible_load_message, unbalanced
-from ..formulation.polish import PostureBlock, polish
+from ..formulation.polish import polish
 from ..formulation.relaxation import polish_from_relaxation
-from ..model.extensor import equilibrium_matrix, lifted_matrices
-from ..model.geometry import posture_arms
+from ..model.extensor import equilibrium_matrix
 from ..model.muscle import STEP_CAPACITY_MARGIN, invert_force, local_inversion, max_force_ratio
 from ..model.params import BETA_COLUMNS
 from ..model.point import MusclePoint
@@ -230,11 +230,9 @@ def built_stack(workspace: Workspace, n: int) -> StackedSubproblems:
                          else StackedSubproblems(n))
 
 
-def solve_alternating(theta, mext, params, options: AlternatingOptions, workspace: Workspace,
-                      arms=None) -> RawSolution:
-    """Solve every posture with the alternating pipeline. ``theta`` (n, 3) rad, ``mext``
-    (n, 3) N·m, ``arms`` (n, 13) m the tabulated moment arms (None: the law); the stacked
-    QPs are those of ``workspace`` (:func:`built_stack`).
+def solve_alternating(block: PostureBlock, params, options: AlternatingOptions, workspace: Workspace) -> RawSolution:
+    """Solve every posture of ``block`` with the alternating pipeline; the stacked QPs are
+    those of ``workspace`` (:func:`built_stack`).
     Returns a :class:`RawSolution` (forces N, activations, strains, β).
 
     Every sweep works on the postures still open, its QPs in chunks (:func:`chunks`,
@@ -247,8 +245,7 @@ def solve_alternating(theta, mext, params, options: AlternatingOptions, workspac
     t0 = time.perf_counter()
     for sub in workspace.items("alternating"):
         sub.cold()  # this call's answer must not depend on the ones before it
-    theta = np.atleast_2d(theta)
-    run = _Alternation(theta, np.atleast_2d(mext), params, options, workspace, posture_arms(theta, params, arms))
+    run = _Alternation(block, params, options, workspace)
     if options.warm_start and run.smooth():
         run.seed_trajectory()
     run.run_sweeps(np.flatnonzero(~run.done))
@@ -335,17 +332,15 @@ class _Alternation:
     every posture (the ``iterate``; ``done``, ``infeasible``), the answers kept from the
     polish (``kept``), and the messages, traces and timings."""
 
-    def __init__(self, theta, mext, params, options: AlternatingOptions, workspace: Workspace, arms):
-        self.theta, self.mext, self.params, self.options, self.workspace = theta, mext, params, options, workspace
-        self.arms = arms
+    def __init__(self, block: PostureBlock, params, options: AlternatingOptions, workspace: Workspace):
+        self.block, self.params, self.options, self.workspace = block, params, options, workspace
+        self.theta, self.mext = block.theta, block.mext
         self.timings = {"build": 0.0, "qp": 0.0, "polish": 0.0}
-        n = self.n = theta.shape[0]
-        self.AF, self.Aw = lifted_matrices(arms, params)  # N·m per N
-        self.block = PostureBlock(self.AF, self.Aw, mext)
+        n = self.n = self.theta.shape[0]
         self.bmax_all = np.broadcast_to(params.beta_max, (n, 4))
         self.cap = max_force_ratio(params) * (1 - STEP_CAPACITY_MARGIN)
-        self.AFd_all = self.AF * params.fmax  # per unit force ratio
-        self.Awd_all = self.Aw * params.fmax[BETA_COLUMNS]
+        self.AFd_all, self.Awd_all = block.AFd, block.Awd  # per unit force ratio
+        mext = self.mext
         # Per-posture scales: force ratios of the least-norm balance at mid-box β, and the
         # moment those ratios make, so that scaled forces, cost and residual are all O(1).
         # (Only orders of magnitude are needed here; the direct NLP's cost scale,
@@ -402,7 +397,7 @@ class _Alternation:
         feasibility LP per chunk): they never certify, and sweeping them costs the most."""
         if rows.size == 0:
             return rows
-        gap, _ = feasibility_gaps(self.theta[rows], self.mext[rows], self.params, arms=self.arms[rows])
+        gap, _ = feasibility_gaps(self.block.rows(rows), self.params)
         bad = rows[unbalanced(gap, self.mext[rows])]
         self.done[bad] = self.infeasible[bad] = True
         for p in bad:

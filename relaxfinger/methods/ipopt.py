@@ -56,8 +56,8 @@ except ImportError as exc:  # pragma: no cover - depends on the environment
         "the 'ipopt' method needs CasADi (which ships IPOPT): pip install 'relaxfinger[ipopt]'"
     ) from exc
 
+from ..formulation.block import PostureBlock
 from ..formulation.direct_nlp import MIN_ITERATIONS, PostureNLP, solve_postures
-from ..model.geometry import posture_arms
 from ..model.muscle import MAUREL_K, MAUREL_P, MAUREL_W
 from ..model.params import BETA_COLUMNS, Parameters
 from .base import MAX_ITERATIONS, MultistartSolution, NlpOptions, progress
@@ -164,11 +164,11 @@ def ipopt_nlp(workspace: Workspace, params: Parameters, tol: float, max_iter: in
     return workspace.get(key, lambda: IpoptNLP(params, tol, max_iter))
 
 
-def solve_ipopt(theta, mext, params: Parameters, options: NlpOptions, workspace: Workspace,
-                arms=None) -> MultistartSolution:
+def solve_ipopt(block: PostureBlock, params: Parameters, options: NlpOptions,
+                workspace: Workspace) -> MultistartSolution:
     """Solve every posture's direct NLP with IPOPT (exact Hessian via CasADi); see the
-    module doc. ``theta`` (n, 3) rad, ``mext`` (n, 3) N·m, ``arms`` (n, 13) m the
-    tabulated moment arms (None: the law); the built solver is kept in
+    module doc. ``block`` the postures
+    (:class:`~relaxfinger.formulation.block.PostureBlock`); the built solver is kept in
     ``workspace`` for later solves.
 
     Returns a :class:`~relaxfinger.methods.base.MultistartSolution`: forces N (= ``hill_force(activation, strain)``),
@@ -181,10 +181,9 @@ def solve_ipopt(theta, mext, params: Parameters, options: NlpOptions, workspace:
     tol = max(float(options.tolerance), TOL_FLOOR)
     max_iter = min(max(int(options.max_iterations), MIN_ITERATIONS), MAX_ITERATIONS)  # the solver takes a C int
     solver = ipopt_nlp(workspace, params, tol, max_iter)  # built once per parameter set (timed)
-    n = np.atleast_2d(theta).shape[0]
+    n = block.mext.shape[0]
     bar = progress(n, "ipopt", options.progress and n > 1)
-    arms = posture_arms(np.atleast_2d(theta), params, arms)
-    solution = solve_postures(arms, mext, params, solver.solve, starts=options.starts, seed=options.seed,
+    solution = solve_postures(block, params, solver.solve, starts=options.starts, seed=options.seed,
                               warm_start=options.warm_start, on_posture=lambda done, m: bar.update(done, done, m))
     bar.close()
     return MultistartSolution(**solution.fields(params), kkt_point=np.zeros(n, dtype=bool), trace=None,

@@ -25,11 +25,9 @@ import time
 import numpy as np
 
 from ..formulation import feasibility
+from ..formulation.block import PostureBlock
 from ..formulation.feasibility import negligible_load, negligible_load_message
-from ..formulation.polish import PostureBlock
 from ..formulation.relaxation import polish_from_relaxation
-from ..model.extensor import lifted_matrices
-from ..model.geometry import posture_arms
 from ..model.muscle import invert_force
 from ..model.params import Parameters
 from ..model.point import MusclePoint
@@ -48,20 +46,17 @@ def _lp_failure(empty: bool, highs_message: str) -> str:
     return f"the LP relaxation stopped: {highs_message}"
 
 
-def solve_lifted(theta, mext, params: Parameters, options: Options, workspace: Workspace,
-                 lp_options: dict | None = None, arms=None) -> RawSolution:
-    """Solve every posture by relaxation and polish. ``theta`` (n, 3) rad, ``mext`` (n, 3)
-    N·m, ``arms`` (n, 13) m the tabulated moment arms (None: the law); ``workspace`` is
+def solve_lifted(block: PostureBlock, params: Parameters, options: Options, workspace: Workspace,
+                 lp_options: dict | None = None) -> RawSolution:
+    """Solve every posture of ``block`` by relaxation and polish. ``workspace`` is
     not used (the LP is built afresh per solve); ``lp_options`` go
     to HiGHS (scipy's linprog ``options``, e.g. ``maxiter``). Returns a
     :class:`RawSolution`: ``kkt_point`` where the polish's KKT certificate holds,
     ``timings`` the seconds of the LPs ("lp"), the polishes ("polish") and the whole
     ("total")."""
     t0 = time.perf_counter()
-    theta = np.atleast_2d(theta)
-    mext = np.atleast_2d(mext)
-    n = theta.shape[0]
-    AF, Aw = lifted_matrices(posture_arms(theta, params, arms), params)
+    mext = block.mext
+    n = mext.shape[0]
     # A load below the checks' resolution has the zero-load answer (zero forces).
     zero_load = negligible_load(mext)
     x = np.zeros((n, 6))
@@ -77,7 +72,7 @@ def solve_lifted(theta, mext, params: Parameters, options: Options, workspace: W
     # One LP per chunk (the chunks follow from the postures alone).
     chunk = feasibility.LP_CHUNK
     for part in np.array_split(todo, -(-todo.size // chunk)) if todo.size else []:
-        rl, pr = polish_from_relaxation(PostureBlock(AF[part], Aw[part], mext[part]), params, K=LP_SAMPLES,
+        rl, pr = polish_from_relaxation(block.rows(part), params, K=LP_SAMPLES,
                                         timings=timings, lp_options=lp_options)
         for k in np.flatnonzero(~rl.feasible):
             messages[part[k]] = _lp_failure(bool(rl.empty[k]), str(rl.message[k]))

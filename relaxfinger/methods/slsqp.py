@@ -24,8 +24,8 @@ import time
 
 import numpy as np
 
+from ..formulation.block import PostureBlock
 from ..formulation.direct_nlp import MIN_ITERATIONS, solve_postures
-from ..model.geometry import posture_arms
 from ..model.params import Parameters
 from .base import MAX_ITERATIONS, MultistartSolution, NlpOptions, progress
 from .workspace import Workspace
@@ -37,12 +37,11 @@ __all__ = ["solve_slsqp", "FTOL_FLOOR"]
 FTOL_FLOOR = 1e-14
 
 
-def solve_slsqp(theta, mext, params: Parameters, options: NlpOptions, workspace: Workspace,
-                arms=None) -> MultistartSolution:
+def solve_slsqp(block: PostureBlock, params: Parameters, options: NlpOptions,
+                workspace: Workspace) -> MultistartSolution:
     """Solve every posture's direct NLP with SLSQP (see the module doc for the options).
-    ``theta`` (n, 3) rad, ``mext`` (n, 3) N·m, ``arms`` (n, 13) m the tabulated moment
-    arms (None: the law); ``workspace`` is not used (SLSQP builds
-    nothing worth keeping).
+    ``block`` the postures (:class:`~relaxfinger.formulation.block.PostureBlock`);
+    ``workspace`` is not used (SLSQP builds nothing worth keeping).
 
     Returns a :class:`~relaxfinger.methods.base.MultistartSolution` (with ``multistart``): forces
     N (= ``hill_force(activation, strain)``, possibly −1e-9 √c_s Fmax at worst), activations,
@@ -53,10 +52,9 @@ def solve_slsqp(theta, mext, params: Parameters, options: NlpOptions, workspace:
     t0 = time.perf_counter()
     ftol = max(float(options.tolerance), FTOL_FLOOR)
     maxiter = min(max(int(options.max_iterations), MIN_ITERATIONS), MAX_ITERATIONS)  # the solver takes a C int
-    n = np.atleast_2d(theta).shape[0]
+    n = block.mext.shape[0]
     bar = progress(n, "slsqp", options.progress and n > 1)
-    arms = posture_arms(np.atleast_2d(theta), params, arms)
-    solution = solve_postures(arms, mext, params, lambda nlp, z0: nlp.solve(z0, ftol, maxiter),
+    solution = solve_postures(block, params, lambda nlp, z0: nlp.solve(z0, ftol, maxiter),
                               starts=options.starts, seed=options.seed, warm_start=options.warm_start,
                               on_posture=lambda done, m: bar.update(done, done, m))
     bar.close()

@@ -14,12 +14,12 @@ import io
 
 import numpy as np
 
-from ..formulation.polish import PostureBlock, polish
+from ..formulation.block import PostureBlock
+from ..formulation.polish import polish
 from ..io.problem import problem_from_arrays
 from ..methods import alternating
 from ..methods.base import AlternatingOptions, NlpOptions, Options
 from ..methods.workspace import Workspace
-from ..model.extensor import lifted_matrices
 from ..model.params import BETA_MUSCLES, JOINTS, MUSCLES
 from ..pipeline import solve
 from ..results import format_number
@@ -151,7 +151,8 @@ def explain(problem, k: int = 0, qp_solver: str = "CLARABEL"):
     p = result.postures[0]
     stack = alternating.built_stack(workspace, 1)
     params = one.params
-    AF, Aw = lifted_matrices(one.moment_arms_m, params)
+    block = PostureBlock.of(one)
+    AF, Aw = block.AF, block.Aw
     out = io.StringIO()
     w = out.write
     w(f"relaxfinger explain: {problem.name}, posture {k}\n\n")
@@ -181,7 +182,7 @@ def explain(problem, k: int = 0, qp_solver: str = "CLARABEL"):
         return out.getvalue(), facts
     w("   then the active-set polish: exact equilibrium and a KKT certificate"
       f" ({'certified' if p.kkt_point else 'not certified'}).\n\n")
-    facts["lambda"] = _answer_sections(w, one, p, AF, Aw)
+    facts["lambda"] = _answer_sections(w, one, p, block)
     return out.getvalue(), facts
 
 
@@ -230,12 +231,12 @@ def _subproblem_section(w, prob, names, qp_solver: str) -> dict:
     return {"P": P, "q": q, "A": A, "b": b, "dims": data["dims"], "dpp": prob.is_dpp()}
 
 
-def _answer_sections(w, one, p, AF, Aw) -> np.ndarray:
+def _answer_sections(w, one, p, block: PostureBlock) -> np.ndarray:
     """Sections 6 to 8 of a posture with an answer: the equilibrium's multipliers as
     joint-moment prices, the active constraints and the certificate; returns λ."""
     params = one.params
     x = np.nan_to_num(p.force_N / params.fmax)
-    pol = polish(PostureBlock(AF, Aw, one.mext), params, x[None], np.nan_to_num(p.beta)[None],
+    pol = polish(block, params, x[None], np.nan_to_num(p.beta)[None],
                  np.nan_to_num(p.strain)[None], max_iterations=25)
     lam = pol.lam[0]
     w("6. Duals as joint-moment prices\n")
