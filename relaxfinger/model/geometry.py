@@ -31,9 +31,10 @@ def moment_arms(theta, params: Parameters = DEFAULT) -> np.ndarray:
 def posture_arms(theta, params: Parameters = DEFAULT, arms=None) -> np.ndarray:
     """The 13 moment arms (m) the postures ``theta`` (rad, (..., 3)) are solved with:
     ``arms`` where given (a problem's tabulated geometry, shape (..., 13) — MyoHand's, a
-    table's, OpenSim's), else the law of :func:`moment_arms`. Every layer that needs a
-    posture's moment arms takes them through here, so that a geometry given as data is
-    used everywhere the law would be."""
+    table's, OpenSim's), else the law of :func:`moment_arms`. A problem takes its arms
+    through here once, when it is made (``Problem.moment_arms_m``), and every stage then
+    reads them from it, so that a geometry given as data is used everywhere the law would
+    be; the independent checks take a caller's ``arms`` through here too."""
     if arms is None:
         return moment_arms(theta, params)
     arms = np.asarray(arms, dtype=float)
