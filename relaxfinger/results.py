@@ -161,15 +161,15 @@ def posture_differences(committed: dict, recomputed: dict) -> list[str]:
     if a["status"] != b["status"]:
         return [f"status {a['status']} vs {b['status']}"]
     found = [f"{key} {a[key]!r} vs {b[key]!r}" for key in ("cost", "lower_bound")
-             if not reproduces(_number(a.get(key)), _number(b.get(key)))]
-    if not reproduces(_number(a.get("gap")), _number(b.get("gap")), rtol=0.0):
+             if not reproduces(_json_number(a.get(key)), _json_number(b.get(key)))]
+    if not reproduces(_json_number(a.get("gap")), _json_number(b.get("gap")), rtol=0.0):
         found.append(f"gap {a.get('gap')!r} vs {b.get('gap')!r}")
     for key in REPRODUCED:
         found += [f"{key}.{m} {v!r} vs {b[key].get(m)!r}" for m, v in (a.get(key) or {}).items()
-                  if not reproduces(_number(v), _number(b[key].get(m)))]
+                  if not reproduces(_json_number(v), _json_number(b[key].get(m)))]
     spans, others = a.get("beta_interval") or {}, b.get("beta_interval") or {}
     for m, beta in (a.get("beta") or {}).items():
-        span, other, mine = _numbers(spans.get(m)), _numbers(others.get(m)), _number(b["beta"].get(m))
+        span, other, mine = _json_numbers(spans.get(m)), _json_numbers(others.get(m)), _json_number(b["beta"].get(m))
         if not reproduces(span, other, 0.0, INTERVAL_ATOL):
             found.append(f"beta_interval.{m} {spans.get(m)!r} vs {others.get(m)!r}")
         if beta is None or np.isnan(mine):  # a muscle without force: β is not an answer
@@ -177,18 +177,18 @@ def posture_differences(committed: dict, recomputed: dict) -> list[str]:
         elif np.all(np.isfinite(span)):
             inside = span[0] - INTERVAL_ATOL <= mine <= span[1] + INTERVAL_ATOL
         else:  # no interval: β itself is compared
-            inside = reproduces(_number(beta), mine)
+            inside = reproduces(_json_number(beta), mine)
         if not inside:
             found.append(f"beta.{m} {mine!r} against {beta!r} in {spans.get(m)!r}")
     return found
 
 
-def _numbers(span) -> np.ndarray:
+def _json_numbers(span) -> np.ndarray:
     """A β interval of the JSON as two numbers, NaN where absent."""
-    return np.array([np.nan, np.nan]) if span is None else np.array([_number(v) for v in span])
+    return np.array([np.nan, np.nan]) if span is None else np.array([_json_number(v) for v in span])
 
 
-def _number(value) -> float:
+def _json_number(value) -> float:
     """A JSON number, with null as NaN."""
     return np.nan if value is None else float(value)
 
