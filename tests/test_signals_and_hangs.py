@@ -15,6 +15,7 @@ import signal
 import socket
 import subprocess
 import sys
+import tempfile
 import threading
 import time
 from pathlib import Path
@@ -23,7 +24,7 @@ import pytest
 from cli_cases import run
 
 from relaxfinger.cli import main
-from relaxfinger.io.stops import Stopped, stop_behind, stops_raised, unbroken
+from relaxfinger.io.stops import Stopped, entered, stop_behind, stops_raised, unbroken
 
 ROOT = Path(__file__).resolve().parents[1]
 TABLE2 = str(ROOT / "problems" / "table2.toml")
@@ -199,6 +200,27 @@ def test_the_stop_behind_an_error_is_found_through_its_causes():
     assert stop_behind(looped) is None and stop_behind(ValueError()) is None
     interrupt = KeyboardInterrupt()
     assert stop_behind(interrupt) is interrupt
+
+
+@POSIX
+@pytest.mark.parametrize("sig", [signal.SIGTERM, signal.SIGINT], ids=lambda s: s.name)
+def test_a_stop_while_a_temporary_folder_is_made_leaves_no_folder(tmp_path, sig):
+    """A stop that lands when a temporary folder exists but nothing owns it yet (as
+    between tempfile.mkdtemp's mkdir and its return) is held until the stack owns it,
+    then delivered: the stack's clean-up removes the folder."""
+    expected = KeyboardInterrupt if sig == signal.SIGINT else Stopped
+
+    def make():
+        made = tempfile.TemporaryDirectory(dir=tmp_path, prefix="staging-")
+        os.kill(os.getpid(), sig)
+        time.sleep(0.05)  # the handler has run: the stop came with the folder made
+        return made
+
+    reached = []
+    with pytest.raises(expected), stops_raised(), contextlib.ExitStack() as stack:
+        entered(stack, make)
+        reached.append("not stopped")
+    assert reached == [] and list(tmp_path.iterdir()) == []
 
 
 @POSIX

@@ -124,8 +124,11 @@ def _probe_writable(folder: Path, option: str, given: str) -> None:
     holds for root too (permission bits do not stop root; a read-only file system does)."""
     import tempfile
 
+    from ..io.stops import unbroken
+
     try:
-        os.rmdir(tempfile.mkdtemp(dir=folder, prefix=".relaxfinger-probe-"))
+        with unbroken():  # a stop between making the probe and removing it would leave it behind
+            os.rmdir(tempfile.mkdtemp(dir=folder, prefix=".relaxfinger-probe-"))
     except OSError as exc:
         raise CLIError(f"{option} {given}: cannot write in {folder} ({exc.strerror or exc})") from None
 
@@ -514,7 +517,7 @@ def dask_client(args: argparse.Namespace, stack: contextlib.ExitStack):
         what = "sweep runs" if args.command == "sweep" else "--workers and --scheduler run"
         raise CLIError(f"{what} on Dask, which is not installed: pip install 'relaxfinger[dist]' "
                        "(or --workers 0 to run in this process)") from None
-    from ..io.stops import unbroken
+    from ..io.stops import entered, unbroken
     from ..studies.sweep import local_cluster
 
     if args.scheduler is None:
@@ -525,8 +528,8 @@ def dask_client(args: argparse.Namespace, stack: contextlib.ExitStack):
         workers = args.workers or os.cpu_count() or 1
         # The cluster's scratch files (Dask's lock files, spilled data) go with the run,
         # also with one stopped by a signal.
-        scratch = stack.enter_context(tempfile.TemporaryDirectory(prefix="relaxfinger-dask-",
-                                                                  ignore_cleanup_errors=True))
+        scratch = entered(stack, lambda: tempfile.TemporaryDirectory(prefix="relaxfinger-dask-",
+                                                                     ignore_cleanup_errors=True))
         stack.enter_context(dask.config.set({"temporary-directory": scratch}))
         with unbroken():  # a signal now takes effect once the cluster is there to be closed
             cluster = stack.enter_context(local_cluster(workers))

@@ -27,7 +27,10 @@ import signal
 import sys
 import threading
 import time
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
+from typing import ContextManager, TypeVar
+
+_T = TypeVar("_T")
 
 #: The signals that stop a run, as this system has them.
 STOP_SIGNALS: tuple[signal.Signals, ...] = tuple(
@@ -150,3 +153,11 @@ def unbroken() -> Iterator[None]:
             else:  # SIG_DFL: what the system does with it
                 signal.raise_signal(came[0])
 
+
+def entered(stack: contextlib.ExitStack, make: Callable[[], ContextManager[_T]]) -> _T:
+    """``stack.enter_context(make())`` with the stop signals held until ``stack`` owns
+    what ``make`` made: a stop that came between making a temporary folder and owning it
+    would leave the folder behind. A stop held here is delivered once it is owned, so
+    the stack's clean-up removes it."""
+    with unbroken():
+        return stack.enter_context(make())

@@ -19,7 +19,7 @@ import tempfile
 from collections.abc import Iterable, Iterator, Mapping, Sequence
 from pathlib import Path
 
-from ..io.stops import unbroken
+from ..io.stops import entered, unbroken
 from ..results import format_number, json_text
 from .style import COLORS  # noqa: F401  (the one colour per muscle, re-exported)
 
@@ -164,8 +164,8 @@ def staged_folder(out_dir, prefix: str = ".relaxfinger-report-") -> Iterator[Pat
     out_dir = Path(out_dir)
     try:
         out_dir.parent.mkdir(parents=True, exist_ok=True)
-        with tempfile.TemporaryDirectory(dir=out_dir.parent, prefix=prefix) as tmp:
-            folder = Path(tmp)
+        with contextlib.ExitStack() as stack:
+            folder = Path(entered(stack, lambda: tempfile.TemporaryDirectory(dir=out_dir.parent, prefix=prefix)))
             yield folder
             with unbroken():  # a signal now would leave some files new and some old
                 out_dir.mkdir(exist_ok=True)

@@ -12,12 +12,14 @@ the numbers come from :func:`relaxfinger.studies.explain.figure_data`.
 from __future__ import annotations
 
 import base64
+import contextlib
 import html
 import tempfile
 from pathlib import Path
 
 import numpy as np
 
+from ..io.stops import entered
 from ..io.stream import write_file
 from ..model.params import MUSCLES
 from ..studies.compare import AT_OPTIMUM
@@ -219,7 +221,9 @@ def explain_html(problem, k: int, text: str, facts: dict) -> str:
     text_of = captions(data)
     titles = {"phi": "φ and its under-estimator", "merit": "merit per sweep", "multistart": "multistart landscape"}
     blocks = []
-    with tempfile.TemporaryDirectory() as tmp, figure_style():
+    with contextlib.ExitStack() as stack:
+        tmp = entered(stack, tempfile.TemporaryDirectory)  # a stop cannot leave it behind
+        stack.enter_context(figure_style())
         for number, (key, fig) in enumerate(figures(data).items(), start=1):
             files = save_figure(fig, Path(tmp), key)
             raw = {fmt: base64.b64encode((Path(tmp) / name).read_bytes()).decode("ascii")
