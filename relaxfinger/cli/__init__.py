@@ -122,5 +122,6 @@ def _failed(exc: Exception) -> int:
                "RELAXFINGER_TRACEBACK=1 shows where it happened)")
     return EXIT_INCOMPLETE
 
+
 if __name__ == "__main__":  # pragma: no cover
     sys.exit(main())

@@ -17,6 +17,7 @@ import numpy as np
 from ..model.extensor import lifted_matrices
 from ..model.geometry import moment_arms
 from ..model.params import BETA_COLUMNS, Parameters
+from ..model.point import posture_rows
 from ..model.problem import Problem
 
 __all__ = ["PostureBlock"]
@@ -60,7 +61,7 @@ class PostureBlock:
     def rows(self, index) -> PostureBlock:
         """The postures ``index`` (an index array, a mask or a slice; an integer drops the
         posture axis) of the block."""
-        return type(self)(*(getattr(self, f.name)[index] for f in fields(self)))
+        return posture_rows(self, index)
 
     def repeated(self, m: int) -> PostureBlock:
         """A one-posture block (no posture axis) as m copies of itself (read-only views),

@@ -24,6 +24,7 @@ import numpy as np
 from ..model.extensor import equilibrium_matrix
 from ..model.muscle import POLISH_CAPACITY_MARGIN, invert_force, local_inversion, max_force_ratio
 from ..model.params import BETA_COLUMNS, BETA_INDEX, Parameters
+from ..model.point import posture_rows
 from .block import PostureBlock
 
 
@@ -47,11 +48,6 @@ class PolishResult:
     newton_iterations: int
     phi: np.ndarray
     activation: np.ndarray | None = None
-
-
-def _rows(record, index):
-    """The postures ``index`` of a dataclass of per-posture arrays, as one of its kind."""
-    return type(record)(*(getattr(record, f.name)[index] for f in fields(record)))
 
 
 def kkt_violation(block: PostureBlock, params: Parameters, x, beta, lam, dphi, *, cap=None, d2phi=None):
@@ -110,7 +106,7 @@ class _Scaled:
     balance_tol: np.ndarray
 
     def rows(self, index) -> _Scaled:
-        return _rows(self, index)
+        return posture_rows(self, index)
 
 
 @dataclass
@@ -130,7 +126,7 @@ class _WorkingSet:
     w_hi: np.ndarray
 
     def rows(self, index) -> _WorkingSet:
-        return _rows(self, index)
+        return posture_rows(self, index)
 
     def put(self, index, part: _WorkingSet) -> None:
         """Write ``part`` into the postures ``index``."""

@@ -95,6 +95,7 @@ METHODS: dict[str, Method] = {m.name: m for m in (
 #: The method a solve runs when none is named.
 DEFAULT_METHOD: str = next(iter(METHODS))
 
+
 def methods_with(what: str) -> list[str]:
     """The names of the methods that take ``what`` ("qp_solver", "tolerance", "starts")."""
     return [m for m, spec in METHODS.items() if getattr(spec, what)]

@@ -8,9 +8,19 @@
 from __future__ import annotations
 
 from collections.abc import Mapping
-from dataclasses import dataclass
+from dataclasses import dataclass, fields
+from typing import Any, TypeVar
 
 import numpy as np
+
+_R = TypeVar("_R")
+
+
+def posture_rows(record: _R, index: Any) -> _R:
+    """The postures ``index`` (an index array, a mask, a slice, or an integer that drops
+    the posture axis) of a dataclass whose fields are all per-posture arrays, as one of
+    its kind: a point, a block of postures, the polish's data."""
+    return type(record)(*(getattr(record, f.name)[index] for f in fields(record)))  # type: ignore[arg-type]
 
 
 @dataclass(frozen=True)
@@ -41,7 +51,7 @@ class MusclePoint:
 
     def rows(self, rows) -> MusclePoint:
         """The point at the postures ``rows`` (an index array or a slice)."""
-        return MusclePoint(self.force[rows], self.activation[rows], self.strain[rows], self.beta[rows])
+        return posture_rows(self, rows)
 
     def as_batch(self) -> MusclePoint:
         """One posture's point with a posture axis of length 1."""
